@@ -1,0 +1,249 @@
+"""Configuration: one validated TOML file, every parameter with its unit.
+
+``pfnav config`` prints the defaults; ``--config FILE.toml`` overrides any of them. A wrong key
+or value is a :class:`ConfigError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+
+class ConfigError(ValueError):
+    """A configuration file that cannot be read or does not validate."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class SimulationConfig(_Section):
+    """The simulated drive and its MTi-G-like sensors (``pfnav simulate``)."""
+
+    duration_s: float = Field(150.0, ge=20.0, description="drive length [s]")
+    imu_rate_hz: float = Field(100.0, gt=0, description="accelerometer sample rate [Hz]")
+    gnss_rate_hz: float = Field(4.0, gt=0, description="GPS fix rate [Hz]")
+    gnss_offset_s: float = Field(
+        0.0137, ge=0, description="first GPS epoch, on its own clock (between IMU samples) [s]"
+    )
+    max_speed_mps: float = Field(15.0, gt=0, description="highest cruise speed [m/s]")
+    acc_noise_density: float = Field(
+        0.002, ge=0, description="accelerometer white noise [m/s^2/sqrt(Hz)]"
+    )
+    bias_turn_on: float = Field(0.1, ge=0, description="turn-on bias, uniform in +-this [m/s^2]")
+    bias_sigma: float = Field(0.02, ge=0, description="in-run Gauss-Markov bias sigma [m/s^2]")
+    bias_tau_s: float = Field(200.0, gt=0, description="in-run bias correlation time [s]")
+    scale_turn_on: float = Field(
+        0.03, ge=0, description="turn-on scale-factor error, uniform in +-this [1]"
+    )
+    scale_sigma: float = Field(0.002, ge=0, description="scale-factor Gauss-Markov sigma [1]")
+    scale_tau_s: float = Field(500.0, gt=0, description="scale-factor correlation time [s]")
+    gnss_gm_sigma_m: float = Field(2.0, ge=0, description="GPS Gauss-Markov error sigma [m]")
+    gnss_gm_tau_s: float = Field(30.0, gt=0, description="GPS error correlation time [s]")
+    gnss_white_sigma_m: float = Field(0.5, ge=0, description="GPS white error sigma [m]")
+
+
+class ModelConfig(_Section):
+    """The along-track model as the filter believes it (noises and prior)."""
+
+    acc_noise_density: float = Field(
+        0.002, gt=0, description="accelerometer white noise [m/s^2/sqrt(Hz)]"
+    )
+    jerk_noise_density: float = Field(
+        1.0, gt=0, description="random-walk density of the acceleration [m/s^3/sqrt(Hz)]"
+    )
+    velocity_noise_density: float = Field(
+        0.05, ge=0, description="random-walk density added to the velocity [m/s/sqrt(s)]"
+    )
+    bias_sigma: float = Field(0.02, ge=0, description="Gauss-Markov bias sigma [m/s^2]")
+    bias_tau_s: float = Field(
+        200.0, gt=0, description="bias correlation time [s] (beta = exp(-dt/tau))"
+    )
+    scale_model: Literal["gauss-markov", "random-walk"] = Field(
+        "gauss-markov", description="scale-factor error process"
+    )
+    scale_sigma: float = Field(
+        0.002,
+        ge=0,
+        description="scale factor: Gauss-Markov sigma [1], or random-walk density [1/sqrt(s)]",
+    )
+    scale_tau_s: float = Field(500.0, gt=0, description="scale-factor correlation time [s]")
+    gnss_sigma_m: float = Field(
+        0.5, gt=0, description="GPS white error sigma when a fix reports none [m]"
+    )
+    gnss_gm_sigma_m: float = Field(
+        2.0, ge=0, description="GPS Gauss-Markov (slowly wandering) error sigma [m]; 0: white"
+    )
+    gnss_gm_tau_s: float = Field(30.0, gt=0, description="GPS error correlation time [s]")
+    prior_d_mean: float | None = Field(
+        None, description="prior position mean [m]; unset: the first GPS fix"
+    )
+    prior_d_sigma: float = Field(3.0, gt=0, description="prior position sigma [m]")
+    prior_v_mean: float | None = Field(
+        None, description="prior velocity mean [m/s]; unset: slope of the first fixes"
+    )
+    prior_v_sigma: float = Field(1.0, gt=0, description="prior velocity sigma [m/s]")
+    prior_a_sigma: float = Field(1.0, gt=0, description="prior acceleration sigma [m/s^2]")
+    prior_bias_low: float = Field(-0.1, description="prior bias, uniform from [m/s^2]")
+    prior_bias_high: float = Field(0.1, description="prior bias, uniform to [m/s^2]")
+    prior_scale_low: float = Field(-0.03, description="prior scale factor, uniform from [1]")
+    prior_scale_high: float = Field(0.03, description="prior scale factor, uniform to [1]")
+
+    @model_validator(mode="after")
+    def _intervals(self) -> ModelConfig:
+        if self.prior_bias_low >= self.prior_bias_high:
+            raise ValueError("prior_bias_low must be below prior_bias_high")
+        if self.prior_scale_low >= self.prior_scale_high:
+            raise ValueError("prior_scale_low must be below prior_scale_high")
+        return self
+
+    def build(self):
+        """The :class:`~pfnav.models.along_track.AlongTrackModel` these settings describe."""
+        from pfnav.models.along_track import AlongTrackModel, AlongTrackPrior
+
+        prior = AlongTrackPrior(
+            d_mean=self.prior_d_mean,
+            d_sigma=self.prior_d_sigma,
+            v_mean=self.prior_v_mean,
+            v_sigma=self.prior_v_sigma,
+            a_mean=0.0,
+            a_sigma=self.prior_a_sigma,
+            bias_low=self.prior_bias_low,
+            bias_high=self.prior_bias_high,
+            scale_low=self.prior_scale_low,
+            scale_high=self.prior_scale_high,
+        )
+        return AlongTrackModel(
+            acc_noise_density=self.acc_noise_density,
+            jerk_noise_density=self.jerk_noise_density,
+            velocity_noise_density=self.velocity_noise_density,
+            bias_sigma=self.bias_sigma,
+            bias_tau_s=self.bias_tau_s,
+            scale_model=self.scale_model,
+            scale_sigma=self.scale_sigma,
+            scale_tau_s=self.scale_tau_s,
+            gnss_sigma_m=self.gnss_sigma_m,
+            gnss_gm_sigma_m=self.gnss_gm_sigma_m,
+            gnss_gm_tau_s=self.gnss_gm_tau_s,
+            prior=prior,
+        )
+
+
+class FilterConfig(_Section):
+    """How the particle filter runs."""
+
+    particles: int = Field(100, ge=1, description="number of particles N")
+    proposal: Literal["optimal", "prior"] = Field(
+        "optimal", description="optimal: exact draw of a given gamma; prior: the paper's bootstrap"
+    )
+    resampler: Literal["systematic", "stratified", "multinomial", "residual"] = Field(
+        "systematic", description="resampling scheme"
+    )
+    resample: Literal["always", "ess"] = Field(
+        "ess", description="resample every step, or when ESS < ess_threshold * N"
+    )
+    ess_threshold: float = Field(0.5, gt=0, le=1, description="ESS threshold, fraction of N")
+    roughening: float = Field(
+        0.2, ge=0, description="roughening K: jitter sigma = K * range * N^(-1/5) [1]"
+    )
+    roughening_preserve_variance: bool = Field(
+        False, description="shrink copies to their mean so roughening keeps the variance"
+    )
+    seed: int = Field(0, ge=0, description="seed of the filter's random stream")
+    snapshots_s: list[float] = Field(
+        [40.0, 60.0, 80.0], description="times whose particle cloud is kept for fig. 1 [s]"
+    )
+
+    def build(self):
+        """The :class:`~pfnav.filters.particle.ParticleFilterSettings` of this section."""
+        from pfnav.filters.particle import ParticleFilterSettings
+
+        return ParticleFilterSettings(
+            particles=self.particles,
+            proposal=self.proposal,
+            resampler=self.resampler,
+            resample=self.resample,
+            ess_threshold=self.ess_threshold,
+            roughening=self.roughening,
+            roughening_preserve_variance=self.roughening_preserve_variance,
+            seed=self.seed,
+        )
+
+
+class PfnavConfig(_Section):
+    """The whole configuration."""
+
+    simulation: SimulationConfig = SimulationConfig()
+    model: ModelConfig = ModelConfig()
+    filter: FilterConfig = FilterConfig()
+
+
+def _describe(err: ValidationError) -> str:
+    first = err.errors()[0]
+    loc = ".".join(str(p) for p in first["loc"])
+    msg = first["msg"]
+    if first["type"] == "extra_forbidden":
+        msg = "unknown key"
+    return f"{loc}: {msg}" + (f" (got {first['input']!r})" if "input" in first else "")
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None):
+    """Read and validate a TOML configuration, defaults filling what it leaves out."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text())
+        except FileNotFoundError as e:
+            raise ConfigError(f"{p}: no such file") from e
+        except (OSError, UnicodeDecodeError) as e:
+            raise ConfigError(f"{p}: cannot read: {e}") from e
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{p}: not valid TOML: {e}") from e
+    for dotted, value in (overrides or {}).items():
+        sec, key = dotted.split(".")
+        data.setdefault(sec, {})[key] = value
+    try:
+        return PfnavConfig.model_validate(data)
+    except ValidationError as e:
+        where = str(path) if path is not None else "configuration"
+        raise ConfigError(f"{where}: {_describe(e)}") from e
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dump_config(cfg: PfnavConfig | None = None) -> str:
+    """The configuration as commented TOML (unset optional values as comments)."""
+    cfg = cfg or PfnavConfig()
+    lines = ["# pfnav configuration: every parameter with its unit. SI units throughout.", ""]
+    for sec_name, sec_field in PfnavConfig.model_fields.items():
+        section = getattr(cfg, sec_name)
+        doc = (type(section).__doc__ or "").strip().splitlines()[0]
+        lines.append(f"[{sec_name}]  # {doc}")
+        for name, f in type(section).model_fields.items():
+            value = getattr(section, name)
+            comment = f"  # {f.description}" if f.description else ""
+            if value is None:
+                lines.append(f"# {name} ={comment}")
+            else:
+                lines.append(f"{name} = {_toml_value(value)}{comment}")
+        lines.append("")
+        del sec_field
+    return "\n".join(lines)

@@ -1,0 +1,539 @@
+"""Sequential importance resampling over the along-track model, batch and online.
+
+The algorithm (Gordon et al. 1993; Arulampalam et al. 2002) knows nothing of navigation: the
+model's :func:`~pfnav.models.along_track.propagate_particles` moves and weighs the particles;
+this module keeps log-domain weights, normalises them with log-sum-exp, measures the effective
+sample size, resamples and roughens, and summarises the cloud. The whole per-sample loop runs in
+one compiled kernel; the Python around it validates, prepares arrays and allocates outputs.
+
+Batch (:func:`run_particle_filter`) and online (:class:`ParticleFilter`) call the same kernel
+with the same random stream (a :class:`numpy.random.Generator` whose state is carried between
+calls), so for the same inputs and seed they give identical estimates.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from pfnav.filters.resampling import RESAMPLER_CODES, resample
+from pfnav.models.along_track import (
+    N_COLUMNS,
+    N_STATES,
+    ROUGHEN_COUPLING,
+    AlongTrackModel,
+    propagate_particles,
+)
+
+PROPOSALS: tuple[str, ...] = ("optimal", "prior")
+RESAMPLE_MODES: tuple[str, ...] = ("always", "ess")
+
+
+class FilterDegeneracyError(RuntimeError):
+    """Every particle's weight is zero or not a number: the filter cannot go on."""
+
+
+@dataclass(frozen=True)
+class ParticleFilterSettings:
+    """How the particle filter runs (the model says what is estimated).
+
+    Parameters
+    ----------
+    particles : int
+        Number of particles N (≥ 1).
+    proposal : {"optimal", "prior"}
+        "optimal": the locally optimal proposal for the acceleration; "prior": the paper's
+        bootstrap filter (eq. 12).
+    resampler : {"systematic", "stratified", "multinomial", "residual"}
+    resample : {"always", "ess"}
+        Resample at every step (the paper) or when ESS < ``ess_threshold``·N.
+    ess_threshold : float
+        Fraction of N, in (0, 1].
+    roughening : float
+        Gordon's K: after resampling each dimension j is jittered with σ_j = K·E_j·N^(−1/5),
+        E_j the range (max − min) of the resampled particles in that dimension. 0 disables.
+    roughening_preserve_variance : bool
+        Shrink the copies towards their mean so roughening leaves each dimension's variance
+        unchanged (see :func:`resample_and_roughen`); False is Gordon's original.
+    seed : int
+        Seed of the filter's random stream.
+    """
+
+    particles: int = 100
+    proposal: str = "optimal"
+    resampler: str = "systematic"
+    resample: str = "ess"
+    ess_threshold: float = 0.5
+    roughening: float = 0.2
+    roughening_preserve_variance: bool = False
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.particles < 1:
+            raise ValueError(f"particles must be at least 1, got {self.particles}")
+        if self.proposal not in PROPOSALS:
+            raise ValueError(f"proposal must be one of {PROPOSALS}, got {self.proposal!r}")
+        if self.resampler not in RESAMPLER_CODES:
+            raise ValueError(f"resampler must be one of {tuple(RESAMPLER_CODES)}")
+        if self.resample not in RESAMPLE_MODES:
+            raise ValueError(f"resample must be one of {RESAMPLE_MODES}")
+        if not 0.0 < self.ess_threshold <= 1.0:
+            raise ValueError("ess_threshold must lie in (0, 1]")
+        if self.roughening < 0.0:
+            raise ValueError("roughening must be non-negative")
+
+
+# --- compiled pieces ------------------------------------------------------------------------
+@njit(cache=True)
+def normalise_log_weights(logw: np.ndarray) -> tuple[float, float]:
+    """Normalise log-weights in place with log-sum-exp.
+
+    Returns ``(log_normaliser, ess)``; ``log_normaliser`` is NaN when no weight is positive
+    and finite (then ``logw`` is left unchanged and the caller must stop).
+    """
+    n = logw.size
+    m = -np.inf
+    for i in range(n):
+        if logw[i] > m:
+            m = logw[i]
+    if not np.isfinite(m):
+        return np.nan, 0.0
+    acc = 0.0
+    for i in range(n):
+        acc += math.exp(logw[i] - m)
+    lse = m + math.log(acc)
+    s2 = 0.0
+    for i in range(n):
+        logw[i] -= lse
+        wi = math.exp(logw[i])
+        s2 += wi * wi
+    return lse, 1.0 / s2
+
+
+@njit(cache=True)
+def weighted_moments(x: np.ndarray, logw: np.ndarray, mean: np.ndarray, std: np.ndarray) -> None:
+    """Weighted mean and standard deviation per dimension (normalised log-weights)."""
+    n, m = x.shape
+    mean[:] = 0.0
+    for i in range(n):
+        wi = math.exp(logw[i])
+        for j in range(m):
+            mean[j] += wi * x[i, j]
+    var = np.zeros(m)
+    for i in range(n):
+        wi = math.exp(logw[i])
+        for j in range(m):
+            dev = x[i, j] - mean[j]
+            var[j] += wi * dev * dev
+    for j in range(m):
+        std[j] = math.sqrt(var[j])
+
+
+@njit(cache=True)
+def resample_and_roughen(
+    x: np.ndarray,
+    n_rough: int,
+    logw: np.ndarray,
+    scheme: int,
+    rough_k: float,
+    preserve_variance: bool,
+    couple_src: int,
+    couple_dst: int,
+    couple_gain: float,
+    rng: np.random.Generator,
+) -> None:
+    """Resample the rows of ``x`` in place by their normalised log-weights, reset the weights
+    to 1/N, and roughen the first ``n_rough`` columns (the states; later columns are
+    sufficient statistics that travel with their particle) as Gordon et al. (1993):
+    σ_j = K·E_j·N^(−1/d), E_j the range of column j, d = ``n_rough``. The jitter of column
+    ``couple_src`` is also added, times ``couple_gain``, to column ``couple_dst`` (the model's
+    ``ROUGHEN_COUPLING``: a state and the sufficient statistic that must move with it).
+
+    Plain roughening adds (K·E_j·N^(−1/d))² of variance at every resampling; in a dimension the
+    data do not constrain the range then grows geometrically when resampling is frequent. With
+    ``preserve_variance`` the copies are first pulled towards their mean so that, jittered, they
+    have the weighted variance of the cloud before resampling (the kernel shrinkage of Liu &
+    West 2001): no growth, but on this model a lower coverage (see the README's measurements)."""
+    n = x.shape[0]
+    m = n_rough
+    w = np.empty(n)
+    for i in range(n):
+        w[i] = math.exp(logw[i])
+    w /= w.sum()
+    n_unif = 1 if scheme == 0 else n
+    u = np.empty(n_unif)
+    for i in range(n_unif):
+        u[i] = rng.random()
+    # the posterior's variance per state before resampling: what roughening may restore
+    var_pre = np.zeros(n_rough)
+    for j in range(n_rough):
+        mu_j = 0.0
+        for i in range(n):
+            mu_j += w[i] * x[i, j]
+        for i in range(n):
+            var_pre[j] += w[i] * (x[i, j] - mu_j) ** 2
+    idx = resample(scheme, w, u)
+    xs = x[idx].copy()
+    x[:, :] = xs
+    logw[:] = -math.log(n)
+    if rough_k > 0.0 and n > 1:
+        scale = rough_k * n ** (-1.0 / m)
+        for j in range(m):
+            lo = x[0, j]
+            hi = x[0, j]
+            mu = 0.0
+            for i in range(n):
+                xij = x[i, j]
+                mu += xij
+                if xij < lo:
+                    lo = xij
+                elif xij > hi:
+                    hi = xij
+            mu /= n
+            sig = scale * (hi - lo)
+            if sig <= 0.0:
+                continue
+            shrink = 1.0
+            if preserve_variance:
+                var = 0.0
+                for i in range(n):
+                    var += (x[i, j] - mu) ** 2
+                var /= n
+                # pull the copies towards their mean just enough that, jittered, they have the
+                # weighted variance the cloud had before resampling: a² var + σ² = var_pre
+                # (the kernel shrinkage of Liu & West 2001, against the pre-resampling moments)
+                target = var_pre[j]
+                if sig * sig >= target or var <= 0.0:
+                    sig = math.sqrt(target)
+                    shrink = 0.0
+                else:
+                    shrink = math.sqrt((target - sig * sig) / var)
+            for i in range(n):
+                new = mu + shrink * (x[i, j] - mu) + sig * rng.standard_normal()
+                if j == couple_src:
+                    x[i, couple_dst] += couple_gain * (new - x[i, j])
+                x[i, j] = new
+
+
+@njit(cache=True)
+def pf_steps(
+    x: np.ndarray,
+    logw: np.ndarray,
+    dt: np.ndarray,
+    gamma: np.ndarray,
+    var_acc: np.ndarray,
+    use_acc: np.ndarray,
+    var_a_extra: np.ndarray,
+    fix_lo: np.ndarray,
+    fix_hi: np.ndarray,
+    fix_t: np.ndarray,
+    fix_tau: np.ndarray,
+    fix_z: np.ndarray,
+    fix_var: np.ndarray,
+    gnss_state: np.ndarray,
+    theta: np.ndarray,
+    optimal: bool,
+    always: bool,
+    ess_min: float,
+    scheme: int,
+    rough_k: float,
+    preserve_variance: bool,
+    coupling: tuple,
+    snap_steps: np.ndarray,
+    snap_x: np.ndarray,
+    snap_logw: np.ndarray,
+    out_mean: np.ndarray,
+    out_std: np.ndarray,
+    out_ess: np.ndarray,
+    out_resampled: np.ndarray,
+    rng: np.random.Generator,
+) -> int:
+    """Run the filter over K prepared steps. Returns −1, or the index of the step at which
+    every weight vanished (the particles are then left as they were after that step)."""
+    k_steps = dt.size
+    n_snap = snap_steps.size
+    s = 0
+    for k in range(k_steps):
+        lo = fix_lo[k]
+        hi = fix_hi[k]
+        propagate_particles(
+            x,
+            logw,
+            dt[k],
+            var_a_extra[k],
+            gamma[k],
+            var_acc[k],
+            use_acc[k],
+            fix_t[lo:hi],
+            fix_tau[lo:hi],
+            fix_z[lo:hi],
+            fix_var[lo:hi],
+            gnss_state,
+            theta,
+            optimal,
+            rng,
+        )
+        lse, ess = normalise_log_weights(logw)
+        if not np.isfinite(lse):
+            return k
+        weighted_moments(x[:, :N_STATES], logw, out_mean[k], out_std[k])
+        out_ess[k] = ess
+        while s < n_snap and snap_steps[s] == k:
+            snap_x[s] = x
+            snap_logw[s] = logw
+            s += 1
+        if always or ess < ess_min:
+            resample_and_roughen(
+                x,
+                N_STATES,
+                logw,
+                scheme,
+                rough_k,
+                preserve_variance,
+                coupling[0],
+                coupling[1],
+                coupling[2],
+                rng,
+            )
+            out_resampled[k] = True
+        else:
+            out_resampled[k] = False
+    return -1
+
+
+# --- Python around the kernel ----------------------------------------------------------------
+@dataclass
+class FilterResult:
+    """Per-sample estimates of a filter run.
+
+    Attributes
+    ----------
+    t : ndarray (K,)
+        IMU sample times, s.
+    mean, std : ndarray (K, 5)
+        Posterior mean and standard deviation of [d, v, a, b, S] after each sample.
+    ess : ndarray (K,)
+        Effective sample size after the sample's update (NaN for non-particle filters).
+    resampled : ndarray (K,) of bool
+    snapshots : dict[float, tuple[ndarray, ndarray]]
+        Requested time → (particles (N, 5), normalised weights (N,)).
+    """
+
+    t: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    ess: np.ndarray
+    resampled: np.ndarray
+    snapshots: dict[float, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    runtime_s: float = 0.0
+
+
+def initial_guess(gnss_t: np.ndarray, gnss_d: np.ndarray, window_s: float = 3.0) -> tuple:
+    """Prior means of (d, v) from the data: the first fix, and the least-squares slope of the
+    fixes in the first ``window_s`` seconds (0 with fewer than two)."""
+    if gnss_t.size == 0:
+        return 0.0, 0.0
+    sel = gnss_t <= gnss_t[0] + window_s
+    if sel.sum() < 2:
+        return float(gnss_d[0]), 0.0
+    slope, icpt = np.polyfit(gnss_t[sel] - gnss_t[0], gnss_d[sel], 1)
+    return float(icpt), float(slope)
+
+
+class ParticleFilter:
+    """The along-track particle filter, fed one sample at a time (or a block of them).
+
+    Parameters
+    ----------
+    model : AlongTrackModel
+    settings : ParticleFilterSettings
+    d0, v0 : float
+        Prior means of position (m) and velocity (m/s) where the model's prior leaves them to
+        the data (see :func:`initial_guess`).
+
+    Examples
+    --------
+    >>> pf = ParticleFilter(AlongTrackModel(), ParticleFilterSettings(particles=100))
+    >>> pf.add_gnss(0.25, 0.1)           # a fix, along-track metres
+    >>> est = pf.step(0.01, 0.03)         # an accelerometer sample, m/s²
+    """
+
+    def __init__(
+        self,
+        model: AlongTrackModel,
+        settings: ParticleFilterSettings,
+        d0: float | None = None,
+        v0: float | None = None,
+    ) -> None:
+        self.model = model
+        self.settings = settings
+        self.theta = model.theta
+        self.rng = np.random.default_rng(settings.seed)
+        prior = model.prior
+        d_mean = prior.d_mean if prior.d_mean is not None else (d0 if d0 is not None else 0.0)
+        v_mean = prior.v_mean if prior.v_mean is not None else (v0 if v0 is not None else 0.0)
+        self.x = model.sample_prior(settings.particles, self.rng, d_mean, v_mean)
+        self.logw = np.full(settings.particles, -math.log(settings.particles))
+        self.t_prev = math.nan
+        self.n_steps = 0
+        self.gnss_state = np.array([math.nan, 0.0])
+        self._pending: list[tuple[float, float, float]] = []
+        self.skipped_gnss_before_start = 0
+
+    # online interface -------------------------------------------------------------------
+    def add_gnss(self, t: float, d: float, var: float | None = None) -> None:
+        """Queue a GNSS fix (time s, along-track position m, variance m²); it is used by the
+        first IMU sample at or after ``t``."""
+        if var is None:
+            var = self.model.gnss_sigma_m**2
+        self._pending.append((float(t), float(d), float(var)))
+
+    def step(self, t: float, gamma: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Process one accelerometer sample; returns (mean (5,), std (5,), ess)."""
+        fixes = self._pending
+        self._pending = []
+        if fixes:
+            ft, fz, fv = (np.array(c, dtype=float) for c in zip(*fixes, strict=True))
+        else:
+            ft = fz = fv = np.empty(0)
+        res = self.process(np.array([t], dtype=float), np.array([gamma], dtype=float), ft, fz, fv)
+        return res.mean[0], res.std[0], float(res.ess[0])
+
+    # block interface (what the batch run uses) -----------------------------------------
+    def process(
+        self,
+        t: np.ndarray,
+        gamma: np.ndarray,
+        gnss_t: np.ndarray,
+        gnss_d: np.ndarray,
+        gnss_var: np.ndarray,
+        snapshot_times: tuple[float, ...] = (),
+    ) -> FilterResult:
+        """Process a block of IMU samples and the GNSS fixes that fall in it.
+
+        ``t`` must be strictly increasing and later than every sample already processed; fixes
+        are assigned to the first sample at or after their time. Fixes before the first sample
+        of the run are counted in ``skipped_gnss_before_start``.
+        """
+        import time as _time
+
+        k = t.size
+        s = self.settings
+        first = self.n_steps == 0
+        t_prev = np.empty(k)
+        t_prev[0] = t[0] if first else self.t_prev
+        t_prev[1:] = t[:-1]
+        dt = t - t_prev
+        var_acc = np.where(dt > 0, self.model.acc_noise_density**2 / np.where(dt > 0, dt, 1.0), 1.0)
+        use_acc = dt > 0
+        # the first sample starts the clock; the prior spread of a enters the step after it
+        var_a_extra = np.where(self.n_steps + np.arange(k) == 1, self.model.prior.a_sigma**2, 0.0)
+
+        order = np.argsort(gnss_t, kind="stable")
+        gnss_t, gnss_d, gnss_var = gnss_t[order], gnss_d[order], gnss_var[order]
+        start_t = t[0] if first else self.t_prev
+        early = gnss_t < start_t if first else gnss_t <= start_t
+        self.skipped_gnss_before_start += int(early.sum())
+        gnss_t, gnss_d, gnss_var = gnss_t[~early], gnss_d[~early], gnss_var[~early]
+        step_of_fix = np.searchsorted(t, gnss_t, side="left")
+        inside = step_of_fix < k
+        if not inside.all():
+            # later than this block's last sample: keep them for the next block
+            for tt, dd, vv in zip(gnss_t[~inside], gnss_d[~inside], gnss_var[~inside], strict=True):
+                self._pending.append((float(tt), float(dd), float(vv)))
+        gnss_t, gnss_d, gnss_var = gnss_t[inside], gnss_d[inside], gnss_var[inside]
+        step_of_fix = step_of_fix[inside]
+        steps = np.arange(k)
+        fix_lo = np.searchsorted(step_of_fix, steps, side="left")
+        fix_hi = np.searchsorted(step_of_fix, steps, side="right")
+        fix_tau = gnss_t - t_prev[step_of_fix]
+
+        snap_t = np.asarray(sorted(snapshot_times), dtype=float)
+        snap_steps = np.searchsorted(t, snap_t, side="left")
+        keep = snap_steps < k
+        snap_t, snap_steps = snap_t[keep], snap_steps[keep].astype(np.int64)
+        n = s.particles
+        snap_x = np.empty((snap_steps.size, n, N_COLUMNS))
+        snap_logw = np.empty((snap_steps.size, n))
+
+        mean = np.empty((k, N_STATES))
+        std = np.empty((k, N_STATES))
+        ess = np.empty(k)
+        resampled = np.zeros(k, dtype=np.bool_)
+        t0 = _time.perf_counter()
+        status = pf_steps(
+            self.x,
+            self.logw,
+            dt,
+            np.ascontiguousarray(gamma, dtype=float),
+            var_acc,
+            use_acc,
+            var_a_extra,
+            fix_lo.astype(np.int64),
+            fix_hi.astype(np.int64),
+            gnss_t,
+            fix_tau,
+            gnss_d,
+            gnss_var,
+            self.gnss_state,
+            self.theta,
+            s.proposal == "optimal",
+            s.resample == "always",
+            s.ess_threshold * n,
+            RESAMPLER_CODES[s.resampler],
+            s.roughening,
+            s.roughening_preserve_variance,
+            ROUGHEN_COUPLING,
+            snap_steps,
+            snap_x,
+            snap_logw,
+            mean,
+            std,
+            ess,
+            resampled,
+            self.rng,
+        )
+        runtime = _time.perf_counter() - t0
+        if status >= 0:
+            raise FilterDegeneracyError(
+                f"every particle weight vanished at t = {t[status]:.3f} s "
+                "(a measurement far outside the cloud, or a NaN in the input)"
+            )
+        self.n_steps += k
+        self.t_prev = float(t[-1])
+        snaps = {
+            float(st): (snap_x[i, :, :N_STATES], np.exp(snap_logw[i]))
+            for i, st in enumerate(snap_t)
+        }
+        return FilterResult(t, mean, std, ess, resampled, snaps, runtime)
+
+
+def run_particle_filter(
+    model: AlongTrackModel,
+    settings: ParticleFilterSettings,
+    imu_t: np.ndarray,
+    acc: np.ndarray,
+    gnss_t: np.ndarray,
+    gnss_d: np.ndarray,
+    gnss_var: np.ndarray | None = None,
+    snapshot_times: tuple[float, ...] = (),
+) -> FilterResult:
+    """Batch run over whole arrays (IMU times s, forward specific force m/s², GNSS times s,
+    along-track positions m, optional variances m²)."""
+    gnss_t = np.asarray(gnss_t, dtype=float)
+    gnss_d = np.asarray(gnss_d, dtype=float)
+    if gnss_var is None:
+        gnss_var = np.full(gnss_t.size, model.gnss_sigma_m**2)
+    d0, v0 = initial_guess(gnss_t, gnss_d)
+    pf = ParticleFilter(model, settings, d0=d0, v0=v0)
+    return pf.process(
+        np.asarray(imu_t, dtype=float),
+        np.asarray(acc, dtype=float),
+        gnss_t,
+        gnss_d,
+        np.asarray(gnss_var, dtype=float),
+        snapshot_times,
+    )

@@ -1,0 +1,435 @@
+"""The paper's 1-D along-track model: what is estimated, for every filter.
+
+State (SI units, along the direction of travel)::
+
+    x = [d, v, a, b, S]
+        d  along-track position            m
+        v  along-track velocity            m/s
+        a  along-track acceleration        m/s²
+        b  accelerometer bias              m/s²
+        S  accelerometer scale-factor error (unitless; 0.01 = 1 %)
+
+Transition over a step ``dt`` taken from the timestamps (never assumed constant)::
+
+    d ← d + v·dt + a·dt²/2
+    v ← v + a·dt + q_v·√dt·w_v                  (a little velocity noise, see below)
+    a ← a + q_j·√dt·w_a/(1 + S)                 (random walk driven by jerk noise)
+    b ← β_b·b + σ_b·√(1−β_b²)·w_b,  β_b = exp(−dt/τ_b)   (first-order Gauss–Markov)
+    S ← β_S·S + σ_S·√(1−β_S²)·w_S   (Gauss–Markov)  or  S ← S + q_S·√dt·w_S  (random walk)
+
+The paper's eq. (2) prints ``b[k+1] = β·b[k] + (1/b[k])·w[k]``; dividing by a bias near zero is
+not a model anyone would use, so we read ``1/b_k`` as an extraction artefact and use the
+standard Gauss–Markov form above (:mod:`pfnav.sensors.gauss_markov`).
+
+Measurements::
+
+    γ_k   = (1 + S)·a + b + η,   η ~ N(0, n_a²/dt)        accelerometer, every IMU sample
+    z_g   = d(t_g) + e_g + u,    u ~ N(0, σ_g²)            GNSS position, own clock
+    e_g   = β_e·e_{g−1} + σ_e·√(1−β_e²)·w,  β_e = exp(−(t_g − t_{g−1})/τ_e)
+
+The GNSS error has a white part ``u`` and a Gauss–Markov part ``e`` (multipath, atmosphere,
+a receiver's own smoothing: metres that stay for tens of seconds). A filter that took the fixes
+as independent would average the Gauss–Markov part away and claim a position far better than it
+has. ``e`` is linear and Gaussian given the vehicle's path, so the particle filter does not sample
+it: each particle carries the Kalman mean of ``e`` given its own path (column ``E_MEAN``), and the
+variance, the same for every particle, is carried once (Rao-Blackwellisation in the small). The
+Kalman filters carry ``e`` as a sixth state (:meth:`AlongTrackModel.gnss_error_coefficients`).
+With ``σ_e = 0`` the error is white.
+
+A GNSS epoch ``t_g`` falls between IMU samples ``t_{k-1} < t_g ≤ t_k``; within the model the
+acceleration is constant over the step, so ``d(t_g) = d + v·τ + a·τ²/2`` with ``τ = t_g − t_{k−1}``
+evaluated on the state at ``t_{k−1}``: exact, no interpolation error.
+
+The jerk noise ``q_j`` is stated in the accelerometer's own units, hence the ``1/(1 + S)``: the
+predictive variance of γ is then ``q_j²·dt + n_a²/dt`` whatever ``S`` is. Were the noise stated
+in true units, that variance would be ``(1 + S)²·q_j²·dt + …`` and the likelihood of the
+accelerometer's increments would favour whichever scale factor makes the observed jerk look
+likeliest under the assumed jerk density — information that is not there (we watched it drive
+``S`` to the edge of its prior while the vehicle stood still).
+
+Given ``b`` and ``S`` the accelerometer is linear in ``a``, which is what the locally optimal
+proposal of :func:`propagate_particles` uses. Everything else here (transition matrix, process
+noise, Jacobians) is exposed for the Kalman-family filters so that no filter restates the model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from pfnav.sensors.gauss_markov import gm_coefficients
+
+STATE_NAMES: tuple[str, ...] = ("d", "v", "a", "b", "S")
+STATE_UNITS: tuple[str, ...] = ("m", "m/s", "m/s^2", "m/s^2", "1")
+N_STATES = 5
+D, V, A, B, S = 0, 1, 2, 3, 4
+E_MEAN = 5  # particle column: conditional mean of the GNSS Gauss–Markov error, m
+N_COLUMNS = 6
+# When roughening moves a particle's position by δ, its GNSS-error mean moves by −δ: the past
+# fixes pinned d + e, not d, so the jittered particle stays as consistent with them as before
+# (jittering d alone makes copies the next fix rejects, and the cloud's position spread — its
+# honest uncertainty about the slowly wandering GNSS error — collapses).
+ROUGHEN_COUPLING = (D, E_MEAN, -1.0)
+
+# Layout of the packed parameter vector ``theta`` the compiled kernels read.
+TH_ACC_ND = 0  # accelerometer white-noise density, m/s²/√Hz
+TH_JERK_ND = 1  # jerk noise density, m/s³/√Hz (random walk of a)
+TH_VEL_ND = 2  # velocity noise density, m/s/√s
+TH_BIAS_SIGMA = 3  # m/s²
+TH_BIAS_TAU = 4  # s
+TH_SCALE_GM = 5  # 1.0: Gauss–Markov scale factor, 0.0: random walk
+TH_SCALE_SIGMA = 6  # GM: stationary sigma (unitless); RW: density (1/√s)
+TH_SCALE_TAU = 7  # s (GM only)
+TH_GNSS_SIGMA = 8  # m, white part, used when a fix carries no standard deviation of its own
+TH_GNSS_GM_SIGMA = 9  # m, Gauss–Markov part of the GNSS error
+TH_GNSS_GM_TAU = 10  # s
+N_THETA = 11
+
+LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class AlongTrackPrior:
+    """Prior p(x0): Gaussian position, velocity and acceleration; bias and scale factor each a
+    uniform turn-on value (the paper's uniform initialisation) plus the stationary spread of
+    their Gauss–Markov part, N(0, σ²) with the model's σ — the state holds both parts, so its
+    prior must too, or a sensor whose bias lies at the edge of its turn-on range plus a little
+    in-run drift would start outside the particles' support.
+
+    ``d_mean``/``v_mean`` of ``None`` mean "from the data": the first GNSS fix and the
+    slope of the first fixes (see :func:`pfnav.filters.particle.initial_guess`).
+    """
+
+    d_mean: float | None = None
+    d_sigma: float = 3.0
+    v_mean: float | None = None
+    v_sigma: float = 1.0
+    a_mean: float = 0.0
+    a_sigma: float = 1.0
+    bias_low: float = -0.1
+    bias_high: float = 0.1
+    scale_low: float = -0.03
+    scale_high: float = 0.03
+
+    def mean_cov(
+        self, d_mean: float, v_mean: float, bias_sigma: float, scale_sigma: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and covariance of the prior (uniforms by their moments), for Kalman filters;
+        ``bias_sigma``/``scale_sigma`` are the stationary σ of the Gauss–Markov parts."""
+        mean = np.array(
+            [
+                d_mean,
+                v_mean,
+                self.a_mean,
+                0.5 * (self.bias_low + self.bias_high),
+                0.5 * (self.scale_low + self.scale_high),
+            ]
+        )
+        var = np.array(
+            [
+                self.d_sigma**2,
+                self.v_sigma**2,
+                self.a_sigma**2,
+                (self.bias_high - self.bias_low) ** 2 / 12.0 + bias_sigma**2,
+                (self.scale_high - self.scale_low) ** 2 / 12.0 + scale_sigma**2,
+            ]
+        )
+        return mean, np.diag(var)
+
+    def sample(
+        self,
+        n: int,
+        rng: np.random.Generator,
+        d_mean: float,
+        v_mean: float,
+        bias_sigma: float,
+        scale_sigma: float,
+    ) -> np.ndarray:
+        """Draw ``n`` particles, shape (n, 6) (column ``E_MEAN`` starts at 0). ``a`` is left at
+        its prior mean: its prior spread enters the first prediction
+        (see :func:`propagate_particles`)."""
+        x = np.zeros((n, N_COLUMNS))
+        x[:, D] = d_mean + self.d_sigma * rng.standard_normal(n)
+        x[:, V] = v_mean + self.v_sigma * rng.standard_normal(n)
+        x[:, A] = self.a_mean
+        x[:, B] = rng.uniform(self.bias_low, self.bias_high, n) + bias_sigma * rng.standard_normal(
+            n
+        )
+        x[:, S] = rng.uniform(self.scale_low, self.scale_high, n)
+        x[:, S] += scale_sigma * rng.standard_normal(n)
+        return x
+
+
+@dataclass(frozen=True)
+class AlongTrackModel:
+    """Noise parameters of the along-track model (the filter's beliefs, not the truth).
+
+    Parameters
+    ----------
+    acc_noise_density : float
+        Accelerometer white noise, m/s²/√Hz; per sample σ_η = n_a/√dt.
+    jerk_noise_density : float
+        Random-walk density of the acceleration state, m/s³/√Hz.
+    velocity_noise_density : float
+        Random-walk density added to the velocity, m/s/√s. Physically small (vibration,
+        unmodelled effects); it keeps position/velocity particles from being exact copies.
+    bias_sigma, bias_tau_s : float
+        Gauss–Markov bias: stationary σ (m/s²) and correlation time (s).
+    scale_model : {"gauss-markov", "random-walk"}
+    scale_sigma : float
+        Gauss–Markov: stationary σ (unitless). Random walk: density (1/√s).
+    scale_tau_s : float
+        Gauss–Markov correlation time (s).
+    gnss_sigma_m : float
+        White part of the GNSS along-track error σ (m) when a fix has none of its own.
+    gnss_gm_sigma_m, gnss_gm_tau_s : float
+        Gauss–Markov part of the GNSS error: σ (m) and correlation time (s); σ = 0: white only.
+    prior : AlongTrackPrior
+    """
+
+    acc_noise_density: float = 0.002
+    jerk_noise_density: float = 1.0
+    velocity_noise_density: float = 0.05
+    bias_sigma: float = 0.02
+    bias_tau_s: float = 200.0
+    scale_model: str = "gauss-markov"
+    scale_sigma: float = 0.002
+    scale_tau_s: float = 500.0
+    gnss_sigma_m: float = 0.5
+    gnss_gm_sigma_m: float = 2.0
+    gnss_gm_tau_s: float = 30.0
+    prior: AlongTrackPrior = AlongTrackPrior()
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The parameters packed for the compiled kernels (layout ``TH_*``)."""
+        th = np.empty(N_THETA)
+        th[TH_ACC_ND] = self.acc_noise_density
+        th[TH_JERK_ND] = self.jerk_noise_density
+        th[TH_VEL_ND] = self.velocity_noise_density
+        th[TH_BIAS_SIGMA] = self.bias_sigma
+        th[TH_BIAS_TAU] = self.bias_tau_s
+        th[TH_SCALE_GM] = 1.0 if self.scale_model == "gauss-markov" else 0.0
+        th[TH_SCALE_SIGMA] = self.scale_sigma
+        th[TH_SCALE_TAU] = self.scale_tau_s
+        th[TH_GNSS_SIGMA] = self.gnss_sigma_m
+        th[TH_GNSS_GM_SIGMA] = self.gnss_gm_sigma_m
+        th[TH_GNSS_GM_TAU] = self.gnss_gm_tau_s
+        return th
+
+    def prior_mean_cov(self, d_mean: float, v_mean: float) -> tuple[np.ndarray, np.ndarray]:
+        """Mean (5,) and covariance (5, 5) of p(x0), for the Kalman-family filters."""
+        return self.prior.mean_cov(d_mean, v_mean, self.bias_sigma, self._scale_stationary)
+
+    def sample_prior(
+        self, n: int, rng: np.random.Generator, d_mean: float, v_mean: float
+    ) -> np.ndarray:
+        """``n`` particles from p(x0), shape (n, 6)."""
+        return self.prior.sample(n, rng, d_mean, v_mean, self.bias_sigma, self._scale_stationary)
+
+    @property
+    def _scale_stationary(self) -> float:
+        # a random walk has no stationary spread: its prior is the turn-on interval alone
+        return self.scale_sigma if self.scale_model == "gauss-markov" else 0.0
+
+    def gnss_error_coefficients(self, dt: float) -> tuple[float, float]:
+        """(β_e, driving σ_e) of the GNSS Gauss–Markov error over ``dt`` seconds."""
+        return gm_coefficients(dt, self.gnss_gm_sigma_m, self.gnss_gm_tau_s)
+
+    # --- the linear(ised) view, for the Kalman-family filters -----------------------------
+    def transition_matrix(self, dt: float) -> np.ndarray:
+        """F(dt), shape (5, 5): x_k = F x_{k-1} + noise (the transition is linear)."""
+        c = step_coefficients(dt, self.theta)
+        f = np.eye(N_STATES)
+        f[D, V] = dt
+        f[D, A] = 0.5 * dt * dt
+        f[V, A] = dt
+        f[B, B] = c[2]
+        f[S, S] = c[4]
+        return f
+
+    def process_noise(self, dt: float, x: np.ndarray) -> np.ndarray:
+        """Q(dt, x), shape (5, 5): covariance of the transition noise over ``dt`` from state
+        ``x`` (the acceleration's share depends on the scale factor, see the module notes)."""
+        c = step_coefficients(dt, self.theta)
+        return np.diag([0.0, c[0] ** 2, c[1] / (1.0 + x[S]) ** 2, c[3] ** 2, c[5] ** 2])
+
+    def acc_noise_var(self, dt: float) -> float:
+        """Variance of one accelerometer sample, (m/s²)², for a sample interval ``dt``."""
+        return self.acc_noise_density**2 / dt
+
+    @staticmethod
+    def acc_measurement(x: np.ndarray) -> np.ndarray:
+        """h_acc(x) = (1 + S)·a + b, vectorised over leading axes of ``x`` (..., 5)."""
+        return acc_mean(x[..., A], x[..., B], x[..., S])
+
+    @staticmethod
+    def acc_jacobian(x: np.ndarray) -> np.ndarray:
+        """∂h_acc/∂x at ``x`` (5,), shape (5,)."""
+        return np.array([0.0, 0.0, 1.0 + x[S], 1.0, x[A]])
+
+    @staticmethod
+    def gnss_row(tau: float) -> np.ndarray:
+        """∂d(t_{k-1} + τ)/∂x_{k-1}: the GNSS measurement row for a fix τ s after a sample."""
+        return np.array([1.0, tau, 0.5 * tau * tau, 0.0, 0.0])
+
+
+# --- compiled kernels: the same equations, per particle ------------------------------------
+@njit(cache=True)
+def step_coefficients(dt: float, theta: np.ndarray) -> tuple:
+    """Per-step constants of the transition.
+
+    Returns ``(sd_v, var_a, beta_b, sd_b, beta_s, sd_s)``: velocity-noise σ (m/s), acceleration
+    random-walk variance ((m/s²)²), bias GM coefficient and driving σ, scale-factor
+    coefficient and driving σ.
+    """
+    sd_v = theta[TH_VEL_ND] * math.sqrt(dt)
+    var_a = theta[TH_JERK_ND] ** 2 * dt
+    beta_b, sd_b = gm_coefficients(dt, theta[TH_BIAS_SIGMA], theta[TH_BIAS_TAU])
+    if theta[TH_SCALE_GM] > 0.5:
+        beta_s, sd_s = gm_coefficients(dt, theta[TH_SCALE_SIGMA], theta[TH_SCALE_TAU])
+    else:
+        beta_s, sd_s = 1.0, theta[TH_SCALE_SIGMA] * math.sqrt(dt)
+    return sd_v, var_a, beta_b, sd_b, beta_s, sd_s
+
+
+@njit(cache=True)
+def acc_mean(a, b, s):
+    """Noise-free accelerometer output (1 + S)·a + b (the paper's eq. 1), m/s²."""
+    return (1.0 + s) * a + b
+
+
+@njit(cache=True)
+def gnss_position(d: float, v: float, a: float, tau: float) -> float:
+    """Along-track position τ seconds after the state (d, v, a), m."""
+    return d + v * tau + 0.5 * a * tau * tau
+
+
+@njit(cache=True)
+def gaussian_loglik(residual: float, var: float) -> float:
+    """log N(residual; 0, var)."""
+    return -0.5 * (residual * residual / var + math.log(var) + LOG_2PI)
+
+
+@njit(cache=True)
+def propagate_particles(
+    x: np.ndarray,
+    logw: np.ndarray,
+    dt: float,
+    var_a_extra: float,
+    gamma: float,
+    var_acc: float,
+    use_acc: bool,
+    gnss_t: np.ndarray,
+    gnss_tau: np.ndarray,
+    gnss_z: np.ndarray,
+    gnss_var: np.ndarray,
+    gnss_state: np.ndarray,
+    theta: np.ndarray,
+    optimal: bool,
+    rng: np.random.Generator,
+) -> None:
+    """One step of the model for every particle, in place: the GNSS likelihood of the fixes
+    inside the step, the transition, and the accelerometer likelihood.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 6)
+        Particles at t_{k−1} (the five states and ``E_MEAN``); on return at t_k.
+    logw : ndarray, shape (N,)
+        Log-weights; the step's log-likelihood increments are added.
+    dt : float
+        t_k − t_{k−1}, s.
+    var_a_extra : float
+        Extra prior variance of ``a`` for this step ((m/s²)², in sensor units like the jerk
+        noise): the prior's spread at the first step, 0 afterwards.
+    gamma, var_acc : float
+        Accelerometer sample (m/s²) and its noise variance.
+    use_acc : bool
+        False when the sample carries no accelerometer information (the first sample, which
+        only starts the clock).
+    gnss_t, gnss_tau, gnss_z, gnss_var : ndarray
+        GNSS fixes inside (t_{k−1}, t_k]: times (s), offsets τ from t_{k−1} (s), positions (m),
+        white-noise variances (m²).
+    gnss_state : ndarray, shape (2,)
+        Shared part of the GNSS error filter, updated in place: time of the last fix (s, NaN
+        before the first) and the variance of the Gauss–Markov error after it (m²).
+    optimal : bool
+        True: draw a_k from p(a_k | a_{k−1}, b_k, S_k, γ_k) and weight by the predictive
+        likelihood p(γ_k | a_{k−1}, b_k, S_k) (Doucet, Godsill & Andrieu 2000). False: the
+        paper's prior proposal (eq. 12), weight p(γ_k | x_k) (eq. 13).
+
+    Notes
+    -----
+    The paper's two weight sets: the accelerometer set ``w_acc ∝ w_{k−1}·p(γ_k | ·)`` and, when
+    fixes are present, the GNSS set ``w ∝ w_acc·Π_g p(z_g | ·)``. Measurements are independent
+    given the state, so combining them is a product (a sum of log-likelihoods); with no fix the
+    accelerometer set alone is the weight.
+    """
+    n = x.shape[0]
+    sd_v, var_a, beta_b, sd_b, beta_s, sd_s = step_coefficients(dt, theta)
+    var_a = var_a + var_a_extra
+    n_fix = gnss_tau.size
+    # The GNSS error's Kalman gain and innovation variance do not depend on the particle:
+    # compute them once per fix; each particle then updates only its own mean of e.
+    beta_e = np.empty(n_fix)
+    s_e = np.empty(n_fix)
+    k_e = np.empty(n_fix)
+    for j in range(n_fix):
+        if np.isfinite(gnss_state[0]):
+            be, qe = gm_coefficients(
+                gnss_t[j] - gnss_state[0], theta[TH_GNSS_GM_SIGMA], theta[TH_GNSS_GM_TAU]
+            )
+            p_pred = be * be * gnss_state[1] + qe * qe
+        else:
+            be = 0.0
+            p_pred = theta[TH_GNSS_GM_SIGMA] ** 2
+        beta_e[j] = be
+        s_e[j] = p_pred + gnss_var[j]
+        k_e[j] = p_pred / s_e[j]
+        gnss_state[0] = gnss_t[j]
+        gnss_state[1] = (1.0 - k_e[j]) * p_pred
+    # The optimal proposal draws every particle's acceleration innovation from one shared
+    # normal (common random numbers). Each particle's draw still has exactly the proposal's
+    # law, so the weights stay correct; but the draws no longer differ between particles, so
+    # they no longer make the next predictive likelihoods differ. With independent draws that
+    # noise alone (the draw's σ is ~20 % of the predictive σ at 100 Hz) halves the ESS about
+    # every second with no information behind it, and the resampling it forces starves the
+    # bias and scale factor of diversity. What is given up: the cloud's spread in ``a`` lacks
+    # the draw's share (≈ n_a/√dt·… ≈ 0.02 m/s² per sample, white), negligible in d and v.
+    w_common = rng.standard_normal() if optimal else 0.0
+    for i in range(n):
+        d = x[i, D]
+        v = x[i, V]
+        a = x[i, A]
+        inc = 0.0
+        for j in range(n_fix):
+            e_pred = beta_e[j] * x[i, E_MEAN]
+            nu_g = gnss_z[j] - gnss_position(d, v, a, gnss_tau[j]) - e_pred
+            inc += gaussian_loglik(nu_g, s_e[j])
+            x[i, E_MEAN] = e_pred + k_e[j] * nu_g
+        x[i, D] = d + v * dt + 0.5 * a * dt * dt
+        x[i, V] = v + a * dt + sd_v * rng.standard_normal()
+        b = beta_b * x[i, B] + sd_b * rng.standard_normal()
+        s = beta_s * x[i, S] + sd_s * rng.standard_normal()
+        x[i, B] = b
+        x[i, S] = s
+        w_a = w_common if optimal else rng.standard_normal()
+        g = 1.0 + s
+        p_a = var_a / (g * g)  # prior variance of a_k in true units
+        if not use_acc:
+            x[i, A] = a + math.sqrt(p_a) * w_a
+        elif optimal:
+            s_pred = g * g * p_a + var_acc
+            nu = gamma - acc_mean(a, b, s)
+            inc += gaussian_loglik(nu, s_pred)
+            gain = p_a * g / s_pred
+            x[i, A] = a + gain * nu + math.sqrt(p_a * var_acc / s_pred) * w_a
+        else:
+            a_new = a + math.sqrt(p_a) * w_a
+            x[i, A] = a_new
+            inc += gaussian_loglik(gamma - acc_mean(a_new, b, s), var_acc)
+        logw[i] += inc
