@@ -141,6 +141,9 @@ class FilterConfig(_Section):
     proposal: Literal["optimal", "prior"] = Field(
         "optimal", description="optimal: exact draw of a given gamma; prior: the paper's bootstrap"
     )
+    acceleration_draws: Literal["common", "independent"] = Field(
+        "common", description="optimal proposal: one acceleration draw for all particles, or each"
+    )
     resampler: Literal["systematic", "stratified", "multinomial", "residual"] = Field(
         "systematic", description="resampling scheme"
     )
@@ -166,6 +169,7 @@ class FilterConfig(_Section):
         return ParticleFilterSettings(
             particles=self.particles,
             proposal=self.proposal,
+            acceleration_draws=self.acceleration_draws,
             resampler=self.resampler,
             resample=self.resample,
             ess_threshold=self.ess_threshold,

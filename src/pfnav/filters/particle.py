@@ -47,6 +47,10 @@ class ParticleFilterSettings:
     proposal : {"optimal", "prior"}
         "optimal": the locally optimal proposal for the acceleration; "prior": the paper's
         bootstrap filter (eq. 12).
+    acceleration_draws : {"common", "independent"}
+        With the optimal proposal: one acceleration innovation shared by all particles per
+        sample (common random numbers, see :func:`~pfnav.models.along_track.propagate_particles`)
+        or one per particle.
     resampler : {"systematic", "stratified", "multinomial", "residual"}
     resample : {"always", "ess"}
         Resample at every step (the paper) or when ESS < ``ess_threshold``·N.
@@ -64,6 +68,7 @@ class ParticleFilterSettings:
 
     particles: int = 100
     proposal: str = "optimal"
+    acceleration_draws: str = "common"
     resampler: str = "systematic"
     resample: str = "ess"
     ess_threshold: float = 0.5
@@ -76,6 +81,8 @@ class ParticleFilterSettings:
             raise ValueError(f"particles must be at least 1, got {self.particles}")
         if self.proposal not in PROPOSALS:
             raise ValueError(f"proposal must be one of {PROPOSALS}, got {self.proposal!r}")
+        if self.acceleration_draws not in ("common", "independent"):
+            raise ValueError("acceleration_draws must be 'common' or 'independent'")
         if self.resampler not in RESAMPLER_CODES:
             raise ValueError(f"resampler must be one of {tuple(RESAMPLER_CODES)}")
         if self.resample not in RESAMPLE_MODES:
@@ -236,6 +243,7 @@ def pf_steps(
     gnss_state: np.ndarray,
     theta: np.ndarray,
     optimal: bool,
+    common_draw: bool,
     always: bool,
     ess_min: float,
     scheme: int,
@@ -274,6 +282,7 @@ def pf_steps(
             gnss_state,
             theta,
             optimal,
+            common_draw,
             rng,
         )
         lse, ess = normalise_log_weights(logw)
@@ -481,6 +490,7 @@ class ParticleFilter:
             self.gnss_state,
             self.theta,
             s.proposal == "optimal",
+            s.acceleration_draws == "common",
             s.resample == "always",
             s.ess_threshold * n,
             RESAMPLER_CODES[s.resampler],

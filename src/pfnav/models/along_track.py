@@ -330,6 +330,7 @@ def propagate_particles(
     gnss_state: np.ndarray,
     theta: np.ndarray,
     optimal: bool,
+    common_draw: bool,
     rng: np.random.Generator,
 ) -> None:
     """One step of the model for every particle, in place: the GNSS likelihood of the fixes
@@ -361,6 +362,9 @@ def propagate_particles(
         True: draw a_k from p(a_k | a_{k−1}, b_k, S_k, γ_k) and weight by the predictive
         likelihood p(γ_k | a_{k−1}, b_k, S_k) (Doucet, Godsill & Andrieu 2000). False: the
         paper's prior proposal (eq. 12), weight p(γ_k | x_k) (eq. 13).
+    common_draw : bool
+        With the optimal proposal, draw the acceleration innovation once for all particles
+        (see the comment in the body); False draws it per particle.
 
     Notes
     -----
@@ -392,15 +396,18 @@ def propagate_particles(
         k_e[j] = p_pred / s_e[j]
         gnss_state[0] = gnss_t[j]
         gnss_state[1] = (1.0 - k_e[j]) * p_pred
-    # The optimal proposal draws every particle's acceleration innovation from one shared
-    # normal (common random numbers). Each particle's draw still has exactly the proposal's
-    # law, so the weights stay correct; but the draws no longer differ between particles, so
-    # they no longer make the next predictive likelihoods differ. With independent draws that
-    # noise alone (the draw's σ is ~20 % of the predictive σ at 100 Hz) halves the ESS about
-    # every second with no information behind it, and the resampling it forces starves the
-    # bias and scale factor of diversity. What is given up: the cloud's spread in ``a`` lacks
-    # the draw's share (≈ n_a/√dt·… ≈ 0.02 m/s² per sample, white), negligible in d and v.
-    w_common = rng.standard_normal() if optimal else 0.0
+    # Common random numbers: with ``common_draw`` every particle's acceleration innovation is
+    # the same normal. Each particle's draw still has exactly the proposal's law, so the
+    # weights stay correct, but the draws no longer differ between particles and so no longer
+    # make the next predictive likelihoods differ. With independent draws that noise alone
+    # (the draw's σ is ~20 % of the predictive σ at 100 Hz) halves the ESS about every second
+    # with no information behind it, and the resampling it forces starves the bias and scale
+    # factor of diversity. What is given up: the cloud's spread in ``a`` lacks the draw's
+    # share (about the accelerometer's σ per sample), and the cloud as a whole takes a common
+    # velocity random walk of σ_draw·√dt per √s (≈ 0.0014 m/s/√s at 100 Hz, 3 % of the
+    # modelled velocity noise) that its spread does not show.
+    common = optimal and common_draw
+    w_common = rng.standard_normal() if common else 0.0
     for i in range(n):
         d = x[i, D]
         v = x[i, V]
@@ -417,7 +424,7 @@ def propagate_particles(
         s = beta_s * x[i, S] + sd_s * rng.standard_normal()
         x[i, B] = b
         x[i, S] = s
-        w_a = w_common if optimal else rng.standard_normal()
+        w_a = w_common if common else rng.standard_normal()
         g = 1.0 + s
         p_a = var_a / (g * g)  # prior variance of a_k in true units
         if not use_acc:

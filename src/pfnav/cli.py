@@ -1,0 +1,170 @@
+"""pfnav's command line: simulate, run, demo, config.
+
+Bad input ends with one line on stderr (``pfnav: error: FILE, line N: …``) and exit status 2,
+never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table as RichTable
+
+from pfnav.config import ConfigError, PfnavConfig, dump_config, load_config
+from pfnav.evaluate.outages import Outage
+from pfnav.filters.particle import FilterDegeneracyError
+from pfnav.io.tables import InputError, write_csv
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Particle-filter fusion of a MEMS accelerometer with GNSS (Bistrovs & Kluga 2011).",
+)
+console = Console()
+EXIT_BAD_INPUT = 2
+
+
+def _fail(msg: str) -> None:
+    # plain text, one line: rich would wrap a long path over several
+    sys.stderr.write(f"pfnav: error: {' '.join(msg.split())}\n")
+    raise typer.Exit(EXIT_BAD_INPUT)
+
+
+def _load(config: Path | None, overrides: dict) -> PfnavConfig:
+    return load_config(config, {k: v for k, v in overrides.items() if v is not None})
+
+
+def write_simulation(sim, out: Path) -> None:
+    """Write ``imu.csv``, ``gnss.csv`` and ``truth.csv`` of a simulated drive."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(out / "imu.csv", {"t": sim.imu_t, "acc_x": sim.acc_x}, fmt="%.10g")
+    write_csv(out / "gnss.csv", {"t": sim.gnss_t, "d": sim.gnss_d}, fmt="%.10g")
+    write_csv(out / "truth.csv", sim.truth, fmt="%.10g")
+
+
+@app.command()
+def simulate(
+    out: Annotated[Path, typer.Option(help="output folder")],
+    seed: Annotated[int, typer.Option(help="random seed of the drive")] = 1,
+    duration: Annotated[float | None, typer.Option(help="drive length [s]")] = None,
+    config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
+) -> None:
+    """Simulate a 1-D drive with an MTi-G-like accelerometer and GPS."""
+    from pfnav.sim import simulate as simulate_drive
+
+    try:
+        cfg = _load(config, {"simulation.duration_s": duration})
+    except ConfigError as e:
+        _fail(str(e))
+    sim = simulate_drive(cfg.simulation, seed=seed)
+    write_simulation(sim, out)
+    console.print(
+        f"wrote {out}/imu.csv ({sim.imu_t.size} samples), gnss.csv ({sim.gnss_t.size} fixes), "
+        f"truth.csv — {cfg.simulation.duration_s:g} s, seed {seed}"
+    )
+
+
+def _summary_table(summary: dict) -> RichTable:
+    tab = RichTable(title="pfnav run")
+    tab.add_column("quantity")
+    tab.add_column("value", justify="right")
+    s = summary["settings"]["filter"]
+    tab.add_row("particles / proposal", f"{s['particles']} / {s['proposal']}")
+    tab.add_row("run time", f"{summary['runtime_s']:.3f} s")
+    tab.add_row("real-time factor", f"{summary['real_time_factor']:.0f}×")
+    for key, label in (
+        ("rmse_position_m", "RMSE position [m]"),
+        ("rmse_velocity_mps", "RMSE velocity [m/s]"),
+        ("rmse_gnss_only_m", "RMSE GNSS alone [m]"),
+        ("coverage_2sigma_position", "2σ coverage of position"),
+    ):
+        if key in summary:
+            tab.add_row(label, f"{summary[key]:.3f}")
+    for o in summary.get("outages", []):
+        rec = "never" if o["recovery_s"] is None else f"{o['recovery_s']:.2f} s"
+        tab.add_row(
+            f"outage {o['start_s']:g}+{o['length_s']:g} s",
+            f"drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m, recovery {rec}",
+        )
+    return tab
+
+
+@app.command()
+def run(
+    imu: Annotated[Path, typer.Option(help="IMU CSV: t, acc_x")],
+    gnss: Annotated[Path, typer.Option(help="GNSS CSV: t, d [, d_std]")],
+    out: Annotated[Path, typer.Option(help="output folder")],
+    truth: Annotated[Path | None, typer.Option(help="truth CSV: t, d [, v, a, b, S]")] = None,
+    particles: Annotated[int | None, typer.Option(help="number of particles N")] = None,
+    outage: Annotated[
+        list[str] | None, typer.Option(help="START:LENGTH [s] from the first fix; repeatable")
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="seed of the filter")] = None,
+    proposal: Annotated[str | None, typer.Option(help="optimal | prior")] = None,
+    config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
+    figures: Annotated[bool, typer.Option(help="draw the four figures")] = True,
+) -> None:
+    """Fuse an accelerometer log with GNSS fixes; write solution, summary and figures."""
+    from pfnav.fusion import run_files
+
+    try:
+        if particles is not None and particles < 1:
+            raise InputError(f"--particles {particles}: the particle count must be at least 1")
+        cfg = _load(
+            config,
+            {"filter.particles": particles, "filter.seed": seed, "filter.proposal": proposal},
+        )
+        outages = [Outage.parse(o) for o in (outage or [])]
+        result = run_files(cfg, imu, gnss, out, truth, outages, figures=figures)
+    except (InputError, ConfigError, FilterDegeneracyError) as e:
+        _fail(str(e))
+    console.print(_summary_table(result.summary))
+    console.print(f"wrote {out}/solution.csv, summary.json" + (", figures/" if figures else ""))
+
+
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("out/demo"),
+) -> None:
+    """Simulate seed 1, fuse with N = 100 and a 20 s outage at 60 s, print a summary."""
+    from pfnav.fusion import run_files
+    from pfnav.sim import simulate as simulate_drive
+
+    cfg = PfnavConfig()
+    data = out / "data"
+    write_simulation(simulate_drive(cfg.simulation, seed=1), data)
+    result = run_files(
+        cfg,
+        data / "imu.csv",
+        data / "gnss.csv",
+        out,
+        data / "truth.csv",
+        [Outage(60.0, 20.0)],
+    )
+    console.print(_summary_table(result.summary))
+    console.print(f"figures in {out}/figures/, solution in {out}/solution.csv")
+
+
+@app.command("config")
+def config_cmd(
+    file: Annotated[Path | None, typer.Argument(help="a TOML file to validate")] = None,
+) -> None:
+    """Print the default configuration (or, given a file, validate it and print the result)."""
+    try:
+        cfg = load_config(file) if file is not None else PfnavConfig()
+    except ConfigError as e:
+        _fail(str(e))
+    sys.stdout.write(dump_config(cfg))
+
+
+def main() -> None:
+    """Entry point of the ``pfnav`` command."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""GNSS outage windows: parse them, cut the fixes inside them, and score the filter there."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pfnav.io.tables import InputError
+
+
+@dataclass(frozen=True)
+class Outage:
+    """A GNSS outage: ``start_s`` seconds after the first fix, lasting ``length_s`` seconds."""
+
+    start_s: float
+    length_s: float
+
+    @classmethod
+    def parse(cls, text: str) -> Outage:
+        """Parse ``START:LENGTH`` (seconds)."""
+        try:
+            start, length = (float(p) for p in text.split(":"))
+        except ValueError:
+            raise InputError(
+                f"--outage {text!r}: expected START:LENGTH in seconds, e.g. 60:20"
+            ) from None
+        if not (np.isfinite(start) and np.isfinite(length)) or start < 0 or length <= 0:
+            raise InputError(f"--outage {text!r}: START must be >= 0 and LENGTH > 0")
+        return cls(start, length)
+
+    def window(self, t_first_fix: float) -> tuple[float, float]:
+        """Absolute [begin, end) of the outage, s."""
+        t0 = t_first_fix + self.start_s
+        return t0, t0 + self.length_s
+
+
+def apply_outages(
+    gnss_t: np.ndarray, outages: list[Outage], t_last_imu: float | None = None
+) -> np.ndarray:
+    """Mask of the fixes kept (True) once the fixes inside every outage are removed.
+
+    Raises
+    ------
+    InputError
+        An outage that does not lie within the GNSS data (and the IMU data, when given).
+    """
+    keep = np.ones(gnss_t.size, dtype=bool)
+    if gnss_t.size == 0:
+        return keep
+    t0, t_end = float(gnss_t[0]), float(gnss_t[-1])
+    if t_last_imu is not None:
+        t_end = min(t_end, t_last_imu)
+    for o in outages:
+        a, b = o.window(t0)
+        if b > t_end:
+            raise InputError(
+                f"--outage {o.start_s:g}:{o.length_s:g}: ends {b - t0:.2f} s after the first "
+                f"fix, beyond the data ({t_end - t0:.2f} s)"
+            )
+        keep &= ~((gnss_t >= a) & (gnss_t < b))
+    return keep
+
+
+def end_index(t: np.ndarray, t_end: float) -> int:
+    """Index of the last sample before ``t_end``: the estimate the outage leaves behind, before
+    any fix after it has been used."""
+    return max(int(np.searchsorted(t, t_end, side="left")) - 1, 0)
+
+
+def outage_metrics(
+    t: np.ndarray,
+    err: np.ndarray,
+    outage: Outage,
+    t_first_fix: float,
+    recovery_threshold_m: float = 3.0,
+) -> dict[str, float | None]:
+    """Drift, worst error and recovery of one outage.
+
+    ``drift_m`` is |error| at the outage's end (the last sample before the first fix after
+    it), ``max_error_m`` the largest |error| inside it,
+    ``recovery_s`` the time after its end until |error| is back under
+    ``recovery_threshold_m`` (0 if it never left; None if it never comes back).
+    """
+    a, b = outage.window(t_first_fix)
+    k_end = end_index(t, b)
+    inside = (t >= a) & (t <= t[k_end])
+    abs_err = np.abs(err)
+    after = np.nonzero((t >= t[k_end]) & (abs_err < recovery_threshold_m))[0]
+    recovery = float(t[after[0]] - t[k_end]) if after.size else None
+    return {
+        "start_s": outage.start_s,
+        "length_s": outage.length_s,
+        "drift_m": float(abs_err[k_end]),
+        "max_error_m": float(abs_err[inside].max()) if inside.any() else float("nan"),
+        "recovery_s": recovery,
+    }

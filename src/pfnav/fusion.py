@@ -1,0 +1,191 @@
+"""The main job: IMU and GNSS files in; solution, summary and figures out.
+
+Used by ``pfnav run`` and ``pfnav demo``; a library user can call :func:`fuse` on arrays.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pfnav.config import PfnavConfig
+from pfnav.evaluate.metrics import coverage, rmse, truth_at
+from pfnav.evaluate.outages import Outage, apply_outages, outage_metrics
+from pfnav.filters.particle import FilterResult, run_particle_filter
+from pfnav.io.tables import (
+    InputError,
+    Table,
+    read_gnss,
+    read_imu,
+    read_truth,
+    write_csv,
+    write_json,
+)
+from pfnav.models.along_track import STATE_NAMES
+
+
+@dataclass
+class FusionRun:
+    """Everything a run produced, for writing and plotting."""
+
+    result: FilterResult
+    gnss_t: np.ndarray
+    gnss_d: np.ndarray
+    gnss_kept: np.ndarray
+    outages: list[Outage]
+    summary: dict
+    truth: dict[str, np.ndarray] | None = None
+    truth_gnss_d: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def fuse(
+    cfg: PfnavConfig,
+    imu_t: np.ndarray,
+    acc_x: np.ndarray,
+    gnss_t: np.ndarray,
+    gnss_d: np.ndarray,
+    gnss_std: np.ndarray | None = None,
+    outages: list[Outage] | None = None,
+    truth: dict[str, np.ndarray] | None = None,
+    counts: dict | None = None,
+) -> FusionRun:
+    """Run the particle filter on arrays and score it against ``truth`` when given.
+
+    Parameters
+    ----------
+    cfg : PfnavConfig
+    imu_t, acc_x : ndarray
+        IMU times (s, strictly increasing) and forward specific force (m/s²).
+    gnss_t, gnss_d, gnss_std : ndarray
+        GNSS times (s), along-track positions (m), optional standard deviations (m).
+    outages : list of Outage
+        Windows whose fixes are removed before filtering.
+    truth : dict with "t" and "d" (and optionally "v", ...), or None
+    counts : dict
+        What the readers read and skipped, copied into the summary.
+    """
+    outages = outages or []
+    if imu_t.size < 2:
+        raise InputError("the IMU data has fewer than two usable samples")
+    if gnss_t.size == 0:
+        raise InputError("the GNSS data has no usable fixes")
+    keep = apply_outages(gnss_t, outages, float(imu_t[-1]))
+    model = cfg.model.build()
+    settings = cfg.filter.build()
+    var = None if gnss_std is None else gnss_std[keep] ** 2
+    wall0 = time.perf_counter()
+    res = run_particle_filter(
+        model,
+        settings,
+        imu_t,
+        acc_x,
+        gnss_t[keep],
+        gnss_d[keep],
+        var,
+        snapshot_times=tuple(cfg.filter.snapshots_s),
+    )
+    wall = time.perf_counter() - wall0
+    used = keep & (gnss_t >= imu_t[0]) & (gnss_t <= imu_t[-1])
+    samples = dict(counts or {})
+    samples.setdefault("imu", {})
+    samples.setdefault("gnss", {})
+    samples["imu"]["used"] = int(imu_t.size)
+    samples["gnss"]["removed_by_outage"] = int((~keep).sum())
+    samples["gnss"]["skipped"] = dict(samples["gnss"].get("skipped", {}))
+    before = int((keep & (gnss_t < imu_t[0])).sum())
+    after = int((keep & (gnss_t > imu_t[-1])).sum())
+    if before:
+        samples["gnss"]["skipped"]["before_first_imu_sample"] = before
+    if after:
+        samples["gnss"]["skipped"]["after_last_imu_sample"] = after
+    samples["gnss"]["used"] = int(used.sum())
+    duration = float(imu_t[-1] - imu_t[0])
+    summary: dict = {
+        "settings": cfg.model_dump(exclude={"simulation"}),
+        "samples": samples,
+        "duration_s": duration,
+        "runtime_s": wall,
+        "real_time_factor": duration / wall if wall > 0 else float("inf"),
+        "resampling_steps": int(res.resampled.sum()),
+        "min_ess": float(np.min(res.ess)),
+    }
+    run = FusionRun(res, gnss_t, gnss_d, keep, outages, summary, truth)
+    if truth is not None:
+        d_true = truth_at(res.t, truth["t"], truth["d"])
+        ok = np.isfinite(d_true)
+        err = res.mean[:, 0] - d_true
+        summary["rmse_position_m"] = rmse(err[ok])
+        if "v" in truth:
+            v_err = res.mean[:, 1] - truth_at(res.t, truth["t"], truth["v"])
+            summary["rmse_velocity_mps"] = rmse(v_err[ok])
+        summary["coverage_2sigma_position"] = coverage(err[ok], res.std[ok, 0])
+        summary["outages"] = [
+            outage_metrics(res.t[ok], err[ok], o, float(gnss_t[0])) for o in outages
+        ]
+        run.truth_gnss_d = truth_at(gnss_t, truth["t"], truth["d"])
+        gnss_err = gnss_d - run.truth_gnss_d
+        summary["rmse_gnss_only_m"] = rmse(gnss_err[np.isfinite(gnss_err)])
+    return run
+
+
+def _counts(tab: Table) -> dict:
+    return {"read": tab.rows_read, "skipped": dict(tab.skipped)}
+
+
+def run_files(
+    cfg: PfnavConfig,
+    imu_path: str | Path,
+    gnss_path: str | Path,
+    out_dir: str | Path,
+    truth_path: str | Path | None = None,
+    outages: list[Outage] | None = None,
+    figures: bool = True,
+) -> FusionRun:
+    """Read the files, fuse, and write ``solution.csv``, ``summary.json`` and ``figures/``."""
+    imu = read_imu(imu_path)
+    gnss = read_gnss(gnss_path)
+    truth = None
+    if truth_path is not None:
+        tt = read_truth(truth_path)
+        truth = dict(tt.columns)
+    counts = {"imu": _counts(imu), "gnss": _counts(gnss)}
+    run = fuse(
+        cfg,
+        imu["t"],
+        imu["acc_x"],
+        gnss["t"],
+        gnss["d"],
+        gnss.columns.get("d_std"),
+        outages,
+        truth,
+        counts,
+    )
+    run.summary["inputs"] = {
+        "imu": str(imu_path),
+        "gnss": str(gnss_path),
+        "truth": None if truth_path is None else str(truth_path),
+    }
+    write_outputs(run, out_dir, figures=figures)
+    return run
+
+
+def write_outputs(run: FusionRun, out_dir: str | Path, figures: bool = True) -> None:
+    """``solution.csv``, ``summary.json`` and (optionally) the four figures."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    res = run.result
+    cols: dict[str, np.ndarray] = {"t": res.t}
+    for j, name in enumerate(STATE_NAMES):
+        cols[name] = res.mean[:, j]
+        cols[f"{name}_std"] = res.std[:, j]
+    cols["ess"] = res.ess
+    write_csv(out / "solution.csv", cols)
+    write_json(out / "summary.json", run.summary)
+    if figures:
+        from pfnav.report.figures import write_figures
+
+        write_figures(run, out / "figures")

@@ -1,0 +1,183 @@
+"""Readers and writers of pfnav's CSV files (header row, SI units, time ``t`` in seconds).
+
+- ``imu.csv``: ``t, acc_x`` — forward specific force, m/s².
+- ``gnss.csv``: ``t, d`` — along-track position, m; an optional ``d_std`` (m) is the fix's own
+  standard deviation.
+- ``truth.csv``: ``t, d, v, a, b, S``; only ``t`` and ``d`` are required for scoring.
+
+Bad input is an :class:`InputError` naming the file, the line and the problem. A row with a
+NaN or infinite value is skipped and counted (reported in ``summary.json``) where going on is
+safe; time that goes backwards or repeats is not safe and stops the run.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+class InputError(ValueError):
+    """Input that pfnav cannot use: one line naming the file, the line and the problem."""
+
+
+@dataclass
+class Table:
+    """Columns of a CSV file as float arrays, with what was skipped and why."""
+
+    path: Path
+    columns: dict[str, np.ndarray]
+    rows_read: int
+    skipped: dict[str, int] = field(default_factory=dict)
+    line_numbers: np.ndarray | None = None
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def rows_used(self) -> int:
+        return int(next(iter(self.columns.values())).size)
+
+
+def read_table(
+    path: str | Path,
+    required: tuple[str, ...],
+    optional: tuple[str, ...] = (),
+    skip_nonfinite: bool = True,
+    allow_empty: bool = False,
+) -> Table:
+    """Read a CSV with a header row into float columns.
+
+    Parameters
+    ----------
+    path : path of the file
+    required : column names that must be present
+    optional : column names read when present
+    skip_nonfinite : bool
+        Skip (and count) rows with NaN/inf in a read column; otherwise such a row is an error.
+    allow_empty : bool
+        Accept a file with a header and no rows.
+
+    Raises
+    ------
+    InputError
+        Missing file or column, a row of the wrong length, a value that is not a number,
+        times that do not increase strictly, or no rows.
+    """
+    p = Path(path)
+    try:
+        with p.open(newline="") as fh:
+            rows = list(csv.reader(fh))
+    except FileNotFoundError as e:
+        raise InputError(f"{p}: no such file") from e
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{p}: cannot read: {e}") from e
+    if not rows:
+        raise InputError(f"{p}: the file is empty (expected a header row: {','.join(required)})")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise InputError(
+            f"{p}, line 1: missing column {missing[0]!r} (the header has: {', '.join(header)})"
+        )
+    body = rows[1:]
+    # line numbers as an editor shows them; blank lines are passed over
+    numbered = [(i + 2, r) for i, r in enumerate(body) if r and any(c.strip() for c in r)]
+    width = len(header)
+    for line, r in numbered:
+        if len(r) != width:
+            raise InputError(f"{p}, line {line}: {len(r)} fields where the header has {width}")
+    if not numbered and not allow_empty:
+        raise InputError(f"{p}: no data rows after the header")
+    names = [c for c in required] + [c for c in optional if c in header]
+    lines = np.array([ln for ln, _ in numbered], dtype=np.int64)
+    cols: dict[str, np.ndarray] = {}
+    for name in names:
+        j = header.index(name)
+        raw = [r[j].strip() for _, r in numbered]
+        try:
+            cols[name] = np.array(raw, dtype=float)
+        except ValueError:
+            for line, val in zip(lines, raw, strict=True):
+                try:
+                    float(val)
+                except ValueError:
+                    raise InputError(
+                        f"{p}, line {line}: {val!r} in column {name!r} is not a number"
+                    ) from None
+            raise
+    skipped: dict[str, int] = {}
+    if names and lines.size:
+        finite = np.ones(lines.size, dtype=bool)
+        for name in names:
+            bad = ~np.isfinite(cols[name])
+            if bad.any():
+                if not skip_nonfinite:
+                    line = lines[np.argmax(bad)]
+                    raise InputError(f"{p}, line {line}: column {name!r} is not finite")
+                finite &= ~bad
+        n_bad = int((~finite).sum())
+        if n_bad:
+            skipped["nonfinite_value"] = n_bad
+            cols = {k: v[finite] for k, v in cols.items()}
+            lines = lines[finite]
+        if "t" in cols and cols["t"].size > 1:
+            dt = np.diff(cols["t"])
+            if (dt <= 0).any():
+                k = int(np.argmax(dt <= 0))
+                t_now, t_before = cols["t"][k + 1], cols["t"][k]
+                how = (
+                    f"repeats the time of line {lines[k]}"
+                    if dt[k] == 0
+                    else f"goes backwards from {t_before:g} s on line {lines[k]}"
+                )
+                raise InputError(f"{p}, line {lines[k + 1]}: time t = {t_now:g} s {how}")
+        if lines.size == 0 and not allow_empty:
+            raise InputError(f"{p}: no usable rows (all {n_bad} have a NaN or infinite value)")
+    return Table(p, cols, rows_read=len(numbered), skipped=skipped, line_numbers=lines)
+
+
+def read_imu(path: str | Path) -> Table:
+    """``imu.csv``: ``t`` (s), ``acc_x`` (m/s², forward specific force)."""
+    return read_table(path, ("t", "acc_x"))
+
+
+def read_gnss(path: str | Path) -> Table:
+    """``gnss.csv``: ``t`` (s), ``d`` (m), optional ``d_std`` (m)."""
+    tab = read_table(path, ("t", "d"), optional=("d_std",))
+    if "d_std" in tab.columns and (tab["d_std"] <= 0).any():
+        k = int(np.argmax(tab["d_std"] <= 0))
+        raise InputError(f"{path}, line {tab.line_numbers[k]}: d_std must be positive")
+    return tab
+
+
+def read_truth(path: str | Path) -> Table:
+    """``truth.csv``: ``t``, ``d`` required; ``v, a, b, S`` read when present."""
+    return read_table(path, ("t", "d"), optional=("v", "a", "b", "S"))
+
+
+def write_csv(path: str | Path, columns: dict[str, np.ndarray], fmt: str = "%.9g") -> None:
+    """Write equal-length columns with a header row."""
+    names = list(columns)
+    data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt=fmt)
+
+
+def write_json(path: str | Path, obj: dict) -> None:
+    """Write ``obj`` as indented JSON (NaN becomes null)."""
+
+    def clean(o):
+        if isinstance(o, dict):
+            return {str(k): clean(v) for k, v in o.items()}
+        if isinstance(o, list | tuple):
+            return [clean(v) for v in o]
+        if isinstance(o, np.generic):
+            o = o.item()
+        if isinstance(o, float) and not np.isfinite(o):
+            return None
+        return o
+
+    Path(path).write_text(json.dumps(clean(obj), indent=2) + "\n")

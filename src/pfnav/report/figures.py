@@ -1,0 +1,164 @@
+"""The paper's four figures, drawn from a run (with truth where the run had it)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from pfnav.evaluate.metrics import truth_at  # noqa: E402
+from pfnav.evaluate.outages import end_index  # noqa: E402
+
+if TYPE_CHECKING:
+    from pfnav.fusion import FusionRun
+
+FIGURES = ("fig1_posterior.png", "fig2_states.png", "fig3_position.png", "fig4_outage.png")
+
+
+def _shade_outages(ax, run: FusionRun) -> None:
+    for i, o in enumerate(run.outages):
+        a, b = o.window(float(run.gnss_t[0]))
+        ax.axvspan(a, b, color="0.85", zorder=0, label="GNSS outage" if i == 0 else None)
+
+
+def fig1_posterior(run: FusionRun, path: Path) -> None:
+    """Posterior of position at the snapshot times (weighted histogram of the particles)."""
+    snaps = run.result.snapshots
+    n = max(len(snaps), 1)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.4), squeeze=False)
+    for ax, (ts, (xs, w)) in zip(axes[0], sorted(snaps.items()), strict=False):
+        d = xs[:, 0]
+        mean = float(np.sum(w * d))
+        bins = max(10, min(60, int(np.sqrt(d.size)) * 2))
+        ax.hist(d - mean, bins=bins, weights=w, density=True, color="tab:blue", alpha=0.7)
+        ax.set_title(f"t = {ts:g} s, N = {d.size}")
+        ax.set_xlabel("position − posterior mean [m]")
+        if run.truth is not None:
+            dt = float(truth_at(np.array([ts]), run.truth["t"], run.truth["d"])[0])
+            ax.axvline(dt - mean, color="k", ls="--", label="truth")
+            ax.legend(loc="upper right", fontsize=8)
+    axes[0][0].set_ylabel("posterior density [1/m]")
+    if not snaps:
+        axes[0][0].text(0.5, 0.5, "no snapshot times inside the data", ha="center")
+    fig.suptitle("Fig. 1 — posterior of the along-track position")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig2_states(run: FusionRun, path: Path) -> None:
+    """Acceleration, bias and scale-factor estimates with ±2σ against truth."""
+    res = run.result
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
+    spec = [(2, "a", "acceleration [m/s²]", 1.0), (3, "b", "bias [m/s²]", 1.0)]
+    spec.append((4, "S", "scale-factor error [%]", 100.0))
+    for ax, (j, name, label, scale) in zip(axes, spec, strict=True):
+        m, s = res.mean[:, j] * scale, res.std[:, j] * scale
+        ax.fill_between(res.t, m - 2 * s, m + 2 * s, color="tab:blue", alpha=0.25, label="±2σ")
+        ax.plot(res.t, m, color="tab:blue", lw=1, label="PF estimate")
+        if run.truth is not None and name in run.truth:
+            ax.plot(run.truth["t"], run.truth[name] * scale, "k--", lw=1, label="truth")
+        _shade_outages(ax, run)
+        ax.set_ylabel(label)
+    axes[0].legend(loc="upper right", fontsize=8, ncol=4)
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle("Fig. 2 — IMU states estimated by the particle filter")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig3_position(run: FusionRun, path: Path) -> None:
+    """Position error of the fused estimate and of GNSS alone (or position, without truth)."""
+    res = run.result
+    fig, ax = plt.subplots(figsize=(8, 4))
+    if run.truth is not None:
+        err = res.mean[:, 0] - truth_at(res.t, run.truth["t"], run.truth["d"])
+        g_err = run.gnss_d - run.truth_gnss_d
+        ax.plot(run.gnss_t, g_err, ".", ms=2, color="tab:orange", label="GNSS alone")
+        ax.plot(res.t, err, color="tab:blue", lw=1.2, label="PF fused")
+        ax.fill_between(
+            res.t,
+            -2 * res.std[:, 0],
+            2 * res.std[:, 0],
+            color="tab:blue",
+            alpha=0.15,
+            label="PF ±2σ",
+        )
+        ax.set_ylabel("position error [m]")
+    else:
+        ax.plot(run.gnss_t, run.gnss_d, ".", ms=2, color="tab:orange", label="GNSS")
+        ax.plot(res.t, res.mean[:, 0], color="tab:blue", lw=1.2, label="PF fused")
+        ax.set_ylabel("along-track position [m]")
+    _shade_outages(ax, run)
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title("Fig. 3 — along-track position")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig4_outage(run: FusionRun, path: Path) -> None:
+    """The first outage: error through it, its drift marked, and an enlarged recovery."""
+    res = run.result
+    fig, (ax, zoom) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw={"width_ratios": [2, 1]})
+    if not run.outages or run.truth is None:
+        msg = "no outage" if not run.outages else "no truth to score against"
+        for a in (ax, zoom):
+            a.text(0.5, 0.5, msg, ha="center", va="center", transform=a.transAxes)
+    else:
+        o = run.outages[0]
+        a0, a1 = o.window(float(run.gnss_t[0]))
+        err = res.mean[:, 0] - truth_at(res.t, run.truth["t"], run.truth["d"])
+        sel = (res.t >= a0 - 10) & (res.t <= a1 + 20)
+        for axis in (ax, zoom):
+            axis.fill_between(
+                res.t[sel],
+                err[sel] - 2 * res.std[sel, 0],
+                err[sel] + 2 * res.std[sel, 0],
+                color="tab:blue",
+                alpha=0.2,
+                label="±2σ",
+            )
+            axis.plot(res.t[sel], err[sel], color="tab:blue", label="PF error")
+            axis.axvspan(a0, a1, color="0.85", zorder=0)
+            axis.axhline(0, color="k", lw=0.5)
+        k_end = end_index(res.t, a1)
+        drift = abs(err[k_end])
+        ax.plot([res.t[k_end]], [err[k_end]], "o", color="tab:red")
+        ax.annotate(
+            f"drift {drift:.2f} m after {o.length_s:g} s",
+            (res.t[k_end], err[k_end]),
+            xytext=(10, 10),
+            textcoords="offset points",
+            color="tab:red",
+        )
+        ax.set_title(f"Fig. 4 — GNSS outage {o.start_s:g}–{o.start_s + o.length_s:g} s")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("position error [m]")
+        ax.legend(loc="upper left", fontsize=8)
+        zsel = (res.t >= a1 - 2) & (res.t <= a1 + 6)
+        zoom.set_xlim(a1 - 2, a1 + 6)
+        lim = np.nanmax(np.abs(err[zsel]) + 2 * res.std[zsel, 0]) if zsel.any() else 1.0
+        zoom.set_ylim(-1.1 * lim, 1.1 * lim)
+        zoom.set_title("recovery (enlarged)")
+        zoom.set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_figures(run: FusionRun, out_dir: str | Path) -> list[Path]:
+    """Write the four figures into ``out_dir``; returns their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / name for name in FIGURES]
+    for fn, p in zip((fig1_posterior, fig2_states, fig3_position, fig4_outage), paths, strict=True):
+        fn(run, p)
+    return paths

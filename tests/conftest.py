@@ -1,0 +1,47 @@
+"""Shared fixtures: small simulated drives, written once per session."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from pfnav.cli import write_simulation
+from pfnav.config import SimulationConfig
+from pfnav.sim import simulate
+
+
+def data_dir() -> Path | None:
+    """Where the shared real logs live: $PFNAV_DATA or ../shared/data beside the checkout."""
+    env = os.environ.get("PFNAV_DATA")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parents[1]
+    cand = here.parent / "shared" / "data"
+    return cand if cand.is_dir() else None
+
+
+def require_data(relpath: str) -> Path:
+    """A file of the shared data; a skip locally, a failure under CI=true."""
+    base = data_dir()
+    path = base / relpath if base is not None else None
+    if path is None or not path.exists():
+        msg = f"shared data file {relpath} not found (set PFNAV_DATA)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(msg)
+        pytest.skip(msg)
+    return path
+
+
+@pytest.fixture(scope="session")
+def short_drive():
+    """A 40 s simulated drive (seed 3)."""
+    return simulate(SimulationConfig(duration_s=40.0), seed=3)
+
+
+@pytest.fixture(scope="session")
+def short_drive_files(tmp_path_factory, short_drive):
+    out = tmp_path_factory.mktemp("drive")
+    write_simulation(short_drive, out)
+    return out

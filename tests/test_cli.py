@@ -1,0 +1,192 @@
+"""The command line end to end, and bad input: one clear line, exit status 2, no traceback."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from pfnav.cli import app
+from pfnav.report.figures import FIGURES
+
+runner = CliRunner()
+
+
+def pfnav(*args: str) -> subprocess.CompletedProcess:
+    """Run the installed command in a real process, as a user would."""
+    exe = shutil.which("pfnav", path=os.path.dirname(sys.executable)) or "pfnav"
+    return subprocess.run([exe, *args], capture_output=True, text=True, timeout=300)
+
+
+def test_simulate_run_end_to_end(tmp_path):
+    data = tmp_path / "data"
+    r = pfnav("simulate", "--seed", "2", "--duration", "45", "--out", str(data))
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "run"
+    r = pfnav(
+        "run",
+        "--imu",
+        str(data / "imu.csv"),
+        "--gnss",
+        str(data / "gnss.csv"),
+        "--truth",
+        str(data / "truth.csv"),
+        "--particles",
+        "200",
+        "--outage",
+        "20:10",
+        "--outage",
+        "32:5",
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+    )
+    assert r.returncode == 0, r.stderr
+    header = (out / "solution.csv").read_text().splitlines()[0]
+    assert header == "t,d,d_std,v,v_std,a,a_std,b,b_std,S,S_std,ess"
+    sol = np.loadtxt(out / "solution.csv", delimiter=",", skiprows=1)
+    assert sol.shape[0] == 4501 and np.all(np.isfinite(sol))
+    s = json.loads((out / "summary.json").read_text())
+    for key in ("rmse_position_m", "rmse_velocity_mps", "coverage_2sigma_position", "runtime_s"):
+        assert key in s
+    assert [o["start_s"] for o in s["outages"]] == [20.0, 32.0]
+    assert set(s["outages"][0]) >= {"start_s", "length_s", "drift_m", "max_error_m", "recovery_s"}
+    assert s["settings"]["filter"]["particles"] == 200
+    assert s["samples"]["imu"]["read"] == 4501
+    assert s["samples"]["gnss"]["removed_by_outage"] == 60  # 10 s + 5 s at 4 Hz
+    for name in FIGURES:
+        png = out / "figures" / name
+        assert png.stat().st_size > 10_000, name
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_prints_a_summary(tmp_path):
+    r = runner.invoke(app, ["demo", "--out", str(tmp_path / "demo")])
+    assert r.exit_code == 0, r.output
+    assert "outage 60+20 s" in r.output and "drift" in r.output
+    s = json.loads((tmp_path / "demo" / "summary.json").read_text())
+    assert s["outages"][0]["drift_m"] < 20.0
+
+
+def test_config_prints_every_parameter_with_unit_and_round_trips(tmp_path):
+    r = runner.invoke(app, ["config"])
+    assert r.exit_code == 0
+    text = r.output
+    assert "[model]" in text and "[filter]" in text and "[m/s^2/sqrt(Hz)]" in text
+    f = tmp_path / "c.toml"
+    f.write_text(text)
+    r2 = runner.invoke(app, ["config", str(f)])
+    assert r2.exit_code == 0 and r2.output == text
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture()
+def good(tmp_path, short_drive_files):
+    return short_drive_files, tmp_path
+
+
+def run_bad(imu, gnss, out, *extra):
+    r = pfnav("run", "--imu", str(imu), "--gnss", str(gnss), "--out", str(out), *extra)
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr + r.stdout
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("pfnav: error: "), r.stderr
+    return lines[0]
+
+
+def test_missing_column(good):
+    files, tmp = good
+    imu = _write(tmp / "imu.csv", "t,acc_y\n0,0.1\n0.01,0.1\n")
+    msg = run_bad(imu, files / "gnss.csv", tmp / "o")
+    assert "imu.csv, line 1: missing column 'acc_x'" in msg
+
+
+def test_time_going_backwards_and_repeating(good):
+    files, tmp = good
+    imu = _write(tmp / "imu.csv", "t,acc_x\n0,0.1\n0.01,0.1\n0.005,0.1\n")
+    assert "imu.csv, line 4: time t = 0.005 s goes backwards" in run_bad(
+        imu, files / "gnss.csv", tmp / "o"
+    )
+    gnss = _write(tmp / "gnss.csv", "t,d\n0.2,0\n0.2,0.1\n")
+    assert "gnss.csv, line 3: time t = 0.2 s repeats" in run_bad(files / "imu.csv", gnss, tmp / "o")
+
+
+def test_not_a_number_and_wrong_width(good):
+    files, tmp = good
+    imu = _write(tmp / "imu.csv", "t,acc_x\n0,0.1\n0.01,abc\n")
+    assert "imu.csv, line 3: 'abc' in column 'acc_x' is not a number" in run_bad(
+        imu, files / "gnss.csv", tmp / "o"
+    )
+    imu = _write(tmp / "imu.csv", "t,acc_x\n0,0.1\n0.01\n")
+    assert "imu.csv, line 3: 1 fields where the header has 2" in run_bad(
+        imu, files / "gnss.csv", tmp / "o"
+    )
+
+
+def test_empty_gnss_file(good):
+    files, tmp = good
+    gnss = _write(tmp / "gnss.csv", "t,d\n")
+    assert "gnss.csv: no data rows" in run_bad(files / "imu.csv", gnss, tmp / "o")
+    gnss = _write(tmp / "empty.csv", "")
+    assert "empty.csv: the file is empty" in run_bad(files / "imu.csv", gnss, tmp / "o")
+
+
+def test_outage_outside_the_data_and_bad_particles(good):
+    files, tmp = good
+    msg = run_bad(files / "imu.csv", files / "gnss.csv", tmp / "o", "--outage", "35:20")
+    assert "--outage 35:20" in msg and "beyond the data" in msg
+    msg = run_bad(files / "imu.csv", files / "gnss.csv", tmp / "o", "--outage", "abc")
+    assert "START:LENGTH" in msg
+    msg = run_bad(files / "imu.csv", files / "gnss.csv", tmp / "o", "--particles", "0")
+    assert "at least 1" in msg
+
+
+def test_bad_config(good):
+    files, tmp = good
+    cfg = _write(tmp / "c.toml", "[filter]\nparticels = 10\n")
+    assert "c.toml: filter.particels: unknown key" in run_bad(
+        files / "imu.csv", files / "gnss.csv", tmp / "o", "--config", str(cfg)
+    )
+    cfg = _write(tmp / "c.toml", "[filter]\nresampler = 'best'\n")
+    assert "filter.resampler" in run_bad(
+        files / "imu.csv", files / "gnss.csv", tmp / "o", "--config", str(cfg)
+    )
+    cfg = _write(tmp / "c.toml", "[filter\n")
+    assert "not valid TOML" in run_bad(
+        files / "imu.csv", files / "gnss.csv", tmp / "o", "--config", str(cfg)
+    )
+    assert "no such file" in run_bad(
+        files / "imu.csv", files / "gnss.csv", tmp / "o", "--config", str(tmp / "none.toml")
+    )
+
+
+def test_nan_rows_are_skipped_counted_and_reported(good):
+    files, tmp = good
+    lines = (files / "imu.csv").read_text().splitlines()
+    for i in (100, 200, 300):
+        t = lines[i].split(",")[0]
+        lines[i] = f"{t},nan"
+    imu = _write(tmp / "imu.csv", "\n".join(lines) + "\n")
+    glines = (files / "gnss.csv").read_text().splitlines()
+    glines[10] = glines[10].split(",")[0] + ",inf"
+    gnss = _write(tmp / "gnss.csv", "\n".join(glines) + "\n")
+    out = tmp / "o"
+    r = pfnav("run", "--imu", str(imu), "--gnss", str(gnss), "--out", str(out), "--no-figures")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["samples"]["imu"]["skipped"] == {"nonfinite_value": 3}
+    assert s["samples"]["imu"]["read"] == len(lines) - 1
+    assert s["samples"]["imu"]["used"] == len(lines) - 4
+    assert s["samples"]["gnss"]["skipped"]["nonfinite_value"] == 1

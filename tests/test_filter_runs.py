@@ -1,0 +1,71 @@
+"""Batch and online agree exactly; runs are reproducible; drift stays bounded."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pfnav.config import ModelConfig, PfnavConfig
+from pfnav.evaluate.outages import Outage
+from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings, run_particle_filter
+from pfnav.fusion import fuse
+from pfnav.sim import simulate
+
+
+def test_batch_and_online_are_identical(short_drive):
+    sim = short_drive
+    model = ModelConfig().build()
+    settings = ParticleFilterSettings(particles=64, seed=5)
+    n = 1500
+    batch = run_particle_filter(
+        model, settings, sim.imu_t[:n], sim.acc_x[:n], sim.gnss_t, sim.gnss_d
+    )
+    from pfnav.filters.particle import initial_guess
+
+    d0, v0 = initial_guess(sim.gnss_t, sim.gnss_d)
+    pf = ParticleFilter(model, settings, d0=d0, v0=v0)
+    g = 0
+    means = np.empty((n, 5))
+    for k in range(n):
+        while g < sim.gnss_t.size and sim.gnss_t[g] <= sim.imu_t[k]:
+            pf.add_gnss(sim.gnss_t[g], sim.gnss_d[g])
+            g += 1
+        means[k], _, _ = pf.step(sim.imu_t[k], sim.acc_x[k])
+    assert np.array_equal(means, batch.mean)
+    assert batch.resampled.any()  # the comparison went through resampling and roughening
+
+
+def test_seeded_runs_repeat_exactly_and_seeds_differ(short_drive):
+    sim = short_drive
+    model = ModelConfig().build()
+
+    def go(seed):
+        s = ParticleFilterSettings(particles=100, seed=seed)
+        return run_particle_filter(model, s, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d)
+
+    a, b, c = go(1), go(1), go(2)
+    assert np.array_equal(a.mean, b.mean) and np.array_equal(a.std, b.std)
+    assert not np.array_equal(a.mean, c.mean)
+
+
+def test_outage_drift_bounded_on_a_few_seeds():
+    """Default filter, N = 100, a 20 s outage at 60 s: every seed ends the outage within
+    20 m (the issue's bound) and the 2σ band covers the truth most of the time."""
+    cfg = PfnavConfig()
+    for seed in (1, 2, 3, 4):
+        sim = simulate(cfg.simulation, seed)
+        cfg.filter.seed = seed
+        run = fuse(
+            cfg,
+            sim.imu_t,
+            sim.acc_x,
+            sim.gnss_t,
+            sim.gnss_d,
+            outages=[Outage(60.0, 20.0)],
+            truth=sim.truth,
+        )
+        s = run.summary
+        assert s["outages"][0]["drift_m"] < 20.0, (seed, s["outages"])
+        assert s["coverage_2sigma_position"] > 0.8, (seed, s["coverage_2sigma_position"])
+        # velocity, which GNSS positions only give by differencing metres of wandering error,
+        # is known to a few tenths of a m/s through the outage
+        assert s["rmse_velocity_mps"] < 0.5, (seed, s["rmse_velocity_mps"])

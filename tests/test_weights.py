@@ -1,0 +1,68 @@
+"""Log-domain weights: huge negative log-likelihoods are fine; a dead cloud fails loudly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pfnav.config import ModelConfig
+from pfnav.filters.particle import (
+    FilterDegeneracyError,
+    ParticleFilterSettings,
+    normalise_log_weights,
+    run_particle_filter,
+)
+
+
+def test_normalise_survives_loglik_around_minus_1e4():
+    rng = np.random.default_rng(0)
+    logw = -1e4 + rng.normal(0, 3, 500)
+    ref = np.exp(logw - logw.max())
+    ref /= ref.sum()
+    lse, ess = normalise_log_weights(logw)
+    w = np.exp(logw)
+    assert np.isfinite(lse) and np.all(np.isfinite(w))
+    assert w.sum() == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(w, ref, rtol=1e-9)
+    assert ess == pytest.approx(1.0 / np.sum(ref**2), rel=1e-9)
+
+
+def test_normalise_reports_a_dead_cloud():
+    logw = np.full(10, -np.inf)
+    lse, ess = normalise_log_weights(logw)
+    assert np.isnan(lse) and ess == 0.0
+    logw = np.full(10, np.nan)
+    assert np.isnan(normalise_log_weights(logw)[0])
+
+
+def test_far_outlier_fix_is_survived(short_drive):
+    """A fix 2 km off gives log-likelihoods of about -1e6: the cloud collapses onto its best
+    particle but the weights stay finite and the filter goes on."""
+    sim = short_drive
+    gd = sim.gnss_d.copy()
+    gd[40] += 2000.0
+    res = run_particle_filter(
+        ModelConfig().build(),
+        ParticleFilterSettings(particles=200, seed=1),
+        sim.imu_t,
+        sim.acc_x,
+        sim.gnss_t,
+        gd,
+    )
+    assert np.all(np.isfinite(res.mean)) and np.all(np.isfinite(res.std))
+    assert res.ess.min() >= 1.0 - 1e-9
+
+
+def test_nan_measurement_fails_loudly(short_drive):
+    sim = short_drive
+    acc = sim.acc_x.copy()
+    acc[500] = np.nan
+    with pytest.raises(FilterDegeneracyError, match="t = 5.000 s"):
+        run_particle_filter(
+            ModelConfig().build(),
+            ParticleFilterSettings(particles=50),
+            sim.imu_t,
+            acc,
+            sim.gnss_t,
+            sim.gnss_d,
+        )
