@@ -95,8 +95,8 @@ class ParticleFilterSettings:
 
 # --- compiled pieces ------------------------------------------------------------------------
 @njit(cache=True)
-def normalise_log_weights(logw: np.ndarray) -> tuple[float, float]:
-    """Normalise log-weights in place with log-sum-exp.
+def normalise_log_weights(logw: np.ndarray, w: np.ndarray | None = None) -> tuple[float, float]:
+    """Normalise log-weights in place with log-sum-exp (and fill ``w`` with the weights).
 
     Returns ``(log_normaliser, ess)``; ``log_normaliser`` is NaN when no weight is positive
     and finite (then ``logw`` is left unchanged and the caller must stop).
@@ -108,30 +108,33 @@ def normalise_log_weights(logw: np.ndarray) -> tuple[float, float]:
             m = logw[i]
     if not np.isfinite(m):
         return np.nan, 0.0
+    buf = np.empty(n) if w is None else w
     acc = 0.0
     for i in range(n):
-        acc += math.exp(logw[i] - m)
+        buf[i] = math.exp(logw[i] - m)
+        acc += buf[i]
     lse = m + math.log(acc)
+    inv = 1.0 / acc
     s2 = 0.0
     for i in range(n):
         logw[i] -= lse
-        wi = math.exp(logw[i])
-        s2 += wi * wi
+        buf[i] *= inv
+        s2 += buf[i] * buf[i]
     return lse, 1.0 / s2
 
 
 @njit(cache=True)
-def weighted_moments(x: np.ndarray, logw: np.ndarray, mean: np.ndarray, std: np.ndarray) -> None:
-    """Weighted mean and standard deviation per dimension (normalised log-weights)."""
+def weighted_moments(x: np.ndarray, w: np.ndarray, mean: np.ndarray, std: np.ndarray) -> None:
+    """Weighted mean and standard deviation of the columns of ``x`` (normalised weights)."""
     n, m = x.shape
     mean[:] = 0.0
     for i in range(n):
-        wi = math.exp(logw[i])
+        wi = w[i]
         for j in range(m):
             mean[j] += wi * x[i, j]
     var = np.zeros(m)
     for i in range(n):
-        wi = math.exp(logw[i])
+        wi = w[i]
         for j in range(m):
             dev = x[i, j] - mean[j]
             var[j] += wi * dev * dev
@@ -264,6 +267,7 @@ def pf_steps(
     k_steps = dt.size
     n_snap = snap_steps.size
     s = 0
+    w = np.empty(x.shape[0])
     for k in range(k_steps):
         lo = fix_lo[k]
         hi = fix_hi[k]
@@ -285,10 +289,10 @@ def pf_steps(
             common_draw,
             rng,
         )
-        lse, ess = normalise_log_weights(logw)
+        lse, ess = normalise_log_weights(logw, w)
         if not np.isfinite(lse):
             return k
-        weighted_moments(x[:, :N_STATES], logw, out_mean[k], out_std[k])
+        weighted_moments(x[:, :N_STATES], w, out_mean[k], out_std[k])
         out_ess[k] = ess
         while s < n_snap and snap_steps[s] == k:
             snap_x[s] = x

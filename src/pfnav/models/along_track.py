@@ -88,8 +88,6 @@ TH_GNSS_GM_SIGMA = 9  # m, Gauss–Markov part of the GNSS error
 TH_GNSS_GM_TAU = 10  # s
 N_THETA = 11
 
-LOG_2PI = math.log(2.0 * math.pi)
-
 
 @dataclass(frozen=True)
 class AlongTrackPrior:
@@ -309,12 +307,6 @@ def gnss_position(d: float, v: float, a: float, tau: float) -> float:
 
 
 @njit(cache=True)
-def gaussian_loglik(residual: float, var: float) -> float:
-    """log N(residual; 0, var)."""
-    return -0.5 * (residual * residual / var + math.log(var) + LOG_2PI)
-
-
-@njit(cache=True)
 def propagate_particles(
     x: np.ndarray,
     logw: np.ndarray,
@@ -408,6 +400,12 @@ def propagate_particles(
     # modelled velocity noise) that its spread does not show.
     common = optimal and common_draw
     w_common = rng.standard_normal() if common else 0.0
+    # Log-likelihood terms that are the same for every particle (the normalising constants,
+    # and with the optimal proposal the whole predictive variance) cancel when the weights are
+    # normalised; they are left out of the per-particle loop.
+    half_inv_se = 0.5 / s_e
+    half_inv_pred = 0.5 / (var_a + var_acc)  # optimal proposal: S-free predictive variance
+    half_inv_acc = 0.5 / var_acc
     for i in range(n):
         d = x[i, D]
         v = x[i, V]
@@ -416,7 +414,7 @@ def propagate_particles(
         for j in range(n_fix):
             e_pred = beta_e[j] * x[i, E_MEAN]
             nu_g = gnss_z[j] - gnss_position(d, v, a, gnss_tau[j]) - e_pred
-            inc += gaussian_loglik(nu_g, s_e[j])
+            inc -= nu_g * nu_g * half_inv_se[j]
             x[i, E_MEAN] = e_pred + k_e[j] * nu_g
         x[i, D] = d + v * dt + 0.5 * a * dt * dt
         x[i, V] = v + a * dt + sd_v * rng.standard_normal()
@@ -430,13 +428,14 @@ def propagate_particles(
         if not use_acc:
             x[i, A] = a + math.sqrt(p_a) * w_a
         elif optimal:
-            s_pred = g * g * p_a + var_acc
+            # s_pred = g²·p_a + var_acc = var_a + var_acc: the same for every particle
             nu = gamma - acc_mean(a, b, s)
-            inc += gaussian_loglik(nu, s_pred)
-            gain = p_a * g / s_pred
-            x[i, A] = a + gain * nu + math.sqrt(p_a * var_acc / s_pred) * w_a
+            inc -= nu * nu * half_inv_pred
+            gain = p_a * g * (2.0 * half_inv_pred)
+            x[i, A] = a + gain * nu + math.sqrt(p_a * var_acc * 2.0 * half_inv_pred) * w_a
         else:
             a_new = a + math.sqrt(p_a) * w_a
             x[i, A] = a_new
-            inc += gaussian_loglik(gamma - acc_mean(a_new, b, s), var_acc)
+            r = gamma - acc_mean(a_new, b, s)
+            inc -= r * r * half_inv_acc
         logw[i] += inc
