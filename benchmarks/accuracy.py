@@ -23,7 +23,7 @@ from pfnav.fusion import fuse
 from pfnav.sim import simulate
 
 
-def one(job: tuple[int, int, str, dict]) -> tuple[float, float, float, float]:
+def one(job: tuple[int, int, str, dict]) -> tuple[float, ...]:
     seed, n, proposal, overrides = job
     cfg = load_config(
         None,
@@ -45,6 +45,7 @@ def one(job: tuple[int, int, str, dict]) -> tuple[float, float, float, float]:
         s["coverage_2sigma_position"],
         s["rmse_position_m"],
         s["runtime_s"],
+        s["resampling_steps"],
     )
 
 
@@ -67,7 +68,7 @@ def main() -> None:
     print(f"proposal={args.proposal} seeds 1..{args.seeds} outage 60:20 {extra}")
     print(
         f"{'N':>7} {'drift median':>13} {'drift max':>10} {'coverage med':>13} "
-        f"{'rmse med':>9} {'run s':>7}"
+        f"{'rmse med':>9} {'run s':>7} {'resamplings':>11}"
     )
     with ProcessPoolExecutor(args.jobs) as pool:
         for n in args.particles:
@@ -76,7 +77,7 @@ def main() -> None:
             print(
                 f"{n:>7} {np.median(r[:, 0]):>13.2f} {r[:, 0].max():>10.2f} "
                 f"{np.median(r[:, 1]):>13.3f} {np.median(r[:, 2]):>9.2f} "
-                f"{np.median(r[:, 3]):>7.2f}"
+                f"{np.median(r[:, 3]):>7.2f} {np.median(r[:, 4]):>11.0f}"
             )
             print("        drift per seed:", " ".join(f"{d:.1f}" for d in r[:, 0]))
 

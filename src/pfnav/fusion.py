@@ -14,7 +14,7 @@ import numpy as np
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.metrics import coverage, rmse, truth_at
 from pfnav.evaluate.outages import Outage, apply_outages, outage_metrics
-from pfnav.filters.particle import FilterResult, run_particle_filter
+from pfnav.filters.particle import FilterResult, run_particle_filter, warm_up
 from pfnav.io.tables import (
     InputError,
     Table,
@@ -77,6 +77,7 @@ def fuse(
     model = cfg.model.build()
     settings = cfg.filter.build()
     var = None if gnss_std is None else gnss_std[keep] ** 2
+    warm_up(model, settings)
     wall0 = time.perf_counter()
     res = run_particle_filter(
         model,
@@ -108,7 +109,7 @@ def fuse(
         "settings": cfg.model_dump(exclude={"simulation"}),
         "samples": samples,
         "duration_s": duration,
-        "runtime_s": wall,
+        "runtime_s": wall,  # filtering only: the kernels were compiled before the clock
         "real_time_factor": duration / wall if wall > 0 else float("inf"),
         "resampling_steps": int(res.resampled.sum()),
         "min_ess": float(np.min(res.ess)),

@@ -88,10 +88,13 @@ def outage_metrics(
     abs_err = np.abs(err)
     after = np.nonzero((t >= t[k_end]) & (abs_err < recovery_threshold_m))[0]
     recovery = float(t[after[0]] - t[k_end]) if after.size else None
+    k_start = end_index(t, a)
     return {
         "start_s": outage.start_s,
         "length_s": outage.length_s,
         "drift_m": float(abs_err[k_end]),
+        "error_at_start_m": float(abs_err[k_start]),
+        "error_after_first_fix_m": float(abs_err[min(k_end + 1, t.size - 1)]),
         "max_error_m": float(abs_err[inside].max()) if inside.any() else float("nan"),
         "recovery_s": recovery,
     }

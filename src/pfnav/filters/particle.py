@@ -525,6 +525,18 @@ class ParticleFilter:
         return FilterResult(t, mean, std, ess, resampled, snaps, runtime)
 
 
+def warm_up(model: AlongTrackModel, settings: ParticleFilterSettings) -> None:
+    """Compile (or load from numba's cache) the kernels with a tiny run, so that a timing of
+    the real run measures filtering, not compilation."""
+    from dataclasses import replace
+
+    tiny = replace(settings, particles=4)
+    t = np.array([0.0, 0.01, 0.02])
+    run_particle_filter(
+        model, tiny, t, np.zeros(3), np.array([0.005, 0.015]), np.zeros(2), snapshot_times=(0.01,)
+    )
+
+
 def run_particle_filter(
     model: AlongTrackModel,
     settings: ParticleFilterSettings,

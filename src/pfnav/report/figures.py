@@ -80,7 +80,10 @@ def fig3_position(run: FusionRun, path: Path) -> None:
     if run.truth is not None:
         err = res.mean[:, 0] - truth_at(res.t, run.truth["t"], run.truth["d"])
         g_err = run.gnss_d - run.truth_gnss_d
-        ax.plot(run.gnss_t, g_err, ".", ms=2, color="tab:orange", label="GNSS alone")
+        k = run.gnss_kept
+        ax.plot(run.gnss_t[k], g_err[k], ".", ms=2, color="tab:orange", label="GNSS alone")
+        if (~k).any():
+            ax.plot(run.gnss_t[~k], g_err[~k], ".", ms=2, color="0.6", label="GNSS withheld")
         ax.plot(res.t, err, color="tab:blue", lw=1.2, label="PF fused")
         ax.fill_between(
             res.t,
