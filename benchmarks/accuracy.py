@@ -19,8 +19,7 @@ import numpy as np
 
 from pfnav.config import load_config
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion import fuse
-from pfnav.sim import simulate
+from pfnav.fusion import fuse_simulated
 
 
 def one(job: tuple[int, int, str, dict]) -> tuple[float, ...]:
@@ -29,17 +28,7 @@ def one(job: tuple[int, int, str, dict]) -> tuple[float, ...]:
         None,
         {**overrides, "filter.particles": n, "filter.proposal": proposal, "filter.seed": seed},
     )
-    sim = simulate(cfg.simulation, seed)
-    run = fuse(
-        cfg,
-        sim.imu_t,
-        sim.acc_x,
-        sim.gnss_t,
-        sim.gnss_d,
-        outages=[Outage(60.0, 20.0)],
-        truth=sim.truth,
-    )
-    s = run.summary
+    s = fuse_simulated(cfg, seed, [Outage(60.0, 20.0)]).summary
     return (
         s["outages"][0]["drift_m"],
         s["coverage_2sigma_position"],

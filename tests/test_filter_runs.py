@@ -7,8 +7,7 @@ import numpy as np
 from pfnav.config import ModelConfig, PfnavConfig
 from pfnav.evaluate.outages import Outage
 from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings, run_particle_filter
-from pfnav.fusion import fuse
-from pfnav.sim import simulate
+from pfnav.fusion import fuse_simulated
 
 
 def test_batch_and_online_are_identical(short_drive):
@@ -52,18 +51,8 @@ def test_outage_drift_bounded_on_a_few_seeds():
     20 m (the issue's bound) and the 2σ band covers the truth most of the time."""
     cfg = PfnavConfig()
     for seed in (1, 2, 3, 4):
-        sim = simulate(cfg.simulation, seed)
         cfg.filter.seed = seed
-        run = fuse(
-            cfg,
-            sim.imu_t,
-            sim.acc_x,
-            sim.gnss_t,
-            sim.gnss_d,
-            outages=[Outage(60.0, 20.0)],
-            truth=sim.truth,
-        )
-        s = run.summary
+        s = fuse_simulated(cfg, seed, [Outage(60.0, 20.0)]).summary
         assert s["outages"][0]["drift_m"] < 20.0, (seed, s["outages"])
         assert s["coverage_2sigma_position"] > 0.8, (seed, s["coverage_2sigma_position"])
         # velocity, which GNSS positions only give by differencing metres of wandering error,

@@ -133,6 +133,15 @@ def fuse(
     return run
 
 
+def fuse_simulated(cfg: PfnavConfig, seed: int, outages: list[Outage]) -> FusionRun:
+    """Simulate the drive of ``cfg.simulation`` with ``seed`` and fuse it, scored against its
+    truth (the filter keeps its own seed, ``cfg.filter.seed``)."""
+    from pfnav.sim import simulate
+
+    sim = simulate(cfg.simulation, seed)
+    return fuse(cfg, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d, outages=outages, truth=sim.truth)
+
+
 def _counts(tab: Table) -> dict:
     return {"read": tab.rows_read, "skipped": dict(tab.skipped)}
 
