@@ -18,7 +18,7 @@ def test_batch_and_online_are_identical(short_drive):
     batch = run_particle_filter(
         model, settings, sim.imu_t[:n], sim.acc_x[:n], sim.gnss_t, sim.gnss_d
     )
-    from pfnav.filters.particle import initial_guess
+    from pfnav.filters.sequential import initial_guess
 
     d0, v0 = initial_guess(sim.gnss_t, sim.gnss_d)
     pf = ParticleFilter(model, settings, d0=d0, v0=v0)

@@ -14,7 +14,8 @@ import numpy as np
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.metrics import coverage, rmse, truth_at
 from pfnav.evaluate.outages import Outage, apply_outages, outage_metrics
-from pfnav.filters.particle import FilterResult, run_particle_filter, warm_up
+from pfnav.filters.particle import ParticleFilter, run_particle_filter, warm_up
+from pfnav.filters.sequential import FilterResult
 from pfnav.io.tables import (
     InputError,
     Table,
@@ -77,7 +78,9 @@ def fuse(
     model = cfg.model.build()
     settings = cfg.filter.build()
     var = None if gnss_std is None else gnss_std[keep] ** 2
-    warm_up(model, settings)
+    from dataclasses import replace
+
+    warm_up(lambda: ParticleFilter(model, replace(settings, particles=4)))
     wall0 = time.perf_counter()
     res = run_particle_filter(
         model,

@@ -14,12 +14,18 @@ calls), so for the same inputs and seed they give identical estimates.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from pfnav.filters.resampling import RESAMPLER_CODES, resample
+from pfnav.filters.sequential import (
+    FilterResult,
+    SequentialFilter,
+    StepPlan,
+    initial_guess,
+)
 from pfnav.models.along_track import (
     N_COLUMNS,
     N_STATES,
@@ -318,45 +324,7 @@ def pf_steps(
 
 
 # --- Python around the kernel ----------------------------------------------------------------
-@dataclass
-class FilterResult:
-    """Per-sample estimates of a filter run.
-
-    Attributes
-    ----------
-    t : ndarray (K,)
-        IMU sample times, s.
-    mean, std : ndarray (K, 5)
-        Posterior mean and standard deviation of [d, v, a, b, S] after each sample.
-    ess : ndarray (K,)
-        Effective sample size after the sample's update (NaN for non-particle filters).
-    resampled : ndarray (K,) of bool
-    snapshots : dict[float, tuple[ndarray, ndarray]]
-        Requested time → (particles (N, 5), normalised weights (N,)).
-    """
-
-    t: np.ndarray
-    mean: np.ndarray
-    std: np.ndarray
-    ess: np.ndarray
-    resampled: np.ndarray
-    snapshots: dict[float, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
-    runtime_s: float = 0.0
-
-
-def initial_guess(gnss_t: np.ndarray, gnss_d: np.ndarray, window_s: float = 3.0) -> tuple:
-    """Prior means of (d, v) from the data: the first fix, and the least-squares slope of the
-    fixes in the first ``window_s`` seconds (0 with fewer than two)."""
-    if gnss_t.size == 0:
-        return 0.0, 0.0
-    sel = gnss_t <= gnss_t[0] + window_s
-    if sel.sum() < 2:
-        return float(gnss_d[0]), 0.0
-    slope, icpt = np.polyfit(gnss_t[sel] - gnss_t[0], gnss_d[sel], 1)
-    return float(icpt), float(slope)
-
-
-class ParticleFilter:
+class ParticleFilter(SequentialFilter):
     """The along-track particle filter, fed one sample at a time (or a block of them).
 
     Parameters
@@ -365,7 +333,7 @@ class ParticleFilter:
     settings : ParticleFilterSettings
     d0, v0 : float
         Prior means of position (m) and velocity (m/s) where the model's prior leaves them to
-        the data (see :func:`initial_guess`).
+        the data (see :func:`~pfnav.filters.sequential.initial_guess`).
 
     Examples
     --------
@@ -381,116 +349,36 @@ class ParticleFilter:
         d0: float | None = None,
         v0: float | None = None,
     ) -> None:
-        self.model = model
+        super().__init__(model, d0, v0)
         self.settings = settings
-        self.theta = model.theta
         self.rng = np.random.default_rng(settings.seed)
-        prior = model.prior
-        d_mean = prior.d_mean if prior.d_mean is not None else (d0 if d0 is not None else 0.0)
-        v_mean = prior.v_mean if prior.v_mean is not None else (v0 if v0 is not None else 0.0)
-        self.x = model.sample_prior(settings.particles, self.rng, d_mean, v_mean)
+        self.x = model.sample_prior(settings.particles, self.rng, self.d_mean, self.v_mean)
         self.logw = np.full(settings.particles, -math.log(settings.particles))
-        self.t_prev = math.nan
-        self.n_steps = 0
-        self.gnss_state = np.array([math.nan, 0.0])
-        self._pending: list[tuple[float, float, float]] = []
-        self.skipped_gnss_before_start = 0
 
-    # online interface -------------------------------------------------------------------
-    def add_gnss(self, t: float, d: float, var: float | None = None) -> None:
-        """Queue a GNSS fix (time s, along-track position m, variance m²); it is used by the
-        first IMU sample at or after ``t``."""
-        if var is None:
-            var = self.model.gnss_sigma_m**2
-        self._pending.append((float(t), float(d), float(var)))
-
-    def step(self, t: float, gamma: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """Process one accelerometer sample; returns (mean (5,), std (5,), ess)."""
-        fixes = self._pending
-        self._pending = []
-        if fixes:
-            ft, fz, fv = (np.array(c, dtype=float) for c in zip(*fixes, strict=True))
-        else:
-            ft = fz = fv = np.empty(0)
-        res = self.process(np.array([t], dtype=float), np.array([gamma], dtype=float), ft, fz, fv)
-        return res.mean[0], res.std[0], float(res.ess[0])
-
-    # block interface (what the batch run uses) -----------------------------------------
-    def process(
-        self,
-        t: np.ndarray,
-        gamma: np.ndarray,
-        gnss_t: np.ndarray,
-        gnss_d: np.ndarray,
-        gnss_var: np.ndarray,
-        snapshot_times: tuple[float, ...] = (),
-    ) -> FilterResult:
-        """Process a block of IMU samples and the GNSS fixes that fall in it.
-
-        ``t`` must be strictly increasing and later than every sample already processed; fixes
-        are assigned to the first sample at or after their time. Fixes before the first sample
-        of the run are counted in ``skipped_gnss_before_start``.
-        """
-        import time as _time
-
-        k = t.size
+    def _run(self, plan: StepPlan) -> FilterResult:
         s = self.settings
-        first = self.n_steps == 0
-        t_prev = np.empty(k)
-        t_prev[0] = t[0] if first else self.t_prev
-        t_prev[1:] = t[:-1]
-        dt = t - t_prev
-        var_acc = np.where(dt > 0, self.model.acc_noise_density**2 / np.where(dt > 0, dt, 1.0), 1.0)
-        use_acc = dt > 0
-        # the first sample starts the clock; the prior spread of a enters the step after it
-        var_a_extra = np.where(self.n_steps + np.arange(k) == 1, self.model.prior.a_sigma**2, 0.0)
-
-        order = np.argsort(gnss_t, kind="stable")
-        gnss_t, gnss_d, gnss_var = gnss_t[order], gnss_d[order], gnss_var[order]
-        start_t = t[0] if first else self.t_prev
-        early = gnss_t < start_t if first else gnss_t <= start_t
-        self.skipped_gnss_before_start += int(early.sum())
-        gnss_t, gnss_d, gnss_var = gnss_t[~early], gnss_d[~early], gnss_var[~early]
-        step_of_fix = np.searchsorted(t, gnss_t, side="left")
-        inside = step_of_fix < k
-        if not inside.all():
-            # later than this block's last sample: keep them for the next block
-            for tt, dd, vv in zip(gnss_t[~inside], gnss_d[~inside], gnss_var[~inside], strict=True):
-                self._pending.append((float(tt), float(dd), float(vv)))
-        gnss_t, gnss_d, gnss_var = gnss_t[inside], gnss_d[inside], gnss_var[inside]
-        step_of_fix = step_of_fix[inside]
-        steps = np.arange(k)
-        fix_lo = np.searchsorted(step_of_fix, steps, side="left")
-        fix_hi = np.searchsorted(step_of_fix, steps, side="right")
-        fix_tau = gnss_t - t_prev[step_of_fix]
-
-        snap_t = np.asarray(sorted(snapshot_times), dtype=float)
-        snap_steps = np.searchsorted(t, snap_t, side="left")
-        keep = snap_steps < k
-        snap_t, snap_steps = snap_t[keep], snap_steps[keep].astype(np.int64)
+        k = plan.t.size
         n = s.particles
-        snap_x = np.empty((snap_steps.size, n, N_COLUMNS))
-        snap_logw = np.empty((snap_steps.size, n))
-
+        snap_x = np.empty((plan.snap_steps.size, n, N_COLUMNS))
+        snap_logw = np.empty((plan.snap_steps.size, n))
         mean = np.empty((k, N_STATES))
         std = np.empty((k, N_STATES))
         ess = np.empty(k)
         resampled = np.zeros(k, dtype=np.bool_)
-        t0 = _time.perf_counter()
         status = pf_steps(
             self.x,
             self.logw,
-            dt,
-            np.ascontiguousarray(gamma, dtype=float),
-            var_acc,
-            use_acc,
-            var_a_extra,
-            fix_lo.astype(np.int64),
-            fix_hi.astype(np.int64),
-            gnss_t,
-            fix_tau,
-            gnss_d,
-            gnss_var,
+            plan.dt,
+            plan.gamma,
+            plan.var_acc,
+            plan.use_acc,
+            plan.var_a_extra,
+            plan.fix_lo,
+            plan.fix_hi,
+            plan.fix_t,
+            plan.fix_tau,
+            plan.fix_z,
+            plan.fix_var,
             self.gnss_state,
             self.theta,
             s.proposal == "optimal",
@@ -501,7 +389,7 @@ class ParticleFilter:
             s.roughening,
             s.roughening_preserve_variance,
             ROUGHEN_COUPLING,
-            snap_steps,
+            plan.snap_steps,
             snap_x,
             snap_logw,
             mean,
@@ -510,31 +398,49 @@ class ParticleFilter:
             resampled,
             self.rng,
         )
-        runtime = _time.perf_counter() - t0
         if status >= 0:
             raise FilterDegeneracyError(
-                f"every particle weight vanished at t = {t[status]:.3f} s "
+                f"every particle weight vanished at t = {plan.t[status]:.3f} s "
                 "(a measurement far outside the cloud, or a NaN in the input)"
             )
-        self.n_steps += k
-        self.t_prev = float(t[-1])
         snaps = {
             float(st): (snap_x[i, :, :N_STATES], np.exp(snap_logw[i]))
-            for i, st in enumerate(snap_t)
+            for i, st in enumerate(plan.snap_t)
         }
-        return FilterResult(t, mean, std, ess, resampled, snaps, runtime)
+        return FilterResult(plan.t, mean, std, ess, resampled, snaps)
 
 
-def warm_up(model: AlongTrackModel, settings: ParticleFilterSettings) -> None:
-    """Compile (or load from numba's cache) the kernels with a tiny run, so that a timing of
-    the real run measures filtering, not compilation."""
-    from dataclasses import replace
-
-    tiny = replace(settings, particles=4)
-    t = np.array([0.0, 0.01, 0.02])
-    run_particle_filter(
-        model, tiny, t, np.zeros(3), np.array([0.005, 0.015]), np.zeros(2), snapshot_times=(0.01,)
+def run_filter(
+    filt: SequentialFilter,
+    imu_t: np.ndarray,
+    acc: np.ndarray,
+    gnss_t: np.ndarray,
+    gnss_d: np.ndarray,
+    gnss_var: np.ndarray | None = None,
+    snapshot_times: tuple[float, ...] = (),
+) -> FilterResult:
+    """Batch run of any along-track filter over whole arrays (IMU times s, forward specific
+    force m/s², GNSS times s, along-track positions m, optional white variances m²)."""
+    gnss_t = np.asarray(gnss_t, dtype=float)
+    if gnss_var is None:
+        gnss_var = np.full(gnss_t.size, filt.model.gnss_sigma_m**2)
+    return filt.process(
+        np.asarray(imu_t, dtype=float),
+        np.asarray(acc, dtype=float),
+        gnss_t,
+        np.asarray(gnss_d, dtype=float),
+        np.asarray(gnss_var, dtype=float),
+        snapshot_times,
     )
+
+
+def warm_up(make_filter) -> None:
+    """Compile (or load from numba's cache) a filter's kernels with a tiny run, so that a
+    timing of the real run measures filtering, not compilation. ``make_filter`` builds a
+    filter of the kind to warm up."""
+    t = np.array([0.0, 0.01, 0.02])
+    fixes = np.array([0.005, 0.015])
+    run_filter(make_filter(), t, np.zeros(3), fixes, np.zeros(2), snapshot_times=(0.01,))
 
 
 def run_particle_filter(
@@ -547,19 +453,7 @@ def run_particle_filter(
     gnss_var: np.ndarray | None = None,
     snapshot_times: tuple[float, ...] = (),
 ) -> FilterResult:
-    """Batch run over whole arrays (IMU times s, forward specific force m/s², GNSS times s,
-    along-track positions m, optional variances m²)."""
-    gnss_t = np.asarray(gnss_t, dtype=float)
-    gnss_d = np.asarray(gnss_d, dtype=float)
-    if gnss_var is None:
-        gnss_var = np.full(gnss_t.size, model.gnss_sigma_m**2)
-    d0, v0 = initial_guess(gnss_t, gnss_d)
+    """Batch particle filter over whole arrays, its prior means of (d, v) from the fixes."""
+    d0, v0 = initial_guess(np.asarray(gnss_t, dtype=float), np.asarray(gnss_d, dtype=float))
     pf = ParticleFilter(model, settings, d0=d0, v0=v0)
-    return pf.process(
-        np.asarray(imu_t, dtype=float),
-        np.asarray(acc, dtype=float),
-        gnss_t,
-        gnss_d,
-        np.asarray(gnss_var, dtype=float),
-        snapshot_times,
-    )
+    return run_filter(pf, imu_t, acc, gnss_t, gnss_d, gnss_var, snapshot_times)

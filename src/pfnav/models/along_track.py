@@ -235,25 +235,23 @@ class AlongTrackModel:
 
     def gnss_error_coefficients(self, dt: float) -> tuple[float, float]:
         """(β_e, driving σ_e) of the GNSS Gauss–Markov error over ``dt`` seconds."""
-        return gm_coefficients(dt, self.gnss_gm_sigma_m, self.gnss_gm_tau_s)
+        return gnss_error_step(dt, self.theta)
 
     # --- the linear(ised) view, for the Kalman-family filters -----------------------------
     def transition_matrix(self, dt: float) -> np.ndarray:
         """F(dt), shape (5, 5): x_k = F x_{k-1} + noise (the transition is linear)."""
-        c = step_coefficients(dt, self.theta)
-        f = np.eye(N_STATES)
-        f[D, V] = dt
-        f[D, A] = 0.5 * dt * dt
-        f[V, A] = dt
-        f[B, B] = c[2]
-        f[S, S] = c[4]
+        f = np.empty((N_STATES, N_STATES))
+        q = np.empty((N_STATES, N_STATES))
+        kalman_transition(dt, self.theta, 0.0, 0.0, f, q)
         return f
 
     def process_noise(self, dt: float, x: np.ndarray) -> np.ndarray:
         """Q(dt, x), shape (5, 5): covariance of the transition noise over ``dt`` from state
         ``x`` (the acceleration's share depends on the scale factor, see the module notes)."""
-        c = step_coefficients(dt, self.theta)
-        return np.diag([0.0, c[0] ** 2, c[1] / (1.0 + x[S]) ** 2, c[3] ** 2, c[5] ** 2])
+        f = np.empty((N_STATES, N_STATES))
+        q = np.empty((N_STATES, N_STATES))
+        kalman_transition(dt, self.theta, float(x[S]), 0.0, f, q)
+        return q
 
     def acc_noise_var(self, dt: float) -> float:
         """Variance of one accelerometer sample, (m/s²)², for a sample interval ``dt``."""
@@ -267,12 +265,16 @@ class AlongTrackModel:
     @staticmethod
     def acc_jacobian(x: np.ndarray) -> np.ndarray:
         """∂h_acc/∂x at ``x`` (5,), shape (5,)."""
-        return np.array([0.0, 0.0, 1.0 + x[S], 1.0, x[A]])
+        out = np.empty(N_STATES)
+        acc_jacobian_row(x, out)
+        return out
 
     @staticmethod
     def gnss_row(tau: float) -> np.ndarray:
         """∂d(t_{k-1} + τ)/∂x_{k-1}: the GNSS measurement row for a fix τ s after a sample."""
-        return np.array([1.0, tau, 0.5 * tau * tau, 0.0, 0.0])
+        out = np.empty(N_STATES)
+        gnss_jacobian_row(tau, out)
+        return out
 
 
 # --- compiled kernels: the same equations, per particle ------------------------------------
@@ -304,6 +306,54 @@ def acc_mean(a, b, s):
 def gnss_position(d: float, v: float, a: float, tau: float) -> float:
     """Along-track position τ seconds after the state (d, v, a), m."""
     return d + v * tau + 0.5 * a * tau * tau
+
+
+@njit(cache=True)
+def kalman_transition(
+    dt: float, theta: np.ndarray, s: float, var_a_extra: float, f: np.ndarray, q: np.ndarray
+) -> None:
+    """Fill F and Q (the top-left 5×5 of ``f``/``q``; the rest is left alone) for a step
+    ``dt`` from a state whose scale factor is ``s``: the Kalman filters' view of the same
+    transition :func:`propagate_particles` samples."""
+    sd_v, var_a, beta_b, sd_b, beta_s, sd_s = step_coefficients(dt, theta)
+    for i in range(N_STATES):
+        for j in range(N_STATES):
+            f[i, j] = 1.0 if i == j else 0.0
+            q[i, j] = 0.0
+    f[D, V] = dt
+    f[D, A] = 0.5 * dt * dt
+    f[V, A] = dt
+    f[B, B] = beta_b
+    f[S, S] = beta_s
+    q[V, V] = sd_v * sd_v
+    q[A, A] = (var_a + var_a_extra) / ((1.0 + s) * (1.0 + s))
+    q[B, B] = sd_b * sd_b
+    q[S, S] = sd_s * sd_s
+
+
+@njit(cache=True)
+def acc_jacobian_row(x: np.ndarray, out: np.ndarray) -> None:
+    """∂h_acc/∂x = [0, 0, 1 + S, 1, a] into ``out`` (its first five entries; others zeroed)."""
+    out[:] = 0.0
+    out[A] = 1.0 + x[S]
+    out[B] = 1.0
+    out[S] = x[A]
+
+
+@njit(cache=True)
+def gnss_jacobian_row(tau: float, out: np.ndarray) -> None:
+    """∂d(t + τ)/∂x = [1, τ, τ²/2, 0, 0] into ``out`` (others zeroed; a GNSS-error column, if
+    the caller carries one, is the caller's to set)."""
+    out[:] = 0.0
+    out[D] = 1.0
+    out[V] = tau
+    out[A] = 0.5 * tau * tau
+
+
+@njit(cache=True)
+def gnss_error_step(dt: float, theta: np.ndarray) -> tuple[float, float]:
+    """(β_e, driving σ_e) of the GNSS Gauss–Markov error between fixes ``dt`` apart."""
+    return gm_coefficients(dt, theta[TH_GNSS_GM_SIGMA], theta[TH_GNSS_GM_TAU])
 
 
 @njit(cache=True)
@@ -376,9 +426,7 @@ def propagate_particles(
     k_e = np.empty(n_fix)
     for j in range(n_fix):
         if np.isfinite(gnss_state[0]):
-            be, qe = gm_coefficients(
-                gnss_t[j] - gnss_state[0], theta[TH_GNSS_GM_SIGMA], theta[TH_GNSS_GM_TAU]
-            )
+            be, qe = gnss_error_step(gnss_t[j] - gnss_state[0], theta)
             p_pred = be * be * gnss_state[1] + qe * qe
         else:
             be = 0.0

@@ -1,0 +1,202 @@
+"""What every along-track filter shares: turning samples and fixes into prepared steps, and the
+online (one sample at a time) and block interfaces around a compiled kernel.
+
+A filter subclasses :class:`SequentialFilter` and implements :meth:`SequentialFilter._run`,
+which runs its kernel over a :class:`StepPlan`. The plan fixes the model's time conventions
+once for all filters: the first IMU sample starts the clock (its accelerometer value carries no
+weight; the prior's spread of ``a`` enters the next step), a GNSS fix belongs to the first IMU
+sample at or after it, and the accelerometer's variance per sample is n_a²/dt.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pfnav.models.along_track import AlongTrackModel
+
+
+@dataclass
+class FilterResult:
+    """Per-sample estimates of a filter run.
+
+    Attributes
+    ----------
+    t : ndarray (K,)
+        IMU sample times, s.
+    mean, std : ndarray (K, 5)
+        Posterior mean and standard deviation of [d, v, a, b, S] after each sample.
+    ess : ndarray (K,)
+        Effective sample size after the sample's update (NaN for Kalman filters).
+    resampled : ndarray (K,) of bool
+    snapshots : dict[float, tuple[ndarray, ndarray]]
+        Particle filters: requested time → (particles (N, 5), normalised weights (N,)).
+    snapshot_mixtures : dict[float, tuple[ndarray, ndarray, ndarray]]
+        Gaussian filters: requested time → (weights, position means m, position σ m) of the
+        Gaussian mixture (one component for a Kalman filter) that is the position posterior.
+    gated : int
+        GNSS fixes rejected by innovation gating.
+    """
+
+    t: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    ess: np.ndarray
+    resampled: np.ndarray
+    snapshots: dict[float, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    snapshot_mixtures: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(
+        default_factory=dict
+    )
+    runtime_s: float = 0.0
+    gated: int = 0
+
+
+@dataclass
+class StepPlan:
+    """A block of IMU samples and the fixes inside it, laid out for a compiled kernel."""
+
+    t: np.ndarray
+    dt: np.ndarray
+    gamma: np.ndarray
+    var_acc: np.ndarray
+    use_acc: np.ndarray
+    var_a_extra: np.ndarray
+    fix_lo: np.ndarray
+    fix_hi: np.ndarray
+    fix_t: np.ndarray
+    fix_tau: np.ndarray
+    fix_z: np.ndarray
+    fix_var: np.ndarray
+    snap_t: np.ndarray
+    snap_steps: np.ndarray
+
+
+def initial_guess(gnss_t: np.ndarray, gnss_d: np.ndarray, window_s: float = 3.0) -> tuple:
+    """Prior means of (d, v) from the data: the first fix, and the least-squares slope of the
+    fixes in the first ``window_s`` seconds (0 with fewer than two)."""
+    if gnss_t.size == 0:
+        return 0.0, 0.0
+    sel = gnss_t <= gnss_t[0] + window_s
+    if sel.sum() < 2:
+        return float(gnss_d[0]), 0.0
+    slope, icpt = np.polyfit(gnss_t[sel] - gnss_t[0], gnss_d[sel], 1)
+    return float(icpt), float(slope)
+
+
+class SequentialFilter:
+    """Online and block interface shared by the along-track filters.
+
+    Parameters
+    ----------
+    model : AlongTrackModel
+    d0, v0 : float
+        Prior means of position (m) and velocity (m/s) where the model's prior leaves them to
+        the data (see :func:`initial_guess`).
+    """
+
+    def __init__(
+        self, model: AlongTrackModel, d0: float | None = None, v0: float | None = None
+    ) -> None:
+        self.model = model
+        self.theta = model.theta
+        prior = model.prior
+        self.d_mean = prior.d_mean if prior.d_mean is not None else (d0 or 0.0)
+        self.v_mean = prior.v_mean if prior.v_mean is not None else (v0 or 0.0)
+        self.t_prev = math.nan
+        self.n_steps = 0
+        self._pending: list[tuple[float, float, float]] = []
+        self.skipped_gnss_before_start = 0
+        # time of the last fix used (NaN before the first) and the shared GNSS-error variance
+        self.gnss_state = np.array([math.nan, 0.0])
+
+    # online interface -------------------------------------------------------------------
+    def add_gnss(self, t: float, d: float, var: float | None = None) -> None:
+        """Queue a GNSS fix (time s, along-track position m, white-noise variance m²); it is
+        used by the first IMU sample at or after ``t``."""
+        if var is None:
+            var = self.model.gnss_sigma_m**2
+        self._pending.append((float(t), float(d), float(var)))
+
+    def step(self, t: float, gamma: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Process one accelerometer sample; returns (mean (5,), std (5,), ess)."""
+        fixes, self._pending = self._pending, []
+        if fixes:
+            ft, fz, fv = (np.array(c, dtype=float) for c in zip(*fixes, strict=True))
+        else:
+            ft = fz = fv = np.empty(0)
+        res = self.process(np.array([t], dtype=float), np.array([gamma], dtype=float), ft, fz, fv)
+        return res.mean[0], res.std[0], float(res.ess[0])
+
+    # block interface ---------------------------------------------------------------------
+    def process(
+        self,
+        t: np.ndarray,
+        gamma: np.ndarray,
+        gnss_t: np.ndarray,
+        gnss_d: np.ndarray,
+        gnss_var: np.ndarray,
+        snapshot_times: tuple[float, ...] = (),
+    ) -> FilterResult:
+        """Process a block of IMU samples and the GNSS fixes that fall in it.
+
+        ``t`` must be strictly increasing and later than every sample already processed.
+        Fixes before the first sample of the run are counted in
+        ``skipped_gnss_before_start``; fixes after the block's last sample wait for the next.
+        """
+        plan = self._plan(t, gamma, gnss_t, gnss_d, gnss_var, snapshot_times)
+        t0 = time.perf_counter()
+        res = self._run(plan)
+        res.runtime_s = time.perf_counter() - t0
+        self.n_steps += t.size
+        self.t_prev = float(t[-1])
+        return res
+
+    def _run(self, plan: StepPlan) -> FilterResult:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _plan(self, t, gamma, gnss_t, gnss_d, gnss_var, snapshot_times) -> StepPlan:
+        k = t.size
+        first = self.n_steps == 0
+        t_prev = np.empty(k)
+        t_prev[0] = t[0] if first else self.t_prev
+        t_prev[1:] = t[:-1]
+        dt = t - t_prev
+        safe_dt = np.where(dt > 0, dt, 1.0)
+        var_acc = np.where(dt > 0, self.model.acc_noise_density**2 / safe_dt, 1.0)
+        var_a_extra = np.where(self.n_steps + np.arange(k) == 1, self.model.prior.a_sigma**2, 0.0)
+
+        order = np.argsort(gnss_t, kind="stable")
+        gnss_t, gnss_d, gnss_var = gnss_t[order], gnss_d[order], gnss_var[order]
+        start_t = t[0] if first else self.t_prev
+        early = gnss_t < start_t if first else gnss_t <= start_t
+        self.skipped_gnss_before_start += int(early.sum())
+        gnss_t, gnss_d, gnss_var = gnss_t[~early], gnss_d[~early], gnss_var[~early]
+        step_of_fix = np.searchsorted(t, gnss_t, side="left")
+        inside = step_of_fix < k
+        for tt, dd, vv in zip(gnss_t[~inside], gnss_d[~inside], gnss_var[~inside], strict=True):
+            self._pending.append((float(tt), float(dd), float(vv)))
+        gnss_t, gnss_d, gnss_var = gnss_t[inside], gnss_d[inside], gnss_var[inside]
+        step_of_fix = step_of_fix[inside]
+        steps = np.arange(k)
+        snap_t = np.asarray(sorted(snapshot_times), dtype=float)
+        snap_steps = np.searchsorted(t, snap_t, side="left")
+        keep = snap_steps < k
+        return StepPlan(
+            t=t,
+            dt=dt,
+            gamma=np.ascontiguousarray(gamma, dtype=float),
+            var_acc=var_acc,
+            use_acc=dt > 0,
+            var_a_extra=var_a_extra,
+            fix_lo=np.searchsorted(step_of_fix, steps, side="left").astype(np.int64),
+            fix_hi=np.searchsorted(step_of_fix, steps, side="right").astype(np.int64),
+            fix_t=np.ascontiguousarray(gnss_t),
+            fix_tau=gnss_t - t_prev[step_of_fix],
+            fix_z=np.ascontiguousarray(gnss_d),
+            fix_var=np.ascontiguousarray(gnss_var),
+            snap_t=snap_t[keep],
+            snap_steps=snap_steps[keep].astype(np.int64),
+        )
