@@ -190,3 +190,35 @@ def test_nan_rows_are_skipped_counted_and_reported(good):
     assert s["samples"]["imu"]["read"] == len(lines) - 1
     assert s["samples"]["imu"]["used"] == len(lines) - 4
     assert s["samples"]["gnss"]["skipped"]["nonfinite_value"] == 1
+
+
+@pytest.mark.parametrize("method", ["rbpf", "ekf", "ukf"])
+def test_every_filter_writes_the_same_outputs(short_drive_files, tmp_path, method):
+    d = short_drive_files
+    out = tmp_path / method
+    r = runner.invoke(
+        app,
+        [
+            "run",
+            "--imu",
+            str(d / "imu.csv"),
+            "--gnss",
+            str(d / "gnss.csv"),
+            "--truth",
+            str(d / "truth.csv"),
+            "--filter",
+            method,
+            "--particles",
+            "20",
+            "--outage",
+            "20:10",
+            "--out",
+            str(out),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    header = (out / "solution.csv").read_text().splitlines()[0]
+    assert header == "t,d,d_std,v,v_std,a,a_std,b,b_std,S,S_std,ess"
+    s = json.loads((out / "summary.json").read_text())
+    assert s["filter"] == method and s["outages"][0]["drift_m"] < 20.0
+    assert all((out / "figures" / f).stat().st_size > 10_000 for f in FIGURES)

@@ -73,7 +73,10 @@ def _summary_table(summary: dict) -> RichTable:
     tab.add_column("quantity")
     tab.add_column("value", justify="right")
     s = summary["settings"]["filter"]
-    tab.add_row("particles / proposal", f"{s['particles']} / {s['proposal']}")
+    if s["method"] in ("pf", "rbpf"):
+        tab.add_row(f"{s['method']}: particles / proposal", f"{s['particles']} / {s['proposal']}")
+    else:
+        tab.add_row("filter", s["method"])
     tab.add_row("run time", f"{summary['runtime_s']:.3f} s")
     tab.add_row("real-time factor", f"{summary['real_time_factor']:.0f}×")
     for key, label in (
@@ -105,6 +108,7 @@ def run(
     ] = None,
     seed: Annotated[int | None, typer.Option(help="seed of the filter")] = None,
     proposal: Annotated[str | None, typer.Option(help="optimal | prior")] = None,
+    filter_: Annotated[str | None, typer.Option("--filter", help="pf | rbpf | ekf | ukf")] = None,
     config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
     figures: Annotated[bool, typer.Option(help="draw the four figures")] = True,
 ) -> None:
@@ -116,7 +120,12 @@ def run(
             raise InputError(f"--particles {particles}: the particle count must be at least 1")
         cfg = _load(
             config,
-            {"filter.particles": particles, "filter.seed": seed, "filter.proposal": proposal},
+            {
+                "filter.particles": particles,
+                "filter.seed": seed,
+                "filter.proposal": proposal,
+                "filter.method": filter_,
+            },
         )
         outages = [Outage.parse(o) for o in (outage or [])]
         result = run_files(cfg, imu, gnss, out, truth, outages, figures=figures)

@@ -135,8 +135,16 @@ class ModelConfig(_Section):
 
 
 class FilterConfig(_Section):
-    """How the particle filter runs."""
+    """Which filter runs, and how."""
 
+    method: Literal["pf", "rbpf", "ekf", "ukf"] = Field(
+        "pf", description="pf: particle filter; rbpf: particles over S, Kalman for the rest"
+    )
+    gnss_gate: float = Field(
+        0.0,
+        ge=0,
+        description="EKF/UKF: reject fixes whose normalised innovation^2 exceeds this; 0: off",
+    )
     particles: int = Field(100, ge=1, description="number of particles N")
     proposal: Literal["optimal", "prior"] = Field(
         "optimal", description="optimal: exact draw of a given gamma; prior: the paper's bootstrap"

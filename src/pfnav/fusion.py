@@ -6,7 +6,7 @@ Used by ``pfnav run`` and ``pfnav demo``; a library user can call :func:`fuse` o
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +14,10 @@ import numpy as np
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.metrics import coverage, rmse, truth_at
 from pfnav.evaluate.outages import Outage, apply_outages, outage_metrics
-from pfnav.filters.particle import ParticleFilter, run_particle_filter, warm_up
-from pfnav.filters.sequential import FilterResult
+from pfnav.filters.kalman import KalmanFilter
+from pfnav.filters.particle import ParticleFilter, run_filter, warm_up
+from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
+from pfnav.filters.sequential import FilterResult, SequentialFilter, initial_guess
 from pfnav.io.tables import (
     InputError,
     Table,
@@ -25,7 +27,7 @@ from pfnav.io.tables import (
     write_csv,
     write_json,
 )
-from pfnav.models.along_track import STATE_NAMES
+from pfnav.models.along_track import STATE_NAMES, AlongTrackModel
 
 
 @dataclass
@@ -41,6 +43,26 @@ class FusionRun:
     truth: dict[str, np.ndarray] | None = None
     truth_gnss_d: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
+
+
+def build_filter(
+    cfg: PfnavConfig,
+    model: AlongTrackModel | None = None,
+    d0: float | None = None,
+    v0: float | None = None,
+    particles: int | None = None,
+) -> SequentialFilter:
+    """The filter ``cfg.filter.method`` names, on the model of ``cfg.model``."""
+    model = model or cfg.model.build()
+    settings = cfg.filter.build()
+    if particles is not None:
+        settings = replace(settings, particles=particles)
+    method = cfg.filter.method
+    if method == "pf":
+        return ParticleFilter(model, settings, d0, v0)
+    if method == "rbpf":
+        return RaoBlackwellisedParticleFilter(model, settings, d0, v0)
+    return KalmanFilter(model, method, cfg.filter.gnss_gate, d0, v0)
 
 
 def fuse(
@@ -76,21 +98,13 @@ def fuse(
         raise InputError("the GNSS data has no usable fixes")
     keep = apply_outages(gnss_t, outages, float(imu_t[-1]))
     model = cfg.model.build()
-    settings = cfg.filter.build()
     var = None if gnss_std is None else gnss_std[keep] ** 2
-    from dataclasses import replace
-
-    warm_up(lambda: ParticleFilter(model, replace(settings, particles=4)))
+    d0, v0 = initial_guess(gnss_t[keep], gnss_d[keep])
+    warm_up(lambda: build_filter(cfg, model, d0, v0, particles=4))
     wall0 = time.perf_counter()
-    res = run_particle_filter(
-        model,
-        settings,
-        imu_t,
-        acc_x,
-        gnss_t[keep],
-        gnss_d[keep],
-        var,
-        snapshot_times=tuple(cfg.filter.snapshots_s),
+    filt = build_filter(cfg, model, d0, v0)
+    res = run_filter(
+        filt, imu_t, acc_x, gnss_t[keep], gnss_d[keep], var, tuple(cfg.filter.snapshots_s)
     )
     wall = time.perf_counter() - wall0
     used = keep & (gnss_t >= imu_t[0]) & (gnss_t <= imu_t[-1])
@@ -114,8 +128,10 @@ def fuse(
         "duration_s": duration,
         "runtime_s": wall,  # filtering only: the kernels were compiled before the clock
         "real_time_factor": duration / wall if wall > 0 else float("inf"),
+        "filter": cfg.filter.method,
         "resampling_steps": int(res.resampled.sum()),
         "min_ess": float(np.min(res.ess)),
+        "gnss_gated": int(res.gated),
     }
     run = FusionRun(res, gnss_t, gnss_d, keep, outages, summary, truth)
     if truth is not None:

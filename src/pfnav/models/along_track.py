@@ -130,7 +130,9 @@ class AlongTrackPrior:
             [
                 self.d_sigma**2,
                 self.v_sigma**2,
-                self.a_sigma**2,
+                # a starts at its mean: its prior spread enters the first step (var_a_extra),
+                # as it does for the particles
+                0.0,
                 (self.bias_high - self.bias_low) ** 2 / 12.0 + bias_sigma**2,
                 (self.scale_high - self.scale_low) ** 2 / 12.0 + scale_sigma**2,
             ]

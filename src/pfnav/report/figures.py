@@ -27,16 +27,34 @@ def _shade_outages(ax, run: FusionRun) -> None:
 
 
 def fig1_posterior(run: FusionRun, path: Path) -> None:
-    """Posterior of position at the snapshot times (weighted histogram of the particles)."""
-    snaps = run.result.snapshots
+    """Posterior of position at the snapshot times: a weighted histogram of the particles, or
+    the Gaussian (mixture) density of a Kalman filter or RBPF."""
+    res = run.result
+    snaps = {**{t: ("particles", v) for t, v in res.snapshots.items()}}
+    snaps.update({t: ("mixture", v) for t, v in res.snapshot_mixtures.items()})
     n = max(len(snaps), 1)
     fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.4), squeeze=False)
-    for ax, (ts, (xs, w)) in zip(axes[0], sorted(snaps.items()), strict=False):
-        d = xs[:, 0]
-        mean = float(np.sum(w * d))
-        bins = max(10, min(60, int(np.sqrt(d.size)) * 2))
-        ax.hist(d - mean, bins=bins, weights=w, density=True, color="tab:blue", alpha=0.7)
-        ax.set_title(f"t = {ts:g} s, N = {d.size}")
+    for ax, (ts, (kind, val)) in zip(axes[0], sorted(snaps.items()), strict=False):
+        if kind == "particles":
+            xs, w = val
+            d = xs[:, 0]
+            mean = float(np.sum(w * d))
+            bins = max(10, min(60, int(np.sqrt(d.size)) * 2))
+            ax.hist(d - mean, bins=bins, weights=w, density=True, color="tab:blue", alpha=0.7)
+            ax.set_title(f"t = {ts:g} s, N = {d.size}")
+        else:
+            w, mu, sd = val
+            mean = float(np.sum(w * mu))
+            spread = np.sqrt(np.sum(w * (sd**2 + (mu - mean) ** 2)))
+            xg = np.linspace(-4 * spread, 4 * spread, 400)
+            dens = np.zeros_like(xg)
+            for wi, mi, si in zip(w, mu, sd, strict=True):
+                if si > 0:
+                    dens += (
+                        wi * np.exp(-0.5 * ((xg + mean - mi) / si) ** 2) / (si * np.sqrt(2 * np.pi))
+                    )
+            ax.fill_between(xg, dens, color="tab:blue", alpha=0.5)
+            ax.set_title(f"t = {ts:g} s, {w.size} Gaussian(s)")
         ax.set_xlabel("position − posterior mean [m]")
         if run.truth is not None:
             dt = float(truth_at(np.array([ts]), run.truth["t"], run.truth["d"])[0])
@@ -60,14 +78,14 @@ def fig2_states(run: FusionRun, path: Path) -> None:
     for ax, (j, name, label, scale) in zip(axes, spec, strict=True):
         m, s = res.mean[:, j] * scale, res.std[:, j] * scale
         ax.fill_between(res.t, m - 2 * s, m + 2 * s, color="tab:blue", alpha=0.25, label="±2σ")
-        ax.plot(res.t, m, color="tab:blue", lw=1, label="PF estimate")
+        ax.plot(res.t, m, color="tab:blue", lw=1, label=f"{run.summary['filter']} estimate")
         if run.truth is not None and name in run.truth:
             ax.plot(run.truth["t"], run.truth[name] * scale, "k--", lw=1, label="truth")
         _shade_outages(ax, run)
         ax.set_ylabel(label)
     axes[0].legend(loc="upper right", fontsize=8, ncol=4)
     axes[-1].set_xlabel("time [s]")
-    fig.suptitle("Fig. 2 — IMU states estimated by the particle filter")
+    fig.suptitle(f"Fig. 2 — IMU states estimated ({run.summary['filter']})")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -84,19 +102,19 @@ def fig3_position(run: FusionRun, path: Path) -> None:
         ax.plot(run.gnss_t[k], g_err[k], ".", ms=2, color="tab:orange", label="GNSS alone")
         if (~k).any():
             ax.plot(run.gnss_t[~k], g_err[~k], ".", ms=2, color="0.6", label="GNSS withheld")
-        ax.plot(res.t, err, color="tab:blue", lw=1.2, label="PF fused")
+        ax.plot(res.t, err, color="tab:blue", lw=1.2, label=f"{run.summary['filter']} fused")
         ax.fill_between(
             res.t,
             -2 * res.std[:, 0],
             2 * res.std[:, 0],
             color="tab:blue",
             alpha=0.15,
-            label="PF ±2σ",
+            label="±2σ",
         )
         ax.set_ylabel("position error [m]")
     else:
         ax.plot(run.gnss_t, run.gnss_d, ".", ms=2, color="tab:orange", label="GNSS")
-        ax.plot(res.t, res.mean[:, 0], color="tab:blue", lw=1.2, label="PF fused")
+        ax.plot(res.t, res.mean[:, 0], color="tab:blue", lw=1.2, label="fused")
         ax.set_ylabel("along-track position [m]")
     _shade_outages(ax, run)
     ax.set_xlabel("time [s]")
@@ -129,7 +147,7 @@ def fig4_outage(run: FusionRun, path: Path) -> None:
                 alpha=0.2,
                 label="±2σ",
             )
-            axis.plot(res.t[sel], err[sel], color="tab:blue", label="PF error")
+            axis.plot(res.t[sel], err[sel], color="tab:blue", label="error")
             axis.axvspan(a0, a1, color="0.85", zorder=0)
             axis.axhline(0, color="k", lw=0.5)
         k_end = end_index(res.t, a1)

@@ -1,0 +1,311 @@
+"""Extended and unscented Kalman filters on the along-track model, compiled.
+
+The filters take every equation from :mod:`pfnav.models.along_track` (``kalman_transition``,
+``acc_mean``, ``acc_jacobian_row``, ``gnss_jacobian_row``, ``gnss_error_step``); what is theirs
+is only how a Gaussian is carried through them. The state is the model's five plus the GNSS
+Gauss–Markov error ``e`` (index 5), which the particle filter marginalises per particle and the
+Kalman filters carry as a state, moving it only at fixes exactly as the model does::
+
+    X = [d, v, a, b, S, e]
+
+- EKF: the accelerometer's ``(1 + S)·a + b`` linearised at the prediction.
+- UKF: the same measurement through the unscented transform (Wan & van der Merwe: α = 1,
+  β = 2, κ = 0; 2n + 1 sigma points). The transition is linear, so both predict exactly.
+
+GNSS updates are linear; with ``gate > 0`` a fix whose normalised innovation squared exceeds
+``gate`` is rejected and counted (the Kalman filters' answer to GNSS outliers, where the
+particle filter uses a heavy-tailed likelihood). Covariance updates use the Joseph form, which
+stays symmetric and positive semi-definite with the accelerometer's tiny noise at 100 Hz.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from pfnav.filters.sequential import FilterResult, SequentialFilter, StepPlan
+from pfnav.models.along_track import (
+    N_STATES,
+    A,
+    AlongTrackModel,
+    B,
+    S,
+    acc_jacobian_row,
+    acc_mean,
+    gnss_error_step,
+    gnss_jacobian_row,
+    kalman_transition,
+)
+
+E = 5  # the GNSS Gauss–Markov error in the Kalman state
+N_KF = 6
+KINDS = ("ekf", "ukf")
+
+
+@njit(cache=True)
+def kf_scalar_update(x: np.ndarray, p: np.ndarray, h: np.ndarray, r: float, nu: float) -> None:
+    """Update (x, P) in place with a scalar measurement of row ``h``, noise variance ``r``
+    and innovation ``nu`` (Joseph form)."""
+    n = x.size
+    ph = np.zeros(n)
+    for i in range(n):
+        for j in range(n):
+            ph[i] += p[i, j] * h[j]
+    s = r
+    for i in range(n):
+        s += h[i] * ph[i]
+    k = ph / s
+    for i in range(n):
+        x[i] += k[i] * nu
+    # P ← (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ
+    a = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            a[i, j] = (1.0 if i == j else 0.0) - k[i] * h[j]
+    ap = np.zeros((n, n))
+    for i in range(n):
+        for m in range(n):
+            if a[i, m] != 0.0:
+                for j in range(n):
+                    ap[i, j] += a[i, m] * p[m, j]
+    for i in range(n):
+        for j in range(i + 1):
+            acc = r * k[i] * k[j]
+            for m in range(n):
+                acc += ap[i, m] * a[j, m]
+            p[i, j] = acc
+            p[j, i] = acc
+
+
+@njit(cache=True)
+def kf_predict(x: np.ndarray, p: np.ndarray, f: np.ndarray, q: np.ndarray) -> None:
+    """x ← F x, P ← F P Fᵀ + Q, in place."""
+    n = x.size
+    xn = np.zeros(n)
+    for i in range(n):
+        for j in range(n):
+            xn[i] += f[i, j] * x[j]
+    fp = np.zeros((n, n))
+    for i in range(n):
+        for m in range(n):
+            if f[i, m] != 0.0:
+                for j in range(n):
+                    fp[i, j] += f[i, m] * p[m, j]
+    for i in range(n):
+        x[i] = xn[i]
+        for j in range(i + 1):
+            acc = q[i, j]
+            for m in range(n):
+                acc += fp[i, m] * f[j, m]
+            p[i, j] = acc
+            p[j, i] = acc
+
+
+@njit(cache=True)
+def gnss_error_predict(x: np.ndarray, p: np.ndarray, beta: float, drive: float) -> None:
+    """Move the GNSS error (index ``E``) to the next fix: e ← β e + drive·w."""
+    x[E] *= beta
+    for j in range(x.size):
+        p[E, j] *= beta
+        p[j, E] *= beta
+    p[E, E] += drive * drive
+
+
+@njit(cache=True)
+def chol_psd(a: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of a positive semi-definite matrix; a direction without variance
+    (a pivot ≤ 0, e.g. a state held fixed) gets a zero column instead of a failure."""
+    n = a.shape[0]
+    low = np.zeros((n, n))
+    for j in range(n):
+        acc = a[j, j]
+        for m in range(j):
+            acc -= low[j, m] ** 2
+        if acc <= 1e-300:
+            continue
+        low[j, j] = math.sqrt(acc)
+        for r in range(j + 1, n):
+            v = a[r, j]
+            for m in range(j):
+                v -= low[r, m] * low[j, m]
+            low[r, j] = v / low[j, j]
+    return low
+
+
+@njit(cache=True)
+def ukf_acc_update(x: np.ndarray, p: np.ndarray, gamma: float, r: float) -> None:
+    """Unscented update with the accelerometer γ = (1 + S)·a + b + η (α = 1, β = 2, κ = 0)."""
+    n = x.size
+    low = chol_psd(p)
+    c = math.sqrt(n)  # √(n + λ), λ = α²(n + κ) − n = 0
+    n_sig = 2 * n + 1
+    chi = np.empty((n_sig, n))
+    for j in range(n):
+        chi[0, j] = x[j]
+    for i in range(n):
+        for j in range(n):
+            chi[1 + i, j] = x[j] + c * low[j, i]
+            chi[1 + n + i, j] = x[j] - c * low[j, i]
+    wm = np.full(n_sig, 1.0 / (2.0 * n))
+    wc = wm.copy()
+    wm[0] = 0.0
+    wc[0] = 2.0  # λ/(n + λ) + (1 − α² + β)
+    y = np.empty(n_sig)
+    y_mean = 0.0
+    for i in range(n_sig):
+        y[i] = acc_mean(chi[i, A], chi[i, B], chi[i, S])
+        y_mean += wm[i] * y[i]
+    pyy = r
+    pxy = np.zeros(n)
+    for i in range(n_sig):
+        dy = y[i] - y_mean
+        pyy += wc[i] * dy * dy
+        for j in range(n):
+            pxy[j] += wc[i] * (chi[i, j] - x[j]) * dy
+    k = pxy / pyy
+    nu = gamma - y_mean
+    for i in range(n):
+        x[i] += k[i] * nu
+    for i in range(n):
+        for j in range(i + 1):
+            v = p[i, j] - k[i] * pyy * k[j]
+            p[i, j] = v
+            p[j, i] = v
+
+
+@njit(cache=True)
+def kalman_steps(
+    x: np.ndarray,
+    p: np.ndarray,
+    dt: np.ndarray,
+    gamma: np.ndarray,
+    var_acc: np.ndarray,
+    use_acc: np.ndarray,
+    var_a_extra: np.ndarray,
+    fix_lo: np.ndarray,
+    fix_hi: np.ndarray,
+    fix_t: np.ndarray,
+    fix_tau: np.ndarray,
+    fix_z: np.ndarray,
+    fix_var: np.ndarray,
+    gnss_state: np.ndarray,
+    theta: np.ndarray,
+    unscented: bool,
+    gate: float,
+    out_mean: np.ndarray,
+    out_std: np.ndarray,
+) -> int:
+    """Run an EKF (or UKF) over K prepared steps; returns the number of gated fixes."""
+    f = np.zeros((N_KF, N_KF))
+    q = np.zeros((N_KF, N_KF))
+    h = np.zeros(N_KF)
+    gated = 0
+    for k in range(dt.size):
+        for j in range(fix_lo[k], fix_hi[k]):
+            if np.isfinite(gnss_state[0]):
+                be, qe = gnss_error_step(fix_t[j] - gnss_state[0], theta)
+                gnss_error_predict(x, p, be, qe)
+            gnss_state[0] = fix_t[j]
+            gnss_jacobian_row(fix_tau[j], h)
+            h[E] = 1.0
+            nu = fix_z[j]
+            s_nu = fix_var[j]
+            for a_ in range(N_KF):
+                nu -= h[a_] * x[a_]
+                for b_ in range(N_KF):
+                    s_nu += h[a_] * p[a_, b_] * h[b_]
+            if gate > 0.0 and nu * nu / s_nu > gate:
+                gated += 1
+                continue
+            kf_scalar_update(x, p, h, fix_var[j], nu)
+        if use_acc[k]:
+            kalman_transition(dt[k], theta, x[S], var_a_extra[k], f, q)
+            f[E, E] = 1.0  # e moves only at fixes
+            kf_predict(x, p, f, q)
+            if unscented:
+                ukf_acc_update(x, p, gamma[k], var_acc[k])
+            else:
+                acc_jacobian_row(x, h)
+                nu = gamma[k] - acc_mean(x[A], x[B], x[S])
+                kf_scalar_update(x, p, h, var_acc[k], nu)
+        for j in range(N_STATES):
+            out_mean[k, j] = x[j]
+            out_std[k, j] = math.sqrt(max(p[j, j], 0.0))
+    return gated
+
+
+class KalmanFilter(SequentialFilter):
+    """EKF or UKF on the along-track model, online or in blocks.
+
+    Parameters
+    ----------
+    model : AlongTrackModel
+    kind : {"ekf", "ukf"}
+    gate : float
+        Reject GNSS fixes whose normalised innovation squared exceeds this (0: no gating).
+    d0, v0 : float
+        Prior means of position and velocity where the model's prior leaves them to the data.
+    """
+
+    def __init__(
+        self,
+        model: AlongTrackModel,
+        kind: str = "ekf",
+        gate: float = 0.0,
+        d0: float | None = None,
+        v0: float | None = None,
+    ) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        super().__init__(model, d0, v0)
+        self.kind = kind
+        self.gate = float(gate)
+        mean, cov = model.prior_mean_cov(self.d_mean, self.v_mean)
+        self.x = np.zeros(N_KF)
+        self.x[:N_STATES] = mean
+        self.p = np.zeros((N_KF, N_KF))
+        self.p[:N_STATES, :N_STATES] = cov
+        self.p[E, E] = model.gnss_gm_sigma_m**2
+        self.gated = 0
+
+    def _run(self, plan: StepPlan) -> FilterResult:
+        k = plan.t.size
+        mean = np.empty((k, N_STATES))
+        std = np.empty((k, N_STATES))
+        gated = kalman_steps(
+            self.x,
+            self.p,
+            plan.dt,
+            plan.gamma,
+            plan.var_acc,
+            plan.use_acc,
+            plan.var_a_extra,
+            plan.fix_lo,
+            plan.fix_hi,
+            plan.fix_t,
+            plan.fix_tau,
+            plan.fix_z,
+            plan.fix_var,
+            self.gnss_state,
+            self.theta,
+            self.kind == "ukf",
+            self.gate,
+            mean,
+            std,
+        )
+        self.gated += gated
+        mix = {
+            float(ts): (np.ones(1), mean[i : i + 1, 0].copy(), std[i : i + 1, 0].copy())
+            for ts, i in zip(plan.snap_t, plan.snap_steps, strict=True)
+        }
+        return FilterResult(
+            plan.t,
+            mean,
+            std,
+            np.full(k, np.nan),
+            np.zeros(k, dtype=bool),
+            snapshot_mixtures=mix,
+            gated=gated,
+        )
