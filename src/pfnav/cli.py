@@ -34,8 +34,18 @@ def _fail(msg: str) -> None:
     raise typer.Exit(EXIT_BAD_INPUT)
 
 
-def _load(config: Path | None, overrides: dict) -> PfnavConfig:
-    return load_config(config, {k: v for k, v in overrides.items() if v is not None})
+def _load(config: Path | None, overrides: dict, scenario: str | None = None) -> PfnavConfig:
+    """The file's settings, then the scenario's, then the command line's."""
+    base: dict = {}
+    if scenario is not None:
+        from pfnav.scenarios import get_scenario
+
+        try:
+            base = dict(get_scenario(scenario).overrides)
+        except ValueError as e:
+            raise ConfigError(f"--scenario: {e}") from None
+    base.update({k: v for k, v in overrides.items() if v is not None})
+    return load_config(config, base)
 
 
 def write_simulation(sim, out: Path) -> None:
@@ -51,13 +61,16 @@ def simulate(
     out: Annotated[Path, typer.Option(help="output folder")],
     seed: Annotated[int, typer.Option(help="random seed of the drive")] = 1,
     duration: Annotated[float | None, typer.Option(help="drive length [s]")] = None,
+    scenario: Annotated[
+        str | None, typer.Option(help="paper | uniform-prior | heavy-tail-gps | large-scale-factor")
+    ] = None,
     config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
 ) -> None:
     """Simulate a 1-D drive with an MTi-G-like accelerometer and GPS."""
     from pfnav.sim import simulate as simulate_drive
 
     try:
-        cfg = _load(config, {"simulation.duration_s": duration})
+        cfg = _load(config, {"simulation.duration_s": duration}, scenario)
     except ConfigError as e:
         _fail(str(e))
     sim = simulate_drive(cfg.simulation, seed=seed)
@@ -109,6 +122,9 @@ def run(
     seed: Annotated[int | None, typer.Option(help="seed of the filter")] = None,
     proposal: Annotated[str | None, typer.Option(help="optimal | prior")] = None,
     filter_: Annotated[str | None, typer.Option("--filter", help="pf | rbpf | ekf | ukf")] = None,
+    scenario: Annotated[
+        str | None, typer.Option(help="apply a simulation scenario's model and filter settings")
+    ] = None,
     config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
     figures: Annotated[bool, typer.Option(help="draw the four figures")] = True,
 ) -> None:
@@ -126,6 +142,7 @@ def run(
                 "filter.proposal": proposal,
                 "filter.method": filter_,
             },
+            scenario,
         )
         outages = [Outage.parse(o) for o in (outage or [])]
         result = run_files(cfg, imu, gnss, out, truth, outages, figures=figures)

@@ -46,6 +46,15 @@ class SimulationConfig(_Section):
     gnss_gm_sigma_m: float = Field(2.0, ge=0, description="GPS Gauss-Markov error sigma [m]")
     gnss_gm_tau_s: float = Field(30.0, gt=0, description="GPS error correlation time [s]")
     gnss_white_sigma_m: float = Field(0.5, ge=0, description="GPS white error sigma [m]")
+    gnss_outlier_prob: float = Field(
+        0.0, ge=0, lt=1, description="probability that a fix is an outlier [1]"
+    )
+    gnss_outlier_sigma_m: float = Field(
+        30.0, ge=0, description="sigma of an outlier's extra error [m]"
+    )
+    accel_time_scale: float = Field(
+        1.0, gt=0, description="duration of speed changes, x default (0.5: twice as hard)"
+    )
 
 
 class ModelConfig(_Section):
@@ -80,6 +89,12 @@ class ModelConfig(_Section):
         2.0, ge=0, description="GPS Gauss-Markov (slowly wandering) error sigma [m]; 0: white"
     )
     gnss_gm_tau_s: float = Field(30.0, gt=0, description="GPS error correlation time [s]")
+    gnss_outlier_prob: float = Field(
+        0.0, ge=0, lt=1, description="probability of a GPS outlier (mixture likelihood) [1]"
+    )
+    gnss_outlier_sigma_m: float = Field(
+        30.0, gt=0, description="sigma of an outlier's extra GPS error [m]"
+    )
     prior_d_mean: float | None = Field(
         None, description="prior position mean [m]; unset: the first GPS fix"
     )
@@ -130,6 +145,8 @@ class ModelConfig(_Section):
             gnss_sigma_m=self.gnss_sigma_m,
             gnss_gm_sigma_m=self.gnss_gm_sigma_m,
             gnss_gm_tau_s=self.gnss_gm_tau_s,
+            gnss_outlier_prob=self.gnss_outlier_prob,
+            gnss_outlier_sigma_m=self.gnss_outlier_sigma_m,
             prior=prior,
         )
 

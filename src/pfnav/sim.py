@@ -9,7 +9,8 @@ Sensor model (the defaults of :class:`SimulationConfig`)::
     γ = (1 + S0 + S_gm(t))·a + b0 + b_gm(t) + η       η ~ N(0, n_a²·f_imu)
     z = d(t_g) + e_gm(t_g) + u                          u ~ N(0, σ_w²)
 
-with turn-on values ``b0 ~ U(±0.1) m/s²``, ``S0 ~ U(±3 %)`` and Gauss–Markov parts.
+with turn-on values ``b0 ~ U(±0.1) m/s²``, ``S0 ~ U(±3 %)`` and Gauss–Markov parts; with
+``gnss_outlier_prob`` > 0 a fix is, with that probability, off by a further N(0, σ_o²).
 """
 
 from __future__ import annotations
@@ -62,16 +63,17 @@ def speed_profile(cfg: SimulationConfig, rng: np.random.Generator) -> list[Pulse
     t = rng.uniform(3.0, 8.0) * f
     pulses: list[Pulse] = []
     v_cruise = rng.uniform(0.8, 1.0) * cfg.max_speed_mps
-    t_acc = rng.uniform(9.0, 14.0) * f
+    f_acc = f * cfg.accel_time_scale
+    t_acc = rng.uniform(9.0, 14.0) * f_acc
     pulses.append(Pulse(t, t_acc, 2.0 * v_cruise / t_acc))
     t += t_acc
     v = v_cruise
-    t_brake = rng.uniform(7.0, 11.0) * f
+    t_brake = rng.uniform(7.0, 11.0) * f_acc
     t_stop_margin = rng.uniform(6.0, 12.0) * f
     brake_start = dur - t_stop_margin - t_brake
     while True:
         gap = rng.uniform(4.0, 12.0) * f
-        t_p = rng.uniform(5.0, 12.0) * f
+        t_p = rng.uniform(5.0, 12.0) * f_acc
         if t + gap + t_p > brake_start - 2.0 * f:
             break
         lo = max(-3.0, 0.35 * cfg.max_speed_mps - v)
@@ -122,5 +124,8 @@ def simulate(cfg: SimulationConfig | None = None, seed: int = 1) -> SimulatedDri
     g_d, _, _ = kinematics(pulses, gnss_t)
     err = simulate_gauss_markov(gnss_t, cfg.gnss_gm_sigma_m, cfg.gnss_gm_tau_s, r_gnss)
     err += cfg.gnss_white_sigma_m * r_gnss.standard_normal(gnss_t.size)
+    if cfg.gnss_outlier_prob > 0.0:
+        outlier = r_gnss.random(gnss_t.size) < cfg.gnss_outlier_prob
+        err += outlier * cfg.gnss_outlier_sigma_m * r_gnss.standard_normal(gnss_t.size)
     truth = {"t": imu_t, "d": d, "v": v, "a": a, "b": b, "S": s}
     return SimulatedDrive(imu_t, acc_x, gnss_t, g_d + err, g_d, truth, cfg, seed)

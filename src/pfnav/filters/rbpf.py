@@ -37,6 +37,7 @@ from pfnav.models.along_track import (
     acc_mean,
     gnss_error_step,
     gnss_jacobian_row,
+    gnss_mixture,
     kalman_transition,
     step_coefficients,
 )
@@ -128,8 +129,10 @@ def rbpf_steps(
                 for m in range(N_KF):
                     nu -= h[m] * xi[m]
                 s_nu = _innovation_var(pi, h, fix_var[lo + j])
-                inc += _log_normal(nu, s_nu)
-                kf_scalar_update(xi, pi, h, fix_var[lo + j], nu)
+                ll, p_in = gnss_mixture(nu, s_nu, theta)
+                inc += ll
+                if p_in >= 0.5:  # read as an outlier, the fix leaves the particle's filter alone
+                    kf_scalar_update(xi, pi, h, fix_var[lo + j], nu)
             if use_acc[k]:
                 s_new = beta_s * xi[S] + sd_s * rng.standard_normal()
                 kalman_transition(dt[k], theta, s_new, var_a_extra[k], f, q)

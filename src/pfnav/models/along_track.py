@@ -86,7 +86,9 @@ TH_SCALE_TAU = 7  # s (GM only)
 TH_GNSS_SIGMA = 8  # m, white part, used when a fix carries no standard deviation of its own
 TH_GNSS_GM_SIGMA = 9  # m, Gauss–Markov part of the GNSS error
 TH_GNSS_GM_TAU = 10  # s
-N_THETA = 11
+TH_OUTLIER_P = 11  # probability that a fix is an outlier
+TH_OUTLIER_SIGMA = 12  # m, σ of an outlier's extra error
+N_THETA = 13
 
 
 @dataclass(frozen=True)
@@ -187,6 +189,9 @@ class AlongTrackModel:
         White part of the GNSS along-track error σ (m) when a fix has none of its own.
     gnss_gm_sigma_m, gnss_gm_tau_s : float
         Gauss–Markov part of the GNSS error: σ (m) and correlation time (s); σ = 0: white only.
+    gnss_outlier_prob, gnss_outlier_sigma_m : float
+        Heavy tail of the GNSS error: with probability ε a fix carries an extra N(0, σ_o²)
+        error (a two-component mixture likelihood); ε = 0: Gaussian.
     prior : AlongTrackPrior
     """
 
@@ -201,6 +206,8 @@ class AlongTrackModel:
     gnss_sigma_m: float = 0.5
     gnss_gm_sigma_m: float = 2.0
     gnss_gm_tau_s: float = 30.0
+    gnss_outlier_prob: float = 0.0
+    gnss_outlier_sigma_m: float = 30.0
     prior: AlongTrackPrior = AlongTrackPrior()
 
     @property
@@ -218,6 +225,8 @@ class AlongTrackModel:
         th[TH_GNSS_SIGMA] = self.gnss_sigma_m
         th[TH_GNSS_GM_SIGMA] = self.gnss_gm_sigma_m
         th[TH_GNSS_GM_TAU] = self.gnss_gm_tau_s
+        th[TH_OUTLIER_P] = self.gnss_outlier_prob
+        th[TH_OUTLIER_SIGMA] = self.gnss_outlier_sigma_m
         return th
 
     def prior_mean_cov(self, d_mean: float, v_mean: float) -> tuple[np.ndarray, np.ndarray]:
@@ -359,6 +368,26 @@ def gnss_error_step(dt: float, theta: np.ndarray) -> tuple[float, float]:
 
 
 @njit(cache=True)
+def gnss_mixture(nu: float, var: float, theta: np.ndarray) -> tuple[float, float]:
+    """Log-likelihood of a GNSS innovation ``nu`` with inlier variance ``var`` under the
+    model's outlier mixture, and the probability that the fix is an inlier.
+
+    With ε = 0 this is the Gaussian log N(ν; 0, var) and probability 1.
+    """
+    eps = theta[TH_OUTLIER_P]
+    l_in = -0.5 * (nu * nu / var + math.log(var))
+    if eps <= 0.0:
+        return l_in, 1.0
+    var_out = var + theta[TH_OUTLIER_SIGMA] ** 2
+    l_out = -0.5 * (nu * nu / var_out + math.log(var_out))
+    a = math.log1p(-eps) + l_in
+    b = math.log(eps) + l_out
+    m = max(a, b)
+    lse = m + math.log(math.exp(a - m) + math.exp(b - m))
+    return lse, math.exp(a - lse)
+
+
+@njit(cache=True)
 def propagate_particles(
     x: np.ndarray,
     logw: np.ndarray,
@@ -454,6 +483,7 @@ def propagate_particles(
     # and with the optimal proposal the whole predictive variance) cancel when the weights are
     # normalised; they are left out of the per-particle loop.
     half_inv_se = 0.5 / s_e
+    heavy = theta[TH_OUTLIER_P] > 0.0
     half_inv_pred = 0.5 / (var_a + var_acc)  # optimal proposal: S-free predictive variance
     half_inv_acc = 0.5 / var_acc
     for i in range(n):
@@ -464,8 +494,15 @@ def propagate_particles(
         for j in range(n_fix):
             e_pred = beta_e[j] * x[i, E_MEAN]
             nu_g = gnss_z[j] - gnss_position(d, v, a, gnss_tau[j]) - e_pred
-            inc -= nu_g * nu_g * half_inv_se[j]
-            x[i, E_MEAN] = e_pred + k_e[j] * nu_g
+            if heavy:
+                # a particle that reads the fix as an outlier leaves its GNSS-error mean alone
+                # (assumed-density approximation: the shared variance takes the inlier update)
+                ll, p_in = gnss_mixture(nu_g, s_e[j], theta)
+                inc += ll
+                x[i, E_MEAN] = e_pred + (k_e[j] * nu_g if p_in >= 0.5 else 0.0)
+            else:
+                inc -= nu_g * nu_g * half_inv_se[j]
+                x[i, E_MEAN] = e_pred + k_e[j] * nu_g
         x[i, D] = d + v * dt + 0.5 * a * dt * dt
         x[i, V] = v + a * dt + sd_v * rng.standard_normal()
         b = beta_b * x[i, B] + sd_b * rng.standard_normal()
