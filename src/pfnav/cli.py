@@ -175,6 +175,71 @@ def demo(
     console.print(f"figures in {out}/figures/, solution in {out}/solution.csv")
 
 
+@app.command()
+def compare(
+    out: Annotated[Path, typer.Option(help="output folder")],
+    runs: Annotated[int, typer.Option(help="seeded simulations R")] = 20,
+    scenario: Annotated[str, typer.Option(help="a scenario name (see pfnav.scenarios)")] = (
+        "paper"
+    ),
+    particles: Annotated[
+        list[int] | None, typer.Option(help="PF particle counts; repeatable")
+    ] = None,
+    rbpf_particles: Annotated[
+        list[int] | None, typer.Option(help="RBPF particle counts; repeatable")
+    ] = None,
+    outage: Annotated[
+        str | None, typer.Option(help="START:LENGTH [s]; default: the scenario's")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="tcp://HOST:PORT of a running Dask scheduler")
+    ] = None,
+    workers: Annotated[int | None, typer.Option(help="local cluster: worker processes")] = None,
+    resume: Annotated[bool, typer.Option(help="keep finished runs in OUT/results")] = False,
+    serial: Annotated[bool, typer.Option(help="run in this process, no Dask")] = False,
+) -> None:
+    """Every filter on R seeded simulations of a scenario, beside the PCRLB, on Dask."""
+    from pfnav.evaluate import study
+    from pfnav.scenarios import get_scenario
+
+    try:
+        sc = get_scenario(scenario)
+        if runs < 1:
+            raise InputError(f"--runs {runs}: at least one run")
+        if any(n < 1 for n in (particles or []) + (rbpf_particles or [])):
+            raise InputError("particle counts must be at least 1")
+        o = Outage.parse(outage) if outage else sc.outage
+    except (InputError, ValueError) as e:
+        _fail(str(e))
+    jobs = study.plan_jobs(
+        scenario,
+        runs,
+        particles or [100, 1000],
+        rbpf_particles or [50],
+        (o.start_s, o.length_s),
+    )
+    res_dir = out / "results"
+    if serial:
+        if not resume:
+            for p in res_dir.glob("*.parquet"):
+                p.unlink()
+        done = study.finished_keys(res_dir) if resume else set()
+        wall = study.run_serial([j for j in jobs if j.key not in done], res_dir)
+        info = {"jobs": len(jobs), "ran": len(jobs) - len(done), "wall_s": wall}
+    else:
+        try:
+            info = study.run_study(jobs, res_dir, scheduler, workers, resume)
+        except OSError as e:
+            _fail(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})")
+    console.print(
+        f"{info['ran']} filter runs in {info['wall_s']:.1f} s"
+        + (f" ({info['jobs'] - info['ran']} kept from before)" if resume else "")
+    )
+    _, md = study.write_study_outputs(out, scenario, runs, o)
+    sys.stdout.write(md)
+    console.print(f"wrote {out}/compare.csv, compare.md, bound.csv, figures/, results/")
+
+
 @app.command("config")
 def config_cmd(
     file: Annotated[Path | None, typer.Argument(help="a TOML file to validate")] = None,

@@ -183,3 +183,43 @@ def write_figures(run: FusionRun, out_dir: str | Path) -> list[Path]:
     for fn, p in zip((fig1_posterior, fig2_states, fig3_position, fig4_outage), paths, strict=True):
         fn(run, p)
     return paths
+
+
+def _groups(cols: dict) -> dict[str, list[int]]:
+    from pfnav.evaluate.study import label
+
+    groups: dict[str, list[int]] = {}
+    for i, (f, n) in enumerate(zip(cols["filter"], cols["particles"], strict=True)):
+        groups.setdefault(label(f, n), []).append(i)
+    return groups
+
+
+def rmse_over_time(cols: dict, bound: dict, path: Path, scenario: str) -> None:
+    """Each filter's position RMSE over the runs, against time, with the PCRLB."""
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for name, idx in _groups(cols).items():
+        t = np.asarray(cols["t"][idx[0]])
+        e = np.array([cols["err_position_m"][i] for i in idx])
+        ax.plot(t, np.sqrt(np.mean(e**2, axis=0)), lw=1.1, label=f"{name} ({len(idx)} runs)")
+    ax.plot(bound["t"], bound["pcrlb_position_m"], "k--", lw=1.5, label="PCRLB")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("position RMSE [m]")
+    ax.set_title(f"RMSE over time against the posterior Cramér–Rao bound — {scenario}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def drift_distribution(cols: dict, path: Path, scenario: str) -> None:
+    """The distribution over runs of each filter's drift at the outage's end."""
+    groups = _groups(cols)
+    fig, ax = plt.subplots(figsize=(1.6 * len(groups) + 2, 4.5))
+    data = [np.asarray(cols["drift_m"], dtype=float)[idx] for idx in groups.values()]
+    ax.boxplot(data, showfliers=True)
+    ax.set_xticks(range(1, len(groups) + 1), list(groups), rotation=20)
+    ax.set_ylabel("drift at the outage's end [m]")
+    ax.set_title(f"Outage drift per filter — {scenario}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

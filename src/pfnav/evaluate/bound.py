@@ -1,0 +1,203 @@
+"""The posterior Cramér–Rao lower bound (Tichavský, Muravchik & Nehorai 1998) of a scenario.
+
+The bound is computed for the error structure the scenario's data really have — the
+simulator's: turn-on bias and scale factor as constants and their in-run parts as separate
+Gauss–Markov states, the GNSS error as a Gauss–Markov state plus white (or outlier-mixture)
+noise — so that it is a floor under the mean-square error of any filter on that data, whatever
+model the filter assumes. State::
+
+    z = [d, v, a, b0, b_gm, s0, s_gm, e]
+
+The dynamics are linear and Gaussian (the acceleration a random walk with the filters' jerk
+density, which only loosens the bound: the simulated drive is smoother), so the recursion is
+
+    J_k = (F J_{k−1}⁻¹ Fᵀ + Q)⁻¹ + E[H_kᵀ R⁻¹ H_k],
+
+the expectation of the accelerometer's information, whose Jacobian ``[0, 0, 1 + s, 1, 1, a,
+a, 0]`` depends on the true acceleration and scale factor, taken by Monte Carlo over simulated
+trajectories; the GNSS rows are the same on every trajectory. Uniform turn-on priors enter as
+Gaussians of the same variance (a uniform density has no Fisher information; this is the usual
+regularisation). A heavy-tailed GNSS error enters through the Fisher information of its
+mixture density, which is below 1/σ².
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from pfnav.config import PfnavConfig
+from pfnav.sim import simulate
+
+N_BOUND = 8
+
+
+def mixture_information(sigma: float, eps: float, sigma_out: float) -> float:
+    """Fisher information (1/m²) of the location of N(0, σ²) mixed with ε·N(0, σ² + σ_o²)."""
+    if eps <= 0.0:
+        return 1.0 / sigma**2
+    s2 = np.sqrt(sigma**2 + sigma_out**2)
+    u = np.linspace(-12 * s2, 12 * s2, 400_001)
+    g1 = np.exp(-0.5 * (u / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
+    g2 = np.exp(-0.5 * (u / s2) ** 2) / (s2 * np.sqrt(2 * np.pi))
+    p = (1 - eps) * g1 + eps * g2
+    dp = -(1 - eps) * g1 * u / sigma**2 - eps * g2 * u / s2**2
+    integrand = np.where(p > 1e-300, dp * dp / np.maximum(p, 1e-300), 0.0)
+    return float(np.sum(integrand) * (u[1] - u[0]))
+
+
+@njit(cache=True)
+def _bound_recursion(
+    p0: np.ndarray,
+    dt: np.ndarray,
+    acc_info: np.ndarray,
+    fix_lo: np.ndarray,
+    fix_hi: np.ndarray,
+    fix_tau: np.ndarray,
+    fix_dt: np.ndarray,
+    gnss_info: float,
+    q_a: float,
+    bias_sigma: float,
+    bias_tau: float,
+    scale_sigma: float,
+    scale_tau: float,
+    e_sigma: float,
+    e_tau: float,
+    out_var: np.ndarray,
+) -> None:
+    n = N_BOUND
+    p = p0.copy()
+    for k in range(dt.size):
+        for j in range(fix_lo[k], fix_hi[k]):
+            if fix_dt[j] > 0.0:  # the GNSS error moves between fixes
+                be = math.exp(-fix_dt[j] / e_tau)
+                for m in range(n):
+                    p[7, m] *= be
+                    p[m, 7] *= be
+                p[7, 7] += e_sigma * e_sigma * (1.0 - be * be)
+            tau = fix_tau[j]
+            h = np.zeros(n)
+            h[0] = 1.0
+            h[1] = tau
+            h[2] = 0.5 * tau * tau
+            h[7] = 1.0
+            ph = np.ascontiguousarray(p) @ h
+            s = 1.0 / gnss_info + h @ ph
+            p = p - np.outer(ph, ph) / s
+        if dt[k] > 0.0:
+            f = np.eye(n)
+            d = dt[k]
+            f[0, 1] = d
+            f[0, 2] = 0.5 * d * d
+            f[1, 2] = d
+            bb = math.exp(-d / bias_tau)
+            bs = math.exp(-d / scale_tau)
+            f[4, 4] = bb
+            f[6, 6] = bs
+            q = np.zeros((n, n))
+            q[2, 2] = q_a * d
+            q[4, 4] = bias_sigma**2 * (1.0 - bb * bb)
+            q[6, 6] = scale_sigma**2 * (1.0 - bs * bs)
+            p = f @ np.ascontiguousarray(p) @ np.ascontiguousarray(f.T) + q
+            info = np.linalg.inv(p) + acc_info[k]
+            p = np.linalg.inv(0.5 * (info + info.T))
+        out_var[k, 0] = p[0, 0]
+        out_var[k, 1] = p[1, 1]
+
+
+def pcrlb(
+    cfg: PfnavConfig,
+    runs: int,
+    gnss_keep=None,
+    seed0: int = 1,
+) -> dict[str, np.ndarray]:
+    """The bound over time for the drive of ``cfg.simulation``, the expectation over
+    ``runs`` simulated trajectories (seeds ``seed0``…).
+
+    Parameters
+    ----------
+    cfg : PfnavConfig
+        The scenario's configuration (its ``simulation`` section defines the data).
+    runs : int
+        Trajectories in the Monte Carlo expectation.
+    gnss_keep : callable, optional
+        ``gnss_keep(gnss_t) -> bool mask`` of the fixes the filters get (an outage's cut).
+
+    Returns
+    -------
+    dict with ``t`` (s), ``pcrlb_position_m`` and ``pcrlb_velocity_mps`` (√ of the bound).
+    """
+    sc = cfg.simulation
+    md = cfg.model
+    sims = [simulate(sc, seed0 + r) for r in range(runs)]
+    t = sims[0].imu_t
+    dt = np.diff(t, prepend=t[0])
+    r_acc = np.where(dt > 0, md.acc_noise_density**2 / np.where(dt > 0, dt, 1.0), np.inf)
+    # E[Hᵀ R⁻¹ H] over trajectories, H = [0, 0, 1 + s, 1, 1, a, a, 0]
+    acc_info = np.zeros((t.size, N_BOUND, N_BOUND))
+    for sim in sims:
+        h = np.zeros((t.size, N_BOUND))
+        h[:, 2] = 1.0 + sim.truth["S"]
+        h[:, 3] = 1.0
+        h[:, 4] = 1.0
+        h[:, 5] = sim.truth["a"]
+        h[:, 6] = sim.truth["a"]
+        acc_info += np.einsum("ki,kj->kij", h, h) / r_acc[:, None, None]
+    acc_info /= runs
+    acc_info[0] = 0.0  # the first sample starts the clock, as in the filters
+
+    gnss_t = sims[0].gnss_t
+    if gnss_keep is not None:
+        gnss_t = gnss_t[gnss_keep(gnss_t)]
+    gnss_t = gnss_t[(gnss_t >= t[0]) & (gnss_t <= t[-1])]
+    step = np.searchsorted(t, gnss_t, side="left")
+    t_prev = np.concatenate([[t[0]], t[:-1]])
+    fix_tau = gnss_t - t_prev[step]
+    fix_dt = np.diff(gnss_t, prepend=gnss_t[0] if gnss_t.size else 0.0)
+    steps = np.arange(t.size)
+    fix_lo = np.searchsorted(step, steps, side="left").astype(np.int64)
+    fix_hi = np.searchsorted(step, steps, side="right").astype(np.int64)
+
+    p0 = np.diag(
+        [
+            md.prior_d_sigma**2,
+            md.prior_v_sigma**2,
+            md.prior_a_sigma**2,
+            sc.bias_turn_on**2 / 3.0,
+            sc.bias_sigma**2,
+            sc.scale_turn_on**2 / 3.0,
+            sc.scale_sigma**2,
+            sc.gnss_gm_sigma_m**2,
+        ]
+    )
+    # a direction of zero prior variance would make the information form singular
+    p0 += np.eye(N_BOUND) * 1e-12
+    info = mixture_information(
+        max(sc.gnss_white_sigma_m, 1e-3), sc.gnss_outlier_prob, sc.gnss_outlier_sigma_m
+    )
+    out = np.empty((t.size, 2))
+    _bound_recursion(
+        p0,
+        dt,
+        acc_info,
+        fix_lo,
+        fix_hi,
+        fix_tau,
+        fix_dt,
+        info,
+        md.jerk_noise_density**2,
+        sc.bias_sigma,
+        sc.bias_tau_s,
+        sc.scale_sigma,
+        sc.scale_tau_s,
+        sc.gnss_gm_sigma_m,
+        sc.gnss_gm_tau_s,
+        out,
+    )
+    return {
+        "t": t,
+        "pcrlb_position_m": np.sqrt(out[:, 0]),
+        "pcrlb_velocity_mps": np.sqrt(out[:, 1]),
+    }
