@@ -162,6 +162,9 @@ class FilterConfig(_Section):
         ge=0,
         description="EKF/UKF: reject fixes whose normalised innovation^2 exceeds this; 0: off",
     )
+    gnss_gate_release: int = Field(
+        8, ge=1, description="EKF/UKF: take a fix anyway after this many rejections in a row"
+    )
     particles: int = Field(100, ge=1, description="number of particles N")
     proposal: Literal["optimal", "prior"] = Field(
         "optimal", description="optimal: exact draw of a given gamma; prior: the paper's bootstrap"

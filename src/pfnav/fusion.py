@@ -62,7 +62,7 @@ def build_filter(
         return ParticleFilter(model, settings, d0, v0)
     if method == "rbpf":
         return RaoBlackwellisedParticleFilter(model, settings, d0, v0)
-    return KalmanFilter(model, method, cfg.filter.gnss_gate, d0, v0)
+    return KalmanFilter(model, method, cfg.filter.gnss_gate, d0, v0, cfg.filter.gnss_gate_release)
 
 
 def fuse(

@@ -194,10 +194,16 @@ def kalman_steps(
     theta: np.ndarray,
     unscented: bool,
     gate: float,
+    gate_release: int,
+    gate_run: np.ndarray,
     out_mean: np.ndarray,
     out_std: np.ndarray,
 ) -> int:
-    """Run an EKF (or UKF) over K prepared steps; returns the number of gated fixes."""
+    """Run an EKF (or UKF) over K prepared steps; returns the number of gated fixes.
+
+    After ``gate_release`` fixes in a row have been rejected the next is taken whatever its
+    innovation (``gate_run[0]`` carries the count between calls): a filter that has drifted
+    away would otherwise reject every good fix for ever."""
     f = np.zeros((N_KF, N_KF))
     q = np.zeros((N_KF, N_KF))
     h = np.zeros(N_KF)
@@ -216,9 +222,11 @@ def kalman_steps(
                 nu -= h[a_] * x[a_]
                 for b_ in range(N_KF):
                     s_nu += h[a_] * p[a_, b_] * h[b_]
-            if gate > 0.0 and nu * nu / s_nu > gate:
+            if gate > 0.0 and nu * nu / s_nu > gate and gate_run[0] < gate_release:
                 gated += 1
+                gate_run[0] += 1
                 continue
+            gate_run[0] = 0
             kf_scalar_update(x, p, h, fix_var[j], nu)
         if use_acc[k]:
             kalman_transition(dt[k], theta, x[S], var_a_extra[k], f, q)
@@ -245,6 +253,8 @@ class KalmanFilter(SequentialFilter):
     kind : {"ekf", "ukf"}
     gate : float
         Reject GNSS fixes whose normalised innovation squared exceeds this (0: no gating).
+    gate_release : int
+        Take a fix whatever its innovation after this many rejections in a row.
     d0, v0 : float
         Prior means of position and velocity where the model's prior leaves them to the data.
     """
@@ -256,12 +266,15 @@ class KalmanFilter(SequentialFilter):
         gate: float = 0.0,
         d0: float | None = None,
         v0: float | None = None,
+        gate_release: int = 8,
     ) -> None:
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
         super().__init__(model, d0, v0)
         self.kind = kind
         self.gate = float(gate)
+        self.gate_release = int(gate_release)
+        self._gate_run = np.zeros(1, dtype=np.int64)
         mean, cov = model.prior_mean_cov(self.d_mean, self.v_mean)
         self.x = np.zeros(N_KF)
         self.x[:N_STATES] = mean
@@ -292,6 +305,8 @@ class KalmanFilter(SequentialFilter):
             self.theta,
             self.kind == "ukf",
             self.gate,
+            self.gate_release,
+            self._gate_run,
             mean,
             std,
         )

@@ -75,14 +75,19 @@ class StepPlan:
 
 
 def initial_guess(gnss_t: np.ndarray, gnss_d: np.ndarray, window_s: float = 3.0) -> tuple:
-    """Prior means of (d, v) from the data: the first fix, and the least-squares slope of the
-    fixes in the first ``window_s`` seconds (0 with fewer than two)."""
+    """Prior means of (d, v) from the data: a robust (Theil–Sen) line through the fixes of the
+    first ``window_s`` seconds, its value at the first fix and its slope (0 with fewer than
+    two fixes). Robust because one outlier among the first fixes would otherwise set the
+    prior tens of metres and several m/s off, and an EKF that gates innovations would then
+    reject every good fix after it."""
+    from scipy.stats import theilslopes
+
     if gnss_t.size == 0:
         return 0.0, 0.0
     sel = gnss_t <= gnss_t[0] + window_s
     if sel.sum() < 2:
         return float(gnss_d[0]), 0.0
-    slope, icpt = np.polyfit(gnss_t[sel] - gnss_t[0], gnss_d[sel], 1)
+    slope, icpt, _, _ = theilslopes(gnss_d[sel], gnss_t[sel] - gnss_t[0])
     return float(icpt), float(slope)
 
 
