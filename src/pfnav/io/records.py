@@ -1,0 +1,108 @@
+"""The in-memory form every reader produces: GNSS fixes and IMU samples, SI units, GPST."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class GnssFixes:
+    """GNSS position fixes.
+
+    Attributes
+    ----------
+    t : ndarray (K,)
+        GPS time, s since 1980-01-06.
+    lat_deg, lon_deg, h_m : ndarray (K,)
+        Geodetic position (WGS-84), ellipsoidal height.
+    quality : ndarray (K,) of int
+        RTKLIB's Q: 1 fix, 2 float, 3 SBAS, 4 DGPS, 5 single, 6 PPP (0: unknown).
+    std_enu_m : ndarray (K, 3) or None
+        Reported standard deviations east, north, up (m).
+    vel_enu_mps : ndarray (K, 3) or None
+        Velocity east, north, up (m/s).
+    vel_std_enu_mps : ndarray (K, 3) or None
+    n_sats : ndarray (K,) or None
+    source : Path or None
+    rows_read : int
+        Data lines read.
+    skipped : dict
+        Reason → count of lines that were skipped; ``first_skipped`` names the first of each.
+    """
+
+    t: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    h_m: np.ndarray
+    quality: np.ndarray
+    std_enu_m: np.ndarray | None = None
+    vel_enu_mps: np.ndarray | None = None
+    vel_std_enu_mps: np.ndarray | None = None
+    n_sats: np.ndarray | None = None
+    source: Path | None = None
+    rows_read: int = 0
+    skipped: dict[str, int] = field(default_factory=dict)
+    first_skipped: dict[str, str] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    def select(self, mask: np.ndarray) -> GnssFixes:
+        """The fixes where ``mask`` is True (counts carried over)."""
+
+        def pick(a):
+            return None if a is None else a[mask]
+
+        return GnssFixes(
+            self.t[mask],
+            self.lat_deg[mask],
+            self.lon_deg[mask],
+            self.h_m[mask],
+            self.quality[mask],
+            pick(self.std_enu_m),
+            pick(self.vel_enu_mps),
+            pick(self.vel_std_enu_mps),
+            pick(self.n_sats),
+            self.source,
+            self.rows_read,
+            dict(self.skipped),
+            dict(self.first_skipped),
+        )
+
+
+@dataclass
+class ImuSamples:
+    """IMU samples in a named frame.
+
+    Attributes
+    ----------
+    t : ndarray (K,)
+        GPS time, s since 1980-01-06 (or a log's own clock before alignment).
+    f_m_s2 : ndarray (K, 3)
+        Specific force, m/s², in ``frame``.
+    w_rad_s : ndarray (K, 3) or None
+        Angular rate, rad/s, in ``frame``.
+    frame : str
+        "sensor" as logged, or "frd" (body forward-right-down) once mapped.
+    """
+
+    t: np.ndarray
+    f_m_s2: np.ndarray
+    w_rad_s: np.ndarray | None = None
+    frame: str = "sensor"
+    source: Path | None = None
+    rows_read: int = 0
+    skipped: dict[str, int] = field(default_factory=dict)
+    first_skipped: dict[str, str] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+
+def note_skip(obj, reason: str, where: str) -> None:
+    """Count one skipped line under ``reason`` on ``obj`` (GnssFixes or ImuSamples)."""
+    obj.skipped[reason] = obj.skipped.get(reason, 0) + 1
+    obj.first_skipped.setdefault(reason, where)

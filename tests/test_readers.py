@@ -1,0 +1,116 @@
+"""Readers: RTKLIB solutions and time tags, on small files the test writes and on the shared
+drive; GPS time against published leap seconds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pymap3d
+import pytest
+from conftest import require_data
+
+from pfnav.io.gnsstime import datetime_to_gpst, gpst_to_datetime, leap_seconds
+from pfnav.io.rtklib import looks_like_rtklib, read_rtklib_pos
+from pfnav.io.tables import InputError
+from pfnav.io.timetag import counter_time_base, line_end_offsets, read_timetag
+
+LLH_HEADER = (
+    "% program   : RTKLIB\n"
+    "%  GPST                  latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)   sde(m)"
+    "   sdu(m)  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio    vn(m/s)    ve(m/s)    vu(m/s)"
+    "      sdvn     sdve     sdvu    sdvne    sdveu    sdvun\n"
+)
+ROW = (
+    "2025/07/08 19:34:{s:06.3f}  40.0966268 -105.1474483 1601.4740 {q} 21 0.0100 0.0200 0.0300"
+    " 0 0 0 0.0 0.0 1.0000 2.0000 0.5000 0.05 0.06 0.07 0 0 0\n"
+)
+
+
+def test_gpst_and_leap_seconds():
+    # 2017-01-01 brought GPS - UTC to 18 s; the GPS epoch is second 0; week 2000 began
+    # 2018-05-06 00:00 GPST
+    assert leap_seconds(np.datetime64("2016-12-31T23:59:59")) == 17.0
+    assert leap_seconds(np.datetime64("2017-01-01T00:00:00")) == 18.0
+    assert datetime_to_gpst(np.array(["1980-01-06T00:00:00"], "datetime64[ns]"))[0] == 0.0
+    t = datetime_to_gpst(np.array(["2018-05-06T00:00:00"], "datetime64[ns]"))[0]
+    assert t == 2000 * 604800.0
+    utc = datetime_to_gpst(np.array(["2018-05-05T23:59:42"], "datetime64[ns]"), "UTC")[0]
+    assert utc == t
+    back = gpst_to_datetime(np.array([t]))[0]
+    assert back == np.datetime64("2018-05-06T00:00:00", "ns")
+
+
+def test_rtklib_llh_with_velocity_and_a_bad_line(tmp_path):
+    f = tmp_path / "a.pos"
+    body = LLH_HEADER + ROW.format(s=18.5, q=1) + "2025/07/08 19:34:18.75 40.09\n"
+    body += ROW.format(s=19.0, q=2).replace("1601.4740", "16x1.4")
+    body += ROW.format(s=19.25, q=5) + ROW.format(s=19.25, q=5)
+    f.write_text(body)
+    assert looks_like_rtklib(f)
+    fx = read_rtklib_pos(f)
+    assert len(fx) == 2 and fx.rows_read == 5
+    assert fx.skipped == {"truncated_line": 1, "malformed_line": 1, "repeated_epoch": 1}
+    assert fx.first_skipped["truncated_line"] == "line 4"
+    assert fx.first_skipped["malformed_line"] == "line 5"
+    assert list(fx.quality) == [1, 5]
+    np.testing.assert_allclose(fx.std_enu_m[0], [0.02, 0.01, 0.03])  # e, n, u
+    np.testing.assert_allclose(fx.vel_enu_mps[0], [2.0, 1.0, 0.5])
+    np.testing.assert_allclose(np.diff(fx.t), [0.75], atol=1e-6)  # float64 GPST: 0.24 µs
+
+
+def test_rtklib_ecef_utc(tmp_path):
+    lat, lon, h = 40.0966268, -105.1474483, 1601.474
+    x, y, z = pymap3d.geodetic2ecef(lat, lon, h)
+    ve, vn, vu = 3.0, 4.0, 0.0
+    vx, vy, vz = pymap3d.enu2uvw(ve, vn, vu, lat, lon)
+    hdr = (
+        "%  UTC                   x-ecef(m)      y-ecef(m)      z-ecef(m)   Q  ns   sdx(m)"
+        "   sdy(m)   sdz(m)  sdxy(m)  sdyz(m)  sdzx(m) age(s)  ratio  vx(m/s) vy(m/s) vz(m/s)"
+        " sdvx sdvy sdvz sdvxy sdvyz sdvzx\n"
+    )
+    row = (
+        f"2025/07/08 19:34:00.000 {x:.4f} {y:.4f} {z:.4f} 1 20 0.5 0.5 0.5 0 0 0 0 0 "
+        f"{vx:.6f} {vy:.6f} {vz:.6f} 0.1 0.1 0.1 0 0 0\n"
+    )
+    f = tmp_path / "b.pos"
+    f.write_text(hdr + row)
+    fx = read_rtklib_pos(f)
+    np.testing.assert_allclose([fx.lat_deg[0], fx.lon_deg[0], fx.h_m[0]], [lat, lon, h], atol=1e-7)
+    np.testing.assert_allclose(fx.vel_enu_mps[0], [ve, vn, vu], atol=1e-5)
+    np.testing.assert_allclose(fx.std_enu_m[0], [0.5, 0.5, 0.5], atol=1e-9)  # isotropic
+    gpst = datetime_to_gpst(np.array(["2025-07-08T19:34:18"], "datetime64[ns]"))[0]
+    assert fx.t[0] == pytest.approx(gpst)  # UTC + 18 s
+
+
+def test_rtklib_rejects_what_it_cannot_read(tmp_path):
+    f = tmp_path / "c.pos"
+    f.write_text("not a solution\n")
+    with pytest.raises(InputError, match="not an RTKLIB solution"):
+        read_rtklib_pos(f)
+    f.write_text(LLH_HEADER)
+    with pytest.raises(InputError, match="no solution epochs"):
+        read_rtklib_pos(f)
+
+
+def test_shared_drive_solution_and_time_tags():
+    pos = require_data("drive0708/gnss_1934_sf.pos")
+    fx = read_rtklib_pos(pos)
+    assert len(fx) == 2197 and not fx.skipped
+    assert (fx.quality == 1).sum() == 2189 and (fx.quality == 2).sum() == 8
+    assert np.allclose(np.diff(fx.t), 0.25, atol=1e-3)
+    assert str(gpst_to_datetime(fx.t[:1])[0]).startswith("2025-07-08T19:34:18.49")
+    tag = require_data("drive0708/imu_1934.csv.tag")
+    imu = require_data("drive0708/imu_1934.csv")
+    tg = read_timetag(tag)
+    assert tg.offset.size == 37632
+    assert str(gpst_to_datetime(np.array([tg.start_gpst]))[0]).startswith("2025-07-08T19:34:21.854")
+    lines = imu.read_text().splitlines()
+    ends = line_end_offsets(np.array([len(ln) for ln in lines]), 2)
+    assert ends[-1] == tg.offset[-1]  # CRLF line ends: the totals agree exactly
+    counter = np.array([float(ln.rsplit(",", 1)[1]) for ln in lines])
+    tb = counter_time_base(tg, counter, ends)
+    assert tb.residual_std_s == pytest.approx(4.6e-3, abs=0.5e-3)
+    assert (tb.b * 1000.0 - 1.0) * 1e6 == pytest.approx(13.0, abs=1.0)
+    # the lower envelope: no line is timed later than it was written
+    k = np.searchsorted(tg.offset, ends)
+    ok = k < tg.offset.size
+    assert np.all(tb(counter[ok]) <= tg.start_gpst + tg.t_s[k[ok]] + 1e-9)
