@@ -127,9 +127,15 @@ def run(
     ] = None,
     config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
     figures: Annotated[bool, typer.Option(help="draw the four figures")] = True,
+    imu_format: Annotated[str | None, typer.Option(help="auto | pfnav-csv | csv-timetag")] = None,
+    gnss_format: Annotated[str | None, typer.Option(help="auto | pfnav-csv | rtklib")] = None,
+    gnss_degrade: Annotated[
+        str | None, typer.Option(help="SIGMA[:TAU]: feed a seeded noisier copy of the fixes")
+    ] = None,
 ) -> None:
     """Fuse an accelerometer log with GNSS fixes; write solution, summary and figures."""
-    from pfnav.fusion import run_files
+    from pfnav.fusion import parse_degrade, run_files, run_logs
+    from pfnav.io.imu_logs import detect_imu_format
 
     try:
         if particles is not None and particles < 1:
@@ -141,11 +147,32 @@ def run(
                 "filter.seed": seed,
                 "filter.proposal": proposal,
                 "filter.method": filter_,
+                "imu.format": imu_format,
+                "gnss.format": gnss_format,
             },
             scenario,
         )
         outages = [Outage.parse(o) for o in (outage or [])]
-        result = run_files(cfg, imu, gnss, out, truth, outages, figures=figures)
+        degrade_spec = parse_degrade(gnss_degrade)
+        fmt = cfg.imu.format
+        if fmt == "auto":
+            fmt = detect_imu_format(imu)
+        if fmt == "pfnav-csv":
+            if degrade_spec is not None:
+                raise InputError("--gnss-degrade needs GNSS fixes (e.g. an RTKLIB .pos file)")
+            result = run_files(cfg, imu, gnss, out, truth, outages, figures=figures)
+        else:
+            result = run_logs(
+                cfg,
+                imu,
+                gnss,
+                out,
+                truth,
+                outages,
+                degrade_spec,
+                cfg.filter.seed,
+                figures=figures,
+            )
     except (InputError, ConfigError, FilterDegeneracyError) as e:
         _fail(str(e))
     console.print(_summary_table(result.summary))

@@ -207,9 +207,54 @@ class FilterConfig(_Section):
         )
 
 
+class ImuConfig(_Section):
+    """How a real IMU log is read, timed and mounted (pfnav run on logs)."""
+
+    format: Literal["auto", "pfnav-csv", "csv-timetag"] = Field(
+        "auto", description="auto: from the content (a .tag file beside a headerless CSV)"
+    )
+    acc_columns: list[int] = Field([0, 1, 2], description="columns of the specific force x, y, z")
+    gyro_columns: list[int] = Field([3, 4, 5], description="columns of the angular rate x, y, z")
+    counter_column: int = Field(6, ge=0, description="column of the sample counter")
+    acc_unit: Literal["g", "m/s^2"] = Field("m/s^2", description="unit of the specific force")
+    gyro_unit: Literal["deg/s", "rad/s"] = Field("rad/s", description="unit of the angular rate")
+    counter_unit_s: float = Field(0.001, gt=0, description="one counter step [s]")
+    timetag_eol_bytes: int = Field(
+        2, ge=1, le=2, description="line-end bytes the time tags counted (2: CRLF) [bytes]"
+    )
+    axes: str = Field(
+        "+x,+y,+z", description="body forward, right, down as signed sensor axes, e.g. -x,+y,-z"
+    )
+    mount_roll_deg: float | None = Field(None, description="unset: from a static period [deg]")
+    mount_pitch_deg: float | None = Field(None, description="unset: from a static period [deg]")
+    mount_yaw_deg: float | None = Field(
+        None, description="unset: least squares against the GNSS acceleration [deg]"
+    )
+    time_offset_s: float = Field(0.0, description="added to the IMU time stamps [s]")
+    static_window_s: float = Field(2.0, gt=0, description="static detection window [s]")
+    static_speed_mps: float = Field(0.2, gt=0, description="GNSS speed below which at rest [m/s]")
+
+
+class GnssConfig(_Section):
+    """How real GNSS fixes are read and reduced to the along-track position."""
+
+    format: Literal["auto", "pfnav-csv", "rtklib"] = Field("auto", description="file format")
+    max_quality: int = Field(
+        2, ge=1, description="keep fixes with RTKLIB Q <= this (1 fix, 2 float, 5 single)"
+    )
+    use_reported_std: bool = Field(
+        True, description="use the fixes' own sigmas for the white part of the GNSS error"
+    )
+    smoothing_s: float = Field(
+        3.0, gt=0, description="track smoothing when fixes carry no velocity [s]"
+    )
+
+
 class PfnavConfig(_Section):
     """The whole configuration."""
 
+    imu: ImuConfig = ImuConfig()
+    gnss: GnssConfig = GnssConfig()
     simulation: SimulationConfig = SimulationConfig()
     model: ModelConfig = ModelConfig()
     filter: FilterConfig = FilterConfig()

@@ -218,3 +218,114 @@ def write_outputs(run: FusionRun, out_dir: str | Path, figures: bool = True) -> 
         from pfnav.report.figures import write_figures
 
         write_figures(run, out / "figures")
+
+
+def parse_degrade(text: str | None) -> tuple[float, float] | None:
+    """``SIGMA[:TAU]`` (m, s) of --gnss-degrade; TAU omitted or 0: white."""
+    if text is None:
+        return None
+    try:
+        parts = [float(p) for p in text.split(":")]
+        sigma, tau = (parts + [0.0])[:2] if len(parts) in (1, 2) else (None, None)
+    except ValueError:
+        sigma = tau = None
+    if sigma is None or not (sigma > 0 and tau >= 0):
+        raise InputError(f"--gnss-degrade {text!r}: expected SIGMA[:TAU], e.g. 2 or 2:30")
+    return sigma, tau
+
+
+def read_fixes(path: str | Path, fmt: str):
+    """GNSS fixes of any supported format (``auto`` detects it)."""
+    from pfnav.io.rtklib import looks_like_rtklib, read_rtklib_pos
+
+    p = Path(path)
+    if fmt == "auto":
+        fmt = "rtklib" if looks_like_rtklib(p) else "pfnav-csv"
+    if fmt == "rtklib":
+        return read_rtklib_pos(p)
+    raise InputError(f"{p}: GNSS format {fmt!r} holds along-track positions, not fixes")
+
+
+def run_logs(
+    cfg: PfnavConfig,
+    imu_path: str | Path,
+    gnss_path: str | Path,
+    out_dir: str | Path,
+    truth_path: str | Path | None = None,
+    outages: list[Outage] | None = None,
+    degrade_spec: tuple[float, float] | None = None,
+    degrade_seed: int = 0,
+    figures: bool = True,
+) -> FusionRun:
+    """A real drive: IMU log and GNSS fixes in, reduced to the along-track model, fused,
+    scored against ``truth_path``'s fixes (the same reduction) when given."""
+    from pfnav.alongtrack import along_track, degrade, forward_specific_force
+    from pfnav.io.imu_logs import read_csv_timetag
+
+    fixes_all = read_fixes(gnss_path, cfg.gnss.format)
+    keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)
+    fixes = fixes_all.select(keep_q)
+    dropped_q = int((~keep_q).sum())
+    imu, time_info = read_csv_timetag(imu_path, cfg.imu)
+    track = along_track(fixes, cfg.gnss)
+    force = forward_specific_force(imu, track, cfg.imu)
+    # scoring track: the truth file's fixes (all of them) on the same origin
+    truth = None
+    if truth_path is not None:
+        tfix = read_fixes(truth_path, "auto")
+        ttrack = along_track(tfix, cfg.gnss, origin=track.origin)
+        truth = {"t": ttrack.t, "d": ttrack.d, "v": ttrack.speed}
+    d_in = track.d
+    var = None
+    if degrade_spec is not None:
+        d_in = degrade(track.d, track.t, degrade_spec[0], degrade_spec[1], degrade_seed)
+        # the fixes' reported sigmas no longer describe them; the filter is told the
+        # degradation instead (white, or Gauss–Markov over a small white part)
+        sigma, tau = degrade_spec
+        upd = (
+            {"gnss_sigma_m": sigma}
+            if tau <= 0
+            else {
+                "gnss_sigma_m": min(0.1 * sigma, cfg.model.gnss_sigma_m),
+                "gnss_gm_sigma_m": sigma,
+                "gnss_gm_tau_s": tau,
+            }
+        )
+        cfg = cfg.model_copy(update={"model": cfg.model.model_copy(update=upd)})
+    elif cfg.gnss.use_reported_std and fixes.std_enu_m is not None:
+        # the along-track share of the reported horizontal sigmas
+        var = np.mean(fixes.std_enu_m[:, :2] ** 2, axis=1)
+    t0 = float(imu.t[0])  # a run's own origin keeps float64 time steps exact
+    counts = {
+        "imu": {"read": imu.rows_read, "skipped": dict(imu.skipped)},
+        "gnss": {"read": fixes_all.rows_read, "skipped": dict(fixes_all.skipped)},
+    }
+    if dropped_q:
+        counts["gnss"]["skipped"][f"quality_worse_than_{cfg.gnss.max_quality}"] = dropped_q
+    run = fuse(
+        cfg,
+        imu.t - t0,
+        force.f_fwd,
+        track.t - t0,
+        d_in,
+        None if var is None else np.sqrt(var),
+        outages,
+        None if truth is None else {k: (v - t0 if k == "t" else v) for k, v in truth.items()},
+        counts,
+    )
+    run.summary["inputs"] = {
+        "imu": str(imu_path),
+        "gnss": str(gnss_path),
+        "truth": None if truth_path is None else str(truth_path),
+        "time_origin_gpst_s": t0,
+    }
+    run.summary["imu_time_base"] = time_info
+    run.summary["mount_rpy_deg"] = list(force.mount_rpy_deg)
+    run.summary["mount_estimated"] = force.estimated
+    run.summary["gnss_degrade"] = (
+        None
+        if degrade_spec is None
+        else {"sigma_m": degrade_spec[0], "tau_s": degrade_spec[1], "seed": degrade_seed}
+    )
+    write_outputs(run, out_dir, figures=figures)
+    return run

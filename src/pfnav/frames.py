@@ -1,0 +1,84 @@
+"""Frames: IMU axis mapping and mount rotation (sensor → body forward-right-down), and
+geodetic → local east-north-up through pymap3d.
+
+Rotation convention: ``R_frd_from_x`` maps a vector in frame x to FRD, ``v_frd = R @ v_x``.
+A mount rotation (roll φ, pitch θ, yaw ψ; z-y-x order, degrees) describes the IMU's axes in
+the vehicle's FRD frame, so ``f_vehicle = R(φ, θ, ψ) @ f_imu``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pymap3d
+
+G0 = 9.80665  # standard gravity, m/s²
+
+
+def axis_map(spec: str) -> np.ndarray:
+    """The matrix of an axis mapping such as ``"-x,+y,-z"``: FRD forward, right, down as
+    signed sensor axes. Raises ValueError on anything else."""
+    parts = [p.strip().lower() for p in spec.split(",")]
+    if len(parts) != 3:
+        raise ValueError(f"axis map {spec!r}: three comma-separated axes, e.g. '-x,+y,-z'")
+    m = np.zeros((3, 3))
+    used = set()
+    for row, p in enumerate(parts):
+        sign = -1.0 if p.startswith("-") else 1.0
+        ax = p.lstrip("+-")
+        if ax not in ("x", "y", "z") or ax in used:
+            raise ValueError(f"axis map {spec!r}: each of x, y, z once, with a sign")
+        used.add(ax)
+        m[row, "xyz".index(ax)] = sign
+    return m
+
+
+def rotation_rpy(roll_deg: float, pitch_deg: float, yaw_deg: float) -> np.ndarray:
+    """R = Rz(ψ)·Ry(θ)·Rx(φ) (aerospace z-y-x order), angles in degrees."""
+    r, p, y = np.radians([roll_deg, pitch_deg, yaw_deg])
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    return rz @ ry @ rx
+
+
+def roll_pitch_from_gravity(f_frd: np.ndarray) -> tuple[float, float]:
+    """Roll and pitch (deg) of an FRD frame from the mean specific force at rest (which points
+    up: −g along the down axis when level)."""
+    fx, fy, fz = np.mean(f_frd, axis=0)
+    roll = np.degrees(np.arctan2(-fy, -fz))
+    pitch = np.degrees(np.arctan2(fx, np.hypot(fy, fz)))
+    return float(roll), float(pitch)
+
+
+def geodetic_to_enu(
+    lat_deg: np.ndarray, lon_deg: np.ndarray, h_m: np.ndarray, origin: tuple[float, float, float]
+) -> np.ndarray:
+    """East-north-up (K, 3) in metres about ``origin`` (lat°, lon°, h m), WGS-84."""
+    e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, h_m, *origin)
+    return np.stack([e, n, u], axis=1)
+
+
+def static_mask(
+    t: np.ndarray,
+    f: np.ndarray,
+    w: np.ndarray | None,
+    window_s: float,
+    f_std_max: float,
+    w_std_max: float,
+) -> np.ndarray:
+    """Samples inside windows where the specific-force magnitude's and the angular rate's
+    standard deviations stay below the thresholds (m/s², rad/s): the vehicle stands."""
+    dt = float(np.median(np.diff(t)))
+    n = max(3, int(round(window_s / dt)))
+    kernel = np.ones(n) / n
+
+    def moving_std(x: np.ndarray) -> np.ndarray:
+        m = np.convolve(x, kernel, mode="same")
+        m2 = np.convolve(x * x, kernel, mode="same")
+        return np.sqrt(np.clip(m2 - m * m, 0.0, None))
+
+    ok = moving_std(np.linalg.norm(f, axis=1)) < f_std_max
+    if w is not None:
+        ok &= moving_std(np.linalg.norm(w, axis=1)) < w_std_max
+    return ok

@@ -1,0 +1,82 @@
+"""The real drive through ``pfnav run``: logs in, the along-track reduction, every output out.
+(Its accuracy is what the real-logs issue still has to reach; here: that it runs as a user
+would run it, reports what it estimated and read, and rejects bad options in one line.)"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from conftest import require_data
+from typer.testing import CliRunner
+
+from pfnav.cli import app
+
+runner = CliRunner()
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "drive0708.toml"
+WINDOWS = ["60:20", "90:20", "230:20", "290:20", "460:20"]
+
+
+def test_drive0708_end_to_end(tmp_path):
+    imu = require_data("drive0708/imu_1934.csv")
+    pos = require_data("drive0708/gnss_1934_sf.pos")
+    args = [
+        "run",
+        "--config",
+        str(EXAMPLE),
+        "--imu",
+        str(imu),
+        "--gnss",
+        str(pos),
+        "--truth",
+        str(pos),
+        "--filter",
+        "rbpf",
+        "--particles",
+        "20",
+        "--gnss-degrade",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        str(tmp_path),
+    ]
+    for w in WINDOWS:
+        args += ["--outage", w]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert [o["start_s"] for o in s["outages"]] == [60, 90, 230, 290, 460]
+    assert s["samples"]["imu"]["read"] == 54860
+    # Q <= 2 keeps the 8 float epochs; the log starts 3.4 s after the first fix
+    assert s["samples"]["gnss"]["skipped"] == {"before_first_imu_sample": 14}
+    assert abs(s["imu_time_base"]["counter_fit_residual_s"] - 0.0046) < 0.0005
+    assert abs(s["mount_rpy_deg"][1] + 6.8) < 0.6
+    assert s["gnss_degrade"] == {"sigma_m": 2.0, "tau_s": 0.0, "seed": 1}
+    assert (tmp_path / "solution.csv").stat().st_size > 1_000_000
+    assert (tmp_path / "figures" / "fig4_outage.png").exists()
+
+
+def test_bad_degrade_and_undetectable_imu(tmp_path, short_drive_files):
+    d = short_drive_files
+    r = runner.invoke(
+        app,
+        [
+            "run",
+            "--imu",
+            str(d / "imu.csv"),
+            "--gnss",
+            str(d / "gnss.csv"),
+            "--gnss-degrade",
+            "two",
+            "--out",
+            str(tmp_path),
+        ],
+    )
+    assert r.exit_code == 2 and "--gnss-degrade 'two'" in r.output
+    log = tmp_path / "log.csv"
+    log.write_text("0.1,0.2,1.0,0,0,0,10\n")
+    r = runner.invoke(
+        app, ["run", "--imu", str(log), "--gnss", str(d / "gnss.csv"), "--out", str(tmp_path / "o")]
+    )
+    assert r.exit_code == 2 and "cannot tell the IMU format" in r.output
