@@ -163,7 +163,9 @@ class FilterConfig(_Section):
         description="EKF/UKF: reject fixes whose normalised innovation^2 exceeds this; 0: off",
     )
     gnss_gate_release: int = Field(
-        8, ge=1, description="EKF/UKF: take a fix anyway after this many rejections in a row"
+        8,
+        ge=1,
+        description="take a fix anyway after this many rejections (EKF/UKF gate; PF outliers)",
     )
     particles: int = Field(100, ge=1, description="number of particles N")
     proposal: Literal["optimal", "prior"] = Field(
@@ -198,6 +200,7 @@ class FilterConfig(_Section):
             particles=self.particles,
             proposal=self.proposal,
             acceleration_draws=self.acceleration_draws,
+            outlier_release=self.gnss_gate_release,
             resampler=self.resampler,
             resample=self.resample,
             ess_threshold=self.ess_threshold,

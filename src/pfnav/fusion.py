@@ -132,6 +132,7 @@ def fuse(
         "resampling_steps": int(res.resampled.sum()),
         "min_ess": float(np.min(res.ess)),
         "gnss_gated": int(res.gated),
+        "gnss_outlier_releases": int(getattr(filt, "gnss_state", [0, 0, 0, 0])[3]),
     }
     run = FusionRun(res, gnss_t, gnss_d, keep, outages, summary, truth)
     if truth is not None:

@@ -57,6 +57,10 @@ class ParticleFilterSettings:
         With the optimal proposal: one acceleration innovation shared by all particles per
         sample (common random numbers, see :func:`~pfnav.models.along_track.propagate_particles`)
         or one per particle.
+    outlier_release : int
+        With a heavy-tailed GNSS likelihood: after this many fixes in a row that the cloud
+        reads as outliers, the next is forced in (see
+        :func:`~pfnav.models.along_track.propagate_particles`).
     resampler : {"systematic", "stratified", "multinomial", "residual"}
     resample : {"always", "ess"}
         Resample at every step (the paper) or when ESS < ``ess_threshold``·N.
@@ -75,6 +79,7 @@ class ParticleFilterSettings:
     particles: int = 100
     proposal: str = "optimal"
     acceleration_draws: str = "common"
+    outlier_release: int = 8
     resampler: str = "systematic"
     resample: str = "ess"
     ess_threshold: float = 0.5
@@ -253,6 +258,7 @@ def pf_steps(
     theta: np.ndarray,
     optimal: bool,
     common_draw: bool,
+    outlier_release: int,
     always: bool,
     ess_min: float,
     scheme: int,
@@ -293,6 +299,7 @@ def pf_steps(
             theta,
             optimal,
             common_draw,
+            outlier_release,
             rng,
         )
         lse, ess = normalise_log_weights(logw, w)
@@ -383,6 +390,7 @@ class ParticleFilter(SequentialFilter):
             self.theta,
             s.proposal == "optimal",
             s.acceleration_draws == "common",
+            s.outlier_release,
             s.resample == "always",
             s.ess_threshold * n,
             RESAMPLER_CODES[s.resampler],

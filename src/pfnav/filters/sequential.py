@@ -114,8 +114,9 @@ class SequentialFilter:
         self.n_steps = 0
         self._pending: list[tuple[float, float, float]] = []
         self.skipped_gnss_before_start = 0
-        # time of the last fix used (NaN before the first) and the shared GNSS-error variance
-        self.gnss_state = np.array([math.nan, 0.0])
+        # time of the last fix used (NaN before the first), the shared GNSS-error variance,
+        # the run of fixes read as outliers, and the outlier-lockout releases
+        self.gnss_state = np.array([math.nan, 0.0, 0.0, 0.0])
 
     # online interface -------------------------------------------------------------------
     def add_gnss(self, t: float, d: float, var: float | None = None) -> None:

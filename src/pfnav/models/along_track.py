@@ -404,6 +404,7 @@ def propagate_particles(
     theta: np.ndarray,
     optimal: bool,
     common_draw: bool,
+    outlier_release: int,
     rng: np.random.Generator,
 ) -> None:
     """One step of the model for every particle, in place: the GNSS likelihood of the fixes
@@ -428,9 +429,10 @@ def propagate_particles(
     gnss_t, gnss_tau, gnss_z, gnss_var : ndarray
         GNSS fixes inside (t_{k−1}, t_k]: times (s), offsets τ from t_{k−1} (s), positions (m),
         white-noise variances (m²).
-    gnss_state : ndarray, shape (2,)
+    gnss_state : ndarray, shape (4,)
         Shared part of the GNSS error filter, updated in place: time of the last fix (s, NaN
-        before the first) and the variance of the Gauss–Markov error after it (m²).
+        before the first), the variance of the Gauss–Markov error after it (m²), and with the
+        outlier mixture the run of fixes the cloud read as outliers and the count of releases.
     optimal : bool
         True: draw a_k from p(a_k | a_{k−1}, b_k, S_k, γ_k) and weight by the predictive
         likelihood p(γ_k | a_{k−1}, b_k, S_k) (Doucet, Godsill & Andrieu 2000). False: the
@@ -438,6 +440,9 @@ def propagate_particles(
     common_draw : bool
         With the optimal proposal, draw the acceleration innovation once for all particles
         (see the comment in the body); False draws it per particle.
+    outlier_release : int
+        With the outlier mixture: fixes in a row the cloud may read as outliers before the
+        next is forced in (see the body).
 
     Notes
     -----
@@ -484,6 +489,34 @@ def propagate_particles(
     # normalised; they are left out of the per-particle loop.
     half_inv_se = 0.5 / s_e
     heavy = theta[TH_OUTLIER_P] > 0.0
+    # Outlier lockout: a cloud that has drifted away reads every fix as an outlier, and the
+    # mixture then gives it no pull back. After ``outlier_release`` fixes in a row that the
+    # cloud (its weighted inlier probability) read as outliers, the next one is taken as an
+    # inlier, the cloud first moved onto it by its mean innovation (a reset, counted).
+    release = np.zeros(n_fix, dtype=np.bool_)
+    if heavy and n_fix > 0:
+        for j in range(n_fix):
+            p_cloud = 0.0
+            nu_bar = 0.0
+            for i in range(n):
+                wi = math.exp(logw[i])
+                nu = (
+                    gnss_z[j]
+                    - gnss_position(x[i, D], x[i, V], x[i, A], gnss_tau[j])
+                    - beta_e[j] * x[i, E_MEAN]
+                )
+                p_cloud += wi * gnss_mixture(nu, s_e[j], theta)[1]
+                nu_bar += wi * nu
+            if p_cloud < 0.5:
+                gnss_state[2] += 1.0
+            else:
+                gnss_state[2] = 0.0
+            if gnss_state[2] > outlier_release:
+                release[j] = True
+                gnss_state[2] = 0.0
+                gnss_state[3] += 1.0
+                for i in range(n):
+                    x[i, D] += nu_bar
     half_inv_pred = 0.5 / (var_a + var_acc)  # optimal proposal: S-free predictive variance
     half_inv_acc = 0.5 / var_acc
     for i in range(n):
@@ -494,7 +527,7 @@ def propagate_particles(
         for j in range(n_fix):
             e_pred = beta_e[j] * x[i, E_MEAN]
             nu_g = gnss_z[j] - gnss_position(d, v, a, gnss_tau[j]) - e_pred
-            if heavy:
+            if heavy and not release[j]:
                 # a particle that reads the fix as an outlier leaves its GNSS-error mean alone
                 # (assumed-density approximation: the shared variance takes the inlier update)
                 ll, p_in = gnss_mixture(nu_g, s_e[j], theta)
