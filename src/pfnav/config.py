@@ -69,9 +69,14 @@ class ModelConfig(_Section):
     velocity_noise_density: float = Field(
         0.05, ge=0, description="random-walk density added to the velocity [m/s/sqrt(s)]"
     )
-    bias_sigma: float = Field(0.02, ge=0, description="Gauss-Markov bias sigma [m/s^2]")
+    bias_sigma: float = Field(
+        0.0447, ge=0, description="Gauss-Markov bias sigma [m/s^2] (see bias_tau_s)"
+    )
     bias_tau_s: float = Field(
-        200.0, gt=0, description="bias correlation time [s] (beta = exp(-dt/tau))"
+        1000.0,
+        gt=0,
+        description="bias correlation time [s] (beta = exp(-dt/tau)); one state holds the "
+        "turn-on value too, so 5x the datasheet's 200 s, sigma scaled to keep its wander",
     )
     scale_model: Literal["gauss-markov", "random-walk"] = Field(
         "gauss-markov", description="scale-factor error process"

@@ -179,7 +179,11 @@ class AlongTrackModel:
         Random-walk density added to the velocity, m/s/√s. Physically small (vibration,
         unmodelled effects); it keeps position/velocity particles from being exact copies.
     bias_sigma, bias_tau_s : float
-        Gauss–Markov bias: stationary σ (m/s²) and correlation time (s).
+        Gauss–Markov bias: stationary σ (m/s²) and correlation time (s). The one state holds
+        the turn-on bias and its in-run wander; a datasheet's in-run τ (200 s for the MTi-G-like
+        part) would pull the turn-on value to zero within a drive, so the default is five times
+        longer with σ scaled by √5, which keeps the in-run random-walk rate σ·√(2/τ) of the
+        datasheet (0.02 m/s², 200 s): 0.0447 m/s², 1000 s.
     scale_model : {"gauss-markov", "random-walk"}
     scale_sigma : float
         Gauss–Markov: stationary σ (unitless). Random walk: density (1/√s).
@@ -198,8 +202,8 @@ class AlongTrackModel:
     acc_noise_density: float = 0.002
     jerk_noise_density: float = 1.0
     velocity_noise_density: float = 0.05
-    bias_sigma: float = 0.02
-    bias_tau_s: float = 200.0
+    bias_sigma: float = 0.0447
+    bias_tau_s: float = 1000.0
     scale_model: str = "gauss-markov"
     scale_sigma: float = 0.002
     scale_tau_s: float = 500.0
