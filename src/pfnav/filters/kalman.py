@@ -12,10 +12,13 @@ Kalman filters carry as a state, moving it only at fixes exactly as the model do
 - UKF: the same measurement through the unscented transform (Wan & van der Merwe: α = 1,
   β = 2, κ = 0; 2n + 1 sigma points). The transition is linear, so both predict exactly.
 
-GNSS updates are linear; with ``gate > 0`` a fix whose normalised innovation squared exceeds
-``gate`` is rejected and counted (the Kalman filters' answer to GNSS outliers, where the
-particle filter uses a heavy-tailed likelihood). Covariance updates use the Joseph form, which
-stays symmetric and positive semi-definite with the accelerometer's tiny noise at 100 Hz.
+The scale factor is projected back into its prior's support (the interval widened by 4 σ of
+its Gauss–Markov part) after each update: a state constraint, which only binds when the
+linearisation has run away. GNSS updates are linear; with ``gate > 0`` a fix whose
+normalised innovation squared exceeds ``gate`` is rejected and counted (the Kalman filters'
+answer to GNSS outliers, where the particle filter uses a heavy-tailed likelihood).
+Covariance updates use the Joseph form, which stays symmetric and positive semi-definite with
+the accelerometer's tiny noise at 100 Hz.
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ from numba import njit
 from pfnav.filters.sequential import FilterResult, SequentialFilter, StepPlan
 from pfnav.models.along_track import (
     N_STATES,
+    TH_S_MAX,
+    TH_S_MIN,
     A,
     AlongTrackModel,
     B,
@@ -238,6 +243,9 @@ def kalman_steps(
                 acc_jacobian_row(x, h)
                 nu = gamma[k] - acc_mean(x[A], x[B], x[S])
                 kf_scalar_update(x, p, h, var_acc[k], nu)
+            # S lives in its prior's support: a linearised filter that reads road grade as a
+            # scale factor would otherwise run it to −1, where the model has no meaning
+            x[S] = min(max(x[S], theta[TH_S_MIN]), theta[TH_S_MAX])
         for j in range(N_STATES):
             out_mean[k, j] = x[j]
             out_std[k, j] = math.sqrt(max(p[j, j], 0.0))

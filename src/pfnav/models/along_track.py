@@ -88,7 +88,9 @@ TH_GNSS_GM_SIGMA = 9  # m, Gauss–Markov part of the GNSS error
 TH_GNSS_GM_TAU = 10  # s
 TH_OUTLIER_P = 11  # probability that a fix is an outlier
 TH_OUTLIER_SIGMA = 12  # m, σ of an outlier's extra error
-N_THETA = 13
+TH_S_MIN = 13  # the scale factor's support: the prior's interval widened by 4 σ of its
+TH_S_MAX = 14  # Gauss–Markov part (Kalman filters project S back into it)
+N_THETA = 15
 
 
 @dataclass(frozen=True)
@@ -231,6 +233,8 @@ class AlongTrackModel:
         th[TH_GNSS_GM_TAU] = self.gnss_gm_tau_s
         th[TH_OUTLIER_P] = self.gnss_outlier_prob
         th[TH_OUTLIER_SIGMA] = self.gnss_outlier_sigma_m
+        th[TH_S_MIN] = self.prior.scale_low - 4.0 * self.scale_sigma
+        th[TH_S_MAX] = self.prior.scale_high + 4.0 * self.scale_sigma
         return th
 
     def prior_mean_cov(self, d_mean: float, v_mean: float) -> tuple[np.ndarray, np.ndarray]:
@@ -341,7 +345,8 @@ def kalman_transition(
     f[B, B] = beta_b
     f[S, S] = beta_s
     q[V, V] = sd_v * sd_v
-    q[A, A] = (var_a + var_a_extra) / ((1.0 + s) * (1.0 + s))
+    g = max(1.0 + s, 0.5)  # a scale-factor error beyond −50 % is no sensor; keep Q finite
+    q[A, A] = (var_a + var_a_extra) / (g * g)
     q[B, B] = sd_b * sd_b
     q[S, S] = sd_s * sd_s
 
