@@ -54,6 +54,12 @@ def test_drive0708_end_to_end(tmp_path):
     assert abs(s["mount_rpy_deg"][1] + 6.8) < 0.6
     assert s["gnss_degrade"] == {"sigma_m": 2.0, "tau_s": 0.0, "seed": 1}
     assert (tmp_path / "solution.csv").stat().st_size > 1_000_000
+    header = (tmp_path / "solution.csv").read_text().splitlines()[0]
+    assert header.endswith(",ess,lat,lon,h")
+    for f in ("solution.parquet", "solution.pos", "track.geojson", "track.kml"):
+        assert (tmp_path / f).stat().st_size > 10_000, f
+    geo = json.loads((tmp_path / "track.geojson").read_text())
+    assert sum(f["properties"]["outage"] for f in geo["features"]) == 5
     assert (tmp_path / "figures" / "fig4_outage.png").exists()
 
 

@@ -27,6 +27,13 @@ from pfnav.io.tables import (
     write_csv,
     write_json,
 )
+from pfnav.io.writers import (
+    track_layers,
+    write_geojson,
+    write_kml,
+    write_parquet,
+    write_rtklib_pos,
+)
 from pfnav.models.along_track import STATE_NAMES, AlongTrackModel
 
 
@@ -213,7 +220,31 @@ def write_outputs(run: FusionRun, out_dir: str | Path, figures: bool = True) -> 
         cols[name] = res.mean[:, j]
         cols[f"{name}_std"] = res.std[:, j]
     cols["ess"] = res.ess
+    geo = run.extra.get("geodetic")
+    if geo is not None:
+        cols["lat"], cols["lon"], cols["h"] = geo["lat"], geo["lon"], geo["h"]
     write_csv(out / "solution.csv", cols)
+    write_parquet(out / "solution.parquet", cols)
+    if geo is not None:
+        sd = res.std[:, 0]
+        write_rtklib_pos(
+            out / "solution.pos",
+            geo["t_gpst"],
+            geo["lat"],
+            geo["lon"],
+            geo["h"],
+            np.stack([sd, sd, sd], axis=1),
+        )
+        layers = track_layers(
+            geo["fix_lat"],
+            geo["fix_lon"],
+            geo["t_gpst"],
+            geo["lat"],
+            geo["lon"],
+            geo["outages_gpst"],
+        )
+        write_geojson(out / "track.geojson", layers)
+        write_kml(out / "track.kml", layers)
     write_json(out / "summary.json", run.summary)
     if figures:
         from pfnav.report.figures import write_figures
@@ -323,6 +354,21 @@ def run_logs(
     run.summary["imu_time_base"] = time_info
     run.summary["mount_rpy_deg"] = list(force.mount_rpy_deg)
     run.summary["mount_estimated"] = force.estimated
+    # the fused along-track position back on the map: along the fixes' track
+    import pymap3d
+
+    d_hat = run.result.mean[:, 0]
+    enu = [np.interp(d_hat, track.d, track.enu[:, j]) for j in range(3)]
+    lat, lon, h = pymap3d.enu2geodetic(*enu, *track.origin)
+    run.extra["geodetic"] = {
+        "t_gpst": run.result.t + t0,
+        "lat": np.asarray(lat),
+        "lon": np.asarray(lon),
+        "h": np.asarray(h),
+        "fix_lat": fixes.lat_deg,
+        "fix_lon": fixes.lon_deg,
+        "outages_gpst": [o.window(float(track.t[0])) for o in outages or []],
+    }
     run.summary["gnss_degrade"] = (
         None
         if degrade_spec is None

@@ -1,0 +1,138 @@
+"""Writers beside ``solution.csv``: Parquet, an RTKLIB solution file (so RTKLIB's plotting
+tools open it), and the GNSS fixes and the fused track as GeoJSON and KML layers with the
+outages marked."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from xml.sax.saxutils import escape
+
+import numpy as np
+
+from pfnav.io.gnsstime import gpst_to_datetime
+
+
+def write_parquet(path: str | Path, columns: dict[str, np.ndarray]) -> None:
+    """Equal-length float columns as one Parquet table."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.table({k: np.asarray(v) for k, v in columns.items()})
+    pq.write_table(table, path)
+
+
+def write_rtklib_pos(
+    path: str | Path,
+    t_gpst: np.ndarray,
+    lat_deg: np.ndarray,
+    lon_deg: np.ndarray,
+    h_m: np.ndarray,
+    std_enu_m: np.ndarray,
+    quality: int = 6,
+    program: str = "pfnav",
+) -> None:
+    """An RTKLIB ``.pos`` file (GPST, lat/lon/height, Q, sdn/sde/sdu); Q defaults to 6, the
+    code RTKLIB's tools colour as a solution of their own kind."""
+    # to the millisecond, as RTKLIB writes it
+    when = gpst_to_datetime(np.round(np.asarray(t_gpst) * 1000.0) / 1000.0).astype("datetime64[ms]")
+    lines = [
+        f"% program   : {program}",
+        "% pos mode  : along-track particle filter fused with GNSS",
+        "%  GPST                  latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)"
+        "   sde(m)   sdu(m)  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio",
+    ]
+    for k in range(len(when)):
+        day, clock = str(when[k]).split("T")
+        lines.append(
+            f"{day.replace('-', '/')} {clock} {lat_deg[k]:14.9f} {lon_deg[k]:14.9f} "
+            f"{h_m[k]:10.4f} {quality:3d} {0:3d} {std_enu_m[k, 1]:8.4f} {std_enu_m[k, 0]:8.4f} "
+            f"{std_enu_m[k, 2]:8.4f} {0:8.4f} {0:8.4f} {0:8.4f} {0:6.2f} {0:6.1f}"
+        )
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) index runs where ``mask`` is True."""
+    m = np.concatenate([[False], mask, [False]]).astype(int)
+    d = np.diff(m)
+    return list(zip(np.nonzero(d == 1)[0], np.nonzero(d == -1)[0], strict=True))
+
+
+def track_layers(
+    fix_lat: np.ndarray,
+    fix_lon: np.ndarray,
+    fused_t: np.ndarray,
+    fused_lat: np.ndarray,
+    fused_lon: np.ndarray,
+    outages: list[tuple[float, float]],
+    step: int = 10,
+) -> list[dict]:
+    """The layers to draw: the GNSS fixes, the fused track (every ``step``-th sample), and the
+    fused track inside each outage window (absolute times)."""
+    fused = np.stack([fused_lon[::step], fused_lat[::step]], axis=1)
+    layers = [
+        {"name": "GNSS fixes", "kind": "points", "coords": np.stack([fix_lon, fix_lat], 1)},
+        {"name": "fused track", "kind": "line", "coords": fused},
+    ]
+    for i, (a, b) in enumerate(outages):
+        inside = (fused_t >= a) & (fused_t < b)
+        for s, e in _segments(inside):
+            layers.append(
+                {
+                    "name": f"outage {i + 1}",
+                    "kind": "line",
+                    "coords": np.stack([fused_lon[s:e:step], fused_lat[s:e:step]], axis=1),
+                    "outage": True,
+                }
+            )
+    return layers
+
+
+def write_geojson(path: str | Path, layers: list[dict]) -> None:
+    """A FeatureCollection: a MultiPoint or LineString feature per layer (lon, lat)."""
+    feats = []
+    for layer in layers:
+        coords = [[round(float(x), 9), round(float(y), 9)] for x, y in layer["coords"]]
+        geom = (
+            {"type": "MultiPoint", "coordinates": coords}
+            if layer["kind"] == "points"
+            else {"type": "LineString", "coordinates": coords}
+        )
+        feats.append(
+            {
+                "type": "Feature",
+                "properties": {"name": layer["name"], "outage": bool(layer.get("outage"))},
+                "geometry": geom,
+            }
+        )
+    Path(path).write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+
+
+def write_kml(path: str | Path, layers: list[dict]) -> None:
+    """A KML document with a folder per layer; outages drawn in red."""
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        '<kml xmlns="http://www.opengis.net/kml/2.2"><Document><name>pfnav</name>',
+        '<Style id="fused"><LineStyle><color>ffff7f00</color><width>3</width></LineStyle></Style>',
+        '<Style id="outage"><LineStyle><color>ff0000ff</color><width>5</width></LineStyle></Style>',
+        '<Style id="fix"><IconStyle><scale>0.3</scale></IconStyle></Style>',
+    ]
+    for layer in layers:
+        out.append(f"<Folder><name>{escape(layer['name'])}</name>")
+        if layer["kind"] == "points":
+            for x, y in layer["coords"]:
+                out.append(
+                    f"<Placemark><styleUrl>#fix</styleUrl><Point><coordinates>{x:.9f},{y:.9f}"
+                    "</coordinates></Point></Placemark>"
+                )
+        else:
+            style = "outage" if layer.get("outage") else "fused"
+            coords = " ".join(f"{x:.9f},{y:.9f}" for x, y in layer["coords"])
+            out.append(
+                f"<Placemark><name>{escape(layer['name'])}</name><styleUrl>#{style}</styleUrl>"
+                f"<LineString><coordinates>{coords}</coordinates></LineString></Placemark>"
+            )
+        out.append("</Folder>")
+    out.append("</Document></kml>")
+    Path(path).write_text("\n".join(out) + "\n")
