@@ -114,3 +114,107 @@ def test_shared_drive_solution_and_time_tags():
     k = np.searchsorted(tg.offset, ends)
     ok = k < tg.offset.size
     assert np.all(tb(counter[ok]) <= tg.start_gpst + tg.t_s[k[ok]] + 1e-9)
+
+
+def _nmea(kind: str, fields: list[str]) -> str:
+    import pynmea2
+
+    return str(getattr(pynmea2, kind)("GP", kind, fields))
+
+
+def test_nmea_gga_rmc_gst_with_bad_lines_and_midnight(tmp_path):
+    from pfnav.io.nmea import looks_like_nmea, read_nmea
+
+    lines = []
+    for hhmmss, date in (("235959.00", "311224"), ("000000.00", None), ("000001.00", None)):
+        lines.append(
+            _nmea(
+                "GGA",
+                [
+                    hhmmss,
+                    "4005.7976",
+                    "N",
+                    "10508.8469",
+                    "W",
+                    "4",
+                    "12",
+                    "0.8",
+                    "1580.0",
+                    "M",
+                    "-21.5",
+                    "M",
+                    "",
+                    "",
+                ],
+            )
+        )
+        if date:
+            lines.append(
+                _nmea(
+                    "RMC",
+                    [
+                        hhmmss,
+                        "A",
+                        "4005.7976",
+                        "N",
+                        "10508.8469",
+                        "W",
+                        "10.0",
+                        "90.0",
+                        date,
+                        "",
+                        "",
+                    ],
+                )
+            )
+        lines.append(_nmea("GST", [hhmmss, "1.0", "0.5", "0.4", "10.0", "0.03", "0.02", "0.05"]))
+    lines.insert(1, lines[0][:-2] + "00")  # a bad checksum
+    lines.append(
+        _nmea("GGA", ["000002.00", "", "", "", "", "0", "0", "", "", "M", "", "M", "", ""])
+    )  # no fix
+    f = tmp_path / "log.nmea"
+    f.write_text("\n".join(lines) + "\n")
+    assert looks_like_nmea(f)
+    fx = read_nmea(f)
+    assert len(fx) == 3
+    assert fx.skipped == {"malformed_sentence": 1, "no_fix": 1}
+    # across midnight: one second apart, GPST = UTC + 18 s on 2024-12-31/2025-01-01
+    np.testing.assert_allclose(np.diff(fx.t), [1.0, 1.0], atol=1e-6)
+    t0 = datetime_to_gpst(np.array(["2024-12-31T23:59:59"], "datetime64[ns]"), "UTC")[0]
+    assert fx.t[0] == pytest.approx(t0, abs=1e-6)
+    assert fx.lat_deg[0] == pytest.approx(40 + 5.7976 / 60)
+    assert fx.lon_deg[0] == pytest.approx(-(105 + 8.8469 / 60))
+    assert fx.h_m[0] == pytest.approx(1580.0 - 21.5)  # ellipsoidal = MSL + geoid separation
+    assert list(fx.quality) == [1, 1, 1]  # RTK fixed
+    np.testing.assert_allclose(fx.std_enu_m[0], [0.02, 0.03, 0.05])
+    assert fx.vel_enu_mps is None  # only the first epoch had an RMC
+
+
+def test_nmea_without_a_date_is_an_error(tmp_path):
+    from pfnav.io.nmea import read_nmea
+
+    f = tmp_path / "log.nmea"
+    f.write_text(
+        _nmea(
+            "GGA",
+            [
+                "120000.00",
+                "4005.7976",
+                "N",
+                "10508.8469",
+                "W",
+                "1",
+                "8",
+                "0.9",
+                "1580.0",
+                "M",
+                "-21.5",
+                "M",
+                "",
+                "",
+            ],
+        )
+        + "\n"
+    )
+    with pytest.raises(InputError, match="no RMC"):
+        read_nmea(f)

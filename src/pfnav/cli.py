@@ -128,7 +128,9 @@ def run(
     config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
     figures: Annotated[bool, typer.Option(help="draw the four figures")] = True,
     imu_format: Annotated[str | None, typer.Option(help="auto | pfnav-csv | csv-timetag")] = None,
-    gnss_format: Annotated[str | None, typer.Option(help="auto | pfnav-csv | rtklib")] = None,
+    gnss_format: Annotated[
+        str | None, typer.Option(help="auto | pfnav-csv | rtklib | nmea")
+    ] = None,
     gnss_degrade: Annotated[
         str | None, typer.Option(help="SIGMA[:TAU]: feed a seeded noisier copy of the fixes")
     ] = None,

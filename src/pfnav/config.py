@@ -246,7 +246,9 @@ class ImuConfig(_Section):
 class GnssConfig(_Section):
     """How real GNSS fixes are read and reduced to the along-track position."""
 
-    format: Literal["auto", "pfnav-csv", "rtklib"] = Field("auto", description="file format")
+    format: Literal["auto", "pfnav-csv", "rtklib", "nmea"] = Field(
+        "auto", description="file format"
+    )
     max_quality: int = Field(
         2, ge=1, description="keep fixes with RTKLIB Q <= this (1 fix, 2 float, 5 single)"
     )

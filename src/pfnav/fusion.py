@@ -268,13 +268,21 @@ def parse_degrade(text: str | None) -> tuple[float, float] | None:
 
 def read_fixes(path: str | Path, fmt: str):
     """GNSS fixes of any supported format (``auto`` detects it)."""
+    from pfnav.io.nmea import looks_like_nmea, read_nmea
     from pfnav.io.rtklib import looks_like_rtklib, read_rtklib_pos
 
     p = Path(path)
     if fmt == "auto":
-        fmt = "rtklib" if looks_like_rtklib(p) else "pfnav-csv"
+        if looks_like_rtklib(p):
+            fmt = "rtklib"
+        elif looks_like_nmea(p):
+            fmt = "nmea"
+        else:
+            fmt = "pfnav-csv"
     if fmt == "rtklib":
         return read_rtklib_pos(p)
+    if fmt == "nmea":
+        return read_nmea(p)
     raise InputError(f"{p}: GNSS format {fmt!r} holds along-track positions, not fixes")
 
 
