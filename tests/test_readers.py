@@ -218,3 +218,59 @@ def test_nmea_without_a_date_is_an_error(tmp_path):
     )
     with pytest.raises(InputError, match="no RMC"):
         read_nmea(f)
+
+
+def test_ubx_nav_pvt(tmp_path):
+    from pyubx2 import GET, UBXMessage
+
+    from pfnav.io.ubx import looks_like_ubx, read_ubx
+
+    def pvt(second, carr, valid=1):
+        return UBXMessage(
+            "NAV",
+            "NAV-PVT",
+            GET,
+            iTOW=1000 * second,
+            year=2025,
+            month=7,
+            day=8,
+            hour=19,
+            min=34,
+            second=second,
+            validDate=valid,
+            validTime=valid,
+            fullyResolved=1,
+            nano=250_000_000,
+            fixType=3,
+            gnssFixOk=1,
+            carrSoln=carr,
+            numSV=21,
+            lon=-105.1474483,
+            lat=40.0966268,
+            height=1601474,
+            hMSL=1622000,
+            hAcc=14,
+            vAcc=20,
+            velN=1000,
+            velE=-2000,
+            velD=500,
+            gSpeed=2236,
+            headMot=0,
+            sAcc=40,
+            headAcc=0,
+            pDOP=1.0,
+        ).serialize()
+
+    junk = b"\xb5\x62\x01\x07\x05\x00garbage"
+    f = tmp_path / "log.ubx"
+    f.write_bytes(pvt(18, 2) + pvt(19, 1) + pvt(20, 0, valid=0) + junk + pvt(21, 0))
+    assert looks_like_ubx(f)
+    fx = read_ubx(f)
+    assert len(fx) == 3 and fx.skipped.get("no_valid_time") == 1
+    assert sum(fx.skipped.values()) >= 2  # the invalid time and the broken frame, counted
+    assert list(fx.quality) == [1, 2, 5]
+    np.testing.assert_allclose(fx.vel_enu_mps[0], [-2.0, 1.0, -0.5])
+    assert fx.h_m[0] == pytest.approx(1601.474)
+    t0 = datetime_to_gpst(np.array(["2025-07-08T19:34:18.25"], "datetime64[ns]"), "UTC")[0]
+    assert fx.t[0] == pytest.approx(t0, abs=1e-6)
+    np.testing.assert_allclose(np.diff(fx.t), [1.0, 2.0], atol=1e-6)

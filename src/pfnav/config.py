@@ -246,7 +246,7 @@ class ImuConfig(_Section):
 class GnssConfig(_Section):
     """How real GNSS fixes are read and reduced to the along-track position."""
 
-    format: Literal["auto", "pfnav-csv", "rtklib", "nmea"] = Field(
+    format: Literal["auto", "pfnav-csv", "rtklib", "nmea", "ubx"] = Field(
         "auto", description="file format"
     )
     max_quality: int = Field(

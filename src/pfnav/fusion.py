@@ -270,6 +270,7 @@ def read_fixes(path: str | Path, fmt: str):
     """GNSS fixes of any supported format (``auto`` detects it)."""
     from pfnav.io.nmea import looks_like_nmea, read_nmea
     from pfnav.io.rtklib import looks_like_rtklib, read_rtklib_pos
+    from pfnav.io.ubx import looks_like_ubx, read_ubx
 
     p = Path(path)
     if fmt == "auto":
@@ -277,12 +278,16 @@ def read_fixes(path: str | Path, fmt: str):
             fmt = "rtklib"
         elif looks_like_nmea(p):
             fmt = "nmea"
+        elif looks_like_ubx(p):
+            fmt = "ubx"
         else:
             fmt = "pfnav-csv"
     if fmt == "rtklib":
         return read_rtklib_pos(p)
     if fmt == "nmea":
         return read_nmea(p)
+    if fmt == "ubx":
+        return read_ubx(p)
     raise InputError(f"{p}: GNSS format {fmt!r} holds along-track positions, not fixes")
 
 
