@@ -274,3 +274,73 @@ def test_ubx_nav_pvt(tmp_path):
     t0 = datetime_to_gpst(np.array(["2025-07-08T19:34:18.25"], "datetime64[ns]"), "UTC")[0]
     assert fx.t[0] == pytest.approx(t0, abs=1e-6)
     np.testing.assert_allclose(np.diff(fx.t), [1.0, 2.0], atol=1e-6)
+
+
+def test_generic_imu_csv_units_and_a_nan_row(tmp_path):
+    from pfnav.config import ImuConfig
+    from pfnav.io.imu_logs import detect_imu_format, read_generic_csv
+
+    f = tmp_path / "imu.csv"
+    f.write_text(
+        "t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z\n"
+        "1000.00,0.1,0,-1,0,0,90\n1000.01,nan,0,-1,0,0,90\n1000.02,0.1,0,-1,0,0,90\n"
+    )
+    assert detect_imu_format(f) == "generic-csv"
+    s, _ = read_generic_csv(f, ImuConfig(acc_unit="g", gyro_unit="deg/s", time_offset_s=0.5))
+    assert len(s) == 2 and s.skipped == {"nonfinite_value": 1}
+    np.testing.assert_allclose(s.f_m_s2[0], [0.980665, 0.0, -9.80665])
+    np.testing.assert_allclose(s.w_rad_s[0, 2], np.pi / 2)
+    np.testing.assert_allclose(s.t, [1000.5, 1000.52])
+
+
+XSENS = (
+    "// Start Time: 2025-07-08\n// Update Rate: 100.0Hz\n"
+    "PacketCounter\tSampleTimeFine\tUTC_Nano\tUTC_Year\tUTC_Month\tUTC_Day\tUTC_Hour\t"
+    "UTC_Minute\tUTC_Second\tAcc_X\tAcc_Y\tAcc_Z\tGyr_X\tGyr_Y\tGyr_Z\tLatitude\tLongitude\t"
+    "Altitude\tVel_E\tVel_N\tVel_U\n"
+)
+
+
+def _xsens_row(k, ticks, sec, nano, lat):
+    return (
+        f"{k}\t{ticks}\t{nano}\t2025\t7\t8\t19\t34\t{sec}\t0.1\t0.2\t9.8\t0.01\t0.02\t"
+        f"0.03\t{lat}\t-105.1\t1600\t1.0\t2.0\t0.0\n"
+    )
+
+
+def test_xsens_export_imu_and_gnss(tmp_path):
+    from pfnav.config import ImuConfig
+    from pfnav.io.imu_logs import detect_imu_format, read_xsens, read_xsens_gnss
+
+    rows = [
+        _xsens_row(0, 4294967000, 18, 990_000_000, 40.1),
+        _xsens_row(1, 4294967000 + 100 - 2**32, 19, 0, 40.1),  # the tick counter wraps
+        "2\tbad\n",
+        _xsens_row(3, 4294967000 + 200 - 2**32, 19, 10_000_000, 40.1000001),
+    ]
+    f = tmp_path / "mt.txt"
+    f.write_text(XSENS + "".join(rows))
+    assert detect_imu_format(f) == "xsens"
+    s, _ = read_xsens(f, ImuConfig())
+    assert len(s) == 3 and s.skipped["malformed_line"] == 1
+    np.testing.assert_allclose(np.diff(s.t), [0.01, 0.01], atol=1e-6)
+    np.testing.assert_allclose(s.f_m_s2[0], [0.1, 0.2, 9.8])
+    g = read_xsens_gnss(f)
+    assert len(g) == 2  # the repeated position is one fix
+    np.testing.assert_allclose(g.vel_enu_mps[0], [1.0, 2.0, 0.0])
+    # without the UTC columns the 10 kHz SampleTimeFine times the samples, unwrapped
+    lines = (XSENS + "".join(rows)).splitlines()
+    keep = [0, 1, 9, 10, 11, 12, 13, 14]
+    stripped = (
+        "\n".join(
+            ln
+            if ln.startswith("//")
+            else "\t".join(ln.split("\t")[j] for j in keep if j < len(ln.split("\t")))
+            for ln in lines
+        )
+        + "\n"
+    )
+    f2 = tmp_path / "mt2.txt"
+    f2.write_text(stripped)
+    s2, _ = read_xsens(f2, ImuConfig())
+    np.testing.assert_allclose(np.diff(s2.t), [0.01, 0.01], atol=1e-9)

@@ -129,7 +129,7 @@ def run(
     figures: Annotated[bool, typer.Option(help="draw the four figures")] = True,
     imu_format: Annotated[str | None, typer.Option(help="auto | pfnav-csv | csv-timetag")] = None,
     gnss_format: Annotated[
-        str | None, typer.Option(help="auto | pfnav-csv | rtklib | nmea | ubx")
+        str | None, typer.Option(help="auto | pfnav-csv | rtklib | nmea | ubx | xsens")
     ] = None,
     gnss_degrade: Annotated[
         str | None, typer.Option(help="SIGMA[:TAU]: feed a seeded noisier copy of the fixes")

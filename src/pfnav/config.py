@@ -218,7 +218,7 @@ class FilterConfig(_Section):
 class ImuConfig(_Section):
     """How a real IMU log is read, timed and mounted (pfnav run on logs)."""
 
-    format: Literal["auto", "pfnav-csv", "csv-timetag"] = Field(
+    format: Literal["auto", "pfnav-csv", "csv-timetag", "generic-csv", "xsens"] = Field(
         "auto", description="auto: from the content (a .tag file beside a headerless CSV)"
     )
     acc_columns: list[int] = Field([0, 1, 2], description="columns of the specific force x, y, z")
@@ -246,7 +246,7 @@ class ImuConfig(_Section):
 class GnssConfig(_Section):
     """How real GNSS fixes are read and reduced to the along-track position."""
 
-    format: Literal["auto", "pfnav-csv", "rtklib", "nmea", "ubx"] = Field(
+    format: Literal["auto", "pfnav-csv", "rtklib", "nmea", "ubx", "xsens"] = Field(
         "auto", description="file format"
     )
     max_quality: int = Field(

@@ -280,6 +280,8 @@ def read_fixes(path: str | Path, fmt: str):
             fmt = "nmea"
         elif looks_like_ubx(p):
             fmt = "ubx"
+        elif p.open("rb").read(2) == b"//":
+            fmt = "xsens"
         else:
             fmt = "pfnav-csv"
     if fmt == "rtklib":
@@ -288,6 +290,10 @@ def read_fixes(path: str | Path, fmt: str):
         return read_nmea(p)
     if fmt == "ubx":
         return read_ubx(p)
+    if fmt == "xsens":
+        from pfnav.io.imu_logs import read_xsens_gnss
+
+        return read_xsens_gnss(p)
     raise InputError(f"{p}: GNSS format {fmt!r} holds along-track positions, not fixes")
 
 
@@ -305,13 +311,13 @@ def run_logs(
     """A real drive: IMU log and GNSS fixes in, reduced to the along-track model, fused,
     scored against ``truth_path``'s fixes (the same reduction) when given."""
     from pfnav.alongtrack import along_track, degrade, forward_specific_force
-    from pfnav.io.imu_logs import read_csv_timetag
+    from pfnav.io.imu_logs import read_imu_log
 
     fixes_all = read_fixes(gnss_path, cfg.gnss.format)
     keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)
     fixes = fixes_all.select(keep_q)
     dropped_q = int((~keep_q).sum())
-    imu, time_info = read_csv_timetag(imu_path, cfg.imu)
+    imu, time_info = read_imu_log(imu_path, cfg.imu)
     track = along_track(fixes, cfg.gnss)
     force = forward_specific_force(imu, track, cfg.imu)
     # scoring track: the truth file's fixes (all of them) on the same origin

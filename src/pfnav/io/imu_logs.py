@@ -27,7 +27,12 @@ def detect_imu_format(path: Path) -> str:
             first = fh.readline()
     except OSError as e:
         raise InputError(f"{path}: cannot read: {e}") from e
-    if first.split(",")[0].strip() == "t":  # a pfnav CSV header (its columns checked later)
+    if first.startswith("//") or "Acc_X" in first:
+        return "xsens"
+    head = [h.strip() for h in first.split(",")]
+    if head[:1] == ["t"] and "gyro_x" in head:
+        return "generic-csv"
+    if head[:1] == ["t"]:  # a pfnav along-track CSV header (its columns checked later)
         return "pfnav-csv"
     if timetag_path(path).exists():
         return "csv-timetag"
@@ -93,3 +98,138 @@ def read_csv_timetag(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict
         "time_offset_s": cfg.time_offset_s,
     }
     return samples, info
+
+
+GENERIC_COLUMNS = ("t", "acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")
+
+
+def read_generic_csv(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict]:
+    """The generic IMU CSV: header ``t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z``, ``t`` in GPS
+    seconds since 1980-01-06, specific force and angular rate in the ``[imu]`` units, on the
+    sensor axes the ``[imu] axes`` map names (``+x,+y,+z`` when they are already FRD)."""
+    from pfnav.io.tables import read_table
+
+    tab = read_table(path, GENERIC_COLUMNS)
+    f = np.stack([tab[c] for c in GENERIC_COLUMNS[1:4]], axis=1)
+    w = np.stack([tab[c] for c in GENERIC_COLUMNS[4:7]], axis=1)
+    f = f * (G0 if cfg.acc_unit == "g" else 1.0)
+    w = w * (np.pi / 180.0 if cfg.gyro_unit == "deg/s" else 1.0)
+    s = ImuSamples(tab["t"] + cfg.time_offset_s, f, w, source=Path(path))
+    s.rows_read, s.skipped = tab.rows_read, dict(tab.skipped)
+    return s, {"time_offset_s": cfg.time_offset_s}
+
+
+def _xsens_table(path: Path) -> tuple[list[str], np.ndarray, int, dict, dict]:
+    """Header and rows of an MT Manager ASCII export (``//`` comments, tab-separated)."""
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except FileNotFoundError as e:
+        raise InputError(f"{path}: no such file") from e
+    body = [(i, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.startswith("//")]
+    if not body:
+        raise InputError(f"{path}: no header line after the '//' comments")
+    hline, header = body[0][0], [h.strip() for h in body[0][1].split("\t")]
+    rows, skipped, first = [], {}, {}
+    for i, ln in body[1:]:
+        tok = ln.split("\t")
+        if len(tok) < len(header):
+            tok = tok + [""] * (len(header) - len(tok))  # empty trailing fields: NaN
+        try:
+            rows.append([float(v) if v.strip() else np.nan for v in tok[: len(header)]])
+        except ValueError:
+            skipped["malformed_line"] = skipped.get("malformed_line", 0) + 1
+            first.setdefault("malformed_line", f"line {i + 1}")
+    del hline
+    return header, np.array(rows).reshape(-1, len(header)), len(body) - 1, skipped, first
+
+
+def _xsens_time(path: Path, header: list[str], a: np.ndarray) -> np.ndarray:
+    """GPST from the UTC_* columns when present, else SampleTimeFine (10 kHz, unwrapped)."""
+    from pfnav.io.gnsstime import datetime_to_gpst
+
+    col = {h: j for j, h in enumerate(header)}
+    utc = ("UTC_Year", "UTC_Month", "UTC_Day", "UTC_Hour", "UTC_Minute", "UTC_Second")
+    if all(c in col for c in utc):
+        ok = np.all(np.isfinite(a[:, [col[c] for c in utc]]), axis=1)
+        t = np.full(a.shape[0], np.nan)
+        stamps = [
+            np.datetime64(
+                f"{int(r[col['UTC_Year']]):04d}-{int(r[col['UTC_Month']]):02d}-"
+                f"{int(r[col['UTC_Day']]):02d}T{int(r[col['UTC_Hour']]):02d}:"
+                f"{int(r[col['UTC_Minute']]):02d}:{int(r[col['UTC_Second']]):02d}",
+                "ns",
+            )
+            + np.timedelta64(int(r[col["UTC_Nano"]]) if "UTC_Nano" in col else 0, "ns")
+            for r in a[ok]
+        ]
+        if stamps:
+            t[ok] = datetime_to_gpst(np.array(stamps), "UTC")
+        return t
+    if "SampleTimeFine" in col:
+        ticks = a[:, col["SampleTimeFine"]]
+        return np.unwrap(ticks, period=2.0**32) / 10_000.0
+    raise InputError(f"{path}: no UTC_* or SampleTimeFine columns to time the samples")
+
+
+def read_xsens(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict]:
+    """IMU samples of an Xsens MT Manager ASCII export (Acc_X/Y/Z, Gyr_X/Y/Z)."""
+    p = Path(path)
+    header, a, n_rows, skipped, first = _xsens_table(p)
+    need = ("Acc_X", "Acc_Y", "Acc_Z", "Gyr_X", "Gyr_Y", "Gyr_Z")
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise InputError(f"{p}: missing column {missing[0]!r} in the Xsens export")
+    t = _xsens_time(p, header, a)
+    f = a[:, [header.index(c) for c in need[:3]]] * (G0 if cfg.acc_unit == "g" else 1.0)
+    w = a[:, [header.index(c) for c in need[3:]]]
+    w = w * (np.pi / 180.0 if cfg.gyro_unit == "deg/s" else 1.0)
+    good = np.isfinite(t) & np.all(np.isfinite(f), axis=1) & np.all(np.isfinite(w), axis=1)
+    if (~good).any():
+        skipped["nonfinite_value"] = int((~good).sum())
+    s = ImuSamples(t[good] + cfg.time_offset_s, f[good], w[good], source=p)
+    s.rows_read, s.skipped, s.first_skipped = n_rows, skipped, first
+    if s.t.size < 2 or np.any(np.diff(s.t) <= 0):
+        raise InputError(f"{p}: the Xsens sample times do not increase")
+    return s, {"time_offset_s": cfg.time_offset_s}
+
+
+def read_xsens_gnss(path: str | Path):
+    """The GNSS part of an Xsens export (Latitude, Longitude, Altitude; Vel_E/N/U when
+    present) as :class:`~pfnav.io.records.GnssFixes`, one per row that carries a position."""
+    from pfnav.io.records import GnssFixes
+
+    p = Path(path)
+    header, a, n_rows, skipped, first = _xsens_table(p)
+    for c in ("Latitude", "Longitude", "Altitude"):
+        if c not in header:
+            raise InputError(f"{p}: missing column {c!r} in the Xsens export")
+    t = _xsens_time(p, header, a)
+    lat, lon, h = (a[:, header.index(c)] for c in ("Latitude", "Longitude", "Altitude"))
+    ok = np.isfinite(t) & np.isfinite(lat) & np.isfinite(lon) & np.isfinite(h)
+    vel = None
+    if all(c in header for c in ("Vel_E", "Vel_N", "Vel_U")):
+        vel = a[:, [header.index(c) for c in ("Vel_E", "Vel_N", "Vel_U")]]
+        ok &= np.all(np.isfinite(vel), axis=1)
+        vel = vel[ok]
+    fx = GnssFixes(
+        t[ok], lat[ok], lon[ok], h[ok], np.full(int(ok.sum()), 5), source=p, vel_enu_mps=vel
+    )
+    fx.rows_read, fx.skipped, fx.first_skipped = n_rows, skipped, first
+    # an export repeats the last fix on every IMU row: one fix per distinct position
+    keep = np.concatenate(
+        [[True], np.any(np.diff(np.stack([lat[ok], lon[ok]], 1), axis=0) != 0, axis=1)]
+    )
+    return fx.select(keep)
+
+
+def read_imu_log(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict]:
+    """An IMU log of the format ``cfg.format`` names (``auto`` detects it)."""
+    p = Path(path)
+    fmt = cfg.format if cfg.format != "auto" else detect_imu_format(p)
+    if fmt == "csv-timetag":
+        return read_csv_timetag(p, cfg)
+    if fmt == "generic-csv":
+        return read_generic_csv(p, cfg)
+    if fmt == "xsens":
+        return read_xsens(p, cfg)
+    raise InputError(f"{p}: IMU format {fmt!r} is read by 'pfnav run' on along-track CSVs only")
