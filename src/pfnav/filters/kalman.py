@@ -184,17 +184,7 @@ def ukf_acc_update(x: np.ndarray, p: np.ndarray, gamma: float, r: float) -> None
 def kalman_steps(
     x: np.ndarray,
     p: np.ndarray,
-    dt: np.ndarray,
-    gamma: np.ndarray,
-    var_acc: np.ndarray,
-    use_acc: np.ndarray,
-    var_a_extra: np.ndarray,
-    fix_lo: np.ndarray,
-    fix_hi: np.ndarray,
-    fix_t: np.ndarray,
-    fix_tau: np.ndarray,
-    fix_z: np.ndarray,
-    fix_var: np.ndarray,
+    steps: tuple,
     gnss_state: np.ndarray,
     theta: np.ndarray,
     unscented: bool,
@@ -209,6 +199,8 @@ def kalman_steps(
     After ``gate_release`` fixes in a row have been rejected the next is taken whatever its
     innovation (``gate_run[0]`` carries the count between calls): a filter that has drifted
     away would otherwise reject every good fix for ever."""
+    dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
+
     f = np.zeros((N_KF, N_KF))
     q = np.zeros((N_KF, N_KF))
     h = np.zeros(N_KF)
@@ -298,17 +290,7 @@ class KalmanFilter(SequentialFilter):
         gated = kalman_steps(
             self.x,
             self.p,
-            plan.dt,
-            plan.gamma,
-            plan.var_acc,
-            plan.use_acc,
-            plan.var_a_extra,
-            plan.fix_lo,
-            plan.fix_hi,
-            plan.fix_t,
-            plan.fix_tau,
-            plan.fix_z,
-            plan.fix_var,
+            plan.kernel_args(),
             self.gnss_state,
             self.theta,
             self.kind == "ukf",

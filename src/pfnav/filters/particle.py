@@ -243,17 +243,7 @@ def resample_and_roughen(
 def pf_steps(
     x: np.ndarray,
     logw: np.ndarray,
-    dt: np.ndarray,
-    gamma: np.ndarray,
-    var_acc: np.ndarray,
-    use_acc: np.ndarray,
-    var_a_extra: np.ndarray,
-    fix_lo: np.ndarray,
-    fix_hi: np.ndarray,
-    fix_t: np.ndarray,
-    fix_tau: np.ndarray,
-    fix_z: np.ndarray,
-    fix_var: np.ndarray,
+    steps: tuple,
     gnss_state: np.ndarray,
     theta: np.ndarray,
     optimal: bool,
@@ -276,6 +266,8 @@ def pf_steps(
 ) -> int:
     """Run the filter over K prepared steps. Returns −1, or the index of the step at which
     every weight vanished (the particles are then left as they were after that step)."""
+    dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
+
     k_steps = dt.size
     n_snap = snap_steps.size
     s = 0
@@ -375,17 +367,7 @@ class ParticleFilter(SequentialFilter):
         status = pf_steps(
             self.x,
             self.logw,
-            plan.dt,
-            plan.gamma,
-            plan.var_acc,
-            plan.use_acc,
-            plan.var_a_extra,
-            plan.fix_lo,
-            plan.fix_hi,
-            plan.fix_t,
-            plan.fix_tau,
-            plan.fix_z,
-            plan.fix_var,
+            plan.kernel_args(),
             self.gnss_state,
             self.theta,
             s.proposal == "optimal",

@@ -62,17 +62,7 @@ def rbpf_steps(
     x: np.ndarray,
     p: np.ndarray,
     logw: np.ndarray,
-    dt: np.ndarray,
-    gamma: np.ndarray,
-    var_acc: np.ndarray,
-    use_acc: np.ndarray,
-    var_a_extra: np.ndarray,
-    fix_lo: np.ndarray,
-    fix_hi: np.ndarray,
-    fix_t: np.ndarray,
-    fix_tau: np.ndarray,
-    fix_z: np.ndarray,
-    fix_var: np.ndarray,
+    steps: tuple,
     gnss_state: np.ndarray,
     theta: np.ndarray,
     always: bool,
@@ -92,6 +82,8 @@ def rbpf_steps(
     """Run the RBPF over K prepared steps (particles: ``x`` (N, 6) Kalman means with column
     ``S`` the particle's scale factor, ``p`` (N, 6, 6) covariances). Returns −1 or the step
     at which every weight vanished."""
+    dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
+
     n = x.shape[0]
     f = np.zeros((N_KF, N_KF))
     q = np.zeros((N_KF, N_KF))
@@ -241,17 +233,7 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             self.x,
             self.p,
             self.logw,
-            plan.dt,
-            plan.gamma,
-            plan.var_acc,
-            plan.use_acc,
-            plan.var_a_extra,
-            plan.fix_lo,
-            plan.fix_hi,
-            plan.fix_t,
-            plan.fix_tau,
-            plan.fix_z,
-            plan.fix_var,
+            plan.kernel_args(),
             self.gnss_state,
             self.theta,
             s.resample == "always",

@@ -73,6 +73,24 @@ class StepPlan:
     snap_t: np.ndarray
     snap_steps: np.ndarray
 
+    def kernel_args(self) -> tuple:
+        """The step arrays as the compiled kernels take them, one tuple in this order:
+        (dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z,
+        fix_var)."""
+        return (
+            self.dt,
+            self.gamma,
+            self.var_acc,
+            self.use_acc,
+            self.var_a_extra,
+            self.fix_lo,
+            self.fix_hi,
+            self.fix_t,
+            self.fix_tau,
+            self.fix_z,
+            self.fix_var,
+        )
+
 
 def initial_guess(gnss_t: np.ndarray, gnss_d: np.ndarray, window_s: float = 3.0) -> tuple:
     """Prior means of (d, v) from the data: a robust (Theil–Sen) line through the fixes of the
