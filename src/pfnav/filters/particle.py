@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from pfnav.filters.resampling import RESAMPLER_CODES, resample
+from pfnav.filters.resampling import RESAMPLER_CODES, draw_ancestors
 from pfnav.filters.sequential import (
     FilterResult,
     SequentialFilter,
@@ -184,10 +184,6 @@ def resample_and_roughen(
     for i in range(n):
         w[i] = math.exp(logw[i])
     w /= w.sum()
-    n_unif = 1 if scheme == 0 else n
-    u = np.empty(n_unif)
-    for i in range(n_unif):
-        u[i] = rng.random()
     # the posterior's variance per state before resampling: what roughening may restore
     var_pre = np.zeros(n_rough)
     for j in range(n_rough):
@@ -196,7 +192,7 @@ def resample_and_roughen(
             mu_j += w[i] * x[i, j]
         for i in range(n):
             var_pre[j] += w[i] * (x[i, j] - mu_j) ** 2
-    idx = resample(scheme, w, u)
+    idx = draw_ancestors(scheme, w, rng)
     xs = x[idx].copy()
     x[:, :] = xs
     logw[:] = -math.log(n)

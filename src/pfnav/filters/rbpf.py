@@ -25,7 +25,7 @@ from pfnav.filters.particle import (
     ParticleFilterSettings,
     normalise_log_weights,
 )
-from pfnav.filters.resampling import RESAMPLER_CODES, resample
+from pfnav.filters.resampling import RESAMPLER_CODES, draw_ancestors
 from pfnav.filters.sequential import FilterResult, SequentialFilter, StepPlan
 from pfnav.models.along_track import (
     N_STATES,
@@ -161,11 +161,7 @@ def rbpf_steps(
                 snap_sd[s_i, i] = math.sqrt(max(p[i, 0, 0], 0.0))
             s_i += 1
         if always or ess < ess_min:
-            n_unif = 1 if scheme == 0 else n
-            u = np.empty(n_unif)
-            for i in range(n_unif):
-                u[i] = rng.random()
-            idx = resample(scheme, w, u)
+            idx = draw_ancestors(scheme, w, rng)
             x[:, :] = x[idx].copy()
             p[:, :, :] = p[idx].copy()
             logw[:] = -math.log(n)

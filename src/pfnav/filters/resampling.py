@@ -96,3 +96,15 @@ def resample(code: int, w: np.ndarray, u: np.ndarray) -> np.ndarray:
     if code == 2:
         return multinomial(w, u)
     return residual(w, u)
+
+
+@njit(cache=True)
+def draw_ancestors(code: int, w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Ancestor indices for normalised weights ``w``, drawing the uniforms the scheme needs
+    (one for systematic, N for the others) from ``rng``."""
+    n = w.size
+    n_unif = 1 if code == 0 else n
+    u = np.empty(n_unif)
+    for i in range(n_unif):
+        u[i] = rng.random()
+    return resample(code, w, u)
