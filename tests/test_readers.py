@@ -344,3 +344,22 @@ def test_xsens_export_imu_and_gnss(tmp_path):
     f2.write_text(stripped)
     s2, _ = read_xsens(f2, ImuConfig())
     np.testing.assert_allclose(np.diff(s2.t), [0.01, 0.01], atol=1e-9)
+
+
+def test_generic_imu_csv_with_mapped_names_and_units(tmp_path):
+    from pfnav.config import ImuConfig
+    from pfnav.io.imu_logs import read_generic_csv
+
+    f = tmp_path / "imu.csv"
+    f.write_text("time_ms,ax,ay,az,wx,wy,wz\n0,1,0,0,0,0,1\n10,1,0,0,0,0,1\n")
+    cfg = ImuConfig(
+        csv_columns=["time_ms", "ax", "ay", "az", "wx", "wy", "wz"],
+        csv_time_unit_s=0.001,
+        csv_time_origin_gpst_s=1.4e9,
+    )
+    s, _ = read_generic_csv(f, cfg)
+    np.testing.assert_allclose(s.t - 1.4e9, [0.0, 0.01], atol=1e-6)
+    np.testing.assert_allclose(s.f_m_s2[:, 0], [1.0, 1.0])
+    wrong = ["time_ms", "a2", "ay", "az", "wx", "wy", "wz"]
+    with pytest.raises(InputError, match="line 1: missing column 'a2'"):
+        read_generic_csv(f, ImuConfig(csv_columns=wrong))

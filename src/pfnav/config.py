@@ -239,6 +239,18 @@ class ImuConfig(_Section):
         None, description="unset: least squares against the GNSS acceleration [deg]"
     )
     time_offset_s: float = Field(0.0, description="added to the IMU time stamps [s]")
+    csv_columns: list[str] = Field(
+        ["t", "acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z"],
+        min_length=7,
+        max_length=7,
+        description="generic CSV: the file's names for t, acc x/y/z, gyro x/y/z",
+    )
+    csv_time_unit_s: float = Field(
+        1.0, gt=0, description="generic CSV: one unit of its time column [s]"
+    )
+    csv_time_origin_gpst_s: float = Field(
+        0.0, description="generic CSV: GPST of its time zero [s since 1980-01-06]"
+    )
     static_window_s: float = Field(2.0, gt=0, description="static detection window [s]")
     static_speed_mps: float = Field(0.2, gt=0, description="GNSS speed below which at rest [m/s]")
 

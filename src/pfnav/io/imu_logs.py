@@ -104,17 +104,21 @@ GENERIC_COLUMNS = ("t", "acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")
 
 
 def read_generic_csv(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict]:
-    """The generic IMU CSV: header ``t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z``, ``t`` in GPS
-    seconds since 1980-01-06, specific force and angular rate in the ``[imu]`` units, on the
-    sensor axes the ``[imu] axes`` map names (``+x,+y,+z`` when they are already FRD)."""
+    """The generic IMU CSV: by default the header ``t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z``
+    with ``t`` in GPS seconds since 1980-01-06; other names, a time unit and a time origin come
+    from ``[imu] csv_columns``, ``csv_time_unit_s`` and ``csv_time_origin_gpst_s``. Specific
+    force and angular rate are in the ``[imu]`` units, on the sensor axes that ``[imu] axes``
+    maps (``+x,+y,+z`` when they are already FRD)."""
     from pfnav.io.tables import read_table
 
-    tab = read_table(path, GENERIC_COLUMNS)
-    f = np.stack([tab[c] for c in GENERIC_COLUMNS[1:4]], axis=1)
-    w = np.stack([tab[c] for c in GENERIC_COLUMNS[4:7]], axis=1)
+    names = list(cfg.csv_columns)
+    tab = read_table(path, tuple(names))
+    f = np.stack([tab[c] for c in names[1:4]], axis=1)
+    w = np.stack([tab[c] for c in names[4:7]], axis=1)
     f = f * (G0 if cfg.acc_unit == "g" else 1.0)
     w = w * (np.pi / 180.0 if cfg.gyro_unit == "deg/s" else 1.0)
-    s = ImuSamples(tab["t"] + cfg.time_offset_s, f, w, source=Path(path))
+    t = cfg.csv_time_origin_gpst_s + tab[names[0]] * cfg.csv_time_unit_s + cfg.time_offset_s
+    s = ImuSamples(t, f, w, source=Path(path))
     s.rows_read, s.skipped = tab.rows_read, dict(tab.skipped)
     return s, {"time_offset_s": cfg.time_offset_s}
 
