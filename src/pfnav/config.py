@@ -57,6 +57,55 @@ class SimulationConfig(_Section):
     )
 
 
+class Simulation3DConfig(_Section):
+    """The simulated 3-D land-vehicle drive (turns, hills, stops) and its MTi-G-like IMU and
+    GPS, gyro included (``--model strapdown`` on simulated data)."""
+
+    duration_s: float = Field(240.0, ge=60.0, description="drive length [s]")
+    static_s: float = Field(20.0, ge=0.0, description="standstill at the start [s]")
+    imu_rate_hz: float = Field(100.0, gt=0, description="IMU sample rate [Hz]")
+    gnss_rate_hz: float = Field(4.0, gt=0, description="GPS fix rate [Hz]")
+    origin_lat_deg: float = Field(40.097, ge=-89, le=89, description="start latitude [deg]")
+    origin_lon_deg: float = Field(-105.147, description="start longitude [deg]")
+    origin_h_m: float = Field(1600.0, description="start ellipsoidal height [m]")
+    max_speed_mps: float = Field(15.0, gt=0, description="highest cruise speed [m/s]")
+    max_lateral_acc: float = Field(2.5, gt=0, description="highest centripetal acc. [m/s^2]")
+    max_grade_deg: float = Field(5.0, ge=0, description="steepest road grade [deg]")
+    stops: int = Field(1, ge=0, description="stops during the drive (besides start and end)")
+    roll_per_lateral_acc_deg: float = Field(
+        0.6, ge=0, description="body roll outward per m/s^2 of centripetal acc. [deg]"
+    )
+    pitch_per_acc_deg: float = Field(
+        0.3, ge=0, description="body pitch (nose up) per m/s^2 of forward acc. [deg]"
+    )
+    mount_rpy_deg: list[float] = Field(
+        [0.0, 0.0, 0.0], description="IMU axes in the vehicle frame: roll, pitch, yaw [deg]"
+    )
+    lever_arm_frd_m: list[float] = Field(
+        [0.3, 0.0, -1.0], description="GNSS antenna from the IMU, vehicle FRD [m]"
+    )
+    acc_noise_density: float = Field(
+        0.002, ge=0, description="accelerometer white noise [m/s^2/sqrt(Hz)]"
+    )
+    acc_bias_turn_on: float = Field(0.1, ge=0, description="turn-on bias, uniform +- [m/s^2]")
+    acc_bias_sigma: float = Field(0.02, ge=0, description="in-run GM bias sigma [m/s^2]")
+    acc_bias_tau_s: float = Field(200.0, gt=0, description="in-run bias correlation time [s]")
+    acc_scale_sigma: float = Field(0.0, ge=0, description="scale-factor error sigma [1]")
+    gyro_noise_density_dps: float = Field(
+        0.05, ge=0, description="gyro white noise [deg/s/sqrt(Hz)]"
+    )
+    gyro_bias_sigma_dps: float = Field(
+        1.0, ge=0, description="gyro bias stability: GM sigma, drawn at turn-on [deg/s]"
+    )
+    gyro_bias_tau_s: float = Field(1000.0, gt=0, description="gyro bias correlation time [s]")
+    gyro_scale_sigma: float = Field(0.0, ge=0, description="gyro scale-factor sigma [1]")
+    gnss_white_sigma_m: float = Field(0.5, ge=0, description="GPS white error per axis [m]")
+    gnss_gm_sigma_m: float = Field(2.0, ge=0, description="GPS GM error per horiz. axis [m]")
+    gnss_gm_tau_s: float = Field(30.0, gt=0, description="GPS error correlation time [s]")
+    gnss_vertical_factor: float = Field(1.5, gt=0, description="vertical error / horizontal")
+    gnss_vel_sigma_mps: float = Field(0.1, ge=0, description="GPS velocity white error [m/s]")
+
+
 class ModelConfig(_Section):
     """The along-track model as the filter believes it (noises and prior)."""
 
@@ -278,6 +327,7 @@ class PfnavConfig(_Section):
     imu: ImuConfig = ImuConfig()
     gnss: GnssConfig = GnssConfig()
     simulation: SimulationConfig = SimulationConfig()
+    simulation3d: Simulation3DConfig = Simulation3DConfig()
     model: ModelConfig = ModelConfig()
     filter: FilterConfig = FilterConfig()
 

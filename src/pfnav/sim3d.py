@@ -1,0 +1,322 @@
+"""Seeded simulation of a 3-D land-vehicle drive — turns, hills, stops — with an MTi-G-like
+IMU (accelerometer and gyro) and GPS, for the strapdown filters' tests and studies.
+
+The trajectory is built from smooth pulses ``A·sin²(π·s/T)`` in the forward acceleration, the
+yaw rate and the rate of road grade, whose integrals are closed-form; the body rolls outward in
+turns and pitches with the forward acceleration (suspension). Velocity and attitude are exact
+functions of time; the position is their integral over the WGS-84 ellipsoid on a grid ten
+times finer than the IMU's. The IMU's truth is the inverse of the mechanization:
+
+    ω_ib^b = ω_nb^b + C_bn (ω_ie^n + ω_en^n)
+    f^b    = C_bn (v̇^n + (2 ω_ie^n + ω_en^n) × v^n − g^n)
+
+averaged over each sample interval (Simpson on the fine grid: an integrating IMU whose sample
+is the mean rate over the interval ending at its time stamp, the convention of
+:mod:`pfnav.strapdown`). Sensor errors, per axis (the defaults of
+:class:`~pfnav.config.Simulation3DConfig`)::
+
+    f̃ = (1 + s_a) f + b_a0 + b_a,gm(t) + η_a        η_a ~ N(0, n_a²·f_imu)
+    ω̃ = (1 + s_g) ω + b_g,gm(t) + η_g               η_g ~ N(0, n_g²·f_imu)
+
+with the gyro bias a Gauss–Markov process drawn from its stationary law at turn-on ("bias
+stability" σ). GPS fixes are the antenna's position (lever arm through the true attitude) plus
+white and Gauss–Markov errors per NED axis, and its velocity plus white noise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import cumulative_simpson
+
+from pfnav.config import Simulation3DConfig
+from pfnav.earth import OMEGA_IE, gravity_ned_array, radii_array
+from pfnav.frames import rotation_rpy
+from pfnav.sensors.gauss_markov import simulate_gauss_markov
+from pfnav.strapdown import dcm_from_q_array, q_from_euler_array
+
+OVERSAMPLE = 10  # fine-grid points per IMU interval (even, for Simpson)
+
+
+@dataclass
+class Drive3D:
+    """A simulated 3-D drive. Times in s; IMU in the IMU's own axes (FRD when the mount is
+    zero); GNSS at the antenna.
+
+    ``truth`` at the IMU times: ``t``, ``llh`` (rad, rad, m), ``vel_ned`` (m/s), ``rpy``
+    (rad, vehicle FRD in NED), ``q_nb``, ``bias_acc`` (m/s²), ``bias_gyro`` (rad/s), and at the
+    GNSS times ``gnss_llh`` (antenna, error-free).
+    """
+
+    imu_t: np.ndarray
+    w_imu: np.ndarray
+    f_imu: np.ndarray
+    gnss_t: np.ndarray
+    gnss_llh: np.ndarray
+    gnss_vel_ned: np.ndarray
+    gnss_std_ned: np.ndarray
+    truth: dict[str, np.ndarray]
+    config: Simulation3DConfig
+    seed: int
+
+
+def _pulse_sums(t: np.ndarray, pulses: list[tuple[float, float, float]]):
+    """Value, derivative and integral of a sum of sin² pulses (t0, T, A) at times ``t``."""
+    val = np.zeros_like(t)
+    der = np.zeros_like(t)
+    integ = np.zeros_like(t)
+    for t0, dur, amp in pulses:
+        s = np.clip(t - t0, 0.0, dur)
+        inside = (t > t0) & (t < t0 + dur)
+        w = 2.0 * math.pi / dur
+        val += np.where(inside, amp * np.sin(math.pi * s / dur) ** 2, 0.0)
+        der += np.where(inside, amp * 0.5 * w * np.sin(w * s), 0.0)
+        integ += amp * (s / 2.0 - np.sin(w * s) / (2.0 * w))
+    return val, der, integ
+
+
+def drive_plan(cfg: Simulation3DConfig, rng: np.random.Generator):
+    """Random pulses of forward acceleration, yaw rate and grade rate: a standing start, an
+    acceleration to cruise, then turns, hills, speed changes and ``cfg.stops`` stops, and a
+    final stop. Events follow each other, so a turn is driven at constant speed."""
+    acc: list[tuple[float, float, float]] = []
+    yaw: list[tuple[float, float, float]] = []
+    grade: list[tuple[float, float, float]] = []
+    t = cfg.static_s
+    v = 0.0
+    g = 0.0  # current grade [rad]
+    g_max = math.radians(cfg.max_grade_deg)
+
+    def change_speed(t: float, v: float, v_new: float) -> float:
+        dur = max(4.0, abs(v_new - v) / 1.2)
+        acc.append((t, dur, 2.0 * (v_new - v) / dur))
+        return t + dur
+
+    v_cruise = rng.uniform(0.6, 0.9) * cfg.max_speed_mps
+    t = change_speed(t, v, v_cruise)
+    v = v_cruise
+    end_brake = cfg.duration_s - 12.0 - max(4.0, v / 1.2) - 2.0
+    stops_at = sorted(rng.uniform(0.3, 0.8, cfg.stops) * cfg.duration_s)
+    kinds = ["turn", "hill", "turn", "speed", "hill", "turn"]
+    i = 0
+    while True:
+        gap = rng.uniform(2.0, 6.0)
+        if stops_at and t + gap >= stops_at[0]:
+            stops_at.pop(0)
+            t = change_speed(t + gap, v, 0.0)
+            t += rng.uniform(5.0, 10.0)
+            v_new = rng.uniform(0.6, 0.9) * cfg.max_speed_mps
+            t = change_speed(t, 0.0, v_new)
+            v = v_new
+            continue
+        kind = kinds[i % len(kinds)] if i < len(kinds) else rng.choice(kinds)
+        i += 1
+        if kind == "turn":
+            angle = rng.uniform(math.radians(30), math.radians(120)) * rng.choice([-1.0, 1.0])
+            r_peak = min(0.35, cfg.max_lateral_acc / max(v, 1.0)) * math.copysign(1.0, angle)
+            dur = 2.0 * angle / r_peak
+            step = (t + gap, dur, r_peak)
+        elif kind == "hill":
+            target = rng.uniform(-g_max, g_max) if abs(g) < 0.5 * g_max else -0.3 * g
+            dur = rng.uniform(5.0, 10.0)
+            step = (t + gap, dur, 2.0 * (target - g) / dur)
+        else:
+            v_new = rng.uniform(0.5, 1.0) * cfg.max_speed_mps
+            dur = max(4.0, abs(v_new - v) / 1.2)
+            step = (t + gap, dur, 2.0 * (v_new - v) / dur)
+        if step[0] + step[1] > end_brake:
+            break
+        if kind == "turn":
+            yaw.append(step)
+        elif kind == "hill":
+            grade.append(step)
+            g += 0.5 * step[1] * step[2]
+        else:
+            acc.append(step)
+            v += 0.5 * step[1] * step[2]
+        t = step[0] + step[1]
+    # level out and stop
+    if abs(g) > 1e-9:
+        grade.append((t + 1.0, 6.0, -2.0 * g / 6.0))
+        t += 7.0
+    change_speed(max(t + 1.0, end_brake), v, 0.0)
+    return acc, yaw, grade
+
+
+def _ned_to_llh_rates(lat, h, vel):
+    r_n, r_e = radii_array(lat)
+    return vel[:, 0] / (r_n + h), vel[:, 1] / ((r_e + h) * np.cos(lat)), -vel[:, 2], r_n, r_e
+
+
+def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
+    """Simulate one seeded 3-D drive (see the module notes)."""
+    rng = np.random.default_rng(seed)
+    acc_p, yaw_p, grade_p = drive_plan(cfg, rng)
+    dt = 1.0 / cfg.imu_rate_hz
+    n_imu = int(round(cfg.duration_s * cfg.imu_rate_hz)) + 1
+    tf = np.arange((n_imu - 1) * OVERSAMPLE + 1) * (dt / OVERSAMPLE)
+
+    a, jerk, v = _pulse_sums(tf, acc_p)
+    v = np.maximum(v, 0.0)
+    r, r_dot, psi = _pulse_sums(tf, yaw_p)
+    psi = psi + rng.uniform(-math.pi, math.pi)
+    gam_dot, _, gam = _pulse_sums(tf, grade_p)
+    k_roll = math.radians(cfg.roll_per_lateral_acc_deg)
+    k_pitch = math.radians(cfg.pitch_per_acc_deg)
+    roll = -k_roll * v * r
+    roll_dot = -k_roll * (a * r + v * r_dot)
+    pitch = gam + k_pitch * a
+    pitch_dot = gam_dot + k_pitch * jerk
+
+    cg, sg, cp, sp = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi)
+    vel = v[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1)
+    vel_dot = a[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1) + v[:, None] * np.stack(
+        [-sg * gam_dot * cp - cg * sp * r, -sg * gam_dot * sp + cg * cp * r, -cg * gam_dot], axis=1
+    )
+
+    # position over the ellipsoid: integrate, then once more with the radii at the result
+    lat0, lon0, h0 = (
+        math.radians(cfg.origin_lat_deg),
+        math.radians(cfg.origin_lon_deg),
+        cfg.origin_h_m,
+    )
+    lat = np.full(tf.size, lat0)
+    h = np.full(tf.size, h0)
+    for _ in range(2):
+        dlat, dlon, dh, r_n, r_e = _ned_to_llh_rates(lat, h, vel)
+        h = h0 + cumulative_simpson(dh, x=tf, initial=0.0)
+        lat = lat0 + cumulative_simpson(dlat, x=tf, initial=0.0)
+    dlat, dlon, dh, r_n, r_e = _ned_to_llh_rates(lat, h, vel)
+    lon = lon0 + cumulative_simpson(dlon, x=tf, initial=0.0)
+
+    rpy = np.stack([roll, pitch, psi], axis=1)
+    q_nb = q_from_euler_array(rpy)
+    c_nb = dcm_from_q_array(q_nb)
+    # ω_nb^b from the Euler rates (z-y-x)
+    cr, sr, cth, sth = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    w_nb = np.stack(
+        [roll_dot - r * sth, pitch_dot * cr + r * sr * cth, -pitch_dot * sr + r * cr * cth], axis=1
+    )
+    w_ie = OMEGA_IE * np.stack([np.cos(lat), np.zeros_like(lat), -np.sin(lat)], axis=1)
+    w_en = np.stack(
+        [vel[:, 1] / (r_e + h), -vel[:, 0] / (r_n + h), -vel[:, 1] * np.tan(lat) / (r_e + h)],
+        axis=1,
+    )
+    w_ib = w_nb + np.einsum("kji,kj->ki", c_nb, w_ie + w_en)
+    g_n = gravity_ned_array(lat, h)
+    f_ib = np.einsum("kji,kj->ki", c_nb, vel_dot + np.cross(2.0 * w_ie + w_en, vel) - g_n)
+
+    # integrating IMU: the mean over each interval (Simpson over the fine grid)
+    def interval_mean(x: np.ndarray) -> np.ndarray:
+        out = np.empty((n_imu, x.shape[1]))
+        out[0] = x[0]
+        xs = x[: (n_imu - 1) * OVERSAMPLE + 1]
+        wgt = np.ones(OVERSAMPLE + 1)
+        wgt[1:-1:2] = 4.0
+        wgt[2:-1:2] = 2.0
+        wgt /= 3.0 * OVERSAMPLE
+        idx = np.arange(n_imu - 1)[:, None] * OVERSAMPLE + np.arange(OVERSAMPLE + 1)[None, :]
+        out[1:] = np.einsum("kj,kjc->kc", np.broadcast_to(wgt, idx.shape), xs[idx])
+        return out
+
+    w_true = interval_mean(w_ib)
+    f_true = interval_mean(f_ib)
+    sl = slice(0, None, OVERSAMPLE)
+    t = tf[sl]
+
+    # sensor errors per axis
+    sq = math.sqrt(cfg.imu_rate_hz)
+    b_a = np.stack(
+        [
+            rng.uniform(-cfg.acc_bias_turn_on, cfg.acc_bias_turn_on)
+            + simulate_gauss_markov(t, cfg.acc_bias_sigma, cfg.acc_bias_tau_s, rng)
+            for _ in range(3)
+        ],
+        axis=1,
+    )
+    g_sigma = math.radians(cfg.gyro_bias_sigma_dps)
+    b_g = np.stack(
+        [simulate_gauss_markov(t, g_sigma, cfg.gyro_bias_tau_s, rng) for _ in range(3)], axis=1
+    )
+    s_a = rng.normal(0.0, cfg.acc_scale_sigma, 3) if cfg.acc_scale_sigma > 0 else np.zeros(3)
+    s_g = rng.normal(0.0, cfg.gyro_scale_sigma, 3) if cfg.gyro_scale_sigma > 0 else np.zeros(3)
+    f_meas = (
+        (1.0 + s_a) * f_true + b_a + cfg.acc_noise_density * sq * rng.standard_normal((t.size, 3))
+    )
+    w_meas = (
+        (1.0 + s_g) * w_true
+        + b_g
+        + math.radians(cfg.gyro_noise_density_dps) * sq * rng.standard_normal((t.size, 3))
+    )
+    # the IMU's axes in the vehicle frame: f_vehicle = R f_imu
+    r_mount = rotation_rpy(*cfg.mount_rpy_deg)
+    f_imu = f_meas @ r_mount
+    w_imu = w_meas @ r_mount
+
+    # GNSS at the antenna, on its own clock (between IMU samples)
+    t_g = np.arange(0.0137, cfg.duration_s, 1.0 / cfg.gnss_rate_hz)
+    j = np.searchsorted(tf, t_g)
+    j = np.clip(j, 1, tf.size - 1)
+    frac = (t_g - tf[j - 1]) / (tf[j] - tf[j - 1])
+
+    def at(x: np.ndarray) -> np.ndarray:
+        return (
+            x[j - 1] + frac[:, None] * (x[j] - x[j - 1])
+            if x.ndim == 2
+            else x[j - 1] + frac * (x[j] - x[j - 1])
+        )
+
+    lever = np.asarray(cfg.lever_arm_frd_m, float)
+    c_g = dcm_from_q_array(q_from_euler_array(at(rpy)))
+    lever_ned = c_g @ lever
+    lat_g, lon_g, h_g = at(lat), at(lon), at(h)
+    rn_g, re_g = radii_array(lat_g)
+    ant_lat = lat_g + lever_ned[:, 0] / (rn_g + h_g)
+    ant_lon = lon_g + lever_ned[:, 1] / ((re_g + h_g) * np.cos(lat_g))
+    ant_h = h_g - lever_ned[:, 2]
+    vert = np.array([1.0, 1.0, cfg.gnss_vertical_factor])
+    err = np.stack(
+        [
+            cfg.gnss_white_sigma_m * vert[i] * rng.standard_normal(t_g.size)
+            + simulate_gauss_markov(t_g, cfg.gnss_gm_sigma_m * vert[i], cfg.gnss_gm_tau_s, rng)
+            for i in range(3)
+        ],
+        axis=1,
+    )
+    fix_llh = np.stack(
+        [
+            ant_lat + err[:, 0] / (rn_g + ant_h),
+            ant_lon + err[:, 1] / ((re_g + ant_h) * np.cos(ant_lat)),
+            ant_h - err[:, 2],
+        ],
+        axis=1,
+    )
+    w_g = at(w_nb)
+    vel_ant = at(vel) + np.einsum("kij,kj->ki", c_g, np.cross(w_g, lever))
+    fix_vel = vel_ant + cfg.gnss_vel_sigma_mps * rng.standard_normal(vel_ant.shape)
+    std = np.hypot(cfg.gnss_white_sigma_m, cfg.gnss_gm_sigma_m) * vert
+    truth = {
+        "t": t,
+        "llh": np.stack([lat[sl], lon[sl], h[sl]], axis=1),
+        "vel_ned": vel[sl],
+        "rpy": rpy[sl],
+        "q_nb": q_nb[sl],
+        "bias_acc": b_a,
+        "bias_gyro": b_g,
+        "speed": v[sl],
+        "gnss_llh": np.stack([ant_lat, ant_lon, ant_h], axis=1),
+    }
+    return Drive3D(
+        t,
+        w_imu,
+        f_imu,
+        t_g,
+        fix_llh,
+        fix_vel,
+        np.broadcast_to(std, fix_llh.shape).copy(),
+        truth,
+        cfg,
+        seed,
+    )
