@@ -267,7 +267,7 @@ class FilterConfig(_Section):
 class ImuConfig(_Section):
     """How a real IMU log is read, timed and mounted (pfnav run on logs)."""
 
-    format: Literal["auto", "pfnav-csv", "csv-timetag", "generic-csv", "xsens"] = Field(
+    format: Literal["auto", "pfnav-csv", "csv-timetag", "generic-csv", "xsens", "ubx-esf"] = Field(
         "auto", description="auto: from the content (a .tag file beside a headerless CSV)"
     )
     acc_columns: list[int] = Field([0, 1, 2], description="columns of the specific force x, y, z")

@@ -20,8 +20,10 @@ def timetag_path(path: Path) -> Path:
 
 
 def detect_imu_format(path: Path) -> str:
-    """``pfnav-csv`` (a header with ``t`` and ``acc_x``) or ``csv-timetag`` (a ``.tag``
-    beside the log)."""
+    """``pfnav-csv`` (a header with ``t`` and ``acc_x``), ``ubx-esf`` (UBX sync characters:
+    the receiver's own IMU) or ``csv-timetag`` (a ``.tag`` beside the log)."""
+    from pfnav.io.ubx import looks_like_ubx
+
     try:
         with open(path, errors="replace") as fh:
             first = fh.readline()
@@ -34,6 +36,8 @@ def detect_imu_format(path: Path) -> str:
         return "generic-csv"
     if head[:1] == ["t"]:  # a pfnav along-track CSV header (its columns checked later)
         return "pfnav-csv"
+    if looks_like_ubx(path):
+        return "ubx-esf"
     if timetag_path(path).exists():
         return "csv-timetag"
     raise InputError(
@@ -236,4 +240,8 @@ def read_imu_log(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict]:
         return read_generic_csv(p, cfg)
     if fmt == "xsens":
         return read_xsens(p, cfg)
+    if fmt == "ubx-esf":
+        from pfnav.io.ubx import read_ubx_imu_timed
+
+        return read_ubx_imu_timed(p, cfg)
     raise InputError(f"{p}: IMU format {fmt!r} is read by 'pfnav run' on along-track CSVs only")

@@ -1,23 +1,40 @@
-"""u-blox UBX logs: NAV-PVT fixes, parsed with pyubx2.
+"""u-blox UBX logs: NAV-PVT fixes, and the receiver's own IMU (ESF-RAW or ESF-MEAS), parsed
+with pyubx2.
 
 A NAV-PVT epoch's time is its UTC date and time (with ``nano``) when the receiver marks both
 valid, converted to GPST with leap seconds; the position is WGS-84 latitude, longitude and
 ellipsoidal height; velocity north-east-down becomes east-north-up; hAcc/vAcc are the reported
 standard deviations. Quality (RTKLIB's Q): carrier solution fixed → 1, float → 2, a 3-D fix
 → 5, anything without ``gnssFixOk`` → 0. Epochs without a valid time, and bytes pyubx2 cannot
-frame, are skipped and counted. (The receiver's own IMU, ESF-RAW/ESF-MEAS, is not read yet.)
+frame, are skipped and counted.
+
+The IMU (:func:`read_ubx_imu`): ESF-RAW when the log has any, else ESF-MEAS; data types 14, 13,
+5 are the gyro x, y, z (deg/s · 2⁻¹², becoming rad/s), 16, 17, 18 the accelerometer x, y, z
+(m/s² · 2⁻¹⁰), on the receiver's sensor axes; the gyro temperature (12) and any other type are
+not read. The sensor time tags (ms of receiver local time) are put on GPST by the NAV-PVT
+epochs of the same log (see :func:`read_ubx_imu_timed`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pyubx2 import ERR_LOG, UBX_PROTOCOL, UBXReader
 
 from pfnav.io.gnsstime import datetime_to_gpst
-from pfnav.io.records import GnssFixes, note_skip
+from pfnav.io.records import GnssFixes, ImuSamples, note_skip
 from pfnav.io.tables import InputError
+
+if TYPE_CHECKING:
+    from pfnav.config import ImuConfig
+
+ESF_GYRO = {14: 0, 13: 1, 5: 2}  # ESF data type → axis x, y, z
+ESF_ACC = {16: 0, 17: 1, 18: 2}
+GYRO_LSB_DEG_S = 2.0**-12
+ACC_LSB_M_S2 = 2.0**-10
+NOMINAL_TICK_S = 1e-3  # the sensor time tag counts ms of receiver local time
 
 
 def looks_like_ubx(path: Path) -> bool:
@@ -27,6 +44,15 @@ def looks_like_ubx(path: Path) -> bool:
             return b"\xb5\x62" in fh.read(4096)
     except OSError:
         return False
+
+
+def _pvt_stamp(msg) -> np.datetime64:
+    """The UTC time of a NAV-PVT epoch, ns."""
+    return np.datetime64(
+        f"{msg.year:04d}-{msg.month:02d}-{msg.day:02d}T{msg.hour:02d}:{msg.min:02d}:"
+        f"{msg.second:02d}",
+        "ns",
+    ) + np.timedelta64(int(msg.nano), "ns")
 
 
 def read_ubx(path: str | Path) -> GnssFixes:
@@ -68,14 +94,9 @@ def read_ubx(path: str | Path) -> GnssFixes:
                 q = 2
             else:
                 q = 5
-            stamp = np.datetime64(
-                f"{msg.year:04d}-{msg.month:02d}-{msg.day:02d}T{msg.hour:02d}:{msg.min:02d}:"
-                f"{msg.second:02d}",
-                "ns",
-            ) + np.timedelta64(int(msg.nano), "ns")
             rows.append(
                 (
-                    stamp,
+                    _pvt_stamp(msg),
                     msg.lat,
                     msg.lon,
                     msg.height / 1000.0,
@@ -103,3 +124,281 @@ def read_ubx(path: str | Path) -> GnssFixes:
     if first.size < t.size:
         fixes.skipped["repeated_epoch"] = t.size - first.size
     return fixes.select(first)
+
+
+def _uint(v: bytes | int) -> int:
+    """An unsigned little-endian field pyubx2 hands over as bytes (X types) or as int."""
+    return int.from_bytes(v, "little") if isinstance(v, bytes | bytearray) else int(v)
+
+
+def _signed24(v: int) -> int:
+    """The 24-bit two's-complement ``dataField`` of an ESF measurement."""
+    v &= 0xFFFFFF
+    return v - (1 << 24) if v & 0x800000 else v
+
+
+def _esf_entries(msg) -> list[tuple[int, int, int]]:
+    """(sensor time tag, data type, signed data field) of each measurement in an ESF message.
+
+    pyubx2 splits ESF-MEAS into ``dataField_NN``/``dataType_NN`` (its last entry, the
+    calibrated time tag when ``calibTtagValid``, is left out: ``numMeas`` does not count it);
+    ESF-RAW it hands over as 4-byte ``data_NN`` (bits 0–23 field, 24–31 type) and
+    ``sTag_NN``, which are split here.
+    """
+    out = []
+    if msg.identity == "ESF-RAW":
+        i = 1
+        while hasattr(msg, f"data_{i:02d}"):
+            word = _uint(getattr(msg, f"data_{i:02d}"))
+            tag = _uint(getattr(msg, f"sTag_{i:02d}"))
+            out.append((tag, (word >> 24) & 0xFF, _signed24(word)))
+            i += 1
+    else:
+        for i in range(1, int(msg.numMeas) + 1):
+            field = getattr(msg, f"dataField_{i:02d}", None)
+            if field is None:
+                break
+            out.append(
+                (int(msg.timeTag), int(getattr(msg, f"dataType_{i:02d}")), _signed24(_uint(field)))
+            )
+    return out
+
+
+def _sensor_time_base(
+    p: Path, pvt_n: np.ndarray, pvt_t: np.ndarray, esf_n: np.ndarray, esf_tag: np.ndarray
+) -> tuple[float, float, float, dict]:
+    """GPST = t0 + b · (tag − tag0) from the order in which ESF and NAV-PVT messages arrive.
+
+    A message read after the NAV-PVT of epoch T_k and before the next one is taken to hold a
+    newest sample with T_k ≤ GPST ≤ T_{k+1}. The rate is the nominal 1 ms per tick when some
+    offset keeps every message inside its interval, else the rate nearest to it that does (two
+    small linear programmes bound the rates that do); the offset is the middle of the offsets
+    that then do, and ``order_bound_s`` half their width. When no line keeps every message
+    inside (latency jitter), the line that least violates the order is taken and
+    ``order_violation_s`` says by how much.
+
+    Parameters
+    ----------
+    pvt_n, pvt_t : ndarray (K,)
+        Message number and GPST (s) of the NAV-PVT epochs with a valid time, increasing.
+    esf_n, esf_tag : ndarray (M,)
+        Message number and newest sensor time tag (ticks, unwrapped) of each ESF message.
+
+    Returns
+    -------
+    t0, b, tag0, info
+        GPST (s) at ``tag0``, seconds per tick, the reference tag, and the fit's description.
+    """
+    from scipy.optimize import linprog
+
+    k = np.searchsorted(pvt_n, esf_n) - 1  # the NAV-PVT read last before each ESF message
+    n_epochs = pvt_t.size
+    ks = np.unique(k[(k >= 0) & (k + 1 < n_epochs)])
+    if ks.size < 2:
+        raise InputError(
+            f"{p}: ESF messages between fewer than three NAV-PVT epochs with a valid time;"
+            " cannot put the sensor time tags on GPST"
+        )
+    # per interval only its oldest and its newest message bind
+    tag0, t_ref = float(esf_tag.min()), float(pvt_t[ks[0]])
+    x = (esf_tag - tag0) * NOMINAL_TICK_S  # nominal seconds
+    first = np.full(n_epochs + 1, np.inf)
+    last = np.full(n_epochs + 1, -np.inf)
+    np.minimum.at(first, k + 1, x)
+    np.maximum.at(last, k + 1, x)
+    has_lo = np.isfinite(first[1:])  # messages after epoch j: GPST >= T_j
+    has_hi = np.isfinite(last[:-1])  # messages before epoch j: GPST <= T_j
+    x_lo, x_hi = first[1:][has_lo], last[:-1][has_hi]
+    t_lo, t_hi = (pvt_t - t_ref)[has_lo], (pvt_t - t_ref)[has_hi]
+    # GPST − t_ref = a + r·x: −a − r·x_lo ≤ −t_lo and a + r·x_hi ≤ t_hi
+    a_ub = np.concatenate(
+        [np.stack([-np.ones_like(x_lo), -x_lo], 1), np.stack([np.ones_like(x_hi), x_hi], 1)]
+    )
+    b_ub = np.concatenate([-t_lo, t_hi])
+    bounds = [(None, None), (1e-6, None)]
+    r_min = linprog([0.0, 1.0], A_ub=a_ub, b_ub=b_ub, bounds=bounds)
+    if r_min.status == 0:
+        r_max = linprog([0.0, -1.0], A_ub=a_ub, b_ub=b_ub, bounds=bounds)
+        r_hi = r_max.x[1] if r_max.status == 0 else np.inf
+        r = float(np.clip(1.0, r_min.x[1], r_hi))
+        a_lo, a_hi = float(np.max(t_lo - r * x_lo)), float(np.min(t_hi - r * x_hi))
+        a, bound, violation = 0.5 * (a_lo + a_hi), 0.5 * max(a_hi - a_lo, 0.0), None
+        rates = [float(r_min.x[1] - 1.0) * 1e6, float(r_hi - 1.0) * 1e6]
+    else:  # no line keeps the order: the one that breaks it least (largest margin ρ < 0)
+        margin = np.concatenate([np.ones_like(x_lo), np.ones_like(x_hi)])[:, None]
+        res = linprog(
+            [0.0, 0.0, -1.0],
+            A_ub=np.hstack([a_ub, margin]),
+            b_ub=b_ub,
+            bounds=[*bounds, (None, None)],
+        )
+        if res.status != 0:
+            raise InputError(f"{p}: cannot fit the ESF time tags to the NAV-PVT epochs")
+        a, r, rho = (float(v) for v in res.x)
+        bound, violation, rates = None, -rho, None
+    info = {
+        "imu_time_base": "ESF sensor time tags kept between their NAV-PVT epochs",
+        "nav_pvt_intervals_used": int(ks.size),
+        "sensor_tick_s": r * NOMINAL_TICK_S,
+        "clock_rate_error_ppm": (r - 1.0) * 1e6,
+        "clock_rates_consistent_ppm": rates,
+        "order_bound_s": bound,
+        "order_violation_s": violation,
+    }
+    return t_ref + a, r * NOMINAL_TICK_S, tag0, info
+
+
+def read_ubx_imu_timed(path: str | Path, cfg: ImuConfig | None = None) -> tuple[ImuSamples, dict]:
+    """Read the receiver's IMU samples of a UBX log, with a description of the time base.
+
+    Parameters
+    ----------
+    path : str or Path
+        The UBX log; it must also hold NAV-PVT epochs (with a valid time), the clock of the
+        samples.
+    cfg : ImuConfig, optional
+        Only ``time_offset_s`` is used (added to the GPST of the samples); the UBX units are
+        fixed, so ``acc_unit``/``gyro_unit`` do not apply.
+
+    Returns
+    -------
+    samples : ImuSamples
+        GPST (s since 1980-01-06), specific force (m/s²) and angular rate (rad/s) on the
+        receiver's sensor axes (``frame="sensor"``), one row per sensor time tag that carries
+        all six axes, in tag order. ``rows_read`` counts the tags; tags missing an axis
+        (``incomplete_sample``) or holding one twice (``repeated_axis``), and frames pyubx2
+        cannot parse (``unparsed_frame``), are skipped and counted.
+    info : dict
+        The time base: ``sensor_tick_s`` and ``clock_rate_error_ppm`` (against 1 ms) taken,
+        ``clock_rates_consistent_ppm`` (the range the stream's order allows),
+        ``order_bound_s`` (or ``order_violation_s``), the messages read and ignored.
+
+    Notes
+    -----
+    ESF-RAW is read when the log has any (every sample of the IMU, each block with its own
+    ``sTtag``), else ESF-MEAS (``timeTag`` per message); the other kind is then not read.
+
+    Time base. The tags count ms of the receiver's local time, which no message read here
+    relates to GPS time (ESF-MEAS's ``calibTtag`` is local time too, and pyubx2 splits it like
+    a data field), so GPST = a + b·tag is taken from the order of the stream: a message read
+    after the NAV-PVT of epoch T_k and before that of T_{k+1} is taken to hold a newest sample
+    between T_k and T_{k+1} (T: the epoch's UTC time with ``nano`` on GPST, as
+    :func:`read_ubx` gives the fixes; iTOW agrees with it to the ms). b is the nominal 1 ms
+    when some a keeps every message inside its interval, else the nearest rate that does; a
+    is the middle of the offsets that keep them, and ``order_bound_s`` half their width
+    (:func:`_sensor_time_base`). Pairing each message with the epoch read before it alone
+    would make the samples early by half a NAV-PVT interval on average.
+
+    Accuracy. The GPST of the samples is within ± ``order_bound_s`` of the truth: at worst
+    half the spacing of the ESF messages (± 50 ms for 100 Hz in blocks of 10 samples whose
+    phase stays locked to the GNSS epochs), less when the IMU's sample phase drifts across
+    the epochs — plus an error the stream cannot show: the difference of the receiver's
+    output latencies of NAV-PVT and of ESF (a NAV-PVT written 40 ms later than the ESF makes
+    the samples 40 ms early; correct it with ``[imu] time_offset_s``). On the synthetic logs
+    of ``tests/test_ubx_esf.py`` (20 s, 1 Hz NAV-PVT, blocks of 10 samples, equal
+    latencies) the error is −40 ms at 100 Hz locked (bound 50 ms) and −7.5 ms at 104 Hz
+    (bound 9.5 ms). The rates the order allows (``clock_rates_consistent_ppm``) narrow to
+    about the ESF message spacing over the log's length (± 5000 ppm over those 20 s, ± 28 ppm
+    over an hour). The tags wrap at 2³² (49.7 days of ms) and are unwrapped in stream order.
+    ESF messages that carry no gyro or accelerometer data (wheel ticks, speed) are not read.
+    """
+    p = Path(path)
+    try:
+        stream = p.open("rb")
+    except FileNotFoundError as e:
+        raise InputError(f"{p}: no such file") from e
+    samples = ImuSamples(np.empty(0), np.empty((0, 3)), np.empty((0, 3)), source=p)
+    pvt_n, pvt_stamp, esf = [], [], {"ESF-RAW": [], "ESF-MEAS": []}
+    n_pvt_invalid = 0
+    with stream:
+        n = 0
+
+        def on_error(err, samples=samples) -> None:  # a frame pyubx2 cannot parse: counted
+            note_skip(samples, "unparsed_frame", f"after message {n}: {err}")
+
+        reader = UBXReader(
+            stream, protfilter=UBX_PROTOCOL, quitonerror=ERR_LOG, errorhandler=on_error
+        )
+        while True:
+            raw, msg = reader.read()
+            if raw is None:
+                break
+            n += 1
+            ident = getattr(msg, "identity", "") if msg is not None else ""
+            if ident == "NAV-PVT":
+                if msg.validDate and msg.validTime:
+                    pvt_n.append(n)
+                    pvt_stamp.append(_pvt_stamp(msg))
+                else:
+                    n_pvt_invalid += 1
+            elif ident in esf:
+                entries = [e for e in _esf_entries(msg) if e[1] in ESF_GYRO or e[1] in ESF_ACC]
+                if entries:
+                    esf[ident].append((n, entries))
+    kind = "ESF-RAW" if esf["ESF-RAW"] else "ESF-MEAS"
+    msgs = esf[kind]
+    if not msgs:
+        raise InputError(f"{p}: no ESF-RAW or ESF-MEAS IMU messages")
+    if not pvt_n:
+        raise InputError(f"{p}: no NAV-PVT epochs with a valid time to put the IMU on GPST")
+
+    # entries in stream order; tags unwrapped over the 32-bit counter
+    msg_of = np.concatenate([np.full(len(e), j) for j, (_, e) in enumerate(msgs)])
+    ent = np.array([x for _, e in msgs for x in e], dtype=np.int64).reshape(-1, 3)
+    tag = np.unwrap(ent[:, 0].astype(float), period=2.0**32).round().astype(np.int64)
+    dtype, value = ent[:, 1], ent[:, 2]
+    esf_n = np.array([m for m, _ in msgs])
+    esf_tag = np.full(len(msgs), np.iinfo(np.int64).min)
+    np.maximum.at(esf_tag, msg_of, tag)
+
+    pvt_t = datetime_to_gpst(np.array(pvt_stamp), "UTC")
+    keep = pvt_t > np.concatenate([[-np.inf], np.maximum.accumulate(pvt_t)[:-1]])
+    t0, b, tag0, info = _sensor_time_base(p, np.array(pvt_n)[keep], pvt_t[keep], esf_n, esf_tag)
+
+    # one row per tag holding each of the six axes once
+    axis = np.full(dtype.shape, -1)
+    for code, j in ESF_GYRO.items():
+        axis[dtype == code] = j
+    for code, j in ESF_ACC.items():
+        axis[dtype == code] = 3 + j
+    used = axis >= 0
+    tags, group = np.unique(tag[used], return_inverse=True)
+    count = np.zeros((tags.size, 6), dtype=int)
+    np.add.at(count, (group, axis[used]), 1)
+    rows = np.zeros((tags.size, 6))
+    rows[group, axis[used]] = value[used]
+    first_msg = np.full(tags.size, len(msgs))
+    np.minimum.at(first_msg, group, msg_of[used])
+    samples.rows_read = int(tags.size)
+    for reason, bad in (
+        ("incomplete_sample", np.any(count == 0, axis=1)),
+        ("repeated_axis", np.all(count > 0, axis=1) & np.any(count > 1, axis=1)),
+    ):
+        if bad.any():
+            j = int(np.argmax(bad))
+            samples.skipped[reason] = int(bad.sum())
+            samples.first_skipped[reason] = (
+                f"sensor time tag {tags[j]} (message {msgs[first_msg[j]][0]})"
+            )
+    good = np.all(count == 1, axis=1)
+    if not good.any():
+        raise InputError(f"{p}: no {kind} sample carries all six gyro and accelerometer axes")
+    offset = 0.0 if cfg is None else float(cfg.time_offset_s)
+    samples.t = t0 + b * (tags[good] - tag0).astype(float) + offset
+    samples.w_rad_s = np.deg2rad(rows[good, 0:3] * GYRO_LSB_DEG_S)
+    samples.f_m_s2 = rows[good, 3:6] * ACC_LSB_M_S2
+    info.update(
+        {
+            "imu_messages": kind,
+            "imu_messages_read": len(msgs),
+            "esf_meas_ignored": len(esf["ESF-MEAS"]) if kind == "ESF-RAW" else 0,
+            "nav_pvt_without_valid_time": n_pvt_invalid,
+            "time_offset_s": offset,
+        }
+    )
+    return samples, info
+
+
+def read_ubx_imu(path: str | Path, cfg: ImuConfig | None = None) -> ImuSamples:
+    """The receiver's IMU samples of a UBX log (see :func:`read_ubx_imu_timed`)."""
+    return read_ubx_imu_timed(path, cfg)[0]
