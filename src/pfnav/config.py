@@ -205,6 +205,71 @@ class ModelConfig(_Section):
         )
 
 
+class StrapdownConfig(_Section):
+    """The 3-D strapdown model and its aiding (``--model strapdown``). Angles in degrees in the
+    file, SI inside."""
+
+    acc_noise_density: float = Field(
+        0.002, gt=0, description="accelerometer white noise [m/s^2/sqrt(Hz)]"
+    )
+    gyro_noise_density_dps: float = Field(0.05, gt=0, description="gyro noise [deg/s/sqrt(Hz)]")
+    acc_bias_sigma: float = Field(0.1, gt=0, description="accelerometer bias GM sigma [m/s^2]")
+    acc_bias_tau_s: float = Field(1000.0, gt=0, description="accelerometer bias GM time [s]")
+    gyro_bias_sigma_dps: float = Field(1.0, gt=0, description="gyro bias GM sigma [deg/s]")
+    gyro_bias_tau_s: float = Field(1000.0, gt=0, description="gyro bias GM time [s]")
+    scale_factors: bool = Field(False, description="21 states: estimate scale factors too")
+    acc_scale_sigma: float = Field(0.01, gt=0, description="accelerometer scale sigma [1]")
+    gyro_scale_sigma: float = Field(0.01, gt=0, description="gyro scale sigma [1]")
+    scale_tau_s: float = Field(1000.0, gt=0, description="scale-factor GM time [s]")
+    lever_arm_frd_m: list[float] = Field(
+        [0.3, 0.0, -1.0], description="GNSS antenna from the IMU, vehicle FRD [m]"
+    )
+    gnss_sigma_m: float = Field(2.5, gt=0, description="fix sigma when none is reported [m]")
+    gnss_vel_sigma_mps: float = Field(
+        0.1, gt=0, description="fix velocity sigma when none is reported [m/s]"
+    )
+    gnss_sigma_floor_m: float = Field(0.05, ge=0, description="least fix sigma used [m]")
+    gnss_velocity: bool = Field(True, description="use the fixes' velocities")
+    gnss_gate: float = Field(
+        30.0, gt=0, description="chi-square gate on a fix's 3-D position innovation"
+    )
+    gnss_gate_release: int = Field(8, ge=1, description="accept after this many rejections")
+    nhc: bool = Field(True, description="non-holonomic constraint while moving")
+    nhc_sigma_mps: float = Field(0.1, gt=0, description="sideways/vertical velocity sigma [m/s]")
+    nhc_rate_hz: float = Field(10.0, gt=0, description="NHC update rate [Hz]")
+    nhc_min_speed_mps: float = Field(1.0, ge=0, description="NHC only above this speed [m/s]")
+    zupt: bool = Field(True, description="zero-velocity and zero-rate updates while static")
+    zupt_sigma_mps: float = Field(0.02, gt=0, description="ZUPT sigma [m/s]")
+    zaru_sigma_dps: float = Field(0.05, gt=0, description="ZARU sigma of the mean rate [deg/s]")
+    zupt_rate_hz: float = Field(10.0, gt=0, description="ZUPT/ZARU update rate [Hz]")
+    zupt_max_speed_mps: float = Field(
+        1.0, gt=0, description="ZUPT only while the filter's own speed is below this [m/s]"
+    )
+    static_window_s: float = Field(1.0, gt=0, description="static detector window [s]")
+    static_acc_std: float = Field(
+        0.05, gt=0, description="static: |f| moving std below this [m/s^2]"
+    )
+    static_gyro_std_dps: float = Field(
+        0.5, gt=0, description="static: |w| moving std below this [deg/s]"
+    )
+    align_speed_mps: float = Field(
+        3.0, gt=0, description="start once a fix is this fast: heading from its course [m/s]"
+    )
+    init_vel_sigma_mps: float = Field(0.3, gt=0, description="initial velocity sigma [m/s]")
+    init_tilt_sigma_deg: float = Field(1.0, gt=0, description="initial roll/pitch sigma [deg]")
+    init_heading_sigma_deg: float = Field(5.0, gt=0, description="initial heading sigma [deg]")
+    init_gyro_bias_sigma_dps: float = Field(
+        0.1, gt=0, description="gyro bias sigma after a static start [deg/s]"
+    )
+    rbpf_heading_spread_deg: float = Field(
+        10.0, ge=0, description="RBPF: spread of the particles' initial headings [deg]"
+    )
+    rbpf_heading_sigma_deg: float = Field(
+        2.0, gt=0, description="RBPF: each particle's own heading sigma at the start [deg]"
+    )
+    output_rate_hz: float = Field(0.0, ge=0, description="output rate (0: every IMU sample)")
+
+
 class FilterConfig(_Section):
     """Which filter runs, and how."""
 
@@ -330,6 +395,7 @@ class PfnavConfig(_Section):
     simulation3d: Simulation3DConfig = Simulation3DConfig()
     model: ModelConfig = ModelConfig()
     filter: FilterConfig = FilterConfig()
+    strapdown: StrapdownConfig = StrapdownConfig()
 
 
 def _describe(err: ValidationError) -> str:

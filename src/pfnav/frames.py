@@ -67,18 +67,24 @@ def static_mask(
     f_std_max: float,
     w_std_max: float,
 ) -> np.ndarray:
-    """Samples inside windows where the specific-force magnitude's and the angular rate's
-    standard deviations stay below the thresholds (m/s², rad/s): the vehicle stands."""
+    """Samples inside windows where every axis' moving standard deviation of the specific
+    force and of the angular rate stays below the thresholds (m/s², rad/s): the vehicle
+    stands. Per axis, not of the norm: a smooth start changes the forward axis by the
+    acceleration but |f| only by a²/2g."""
     dt = float(np.median(np.diff(t)))
     n = max(3, int(round(window_s / dt)))
     kernel = np.ones(n) / n
 
     def moving_std(x: np.ndarray) -> np.ndarray:
-        m = np.convolve(x, kernel, mode="same")
-        m2 = np.convolve(x * x, kernel, mode="same")
-        return np.sqrt(np.clip(m2 - m * m, 0.0, None))
+        out = np.zeros(x.shape[0])
+        for j in range(x.shape[1]):  # three axes, not samples
+            c = x[:, j] - x[:, j].mean()
+            m = np.convolve(c, kernel, mode="same")
+            m2 = np.convolve(c * c, kernel, mode="same")
+            out = np.maximum(out, np.sqrt(np.clip(m2 - m * m, 0.0, None)))
+        return out
 
-    ok = moving_std(np.linalg.norm(f, axis=1)) < f_std_max
+    ok = moving_std(f) < f_std_max
     if w is not None:
-        ok &= moving_std(np.linalg.norm(w, axis=1)) < w_std_max
+        ok &= moving_std(w) < w_std_max
     return ok

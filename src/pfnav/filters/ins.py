@@ -1,0 +1,403 @@
+"""Strapdown INS/GNSS filters: the error-state EKF and the Rao-Blackwellised particle filter.
+
+Both run one compiled kernel, :func:`ins_bank_run`, over N navigators. Each navigator is a
+particle: its own nominal strapdown solution (attitude, velocity, position — the nonlinear part,
+sampled) and its own error-state Kalman filter over the conditionally linear rest (position,
+velocity and attitude *errors* about that nominal, biases, scale factors), with the model's
+kernels of :mod:`pfnav.models.strapdown`. The particles' weights are the Kalman filters'
+innovation likelihoods (log domain); after a GNSS epoch whose ESS falls below the threshold
+they are resampled (:func:`pfnav.filters.resampling.draw_ancestors`) and roughened in
+heading, the state the particles exist for: a heading hypothesis cannot be linearised away
+before the vehicle has moved, and after a long outage it is the error that grows fastest.
+
+With N = 1 the kernel *is* the error-state EKF: the same prediction, the same updates, no
+weights — which is how the EKF is implemented, so the two cannot drift apart.
+
+Aiding, each switchable in the configuration: GNSS position and velocity (antenna lever arm,
+reported sigmas when present, a χ² gate with release after ``gate_release`` rejected epochs in a
+row), zero velocity and zero angular rate while the IMU says the vehicle stands, and the
+non-holonomic constraint while it moves.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from pfnav.earth import earth_rate_ned, radii
+from pfnav.filters.particle import normalise_log_weights
+from pfnav.filters.resampling import draw_ancestors
+from pfnav.models.strapdown import (
+    ATT,
+    BG,
+    TH_GNSS_GATE,
+    TH_GNSS_SIGMA,
+    TH_GNSS_VEL_SIGMA,
+    TH_NHC_SIGMA_Y,
+    TH_NHC_SIGMA_Z,
+    TH_ZARU_SIGMA,
+    TH_ZUPT_SIGMA,
+    V_,
+    apply_correction,
+    corrected_imu,
+    gnss_rows,
+    ned_difference,
+    nhc_rows,
+    propagate_covariance,
+    scalar_update,
+)
+from pfnav.strapdown import euler_from_q, mechanize_step, q_from_rotvec, q_mul, q_to_dcm
+
+# option vector of the kernel
+OPT_NHC = 0  # 1: non-holonomic constraint while moving
+OPT_NHC_EVERY = 1  # applied every this many IMU samples
+OPT_NHC_MIN_SPEED = 2  # m/s
+OPT_ZUPT = 3  # 1: ZUPT + ZARU while static
+OPT_ZUPT_EVERY = 4  # samples
+OPT_GNSS_VEL = 5  # 1: use the fixes' velocities
+OPT_ESS = 6  # resample below this fraction of N (0: never)
+OPT_ROUGHEN = 7  # Gordon's K for the heading jitter
+OPT_RESAMPLER = 8  # code of pfnav.filters.resampling.resample
+OPT_OUT_EVERY = 9  # output every this many IMU samples
+OPT_GATE_RELEASE = 10  # accept a fix after this many rejected in a row
+OPT_ZUPT_MAX_SPEED = 11  # m/s: a standstill the IMU reports is believed only below this speed
+N_OPT = 12
+
+# output columns of the error-state spread
+N_OUT_STD = 15
+
+
+@njit(cache=True)
+def wrap_pi(a: float) -> float:
+    """An angle [rad] wrapped into [−π, π)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def _log_normal(nu: float, s: float) -> float:
+    return -0.5 * (nu * nu / s + math.log(2.0 * math.pi * s))
+
+
+@njit(cache=True)
+def _update_rows(p, x, hmat, dz, r_var, rows) -> float:
+    """Sequential scalar updates over ``rows``; returns the summed log-likelihood."""
+    ll = 0.0
+    for m in rows:
+        if math.isfinite(dz[m]) and r_var[m] > 0.0:
+            nu, s = scalar_update(p, x, hmat[m], dz[m], r_var[m])
+            ll += _log_normal(nu, s)
+    return ll
+
+
+@njit(cache=True)
+def _nis(p, hmat, dz, r_var, rows) -> float:
+    """Normalised innovation squared of the rows taken jointly: dzᵀ (H P Hᵀ + R)⁻¹ dz."""
+    m = len(rows)
+    s = np.zeros((m, m))
+    v = np.zeros(m)
+    n = p.shape[0]
+    ph = np.zeros((n, m))
+    for b in range(m):
+        rb = rows[b]
+        v[b] = dz[rb]
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += p[i, j] * hmat[rb, j]
+            ph[i, b] = acc
+    for a in range(m):
+        ra = rows[a]
+        for b in range(m):
+            acc = 0.0
+            for i in range(n):
+                acc += hmat[ra, i] * ph[i, b]
+            s[a, b] = acc
+        s[a, a] += r_var[ra]
+    sol = np.linalg.solve(s, v)
+    out = 0.0
+    for a in range(m):
+        out += v[a] * sol[a]
+    return out
+
+
+@njit(cache=True)
+def ins_bank_run(
+    t: np.ndarray,
+    w_raw: np.ndarray,
+    f_raw: np.ndarray,
+    static: np.ndarray,
+    gnss_t: np.ndarray,
+    gnss_llh: np.ndarray,
+    gnss_vel: np.ndarray,
+    gnss_std: np.ndarray,
+    gnss_vstd: np.ndarray,
+    gnss_use: np.ndarray,
+    q: np.ndarray,
+    vel: np.ndarray,
+    llh: np.ndarray,
+    ba: np.ndarray,
+    bg: np.ndarray,
+    sa: np.ndarray,
+    sg: np.ndarray,
+    p: np.ndarray,
+    logw: np.ndarray,
+    theta: np.ndarray,
+    opts: np.ndarray,
+    k_start: int,
+    rng: np.random.Generator,
+):
+    """Run N navigators with an error-state Kalman filter each over the IMU samples
+    ``k_start+1 …`` (see the module notes). All state arrays have N rows and are advanced in
+    place. IMU in the vehicle frame (FRD): ``w_raw`` [rad/s], ``f_raw`` [m/s²]; ``static``
+    flags standstill samples; GNSS fixes (antenna) in GPST-relative seconds ``gnss_t`` with
+    ``gnss_llh`` (rad, rad, m), ``gnss_vel`` NED (NaN: none), ``gnss_std``/``gnss_vstd`` NED
+    sigmas (NaN: the model's defaults) and ``gnss_use`` (False inside an outage).
+
+    Returns the output times' indices, the weighted mean position (llh), velocity (NED),
+    roll-pitch-yaw, biases, the standard deviations of the 15 core error states (including
+    the spread between particles), the ESS, and counts (GNSS used, rejected, resamplings).
+    """
+    n_p = q.shape[0]
+    n = p.shape[1]
+    k_n = t.size
+    out_every = int(opts[OPT_OUT_EVERY])
+    n_out = (k_n - 1 - k_start) // out_every + 1
+    o_idx = np.empty(n_out, np.int64)
+    o_llh = np.empty((n_out, 3))
+    o_vel = np.empty((n_out, 3))
+    o_rpy = np.empty((n_out, 3))
+    o_ba = np.empty((n_out, 3))
+    o_bg = np.empty((n_out, 3))
+    o_std = np.empty((n_out, N_OUT_STD))
+    o_ess = np.empty(n_out)
+    counts = np.zeros(4, np.int64)  # gnss used, gnss rejected, resamplings, gate releases
+    x = np.zeros(n)
+    rejected = np.zeros(n_p, np.int64)
+    wbuf = np.empty(n_p)
+    w_sum = np.zeros((n_p, 3))
+    n_sum = 0
+    j = 0
+    while j < gnss_t.size and gnss_t[j] <= t[k_start]:
+        j += 1
+    o = 0
+    ess = float(n_p)
+    hz = np.zeros((6, n))
+    dzz = np.zeros(6)
+    rz = np.zeros(6)
+    for k in range(k_start, k_n):
+        if k > k_start:
+            dt = t[k] - t[k - 1]
+            dt_prev = t[k - 1] - t[k - 2] if k - 1 > k_start else 0.0
+            for i in range(n_p):
+                wc, fc = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
+                wp, fp = corrected_imu(w_raw[k - 1], f_raw[k - 1], bg[i], ba[i], sg[i], sa[i], n)
+                mechanize_step(
+                    q[i], vel[i], llh[i], wc * dt, fc * dt, wp * dt_prev, fp * dt_prev, dt
+                )
+                propagate_covariance(p[i], q[i], vel[i], llh[i], wc, fc, dt, theta)
+                for a in range(3):
+                    w_sum[i, a] += wc[a]
+            n_sum += 1
+            # --- standstill: zero velocity, zero angular rate (the mean since the last one)
+            if opts[OPT_ZUPT] > 0 and static[k] and k % int(opts[OPT_ZUPT_EVERY]) == 0:
+                for i in range(n_p):
+                    # a smooth cruise looks static to the IMU: the navigator's own speed
+                    # must agree before the update may pin it to zero
+                    sp = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2)
+                    if sp > opts[OPT_ZUPT_MAX_SPEED]:
+                        continue
+                    c = q_to_dcm(q[i])
+                    wie = earth_rate_ned(llh[i, 0])
+                    hz[:, :] = 0.0
+                    for a in range(3):
+                        hz[a, V_ + a] = 1.0
+                        dzz[a] = vel[i, a]
+                        rz[a] = theta[TH_ZUPT_SIGMA] ** 2
+                        hz[3 + a, BG + a] = -1.0
+                        dzz[3 + a] = w_sum[i, a] / n_sum - (
+                            c[0, a] * wie[0] + c[1, a] * wie[1] + c[2, a] * wie[2]
+                        )
+                        rz[3 + a] = theta[TH_ZARU_SIGMA] ** 2
+                    logw[i] += _update_rows(p[i], x, hz, dzz, rz, (0, 1, 2, 3, 4, 5))
+                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i])
+            # --- moving: no sideways or vertical body velocity
+            elif opts[OPT_NHC] > 0 and not static[k] and k % int(opts[OPT_NHC_EVERY]) == 0:
+                for i in range(n_p):
+                    sp = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2)
+                    if sp < opts[OPT_NHC_MIN_SPEED]:
+                        continue
+                    hn, dzn = nhc_rows(q[i], vel[i], n)
+                    rn = np.array([theta[TH_NHC_SIGMA_Y] ** 2, theta[TH_NHC_SIGMA_Z] ** 2])
+                    logw[i] += _update_rows(p[i], x, hn, dzn, rn, (0, 1))
+                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i])
+            if not static[k] or k % int(opts[OPT_ZUPT_EVERY]) == 0:
+                w_sum[:, :] = 0.0  # the ZARU averages the rate over a stretch of standstill
+                n_sum = 0
+            # --- GNSS fixes up to this sample (the fix is lag seconds old)
+            had_fix = False
+            while j < gnss_t.size and gnss_t[j] <= t[k]:
+                if gnss_use[j]:
+                    had_fix = True
+                    lag = t[k] - gnss_t[j]
+                    r6 = np.empty(6)
+                    for a in range(3):
+                        sd = gnss_std[j, a]
+                        r6[a] = (sd if math.isfinite(sd) and sd > 0 else theta[TH_GNSS_SIGMA]) ** 2
+                        vs = gnss_vstd[j, a]
+                        r6[3 + a] = (
+                            vs if math.isfinite(vs) and vs > 0 else theta[TH_GNSS_VEL_SIGMA]
+                        ) ** 2
+                    use_vel = opts[OPT_GNSS_VEL] > 0 and math.isfinite(gnss_vel[j, 0])
+                    any_ok = False
+                    for i in range(n_p):
+                        wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
+                        hg, dzg = gnss_rows(
+                            q[i], vel[i], llh[i], wc, gnss_llh[j], gnss_vel[j], lag, n, theta
+                        )
+                        nis = _nis(p[i], hg, dzg, r6, (0, 1, 2))
+                        if nis > theta[TH_GNSS_GATE] and rejected[i] < opts[OPT_GATE_RELEASE]:
+                            rejected[i] += 1
+                            # a rejected fix still weighs the particle (an off-heading
+                            # hypothesis must not escape its evidence by being gated)
+                            if n_p > 1:
+                                logw[i] += -0.5 * nis
+                            continue
+                        if rejected[i] >= opts[OPT_GATE_RELEASE]:
+                            counts[3] += 1
+                        rejected[i] = 0
+                        any_ok = True
+                        if use_vel:
+                            logw[i] += _update_rows(p[i], x, hg, dzg, r6, (0, 1, 2, 3, 4, 5))
+                        else:
+                            logw[i] += _update_rows(p[i], x, hg, dzg, r6, (0, 1, 2))
+                        apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i])
+                    if any_ok:
+                        counts[0] += 1
+                    else:
+                        counts[1] += 1
+                j += 1
+            # --- particles: normalise, resample and roughen the heading
+            if n_p > 1 and had_fix:
+                lse, ess = normalise_log_weights(logw, wbuf)
+                if not math.isfinite(lse):
+                    raise ValueError("all particle weights vanished")
+                if ess < opts[OPT_ESS] * n_p:
+                    counts[2] += 1
+                    # Gordon's jitter: K·E·N^(−1/d), d = 1 (heading), E its range
+                    ymin, ymax = 1e9, -1e9
+                    yaws = np.empty(n_p)
+                    for i in range(n_p):
+                        yaws[i] = euler_from_q(q[i])[2]
+                    ref = yaws[0]
+                    for i in range(n_p):
+                        dy = wrap_pi(yaws[i] - ref)
+                        ymin = min(ymin, dy)
+                        ymax = max(ymax, dy)
+                    sig = opts[OPT_ROUGHEN] * (ymax - ymin) / n_p
+                    anc = draw_ancestors(int(opts[OPT_RESAMPLER]), wbuf, rng)
+                    q[:] = q[anc].copy()
+                    vel[:] = vel[anc].copy()
+                    llh[:] = llh[anc].copy()
+                    ba[:] = ba[anc].copy()
+                    bg[:] = bg[anc].copy()
+                    sa[:] = sa[anc].copy()
+                    sg[:] = sg[anc].copy()
+                    p[:] = p[anc].copy()
+                    rejected[:] = rejected[anc].copy()
+                    logw[:] = -math.log(n_p)
+                    if sig > 0.0:
+                        for i in range(n_p):
+                            qq = q_mul(q_from_rotvec(0.0, 0.0, sig * rng.standard_normal()), q[i])
+                            q[i] = qq
+        if (k - k_start) % out_every == 0:
+            _output(
+                o,
+                k,
+                q,
+                vel,
+                llh,
+                ba,
+                bg,
+                p,
+                logw,
+                wbuf,
+                o_idx,
+                o_llh,
+                o_vel,
+                o_rpy,
+                o_ba,
+                o_bg,
+                o_std,
+            )
+            o_ess[o] = ess
+            o += 1
+    return o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std, o_ess, counts
+
+
+@njit(cache=True)
+def _output(
+    o, k, q, vel, llh, ba, bg, p, logw, wbuf, o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std
+):
+    """Weighted means and standard deviations (within-filter plus between-particle)."""
+    n_p = q.shape[0]
+    if n_p == 1:
+        wbuf[0] = 1.0
+    else:
+        m = logw.max()
+        acc = 0.0
+        for i in range(n_p):
+            wbuf[i] = math.exp(logw[i] - m)
+            acc += wbuf[i]
+        for i in range(n_p):
+            wbuf[i] /= acc
+    o_idx[o] = k
+    ref = llh[0]
+    mean_ned = np.zeros(3)
+    mean_v = np.zeros(3)
+    mean_ba = np.zeros(3)
+    mean_bg = np.zeros(3)
+    rp = np.zeros(2)
+    cy, sy = 0.0, 0.0
+    var = np.zeros(N_OUT_STD)
+    for i in range(n_p):
+        wi = wbuf[i]
+        d = ned_difference(llh[i], ref)
+        r, pt, y = euler_from_q(q[i])
+        for a in range(3):
+            mean_ned[a] += wi * d[a]
+            mean_v[a] += wi * vel[i, a]
+            mean_ba[a] += wi * ba[i, a]
+            mean_bg[a] += wi * bg[i, a]
+        rp[0] += wi * r
+        rp[1] += wi * pt
+        cy += wi * math.cos(y)
+        sy += wi * math.sin(y)
+        for a in range(N_OUT_STD):
+            var[a] += wi * p[i, a, a]
+    yaw = math.atan2(sy, cy)
+    # between-particle spread
+    for i in range(n_p):
+        wi = wbuf[i]
+        d = ned_difference(llh[i], ref)
+        for a in range(3):
+            var[a] += wi * (d[a] - mean_ned[a]) ** 2
+            var[3 + a] += wi * (vel[i, a] - mean_v[a]) ** 2
+            var[9 + a] += wi * (ba[i, a] - mean_ba[a]) ** 2
+            var[12 + a] += wi * (bg[i, a] - mean_bg[a]) ** 2
+        var[ATT + 2] += wi * wrap_pi(euler_from_q(q[i])[2] - yaw) ** 2
+    # back to geodetic about the reference navigator
+    rn, re = radii(ref[0])
+    o_llh[o, 0] = ref[0] + mean_ned[0] / (rn + ref[2])
+    o_llh[o, 1] = ref[1] + mean_ned[1] / ((re + ref[2]) * math.cos(ref[0]))
+    o_llh[o, 2] = ref[2] - mean_ned[2]
+    for a in range(3):
+        o_vel[o, a] = mean_v[a]
+        o_ba[o, a] = mean_ba[a]
+        o_bg[o, a] = mean_bg[a]
+    o_rpy[o, 0] = rp[0]
+    o_rpy[o, 1] = rp[1]
+    o_rpy[o, 2] = yaw
+    for a in range(N_OUT_STD):
+        o_std[o, a] = math.sqrt(max(var[a], 0.0))

@@ -1,0 +1,305 @@
+"""3-D strapdown fusion (``--model strapdown``): alignment, the filter run, and its scoring.
+
+The IMU reaches this module in the vehicle frame (FRD). Alignment, from the data:
+
+- standstill is detected from the IMU (moving standard deviations of |f| and |ω| below the
+  configured thresholds);
+- roll and pitch from the mean specific force of the last standstill before the start, the
+  gyro biases' initial values from its mean rate (minus the Earth's rate);
+- the filter starts at the first fix whose speed reaches ``align_speed_mps``: position and
+  velocity from that fix (antenna minus lever arm), heading from its course (the vehicle moves
+  along its forward axis).
+
+The EKF is the kernel with one navigator; the RBPF spreads its particles' initial headings
+(``rbpf_heading_spread_deg``) around the course.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pfnav.config import PfnavConfig, StrapdownConfig
+from pfnav.earth import OMEGA_IE, radii_array
+from pfnav.evaluate.outages import Outage, apply_outages, outage_metrics
+from pfnav.filters.ins import (
+    N_OPT,
+    OPT_ESS,
+    OPT_GATE_RELEASE,
+    OPT_GNSS_VEL,
+    OPT_NHC,
+    OPT_NHC_EVERY,
+    OPT_NHC_MIN_SPEED,
+    OPT_OUT_EVERY,
+    OPT_RESAMPLER,
+    OPT_ROUGHEN,
+    OPT_ZUPT,
+    OPT_ZUPT_EVERY,
+    OPT_ZUPT_MAX_SPEED,
+    ins_bank_run,
+)
+from pfnav.filters.resampling import RESAMPLER_CODES
+from pfnav.frames import static_mask
+from pfnav.io.tables import InputError
+from pfnav.models.strapdown import StrapdownModel
+from pfnav.strapdown import q_from_euler, q_to_dcm
+
+
+@dataclass
+class Fixes3D:
+    """GNSS fixes for the 3-D filters: time [s, run clock], antenna llh (rad, rad, m), NED
+    velocity [m/s] (NaN: none), NED sigmas [m] and [m/s] (NaN: none reported)."""
+
+    t: np.ndarray
+    llh: np.ndarray
+    vel_ned: np.ndarray
+    std_ned: np.ndarray
+    vel_std_ned: np.ndarray
+
+
+@dataclass
+class InsSolution:
+    """The output of a 3-D run, at the output times ``t`` [s, run clock]."""
+
+    t: np.ndarray
+    llh: np.ndarray
+    vel_ned: np.ndarray
+    rpy: np.ndarray
+    bias_acc: np.ndarray
+    bias_gyro: np.ndarray
+    std: np.ndarray  # (K, 15): the error states' standard deviations
+    ess: np.ndarray
+    counts: dict
+    start_index: int
+    info: dict = field(default_factory=dict)
+
+
+def model_from_config(c: StrapdownConfig) -> StrapdownModel:
+    """The error-state model's parameters in SI units."""
+    return StrapdownModel(
+        acc_noise_density=c.acc_noise_density,
+        gyro_noise_density=math.radians(c.gyro_noise_density_dps),
+        acc_bias_sigma=c.acc_bias_sigma,
+        acc_bias_tau_s=c.acc_bias_tau_s,
+        gyro_bias_sigma=math.radians(c.gyro_bias_sigma_dps),
+        gyro_bias_tau_s=c.gyro_bias_tau_s,
+        scale_factors=c.scale_factors,
+        acc_scale_sigma=c.acc_scale_sigma,
+        acc_scale_tau_s=c.scale_tau_s,
+        gyro_scale_sigma=c.gyro_scale_sigma,
+        gyro_scale_tau_s=c.scale_tau_s,
+        lever_arm_frd_m=tuple(c.lever_arm_frd_m),
+        nhc_sigma_y_mps=c.nhc_sigma_mps,
+        nhc_sigma_z_mps=c.nhc_sigma_mps,
+        zupt_sigma_mps=c.zupt_sigma_mps,
+        zaru_sigma=math.radians(c.zaru_sigma_dps),
+        gnss_sigma_m=c.gnss_sigma_m,
+        gnss_vel_sigma_mps=c.gnss_vel_sigma_mps,
+        gnss_gate=c.gnss_gate,
+    )
+
+
+def detect_static(t: np.ndarray, w_frd: np.ndarray, f_frd: np.ndarray, c: StrapdownConfig):
+    """Standstill samples, from the IMU alone (see the module notes)."""
+    return static_mask(
+        t, f_frd, w_frd, c.static_window_s, c.static_acc_std, math.radians(c.static_gyro_std_dps)
+    )
+
+
+def run_ins(
+    cfg: PfnavConfig,
+    t: np.ndarray,
+    w_frd: np.ndarray,
+    f_frd: np.ndarray,
+    fixes: Fixes3D,
+    method: str,
+    outages: list[Outage] | None = None,
+    particles: int | None = None,
+    seed: int | None = None,
+    static: np.ndarray | None = None,
+) -> InsSolution:
+    """Align and run the EKF (``method="ekf"``) or the RBPF (``"rbpf"``) over a log."""
+    c = cfg.strapdown
+    model = model_from_config(c)
+    n = model.n_states
+    if static is None:
+        static = detect_static(t, w_frd, f_frd, c)
+    keep = apply_outages(fixes.t, outages or [], float(t[-1]))
+    speed = np.hypot(fixes.vel_ned[:, 0], fixes.vel_ned[:, 1])
+    if not np.isfinite(speed).any():
+        # no reported velocities: from the positions
+        r_n, r_e = radii_array(fixes.llh[:, 0])
+        dn = np.gradient(fixes.llh[:, 0], fixes.t) * (r_n + fixes.llh[:, 2])
+        de = (
+            np.gradient(fixes.llh[:, 1], fixes.t)
+            * (r_e + fixes.llh[:, 2])
+            * np.cos(fixes.llh[:, 0])
+        )
+        course_vel = np.stack([dn, de], axis=1)
+        speed = np.hypot(dn, de)
+    else:
+        course_vel = fixes.vel_ned[:, :2]
+    cand = np.nonzero(keep & (speed >= c.align_speed_mps) & (fixes.t > t[0]))[0]
+    if cand.size == 0:
+        raise InputError(
+            f"no GNSS fix reaches {c.align_speed_mps} m/s: cannot find the heading to start from"
+        )
+    j0 = int(cand[0])
+    k0 = int(np.searchsorted(t, fixes.t[j0]))
+    if k0 >= t.size - 2:
+        raise InputError("the IMU log ends before the vehicle moves")
+    # levelling and gyro bias from the last standstill before the start
+    st_idx = np.nonzero(static[:k0])[0]
+    if st_idx.size >= 50:
+        last = st_idx[-1]
+        run_start = last
+        while run_start > 0 and static[run_start - 1]:
+            run_start -= 1
+        sel = slice(run_start, last + 1)
+        f_mean = f_frd[sel].mean(axis=0)
+        w_mean = w_frd[sel].mean(axis=0)
+        static_info = {"from_s": float(t[run_start]), "to_s": float(t[last])}
+    else:
+        sel = slice(max(0, k0 - 100), k0)
+        f_mean = f_frd[sel].mean(axis=0)
+        w_mean = None
+        static_info = None
+    roll = math.atan2(-f_mean[1], -f_mean[2])
+    pitch = math.atan2(f_mean[0], math.hypot(f_mean[1], f_mean[2]))
+    yaw = math.atan2(course_vel[j0, 1], course_vel[j0, 0])
+    q0 = q_from_euler(roll, pitch, yaw)
+    c_nb = q_to_dcm(q0)
+    lat0 = fixes.llh[j0, 0]
+    bg0 = np.zeros(3)
+    if w_mean is not None:
+        w_ie = OMEGA_IE * np.array([math.cos(lat0), 0.0, -math.sin(lat0)])
+        bg0 = w_mean - c_nb.T @ w_ie
+    # position and velocity of the IMU from the fix
+    lever_ned = c_nb @ np.asarray(c.lever_arm_frd_m, float)
+    r_n, r_e = radii_array(lat0)
+    llh0 = fixes.llh[j0].copy()
+    llh0[0] -= lever_ned[0] / (r_n + llh0[2])
+    llh0[1] -= lever_ned[1] / ((r_e + llh0[2]) * math.cos(lat0))
+    llh0[2] += lever_ned[2]
+    v0 = fixes.vel_ned[j0].copy()
+    if not np.isfinite(v0).all():
+        v0 = np.array([course_vel[j0, 0], course_vel[j0, 1], 0.0])
+    # the prior covariance
+    sd = fixes.std_ned[j0]
+    pos_sd = np.where(np.isfinite(sd) & (sd > 0), sd, c.gnss_sigma_m)
+    p0 = np.zeros((n, n))
+    diag = np.concatenate(
+        [
+            pos_sd**2 + np.sum(lever_ned**2) * 0.01,
+            np.full(3, c.init_vel_sigma_mps**2),
+            np.radians([c.init_tilt_sigma_deg, c.init_tilt_sigma_deg, c.init_heading_sigma_deg])
+            ** 2,
+            np.full(3, c.acc_bias_sigma**2),
+            np.full(
+                3,
+                math.radians(
+                    c.init_gyro_bias_sigma_dps if w_mean is not None else c.gyro_bias_sigma_dps
+                )
+                ** 2,
+            ),
+        ]
+    )
+    if n > 15:
+        diag = np.concatenate(
+            [diag, np.full(3, c.acc_scale_sigma**2), np.full(3, c.gyro_scale_sigma**2)]
+        )
+    p0[np.diag_indices(n)] = diag
+    n_p = 1 if method == "ekf" else int(particles or cfg.filter.particles)
+    rng = np.random.default_rng(cfg.filter.seed if seed is None else seed)
+    q = np.tile(q0, (n_p, 1))
+    if n_p > 1:
+        spread = math.radians(c.rbpf_heading_spread_deg)
+        yaws = yaw + spread * rng.standard_normal(n_p)
+        q = np.stack([q_from_euler(roll, pitch, y) for y in yaws])
+        p0[8, 8] = math.radians(c.rbpf_heading_sigma_deg) ** 2
+    opts = np.zeros(N_OPT)
+    imu_rate = 1.0 / float(np.median(np.diff(t)))
+    opts[OPT_NHC] = 1.0 if c.nhc else 0.0
+    opts[OPT_NHC_EVERY] = max(1, round(imu_rate / c.nhc_rate_hz))
+    opts[OPT_NHC_MIN_SPEED] = c.nhc_min_speed_mps
+    opts[OPT_ZUPT] = 1.0 if c.zupt else 0.0
+    opts[OPT_ZUPT_EVERY] = max(1, round(imu_rate / c.zupt_rate_hz))
+    opts[OPT_GNSS_VEL] = 1.0 if c.gnss_velocity else 0.0
+    opts[OPT_ESS] = cfg.filter.ess_threshold if cfg.filter.resample == "ess" else 1.01
+    opts[OPT_ROUGHEN] = cfg.filter.roughening
+    opts[OPT_RESAMPLER] = RESAMPLER_CODES[cfg.filter.resampler]
+    opts[OPT_OUT_EVERY] = 1 if c.output_rate_hz <= 0 else max(1, round(imu_rate / c.output_rate_hz))
+    opts[OPT_GATE_RELEASE] = c.gnss_gate_release
+    opts[OPT_ZUPT_MAX_SPEED] = c.zupt_max_speed_mps
+    std = np.maximum(fixes.std_ned, c.gnss_sigma_floor_m)
+    res = ins_bank_run(
+        np.ascontiguousarray(t, float),
+        np.ascontiguousarray(w_frd, float),
+        np.ascontiguousarray(f_frd, float),
+        np.ascontiguousarray(static, np.bool_),
+        np.ascontiguousarray(fixes.t, float),
+        np.ascontiguousarray(fixes.llh, float),
+        np.ascontiguousarray(fixes.vel_ned, float),
+        np.ascontiguousarray(std, float),
+        np.ascontiguousarray(fixes.vel_std_ned, float),
+        np.ascontiguousarray(keep, np.bool_),
+        q,
+        np.tile(v0, (n_p, 1)),
+        np.tile(llh0, (n_p, 1)),
+        np.zeros((n_p, 3)),
+        np.tile(bg0, (n_p, 1)),
+        np.zeros((n_p, 3)),
+        np.zeros((n_p, 3)),
+        np.tile(p0, (n_p, 1, 1)),
+        np.full(n_p, -math.log(n_p)),
+        model.theta(),
+        opts,
+        k0,
+        rng,
+    )
+    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts = res
+    return InsSolution(
+        t[idx],
+        llh,
+        vel,
+        rpy,
+        ba,
+        bg,
+        sd_out,
+        ess,
+        {
+            "gnss_used": int(counts[0]),
+            "gnss_rejected": int(counts[1]),
+            "resamplings": int(counts[2]),
+            "gate_releases": int(counts[3]),
+            "static_samples": int(static.sum()),
+        },
+        k0,
+        {
+            "start_s": float(t[k0]),
+            "initial_rpy_deg": [math.degrees(roll), math.degrees(pitch), math.degrees(yaw)],
+            "initial_gyro_bias_dps": np.degrees(bg0).tolist(),
+            "static_for_alignment": static_info,
+            "particles": n_p,
+        },
+    )
+
+
+def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarray) -> np.ndarray:
+    """Horizontal distance [m] of the solution from a truth track interpolated to its times."""
+    lat = np.interp(sol.t, truth_t, truth_llh[:, 0])
+    lon = np.interp(sol.t, truth_t, truth_llh[:, 1])
+    r_n, r_e = radii_array(lat)
+    dn = (sol.llh[:, 0] - lat) * r_n
+    de = (sol.llh[:, 1] - lon) * r_e * np.cos(lat)
+    return np.hypot(dn, de)
+
+
+def score_outages(
+    sol: InsSolution, err_h: np.ndarray, outages: list[Outage], t_first_fix: float
+) -> list[dict]:
+    """``drift_m`` and friends per outage (:func:`pfnav.evaluate.outages.outage_metrics`) on the
+    horizontal error."""
+    return [outage_metrics(sol.t, err_h, o, t_first_fix) for o in outages]

@@ -1,0 +1,429 @@
+"""The strapdown INS/GNSS error-state model: what is estimated, for every 3-D filter.
+
+The nominal state of one navigator is the strapdown solution of :mod:`pfnav.strapdown`
+(attitude ``q_nb``, NED velocity, geodetic position) plus the sensor-error estimates: the
+accelerometer and gyro biases ``b_a`` [m/s²], ``b_g`` [rad/s] and, optionally, scale-factor errors
+``s_a``, ``s_g`` [1], all in body FRD (the vehicle frame: the IMU mapped through its axes and
+mount before it reaches the filter). The IMU is read as ``f̃ = (1 + s_a) f + b_a + η_a`` and
+``ω̃ = (1 + s_g) ω + b_g + η_g``.
+
+The **error state** (estimate minus truth; the attitude error ψ defined by
+``C_est = (I − [ψ×]) C_true``, in NED) is, in this order::
+
+    δp  NED position error                    m          0:3
+    δv  NED velocity error                    m/s        3:6
+    ψ   attitude error (NED)                  rad        6:9
+    δb_a accelerometer bias error (FRD)       m/s²       9:12
+    δb_g gyro bias error (FRD)                rad/s     12:15
+    δs_a, δs_g scale-factor errors (FRD)      1         15:21   (21-state model only)
+
+Its dynamics, linearised about the nominal (Groves 2013, §14.2.4, with this sign convention)::
+
+    δṗ  = δv
+    δv̇  = [fⁿ×] ψ − C δb_a − C diag(f) δs_a − [(2ω_ie + ω_en)×] δv + (2g/R) δp_D ê_D
+    ψ̇   = −[ω_in×] ψ + C δb_g + C diag(ω) δs_g
+    δḃ  = −δb/τ + w   (first-order Gauss–Markov biases and scale factors)
+
+discretised as Φ = I + F·Δt and Q = diag(q)·Δt at every IMU sample. The measurements, each
+predicted from the nominal and linearised as rows H of ``δz = z_predicted − z_measured``:
+
+- GNSS position of the antenna at lever arm l (FRD): p + C l, so H = [I, 0, [(C l)×], …];
+- GNSS velocity of the antenna: v + C (ω × l), H = [0, I, [(C(ω×l))×], 0, C[l×], …];
+- the non-holonomic constraint: no sideways or vertical body velocity, ``(Cᵀ v)_{y,z} = 0``,
+  H = Cᵀ[δv] − Cᵀ[v×]ψ rows;
+- zero velocity (ZUPT) and zero angular rate (ZARU: ω̃ − b_g − Cᵀω_ie = 0, H = −I on δb_g)
+  while the IMU says the vehicle stands.
+
+After an update the error is fed back into the nominal (closed loop) and reset to zero.
+
+Every filter — the error-state EKF, and the Rao-Blackwellised particle filter whose particles
+carry the nominal attitude with one such Kalman filter each — uses these kernels and nothing
+else of the model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from pfnav.earth import earth_rate_ned, gravity_ned, radii, transport_rate_ned
+from pfnav.strapdown import q_from_rotvec, q_mul, q_to_dcm
+
+P_, V_, ATT, BA, BG, SA, SG = 0, 3, 6, 9, 12, 15, 18
+STATE_NAMES_15 = (
+    "dp_n dp_e dp_d dv_n dv_e dv_d psi_n psi_e psi_d ba_x ba_y ba_z bg_x bg_y bg_z".split()
+)
+STATE_NAMES_21 = STATE_NAMES_15 + "sa_x sa_y sa_z sg_x sg_y sg_z".split()
+
+# the parameter vector of the compiled kernels
+TH_ACC_ND = 0  # accelerometer white noise, m/s²/√Hz
+TH_GYRO_ND = 1  # gyro white noise, rad/s/√Hz
+TH_BA_SIGMA = 2  # m/s²
+TH_BA_TAU = 3  # s
+TH_BG_SIGMA = 4  # rad/s
+TH_BG_TAU = 5  # s
+TH_SA_SIGMA = 6  # 1
+TH_SA_TAU = 7  # s
+TH_SG_SIGMA = 8  # 1
+TH_SG_TAU = 9  # s
+TH_LEVER = 10  # 10:13 antenna lever arm, FRD, m
+TH_NHC_SIGMA_Y = 13  # m/s
+TH_NHC_SIGMA_Z = 14  # m/s
+TH_ZUPT_SIGMA = 15  # m/s
+TH_ZARU_SIGMA = 16  # rad/s
+TH_GNSS_SIGMA = 17  # m, used when a fix reports no standard deviation
+TH_GNSS_VEL_SIGMA = 18  # m/s, likewise
+TH_GNSS_GATE = 19  # normalised innovation squared above which a fix is rejected
+N_THETA = 20
+
+
+@dataclass
+class StrapdownModel:
+    """Noise and aiding parameters of the error-state model (SI units)."""
+
+    acc_noise_density: float = 0.002
+    gyro_noise_density: float = math.radians(0.05)
+    acc_bias_sigma: float = 0.1
+    acc_bias_tau_s: float = 1000.0
+    gyro_bias_sigma: float = math.radians(1.0)
+    gyro_bias_tau_s: float = 1000.0
+    scale_factors: bool = False
+    acc_scale_sigma: float = 0.01
+    acc_scale_tau_s: float = 1000.0
+    gyro_scale_sigma: float = 0.01
+    gyro_scale_tau_s: float = 1000.0
+    lever_arm_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    nhc_sigma_y_mps: float = 0.1
+    nhc_sigma_z_mps: float = 0.1
+    zupt_sigma_mps: float = 0.02
+    zaru_sigma: float = math.radians(0.1)
+    gnss_sigma_m: float = 2.5
+    gnss_vel_sigma_mps: float = 0.1
+    gnss_gate: float = 30.0
+
+    @property
+    def n_states(self) -> int:
+        return 21 if self.scale_factors else 15
+
+    @property
+    def state_names(self) -> list[str]:
+        return list(STATE_NAMES_21 if self.scale_factors else STATE_NAMES_15)
+
+    def theta(self) -> np.ndarray:
+        """The parameter vector the compiled kernels read."""
+        th = np.zeros(N_THETA)
+        th[TH_ACC_ND] = self.acc_noise_density
+        th[TH_GYRO_ND] = self.gyro_noise_density
+        th[TH_BA_SIGMA] = self.acc_bias_sigma
+        th[TH_BA_TAU] = self.acc_bias_tau_s
+        th[TH_BG_SIGMA] = self.gyro_bias_sigma
+        th[TH_BG_TAU] = self.gyro_bias_tau_s
+        th[TH_SA_SIGMA] = self.acc_scale_sigma
+        th[TH_SA_TAU] = self.acc_scale_tau_s
+        th[TH_SG_SIGMA] = self.gyro_scale_sigma
+        th[TH_SG_TAU] = self.gyro_scale_tau_s
+        th[TH_LEVER : TH_LEVER + 3] = self.lever_arm_frd_m
+        th[TH_NHC_SIGMA_Y] = self.nhc_sigma_y_mps
+        th[TH_NHC_SIGMA_Z] = self.nhc_sigma_z_mps
+        th[TH_ZUPT_SIGMA] = self.zupt_sigma_mps
+        th[TH_ZARU_SIGMA] = self.zaru_sigma
+        th[TH_GNSS_SIGMA] = self.gnss_sigma_m
+        th[TH_GNSS_VEL_SIGMA] = self.gnss_vel_sigma_mps
+        th[TH_GNSS_GATE] = self.gnss_gate
+        return th
+
+
+# ---------------------------------------------------------------------------------------------
+# compiled kernels
+
+
+@njit(cache=True)
+def corrected_imu(
+    w_raw: np.ndarray, f_raw: np.ndarray, bg: np.ndarray, ba: np.ndarray, sg, sa, n: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The IMU sample with the estimated errors removed: ω = (ω̃ − b_g)/(1 + s_g), likewise f."""
+    w = np.empty(3)
+    f = np.empty(3)
+    for j in range(3):
+        w[j] = w_raw[j] - bg[j]
+        f[j] = f_raw[j] - ba[j]
+        if n > 15:
+            w[j] /= 1.0 + sg[j]
+            f[j] /= 1.0 + sa[j]
+    return w, f
+
+
+@njit(cache=True)
+def error_transition(
+    n: int,
+    q: np.ndarray,
+    vel: np.ndarray,
+    llh: np.ndarray,
+    w_b: np.ndarray,
+    f_b: np.ndarray,
+    dt: float,
+    theta: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Φ (n, n) and the diagonal of Q (n,) over ``dt`` [s] about the nominal (``q``, ``vel``,
+    ``llh``) with the corrected body rate ``w_b`` [rad/s] and specific force ``f_b`` [m/s²]
+    (see the module notes for F); n = 15 or 21."""
+    c = q_to_dcm(q)
+    lat, h = llh[0], llh[2]
+    wie = earth_rate_ned(lat)
+    wen = transport_rate_ned(lat, h, vel[0], vel[1])
+    win = np.array([wie[0] + wen[0], wie[1] + wen[1], wie[2] + wen[2]])
+    wco = np.array([2 * wie[0] + wen[0], 2 * wie[1] + wen[1], 2 * wie[2] + wen[2]])
+    fn = c @ f_b
+    r_n, r_e = radii(lat)
+    g_d = gravity_ned(lat, h)[2]
+    r_geo = math.sqrt(r_n * r_e) + h
+
+    phi = np.eye(n)
+    for i in range(3):
+        phi[P_ + i, V_ + i] += dt
+    # δv̇ = [fⁿ×]ψ − C δb_a − C diag(f) δs_a − [ω_co×]δv + (2g/R) δp_D
+    phi[V_ + 0, ATT + 1] += -fn[2] * dt
+    phi[V_ + 0, ATT + 2] += fn[1] * dt
+    phi[V_ + 1, ATT + 0] += fn[2] * dt
+    phi[V_ + 1, ATT + 2] += -fn[0] * dt
+    phi[V_ + 2, ATT + 0] += -fn[1] * dt
+    phi[V_ + 2, ATT + 1] += fn[0] * dt
+    phi[V_ + 0, V_ + 1] += wco[2] * dt
+    phi[V_ + 0, V_ + 2] += -wco[1] * dt
+    phi[V_ + 1, V_ + 0] += -wco[2] * dt
+    phi[V_ + 1, V_ + 2] += wco[0] * dt
+    phi[V_ + 2, V_ + 0] += wco[1] * dt
+    phi[V_ + 2, V_ + 1] += -wco[0] * dt
+    phi[V_ + 2, P_ + 2] += 2.0 * g_d / r_geo * dt
+    # ψ̇ = −[ω_in×]ψ + C δb_g + C diag(ω) δs_g
+    phi[ATT + 0, ATT + 1] += win[2] * dt
+    phi[ATT + 0, ATT + 2] += -win[1] * dt
+    phi[ATT + 1, ATT + 0] += -win[2] * dt
+    phi[ATT + 1, ATT + 2] += win[0] * dt
+    phi[ATT + 2, ATT + 0] += win[1] * dt
+    phi[ATT + 2, ATT + 1] += -win[0] * dt
+    for i in range(3):
+        for j in range(3):
+            phi[V_ + i, BA + j] += -c[i, j] * dt
+            phi[ATT + i, BG + j] += c[i, j] * dt
+            if n > 15:
+                phi[V_ + i, SA + j] += -c[i, j] * f_b[j] * dt
+                phi[ATT + i, SG + j] += c[i, j] * w_b[j] * dt
+    qd = np.zeros(n)
+    for i in range(3):
+        qd[V_ + i] = theta[TH_ACC_ND] ** 2 * dt
+        qd[ATT + i] = theta[TH_GYRO_ND] ** 2 * dt
+    blocks = ((BA, TH_BA_SIGMA, TH_BA_TAU), (BG, TH_BG_SIGMA, TH_BG_TAU))
+    for start, i_sig, i_tau in blocks:
+        beta = math.exp(-dt / theta[i_tau])
+        for i in range(3):
+            phi[start + i, start + i] = beta
+            qd[start + i] = theta[i_sig] ** 2 * (1.0 - beta * beta)
+    if n > 15:
+        blocks2 = ((SA, TH_SA_SIGMA, TH_SA_TAU), (SG, TH_SG_SIGMA, TH_SG_TAU))
+        for start, i_sig, i_tau in blocks2:
+            beta = math.exp(-dt / theta[i_tau])
+            for i in range(3):
+                phi[start + i, start + i] = beta
+                qd[start + i] = theta[i_sig] ** 2 * (1.0 - beta * beta)
+    return phi, qd
+
+
+@njit(cache=True)
+def propagate_covariance(
+    p: np.ndarray,
+    q: np.ndarray,
+    vel: np.ndarray,
+    llh: np.ndarray,
+    w_b: np.ndarray,
+    f_b: np.ndarray,
+    dt: float,
+    theta: np.ndarray,
+) -> None:
+    """P ← Φ P Φᵀ + Q in place (:func:`error_transition`), skipping Φ's zeros (it is mostly
+    the identity)."""
+    n = p.shape[0]
+    phi, qd = error_transition(n, q, vel, llh, w_b, f_b, dt, theta)
+    tmp = np.zeros((n, n))
+    for i in range(n):
+        for m in range(n):
+            a = phi[i, m]
+            if a != 0.0:
+                for j in range(n):
+                    tmp[i, j] += a * p[m, j]
+    for i in range(n):
+        for j in range(i + 1):
+            acc = 0.0
+            for m in range(n):
+                a = phi[j, m]
+                if a != 0.0:
+                    acc += tmp[i, m] * a
+            if i == j:
+                acc += qd[i]
+            p[i, j] = acc
+            p[j, i] = acc
+
+
+@njit(cache=True)
+def scalar_update(
+    p: np.ndarray, x: np.ndarray, h: np.ndarray, dz: float, r: float
+) -> tuple[float, float]:
+    """Sequential scalar Kalman update of the error state ``x`` and ``p`` in place with the
+    row ``h``, the measured-minus-… ``dz`` = z_predicted − z_measured and noise variance
+    ``r``. Returns the innovation ``ν = dz − h·x`` and its variance ``s`` (for the weights and
+    the gate). ``P ← P − k (P h)ᵀ`` keeps P symmetric by construction."""
+    n = x.size
+    ph = np.zeros(n)
+    for i in range(n):
+        hi = h[i]
+        if hi != 0.0:
+            for j in range(n):
+                ph[j] += p[j, i] * hi
+    s = r
+    nu = dz
+    for i in range(n):
+        s += h[i] * ph[i]
+        nu -= h[i] * x[i]
+    for i in range(n):
+        k = ph[i] / s
+        x[i] += k * nu
+        for j in range(n):
+            p[i, j] -= k * ph[j]
+    return nu, s
+
+
+@njit(cache=True)
+def ned_difference(llh_a: np.ndarray, llh_b: np.ndarray) -> np.ndarray:
+    """``a − b`` in NED metres (small separations) at ``b``."""
+    r_n, r_e = radii(llh_b[0])
+    h = llh_b[2]
+    out = np.empty(3)
+    out[0] = (llh_a[0] - llh_b[0]) * (r_n + h)
+    out[1] = (llh_a[1] - llh_b[1]) * (r_e + h) * math.cos(llh_b[0])
+    out[2] = -(llh_a[2] - llh_b[2])
+    return out
+
+
+@njit(cache=True)
+def gnss_rows(
+    q: np.ndarray,
+    vel: np.ndarray,
+    llh: np.ndarray,
+    w_b: np.ndarray,
+    fix_llh: np.ndarray,
+    fix_vel: np.ndarray,
+    lag: float,
+    n: int,
+    theta: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rows H (6, n) and ``δz`` (6,) of a GNSS fix taken ``lag`` seconds before the nominal's
+    time: antenna position (NED m) then antenna velocity (NED m/s). ``fix_vel`` NaN: the
+    velocity rows are left zero and ``δz`` NaN there."""
+    c = q_to_dcm(q)
+    lever = theta[TH_LEVER : TH_LEVER + 3]
+    cl = c @ lever
+    # ω × l in the body, turned into NED
+    wl = np.array(
+        [
+            w_b[1] * lever[2] - w_b[2] * lever[1],
+            w_b[2] * lever[0] - w_b[0] * lever[2],
+            w_b[0] * lever[1] - w_b[1] * lever[0],
+        ]
+    )
+    cwl = c @ wl
+    hmat = np.zeros((6, n))
+    dz = np.empty(6)
+    d = ned_difference(llh, fix_llh)
+    for i in range(3):
+        dz[i] = d[i] + cl[i] - vel[i] * lag
+        hmat[i, P_ + i] = 1.0
+        dz[3 + i] = vel[i] + cwl[i] - fix_vel[i]
+        hmat[3 + i, V_ + i] = 1.0
+    # δ(C l) = [(C l)×] ψ
+    _skew_into(hmat, 0, ATT, cl)
+    _skew_into(hmat, 3, ATT, cwl)
+    # δ(C (ω × l)) w.r.t. δb_g: ω_est = ω − δb_g, so −C [(δb_g) × l] = C [l×] δb_g
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for m in range(3):
+                acc += c[i, m] * _skew(lever, m, j)
+            hmat[3 + i, BG + j] = acc
+    return hmat, dz
+
+
+@njit(cache=True)
+def _skew(v: np.ndarray, i: int, j: int) -> float:
+    """Element (i, j) of [v×]."""
+    if i == j:
+        return 0.0
+    if i == 0:
+        return -v[2] if j == 1 else v[1]
+    if i == 1:
+        return v[2] if j == 0 else -v[0]
+    return -v[1] if j == 0 else v[0]
+
+
+@njit(cache=True)
+def _skew_into(hmat: np.ndarray, row: int, col: int, v: np.ndarray) -> None:
+    for i in range(3):
+        for j in range(3):
+            hmat[row + i, col + j] = _skew(v, i, j)
+
+
+@njit(cache=True)
+def nhc_rows(q: np.ndarray, vel: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (2, n) and ``δz`` of the non-holonomic constraint: body y and z velocity zero."""
+    c = q_to_dcm(q)
+    hmat = np.zeros((2, n))
+    dz = np.empty(2)
+    for r in range(2):
+        b = r + 1  # body axis y, z
+        dz[r] = c[0, b] * vel[0] + c[1, b] * vel[1] + c[2, b] * vel[2]
+        for j in range(3):
+            hmat[r, V_ + j] = c[j, b]
+        # −Cᵀ [v×] ψ: row b of Cᵀ times −[v×]
+        for j in range(3):
+            acc = 0.0
+            for m in range(3):
+                acc -= c[m, b] * _skew(vel, m, j)
+            hmat[r, ATT + j] = acc
+    return hmat, dz
+
+
+@njit(cache=True)
+def apply_correction(
+    x: np.ndarray,
+    q: np.ndarray,
+    vel: np.ndarray,
+    llh: np.ndarray,
+    ba: np.ndarray,
+    bg: np.ndarray,
+    sa: np.ndarray,
+    sg: np.ndarray,
+) -> None:
+    """Feed the error estimate ``x`` back into the nominal (truth = estimate − error) and
+    reset it to zero."""
+    r_n, r_e = radii(llh[0])
+    h = llh[2]
+    llh[0] -= x[P_ + 0] / (r_n + h)
+    llh[1] -= x[P_ + 1] / ((r_e + h) * math.cos(llh[0]))
+    llh[2] += x[P_ + 2]
+    for i in range(3):
+        vel[i] -= x[V_ + i]
+        ba[i] -= x[BA + i]
+        bg[i] -= x[BG + i]
+    # C_true = (I + [ψ×]) C_est: rotate the nominal by ψ in NED (left multiplication)
+    qq = q_mul(q_from_rotvec(x[ATT], x[ATT + 1], x[ATT + 2]), q)
+    norm = math.sqrt(qq[0] ** 2 + qq[1] ** 2 + qq[2] ** 2 + qq[3] ** 2)
+    for i in range(4):
+        q[i] = qq[i] / norm
+    if x.size > 15:
+        for i in range(3):
+            sa[i] -= x[SA + i]
+            sg[i] -= x[SG + i]
+    for i in range(x.size):
+        x[i] = 0.0

@@ -1,0 +1,216 @@
+"""The 3-D error-state model and the strapdown filters: linearisation against finite
+differences of the nominal equations, the sequential update against the batch Kalman update,
+and the EKF / RBPF on simulated 3-D drives with outages, ZUPT and the non-holonomic constraint."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pfnav.config import PfnavConfig
+from pfnav.evaluate.outages import Outage
+from pfnav.fusion3d import Fixes3D, horizontal_error, run_ins, score_outages
+from pfnav.models.strapdown import (
+    StrapdownModel,
+    apply_correction,
+    error_transition,
+    gnss_rows,
+    ned_difference,
+    nhc_rows,
+    scalar_update,
+)
+from pfnav.sim3d import simulate_drive_3d
+from pfnav.strapdown import mechanize_step, q_from_euler, q_mul
+
+LLH0 = np.array([math.radians(40.1), math.radians(-105.1), 1600.0])
+
+
+def _corrupt(x, q, vel, llh, ba, bg):
+    """The estimate that carries error x (estimate − truth) about a true nominal."""
+    qe, ve, pe, bae, bge = q.copy(), vel.copy(), llh.copy(), ba.copy(), bg.copy()
+    # apply_correction removes an error; removing −x adds it
+    apply_correction(-x.copy(), qe, ve, pe, bae, bge, np.zeros(3), np.zeros(3))
+    return qe, ve, pe, bae, bge
+
+
+def _error(q_est, v_est, p_est, ba_est, bg_est, q, vel, llh, ba, bg):
+    """Error state of an estimate: δp, δv, ψ (C_est = (I − [ψ×]) C), δb_a, δb_g."""
+    dp = ned_difference(p_est, llh)
+    dq = q_mul(q, np.array([q_est[0], -q_est[1], -q_est[2], -q_est[3]]))  # true ⊗ est*
+    psi = 2.0 * dq[1:] * np.sign(dq[0])
+    return np.concatenate([dp, v_est - vel, psi, ba_est - ba, bg_est - bg])
+
+
+def test_error_dynamics_match_finite_differences_of_the_mechanization():
+    rng = np.random.default_rng(1)
+    model = StrapdownModel()
+    theta = model.theta()
+    q = q_from_euler(0.05, -0.04, 1.1)
+    vel = np.array([9.0, -4.0, 0.3])
+    llh = LLH0.copy()
+    ba, bg = np.array([0.05, -0.02, 0.03]), np.radians([0.3, -0.2, 0.5])
+    w_raw = np.array([0.02, -0.03, 0.25]) + bg
+    f_raw = np.array([1.2, 2.0, -9.7]) + ba
+    dt = 0.01
+    x0 = np.concatenate(
+        [
+            rng.normal(0, 1.0, 3),
+            rng.normal(0, 0.1, 3),
+            rng.normal(0, 2e-3, 3),
+            rng.normal(0, 0.01, 3),
+            rng.normal(0, 1e-3, 3),
+        ]
+    )
+    est = _corrupt(x0, q, vel, llh, ba, bg)
+    # one step of each, the estimate with its own bias corrections
+    qt, vt, pt = q.copy(), vel.copy(), llh.copy()
+    mechanize_step(qt, vt, pt, (w_raw - bg) * dt, (f_raw - ba) * dt, np.zeros(3), np.zeros(3), dt)
+    qe, ve, pe, bae, bge = est
+    mechanize_step(qe, ve, pe, (w_raw - bge) * dt, (f_raw - bae) * dt, np.zeros(3), np.zeros(3), dt)
+    x1 = _error(qe, ve, pe, bae, bge, qt, vt, pt, ba, bg)
+    phi, _ = error_transition(15, q, vel, llh, w_raw - bg, f_raw - ba, dt, theta)
+    change_true = x1 - x0
+    change_model = phi @ x0 - x0
+    # the increments agree to a few per cent (second-order terms over one 10 ms step)
+    big = np.abs(change_true) > 1e-3 * np.abs(change_true).max()
+    rel = np.abs(change_model - change_true)[big] / np.abs(change_true)[big]
+    np.testing.assert_array_less(rel, 0.05)
+
+
+def test_measurement_rows_match_finite_differences():
+    model = StrapdownModel(lever_arm_frd_m=(0.4, -0.2, -1.1))
+    theta = model.theta()
+    q = q_from_euler(0.1, -0.05, 2.0)
+    vel = np.array([6.0, 7.0, -0.2])
+    llh = LLH0.copy()
+    w_b = np.array([0.05, -0.02, 0.3])
+    fix_llh = llh + np.array([1e-6, -2e-6, 0.5])
+    fix_vel = np.array([6.1, 6.8, 0.0])
+    h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, 0.0, 15, theta)
+    hn0, dzn0 = nhc_rows(q, vel, 15)
+    # steps large enough that latitude in radians keeps its digits, small enough to be linear
+    steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3)
+    for j in range(15):
+        x = np.zeros(15)
+        eps = steps[j]
+        x[j] = eps
+        qe, ve, pe, bae, bge = _corrupt(x, q, vel, llh, np.zeros(3), np.zeros(3))
+        # the rate the estimate sees: ω − δb_g
+        h1, dz1 = gnss_rows(qe, ve, pe, w_b - x[12:15], fix_llh, fix_vel, 0.0, 15, theta)
+        np.testing.assert_allclose((dz1 - dz0) / eps, h0[:, j], atol=2e-4, err_msg=f"GNSS col {j}")
+        hn1, dzn1 = nhc_rows(qe, ve, 15)
+        np.testing.assert_allclose(
+            (dzn1 - dzn0) / eps, hn0[:, j], atol=2e-4, err_msg=f"NHC col {j}"
+        )
+
+
+def test_sequential_scalar_updates_equal_the_batch_kalman_update():
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(15, 15))
+    p = a @ a.T + 15 * np.eye(15)
+    hm = rng.normal(size=(6, 15))
+    r = rng.uniform(0.5, 2.0, 6)
+    dz = rng.normal(size=6)
+    # batch: K = P Hᵀ (H P Hᵀ + R)⁻¹, x = K dz, P⁺ = (I − K H) P
+    s = hm @ p @ hm.T + np.diag(r)
+    k = p @ hm.T @ np.linalg.inv(s)
+    x_batch = k @ dz
+    p_batch = (np.eye(15) - k @ hm) @ p
+    x = np.zeros(15)
+    pp = p.copy()
+    ll = 0.0
+    for m in range(6):
+        nu, sv = scalar_update(pp, x, hm[m], dz[m], r[m])
+        ll += -0.5 * (nu * nu / sv + math.log(2 * math.pi * sv))
+    np.testing.assert_allclose(x, x_batch, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(pp, p_batch, rtol=1e-9, atol=1e-10)
+    # and the summed log-likelihood is the joint Gaussian's
+    ll_joint = -0.5 * (dz @ np.linalg.solve(s, dz) + np.linalg.slogdet(2 * math.pi * s)[1])
+    assert abs(ll - ll_joint) < 1e-9
+
+
+def _fixes(d) -> Fixes3D:
+    return Fixes3D(
+        d.gnss_t,
+        d.gnss_llh,
+        d.gnss_vel_ned,
+        d.gnss_std_ned,
+        np.full_like(d.gnss_llh, d.config.gnss_vel_sigma_mps),
+    )
+
+
+def _cfg(**strapdown) -> PfnavConfig:
+    cfg = PfnavConfig()
+    return cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=strapdown)})
+
+
+def _drift(cfg, d, method, outages, **kw):
+    sol = run_ins(cfg, d.imu_t, d.w_imu, d.f_imu, _fixes(d), method, outages, **kw)
+    err = horizontal_error(sol, d.truth["t"], d.truth["llh"])
+    return sol, err, score_outages(sol, err, outages, float(d.gnss_t[0]))
+
+
+SEEDS = (1, 2, 4, 5, 6, 7)
+
+
+@pytest.fixture(scope="module")
+def drives():
+    cfg = PfnavConfig()
+    return {s: simulate_drive_3d(cfg.simulation3d, s) for s in SEEDS}
+
+
+def test_ekf_tracks_the_simulated_drive_and_its_sigmas_are_honest(drives):
+    cfg = _cfg()
+    out = [Outage(120.0, 20.0)]
+    for s in SEEDS:
+        sol, err, _ = _drift(cfg, drives[s], "ekf", out)
+        ok = (sol.t > sol.info["start_s"] + 10) & ((sol.t < 120) | (sol.t > 150))
+        # with GNSS: metre-level (the fixes carry 2 m of Gauss-Markov error)
+        assert np.sqrt(np.mean(err[ok] ** 2)) < 4.0, s
+    # consistency where the model is right: white GNSS errors of the reported sigma. The
+    # horizontal error's 3σ circle (a Rayleigh variable: 98.9 % inside) must hold ≥ 90 %
+    sim = PfnavConfig().simulation3d.model_copy(
+        update={"gnss_gm_sigma_m": 0.0, "gnss_white_sigma_m": 2.0}
+    )
+    inside = []
+    for s in SEEDS[:4]:
+        d = simulate_drive_3d(sim, s)
+        sol, err, _ = _drift(cfg, d, "ekf", out)
+        ok = sol.t > sol.info["start_s"] + 10
+        sigma_h = np.sqrt(0.5 * (sol.std[:, 0] ** 2 + sol.std[:, 1] ** 2))
+        inside.append(np.mean(err[ok] < 3.0 * sigma_h[ok]))
+    assert np.median(inside) > 0.9, inside
+
+
+def test_nhc_and_zupt_each_reduce_outage_drift(drives):
+    out = [Outage(120.0, 20.0)]
+    with_nhc = [_drift(_cfg(), drives[s], "ekf", out)[2][0]["drift_m"] for s in SEEDS]
+    no_nhc = [_drift(_cfg(nhc=False), drives[s], "ekf", out)[2][0]["drift_m"] for s in SEEDS]
+    assert np.median(with_nhc) < 0.7 * np.median(no_nhc)
+    # an outage over the mid-drive stop: ZUPT/ZARU pin the velocity while it stands
+    with_z, no_z = [], []
+    for s in SEEDS:
+        d = drives[s]
+        v = d.truth["speed"]
+        t = d.truth["t"]
+        stopped = np.nonzero((v < 1e-3) & (t > 40) & (t < d.config.duration_s - 30))[0]
+        t_stop = float(t[stopped[0]])
+        o = [Outage(t_stop - 5.0 - float(d.gnss_t[0]), 25.0)]
+        with_z.append(_drift(_cfg(), d, "ekf", o)[2][0]["drift_m"])
+        no_z.append(_drift(_cfg(zupt=False), d, "ekf", o)[2][0]["drift_m"])
+    assert np.median(with_z) < 0.5 * np.median(no_z)
+
+
+def test_rbpf_with_one_particle_is_the_ekf_and_with_many_tracks_too(drives):
+    d = drives[1]
+    out = [Outage(120.0, 20.0)]
+    cfg = _cfg()
+    ekf, err_e, m_e = _drift(cfg, d, "ekf", out)
+    one, err_1, m_1 = _drift(cfg, d, "rbpf", out, particles=1)
+    np.testing.assert_array_equal(one.llh, ekf.llh)
+    many, err_m, m_m = _drift(cfg, d, "rbpf", out, particles=40, seed=3)
+    ok = many.t > many.info["start_s"] + 10
+    assert np.sqrt(np.mean(err_m[ok] ** 2)) < 1.5 * np.sqrt(np.mean(err_e[ok] ** 2)) + 0.5
+    assert m_m[0]["drift_m"] < 2.0 * m_e[0]["drift_m"] + 5.0
