@@ -86,3 +86,31 @@ def test_bad_degrade_and_undetectable_imu(tmp_path, short_drive_files):
         app, ["run", "--imu", str(log), "--gnss", str(d / "gnss.csv"), "--out", str(tmp_path / "o")]
     )
     assert r.exit_code == 2 and "cannot tell the IMU format" in r.output
+
+
+def test_drive0708_strapdown_ekf_bridges_the_outages():
+    # the 3-D error-state EKF on the RTK fixes, the five windows; the mount's yaw is
+    # upstream's +5.35 deg until the filter estimates it (roll and pitch from the static start)
+    import numpy as np
+
+    from pfnav.config import load_config
+    from pfnav.evaluate.outages import Outage
+    from pfnav.fusion3d import horizontal_error, read_logs_3d, run_ins, score_outages
+
+    imu = require_data("drive0708/imu_1934.csv")
+    pos = require_data("drive0708/gnss_1934_sf.pos")
+    cfg = load_config(EXAMPLE)
+    t, w, f, fixes, info = read_logs_3d(cfg, imu, pos, mount_yaw_deg=5.35)
+    assert abs(info["mount_rpy_deg"][1] + 6.8) < 0.5  # upstream's pitch
+    outages = [Outage(float(s.split(":")[0]), 20.0) for s in WINDOWS]
+    drifts = {}
+    for nhc in (True, False):
+        c = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update={"nhc": nhc})})
+        sol = run_ins(c, t, w, f, fixes, "ekf", outages)
+        err = horizontal_error(sol, fixes.t, fixes.llh)
+        drifts[nhc] = [m["drift_m"] for m in score_outages(sol, err, outages, float(fixes.t[0]))]
+    # the bar for the RBPF: median below 5 m, no window above 15 m (peer EKF with its
+    # constraint: 11.7 m median, 58.9 m worst); the constraint is what makes it
+    assert np.median(drifts[True]) < 5.0, drifts
+    assert max(drifts[True]) < 15.0, drifts
+    assert np.median(drifts[True]) < 0.3 * np.median(drifts[False]), drifts

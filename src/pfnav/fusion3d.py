@@ -303,3 +303,52 @@ def score_outages(
     """``drift_m`` and friends per outage (:func:`pfnav.evaluate.outages.outage_metrics`) on the
     horizontal error."""
     return [outage_metrics(sol.t, err_h, o, t_first_fix) for o in outages]
+
+
+def read_logs_3d(
+    cfg: PfnavConfig, imu_path, gnss_path, mount_yaw_deg: float | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fixes3D, dict]:
+    """An IMU log and GNSS fixes for the 3-D filters: the IMU through the axis map and the
+    mount into the vehicle frame (roll and pitch from the static start unless the config
+    gives them; yaw from the config or ``mount_yaw_deg``), the fixes in NED, one run clock
+    (seconds from the first IMU sample). Returns t, ω_frd, f_frd, fixes, info."""
+    from pfnav.frames import axis_map, roll_pitch_from_gravity, rotation_rpy
+    from pfnav.fusion import read_fixes
+    from pfnav.io.imu_logs import read_imu_log
+
+    imu, time_info = read_imu_log(imu_path, cfg.imu)
+    fx_all = read_fixes(gnss_path, cfg.gnss.format)
+    fx = fx_all.select((fx_all.quality >= 1) & (fx_all.quality <= cfg.gnss.max_quality))
+    m = axis_map(cfg.imu.axes)
+    f, w = imu.f_m_s2 @ m.T, imu.w_rad_s @ m.T
+    roll, pitch = cfg.imu.mount_roll_deg, cfg.imu.mount_pitch_deg
+    if roll is None or pitch is None:
+        if fx.vel_enu_mps is None:
+            raise InputError(f"{gnss_path}: no velocities to find the static start from")
+        speed = np.interp(imu.t, fx.t, np.linalg.norm(fx.vel_enu_mps, axis=1))
+        rest = (speed < cfg.imu.static_speed_mps) & (imu.t < fx.t[0] + 30.0)
+        if rest.sum() < 50:
+            raise InputError(f"{imu_path}: no static start to level the IMU from")
+        r_est, p_est = roll_pitch_from_gravity(f[rest])
+        roll = r_est if roll is None else roll
+        pitch = p_est if pitch is None else pitch
+    yaw = cfg.imu.mount_yaw_deg if mount_yaw_deg is None else mount_yaw_deg
+    if yaw is None:
+        raise InputError("the 3-D filters need the mount's yaw: set [imu] mount_yaw_deg")
+    r = rotation_rpy(roll, pitch, yaw)
+    t0 = float(imu.t[0])
+    llh = np.stack([np.radians(fx.lat_deg), np.radians(fx.lon_deg), fx.h_m], axis=1)
+    k = len(fx)
+
+    def ned(a):
+        if a is None:
+            return np.full((k, 3), np.nan)
+        return np.stack([a[:, 1], a[:, 0], -a[:, 2]], axis=1)
+
+    fixes = Fixes3D(fx.t - t0, llh, ned(fx.vel_enu_mps), ned(fx.std_enu_m), ned(fx.vel_std_enu_mps))
+    info = {
+        "mount_rpy_deg": [float(roll), float(pitch), float(yaw)],
+        "time_origin_gpst_s": t0,
+        "imu_time_base": time_info,
+    }
+    return imu.t - t0, w @ r.T, f @ r.T, fixes, info

@@ -1,0 +1,80 @@
+"""Strapdown EKF / RBPF on ../shared/data/drive0708 with the issue's five 20 s outages.
+
+    python benchmarks/drive0708_3d.py [--filter ekf|rbpf] [--particles N] [--degrade SIGMA]
+        [--mount-yaw DEG]
+
+Prints the horizontal ``drift_m`` per window with and without the non-holonomic constraint.
+The mount's roll and pitch come from the static start; its yaw is given (default upstream's
++5.35 deg) until the filter estimates it. ``--degrade 2`` adds seeded white noise of 2 m per
+horizontal axis (3 m vertical) and 0.1 m/s to the fixes, reported as their sigmas, and scores
+against the untouched RTK track.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pfnav.config import load_config
+from pfnav.earth import radii_array
+from pfnav.evaluate.outages import Outage
+from pfnav.fusion3d import Fixes3D, horizontal_error, read_logs_3d, run_ins, score_outages
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(os.environ.get("PFNAV_DATA", ROOT.parent / "shared" / "data")) / "drive0708"
+WINDOWS = (60, 90, 230, 290, 460)
+
+
+def degrade(fixes: Fixes3D, sigma: float, seed: int) -> Fixes3D:
+    rng = np.random.default_rng(seed)
+    k = fixes.t.size
+    e = rng.standard_normal((k, 3)) * np.array([sigma, sigma, 1.5 * sigma])
+    r_n, r_e = radii_array(fixes.llh[:, 0])
+    llh = fixes.llh.copy()
+    llh[:, 0] += e[:, 0] / (r_n + llh[:, 2])
+    llh[:, 1] += e[:, 1] / ((r_e + llh[:, 2]) * np.cos(llh[:, 0]))
+    llh[:, 2] -= e[:, 2]
+    vel = fixes.vel_ned + 0.1 * rng.standard_normal((k, 3))
+    std = np.tile([sigma, sigma, 1.5 * sigma], (k, 1))
+    return Fixes3D(fixes.t, llh, vel, std, np.full((k, 3), 0.1))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--filter", default="ekf", choices=["ekf", "rbpf"])
+    ap.add_argument("--particles", type=int, default=200)
+    ap.add_argument("--degrade", type=float, default=0.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--mount-yaw", type=float, default=5.35)
+    args = ap.parse_args()
+    cfg = load_config(ROOT / "examples" / "drive0708.toml")
+    t, w, f, fixes, info = read_logs_3d(
+        cfg, DATA / "imu_1934.csv", DATA / "gnss_1934_sf.pos", args.mount_yaw
+    )
+    mount = info["mount_rpy_deg"]
+    truth_llh, truth_t = fixes.llh.copy(), fixes.t.copy()
+    if args.degrade > 0:
+        fixes = degrade(fixes, args.degrade, args.seed)
+    outages = [Outage(float(s), 20.0) for s in WINDOWS]
+    print(f"mount roll {mount[0]:.2f} pitch {mount[1]:.2f} yaw {mount[2]:.2f} deg")
+    for nhc in (True, False):
+        c = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update={"nhc": nhc})})
+        tic = time.perf_counter()
+        sol = run_ins(c, t, w, f, fixes, args.filter, outages, particles=args.particles)
+        wall = time.perf_counter() - tic
+        err = horizontal_error(sol, truth_t, truth_llh)
+        drifts = [m["drift_m"] for m in score_outages(sol, err, outages, float(truth_t[0]))]
+        print(
+            f"{args.filter} nhc={'on ' if nhc else 'off'} degrade={args.degrade:g} m: drift_m "
+            + " ".join(f"{d:6.1f}" for d in drifts)
+            + f"  median {np.median(drifts):5.1f}  max {max(drifts):5.1f}"
+            + f"  ({wall:.1f} s for {t[-1] - t[0]:.0f} s of log; {sol.counts})"
+        )
+
+
+if __name__ == "__main__":
+    main()
