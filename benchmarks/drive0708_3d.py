@@ -4,10 +4,10 @@
         [--mount-yaw DEG]
 
 Prints the horizontal ``drift_m`` per window with and without the non-holonomic constraint.
-The mount's roll and pitch come from the static start; its yaw is given (default upstream's
-+5.35 deg) until the filter estimates it. ``--degrade 2`` adds seeded white noise of 2 m per
-horizontal axis (3 m vertical) and 0.1 m/s to the fixes, reported as their sigmas, and scores
-against the untouched RTK track.
+The mount's roll and pitch come from the static start, its yaw from the fixes' velocities
+outside the windows (upstream's figures: 0, -6.8, +5.35 deg). ``--degrade 2`` adds seeded
+white noise of 2 m per horizontal axis (3 m vertical) and 0.1 m/s to the fixes, reported as
+their sigmas, and scores against the untouched RTK track.
 """
 
 from __future__ import annotations
@@ -49,17 +49,17 @@ def main() -> None:
     ap.add_argument("--particles", type=int, default=200)
     ap.add_argument("--degrade", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--mount-yaw", type=float, default=5.35)
+    ap.add_argument("--mount-yaw", type=float, default=None, help="default: estimated")
     args = ap.parse_args()
     cfg = load_config(ROOT / "examples" / "drive0708.toml")
+    outages = [Outage(float(s), 20.0) for s in WINDOWS]
     t, w, f, fixes, info = read_logs_3d(
-        cfg, DATA / "imu_1934.csv", DATA / "gnss_1934_sf.pos", args.mount_yaw
+        cfg, DATA / "imu_1934.csv", DATA / "gnss_1934_sf.pos", args.mount_yaw, outages
     )
     mount = info["mount_rpy_deg"]
     truth_llh, truth_t = fixes.llh.copy(), fixes.t.copy()
     if args.degrade > 0:
         fixes = degrade(fixes, args.degrade, args.seed)
-    outages = [Outage(float(s), 20.0) for s in WINDOWS]
     print(f"mount roll {mount[0]:.2f} pitch {mount[1]:.2f} yaw {mount[2]:.2f} deg")
     for nhc in (True, False):
         c = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update={"nhc": nhc})})

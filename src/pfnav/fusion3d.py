@@ -306,12 +306,17 @@ def score_outages(
 
 
 def read_logs_3d(
-    cfg: PfnavConfig, imu_path, gnss_path, mount_yaw_deg: float | None = None
+    cfg: PfnavConfig,
+    imu_path,
+    gnss_path,
+    mount_yaw_deg: float | None = None,
+    outages: list[Outage] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fixes3D, dict]:
     """An IMU log and GNSS fixes for the 3-D filters: the IMU through the axis map and the
-    mount into the vehicle frame (roll and pitch from the static start unless the config
-    gives them; yaw from the config or ``mount_yaw_deg``), the fixes in NED, one run clock
-    (seconds from the first IMU sample). Returns t, ω_frd, f_frd, fixes, info."""
+    mount into the vehicle frame (roll and pitch from the static start, yaw from the fixes'
+    velocities outside ``outages`` — :func:`pfnav.alignment.estimate_mount_yaw` — unless the
+    config or ``mount_yaw_deg`` gives them), the fixes in NED, one run clock (seconds from the
+    first IMU sample). Returns t, ω_frd, f_frd, fixes, info."""
     from pfnav.frames import axis_map, roll_pitch_from_gravity, rotation_rpy
     from pfnav.fusion import read_fixes
     from pfnav.io.imu_logs import read_imu_log
@@ -333,10 +338,23 @@ def read_logs_3d(
         roll = r_est if roll is None else roll
         pitch = p_est if pitch is None else pitch
     yaw = cfg.imu.mount_yaw_deg if mount_yaw_deg is None else mount_yaw_deg
-    if yaw is None:
-        raise InputError("the 3-D filters need the mount's yaw: set [imu] mount_yaw_deg")
-    r = rotation_rpy(roll, pitch, yaw)
+    yaw_info = None
     t0 = float(imu.t[0])
+    if yaw is None:
+        if fx.vel_enu_mps is None:
+            raise InputError(f"{gnss_path}: no velocities to find the mount's yaw; set it")
+        from pfnav.alignment import estimate_mount_yaw
+        from pfnav.evaluate.outages import apply_outages
+
+        use = apply_outages(fx.t - t0, outages or [], float(imu.t[-1] - t0))
+        vel = fx.vel_enu_mps[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
+        try:
+            yaw, yaw_info = estimate_mount_yaw(
+                imu.t, f @ rotation_rpy(roll, pitch, 0.0).T, fx.t, vel, use
+            )
+        except ValueError as e:
+            raise InputError(f"{gnss_path}: {e}; set [imu] mount_yaw_deg") from None
+    r = rotation_rpy(roll, pitch, yaw)
     llh = np.stack([np.radians(fx.lat_deg), np.radians(fx.lon_deg), fx.h_m], axis=1)
     k = len(fx)
 
@@ -348,6 +366,7 @@ def read_logs_3d(
     fixes = Fixes3D(fx.t - t0, llh, ned(fx.vel_enu_mps), ned(fx.std_enu_m), ned(fx.vel_std_enu_mps))
     info = {
         "mount_rpy_deg": [float(roll), float(pitch), float(yaw)],
+        "mount_yaw_estimate": yaw_info,
         "time_origin_gpst_s": t0,
         "imu_time_base": time_info,
     }
