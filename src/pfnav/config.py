@@ -252,6 +252,9 @@ class StrapdownConfig(_Section):
     static_gyro_std_dps: float = Field(
         0.5, gt=0, description="static: |w| moving std below this [deg/s]"
     )
+    align_static_speed_mps: float = Field(
+        0.2, gt=0, description="alignment: the fixes say the vehicle stands below this [m/s]"
+    )
     align_speed_mps: float = Field(
         3.0, gt=0, description="start once a fix is this fast: heading from its course [m/s]"
     )

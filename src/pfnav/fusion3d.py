@@ -150,22 +150,30 @@ def run_ins(
     k0 = int(np.searchsorted(t, fixes.t[j0]))
     if k0 >= t.size - 2:
         raise InputError("the IMU log ends before the vehicle moves")
-    # levelling and gyro bias from the last standstill before the start
-    st_idx = np.nonzero(static[:k0])[0]
+    # levelling and gyro bias from the last standstill before the start: where the fixes
+    # (when there are any) say the vehicle stood, and the IMU agrees — the IMU alone takes a
+    # slow creep for a standstill, and one bad second of "static" sets the gyro bias wrong
+    slow = np.ones(k0, bool)
+    if np.isfinite(speed).any():
+        ok = keep & np.isfinite(speed)
+        slow = np.interp(t[:k0], fixes.t[ok], speed[ok]) < c.align_static_speed_mps
+    stand = slow & static[:k0]
+    st_idx = np.nonzero(slow)[0]
+    static_info = None
+    w_mean = None
     if st_idx.size >= 50:
         last = st_idx[-1]
         run_start = last
-        while run_start > 0 and static[run_start - 1]:
+        while run_start > 0 and slow[run_start - 1]:
             run_start -= 1
-        sel = slice(run_start, last + 1)
+        sel = np.arange(run_start, last + 1)
+        if stand[sel].sum() >= 50:
+            sel = sel[stand[sel]]
         f_mean = f_frd[sel].mean(axis=0)
         w_mean = w_frd[sel].mean(axis=0)
-        static_info = {"from_s": float(t[run_start]), "to_s": float(t[last])}
+        static_info = {"from_s": float(t[sel[0]]), "to_s": float(t[sel[-1]]), "samples": sel.size}
     else:
-        sel = slice(max(0, k0 - 100), k0)
-        f_mean = f_frd[sel].mean(axis=0)
-        w_mean = None
-        static_info = None
+        f_mean = f_frd[max(0, k0 - 100) : k0].mean(axis=0)
     roll = math.atan2(-f_mean[1], -f_mean[2])
     pitch = math.atan2(f_mean[0], math.hypot(f_mean[1], f_mean[2]))
     yaw = math.atan2(course_vel[j0, 1], course_vel[j0, 0])

@@ -251,6 +251,7 @@ def ins_bank_run(
                         ) ** 2
                     use_vel = opts[OPT_GNSS_VEL] > 0 and math.isfinite(gnss_vel[j, 0])
                     any_ok = False
+                    released = False
                     for i in range(n_p):
                         wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
                         hg, dzg = gnss_rows(
@@ -265,7 +266,7 @@ def ins_bank_run(
                                 logw[i] += -0.5 * nis
                             continue
                         if rejected[i] >= opts[OPT_GATE_RELEASE]:
-                            counts[3] += 1
+                            released = True
                         rejected[i] = 0
                         any_ok = True
                         if use_vel:
@@ -273,6 +274,8 @@ def ins_bank_run(
                         else:
                             logw[i] += _update_rows(p[i], x, hg, dzg, r6, (0, 1, 2))
                         apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i])
+                    if released:
+                        counts[3] += 1
                     if any_ok:
                         counts[0] += 1
                     else:
