@@ -80,7 +80,7 @@ def test_error_dynamics_match_finite_differences_of_the_mechanization():
 
 
 def test_measurement_rows_match_finite_differences():
-    model = StrapdownModel(lever_arm_frd_m=(0.4, -0.2, -1.1))
+    model = StrapdownModel(lever_arm_frd_m=(0.4, -0.2, -1.1), nhc_lever_arm_frd_m=(-1.5, 0.1, 0.8))
     theta = model.theta()
     q = q_from_euler(0.1, -0.05, 2.0)
     vel = np.array([6.0, 7.0, -0.2])
@@ -89,7 +89,7 @@ def test_measurement_rows_match_finite_differences():
     fix_llh = llh + np.array([1e-6, -2e-6, 0.5])
     fix_vel = np.array([6.1, 6.8, 0.0])
     h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, 0.0, 15, theta)
-    hn0, dzn0 = nhc_rows(q, vel, 15)
+    hn0, dzn0, _ = nhc_rows(q, vel, w_b, 15, theta)
     # steps large enough that latitude in radians keeps its digits, small enough to be linear
     steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3)
     for j in range(15):
@@ -100,7 +100,7 @@ def test_measurement_rows_match_finite_differences():
         # the rate the estimate sees: ω − δb_g
         h1, dz1 = gnss_rows(qe, ve, pe, w_b - x[12:15], fix_llh, fix_vel, 0.0, 15, theta)
         np.testing.assert_allclose((dz1 - dz0) / eps, h0[:, j], atol=2e-4, err_msg=f"GNSS col {j}")
-        hn1, dzn1 = nhc_rows(qe, ve, 15)
+        hn1, dzn1, _ = nhc_rows(qe, ve, w_b - x[12:15], 15, theta)
         np.testing.assert_allclose(
             (dzn1 - dzn0) / eps, hn0[:, j], atol=2e-4, err_msg=f"NHC col {j}"
         )

@@ -4,7 +4,9 @@ Roll and pitch of the mount come from gravity at a standstill
 (:func:`pfnav.frames.roll_pitch_from_gravity`). Its yaw — how far the IMU's levelled x axis is
 turned from the direction of travel — comes from driving: the levelled horizontal specific force
 ``f_h = (f_x, f_y)`` must, turned by the yaw ψ, match the vehicle's own horizontal acceleration
-in its forward/right axes, ``a = (d|v|/dt, |v|·dχ/dt)`` from the GNSS velocity (χ the course).
+in its forward/right axes, ``a = (d|v|/dt + g·sin γ, |v|·dχ/dt)`` from the GNSS velocity (χ
+the course, γ the grade from the climb rate: a level-mounted forward accelerometer reads the
+grade's share of gravity, several times the accelerations of ordinary driving).
 The least-squares rotation between the two planar point sets (Procrustes)::
 
     ψ = atan2(Σ (f_x a_right − f_y a_fwd), Σ (f_x a_fwd + f_y a_right))
@@ -52,7 +54,10 @@ def estimate_mount_yaw(
     """
     sp = np.hypot(vel_ned[:, 0], vel_ned[:, 1])
     course = np.unwrap(np.arctan2(vel_ned[:, 1], vel_ned[:, 0]))
-    a_fwd = np.gradient(sp, t_gnss)
+    # what a forward accelerometer aligned with the travel reads: the acceleration plus
+    # gravity along the road's grade (the GNSS climb rate over the 3-D speed)
+    grade_sin = -vel_ned[:, 2] / np.maximum(np.linalg.norm(vel_ned, axis=1), 0.1)
+    a_fwd = np.gradient(sp, t_gnss) + 9.80665 * grade_sin
     a_right = sp * np.gradient(course, t_gnss)
     dt_imu = float(np.median(np.diff(t_imu)))
     n_imu = max(1, int(round(0.25 / dt_imu)))

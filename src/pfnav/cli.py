@@ -65,10 +65,28 @@ def simulate(
         str | None, typer.Option(help="paper | uniform-prior | heavy-tail-gps | large-scale-factor")
     ] = None,
     config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
+    model: Annotated[
+        str, typer.Option(help="along-track (1-D, the paper's) | strapdown (3-D: turns, hills)")
+    ] = "along-track",
 ) -> None:
-    """Simulate a 1-D drive with an MTi-G-like accelerometer and GPS."""
+    """Simulate a drive with an MTi-G-like IMU and GPS (1-D, or 3-D with the gyro)."""
     from pfnav.sim import simulate as simulate_drive
 
+    if model == "strapdown":
+        from pfnav.sim3d import simulate_drive_3d, write_drive_3d
+
+        try:
+            cfg = _load(config, {"simulation3d.duration_s": duration})
+        except ConfigError as e:
+            _fail(str(e))
+        n = write_drive_3d(simulate_drive_3d(cfg.simulation3d, seed), out)
+        console.print(
+            f"wrote {out}/imu.csv ({n['imu_samples']} samples), gnss.pos ({n['fixes']} fixes), "
+            f"truth.pos — {cfg.simulation3d.duration_s:g} s, seed {seed}"
+        )
+        return
+    if model != "along-track":
+        _fail(f"--model {model!r}: along-track or strapdown")
     try:
         cfg = _load(config, {"simulation.duration_s": duration}, scenario)
     except ConfigError as e:
@@ -134,11 +152,33 @@ def run(
     gnss_degrade: Annotated[
         str | None, typer.Option(help="SIGMA[:TAU]: feed a seeded noisier copy of the fixes")
     ] = None,
+    model: Annotated[
+        str, typer.Option(help="along-track (the paper's 1-D model) | strapdown (3-D INS)")
+    ] = "along-track",
 ) -> None:
-    """Fuse an accelerometer log with GNSS fixes; write solution, summary and figures."""
+    """Fuse an IMU log with GNSS fixes; write solution, summary and figures."""
     from pfnav.fusion import parse_degrade, run_files, run_logs
     from pfnav.io.imu_logs import detect_imu_format
 
+    if model not in ("along-track", "strapdown"):
+        _fail(f"--model {model!r}: along-track or strapdown")
+    if model == "strapdown":
+        _run_strapdown(
+            imu,
+            gnss,
+            out,
+            truth,
+            particles,
+            outage,
+            seed,
+            filter_,
+            config,
+            figures,
+            imu_format,
+            gnss_format,
+            gnss_degrade,
+        )
+        return
     try:
         if particles is not None and particles < 1:
             raise InputError(f"--particles {particles}: the particle count must be at least 1")
@@ -179,6 +219,64 @@ def run(
         _fail(str(e))
     console.print(_summary_table(result.summary))
     console.print(f"wrote {out}/solution.csv, summary.json" + (", figures/" if figures else ""))
+
+
+def _run_strapdown(
+    imu,
+    gnss,
+    out,
+    truth,
+    particles,
+    outage,
+    seed,
+    filter_,
+    config,
+    figures,
+    imu_format,
+    gnss_format,
+    gnss_degrade,
+) -> None:
+    from pfnav.fusion import parse_degrade
+    from pfnav.fusion3d import run_logs_3d
+
+    try:
+        if particles is not None and particles < 1:
+            raise InputError(f"--particles {particles}: the particle count must be at least 1")
+        cfg = _load(
+            config,
+            {
+                "filter.particles": particles,
+                "filter.seed": seed,
+                "imu.format": imu_format,
+                "gnss.format": gnss_format,
+            },
+        )
+        method = filter_ or "ekf"
+        outages = [Outage.parse(o) for o in (outage or [])]
+        degrade_spec = parse_degrade(gnss_degrade)
+        summary = run_logs_3d(
+            cfg, imu, gnss, out, method, truth, outages, degrade_spec, cfg.filter.seed, figures
+        )
+    except (InputError, ConfigError, ValueError) as e:
+        _fail(str(e))
+    tab = RichTable(title="pfnav run --model strapdown")
+    tab.add_column("quantity")
+    tab.add_column("value", justify="right")
+    tab.add_row("filter", f"{summary['filter']} ({summary['particles']} navigator(s))")
+    tab.add_row("run time", f"{summary['runtime_s']:.2f} s")
+    tab.add_row("real-time factor", f"{summary['real_time_factor']:.0f}×")
+    tab.add_row(
+        "mount roll/pitch/yaw [deg]", " ".join(f"{x:.2f}" for x in summary["mount_rpy_deg"])
+    )
+    if "rms_horizontal_error_m" in summary:
+        tab.add_row("RMS horizontal error [m]", f"{summary['rms_horizontal_error_m']:.3f}")
+    for o in summary.get("outages", []):
+        tab.add_row(
+            f"outage {o['start_s']:g}+{o['length_s']:g} s",
+            f"horizontal drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m",
+        )
+    console.print(tab)
+    console.print(f"wrote {out}/solution.csv, solution.pos, track.geojson, summary.json")
 
 
 @app.command()

@@ -65,6 +65,9 @@ class Simulation3DConfig(_Section):
     static_s: float = Field(20.0, ge=0.0, description="standstill at the start [s]")
     imu_rate_hz: float = Field(100.0, gt=0, description="IMU sample rate [Hz]")
     gnss_rate_hz: float = Field(4.0, gt=0, description="GPS fix rate [Hz]")
+    start_gpst_s: float = Field(
+        1435952058.0, ge=0, description="GPS time of the first sample [s since 1980-01-06]"
+    )
     origin_lat_deg: float = Field(40.097, ge=-89, le=89, description="start latitude [deg]")
     origin_lon_deg: float = Field(-105.147, description="start longitude [deg]")
     origin_h_m: float = Field(1600.0, description="start ellipsoidal height [m]")
@@ -237,6 +240,12 @@ class StrapdownConfig(_Section):
     nhc: bool = Field(True, description="non-holonomic constraint while moving")
     nhc_sigma_mps: float = Field(0.1, gt=0, description="sideways/vertical velocity sigma [m/s]")
     nhc_rate_hz: float = Field(10.0, gt=0, description="NHC update rate [Hz]")
+    nhc_lever_arm_frd_m: list[float] = Field(
+        [0.0, 0.0, 0.0], description="the point with no sideways slip (rear axle), from the IMU [m]"
+    )
+    nhc_turn_sigma_m: float = Field(
+        1.0, ge=0, description="NHC sigma grows by this x yaw rate (the point is uncertain) [m]"
+    )
     nhc_min_speed_mps: float = Field(1.0, ge=0, description="NHC only above this speed [m/s]")
     zupt: bool = Field(True, description="zero-velocity and zero-rate updates while static")
     zupt_sigma_mps: float = Field(0.02, gt=0, description="ZUPT sigma [m/s]")
@@ -270,7 +279,9 @@ class StrapdownConfig(_Section):
     rbpf_heading_sigma_deg: float = Field(
         2.0, gt=0, description="RBPF: each particle's own heading sigma at the start [deg]"
     )
-    output_rate_hz: float = Field(0.0, ge=0, description="output rate (0: every IMU sample)")
+    output_rate_hz: float = Field(
+        20.0, ge=0, description="solution output rate (0: every IMU sample) [Hz]"
+    )
 
 
 class FilterConfig(_Section):
@@ -379,7 +390,7 @@ class GnssConfig(_Section):
         "auto", description="file format"
     )
     max_quality: int = Field(
-        2, ge=1, description="keep fixes with RTKLIB Q <= this (1 fix, 2 float, 5 single)"
+        5, ge=1, description="keep fixes with RTKLIB Q <= this (1 fix, 2 float, 5 single)"
     )
     use_reported_std: bool = Field(
         True, description="use the fixes' own sigmas for the white part of the GNSS error"

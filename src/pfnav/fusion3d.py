@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -98,6 +99,8 @@ def model_from_config(c: StrapdownConfig) -> StrapdownModel:
         gnss_sigma_m=c.gnss_sigma_m,
         gnss_vel_sigma_mps=c.gnss_vel_sigma_mps,
         gnss_gate=c.gnss_gate,
+        nhc_lever_arm_frd_m=tuple(c.nhc_lever_arm_frd_m),
+        nhc_turn_sigma_m=c.nhc_turn_sigma_m,
     )
 
 
@@ -156,21 +159,21 @@ def run_ins(
     slow = np.ones(k0, bool)
     if np.isfinite(speed).any():
         ok = keep & np.isfinite(speed)
-        slow = np.interp(t[:k0], fixes.t[ok], speed[ok]) < c.align_static_speed_mps
+        # a receiver's speed at rest is its velocity noise: allow three of its sigmas
+        vsd = np.hypot(fixes.vel_std_ned[:, 0], fixes.vel_std_ned[:, 1])
+        thr = c.align_static_speed_mps + 3.0 * np.where(np.isfinite(vsd), vsd, 0.0)
+        slow = np.interp(t[:k0], fixes.t[ok], speed[ok] - thr[ok]) < 0.0
     stand = slow & static[:k0]
-    st_idx = np.nonzero(slow)[0]
     static_info = None
     w_mean = None
-    if st_idx.size >= 50:
-        last = st_idx[-1]
-        run_start = last
-        while run_start > 0 and slow[run_start - 1]:
-            run_start -= 1
-        sel = np.arange(run_start, last + 1)
-        if stand[sel].sum() >= 50:
-            sel = sel[stand[sel]]
-        f_mean = f_frd[sel].mean(axis=0)
-        w_mean = w_frd[sel].mean(axis=0)
+    sel = _last_run(slow)
+    if stand[sel].sum() >= 50:
+        sel = sel[stand[sel]]
+    if sel.size >= 50:
+        # medians: a second of creeping into a turn among half a minute of standing must not
+        # set the gyro bias
+        f_mean = np.median(f_frd[sel], axis=0)
+        w_mean = np.median(w_frd[sel], axis=0)
         static_info = {"from_s": float(t[sel[0]]), "to_s": float(t[sel[-1]]), "samples": sel.size}
     else:
         f_mean = f_frd[max(0, k0 - 100) : k0].mean(axis=0)
@@ -295,6 +298,16 @@ def run_ins(
     )
 
 
+def _last_run(mask: np.ndarray) -> np.ndarray:
+    """Indices of the last contiguous run of True in ``mask`` (empty if none)."""
+    idx = np.nonzero(mask)[0]
+    if idx.size == 0:
+        return idx
+    breaks = np.nonzero(np.diff(idx) > 1)[0]
+    start = idx[breaks[-1] + 1] if breaks.size else idx[0]
+    return np.arange(start, idx[-1] + 1)
+
+
 def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarray) -> np.ndarray:
     """Horizontal distance [m] of the solution from a truth track interpolated to its times."""
     lat = np.interp(sol.t, truth_t, truth_llh[:, 0])
@@ -332,6 +345,11 @@ def read_logs_3d(
     imu, time_info = read_imu_log(imu_path, cfg.imu)
     fx_all = read_fixes(gnss_path, cfg.gnss.format)
     fx = fx_all.select((fx_all.quality >= 1) & (fx_all.quality <= cfg.gnss.max_quality))
+    if len(fx) < 2:
+        raise InputError(
+            f"{gnss_path}: {len(fx)} of {len(fx_all)} fixes have quality 1..{cfg.gnss.max_quality}"
+            " ([gnss] max_quality)"
+        )
     m = axis_map(cfg.imu.axes)
     f, w = imu.f_m_s2 @ m.T, imu.w_rad_s @ m.T
     roll, pitch = cfg.imu.mount_roll_deg, cfg.imu.mount_pitch_deg
@@ -366,12 +384,15 @@ def read_logs_3d(
     llh = np.stack([np.radians(fx.lat_deg), np.radians(fx.lon_deg), fx.h_m], axis=1)
     k = len(fx)
 
-    def ned(a):
+    def ned(a, sign_down=-1.0):
         if a is None:
             return np.full((k, 3), np.nan)
-        return np.stack([a[:, 1], a[:, 0], -a[:, 2]], axis=1)
+        return np.stack([a[:, 1], a[:, 0], sign_down * a[:, 2]], axis=1)
 
-    fixes = Fixes3D(fx.t - t0, llh, ned(fx.vel_enu_mps), ned(fx.std_enu_m), ned(fx.vel_std_enu_mps))
+    # sigmas swap axes but keep their sign
+    fixes = Fixes3D(
+        fx.t - t0, llh, ned(fx.vel_enu_mps), ned(fx.std_enu_m, 1.0), ned(fx.vel_std_enu_mps, 1.0)
+    )
     info = {
         "mount_rpy_deg": [float(roll), float(pitch), float(yaw)],
         "mount_yaw_estimate": yaw_info,
@@ -379,3 +400,187 @@ def read_logs_3d(
         "imu_time_base": time_info,
     }
     return imu.t - t0, w @ r.T, f @ r.T, fixes, info
+
+
+def degrade_fixes(fixes: Fixes3D, sigma: float, tau: float, seed: int) -> Fixes3D:
+    """A seeded, noisier copy of the fixes: ``sigma`` [m] per horizontal axis (1.5× that
+    vertically), white (``tau`` ≤ 0) or Gauss–Markov with correlation time ``tau`` [s], and
+    0.1 m/s of white noise on the velocities; the reported sigmas become the degradation's."""
+    from pfnav.sensors.gauss_markov import simulate_gauss_markov
+
+    rng = np.random.default_rng(seed)
+    k = fixes.t.size
+    scale = np.array([sigma, sigma, 1.5 * sigma])
+    if tau <= 0:
+        e = rng.standard_normal((k, 3)) * scale
+    else:
+        e = np.stack([simulate_gauss_markov(fixes.t, s, tau, rng) for s in scale], axis=1)
+    r_n, r_e = radii_array(fixes.llh[:, 0])
+    llh = fixes.llh.copy()
+    llh[:, 0] += e[:, 0] / (r_n + llh[:, 2])
+    llh[:, 1] += e[:, 1] / ((r_e + llh[:, 2]) * np.cos(llh[:, 0]))
+    llh[:, 2] -= e[:, 2]
+    vel = fixes.vel_ned + 0.1 * rng.standard_normal((k, 3))
+    return Fixes3D(fixes.t, llh, vel, np.tile(scale, (k, 1)), np.full((k, 3), 0.1))
+
+
+def run_logs_3d(
+    cfg: PfnavConfig,
+    imu_path,
+    gnss_path,
+    out_dir,
+    method: str,
+    truth_path=None,
+    outages: list[Outage] | None = None,
+    degrade_spec: tuple[float, float] | None = None,
+    degrade_seed: int = 0,
+    figures: bool = True,
+) -> dict:
+    """``pfnav run --model strapdown``: read, align, fuse, score against ``truth_path`` (any
+    GNSS format) and write the solution, summary, track and figures. Returns the summary."""
+    import pymap3d
+
+    from pfnav.fusion import read_fixes
+    from pfnav.io.tables import write_csv, write_json
+    from pfnav.io.writers import (
+        track_layers,
+        write_geojson,
+        write_kml,
+        write_parquet,
+        write_rtklib_pos,
+    )
+
+    if method not in ("ekf", "rbpf"):
+        raise InputError(f"--model strapdown runs --filter ekf or rbpf, not {method!r}")
+    outages = outages or []
+    t, w, f, fixes, info = read_logs_3d(cfg, imu_path, gnss_path, None, outages)
+    fed = fixes
+    if degrade_spec is not None:
+        fed = degrade_fixes(fixes, degrade_spec[0], degrade_spec[1], degrade_seed)
+    import time
+
+    tic = time.perf_counter()
+    sol = run_ins(cfg, t, w, f, fed, method, outages)
+    runtime = time.perf_counter() - tic
+    t0 = info["time_origin_gpst_s"]
+    t_first = float(fixes.t[0])
+    summary: dict = {
+        "model": "strapdown",
+        "filter": method,
+        "states": 21 if cfg.strapdown.scale_factors else 15,
+        "aiding": {
+            "nhc": cfg.strapdown.nhc,
+            "zupt": cfg.strapdown.zupt,
+            "gnss_velocity": cfg.strapdown.gnss_velocity,
+        },
+        "inputs": {
+            "imu": str(imu_path),
+            "gnss": str(gnss_path),
+            "truth": None if truth_path is None else str(truth_path),
+        },
+        "particles": sol.info["particles"],
+        "runtime_s": runtime,
+        "real_time_factor": float((t[-1] - t[0]) / max(runtime, 1e-9)),
+        "counts": sol.counts,
+        "alignment": sol.info,
+        "mount_rpy_deg": info["mount_rpy_deg"],
+        "mount_yaw_estimate": info["mount_yaw_estimate"],
+        "imu_time_base": info["imu_time_base"],
+        "time_origin_gpst_s": t0,
+        "gnss_degrade": None
+        if degrade_spec is None
+        else {"sigma_m": degrade_spec[0], "tau_s": degrade_spec[1], "seed": degrade_seed},
+    }
+    err_h = None
+    if truth_path is not None:
+        tf = read_fixes(truth_path, "auto")
+        truth_llh = np.stack([np.radians(tf.lat_deg), np.radians(tf.lon_deg), tf.h_m], axis=1)
+        err_h = horizontal_error(sol, tf.t - t0, truth_llh)
+        ok = sol.t >= sol.info["start_s"]
+        summary["rms_horizontal_error_m"] = float(np.sqrt(np.mean(err_h[ok] ** 2)))
+        summary["outages"] = score_outages(sol, err_h, outages, t_first)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    lat_deg, lon_deg = np.degrees(sol.llh[:, 0]), np.degrees(sol.llh[:, 1])
+    origin = (
+        float(np.degrees(fixes.llh[0, 0])),
+        float(np.degrees(fixes.llh[0, 1])),
+        float(fixes.llh[0, 2]),
+    )
+    e, n_, u = pymap3d.geodetic2enu(lat_deg, lon_deg, sol.llh[:, 2], *origin)
+    sd = sol.std
+    cols = {
+        "t": sol.t,
+        "t_gpst": sol.t + t0,
+        "lat": lat_deg,
+        "lon": lon_deg,
+        "h": sol.llh[:, 2],
+        "e": e,
+        "n": n_,
+        "u": u,
+        "e_std": sd[:, 1],
+        "n_std": sd[:, 0],
+        "u_std": sd[:, 2],
+    }
+    for j, a in enumerate("ned"):
+        cols[f"vel_{a}"] = sol.vel_ned[:, j]
+        cols[f"vel_{a}_std"] = sd[:, 3 + j]
+    for j, a in enumerate(("roll", "pitch", "yaw")):
+        cols[a] = np.degrees(sol.rpy[:, j])
+    # ψ is the NED attitude error; its down component is the heading's, the level ones the tilt's
+    cols["tilt_n_std"] = np.degrees(sd[:, 6])
+    cols["tilt_e_std"] = np.degrees(sd[:, 7])
+    cols["yaw_std"] = np.degrees(sd[:, 8])
+    for j, a in enumerate("xyz"):
+        cols[f"ba_{a}"] = sol.bias_acc[:, j]
+        cols[f"ba_{a}_std"] = sd[:, 9 + j]
+    for j, a in enumerate("xyz"):
+        cols[f"bg_{a}_dps"] = np.degrees(sol.bias_gyro[:, j])
+        cols[f"bg_{a}_std_dps"] = np.degrees(sd[:, 12 + j])
+    cols["ess"] = sol.ess
+    write_csv(out / "solution.csv", cols)
+    write_parquet(out / "solution.parquet", cols)
+    vel_enu = sol.vel_ned[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
+    write_rtklib_pos(
+        out / "solution.pos",
+        sol.t + t0,
+        lat_deg,
+        lon_deg,
+        sol.llh[:, 2],
+        np.stack([sd[:, 1], sd[:, 0], sd[:, 2]], axis=1),
+        vel_enu_mps=vel_enu,
+        vel_std_enu_mps=np.stack([sd[:, 4], sd[:, 3], sd[:, 5]], axis=1),
+        mode=f"strapdown INS/GNSS, {method}",
+    )
+    windows = [o.window(t_first) for o in outages]
+    layers = track_layers(
+        np.degrees(fixes.llh[:, 0]),
+        np.degrees(fixes.llh[:, 1]),
+        sol.t + t0,
+        lat_deg,
+        lon_deg,
+        [(a + t0, b + t0) for a, b in windows],
+    )
+    write_geojson(out / "track.geojson", layers)
+    write_kml(out / "track.kml", layers)
+    write_json(out / "summary.json", summary)
+    if figures:
+        from pfnav.report.figures3d import write_figures_3d
+
+        fe, fn, _ = pymap3d.geodetic2enu(
+            np.degrees(fed.llh[:, 0]), np.degrees(fed.llh[:, 1]), fed.llh[:, 2], *origin
+        )
+        write_figures_3d(
+            out / "figures",
+            sol.t,
+            np.stack([e, n_], axis=1),
+            np.stack([fe, fn], axis=1),
+            windows,
+            err_h,
+            np.hypot(sd[:, 0], sd[:, 1]),
+            sol.bias_acc,
+            sd[:, 9:12],
+            np.degrees(sol.bias_gyro),
+            np.degrees(sd[:, 12:15]),
+        )
+    return summary

@@ -320,3 +320,59 @@ def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
         cfg,
         seed,
     )
+
+
+def write_drive_3d(d: Drive3D, out) -> dict:
+    """Write a simulated 3-D drive as a user's logs: ``imu.csv`` (the generic IMU CSV: t in
+    GPS seconds, SI units, the IMU's axes), ``gnss.pos`` (RTKLIB, the antenna fixes with
+    velocities and their sigmas) and ``truth.pos`` (the IMU's error-free track at 10 Hz)."""
+    from pathlib import Path
+
+    from pfnav.io.tables import write_csv
+    from pfnav.io.writers import write_rtklib_pos
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = d.config.start_gpst_s
+    write_csv(
+        out / "imu.csv",
+        {
+            "t": d.imu_t + t0,
+            "acc_x": d.f_imu[:, 0],
+            "acc_y": d.f_imu[:, 1],
+            "acc_z": d.f_imu[:, 2],
+            "gyro_x": d.w_imu[:, 0],
+            "gyro_y": d.w_imu[:, 1],
+            "gyro_z": d.w_imu[:, 2],
+        },
+        fmt="%.12g",
+    )
+    enu = np.stack([d.gnss_std_ned[:, 1], d.gnss_std_ned[:, 0], d.gnss_std_ned[:, 2]], axis=1)
+    vel_enu = np.stack([d.gnss_vel_ned[:, 1], d.gnss_vel_ned[:, 0], -d.gnss_vel_ned[:, 2]], 1)
+    write_rtklib_pos(
+        out / "gnss.pos",
+        d.gnss_t + t0,
+        np.degrees(d.gnss_llh[:, 0]),
+        np.degrees(d.gnss_llh[:, 1]),
+        d.gnss_llh[:, 2],
+        enu,
+        quality=5,
+        program="pfnav simulate --model strapdown",
+        mode="simulated GPS fixes (antenna)",
+        vel_enu_mps=vel_enu,
+        vel_std_enu_mps=np.full_like(vel_enu, d.config.gnss_vel_sigma_mps),
+    )
+    tr = d.truth
+    step = max(1, int(round(d.config.imu_rate_hz / 10.0)))
+    write_rtklib_pos(
+        out / "truth.pos",
+        tr["t"][::step] + t0,
+        np.degrees(tr["llh"][::step, 0]),
+        np.degrees(tr["llh"][::step, 1]),
+        tr["llh"][::step, 2],
+        np.zeros((tr["t"][::step].size, 3)),
+        quality=1,
+        program="pfnav simulate --model strapdown (truth)",
+        mode="simulated truth (IMU)",
+    )
+    return {"imu_samples": int(d.imu_t.size), "fixes": int(d.gnss_t.size)}

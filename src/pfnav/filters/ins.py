@@ -35,8 +35,6 @@ from pfnav.models.strapdown import (
     TH_GNSS_GATE,
     TH_GNSS_SIGMA,
     TH_GNSS_VEL_SIGMA,
-    TH_NHC_SIGMA_Y,
-    TH_NHC_SIGMA_Z,
     TH_ZARU_SIGMA,
     TH_ZUPT_SIGMA,
     V_,
@@ -228,8 +226,8 @@ def ins_bank_run(
                     sp = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2)
                     if sp < opts[OPT_NHC_MIN_SPEED]:
                         continue
-                    hn, dzn = nhc_rows(q[i], vel[i], n)
-                    rn = np.array([theta[TH_NHC_SIGMA_Y] ** 2, theta[TH_NHC_SIGMA_Z] ** 2])
+                    wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
+                    hn, dzn, rn = nhc_rows(q[i], vel[i], wc, n, theta)
                     logw[i] += _update_rows(p[i], x, hn, dzn, rn, (0, 1))
                     apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i])
             if not static[k] or k % int(opts[OPT_ZUPT_EVERY]) == 0:

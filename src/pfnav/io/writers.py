@@ -31,17 +31,29 @@ def write_rtklib_pos(
     std_enu_m: np.ndarray,
     quality: int = 6,
     program: str = "pfnav",
+    vel_enu_mps: np.ndarray | None = None,
+    vel_std_enu_mps: np.ndarray | None = None,
+    mode: str = "along-track particle filter fused with GNSS",
 ) -> None:
-    """An RTKLIB ``.pos`` file (GPST, lat/lon/height, Q, sdn/sde/sdu); Q defaults to 6, the
-    code RTKLIB's tools colour as a solution of their own kind."""
+    """An RTKLIB ``.pos`` file (GPST, lat/lon/height, Q, sdn/sde/sdu, and with ``vel_enu_mps``
+    RTKLIB's velocity columns vn/ve/vu and their sigmas); Q defaults to 6, the code RTKLIB's
+    tools colour as a solution of their own kind."""
     # to the millisecond, as RTKLIB writes it
     when = gpst_to_datetime(np.round(np.asarray(t_gpst) * 1000.0) / 1000.0).astype("datetime64[ms]")
     lines = [
         f"% program   : {program}",
-        "% pos mode  : along-track particle filter fused with GNSS",
+        f"% pos mode  : {mode}",
         "%  GPST                  latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)"
-        "   sde(m)   sdu(m)  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio",
+        "   sde(m)   sdu(m)  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio"
+        + (
+            ""
+            if vel_enu_mps is None
+            else "    vn(m/s)    ve(m/s)    vu(m/s)      sdvn     sdve     sdvu    sdvne    sdveu"
+            "    sdvun"
+        ),
     ]
+    if vel_enu_mps is not None and vel_std_enu_mps is None:
+        vel_std_enu_mps = np.zeros_like(vel_enu_mps)
     for k in range(len(when)):
         day, clock = str(when[k]).split("T")
         lines.append(
@@ -49,6 +61,12 @@ def write_rtklib_pos(
             f"{h_m[k]:10.4f} {quality:3d} {0:3d} {std_enu_m[k, 1]:8.4f} {std_enu_m[k, 0]:8.4f} "
             f"{std_enu_m[k, 2]:8.4f} {0:8.4f} {0:8.4f} {0:8.4f} {0:6.2f} {0:6.1f}"
         )
+        if vel_enu_mps is not None:
+            v, sv = vel_enu_mps[k], vel_std_enu_mps[k]
+            lines[-1] += (
+                f" {v[1]:10.5f} {v[0]:10.5f} {v[2]:10.5f} {sv[1]:9.5f} {sv[0]:9.5f} {sv[2]:9.5f}"
+                f" {0:8.5f} {0:8.5f} {0:8.5f}"
+            )
     Path(path).write_text("\n".join(lines) + "\n")
 
 

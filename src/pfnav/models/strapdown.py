@@ -77,7 +77,9 @@ TH_ZARU_SIGMA = 16  # rad/s
 TH_GNSS_SIGMA = 17  # m, used when a fix reports no standard deviation
 TH_GNSS_VEL_SIGMA = 18  # m/s, likewise
 TH_GNSS_GATE = 19  # normalised innovation squared above which a fix is rejected
-N_THETA = 20
+TH_NHC_LEVER = 20  # 20:23 the point the constraint holds at (rear axle), from the IMU, FRD, m
+TH_NHC_TURN = 23  # m: the constraint's sigma grows by this × |ω_z| (the point is uncertain)
+N_THETA = 24
 
 
 @dataclass
@@ -103,6 +105,8 @@ class StrapdownModel:
     gnss_sigma_m: float = 2.5
     gnss_vel_sigma_mps: float = 0.1
     gnss_gate: float = 30.0
+    nhc_lever_arm_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    nhc_turn_sigma_m: float = 1.0
 
     @property
     def n_states(self) -> int:
@@ -133,6 +137,8 @@ class StrapdownModel:
         th[TH_GNSS_SIGMA] = self.gnss_sigma_m
         th[TH_GNSS_VEL_SIGMA] = self.gnss_vel_sigma_mps
         th[TH_GNSS_GATE] = self.gnss_gate
+        th[TH_NHC_LEVER : TH_NHC_LEVER + 3] = self.nhc_lever_arm_frd_m
+        th[TH_NHC_TURN] = self.nhc_turn_sigma_m
         return th
 
 
@@ -375,23 +381,42 @@ def _skew_into(hmat: np.ndarray, row: int, col: int, v: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def nhc_rows(q: np.ndarray, vel: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Rows (2, n) and ``δz`` of the non-holonomic constraint: body y and z velocity zero."""
+def nhc_rows(
+    q: np.ndarray, vel: np.ndarray, w_b: np.ndarray, n: int, theta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows (2, n), ``δz`` and noise variances of the non-holonomic constraint: no sideways
+    or vertical velocity at the constraint's point (IMU + lever l, FRD), ``Cᵀv + ω × l``.
+    The point is never known exactly, so the sigma grows with the yaw rate."""
     c = q_to_dcm(q)
+    lever = theta[TH_NHC_LEVER : TH_NHC_LEVER + 3]
+    wl = np.array(
+        [
+            w_b[1] * lever[2] - w_b[2] * lever[1],
+            w_b[2] * lever[0] - w_b[0] * lever[2],
+            w_b[0] * lever[1] - w_b[1] * lever[0],
+        ]
+    )
     hmat = np.zeros((2, n))
     dz = np.empty(2)
-    for r in range(2):
-        b = r + 1  # body axis y, z
-        dz[r] = c[0, b] * vel[0] + c[1, b] * vel[1] + c[2, b] * vel[2]
+    r = np.empty(2)
+    turn = (theta[TH_NHC_TURN] * w_b[2]) ** 2
+    r[0] = theta[TH_NHC_SIGMA_Y] ** 2 + turn
+    r[1] = theta[TH_NHC_SIGMA_Z] ** 2 + turn
+    for row in range(2):
+        b = row + 1  # body axis y, z
+        dz[row] = c[0, b] * vel[0] + c[1, b] * vel[1] + c[2, b] * vel[2] + wl[b]
         for j in range(3):
-            hmat[r, V_ + j] = c[j, b]
+            hmat[row, V_ + j] = c[j, b]
         # −Cᵀ [v×] ψ: row b of Cᵀ times −[v×]
         for j in range(3):
             acc = 0.0
             for m in range(3):
                 acc -= c[m, b] * _skew(vel, m, j)
-            hmat[r, ATT + j] = acc
-    return hmat, dz
+            hmat[row, ATT + j] = acc
+        # ω_est = ω − δb_g: (−δb_g) × l = l × δb_g, row b of [l×]
+        for j in range(3):
+            hmat[row, BG + j] = _skew(lever, b, j)
+    return hmat, dz, r
 
 
 @njit(cache=True)

@@ -1,0 +1,88 @@
+"""Figures of a 3-D strapdown run: the track with its outages, the errors over time, and the
+sensor-error estimates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+FIGURES_3D = ("track.png", "errors.png", "biases.png")
+
+
+def _shade(ax, windows: list[tuple[float, float]]) -> None:
+    for i, (a, b) in enumerate(windows):
+        ax.axvspan(a, b, color="0.85", zorder=0, label="GNSS outage" if i == 0 else None)
+
+
+def write_figures_3d(
+    out_dir: str | Path,
+    t: np.ndarray,
+    enu: np.ndarray,
+    fix_enu: np.ndarray,
+    windows: list[tuple[float, float]],
+    err_h: np.ndarray | None,
+    sigma_h: np.ndarray,
+    bias_acc: np.ndarray,
+    bias_acc_std: np.ndarray,
+    bias_gyro_dps: np.ndarray,
+    bias_gyro_std_dps: np.ndarray,
+) -> list[Path]:
+    """Draw the three figures into ``out_dir``; times in s of the run clock, ENU in m about
+    the first fix, biases in m/s² and deg/s (vehicle FRD)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(7, 6))
+    ax.plot(fix_enu[:, 0], fix_enu[:, 1], ".", ms=2, color="0.6", label="GNSS fixes")
+    ax.plot(enu[:, 0], enu[:, 1], "-", lw=1, color="C0", label="fused")
+    for i, (a, b) in enumerate(windows):
+        m = (t >= a) & (t < b)
+        ax.plot(enu[m, 0], enu[m, 1], "-", lw=2.5, color="C3", label="outage" if i == 0 else None)
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend()
+    ax.set_title("Track (outages in red)")
+    paths.append(out / FIGURES_3D[0])
+    fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    _shade(ax, windows)
+    if err_h is not None:
+        ax.plot(t, err_h, lw=0.8, color="C0", label="horizontal error")
+    ax.plot(t, 3.0 * sigma_h, lw=0.8, color="C1", label="3σ (filter)")
+    ax.set_yscale("log")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("[m]")
+    ax.legend()
+    ax.set_title("Horizontal position error and the filter's own 3σ")
+    paths.append(out / FIGURES_3D[1])
+    fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for ax, val, sd, unit, name in (
+        (axes[0], bias_acc, bias_acc_std, "m/s²", "accelerometer bias"),
+        (axes[1], bias_gyro_dps, bias_gyro_std_dps, "deg/s", "gyro bias"),
+    ):
+        _shade(ax, windows)
+        for j, axis in enumerate("xyz"):
+            ax.plot(t, val[:, j], lw=0.9, color=f"C{j}", label=axis)
+            ax.fill_between(
+                t, val[:, j] - sd[:, j], val[:, j] + sd[:, j], color=f"C{j}", alpha=0.15
+            )
+        ax.set_ylabel(f"{name} [{unit}]")
+        ax.legend(ncol=4, fontsize=8)
+    axes[1].set_xlabel("time [s]")
+    axes[0].set_title("Sensor-error estimates (±1σ)")
+    paths.append(out / FIGURES_3D[2])
+    fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return paths
