@@ -114,3 +114,25 @@ def test_drive0708_strapdown_ekf_bridges_the_outages():
     assert np.median(drifts[True]) < 5.0, drifts
     assert max(drifts[True]) < 15.0, drifts
     assert np.median(drifts[True]) < 0.3 * np.median(drifts[False]), drifts
+
+
+def test_drive0708_strapdown_rbpf_through_the_command_line(tmp_path):
+    imu = require_data("drive0708/imu_1934.csv")
+    pos = require_data("drive0708/gnss_1934_sf.pos")
+    out = tmp_path / "rbpf"
+    args = ["run", "--model", "strapdown", "--filter", "rbpf", "--particles", "20"]
+    args += ["--config", str(EXAMPLE), "--imu", str(imu), "--gnss", str(pos), "--truth", str(pos)]
+    args += ["--gnss-degrade", "2", "--seed", "1", "--out", str(out), "--no-figures"]
+    for w in WINDOWS:
+        args += ["--outage", w]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    s = json.loads((out / "summary.json").read_text())
+    drifts = sorted(o["drift_m"] for o in s["outages"])
+    # the bar with an MTi-G-like GPS (2 m sigma): median below 8 m
+    assert len(drifts) == 5 and drifts[2] < 8.0, drifts
+    assert s["gnss_degrade"]["sigma_m"] == 2.0
+    # the mount as estimated from the data, near upstream's (0, -6.8, +5.35) deg
+    roll, pitch, yaw = s["mount_rpy_deg"]
+    assert abs(pitch + 6.8) < 0.5 and abs(yaw - 5.35) < 1.5
+    assert (out / "solution.pos").exists() and (out / "track.kml").exists()

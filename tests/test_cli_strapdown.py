@@ -1,0 +1,113 @@
+"""``pfnav simulate/run --model strapdown`` end to end on a simulated 3-D drive, its outputs
+read back, and its bad input: one line, exit status 2."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from pfnav.cli import app
+from pfnav.io.rtklib import read_rtklib_pos
+from pfnav.report.figures3d import FIGURES_3D
+
+runner = CliRunner()
+
+
+def read_csv(path) -> dict[str, np.ndarray]:
+    a = np.genfromtxt(path, delimiter=",", names=True)
+    return {n: a[n] for n in a.dtype.names}
+
+
+@pytest.fixture(scope="module")
+def sim3d(tmp_path_factory):
+    data = tmp_path_factory.mktemp("sim3d")
+    r = runner.invoke(app, ["simulate", "--model", "strapdown", "--seed", "2", "--out", str(data)])
+    assert r.exit_code == 0, r.output
+    return data
+
+
+def test_simulated_3d_drive_through_the_command_line(sim3d, tmp_path):
+    out = tmp_path / "run"
+    r = runner.invoke(
+        app,
+        [
+            "run",
+            "--model",
+            "strapdown",
+            "--filter",
+            "rbpf",
+            "--particles",
+            "20",
+            "--imu",
+            str(sim3d / "imu.csv"),
+            "--gnss",
+            str(sim3d / "gnss.pos"),
+            "--truth",
+            str(sim3d / "truth.pos"),
+            "--outage",
+            "120:20",
+            "--out",
+            str(out),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["model"] == "strapdown" and summary["particles"] == 20
+    # the simulated IMU sits level and straight in the vehicle: the estimated mount is near 0
+    assert np.abs(summary["mount_rpy_deg"]).max() < 1.5
+    (o,) = summary["outages"]
+    assert o["drift_m"] < 30.0  # 20 s with a 1 deg/s-class gyro; the EKF test bounds it too
+    assert summary["rms_horizontal_error_m"] < 5.0
+    sol = read_csv(out / "solution.csv")
+    for col in ("lat", "lon", "h", "e", "n", "u", "n_std", "vel_n", "vel_n_std", "roll", "yaw"):
+        assert col in sol
+    for col in ("ba_x", "ba_x_std", "bg_z_dps", "bg_z_std_dps", "yaw_std"):
+        assert col in sol
+    # RTKLIB's reader takes the written solution back, velocities included
+    pos = read_rtklib_pos(out / "solution.pos")
+    assert len(pos) == sol["t"].size and pos.vel_enu_mps is not None
+    np.testing.assert_allclose(pos.lat_deg, sol["lat"], atol=1e-8)
+    np.testing.assert_allclose(pos.vel_enu_mps[:, 1], sol["vel_n"], atol=1e-4)
+    layers = json.loads((out / "track.geojson").read_text())["features"]
+    names = {f["properties"]["name"] for f in layers}
+    assert {"GNSS fixes", "fused track", "outage 1"} <= names
+    for name in FIGURES_3D:
+        assert (out / "figures" / name).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--filter", "pf"], "--filter ekf or rbpf"),
+        (["--model", "wheels"], "along-track or strapdown"),
+        (["--particles", "0"], "at least 1"),
+    ],
+)
+def test_strapdown_bad_options_give_one_line(sim3d, tmp_path, extra, message):
+    args = ["run", "--model", "strapdown", "--imu", str(sim3d / "imu.csv")]
+    args += ["--gnss", str(sim3d / "gnss.pos"), "--out", str(tmp_path / "o")]
+    # a later --model wins in typer: put the bad one last
+    r = runner.invoke(app, args + extra)
+    assert r.exit_code == 2
+    err = r.stderr if r.stderr_bytes is not None else r.output
+    assert message in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_strapdown_needs_an_imu_with_gyros(tmp_path):
+    # a 1-D along-track CSV has no gyro: one line naming the file
+    imu = tmp_path / "imu.csv"
+    imu.write_text("t,acc_x\n0,0.1\n0.01,0.1\n")
+    gnss = tmp_path / "gnss.csv"
+    gnss.write_text("t,d\n0,0\n")
+    r = runner.invoke(
+        app,
+        ["run", "--model", "strapdown", "--imu", str(imu), "--gnss", str(gnss)]
+        + ["--out", str(tmp_path / "o")],
+    )
+    assert r.exit_code == 2
+    err = r.stderr if r.stderr_bytes is not None else r.output
+    assert str(imu) in err and len(err.strip().splitlines()) == 1
