@@ -214,3 +214,24 @@ def test_rbpf_with_one_particle_is_the_ekf_and_with_many_tracks_too(drives):
     ok = many.t > many.info["start_s"] + 10
     assert np.sqrt(np.mean(err_m[ok] ** 2)) < 1.5 * np.sqrt(np.mean(err_e[ok] ** 2)) + 0.5
     assert m_m[0]["drift_m"] < 2.0 * m_e[0]["drift_m"] + 5.0
+
+
+def test_rbpf_finds_a_heading_the_ekf_cannot_linearise(drives):
+    # a GPS that reports positions only (2 m noise) and a start at walking pace: the course
+    # from smoothed positions is tens of degrees off, often worse. The EKF linearises about
+    # it and does not come back; the RBPF spreads its particles' headings over the circle
+    # and lets the fixes choose.
+    upd = {"align_speed_mps": 0.7, "rbpf_heading_spread_deg": 180.0, "rbpf_heading_sigma_deg": 5.0}
+    cfg = _cfg(**upd)
+    rms = {"ekf": [], "rbpf": []}
+    for s in SEEDS:
+        d = drives[s]
+        nan = np.full_like(d.gnss_llh, np.nan)
+        fixes = Fixes3D(d.gnss_t, d.gnss_llh, nan, d.gnss_std_ned, nan)
+        for method in rms:
+            sol = run_ins(cfg, d.imu_t, d.w_imu, d.f_imu, fixes, method, [], particles=50, seed=1)
+            err = horizontal_error(sol, d.truth["t"], d.truth["llh"])
+            ok = sol.t > sol.info["start_s"] + 30.0
+            rms[method].append(float(np.sqrt(np.mean(err[ok] ** 2))))
+    assert max(rms["rbpf"]) < 20.0, rms
+    assert np.median(rms["ekf"]) > 50.0, rms

@@ -259,7 +259,7 @@ class StrapdownConfig(_Section):
         0.05, gt=0, description="static: |f| moving std below this [m/s^2]"
     )
     static_gyro_std_dps: float = Field(
-        0.5, gt=0, description="static: |w| moving std below this [deg/s]"
+        1.5, gt=0, description="static: |w| moving std below this [deg/s]"
     )
     align_static_speed_mps: float = Field(
         0.2, gt=0, description="alignment: the fixes say the vehicle stands below this [m/s]"
@@ -278,6 +278,9 @@ class StrapdownConfig(_Section):
     )
     rbpf_heading_sigma_deg: float = Field(
         2.0, gt=0, description="RBPF: each particle's own heading sigma at the start [deg]"
+    )
+    rbpf_heading_jitter_deg: float = Field(
+        0.0, ge=0, description="RBPF: floor of the heading jitter after a resampling [deg]"
     )
     output_rate_hz: float = Field(
         20.0, ge=0, description="solution output rate (0: every IMU sample) [Hz]"

@@ -78,9 +78,10 @@ def static_mask(
     def moving_std(x: np.ndarray) -> np.ndarray:
         out = np.zeros(x.shape[0])
         for j in range(x.shape[1]):  # three axes, not samples
-            c = x[:, j] - x[:, j].mean()
-            m = np.convolve(c, kernel, mode="same")
-            m2 = np.convolve(c * c, kernel, mode="same")
+            # the log's own first and last values continue it: zeros would look like motion
+            c = np.pad(x[:, j] - x[:, j].mean(), (n // 2, n - 1 - n // 2), mode="edge")
+            m = np.convolve(c, kernel, mode="valid")
+            m2 = np.convolve(c * c, kernel, mode="valid")
             out = np.maximum(out, np.sqrt(np.clip(m2 - m * m, 0.0, None)))
         return out
 

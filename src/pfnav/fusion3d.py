@@ -30,6 +30,7 @@ from pfnav.filters.ins import (
     OPT_ESS,
     OPT_GATE_RELEASE,
     OPT_GNSS_VEL,
+    OPT_JITTER_MIN,
     OPT_NHC,
     OPT_NHC_EVERY,
     OPT_NHC_MIN_SPEED,
@@ -132,19 +133,27 @@ def run_ins(
     keep = apply_outages(fixes.t, outages or [], float(t[-1]))
     speed = np.hypot(fixes.vel_ned[:, 0], fixes.vel_ned[:, 1])
     if not np.isfinite(speed).any():
-        # no reported velocities: from the positions
+        # no reported velocities: from the positions, smoothed over [gnss] smoothing_s (the
+        # difference of two noisy fixes a quarter second apart is no speed at all)
+        from scipy.signal import savgol_filter
+
         r_n, r_e = radii_array(fixes.llh[:, 0])
-        dn = np.gradient(fixes.llh[:, 0], fixes.t) * (r_n + fixes.llh[:, 2])
-        de = (
-            np.gradient(fixes.llh[:, 1], fixes.t)
-            * (r_e + fixes.llh[:, 2])
-            * np.cos(fixes.llh[:, 0])
-        )
-        course_vel = np.stack([dn, de], axis=1)
-        speed = np.hypot(dn, de)
+        north = (fixes.llh[:, 0] - fixes.llh[0, 0]) * (r_n + fixes.llh[:, 2])
+        east = (fixes.llh[:, 1] - fixes.llh[0, 1]) * (r_e + fixes.llh[:, 2])
+        east *= np.cos(fixes.llh[:, 0])
+        dt_fix = float(np.median(np.diff(fixes.t)))
+        win = max(5, int(round(cfg.gnss.smoothing_s / dt_fix)) | 1)
+        if win < fixes.t.size:
+            north, east = (savgol_filter(x, win, 2) for x in (north, east))
+        course_vel = np.stack([np.gradient(north, fixes.t), np.gradient(east, fixes.t)], axis=1)
+        speed = np.hypot(course_vel[:, 0], course_vel[:, 1])
     else:
         course_vel = fixes.vel_ned[:, :2]
-    cand = np.nonzero(keep & (speed >= c.align_speed_mps) & (fixes.t > t[0]))[0]
+    # a fix fast enough, at a time the IMU does not call a standstill (noisy fixes without
+    # velocities can look fast while the vehicle stands)
+    k_fix = np.clip(np.searchsorted(t, fixes.t), 0, t.size - 1)
+    moving = ~static[k_fix]
+    cand = np.nonzero(keep & (speed >= c.align_speed_mps) & (fixes.t > t[0]) & moving)[0]
     if cand.size == 0:
         raise InputError(
             f"no GNSS fix reaches {c.align_speed_mps} m/s: cannot find the heading to start from"
@@ -157,7 +166,7 @@ def run_ins(
     # (when there are any) say the vehicle stood, and the IMU agrees — the IMU alone takes a
     # slow creep for a standstill, and one bad second of "static" sets the gyro bias wrong
     slow = np.ones(k0, bool)
-    if np.isfinite(speed).any():
+    if np.isfinite(fixes.vel_ned[:, :2]).all(axis=1).any():
         ok = keep & np.isfinite(speed)
         # a receiver's speed at rest is its velocity noise: allow three of its sigmas
         vsd = np.hypot(fixes.vel_std_ned[:, 0], fixes.vel_std_ned[:, 1])
@@ -225,11 +234,17 @@ def run_ins(
     n_p = 1 if method == "ekf" else int(particles or cfg.filter.particles)
     rng = np.random.default_rng(cfg.filter.seed if seed is None else seed)
     q = np.tile(q0, (n_p, 1))
+    vel0 = np.tile(v0, (n_p, 1))
     if n_p > 1:
         spread = math.radians(c.rbpf_heading_spread_deg)
         yaws = yaw + spread * rng.standard_normal(n_p)
         q = np.stack([q_from_euler(roll, pitch, y) for y in yaws])
         p0[8, 8] = math.radians(c.rbpf_heading_sigma_deg) ** 2
+        # each heading hypothesis drives forward along its own nose: a shared velocity
+        # vector would let the non-holonomic constraint "measure" the heading from it
+        v_h = math.hypot(v0[0], v0[1])
+        vel0[:, 0] = v_h * np.cos(yaws)
+        vel0[:, 1] = v_h * np.sin(yaws)
     opts = np.zeros(N_OPT)
     imu_rate = 1.0 / float(np.median(np.diff(t)))
     opts[OPT_NHC] = 1.0 if c.nhc else 0.0
@@ -244,6 +259,7 @@ def run_ins(
     opts[OPT_OUT_EVERY] = 1 if c.output_rate_hz <= 0 else max(1, round(imu_rate / c.output_rate_hz))
     opts[OPT_GATE_RELEASE] = c.gnss_gate_release
     opts[OPT_ZUPT_MAX_SPEED] = c.zupt_max_speed_mps
+    opts[OPT_JITTER_MIN] = math.radians(c.rbpf_heading_jitter_deg)
     std = np.maximum(fixes.std_ned, c.gnss_sigma_floor_m)
     res = ins_bank_run(
         np.ascontiguousarray(t, float),
@@ -257,7 +273,7 @@ def run_ins(
         np.ascontiguousarray(fixes.vel_std_ned, float),
         np.ascontiguousarray(keep, np.bool_),
         q,
-        np.tile(v0, (n_p, 1)),
+        vel0,
         np.tile(llh0, (n_p, 1)),
         np.zeros((n_p, 3)),
         np.tile(bg0, (n_p, 1)),

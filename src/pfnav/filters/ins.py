@@ -61,7 +61,8 @@ OPT_RESAMPLER = 8  # code of pfnav.filters.resampling.resample
 OPT_OUT_EVERY = 9  # output every this many IMU samples
 OPT_GATE_RELEASE = 10  # accept a fix after this many rejected in a row
 OPT_ZUPT_MAX_SPEED = 11  # m/s: a standstill the IMU reports is believed only below this speed
-N_OPT = 12
+OPT_JITTER_MIN = 12  # rad: the heading jitter's floor (a collapsed cloud keeps exploring)
+N_OPT = 13
 
 # output columns of the error-state spread
 N_OUT_STD = 15
@@ -296,7 +297,7 @@ def ins_bank_run(
                         dy = wrap_pi(yaws[i] - ref)
                         ymin = min(ymin, dy)
                         ymax = max(ymax, dy)
-                    sig = opts[OPT_ROUGHEN] * (ymax - ymin) / n_p
+                    sig = max(opts[OPT_ROUGHEN] * (ymax - ymin) / n_p, opts[OPT_JITTER_MIN])
                     anc = draw_ancestors(int(opts[OPT_RESAMPLER]), wbuf, rng)
                     q[:] = q[anc].copy()
                     vel[:] = vel[anc].copy()
