@@ -15,6 +15,7 @@ from pfnav.fusion3d import Fixes3D, horizontal_error, run_ins, score_outages
 from pfnav.models.strapdown import (
     StrapdownModel,
     apply_correction,
+    corrected_imu,
     error_transition,
     gnss_rows,
     ned_difference,
@@ -43,37 +44,45 @@ def _error(q_est, v_est, p_est, ba_est, bg_est, q, vel, llh, ba, bg):
     return np.concatenate([dp, v_est - vel, psi, ba_est - ba, bg_est - bg])
 
 
-def test_error_dynamics_match_finite_differences_of_the_mechanization():
+@pytest.mark.parametrize("n", [15, 21])
+def test_error_dynamics_match_finite_differences_of_the_mechanization(n):
+    # a true nominal and an estimate carrying a small error x0 (estimate − truth), each
+    # stepped 10 ms by the mechanization with its own sensor-error corrections: the change
+    # of the error must be Φ x0 − x0 to the step's second order
     rng = np.random.default_rng(1)
-    model = StrapdownModel()
-    theta = model.theta()
+    theta = StrapdownModel(scale_factors=n == 21).theta()
     q = q_from_euler(0.05, -0.04, 1.1)
     vel = np.array([9.0, -4.0, 0.3])
     llh = LLH0.copy()
     ba, bg = np.array([0.05, -0.02, 0.03]), np.radians([0.3, -0.2, 0.5])
-    w_raw = np.array([0.02, -0.03, 0.25]) + bg
-    f_raw = np.array([1.2, 2.0, -9.7]) + ba
+    sa = np.array([0.01, -0.02, 0.015]) if n == 21 else np.zeros(3)
+    sg = np.array([0.02, 0.01, -0.01]) if n == 21 else np.zeros(3)
+    w_raw = (1 + sg) * np.array([0.02, -0.03, 0.25]) + bg
+    f_raw = (1 + sa) * np.array([1.2, 2.0, -9.7]) + ba
     dt = 0.01
-    x0 = np.concatenate(
-        [
-            rng.normal(0, 1.0, 3),
-            rng.normal(0, 0.1, 3),
-            rng.normal(0, 2e-3, 3),
-            rng.normal(0, 0.01, 3),
-            rng.normal(0, 1e-3, 3),
-        ]
-    )
-    est = _corrupt(x0, q, vel, llh, ba, bg)
-    # one step of each, the estimate with its own bias corrections
-    qt, vt, pt = q.copy(), vel.copy(), llh.copy()
-    mechanize_step(qt, vt, pt, (w_raw - bg) * dt, (f_raw - ba) * dt, np.zeros(3), np.zeros(3), dt)
-    qe, ve, pe, bae, bge = est
-    mechanize_step(qe, ve, pe, (w_raw - bge) * dt, (f_raw - bae) * dt, np.zeros(3), np.zeros(3), dt)
-    x1 = _error(qe, ve, pe, bae, bge, qt, vt, pt, ba, bg)
-    phi, _ = error_transition(15, q, vel, llh, w_raw - bg, f_raw - ba, dt, theta)
+    sig = [1.0] * 3 + [0.1] * 3 + [2e-3] * 3 + [0.01] * 3 + [1e-3] * 3 + [5e-3] * 6
+    x0 = rng.normal(0.0, sig[:n])
+    truth = (q, vel, llh, ba, bg, sa, sg)
+    est = [a.copy() for a in truth]
+    apply_correction(-x0.copy(), *est)  # removing −x0 adds the error x0
+
+    def step(state):
+        qq, vv, pp, b_a, b_g, s_a, s_g = (a.copy() for a in state)
+        wc, fc = corrected_imu(w_raw, f_raw, b_g, b_a, s_g, s_a, n)
+        mechanize_step(qq, vv, pp, wc * dt, fc * dt, np.zeros(3), np.zeros(3), dt)
+        return qq, vv, pp, b_a, b_g, s_a, s_g
+
+    def error(e, t):
+        dq = q_mul(t[0], np.array([e[0][0], -e[0][1], -e[0][2], -e[0][3]]))  # true ⊗ est*
+        parts = [ned_difference(e[2], t[2]), e[1] - t[1], 2.0 * dq[1:] * np.sign(dq[0])]
+        parts += [e[3] - t[3], e[4] - t[4]] + ([e[5] - t[5], e[6] - t[6]] if n == 21 else [])
+        return np.concatenate(parts)
+
+    x1 = error(step(est), step(truth))
+    wc, fc = corrected_imu(w_raw, f_raw, bg, ba, sg, sa, n)
+    phi, _ = error_transition(n, q, vel, llh, wc, fc, dt, theta)
     change_true = x1 - x0
     change_model = phi @ x0 - x0
-    # the increments agree to a few per cent (second-order terms over one 10 ms step)
     big = np.abs(change_true) > 1e-3 * np.abs(change_true).max()
     rel = np.abs(change_model - change_true)[big] / np.abs(change_true)[big]
     np.testing.assert_array_less(rel, 0.05)
