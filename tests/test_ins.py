@@ -36,14 +36,6 @@ def _corrupt(x, q, vel, llh, ba, bg):
     return qe, ve, pe, bae, bge
 
 
-def _error(q_est, v_est, p_est, ba_est, bg_est, q, vel, llh, ba, bg):
-    """Error state of an estimate: δp, δv, ψ (C_est = (I − [ψ×]) C), δb_a, δb_g."""
-    dp = ned_difference(p_est, llh)
-    dq = q_mul(q, np.array([q_est[0], -q_est[1], -q_est[2], -q_est[3]]))  # true ⊗ est*
-    psi = 2.0 * dq[1:] * np.sign(dq[0])
-    return np.concatenate([dp, v_est - vel, psi, ba_est - ba, bg_est - bg])
-
-
 @pytest.mark.parametrize("n", [15, 21])
 def test_error_dynamics_match_finite_differences_of_the_mechanization(n):
     # a true nominal and an estimate carrying a small error x0 (estimate − truth), each
