@@ -20,27 +20,18 @@ from pathlib import Path
 import numpy as np
 
 from pfnav.config import load_config
-from pfnav.earth import radii_array
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion3d import Fixes3D, horizontal_error, read_logs_3d, run_ins, score_outages
+from pfnav.fusion3d import (
+    degrade_fixes,
+    horizontal_error,
+    read_logs_3d,
+    run_ins,
+    score_outages,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("PFNAV_DATA", ROOT.parent / "shared" / "data")) / "drive0708"
 WINDOWS = (60, 90, 230, 290, 460)
-
-
-def degrade(fixes: Fixes3D, sigma: float, seed: int) -> Fixes3D:
-    rng = np.random.default_rng(seed)
-    k = fixes.t.size
-    e = rng.standard_normal((k, 3)) * np.array([sigma, sigma, 1.5 * sigma])
-    r_n, r_e = radii_array(fixes.llh[:, 0])
-    llh = fixes.llh.copy()
-    llh[:, 0] += e[:, 0] / (r_n + llh[:, 2])
-    llh[:, 1] += e[:, 1] / ((r_e + llh[:, 2]) * np.cos(llh[:, 0]))
-    llh[:, 2] -= e[:, 2]
-    vel = fixes.vel_ned + 0.1 * rng.standard_normal((k, 3))
-    std = np.tile([sigma, sigma, 1.5 * sigma], (k, 1))
-    return Fixes3D(fixes.t, llh, vel, std, np.full((k, 3), 0.1))
 
 
 def main() -> None:
@@ -59,7 +50,7 @@ def main() -> None:
     mount = info["mount_rpy_deg"]
     truth_llh, truth_t = fixes.llh.copy(), fixes.t.copy()
     if args.degrade > 0:
-        fixes = degrade(fixes, args.degrade, args.seed)
+        fixes = degrade_fixes(fixes, args.degrade, 0.0, args.seed)
     print(f"mount roll {mount[0]:.2f} pitch {mount[1]:.2f} yaw {mount[2]:.2f} deg")
     for nhc in (True, False):
         c = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update={"nhc": nhc})})

@@ -222,19 +222,20 @@ def error_transition(
     for i in range(3):
         qd[V_ + i] = theta[TH_ACC_ND] ** 2 * dt
         qd[ATT + i] = theta[TH_GYRO_ND] ** 2 * dt
-    blocks = ((BA, TH_BA_SIGMA, TH_BA_TAU), (BG, TH_BG_SIGMA, TH_BG_TAU))
+    # the sensor errors: first-order Gauss–Markov, discretised exactly
+    blocks = (
+        (BA, TH_BA_SIGMA, TH_BA_TAU),
+        (BG, TH_BG_SIGMA, TH_BG_TAU),
+        (SA, TH_SA_SIGMA, TH_SA_TAU),
+        (SG, TH_SG_SIGMA, TH_SG_TAU),
+    )
     for start, i_sig, i_tau in blocks:
+        if start >= n:
+            continue
         beta = math.exp(-dt / theta[i_tau])
         for i in range(3):
             phi[start + i, start + i] = beta
             qd[start + i] = theta[i_sig] ** 2 * (1.0 - beta * beta)
-    if n > 15:
-        blocks2 = ((SA, TH_SA_SIGMA, TH_SA_TAU), (SG, TH_SG_SIGMA, TH_SG_TAU))
-        for start, i_sig, i_tau in blocks2:
-            beta = math.exp(-dt / theta[i_tau])
-            for i in range(3):
-                phi[start + i, start + i] = beta
-                qd[start + i] = theta[i_sig] ** 2 * (1.0 - beta * beta)
     return phi, qd
 
 
