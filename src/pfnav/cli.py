@@ -145,7 +145,10 @@ def run(
     ] = None,
     config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
     figures: Annotated[bool, typer.Option(help="draw the four figures")] = True,
-    imu_format: Annotated[str | None, typer.Option(help="auto | pfnav-csv | csv-timetag")] = None,
+    imu_format: Annotated[
+        str | None,
+        typer.Option(help="auto | pfnav-csv | csv-timetag | generic-csv | xsens | ubx-esf"),
+    ] = None,
     gnss_format: Annotated[
         str | None, typer.Option(help="auto | pfnav-csv | rtklib | nmea | ubx | xsens")
     ] = None,
