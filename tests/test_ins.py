@@ -29,10 +29,11 @@ LLH0 = np.array([math.radians(40.1), math.radians(-105.1), 1600.0])
 
 
 def _corrupt(x, q, vel, llh, ba, bg):
-    """The estimate that carries error x (estimate − truth) about a true nominal."""
+    """The estimate that carries error x (estimate − truth) about a true nominal (its time
+    offset, when x has one, is left to the caller)."""
     qe, ve, pe, bae, bge = q.copy(), vel.copy(), llh.copy(), ba.copy(), bg.copy()
     # apply_correction removes an error; removing −x adds it
-    apply_correction(-x.copy(), qe, ve, pe, bae, bge, np.zeros(3), np.zeros(3))
+    apply_correction(-x.copy(), qe, ve, pe, bae, bge, np.zeros(3), np.zeros(3), np.zeros(1))
     return qe, ve, pe, bae, bge
 
 
@@ -56,7 +57,7 @@ def test_error_dynamics_match_finite_differences_of_the_mechanization(n):
     x0 = rng.normal(0.0, sig[:n])
     truth = (q, vel, llh, ba, bg, sa, sg)
     est = [a.copy() for a in truth]
-    apply_correction(-x0.copy(), *est)  # removing −x0 adds the error x0
+    apply_correction(-x0.copy(), *est, np.zeros(1))  # removing −x0 adds the error x0
 
     def step(state):
         qq, vv, pp, b_a, b_g, s_a, s_g = (a.copy() for a in state)
@@ -80,8 +81,13 @@ def test_error_dynamics_match_finite_differences_of_the_mechanization(n):
     np.testing.assert_array_less(rel, 0.05)
 
 
-def test_measurement_rows_match_finite_differences():
-    model = StrapdownModel(lever_arm_frd_m=(0.4, -0.2, -1.1), nhc_lever_arm_frd_m=(-1.5, 0.1, 0.8))
+@pytest.mark.parametrize("n", [15, 16])
+def test_measurement_rows_match_finite_differences(n):
+    model = StrapdownModel(
+        time_offset=n == 16,
+        lever_arm_frd_m=(0.4, -0.2, -1.1),
+        nhc_lever_arm_frd_m=(-1.5, 0.1, 0.8),
+    )
     theta = model.theta()
     q = q_from_euler(0.1, -0.05, 2.0)
     vel = np.array([6.0, 7.0, -0.2])
@@ -89,19 +95,21 @@ def test_measurement_rows_match_finite_differences():
     w_b = np.array([0.05, -0.02, 0.3])
     fix_llh = llh + np.array([1e-6, -2e-6, 0.5])
     fix_vel = np.array([6.1, 6.8, 0.0])
-    h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, 0.0, 15, theta)
-    hn0, dzn0, _ = nhc_rows(q, vel, w_b, 15, theta)
+    lag, tau = 0.013, -0.1
+    h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, lag, n, theta, tau)
+    hn0, dzn0, _ = nhc_rows(q, vel, w_b, n, theta)
     # steps large enough that latitude in radians keeps its digits, small enough to be linear
-    steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3)
-    for j in range(15):
-        x = np.zeros(15)
+    steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4])
+    for j in range(n):
+        x = np.zeros(n)
         eps = steps[j]
         x[j] = eps
         qe, ve, pe, bae, bge = _corrupt(x, q, vel, llh, np.zeros(3), np.zeros(3))
+        tau_e = tau + (eps if j == 15 else 0.0)  # the estimate's offset carries the error
         # the rate the estimate sees: ω − δb_g
-        h1, dz1 = gnss_rows(qe, ve, pe, w_b - x[12:15], fix_llh, fix_vel, 0.0, 15, theta)
+        h1, dz1 = gnss_rows(qe, ve, pe, w_b - x[12:15], fix_llh, fix_vel, lag, n, theta, tau_e)
         np.testing.assert_allclose((dz1 - dz0) / eps, h0[:, j], atol=2e-4, err_msg=f"GNSS col {j}")
-        hn1, dzn1, _ = nhc_rows(qe, ve, w_b - x[12:15], 15, theta)
+        hn1, dzn1, _ = nhc_rows(qe, ve, w_b - x[12:15], n, theta)
         np.testing.assert_allclose(
             (dzn1 - dzn0) / eps, hn0[:, j], atol=2e-4, err_msg=f"NHC col {j}"
         )

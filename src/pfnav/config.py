@@ -227,6 +227,15 @@ class StrapdownConfig(_Section):
     lever_arm_frd_m: list[float] = Field(
         [0.3, 0.0, -1.0], description="GNSS antenna from the IMU, vehicle FRD [m]"
     )
+    estimate_time_offset: bool = Field(
+        False, description="estimate the IMU's time offset to the fixes as a state"
+    )
+    time_offset_sigma_s: float = Field(
+        0.05, gt=0, description="prior sigma of the residual IMU time offset [s]"
+    )
+    time_offset_rw: float = Field(
+        1e-4, ge=0, description="random walk of the IMU time offset [s/sqrt(s)]"
+    )
     gnss_sigma_m: float = Field(2.5, gt=0, description="fix sigma when none is reported [m]")
     gnss_vel_sigma_mps: float = Field(
         0.1, gt=0, description="fix velocity sigma when none is reported [m/s]"

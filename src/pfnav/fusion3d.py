@@ -76,6 +76,7 @@ class InsSolution:
     counts: dict
     start_index: int
     info: dict = field(default_factory=dict)
+    time_offset: np.ndarray | None = None  # (K,) the estimated residual IMU time offset [s]
 
 
 def model_from_config(c: StrapdownConfig) -> StrapdownModel:
@@ -102,6 +103,8 @@ def model_from_config(c: StrapdownConfig) -> StrapdownModel:
         gnss_gate=c.gnss_gate,
         nhc_lever_arm_frd_m=tuple(c.nhc_lever_arm_frd_m),
         nhc_turn_sigma_m=c.nhc_turn_sigma_m,
+        time_offset=c.estimate_time_offset,
+        time_offset_rw=c.time_offset_rw,
     )
 
 
@@ -226,10 +229,12 @@ def run_ins(
             ),
         ]
     )
-    if n > 15:
+    if model.scale_factors:
         diag = np.concatenate(
             [diag, np.full(3, c.acc_scale_sigma**2), np.full(3, c.gyro_scale_sigma**2)]
         )
+    if model.time_offset:
+        diag = np.concatenate([diag, [c.time_offset_sigma_s**2]])
     p0[np.diag_indices(n)] = diag
     n_p = 1 if method == "ekf" else int(particles or cfg.filter.particles)
     rng = np.random.default_rng(cfg.filter.seed if seed is None else seed)
@@ -279,6 +284,7 @@ def run_ins(
         np.tile(bg0, (n_p, 1)),
         np.zeros((n_p, 3)),
         np.zeros((n_p, 3)),
+        np.zeros((n_p, 1)),
         np.tile(p0, (n_p, 1, 1)),
         np.full(n_p, -math.log(n_p)),
         model.theta(),
@@ -286,7 +292,7 @@ def run_ins(
         k0,
         rng,
     )
-    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts = res
+    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau = res
     return InsSolution(
         t[idx],
         llh,
@@ -310,7 +316,9 @@ def run_ins(
             "initial_gyro_bias_dps": np.degrees(bg0).tolist(),
             "static_for_alignment": static_info,
             "particles": n_p,
+            "time_offset_s": float(tau[-1]) if model.time_offset else None,
         },
+        tau if model.time_offset else None,
     )
 
 
@@ -325,9 +333,13 @@ def _last_run(mask: np.ndarray) -> np.ndarray:
 
 
 def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarray) -> np.ndarray:
-    """Horizontal distance [m] of the solution from a truth track interpolated to its times."""
-    lat = np.interp(sol.t, truth_t, truth_llh[:, 0])
-    lon = np.interp(sol.t, truth_t, truth_llh[:, 1])
+    """Horizontal distance [m] of the solution from a truth track interpolated to its times —
+    the times the states describe: with an estimated IMU time offset τ, the state the filter
+    holds at its time t is the vehicle's at t + τ (``drift_m`` still picks its samples by the
+    filter's own time: before the first fix after an outage was used)."""
+    t_state = sol.t if sol.time_offset is None else sol.t + sol.time_offset
+    lat = np.interp(t_state, truth_t, truth_llh[:, 0])
+    lon = np.interp(t_state, truth_t, truth_llh[:, 1])
     r_n, r_e = radii_array(lat)
     dn = (sol.llh[:, 0] - lat) * r_n
     de = (sol.llh[:, 1] - lon) * r_e * np.cos(lat)
@@ -483,7 +495,11 @@ def run_logs_3d(
     summary: dict = {
         "model": "strapdown",
         "filter": method,
-        "states": 21 if cfg.strapdown.scale_factors else 15,
+        "states": model_from_config(cfg.strapdown).n_states,
+        "imu_time_offset_s": {
+            "configured": cfg.imu.time_offset_s,
+            "estimated_residual": sol.info["time_offset_s"],
+        },
         "aiding": {
             "nhc": cfg.strapdown.nhc,
             "zupt": cfg.strapdown.zupt,
@@ -553,6 +569,8 @@ def run_logs_3d(
     for j, a in enumerate("xyz"):
         cols[f"bg_{a}_dps"] = np.degrees(sol.bias_gyro[:, j])
         cols[f"bg_{a}_std_dps"] = np.degrees(sd[:, 12 + j])
+    if sol.info["time_offset_s"] is not None:
+        cols["imu_time_offset_s"] = sol.time_offset
     cols["ess"] = sol.ess
     write_csv(out / "solution.csv", cols)
     write_parquet(out / "solution.parquet", cols)

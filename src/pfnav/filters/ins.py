@@ -140,6 +140,7 @@ def ins_bank_run(
     bg: np.ndarray,
     sa: np.ndarray,
     sg: np.ndarray,
+    tau: np.ndarray,
     p: np.ndarray,
     logw: np.ndarray,
     theta: np.ndarray,
@@ -171,6 +172,7 @@ def ins_bank_run(
     o_bg = np.empty((n_out, 3))
     o_std = np.empty((n_out, N_OUT_STD))
     o_ess = np.empty(n_out)
+    o_tau = np.empty(n_out)
     counts = np.zeros(4, np.int64)  # gnss used, gnss rejected, resamplings, gate releases
     x = np.zeros(n)
     rejected = np.zeros(n_p, np.int64)
@@ -220,7 +222,7 @@ def ins_bank_run(
                         )
                         rz[3 + a] = theta[TH_ZARU_SIGMA] ** 2
                     logw[i] += _update_rows(p[i], x, hz, dzz, rz, (0, 1, 2, 3, 4, 5))
-                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i])
+                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], tau[i])
             # --- moving: no sideways or vertical body velocity
             elif opts[OPT_NHC] > 0 and not static[k] and k % int(opts[OPT_NHC_EVERY]) == 0:
                 for i in range(n_p):
@@ -230,7 +232,7 @@ def ins_bank_run(
                     wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
                     hn, dzn, rn = nhc_rows(q[i], vel[i], wc, n, theta)
                     logw[i] += _update_rows(p[i], x, hn, dzn, rn, (0, 1))
-                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i])
+                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], tau[i])
             if not static[k] or k % int(opts[OPT_ZUPT_EVERY]) == 0:
                 w_sum[:, :] = 0.0  # the ZARU averages the rate over a stretch of standstill
                 n_sum = 0
@@ -254,7 +256,16 @@ def ins_bank_run(
                     for i in range(n_p):
                         wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
                         hg, dzg = gnss_rows(
-                            q[i], vel[i], llh[i], wc, gnss_llh[j], gnss_vel[j], lag, n, theta
+                            q[i],
+                            vel[i],
+                            llh[i],
+                            wc,
+                            gnss_llh[j],
+                            gnss_vel[j],
+                            lag,
+                            n,
+                            theta,
+                            tau[i, 0],
                         )
                         nis = _nis(p[i], hg, dzg, r6, (0, 1, 2))
                         if nis > theta[TH_GNSS_GATE] and rejected[i] < opts[OPT_GATE_RELEASE]:
@@ -272,7 +283,9 @@ def ins_bank_run(
                             logw[i] += _update_rows(p[i], x, hg, dzg, r6, (0, 1, 2, 3, 4, 5))
                         else:
                             logw[i] += _update_rows(p[i], x, hg, dzg, r6, (0, 1, 2))
-                        apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i])
+                        apply_correction(
+                            x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], tau[i]
+                        )
                     if released:
                         counts[3] += 1
                     if any_ok:
@@ -306,6 +319,7 @@ def ins_bank_run(
                     bg[:] = bg[anc].copy()
                     sa[:] = sa[anc].copy()
                     sg[:] = sg[anc].copy()
+                    tau[:] = tau[anc].copy()
                     p[:] = p[anc].copy()
                     rejected[:] = rejected[anc].copy()
                     logw[:] = -math.log(n_p)
@@ -334,8 +348,12 @@ def ins_bank_run(
                 o_std,
             )
             o_ess[o] = ess
+            acc_tau = 0.0
+            for i in range(n_p):
+                acc_tau += wbuf[i] * tau[i, 0]
+            o_tau[o] = acc_tau
             o += 1
-    return o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std, o_ess, counts
+    return o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std, o_ess, counts, o_tau
 
 
 @njit(cache=True)

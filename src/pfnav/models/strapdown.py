@@ -15,7 +15,14 @@ The **error state** (estimate minus truth; the attitude error ψ defined by
     ψ   attitude error (NED)                  rad        6:9
     δb_a accelerometer bias error (FRD)       m/s²       9:12
     δb_g gyro bias error (FRD)                rad/s     12:15
-    δs_a, δs_g scale-factor errors (FRD)      1         15:21   (21-state model only)
+    δs_a, δs_g scale-factor errors (FRD)      1         15:21   (with scale factors)
+    δτ  IMU time-offset error                 s         last    (with the time offset)
+
+so n = 15, 16, 21 or 22: scale factors iff n ≥ 21, the time offset iff n is even. The time
+offset τ is how far the IMU's clock (after the configured offset) runs behind the fixes': the
+filter's state at its time t is the vehicle's at t + τ. A fix at GNSS time t_g, processed at
+the IMU sample t_k ≥ t_g, is therefore predicted at p − v·(t_k − t_g + τ); its row for δτ is
+−v. τ is a random walk (the time tags already remove the clock's rate).
 
 Its dynamics, linearised about the nominal (Groves 2013, §14.2.4, with this sign convention)::
 
@@ -79,7 +86,8 @@ TH_GNSS_VEL_SIGMA = 18  # m/s, likewise
 TH_GNSS_GATE = 19  # normalised innovation squared above which a fix is rejected
 TH_NHC_LEVER = 20  # 20:23 the point the constraint holds at (rear axle), from the IMU, FRD, m
 TH_NHC_TURN = 23  # m: the constraint's sigma grows by this × |ω_z| (the point is uncertain)
-N_THETA = 24
+TH_TAU_RW = 24  # s/√s: random walk of the IMU time offset
+N_THETA = 25
 
 
 @dataclass
@@ -107,14 +115,17 @@ class StrapdownModel:
     gnss_gate: float = 30.0
     nhc_lever_arm_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     nhc_turn_sigma_m: float = 1.0
+    time_offset: bool = False
+    time_offset_rw: float = 1e-4
 
     @property
     def n_states(self) -> int:
-        return 21 if self.scale_factors else 15
+        return (21 if self.scale_factors else 15) + (1 if self.time_offset else 0)
 
     @property
     def state_names(self) -> list[str]:
-        return list(STATE_NAMES_21 if self.scale_factors else STATE_NAMES_15)
+        names = list(STATE_NAMES_21 if self.scale_factors else STATE_NAMES_15)
+        return names + (["dtau"] if self.time_offset else [])
 
     def theta(self) -> np.ndarray:
         """The parameter vector the compiled kernels read."""
@@ -139,7 +150,20 @@ class StrapdownModel:
         th[TH_GNSS_GATE] = self.gnss_gate
         th[TH_NHC_LEVER : TH_NHC_LEVER + 3] = self.nhc_lever_arm_frd_m
         th[TH_NHC_TURN] = self.nhc_turn_sigma_m
+        th[TH_TAU_RW] = self.time_offset_rw
         return th
+
+
+@njit(cache=True)
+def has_scale_factors(n: int) -> bool:
+    """Whether an n-state error vector carries the six scale factors (n = 21, 22)."""
+    return n >= 21
+
+
+@njit(cache=True)
+def time_offset_index(n: int) -> int:
+    """Index of the time-offset error in an n-state vector (the last, n even), else −1."""
+    return n - 1 if n % 2 == 0 else -1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -156,7 +180,7 @@ def corrected_imu(
     for j in range(3):
         w[j] = w_raw[j] - bg[j]
         f[j] = f_raw[j] - ba[j]
-        if n > 15:
+        if has_scale_factors(n):
             w[j] /= 1.0 + sg[j]
             f[j] /= 1.0 + sa[j]
     return w, f
@@ -215,7 +239,7 @@ def error_transition(
         for j in range(3):
             phi[V_ + i, BA + j] += -c[i, j] * dt
             phi[ATT + i, BG + j] += c[i, j] * dt
-            if n > 15:
+            if has_scale_factors(n):
                 phi[V_ + i, SA + j] += -c[i, j] * f_b[j] * dt
                 phi[ATT + i, SG + j] += c[i, j] * w_b[j] * dt
     qd = np.zeros(n)
@@ -230,12 +254,15 @@ def error_transition(
         (SG, TH_SG_SIGMA, TH_SG_TAU),
     )
     for start, i_sig, i_tau in blocks:
-        if start >= n:
+        if start >= SA and not has_scale_factors(n):
             continue
         beta = math.exp(-dt / theta[i_tau])
         for i in range(3):
             phi[start + i, start + i] = beta
             qd[start + i] = theta[i_sig] ** 2 * (1.0 - beta * beta)
+    it = time_offset_index(n)
+    if it >= 0:
+        qd[it] = theta[TH_TAU_RW] ** 2 * dt
     return phi, qd
 
 
@@ -325,10 +352,12 @@ def gnss_rows(
     lag: float,
     n: int,
     theta: np.ndarray,
+    tau: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rows H (6, n) and ``δz`` (6,) of a GNSS fix taken ``lag`` seconds before the nominal's
-    time: antenna position (NED m) then antenna velocity (NED m/s). ``fix_vel`` NaN: the
-    velocity rows are left zero and ``δz`` NaN there."""
+    time, with the estimated IMU time offset ``tau`` [s]: antenna position (NED m) then antenna
+    velocity (NED m/s). ``fix_vel`` NaN: the velocity rows are left zero and ``δz`` NaN
+    there."""
     c = q_to_dcm(q)
     lever = theta[TH_LEVER : TH_LEVER + 3]
     cl = c @ lever
@@ -344,9 +373,13 @@ def gnss_rows(
     hmat = np.zeros((6, n))
     dz = np.empty(6)
     d = ned_difference(llh, fix_llh)
+    it = time_offset_index(n)
     for i in range(3):
-        dz[i] = d[i] + cl[i] - vel[i] * lag
+        dz[i] = d[i] + cl[i] - vel[i] * (lag + tau)
         hmat[i, P_ + i] = 1.0
+        hmat[i, V_ + i] = -(lag + tau)  # the fix is older than the state
+        if it >= 0:
+            hmat[i, it] = -vel[i]
         dz[3 + i] = vel[i] + cwl[i] - fix_vel[i]
         hmat[3 + i, V_ + i] = 1.0
     # δ(C l) = [(C l)×] ψ
@@ -430,9 +463,10 @@ def apply_correction(
     bg: np.ndarray,
     sa: np.ndarray,
     sg: np.ndarray,
+    tau: np.ndarray,
 ) -> None:
-    """Feed the error estimate ``x`` back into the nominal (truth = estimate − error) and
-    reset it to zero."""
+    """Feed the error estimate ``x`` back into the nominal (truth = estimate − error; ``tau``
+    is the navigator's one-element time offset) and reset it to zero."""
     r_n, r_e = radii(llh[0])
     h = llh[2]
     llh[0] -= x[P_ + 0] / (r_n + h)
@@ -447,9 +481,12 @@ def apply_correction(
     norm = math.sqrt(qq[0] ** 2 + qq[1] ** 2 + qq[2] ** 2 + qq[3] ** 2)
     for i in range(4):
         q[i] = qq[i] / norm
-    if x.size > 15:
+    if has_scale_factors(x.size):
         for i in range(3):
             sa[i] -= x[SA + i]
             sg[i] -= x[SG + i]
+    it = time_offset_index(x.size)
+    if it >= 0:
+        tau[0] -= x[it]
     for i in range(x.size):
         x[i] = 0.0
