@@ -23,6 +23,7 @@ from pfnav.config import load_config
 from pfnav.evaluate.outages import Outage
 from pfnav.fusion3d import (
     degrade_fixes,
+    degraded_config,
     horizontal_error,
     read_logs_3d,
     run_ins,
@@ -51,6 +52,7 @@ def main() -> None:
     truth_llh, truth_t = fixes.llh.copy(), fixes.t.copy()
     if args.degrade > 0:
         fixes = degrade_fixes(fixes, args.degrade, 0.0, args.seed)
+        cfg = degraded_config(cfg, args.degrade, 0.0)
     print(f"mount roll {mount[0]:.2f} pitch {mount[1]:.2f} yaw {mount[2]:.2f} deg")
     for nhc in (True, False):
         c = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update={"nhc": nhc})})

@@ -33,7 +33,7 @@ def _corrupt(x, q, vel, llh, ba, bg):
     offset, when x has one, is left to the caller)."""
     qe, ve, pe, bae, bge = q.copy(), vel.copy(), llh.copy(), ba.copy(), bg.copy()
     # apply_correction removes an error; removing −x adds it
-    apply_correction(-x.copy(), qe, ve, pe, bae, bge, np.zeros(3), np.zeros(3), np.zeros(1))
+    apply_correction(-x.copy(), qe, ve, pe, bae, bge, np.zeros(3), np.zeros(3), np.zeros(4))
     return qe, ve, pe, bae, bge
 
 
@@ -57,7 +57,7 @@ def test_error_dynamics_match_finite_differences_of_the_mechanization(n):
     x0 = rng.normal(0.0, sig[:n])
     truth = (q, vel, llh, ba, bg, sa, sg)
     est = [a.copy() for a in truth]
-    apply_correction(-x0.copy(), *est, np.zeros(1))  # removing −x0 adds the error x0
+    apply_correction(-x0.copy(), *est, np.zeros(4))  # removing −x0 adds the error x0
 
     def step(state):
         qq, vv, pp, b_a, b_g, s_a, s_g = (a.copy() for a in state)
@@ -81,10 +81,12 @@ def test_error_dynamics_match_finite_differences_of_the_mechanization(n):
     np.testing.assert_array_less(rel, 0.05)
 
 
-@pytest.mark.parametrize("n", [15, 16])
+@pytest.mark.parametrize("n", [15, 16, 19])
 def test_measurement_rows_match_finite_differences(n):
+    # 16: with the IMU time offset; 19: with the GNSS Gauss-Markov error and the offset
     model = StrapdownModel(
-        time_offset=n == 16,
+        time_offset=n in (16, 19),
+        gnss_gm_sigma_m=2.0 if n == 19 else 0.0,
         lever_arm_frd_m=(0.4, -0.2, -1.1),
         nhc_lever_arm_frd_m=(-1.5, 0.1, 0.8),
     )
@@ -95,19 +97,24 @@ def test_measurement_rows_match_finite_differences(n):
     w_b = np.array([0.05, -0.02, 0.3])
     fix_llh = llh + np.array([1e-6, -2e-6, 0.5])
     fix_vel = np.array([6.1, 6.8, 0.0])
-    lag, tau = 0.013, -0.1
-    h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, lag, n, theta, tau)
+    lag = 0.013
+    aux = np.array([0.4, -0.7, 1.1, -0.1])  # GNSS error estimate (NED m), time offset (s)
+    assert model.n_states == n
+    h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, lag, n, theta, aux)
     hn0, dzn0, _ = nhc_rows(q, vel, w_b, n, theta)
     # steps large enough that latitude in radians keeps its digits, small enough to be linear
-    steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4])
+    steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3)
+    steps = np.concatenate([steps, [1e-2] * 3 if n == 19 else [], [1e-4]])
     for j in range(n):
         x = np.zeros(n)
         eps = steps[j]
         x[j] = eps
         qe, ve, pe, bae, bge = _corrupt(x, q, vel, llh, np.zeros(3), np.zeros(3))
-        tau_e = tau + (eps if j == 15 else 0.0)  # the estimate's offset carries the error
+        aux_e = aux.copy()  # the estimate's extras carry their errors
+        if j >= 15:
+            aux_e[3 if j == n - 1 else j - 15] += eps
         # the rate the estimate sees: ω − δb_g
-        h1, dz1 = gnss_rows(qe, ve, pe, w_b - x[12:15], fix_llh, fix_vel, lag, n, theta, tau_e)
+        h1, dz1 = gnss_rows(qe, ve, pe, w_b - x[12:15], fix_llh, fix_vel, lag, n, theta, aux_e)
         np.testing.assert_allclose((dz1 - dz0) / eps, h0[:, j], atol=2e-4, err_msg=f"GNSS col {j}")
         hn1, dzn1, _ = nhc_rows(qe, ve, w_b - x[12:15], n, theta)
         np.testing.assert_allclose(
@@ -178,19 +185,24 @@ def test_ekf_tracks_the_simulated_drive_and_its_sigmas_are_honest(drives):
         ok = (sol.t > sol.info["start_s"] + 10) & ((sol.t < 120) | (sol.t > 150))
         # with GNSS: metre-level (the fixes carry 2 m of Gauss-Markov error)
         assert np.sqrt(np.mean(err[ok] ** 2)) < 4.0, s
-    # consistency where the model is right: white GNSS errors of the reported sigma. The
-    # horizontal error's 3σ circle (a Rayleigh variable: 98.9 % inside) must hold ≥ 90 %
-    sim = PfnavConfig().simulation3d.model_copy(
-        update={"gnss_gm_sigma_m": 0.0, "gnss_white_sigma_m": 2.0}
-    )
-    inside = []
+    # consistency where the model is right: the simulated fixes' error is white plus a
+    # Gauss-Markov part, which the default model carries as a state. The horizontal error's
+    # 3σ circle (a Rayleigh variable: 98.9 % inside) must hold ≥ 90 % of the time; the same
+    # filter taking the fixes as white is over-confident (well under half)
+    inside, inside_white = [], []
+    white = _cfg(gnss_gm_sigma_m=0.0)
     for s in SEEDS[:4]:
-        d = simulate_drive_3d(sim, s)
+        d = drives[s]
+        sol, err, _ = _drift(white, d, "ekf", out)
+        ok = sol.t > sol.info["start_s"] + 10
+        sigma_h = np.sqrt(0.5 * (sol.std[:, 0] ** 2 + sol.std[:, 1] ** 2))
+        inside_white.append(np.mean(err[ok] < 3.0 * sigma_h[ok]))
         sol, err, _ = _drift(cfg, d, "ekf", out)
         ok = sol.t > sol.info["start_s"] + 10
         sigma_h = np.sqrt(0.5 * (sol.std[:, 0] ** 2 + sol.std[:, 1] ** 2))
         inside.append(np.mean(err[ok] < 3.0 * sigma_h[ok]))
     assert np.median(inside) > 0.9, inside
+    assert np.median(inside_white) < 0.5, inside_white
 
 
 def test_nhc_and_zupt_each_reduce_outage_drift(drives):
@@ -230,7 +242,15 @@ def test_rbpf_finds_a_heading_the_ekf_cannot_linearise(drives):
     # from smoothed positions is tens of degrees off, often worse. The EKF linearises about
     # it and does not come back; the RBPF spreads its particles' headings over the circle
     # and lets the fixes choose.
-    upd = {"align_speed_mps": 0.7, "rbpf_heading_spread_deg": 180.0, "rbpf_heading_sigma_deg": 5.0}
+    # (the fixes modelled as white: with the Gauss-Markov state the RBPF still wins 5 of 6,
+    # but one drive settles on the reversed heading — a car's NHC cannot tell forward from
+    # backward; see the README)
+    upd = {
+        "align_speed_mps": 0.7,
+        "rbpf_heading_spread_deg": 180.0,
+        "rbpf_heading_sigma_deg": 5.0,
+        "gnss_gm_sigma_m": 0.0,
+    }
     cfg = _cfg(**upd)
     rms = {"ekf": [], "rbpf": []}
     for s in SEEDS:

@@ -236,6 +236,13 @@ class StrapdownConfig(_Section):
     time_offset_rw: float = Field(
         1e-4, ge=0, description="random walk of the IMU time offset [s/sqrt(s)]"
     )
+    gnss_gm_sigma_m: float = Field(
+        2.0, ge=0, description="GNSS Gauss-Markov error per horizontal axis (0: white) [m]"
+    )
+    gnss_gm_tau_s: float = Field(30.0, gt=0, description="GNSS error correlation time [s]")
+    gnss_gm_vertical_factor: float = Field(
+        1.5, gt=0, description="vertical GNSS error sigma / horizontal"
+    )
     gnss_sigma_m: float = Field(2.5, gt=0, description="fix sigma when none is reported [m]")
     gnss_vel_sigma_mps: float = Field(
         0.1, gt=0, description="fix velocity sigma when none is reported [m/s]"

@@ -105,6 +105,9 @@ def model_from_config(c: StrapdownConfig) -> StrapdownModel:
         nhc_turn_sigma_m=c.nhc_turn_sigma_m,
         time_offset=c.estimate_time_offset,
         time_offset_rw=c.time_offset_rw,
+        gnss_gm_sigma_m=c.gnss_gm_sigma_m,
+        gnss_gm_tau_s=c.gnss_gm_tau_s,
+        gnss_gm_vertical_factor=c.gnss_gm_vertical_factor,
     )
 
 
@@ -233,9 +236,17 @@ def run_ins(
         diag = np.concatenate(
             [diag, np.full(3, c.acc_scale_sigma**2), np.full(3, c.gyro_scale_sigma**2)]
         )
+    gm = np.array([1.0, 1.0, c.gnss_gm_vertical_factor]) * c.gnss_gm_sigma_m
+    if c.gnss_gm_sigma_m > 0:
+        diag = np.concatenate([diag, gm**2])
     if model.time_offset:
         diag = np.concatenate([diag, [c.time_offset_sigma_s**2]])
     p0[np.diag_indices(n)] = diag
+    if c.gnss_gm_sigma_m > 0:
+        # the first fix carries the GNSS error: position error = e + white, ê = 0 (error −e)
+        ie = 21 if model.scale_factors else 15
+        for a in range(3):
+            p0[a, ie + a] = p0[ie + a, a] = -(gm[a] ** 2)
     n_p = 1 if method == "ekf" else int(particles or cfg.filter.particles)
     rng = np.random.default_rng(cfg.filter.seed if seed is None else seed)
     q = np.tile(q0, (n_p, 1))
@@ -265,7 +276,11 @@ def run_ins(
     opts[OPT_GATE_RELEASE] = c.gnss_gate_release
     opts[OPT_ZUPT_MAX_SPEED] = c.zupt_max_speed_mps
     opts[OPT_JITTER_MIN] = math.radians(c.rbpf_heading_jitter_deg)
-    std = np.maximum(fixes.std_ned, c.gnss_sigma_floor_m)
+    std = fixes.std_ned
+    if c.gnss_gm_sigma_m > 0:
+        # a receiver's sigma is its whole error; the Gauss-Markov state takes its slow part
+        std = np.sqrt(np.clip(std**2 - gm**2, 0.0, None))
+    std = np.maximum(std, c.gnss_sigma_floor_m)
     res = ins_bank_run(
         np.ascontiguousarray(t, float),
         np.ascontiguousarray(w_frd, float),
@@ -284,7 +299,7 @@ def run_ins(
         np.tile(bg0, (n_p, 1)),
         np.zeros((n_p, 3)),
         np.zeros((n_p, 3)),
-        np.zeros((n_p, 1)),
+        np.zeros((n_p, 4)),
         np.tile(p0, (n_p, 1, 1)),
         np.full(n_p, -math.log(n_p)),
         model.theta(),
@@ -452,6 +467,13 @@ def degrade_fixes(fixes: Fixes3D, sigma: float, tau: float, seed: int) -> Fixes3
     return Fixes3D(fixes.t, llh, vel, np.tile(scale, (k, 1)), np.full((k, 3), 0.1))
 
 
+def degraded_config(cfg: PfnavConfig, sigma: float, tau: float) -> PfnavConfig:
+    """The configuration that tells the filter what ``--gnss-degrade SIGMA[:TAU]`` did: white
+    noise (``tau`` ≤ 0) or a Gauss–Markov error of that sigma and time."""
+    upd = {"gnss_gm_sigma_m": 0.0} if tau <= 0 else {"gnss_gm_sigma_m": sigma, "gnss_gm_tau_s": tau}
+    return cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=upd)})
+
+
 def run_logs_3d(
     cfg: PfnavConfig,
     imu_path,
@@ -485,6 +507,7 @@ def run_logs_3d(
     fed = fixes
     if degrade_spec is not None:
         fed = degrade_fixes(fixes, degrade_spec[0], degrade_spec[1], degrade_seed)
+        cfg = degraded_config(cfg, *degrade_spec)
     import time
 
     tic = time.perf_counter()

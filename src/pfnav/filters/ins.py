@@ -31,8 +31,11 @@ from pfnav.filters.particle import normalise_log_weights
 from pfnav.filters.resampling import draw_ancestors
 from pfnav.models.strapdown import (
     ATT,
+    AUX_E,
+    AUX_TAU,
     BG,
     TH_GNSS_GATE,
+    TH_GNSS_GM_TAU,
     TH_GNSS_SIGMA,
     TH_GNSS_VEL_SIGMA,
     TH_ZARU_SIGMA,
@@ -40,6 +43,7 @@ from pfnav.models.strapdown import (
     V_,
     apply_correction,
     corrected_imu,
+    gnss_error_index,
     gnss_rows,
     ned_difference,
     nhc_rows,
@@ -140,7 +144,7 @@ def ins_bank_run(
     bg: np.ndarray,
     sa: np.ndarray,
     sg: np.ndarray,
-    tau: np.ndarray,
+    aux: np.ndarray,
     p: np.ndarray,
     logw: np.ndarray,
     theta: np.ndarray,
@@ -191,6 +195,7 @@ def ins_bank_run(
         if k > k_start:
             dt = t[k] - t[k - 1]
             dt_prev = t[k - 1] - t[k - 2] if k - 1 > k_start else 0.0
+            beta_e = math.exp(-dt / theta[TH_GNSS_GM_TAU]) if gnss_error_index(n) >= 0 else 1.0
             for i in range(n_p):
                 wc, fc = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
                 wp, fp = corrected_imu(w_raw[k - 1], f_raw[k - 1], bg[i], ba[i], sg[i], sa[i], n)
@@ -200,6 +205,7 @@ def ins_bank_run(
                 propagate_covariance(p[i], q[i], vel[i], llh[i], wc, fc, dt, theta)
                 for a in range(3):
                     w_sum[i, a] += wc[a]
+                    aux[i, AUX_E + a] *= beta_e  # the GNSS error's mean decays between fixes
             n_sum += 1
             # --- standstill: zero velocity, zero angular rate (the mean since the last one)
             if opts[OPT_ZUPT] > 0 and static[k] and k % int(opts[OPT_ZUPT_EVERY]) == 0:
@@ -222,7 +228,7 @@ def ins_bank_run(
                         )
                         rz[3 + a] = theta[TH_ZARU_SIGMA] ** 2
                     logw[i] += _update_rows(p[i], x, hz, dzz, rz, (0, 1, 2, 3, 4, 5))
-                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], tau[i])
+                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i])
             # --- moving: no sideways or vertical body velocity
             elif opts[OPT_NHC] > 0 and not static[k] and k % int(opts[OPT_NHC_EVERY]) == 0:
                 for i in range(n_p):
@@ -232,7 +238,7 @@ def ins_bank_run(
                     wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
                     hn, dzn, rn = nhc_rows(q[i], vel[i], wc, n, theta)
                     logw[i] += _update_rows(p[i], x, hn, dzn, rn, (0, 1))
-                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], tau[i])
+                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i])
             if not static[k] or k % int(opts[OPT_ZUPT_EVERY]) == 0:
                 w_sum[:, :] = 0.0  # the ZARU averages the rate over a stretch of standstill
                 n_sum = 0
@@ -265,7 +271,7 @@ def ins_bank_run(
                             lag,
                             n,
                             theta,
-                            tau[i, 0],
+                            aux[i],
                         )
                         nis = _nis(p[i], hg, dzg, r6, (0, 1, 2))
                         if nis > theta[TH_GNSS_GATE] and rejected[i] < opts[OPT_GATE_RELEASE]:
@@ -284,7 +290,7 @@ def ins_bank_run(
                         else:
                             logw[i] += _update_rows(p[i], x, hg, dzg, r6, (0, 1, 2))
                         apply_correction(
-                            x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], tau[i]
+                            x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i]
                         )
                     if released:
                         counts[3] += 1
@@ -319,7 +325,7 @@ def ins_bank_run(
                     bg[:] = bg[anc].copy()
                     sa[:] = sa[anc].copy()
                     sg[:] = sg[anc].copy()
-                    tau[:] = tau[anc].copy()
+                    aux[:] = aux[anc].copy()
                     p[:] = p[anc].copy()
                     rejected[:] = rejected[anc].copy()
                     logw[:] = -math.log(n_p)
@@ -350,7 +356,7 @@ def ins_bank_run(
             o_ess[o] = ess
             acc_tau = 0.0
             for i in range(n_p):
-                acc_tau += wbuf[i] * tau[i, 0]
+                acc_tau += wbuf[i] * aux[i, AUX_TAU]
             o_tau[o] = acc_tau
             o += 1
     return o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std, o_ess, counts, o_tau

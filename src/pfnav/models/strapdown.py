@@ -15,10 +15,15 @@ The **error state** (estimate minus truth; the attitude error ψ defined by
     ψ   attitude error (NED)                  rad        6:9
     δb_a accelerometer bias error (FRD)       m/s²       9:12
     δb_g gyro bias error (FRD)                rad/s     12:15
-    δs_a, δs_g scale-factor errors (FRD)      1         15:21   (with scale factors)
+    δs_a, δs_g scale-factor errors (FRD)      1         next 6  (with scale factors)
+    δe  GNSS Gauss–Markov error (NED)         m         next 3  (with a GNSS GM error)
     δτ  IMU time-offset error                 s         last    (with the time offset)
 
-so n = 15, 16, 21 or 22: scale factors iff n ≥ 21, the time offset iff n is even. The time
+so n − 15 = 6·[scale] + 3·[GNSS GM] + [τ], which tells each layout from its size
+(:func:`has_scale_factors`, :func:`gnss_error_index`, :func:`time_offset_index`). The GNSS
+error e is the slow part of a fix's error (multipath, atmosphere, a receiver's smoothing):
+first-order Gauss–Markov per axis; the fix is predicted at p + C l + ê and its noise is then
+only the white rest. The time
 offset τ is how far the IMU's clock (after the configured offset) runs behind the fixes': the
 filter's state at its time t is the vehicle's at t + τ. A fix at GNSS time t_g, processed at
 the IMU sample t_k ≥ t_g, is therefore predicted at p − v·(t_k − t_g + τ); its row for δτ is
@@ -87,7 +92,13 @@ TH_GNSS_GATE = 19  # normalised innovation squared above which a fix is rejected
 TH_NHC_LEVER = 20  # 20:23 the point the constraint holds at (rear axle), from the IMU, FRD, m
 TH_NHC_TURN = 23  # m: the constraint's sigma grows by this × |ω_z| (the point is uncertain)
 TH_TAU_RW = 24  # s/√s: random walk of the IMU time offset
-N_THETA = 25
+TH_GNSS_GM_SIGMA = 25  # m, per horizontal axis (vertical × TH_GNSS_GM_VFACTOR)
+TH_GNSS_GM_TAU = 26  # s
+TH_GNSS_GM_VFACTOR = 27
+N_THETA = 28
+AUX_E = 0  # per-navigator extras: the GNSS error estimate (NED, 0:3) and the time offset (3)
+AUX_TAU = 3
+N_AUX = 4
 
 
 @dataclass
@@ -117,14 +128,23 @@ class StrapdownModel:
     nhc_turn_sigma_m: float = 1.0
     time_offset: bool = False
     time_offset_rw: float = 1e-4
+    gnss_gm_sigma_m: float = 0.0
+    gnss_gm_tau_s: float = 30.0
+    gnss_gm_vertical_factor: float = 1.5
 
     @property
     def n_states(self) -> int:
-        return (21 if self.scale_factors else 15) + (1 if self.time_offset else 0)
+        return (
+            15
+            + (6 if self.scale_factors else 0)
+            + (3 if self.gnss_gm_sigma_m > 0 else 0)
+            + (1 if self.time_offset else 0)
+        )
 
     @property
     def state_names(self) -> list[str]:
         names = list(STATE_NAMES_21 if self.scale_factors else STATE_NAMES_15)
+        names += ["de_n", "de_e", "de_d"] if self.gnss_gm_sigma_m > 0 else []
         return names + (["dtau"] if self.time_offset else [])
 
     def theta(self) -> np.ndarray:
@@ -151,19 +171,32 @@ class StrapdownModel:
         th[TH_NHC_LEVER : TH_NHC_LEVER + 3] = self.nhc_lever_arm_frd_m
         th[TH_NHC_TURN] = self.nhc_turn_sigma_m
         th[TH_TAU_RW] = self.time_offset_rw
+        th[TH_GNSS_GM_SIGMA] = self.gnss_gm_sigma_m
+        th[TH_GNSS_GM_TAU] = self.gnss_gm_tau_s
+        th[TH_GNSS_GM_VFACTOR] = self.gnss_gm_vertical_factor
         return th
 
 
 @njit(cache=True)
 def has_scale_factors(n: int) -> bool:
-    """Whether an n-state error vector carries the six scale factors (n = 21, 22)."""
-    return n >= 21
+    """Whether an n-state error vector carries the six scale factors."""
+    return n - 15 >= 6
+
+
+@njit(cache=True)
+def gnss_error_index(n: int) -> int:
+    """Index of the first GNSS Gauss–Markov error state, else −1."""
+    base = 21 if has_scale_factors(n) else 15
+    return base if n - base >= 3 else -1
 
 
 @njit(cache=True)
 def time_offset_index(n: int) -> int:
-    """Index of the time-offset error in an n-state vector (the last, n even), else −1."""
-    return n - 1 if n % 2 == 0 else -1
+    """Index of the time-offset error (the last), else −1."""
+    base = 21 if has_scale_factors(n) else 15
+    if n - base >= 3:
+        base += 3
+    return n - 1 if n - base == 1 else -1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -260,6 +293,13 @@ def error_transition(
         for i in range(3):
             phi[start + i, start + i] = beta
             qd[start + i] = theta[i_sig] ** 2 * (1.0 - beta * beta)
+    ie = gnss_error_index(n)
+    if ie >= 0:
+        beta = math.exp(-dt / theta[TH_GNSS_GM_TAU])
+        for i in range(3):
+            sig = theta[TH_GNSS_GM_SIGMA] * (theta[TH_GNSS_GM_VFACTOR] if i == 2 else 1.0)
+            phi[ie + i, ie + i] = beta
+            qd[ie + i] = sig * sig * (1.0 - beta * beta)
     it = time_offset_index(n)
     if it >= 0:
         qd[it] = theta[TH_TAU_RW] ** 2 * dt
@@ -352,12 +392,12 @@ def gnss_rows(
     lag: float,
     n: int,
     theta: np.ndarray,
-    tau: float = 0.0,
+    aux: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rows H (6, n) and ``δz`` (6,) of a GNSS fix taken ``lag`` seconds before the nominal's
-    time, with the estimated IMU time offset ``tau`` [s]: antenna position (NED m) then antenna
-    velocity (NED m/s). ``fix_vel`` NaN: the velocity rows are left zero and ``δz`` NaN
-    there."""
+    time, with the navigator's extras ``aux`` (GNSS error estimate, IMU time offset [s]):
+    antenna position (NED m) then antenna velocity (NED m/s). ``fix_vel`` NaN: the velocity
+    rows are left zero and ``δz`` NaN there."""
     c = q_to_dcm(q)
     lever = theta[TH_LEVER : TH_LEVER + 3]
     cl = c @ lever
@@ -374,12 +414,17 @@ def gnss_rows(
     dz = np.empty(6)
     d = ned_difference(llh, fix_llh)
     it = time_offset_index(n)
+    ie = gnss_error_index(n)
+    tau = aux[AUX_TAU] if it >= 0 else 0.0
     for i in range(3):
         dz[i] = d[i] + cl[i] - vel[i] * (lag + tau)
         hmat[i, P_ + i] = 1.0
         hmat[i, V_ + i] = -(lag + tau)  # the fix is older than the state
         if it >= 0:
             hmat[i, it] = -vel[i]
+        if ie >= 0:
+            dz[i] += aux[AUX_E + i]
+            hmat[i, ie + i] = 1.0
         dz[3 + i] = vel[i] + cwl[i] - fix_vel[i]
         hmat[3 + i, V_ + i] = 1.0
     # δ(C l) = [(C l)×] ψ
@@ -463,10 +508,10 @@ def apply_correction(
     bg: np.ndarray,
     sa: np.ndarray,
     sg: np.ndarray,
-    tau: np.ndarray,
+    aux: np.ndarray,
 ) -> None:
-    """Feed the error estimate ``x`` back into the nominal (truth = estimate − error; ``tau``
-    is the navigator's one-element time offset) and reset it to zero."""
+    """Feed the error estimate ``x`` back into the nominal (truth = estimate − error; ``aux``
+    holds the navigator's GNSS error estimate and time offset) and reset it to zero."""
     r_n, r_e = radii(llh[0])
     h = llh[2]
     llh[0] -= x[P_ + 0] / (r_n + h)
@@ -485,8 +530,12 @@ def apply_correction(
         for i in range(3):
             sa[i] -= x[SA + i]
             sg[i] -= x[SG + i]
+    ie = gnss_error_index(x.size)
+    if ie >= 0:
+        for i in range(3):
+            aux[AUX_E + i] -= x[ie + i]
     it = time_offset_index(x.size)
     if it >= 0:
-        tau[0] -= x[it]
+        aux[AUX_TAU] -= x[it]
     for i in range(x.size):
         x[i] = 0.0
