@@ -58,8 +58,9 @@ class SimulationConfig(_Section):
 
 
 class Simulation3DConfig(_Section):
-    """The simulated 3-D land-vehicle drive (turns, hills, stops) and its MTi-G-like IMU and
-    GPS, gyro included (``--model strapdown`` on simulated data)."""
+    """The simulated 3-D drive (turns, hills, stops) with an MTi-G-like IMU and GPS.
+
+    ``pfnav simulate --model strapdown`` writes it as a user's logs."""
 
     duration_s: float = Field(240.0, ge=60.0, description="drive length [s]")
     static_s: float = Field(20.0, ge=0.0, description="standstill at the start [s]")
@@ -209,8 +210,9 @@ class ModelConfig(_Section):
 
 
 class StrapdownConfig(_Section):
-    """The 3-D strapdown model and its aiding (``--model strapdown``). Angles in degrees in the
-    file, SI inside."""
+    """The 3-D strapdown model and its aiding (--model strapdown); angles in degrees.
+
+    Everything is converted to SI units (radians) before a kernel sees it."""
 
     acc_noise_density: float = Field(
         0.002, gt=0, description="accelerometer white noise [m/s^2/sqrt(Hz)]"
