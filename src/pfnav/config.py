@@ -303,6 +303,9 @@ class StrapdownConfig(_Section):
     output_rate_hz: float = Field(
         20.0, ge=0, description="solution output rate (0: every IMU sample) [Hz]"
     )
+    covariance_rate_hz: float = Field(
+        20.0, gt=0, description="covariance propagation rate (and before every update) [Hz]"
+    )
 
 
 class FilterConfig(_Section):

@@ -27,6 +27,7 @@ from pfnav.earth import OMEGA_IE, radii_array
 from pfnav.evaluate.outages import Outage, apply_outages, outage_metrics
 from pfnav.filters.ins import (
     N_OPT,
+    OPT_COV_EVERY,
     OPT_ESS,
     OPT_GATE_RELEASE,
     OPT_GNSS_VEL,
@@ -276,6 +277,7 @@ def run_ins(
     opts[OPT_GATE_RELEASE] = c.gnss_gate_release
     opts[OPT_ZUPT_MAX_SPEED] = c.zupt_max_speed_mps
     opts[OPT_JITTER_MIN] = math.radians(c.rbpf_heading_jitter_deg)
+    opts[OPT_COV_EVERY] = max(1, round(imu_rate / c.covariance_rate_hz))
     std = fixes.std_ned
     if c.gnss_gm_sigma_m > 0:
         # a receiver's sigma is its whole error; the Gauss-Markov state takes its slow part

@@ -66,7 +66,8 @@ OPT_OUT_EVERY = 9  # output every this many IMU samples
 OPT_GATE_RELEASE = 10  # accept a fix after this many rejected in a row
 OPT_ZUPT_MAX_SPEED = 11  # m/s: a standstill the IMU reports is believed only below this speed
 OPT_JITTER_MIN = 12  # rad: the heading jitter's floor (a collapsed cloud keeps exploring)
-N_OPT = 13
+OPT_COV_EVERY = 13  # propagate the covariances every this many samples (and before updates)
+N_OPT = 14
 
 # output columns of the error-state spread
 N_OUT_STD = 15
@@ -191,6 +192,15 @@ def ins_bank_run(
     hz = np.zeros((6, n))
     dzz = np.zeros(6)
     rz = np.zeros(6)
+    cov_every = max(1, int(opts[OPT_COV_EVERY]))
+    zupt_every = int(opts[OPT_ZUPT_EVERY])
+    nhc_every = int(opts[OPT_NHC_EVERY])
+    # the covariance is propagated over stretches of samples with the stretch's mean rate and
+    # force (the nominal is mechanized at every sample): its dynamics are slow, its cost is
+    # most of a navigator's
+    w_acc = np.zeros((n_p, 3))
+    f_acc = np.zeros((n_p, 3))
+    dt_acc = 0.0
     for k in range(k_start, k_n):
         if k > k_start:
             dt = t[k] - t[k - 1]
@@ -202,11 +212,35 @@ def ins_bank_run(
                 mechanize_step(
                     q[i], vel[i], llh[i], wc * dt, fc * dt, wp * dt_prev, fp * dt_prev, dt
                 )
-                propagate_covariance(p[i], q[i], vel[i], llh[i], wc, fc, dt, theta)
                 for a in range(3):
                     w_sum[i, a] += wc[a]
+                    w_acc[i, a] += wc[a] * dt
+                    f_acc[i, a] += fc[a] * dt
                     aux[i, AUX_E + a] *= beta_e  # the GNSS error's mean decays between fixes
+            dt_acc += dt
             n_sum += 1
+            update_due = (
+                (k - k_start) % cov_every == 0
+                or k % zupt_every == 0
+                or k % nhc_every == 0
+                or (j < gnss_t.size and gnss_t[j] <= t[k])
+                or k == k_n - 1
+            )
+            if update_due and dt_acc > 0.0:
+                for i in range(n_p):
+                    propagate_covariance(
+                        p[i],
+                        q[i],
+                        vel[i],
+                        llh[i],
+                        w_acc[i] / dt_acc,
+                        f_acc[i] / dt_acc,
+                        dt_acc,
+                        theta,
+                    )
+                w_acc[:, :] = 0.0
+                f_acc[:, :] = 0.0
+                dt_acc = 0.0
             # --- standstill: zero velocity, zero angular rate (the mean since the last one)
             if opts[OPT_ZUPT] > 0 and static[k] and k % int(opts[OPT_ZUPT_EVERY]) == 0:
                 for i in range(n_p):
