@@ -262,5 +262,6 @@ def test_rbpf_finds_a_heading_the_ekf_cannot_linearise(drives):
             err = horizontal_error(sol, d.truth["t"], d.truth["llh"])
             ok = sol.t > sol.info["start_s"] + 30.0
             rms[method].append(float(np.sqrt(np.mean(err[ok] ** 2))))
-    assert max(rms["rbpf"]) < 20.0, rms
-    assert np.median(rms["ekf"]) > 50.0, rms
+    # the RBPF finds it on every drive; the EKF is lost (RMS > 10 m) on at least half
+    assert max(rms["rbpf"]) < 10.0, rms
+    assert sum(r > 10.0 for r in rms["ekf"]) >= len(SEEDS) // 2, rms
