@@ -47,7 +47,7 @@ from pfnav.filters.resampling import RESAMPLER_CODES
 from pfnav.frames import static_mask
 from pfnav.io.tables import InputError
 from pfnav.models.strapdown import StrapdownModel
-from pfnav.strapdown import q_from_euler, q_to_dcm
+from pfnav.strapdown import q_from_euler, q_from_euler_array, q_to_dcm
 
 
 @dataclass
@@ -255,7 +255,7 @@ def run_ins(
     if n_p > 1:
         spread = math.radians(c.rbpf_heading_spread_deg)
         yaws = yaw + spread * rng.standard_normal(n_p)
-        q = np.stack([q_from_euler(roll, pitch, y) for y in yaws])
+        q = q_from_euler_array(np.stack([np.full(n_p, roll), np.full(n_p, pitch), yaws], 1))
         p0[8, 8] = math.radians(c.rbpf_heading_sigma_deg) ** 2
         # each heading hypothesis drives forward along its own nose: a shared velocity
         # vector would let the non-holonomic constraint "measure" the heading from it

@@ -17,6 +17,7 @@ epochs of the same log (see :func:`read_ubx_imu_timed`).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -55,60 +56,68 @@ def _pvt_stamp(msg) -> np.datetime64:
     ) + np.timedelta64(int(msg.nano), "ns")
 
 
-def read_ubx(path: str | Path) -> GnssFixes:
-    """Read the NAV-PVT epochs of a UBX log into :class:`GnssFixes`."""
-    p = Path(path)
+def _ubx_messages(p: Path, record) -> Iterator[tuple[int, object]]:
+    """Every frame of a UBX log as ``(n, message)`` (``message`` None where pyubx2 framed it
+    but could not parse it); a frame it cannot frame is counted on ``record`` (GnssFixes or
+    ImuSamples) under ``unparsed_frame``. A missing file is one line."""
     try:
         stream = p.open("rb")
     except FileNotFoundError as e:
         raise InputError(f"{p}: no such file") from e
-    fixes = GnssFixes(
-        np.empty(0), np.empty(0), np.empty(0), np.empty(0), np.empty(0, int), source=p
-    )
-    rows = []
+    n = 0
+
+    def on_error(err) -> None:
+        note_skip(record, "unparsed_frame", f"after message {n}: {err}")
+
     with stream:
-        n = 0
-
-        def on_error(err, fixes=fixes) -> None:  # a frame pyubx2 cannot parse: counted
-            note_skip(fixes, "unparsed_frame", f"after message {n}: {err}")
-
         reader = UBXReader(
             stream, protfilter=UBX_PROTOCOL, quitonerror=ERR_LOG, errorhandler=on_error
         )
         while True:
             raw, msg = reader.read()
             if raw is None:
-                break
+                return
             n += 1
-            if msg is None or getattr(msg, "identity", "") != "NAV-PVT":
-                continue
-            fixes.rows_read += 1
-            if not (msg.validDate and msg.validTime):
-                note_skip(fixes, "no_valid_time", f"message {n}")
-                continue
-            if not msg.gnssFixOk:
-                q = 0
-            elif msg.carrSoln == 2:
-                q = 1
-            elif msg.carrSoln == 1:
-                q = 2
-            else:
-                q = 5
-            rows.append(
-                (
-                    _pvt_stamp(msg),
-                    msg.lat,
-                    msg.lon,
-                    msg.height / 1000.0,
-                    q,
-                    msg.numSV,
-                    msg.hAcc / 1000.0,
-                    msg.vAcc / 1000.0,
-                    msg.velE / 1000.0,
-                    msg.velN / 1000.0,
-                    -msg.velD / 1000.0,
-                )
+            yield n, msg
+
+
+def read_ubx(path: str | Path) -> GnssFixes:
+    """Read the NAV-PVT epochs of a UBX log into :class:`GnssFixes`."""
+    p = Path(path)
+    fixes = GnssFixes(
+        np.empty(0), np.empty(0), np.empty(0), np.empty(0), np.empty(0, int), source=p
+    )
+    rows = []
+    for n, msg in _ubx_messages(p, fixes):
+        if msg is None or getattr(msg, "identity", "") != "NAV-PVT":
+            continue
+        fixes.rows_read += 1
+        if not (msg.validDate and msg.validTime):
+            note_skip(fixes, "no_valid_time", f"message {n}")
+            continue
+        if not msg.gnssFixOk:
+            q = 0
+        elif msg.carrSoln == 2:
+            q = 1
+        elif msg.carrSoln == 1:
+            q = 2
+        else:
+            q = 5
+        rows.append(
+            (
+                _pvt_stamp(msg),
+                msg.lat,
+                msg.lon,
+                msg.height / 1000.0,
+                q,
+                msg.numSV,
+                msg.hAcc / 1000.0,
+                msg.vAcc / 1000.0,
+                msg.velE / 1000.0,
+                msg.velN / 1000.0,
+                -msg.velD / 1000.0,
             )
+        )
     if not rows:
         raise InputError(f"{p}: no NAV-PVT epochs with a valid time")
     t = datetime_to_gpst(np.array([r[0] for r in rows]), "UTC")
@@ -303,38 +312,21 @@ def read_ubx_imu_timed(path: str | Path, cfg: ImuConfig | None = None) -> tuple[
     ESF messages that carry no gyro or accelerometer data (wheel ticks, speed) are not read.
     """
     p = Path(path)
-    try:
-        stream = p.open("rb")
-    except FileNotFoundError as e:
-        raise InputError(f"{p}: no such file") from e
     samples = ImuSamples(np.empty(0), np.empty((0, 3)), np.empty((0, 3)), source=p)
     pvt_n, pvt_stamp, esf = [], [], {"ESF-RAW": [], "ESF-MEAS": []}
     n_pvt_invalid = 0
-    with stream:
-        n = 0
-
-        def on_error(err, samples=samples) -> None:  # a frame pyubx2 cannot parse: counted
-            note_skip(samples, "unparsed_frame", f"after message {n}: {err}")
-
-        reader = UBXReader(
-            stream, protfilter=UBX_PROTOCOL, quitonerror=ERR_LOG, errorhandler=on_error
-        )
-        while True:
-            raw, msg = reader.read()
-            if raw is None:
-                break
-            n += 1
-            ident = getattr(msg, "identity", "") if msg is not None else ""
-            if ident == "NAV-PVT":
-                if msg.validDate and msg.validTime:
-                    pvt_n.append(n)
-                    pvt_stamp.append(_pvt_stamp(msg))
-                else:
-                    n_pvt_invalid += 1
-            elif ident in esf:
-                entries = [e for e in _esf_entries(msg) if e[1] in ESF_GYRO or e[1] in ESF_ACC]
-                if entries:
-                    esf[ident].append((n, entries))
+    for n, msg in _ubx_messages(p, samples):
+        ident = getattr(msg, "identity", "") if msg is not None else ""
+        if ident == "NAV-PVT":
+            if msg.validDate and msg.validTime:
+                pvt_n.append(n)
+                pvt_stamp.append(_pvt_stamp(msg))
+            else:
+                n_pvt_invalid += 1
+        elif ident in esf:
+            entries = [e for e in _esf_entries(msg) if e[1] in ESF_GYRO or e[1] in ESF_ACC]
+            if entries:
+                esf[ident].append((n, entries))
     kind = "ESF-RAW" if esf["ESF-RAW"] else "ESF-MEAS"
     msgs = esf[kind]
     if not msgs:
