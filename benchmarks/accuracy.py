@@ -6,7 +6,7 @@
 For each particle count it simulates the default drive for seeds 1..S, removes the GNSS fixes
 of a 20 s outage at 60 s, runs the filter (seed = drive seed) and prints the median and maximum
 ``drift_m``, the median ``coverage_2sigma_position`` and the median RMSE, as ``pfnav run`` would
-report them in ``summary.json``.
+report them in ``summary.json``, and the divergence monitor's re-seeds summed over the seeds.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ def one(job: tuple[int, int, str, dict]) -> tuple[float, ...]:
         s["rmse_position_m"],
         s["runtime_s"],
         s["resampling_steps"],
+        len(s["reseeds"]),
     )
 
 
@@ -57,7 +58,7 @@ def main() -> None:
     print(f"proposal={args.proposal} seeds 1..{args.seeds} outage 60:20 {extra}")
     print(
         f"{'N':>7} {'drift median':>13} {'drift max':>10} {'coverage med':>13} "
-        f"{'rmse med':>9} {'run s':>7} {'resamplings':>11}"
+        f"{'rmse med':>9} {'run s':>7} {'resamplings':>11} {'re-seeds':>8}"
     )
     with ProcessPoolExecutor(args.jobs) as pool:
         for n in args.particles:
@@ -66,7 +67,7 @@ def main() -> None:
             print(
                 f"{n:>7} {np.median(r[:, 0]):>13.2f} {r[:, 0].max():>10.2f} "
                 f"{np.median(r[:, 1]):>13.3f} {np.median(r[:, 2]):>9.2f} "
-                f"{np.median(r[:, 3]):>7.2f} {np.median(r[:, 4]):>11.0f}"
+                f"{np.median(r[:, 3]):>7.2f} {np.median(r[:, 4]):>11.0f} {r[:, 5].sum():>8.0f}"
             )
             print("        drift per seed:", " ".join(f"{d:.1f}" for d in r[:, 0]))
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pfnav.config import ModelConfig, PfnavConfig
 from pfnav.evaluate.outages import Outage
@@ -10,10 +11,12 @@ from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings, run_p
 from pfnav.fusion import fuse_simulated
 
 
-def test_batch_and_online_are_identical(short_drive):
+@pytest.mark.parametrize("position", ["marginalised", "sampled"])
+def test_batch_and_online_are_identical(short_drive, position):
     sim = short_drive
     model = ModelConfig().build()
-    settings = ParticleFilterSettings(particles=64, seed=5)
+    # a high ESS threshold so that the comparison goes through resampling and roughening
+    settings = ParticleFilterSettings(particles=64, seed=5, position=position, ess_threshold=0.9)
     n = 1500
     batch = run_particle_filter(
         model, settings, sim.imu_t[:n], sim.acc_x[:n], sim.gnss_t, sim.gnss_d

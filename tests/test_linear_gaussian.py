@@ -26,10 +26,10 @@ def case():
     return sim, gt, gd, kf_mean, kf_var
 
 
-def pf_error(case, n, draws, seed=11):
+def pf_error(case, n, draws, seed=11, position="marginalised"):
     sim, gt, gd, kf_mean, kf_var = case
     settings = ParticleFilterSettings(
-        particles=n, roughening=0.0, acceleration_draws=draws, seed=seed
+        particles=n, roughening=0.0, acceleration_draws=draws, seed=seed, position=position
     )
     res = run_particle_filter(linear_model(), settings, sim.imu_t, sim.acc_x, gt, gd)
     idx = np.searchsorted(sim.imu_t, [3.0, 8.0, 14.0, 18.9, 24.0])
@@ -39,9 +39,12 @@ def pf_error(case, n, draws, seed=11):
     return mean_err, var_ratio
 
 
-def test_independent_draws_converge_to_the_kalman_filter(case):
-    coarse, _ = pf_error(case, 1000, "independent")
-    fine, ratio = pf_error(case, 100_000, "independent")
+@pytest.mark.parametrize("position", ["marginalised", "sampled"])
+def test_independent_draws_converge_to_the_kalman_filter(case, position):
+    # marginalised: position and velocity as Kalman means per particle (the default);
+    # sampled: all five states drawn, as in the paper
+    coarse, _ = pf_error(case, 1000, "independent", position=position)
+    fine, ratio = pf_error(case, 100_000, "independent", position=position)
     # measured over seeds: ~0.2-0.4 σ at N = 1000, 0.04 σ at N = 100 000 (Monte Carlo error
     # that resampling accumulates shrinks as 1/sqrt(N)); 0.1 σ and 10 % in variance leave room
     # for that noise but not for a bias in the filter

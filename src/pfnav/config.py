@@ -325,6 +325,10 @@ class FilterConfig(_Section):
         description="take a fix anyway after this many rejections (EKF/UKF gate; PF outliers)",
     )
     particles: int = Field(100, ge=1, description="number of particles N")
+    position: Literal["marginalised", "sampled"] = Field(
+        "marginalised",
+        description="pf: position/velocity as Kalman means per particle, or sampled (the paper)",
+    )
     proposal: Literal["optimal", "prior"] = Field(
         "optimal", description="optimal: exact draw of a given gamma; prior: the paper's bootstrap"
     )
@@ -344,6 +348,12 @@ class FilterConfig(_Section):
     roughening_preserve_variance: bool = Field(
         False, description="shrink copies to their mean so roughening keeps the variance"
     )
+    monitor_fixes: int = Field(
+        5, ge=0, description="pf: fixes whose NIS the divergence monitor sums; 0: off"
+    )
+    monitor_false_alarm: float = Field(
+        1e-6, gt=0, lt=1, description="pf: chance a consistent cloud trips the monitor per run"
+    )
     seed: int = Field(0, ge=0, description="seed of the filter's random stream")
     snapshots_s: list[float] = Field(
         [40.0, 60.0, 80.0], description="times whose particle cloud is kept for fig. 1 [s]"
@@ -355,6 +365,7 @@ class FilterConfig(_Section):
 
         return ParticleFilterSettings(
             particles=self.particles,
+            position=self.position,
             proposal=self.proposal,
             acceleration_draws=self.acceleration_draws,
             outlier_release=self.gnss_gate_release,
@@ -363,6 +374,8 @@ class FilterConfig(_Section):
             ess_threshold=self.ess_threshold,
             roughening=self.roughening,
             roughening_preserve_variance=self.roughening_preserve_variance,
+            monitor_false_alarm=self.monitor_false_alarm,
+            monitor_fixes=self.monitor_fixes,
             seed=self.seed,
         )
 

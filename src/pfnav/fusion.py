@@ -34,7 +34,7 @@ from pfnav.io.writers import (
     write_parquet,
     write_rtklib_pos,
 )
-from pfnav.models.along_track import STATE_NAMES, AlongTrackModel
+from pfnav.models.along_track import GS_RELEASES, STATE_NAMES, AlongTrackModel
 
 
 @dataclass
@@ -139,7 +139,8 @@ def fuse(
         "resampling_steps": int(res.resampled.sum()),
         "min_ess": float(np.min(res.ess)),
         "gnss_gated": int(res.gated),
-        "gnss_outlier_releases": int(getattr(filt, "gnss_state", [0, 0, 0, 0])[3]),
+        "gnss_outlier_releases": int(filt.gnss_state[GS_RELEASES]),
+        "reseeds": list(getattr(filt, "reseeds", [])),
     }
     run = FusionRun(res, gnss_t, gnss_d, keep, outages, summary, truth)
     if truth is not None:
@@ -297,6 +298,88 @@ def read_fixes(path: str | Path, fmt: str):
     raise InputError(f"{p}: GNSS format {fmt!r} holds along-track positions, not fixes")
 
 
+@dataclass
+class AlongTrackLog:
+    """A real log reduced to the along-track model: what :func:`fuse` takes, on the run's own
+    time origin (``t0``, GPST s: the first IMU sample), and what the outputs need besides."""
+
+    t0: float
+    imu_t: np.ndarray
+    f_fwd: np.ndarray
+    track: object
+    fixes: object
+    d_std: np.ndarray | None
+    truth: dict[str, np.ndarray] | None
+    counts: dict
+    time_info: dict
+    force: object
+
+
+def read_log(
+    cfg: PfnavConfig,
+    imu_path: str | Path,
+    gnss_path: str | Path,
+    truth_path: str | Path | None = None,
+) -> AlongTrackLog:
+    """Read an IMU log and GNSS fixes and reduce them to the along-track model: the forward
+    specific force (mount estimated or given), the along-track distance of the fixes, and
+    the truth file's fixes on the same origin."""
+    from pfnav.alongtrack import along_track, forward_specific_force
+    from pfnav.io.imu_logs import read_imu_log
+
+    fixes_all = read_fixes(gnss_path, cfg.gnss.format)
+    keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)
+    fixes = fixes_all.select(keep_q)
+    dropped_q = int((~keep_q).sum())
+    imu, time_info = read_imu_log(imu_path, cfg.imu)
+    track = along_track(fixes, cfg.gnss)
+    force = forward_specific_force(imu, track, cfg.imu)
+    t0 = float(imu.t[0])  # a run's own origin keeps float64 time steps exact
+    truth = None
+    if truth_path is not None:
+        tfix = read_fixes(truth_path, "auto")
+        ttrack = along_track(tfix, cfg.gnss, origin=track.origin)
+        truth = {"t": ttrack.t - t0, "d": ttrack.d, "v": ttrack.speed}
+    d_std = None
+    if cfg.gnss.use_reported_std and fixes.std_enu_m is not None:
+        # the along-track share of the reported horizontal sigmas
+        d_std = np.sqrt(np.mean(fixes.std_enu_m[:, :2] ** 2, axis=1))
+    counts = {
+        "imu": {"read": imu.rows_read, "skipped": dict(imu.skipped)},
+        "gnss": {"read": fixes_all.rows_read, "skipped": dict(fixes_all.skipped)},
+    }
+    if dropped_q:
+        counts["gnss"]["skipped"][f"quality_worse_than_{cfg.gnss.max_quality}"] = dropped_q
+    return AlongTrackLog(
+        t0, imu.t - t0, force.f_fwd, track, fixes, d_std, truth, counts, time_info, force
+    )
+
+
+def degraded_inputs(
+    cfg: PfnavConfig, log: AlongTrackLog, degrade_spec: tuple[float, float] | None, seed: int
+) -> tuple[PfnavConfig, np.ndarray, np.ndarray | None]:
+    """The fixes the filter is fed — the log's, or a seeded noisier copy (``--gnss-degrade``)
+    — their σ, and the configuration that tells the filter what was done to them."""
+    from pfnav.alongtrack import degrade
+
+    if degrade_spec is None:
+        return cfg, log.track.d, log.d_std
+    sigma, tau = degrade_spec
+    d_in = degrade(log.track.d, log.track.t, sigma, tau, seed)
+    # the fixes' reported sigmas no longer describe them; the filter is told the
+    # degradation instead (white, or Gauss–Markov over a small white part)
+    upd = (
+        {"gnss_sigma_m": sigma}
+        if tau <= 0
+        else {
+            "gnss_sigma_m": min(0.1 * sigma, cfg.model.gnss_sigma_m),
+            "gnss_gm_sigma_m": sigma,
+            "gnss_gm_tau_s": tau,
+        }
+    )
+    return cfg.model_copy(update={"model": cfg.model.model_copy(update=upd)}), d_in, None
+
+
 def run_logs(
     cfg: PfnavConfig,
     imu_path: str | Path,
@@ -310,59 +393,19 @@ def run_logs(
 ) -> FusionRun:
     """A real drive: IMU log and GNSS fixes in, reduced to the along-track model, fused,
     scored against ``truth_path``'s fixes (the same reduction) when given."""
-    from pfnav.alongtrack import along_track, degrade, forward_specific_force
-    from pfnav.io.imu_logs import read_imu_log
-
-    fixes_all = read_fixes(gnss_path, cfg.gnss.format)
-    keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)
-    fixes = fixes_all.select(keep_q)
-    dropped_q = int((~keep_q).sum())
-    imu, time_info = read_imu_log(imu_path, cfg.imu)
-    track = along_track(fixes, cfg.gnss)
-    force = forward_specific_force(imu, track, cfg.imu)
-    # scoring track: the truth file's fixes (all of them) on the same origin
-    truth = None
-    if truth_path is not None:
-        tfix = read_fixes(truth_path, "auto")
-        ttrack = along_track(tfix, cfg.gnss, origin=track.origin)
-        truth = {"t": ttrack.t, "d": ttrack.d, "v": ttrack.speed}
-    d_in = track.d
-    var = None
-    if degrade_spec is not None:
-        d_in = degrade(track.d, track.t, degrade_spec[0], degrade_spec[1], degrade_seed)
-        # the fixes' reported sigmas no longer describe them; the filter is told the
-        # degradation instead (white, or Gauss–Markov over a small white part)
-        sigma, tau = degrade_spec
-        upd = (
-            {"gnss_sigma_m": sigma}
-            if tau <= 0
-            else {
-                "gnss_sigma_m": min(0.1 * sigma, cfg.model.gnss_sigma_m),
-                "gnss_gm_sigma_m": sigma,
-                "gnss_gm_tau_s": tau,
-            }
-        )
-        cfg = cfg.model_copy(update={"model": cfg.model.model_copy(update=upd)})
-    elif cfg.gnss.use_reported_std and fixes.std_enu_m is not None:
-        # the along-track share of the reported horizontal sigmas
-        var = np.mean(fixes.std_enu_m[:, :2] ** 2, axis=1)
-    t0 = float(imu.t[0])  # a run's own origin keeps float64 time steps exact
-    counts = {
-        "imu": {"read": imu.rows_read, "skipped": dict(imu.skipped)},
-        "gnss": {"read": fixes_all.rows_read, "skipped": dict(fixes_all.skipped)},
-    }
-    if dropped_q:
-        counts["gnss"]["skipped"][f"quality_worse_than_{cfg.gnss.max_quality}"] = dropped_q
+    log = read_log(cfg, imu_path, gnss_path, truth_path)
+    cfg, d_in, d_std = degraded_inputs(cfg, log, degrade_spec, degrade_seed)
+    track, fixes, t0 = log.track, log.fixes, log.t0
     run = fuse(
         cfg,
-        imu.t - t0,
-        force.f_fwd,
+        log.imu_t,
+        log.f_fwd,
         track.t - t0,
         d_in,
-        None if var is None else np.sqrt(var),
+        d_std,
         outages,
-        None if truth is None else {k: (v - t0 if k == "t" else v) for k, v in truth.items()},
-        counts,
+        log.truth,
+        log.counts,
     )
     run.summary["inputs"] = {
         "imu": str(imu_path),
@@ -370,9 +413,9 @@ def run_logs(
         "truth": None if truth_path is None else str(truth_path),
         "time_origin_gpst_s": t0,
     }
-    run.summary["imu_time_base"] = time_info
-    run.summary["mount_rpy_deg"] = list(force.mount_rpy_deg)
-    run.summary["mount_estimated"] = force.estimated
+    run.summary["imu_time_base"] = log.time_info
+    run.summary["mount_rpy_deg"] = list(log.force.mount_rpy_deg)
+    run.summary["mount_estimated"] = log.force.estimated
     # the fused along-track position back on the map: along the fixes' track
     import pymap3d
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from scipy.stats import chi2
 
 from pfnav.filters.resampling import RESAMPLER_CODES, draw_ancestors
 from pfnav.filters.sequential import (
@@ -27,15 +28,21 @@ from pfnav.filters.sequential import (
     initial_guess,
 )
 from pfnav.models.along_track import (
+    CV_D,
+    CV_V,
     N_COLUMNS,
     N_STATES,
     ROUGHEN_COUPLING,
+    SAMPLED_COLUMNS,
     AlongTrackModel,
+    D,
+    V,
     propagate_particles,
 )
 
 PROPOSALS: tuple[str, ...] = ("optimal", "prior")
 RESAMPLE_MODES: tuple[str, ...] = ("always", "ess")
+POSITION_MODES: tuple[str, ...] = ("marginalised", "sampled")
 
 
 class FilterDegeneracyError(RuntimeError):
@@ -50,6 +57,11 @@ class ParticleFilterSettings:
     ----------
     particles : int
         Number of particles N (≥ 1).
+    position : {"marginalised", "sampled"}
+        "marginalised": given its acceleration path a particle's position and velocity are
+        linear-Gaussian, so each carries their Kalman mean (one covariance for the cloud) and
+        every fix corrects them; the particles sample acceleration, bias and scale factor.
+        "sampled": all five states are samples, as in the paper.
     proposal : {"optimal", "prior"}
         "optimal": the locally optimal proposal for the acceleration; "prior": the paper's
         bootstrap filter (eq. 12).
@@ -72,11 +84,20 @@ class ParticleFilterSettings:
     roughening_preserve_variance : bool
         Shrink the copies towards their mean so roughening leaves each dimension's variance
         unchanged (see :func:`resample_and_roughen`); False is Gordon's original.
+    monitor_fixes : int
+        Divergence monitor: the run of fixes whose normalised innovations² under the cloud's
+        predictive distribution it sums (a χ² variable with this many degrees of freedom while
+        the cloud is with the fixes); 0 disables.
+    monitor_false_alarm : float
+        The probability that a cloud that is with the fixes exceeds the limit on a given run
+        (the limit is χ²_M's upper quantile of this probability). Runs overlap, one per fix:
+        10⁻⁶ is one false re-seed in about 55 hours of 5 Hz fixes.
     seed : int
         Seed of the filter's random stream.
     """
 
     particles: int = 100
+    position: str = "marginalised"
     proposal: str = "optimal"
     acceleration_draws: str = "common"
     outlier_release: int = 8
@@ -85,11 +106,17 @@ class ParticleFilterSettings:
     ess_threshold: float = 0.5
     roughening: float = 0.2
     roughening_preserve_variance: bool = False
+    monitor_fixes: int = 5
+    monitor_false_alarm: float = 1e-6
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.particles < 1:
             raise ValueError(f"particles must be at least 1, got {self.particles}")
+        if self.position not in POSITION_MODES:
+            raise ValueError(f"position must be one of {POSITION_MODES}, got {self.position!r}")
+        if not 0.0 < self.monitor_false_alarm < 1.0 or self.monitor_fixes < 0:
+            raise ValueError("monitor_false_alarm must lie in (0, 1), monitor_fixes be >= 0")
         if self.proposal not in PROPOSALS:
             raise ValueError(f"proposal must be one of {PROPOSALS}, got {self.proposal!r}")
         if self.acceleration_draws not in ("common", "independent"):
@@ -156,7 +183,7 @@ def weighted_moments(x: np.ndarray, w: np.ndarray, mean: np.ndarray, std: np.nda
 @njit(cache=True)
 def resample_and_roughen(
     x: np.ndarray,
-    n_rough: int,
+    rough_cols: np.ndarray,
     logw: np.ndarray,
     scheme: int,
     rough_k: float,
@@ -167,11 +194,12 @@ def resample_and_roughen(
     rng: np.random.Generator,
 ) -> None:
     """Resample the rows of ``x`` in place by their normalised log-weights, reset the weights
-    to 1/N, and roughen the first ``n_rough`` columns (the states; later columns are
+    to 1/N, and roughen the columns ``rough_cols`` (the sampled states; the other columns are
     sufficient statistics that travel with their particle) as Gordon et al. (1993):
-    σ_j = K·E_j·N^(−1/d), E_j the range of column j, d = ``n_rough``. The jitter of column
-    ``couple_src`` is also added, times ``couple_gain``, to column ``couple_dst`` (the model's
-    ``ROUGHEN_COUPLING``: a state and the sufficient statistic that must move with it).
+    σ_j = K·E_j·N^(−1/d), E_j the range of column j, d the number of such columns. The
+    jitter of column ``couple_src`` is also added, times ``couple_gain``, to column
+    ``couple_dst`` (the model's ``ROUGHEN_COUPLING``: a state and the sufficient statistic
+    that must move with it).
 
     Plain roughening adds (K·E_j·N^(−1/d))² of variance at every resampling; in a dimension the
     data do not constrain the range then grows geometrically when resampling is frequent. With
@@ -179,26 +207,28 @@ def resample_and_roughen(
     have the weighted variance of the cloud before resampling (the kernel shrinkage of Liu &
     West 2001): no growth, but on this model a lower coverage (see the README's measurements)."""
     n = x.shape[0]
-    m = n_rough
+    m = rough_cols.size
     w = np.empty(n)
     for i in range(n):
         w[i] = math.exp(logw[i])
     w /= w.sum()
     # the posterior's variance per state before resampling: what roughening may restore
-    var_pre = np.zeros(n_rough)
-    for j in range(n_rough):
+    var_pre = np.zeros(m)
+    for c in range(m):
+        j = rough_cols[c]
         mu_j = 0.0
         for i in range(n):
             mu_j += w[i] * x[i, j]
         for i in range(n):
-            var_pre[j] += w[i] * (x[i, j] - mu_j) ** 2
+            var_pre[c] += w[i] * (x[i, j] - mu_j) ** 2
     idx = draw_ancestors(scheme, w, rng)
     xs = x[idx].copy()
     x[:, :] = xs
     logw[:] = -math.log(n)
     if rough_k > 0.0 and n > 1:
         scale = rough_k * n ** (-1.0 / m)
-        for j in range(m):
+        for c in range(m):
+            j = rough_cols[c]
             lo = x[0, j]
             hi = x[0, j]
             mu = 0.0
@@ -222,7 +252,7 @@ def resample_and_roughen(
                 # pull the copies towards their mean just enough that, jittered, they have the
                 # weighted variance the cloud had before resampling: a² var + σ² = var_pre
                 # (the kernel shrinkage of Liu & West 2001, against the pre-resampling moments)
-                target = var_pre[j]
+                target = var_pre[c]
                 if sig * sig >= target or var <= 0.0:
                     sig = math.sqrt(target)
                     shrink = 0.0
@@ -239,30 +269,43 @@ def resample_and_roughen(
 def pf_steps(
     x: np.ndarray,
     logw: np.ndarray,
+    cov: np.ndarray,
     steps: tuple,
     gnss_state: np.ndarray,
     theta: np.ndarray,
-    optimal: bool,
-    common_draw: bool,
-    outlier_release: int,
-    always: bool,
-    ess_min: float,
-    scheme: int,
-    rough_k: float,
-    preserve_variance: bool,
+    options: tuple,
+    nis_hist: np.ndarray,
+    rough_cols: np.ndarray,
     coupling: tuple,
     snap_steps: np.ndarray,
     snap_x: np.ndarray,
     snap_logw: np.ndarray,
+    snap_cov: np.ndarray,
     out_mean: np.ndarray,
     out_std: np.ndarray,
     out_ess: np.ndarray,
     out_resampled: np.ndarray,
+    out_reseed_nis: np.ndarray,
     rng: np.random.Generator,
 ) -> int:
     """Run the filter over K prepared steps. Returns −1, or the index of the step at which
-    every weight vanished (the particles are then left as they were after that step)."""
+    every weight vanished (the particles are then left as they were after that step).
+
+    ``options`` = (optimal, common_draw, outlier_release, monitor_limit, always, ess_min,
+    scheme, rough_k, preserve_variance), as :class:`ParticleFilterSettings` says; ``nis_hist``
+    the divergence monitor's last NIS values."""
     dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
+    (
+        optimal,
+        common_draw,
+        outlier_release,
+        monitor_limit,
+        always,
+        ess_min,
+        scheme,
+        rough_k,
+        preserve_variance,
+    ) = options
 
     k_steps = dt.size
     n_snap = snap_steps.size
@@ -271,9 +314,10 @@ def pf_steps(
     for k in range(k_steps):
         lo = fix_lo[k]
         hi = fix_hi[k]
-        propagate_particles(
+        out_reseed_nis[k] = propagate_particles(
             x,
             logw,
+            cov,
             dt[k],
             var_a_extra[k],
             gamma[k],
@@ -288,21 +332,27 @@ def pf_steps(
             optimal,
             common_draw,
             outlier_release,
+            monitor_limit,
+            nis_hist,
             rng,
         )
         lse, ess = normalise_log_weights(logw, w)
         if not np.isfinite(lse):
             return k
         weighted_moments(x[:, :N_STATES], w, out_mean[k], out_std[k])
+        # Kalman means: the spread of the means plus the shared covariance
+        out_std[k, D] = math.sqrt(out_std[k, D] ** 2 + cov[CV_D, CV_D])
+        out_std[k, V] = math.sqrt(out_std[k, V] ** 2 + cov[CV_V, CV_V])
         out_ess[k] = ess
         while s < n_snap and snap_steps[s] == k:
             snap_x[s] = x
             snap_logw[s] = logw
+            snap_cov[s] = cov
             s += 1
         if always or ess < ess_min:
             resample_and_roughen(
                 x,
-                N_STATES,
+                rough_cols,
                 logw,
                 scheme,
                 rough_k,
@@ -330,6 +380,11 @@ class ParticleFilter(SequentialFilter):
         Prior means of position (m) and velocity (m/s) where the model's prior leaves them to
         the data (see :func:`~pfnav.filters.sequential.initial_guess`).
 
+    Attributes
+    ----------
+    reseeds : list of dict
+        The divergence monitor's re-seeds so far: time (s) and the NIS that triggered each.
+
     Examples
     --------
     >>> pf = ParticleFilter(AlongTrackModel(), ParticleFilterSettings(particles=100))
@@ -347,41 +402,63 @@ class ParticleFilter(SequentialFilter):
         super().__init__(model, d0, v0)
         self.settings = settings
         self.rng = np.random.default_rng(settings.seed)
-        self.x = model.sample_prior(settings.particles, self.rng, self.d_mean, self.v_mean)
+        self.x, self.cov = model.initial_cloud(
+            settings.particles, self.rng, self.d_mean, self.v_mean, settings.position
+        )
         self.logw = np.full(settings.particles, -math.log(settings.particles))
+        self.reseeds: list[dict] = []
+        self.nis_hist = np.zeros((3, settings.monitor_fixes))
+        # the run's NIS sum is χ² with M degrees of freedom while the cloud is with the fixes
+        self.monitor_limit = (
+            float(chi2.isf(settings.monitor_false_alarm, settings.monitor_fixes))
+            if settings.monitor_fixes
+            else math.inf
+        )
 
     def _run(self, plan: StepPlan) -> FilterResult:
         s = self.settings
         k = plan.t.size
         n = s.particles
-        snap_x = np.empty((plan.snap_steps.size, n, N_COLUMNS))
-        snap_logw = np.empty((plan.snap_steps.size, n))
+        ns = plan.snap_steps.size
+        snap_x = np.empty((ns, n, N_COLUMNS))
+        snap_logw = np.empty((ns, n))
+        snap_cov = np.empty((ns, 3, 3))
         mean = np.empty((k, N_STATES))
         std = np.empty((k, N_STATES))
         ess = np.empty(k)
         resampled = np.zeros(k, dtype=np.bool_)
-        status = pf_steps(
-            self.x,
-            self.logw,
-            plan.kernel_args(),
-            self.gnss_state,
-            self.theta,
+        reseed_nis = np.empty(k)
+        options = (
             s.proposal == "optimal",
             s.acceleration_draws == "common",
             s.outlier_release,
+            self.monitor_limit,
             s.resample == "always",
             s.ess_threshold * n,
             RESAMPLER_CODES[s.resampler],
             s.roughening,
             s.roughening_preserve_variance,
+        )
+        status = pf_steps(
+            self.x,
+            self.logw,
+            self.cov,
+            plan.kernel_args(),
+            self.gnss_state,
+            self.theta,
+            options,
+            self.nis_hist,
+            np.array(SAMPLED_COLUMNS[s.position], dtype=np.int64),
             ROUGHEN_COUPLING,
             plan.snap_steps,
             snap_x,
             snap_logw,
+            snap_cov,
             mean,
             std,
             ess,
             resampled,
+            reseed_nis,
             self.rng,
         )
         if status >= 0:
@@ -389,6 +466,27 @@ class ParticleFilter(SequentialFilter):
                 f"every particle weight vanished at t = {plan.t[status]:.3f} s "
                 "(a measurement far outside the cloud, or a NaN in the input)"
             )
+        hit = np.flatnonzero(np.isfinite(reseed_nis))
+        new = [
+            {
+                "t_s": float(plan.t[i]),
+                "reason": f"{s.monitor_fixes} fixes implausible under the cloud",
+                "nis_sum": float(reseed_nis[i]),
+            }
+            for i in hit
+        ]
+        self.reseeds.extend(new)
+        if s.position == "marginalised":
+            # each particle's position is a Gaussian: the posterior is a mixture
+            mix = {
+                float(st): (
+                    np.exp(snap_logw[i]),
+                    snap_x[i, :, D].copy(),
+                    np.full(n, math.sqrt(snap_cov[i, CV_D, CV_D])),
+                )
+                for i, st in enumerate(plan.snap_t)
+            }
+            return FilterResult(plan.t, mean, std, ess, resampled, snapshot_mixtures=mix)
         snaps = {
             float(st): (snap_x[i, :, :N_STATES], np.exp(snap_logw[i]))
             for i, st in enumerate(plan.snap_t)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pfnav.models.along_track import AlongTrackModel
+from pfnav.models.along_track import N_GNSS_STATE, AlongTrackModel
 
 
 @dataclass
@@ -132,9 +132,10 @@ class SequentialFilter:
         self.n_steps = 0
         self._pending: list[tuple[float, float, float]] = []
         self.skipped_gnss_before_start = 0
-        # time of the last fix used (NaN before the first), the shared GNSS-error variance,
-        # the run of fixes read as outliers, and the outlier-lockout releases
-        self.gnss_state = np.array([math.nan, 0.0, 0.0, 0.0])
+        # between fixes: the time of the last fix used, the monitor's and the outlier
+        # mixture's runs, releases and re-seeds (layout ``GS_*`` of the model)
+        self.gnss_state = np.zeros(N_GNSS_STATE)
+        self.gnss_state[0] = math.nan
 
     # online interface -------------------------------------------------------------------
     def add_gnss(self, t: float, d: float, var: float | None = None) -> None:

@@ -73,6 +73,9 @@ N_COLUMNS = 6
 # (jittering d alone makes copies the next fix rejects, and the cloud's position spread — its
 # honest uncertainty about the slowly wandering GNSS error — collapses).
 ROUGHEN_COUPLING = (D, E_MEAN, -1.0)
+# The columns a particle filter samples, and so roughens: all five states when position and
+# velocity are sampled (the paper's filter), the sensor side alone when they are Kalman means.
+SAMPLED_COLUMNS = {"sampled": (D, V, A, B, S), "marginalised": (A, B, S)}
 
 # Layout of the packed parameter vector ``theta`` the compiled kernels read.
 TH_ACC_ND = 0  # accelerometer white-noise density, m/s²/√Hz
@@ -90,7 +93,21 @@ TH_OUTLIER_P = 11  # probability that a fix is an outlier
 TH_OUTLIER_SIGMA = 12  # m, σ of an outlier's extra error
 TH_S_MIN = 13  # the scale factor's support: the prior's interval widened by 4 σ of its
 TH_S_MAX = 14  # Gauss–Markov part (Kalman filters project S back into it)
-N_THETA = 15
+TH_PRIOR_V_SIGMA = 15  # m/s, the prior's velocity σ (a re-seeded cloud's velocity spread)
+N_THETA = 16
+
+# Layout of the GNSS bookkeeping every along-track filter carries between calls
+# (``SequentialFilter.gnss_state``).
+GS_T_LAST = 0  # time of the last fix used, s (NaN before the first)
+GS_MONITOR_RUN = 1  # particle filter: fixes the divergence monitor has seen since its last re-seed
+GS_OUTLIER_RUN = 2  # fixes in a row the cloud read as outliers (heavy-tailed likelihood)
+GS_RELEASES = 3  # outlier-lockout releases
+GS_RESEEDS = 4  # particle filter: re-seeds by the divergence monitor
+N_GNSS_STATE = 5
+
+# The particle filter's shared covariance ``cov`` (3, 3) is over these, at the particles' time:
+# position and velocity (zero when they are sampled) and the GNSS Gauss–Markov error.
+CV_D, CV_V, CV_E = 0, 1, 2
 
 
 @dataclass(frozen=True)
@@ -235,6 +252,7 @@ class AlongTrackModel:
         th[TH_OUTLIER_SIGMA] = self.gnss_outlier_sigma_m
         th[TH_S_MIN] = self.prior.scale_low - 4.0 * self.scale_sigma
         th[TH_S_MAX] = self.prior.scale_high + 4.0 * self.scale_sigma
+        th[TH_PRIOR_V_SIGMA] = self.prior.v_sigma
         return th
 
     def prior_mean_cov(self, d_mean: float, v_mean: float) -> tuple[np.ndarray, np.ndarray]:
@@ -246,6 +264,22 @@ class AlongTrackModel:
     ) -> np.ndarray:
         """``n`` particles from p(x0), shape (n, 6)."""
         return self.prior.sample(n, rng, d_mean, v_mean, self.bias_sigma, self._scale_stationary)
+
+    def initial_cloud(
+        self, n: int, rng: np.random.Generator, d_mean: float, v_mean: float, position: str
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """A particle filter's start: ``n`` particles (n, 6) from p(x0) and the shared
+        covariance (3, 3) of (d, v, e). ``position`` "marginalised": every particle's position
+        and velocity are Kalman means, at the prior's means, their prior spread in the
+        covariance; "sampled": drawn, the covariance's position block zero."""
+        x = self.sample_prior(n, rng, d_mean, v_mean)
+        cov = np.zeros((3, 3))
+        if position == "marginalised":
+            x[:, D] = d_mean
+            x[:, V] = v_mean
+            cov[CV_D, CV_D] = self.prior.d_sigma**2
+            cov[CV_V, CV_V] = self.prior.v_sigma**2
+        return x, cov
 
     @property
     def _scale_stationary(self) -> float:
@@ -397,90 +431,232 @@ def gnss_mixture(nu: float, var: float, theta: np.ndarray) -> tuple[float, float
 
 
 @njit(cache=True)
-def propagate_particles(
+def _fix_innovation(cov: np.ndarray, tau: float, r: float, ph: np.ndarray) -> float:
+    """P·hᵀ into ``ph`` and the innovation variance h·P·hᵀ + r of a fix τ after the
+    particles' time, h = [1, τ, 1] on (d, v, e) (the shared part of every particle's filter)."""
+    for m in range(3):
+        ph[m] = cov[m, CV_D] + tau * cov[m, CV_V] + cov[m, CV_E]
+    return ph[CV_D] + tau * ph[CV_V] + ph[CV_E] + r
+
+
+@njit(cache=True)
+def _reseed(
+    x: np.ndarray,
+    cov: np.ndarray,
+    shift: float,
+    var_d: float,
+    var_v: float,
+    rng: np.random.Generator,
+) -> None:
+    """The divergence monitor's re-seed: every particle's position moved by ``shift`` (onto the
+    fix) and the position and velocity spread widened to at least ``var_d`` (m²) and ``var_v``
+    ((m/s)²) — in the shared covariance when they are Kalman means, by jitter when they are
+    sampled. The GNSS error, which absorbed part of the misses, restarts from its stationary
+    prior (``cov``'s e entry is set by the caller); the sensor-error states are kept."""
+    sampled = cov[CV_D, CV_D] <= 0.0
+    for m in range(3):
+        cov[CV_E, m] = 0.0
+        cov[m, CV_E] = 0.0
+    for i in range(x.shape[0]):
+        x[i, E_MEAN] = 0.0
+        x[i, D] += shift
+        if sampled:
+            x[i, D] += math.sqrt(var_d) * rng.standard_normal()
+            x[i, V] += math.sqrt(var_v) * rng.standard_normal()
+    if not sampled:
+        p_dd = max(cov[CV_D, CV_D], var_d)
+        p_vv = max(cov[CV_V, CV_V], var_v)
+        for m in range(3):
+            for m2 in (CV_D, CV_V):
+                cov[m2, m] = 0.0
+                cov[m, m2] = 0.0
+        cov[CV_D, CV_D] = p_dd
+        cov[CV_V, CV_V] = p_vv
+
+
+@njit(cache=True)
+def gnss_update_particles(
     x: np.ndarray,
     logw: np.ndarray,
-    dt: float,
-    var_a_extra: float,
-    gamma: float,
-    var_acc: float,
-    use_acc: bool,
+    cov: np.ndarray,
     gnss_t: np.ndarray,
     gnss_tau: np.ndarray,
     gnss_z: np.ndarray,
     gnss_var: np.ndarray,
     gnss_state: np.ndarray,
     theta: np.ndarray,
+    outlier_release: int,
+    monitor_limit: float,
+    nis_hist: np.ndarray,
+    rng: np.random.Generator,
+) -> float:
+    """The fixes inside (t_{k−1}, t_k] against every particle at t_{k−1}, in place: their
+    log-likelihoods added to ``logw`` and the Kalman means each particle carries updated.
+
+    Given a particle's acceleration path the model is linear-Gaussian in (d, v, e), and the
+    matrices of that linear part (the fix row [1, τ, 1], the transition, the noise) are the same
+    for every particle: one covariance ``cov`` serves the whole cloud, and each particle keeps
+    its own means (columns ``D``, ``V``, ``E_MEAN``). When position and velocity are sampled
+    (the paper's filter) their block of ``cov`` is zero, the gain on them vanishes, and only the
+    GNSS error is marginalised — the same code.
+
+    The divergence monitor: the cloud predicts each fix as a mixture whose mean is the weighted
+    mean innovation ν̄ and whose variance is the innovation variance plus the spread of the
+    particles' innovations; ν̄²/var is the fix's normalised innovation squared (NIS). For a
+    cloud that is with the fixes the NIS of M = ``nis_hist.shape[1]`` fixes in a row sum to a χ²_M
+    variable; when their sum exceeds ``monitor_limit`` (its 99.9 % point, say) the fixes are
+    implausible as a run — not one outlier — and the cloud is re-seeded on the fix: position
+    moved onto it, its spread widened to the run's mean squared miss (a cloud 2 km off is
+    re-seeded km wide, one that misses RTK fixes by decimetres only decimetres wide) and the
+    velocity's to the prior's, the GNSS error restarted from its prior, the sensor-error
+    states and the weights kept (the accelerometer, not the lost position, shaped them).
+    ``nis_hist`` (3, M) holds the
+    run: each fix's NIS, squared mean innovation (m²) and time (s). Counted in
+    ``gnss_state[GS_RESEEDS]``.
+
+    Returns the NIS of the fix that triggered a re-seed in this step, else NaN.
+    """
+    n = x.shape[0]
+    n_fix = gnss_tau.size
+    heavy = theta[TH_OUTLIER_P] > 0.0
+    monitor_fixes = nis_hist.shape[1]
+    reseed_nis = np.nan
+    ph = np.empty(3)
+    gain = np.empty(3)
+    for j in range(n_fix):
+        # the GNSS error to the fix time (Gauss–Markov), or from its stationary prior
+        if np.isfinite(gnss_state[GS_T_LAST]):
+            be, qe = gnss_error_step(gnss_t[j] - gnss_state[GS_T_LAST], theta)
+            for m in range(3):
+                cov[CV_E, m] *= be
+                cov[m, CV_E] *= be
+            cov[CV_E, CV_E] += qe * qe
+        else:
+            be = 0.0
+            for m in range(3):
+                cov[CV_E, m] = 0.0
+                cov[m, CV_E] = 0.0
+            cov[CV_E, CV_E] = theta[TH_GNSS_GM_SIGMA] ** 2
+        gnss_state[GS_T_LAST] = gnss_t[j]
+        tau = gnss_tau[j]
+        s_nu = _fix_innovation(cov, tau, gnss_var[j], ph)
+        release = False
+        if monitor_fixes > 0 or heavy:
+            nu_bar = 0.0
+            nu_sq = 0.0
+            e_bar = 0.0
+            p_cloud = 0.0
+            w_sum = 0.0
+            w_max = logw.max()  # a second fix in the step sees weights not yet normalised
+            for i in range(n):
+                wi = math.exp(logw[i] - w_max)
+                nu = gnss_z[j] - gnss_position(x[i, D], x[i, V], x[i, A], tau) - be * x[i, E_MEAN]
+                w_sum += wi
+                e_bar += wi * x[i, E_MEAN]
+                nu_bar += wi * nu
+                nu_sq += wi * nu * nu
+                if heavy:
+                    p_cloud += wi * gnss_mixture(nu, s_nu, theta)[1]
+            nu_bar /= w_sum
+            nu_sq /= w_sum
+            e_bar /= w_sum
+            p_cloud /= w_sum
+            if monitor_fixes > 0:
+                nis = nu_bar * nu_bar / (s_nu + max(nu_sq - nu_bar * nu_bar, 0.0))
+                seen = int(gnss_state[GS_MONITOR_RUN])
+                slot = seen % monitor_fixes
+                nis_hist[0, slot] = nis
+                nis_hist[1, slot] = nu_bar * nu_bar
+                nis_hist[2, slot] = gnss_t[j]
+                gnss_state[GS_MONITOR_RUN] = seen + 1.0
+                if seen + 1 >= monitor_fixes and nis_hist[0].sum() > monitor_limit:
+                    gnss_state[GS_MONITOR_RUN] = 0.0
+                    gnss_state[GS_RESEEDS] += 1.0
+                    reseed_nis = nis_hist[0].sum()
+                    # as wide in position as the run's misses, in velocity as the prior; onto
+                    # the fix with the GNSS error (which took part of the misses) restarted
+                    var_v = theta[TH_PRIOR_V_SIGMA] ** 2
+                    _reseed(x, cov, nu_bar + be * e_bar, nis_hist[1].mean(), var_v, rng)
+                    cov[CV_E, CV_E] = theta[TH_GNSS_GM_SIGMA] ** 2
+                    s_nu = _fix_innovation(cov, tau, gnss_var[j], ph)
+                    p_cloud = 1.0
+            # Outlier lockout: a cloud that has drifted away reads every fix as an outlier, and
+            # the mixture then gives it no pull back. After ``outlier_release`` fixes in a row
+            # that the cloud (its weighted inlier probability) read as outliers, the next one is
+            # taken as an inlier, the cloud first moved onto it by its mean innovation.
+            if heavy:
+                run = gnss_state[GS_OUTLIER_RUN]
+                gnss_state[GS_OUTLIER_RUN] = run + 1.0 if p_cloud < 0.5 else 0.0
+                if gnss_state[GS_OUTLIER_RUN] > outlier_release:
+                    release = True
+                    gnss_state[GS_OUTLIER_RUN] = 0.0
+                    gnss_state[GS_RELEASES] += 1.0
+                    for i in range(n):
+                        x[i, D] += nu_bar
+        # the shared Kalman step of (d, v, e)
+        for m in range(3):
+            gain[m] = ph[m] / s_nu
+        for m in range(3):
+            for m2 in range(3):
+                cov[m, m2] -= gain[m] * ph[m2]
+        half_inv_s = 0.5 / s_nu
+        for i in range(n):
+            e_pred = be * x[i, E_MEAN]
+            nu = gnss_z[j] - gnss_position(x[i, D], x[i, V], x[i, A], tau) - e_pred
+            k_i = 1.0
+            if heavy and not release:
+                # a particle that reads the fix as an outlier leaves its means alone
+                # (assumed-density approximation: the shared covariance takes the inlier update)
+                ll, p_in = gnss_mixture(nu, s_nu, theta)
+                logw[i] += ll
+                k_i = 1.0 if p_in >= 0.5 else 0.0
+            else:
+                logw[i] -= nu * nu * half_inv_s
+            x[i, D] += k_i * gain[CV_D] * nu
+            x[i, V] += k_i * gain[CV_V] * nu
+            x[i, E_MEAN] = e_pred + k_i * gain[CV_E] * nu
+    return reseed_nis
+
+
+@njit(cache=True)
+def transition_particles(
+    x: np.ndarray,
+    logw: np.ndarray,
+    cov: np.ndarray,
+    dt: float,
+    var_a_extra: float,
+    gamma: float,
+    var_acc: float,
+    use_acc: bool,
+    theta: np.ndarray,
     optimal: bool,
     common_draw: bool,
-    outlier_release: int,
     rng: np.random.Generator,
 ) -> None:
-    """One step of the model for every particle, in place: the GNSS likelihood of the fixes
-    inside the step, the transition, and the accelerometer likelihood.
+    """Move every particle from t_{k−1} to t_k and weigh it by the accelerometer sample.
 
-    Parameters
-    ----------
-    x : ndarray, shape (N, 6)
-        Particles at t_{k−1} (the five states and ``E_MEAN``); on return at t_k.
-    logw : ndarray, shape (N,)
-        Log-weights; the step's log-likelihood increments are added.
-    dt : float
-        t_k − t_{k−1}, s.
-    var_a_extra : float
-        Extra prior variance of ``a`` for this step ((m/s²)², in sensor units like the jerk
-        noise): the prior's spread at the first step, 0 afterwards.
-    gamma, var_acc : float
-        Accelerometer sample (m/s²) and its noise variance.
-    use_acc : bool
-        False when the sample carries no accelerometer information (the first sample, which
-        only starts the clock).
-    gnss_t, gnss_tau, gnss_z, gnss_var : ndarray
-        GNSS fixes inside (t_{k−1}, t_k]: times (s), offsets τ from t_{k−1} (s), positions (m),
-        white-noise variances (m²).
-    gnss_state : ndarray, shape (4,)
-        Shared part of the GNSS error filter, updated in place: time of the last fix (s, NaN
-        before the first), the variance of the Gauss–Markov error after it (m²), and with the
-        outlier mixture the run of fixes the cloud read as outliers and the count of releases.
-    optimal : bool
-        True: draw a_k from p(a_k | a_{k−1}, b_k, S_k, γ_k) and weight by the predictive
-        likelihood p(γ_k | a_{k−1}, b_k, S_k) (Doucet, Godsill & Andrieu 2000). False: the
-        paper's prior proposal (eq. 12), weight p(γ_k | x_k) (eq. 13).
-    common_draw : bool
-        With the optimal proposal, draw the acceleration innovation once for all particles
-        (see the comment in the body); False draws it per particle.
-    outlier_release : int
-        With the outlier mixture: fixes in a row the cloud may read as outliers before the
-        next is forced in (see the body).
-
-    Notes
-    -----
-    The paper's two weight sets: the accelerometer set ``w_acc ∝ w_{k−1}·p(γ_k | ·)`` and, when
-    fixes are present, the GNSS set ``w ∝ w_acc·Π_g p(z_g | ·)``. Measurements are independent
-    given the state, so combining them is a product (a sum of log-likelihoods); with no fix the
-    accelerometer set alone is the weight.
+    Position and velocity follow the particle's acceleration exactly; when they are Kalman
+    means (``cov``'s position block non-zero) the velocity noise goes into ``cov``, otherwise it
+    is sampled per particle. ``optimal``: draw a_k from p(a_k | a_{k−1}, b_k, S_k, γ_k) and
+    weight by the predictive likelihood p(γ_k | a_{k−1}, b_k, S_k) (Doucet, Godsill & Andrieu
+    2000); else the paper's prior proposal (eq. 12) weighted by p(γ_k | x_k) (eq. 13).
+    ``common_draw``: with the optimal proposal, one acceleration innovation for all particles
+    (see the comment in the body).
     """
     n = x.shape[0]
     sd_v, var_a, beta_b, sd_b, beta_s, sd_s = step_coefficients(dt, theta)
     var_a = var_a + var_a_extra
-    n_fix = gnss_tau.size
-    # The GNSS error's Kalman gain and innovation variance do not depend on the particle:
-    # compute them once per fix; each particle then updates only its own mean of e.
-    beta_e = np.empty(n_fix)
-    s_e = np.empty(n_fix)
-    k_e = np.empty(n_fix)
-    for j in range(n_fix):
-        if np.isfinite(gnss_state[0]):
-            be, qe = gnss_error_step(gnss_t[j] - gnss_state[0], theta)
-            p_pred = be * be * gnss_state[1] + qe * qe
-        else:
-            be = 0.0
-            p_pred = theta[TH_GNSS_GM_SIGMA] ** 2
-        beta_e[j] = be
-        s_e[j] = p_pred + gnss_var[j]
-        k_e[j] = p_pred / s_e[j]
-        gnss_state[0] = gnss_t[j]
-        gnss_state[1] = (1.0 - k_e[j]) * p_pred
+    sampled = cov[CV_D, CV_D] <= 0.0
+    # shared covariance: d ← d + v·dt, v ← v + noise (the acceleration is the particle's own)
+    if not sampled:
+        p_dd = cov[CV_D, CV_D] + 2 * dt * cov[CV_D, CV_V] + dt * dt * cov[CV_V, CV_V]
+        p_dv = cov[CV_D, CV_V] + dt * cov[CV_V, CV_V]
+        cov[CV_D, CV_D] = p_dd
+        cov[CV_D, CV_V] = p_dv
+        cov[CV_V, CV_D] = p_dv
+        cov[CV_D, CV_E] += dt * cov[CV_V, CV_E]
+        cov[CV_E, CV_D] = cov[CV_D, CV_E]
+        cov[CV_V, CV_V] += sd_v * sd_v
     # Common random numbers: with ``common_draw`` every particle's acceleration innovation is
     # the same normal. Each particle's draw still has exactly the proposal's law, so the
     # weights stay correct, but the draws no longer differ between particles and so no longer
@@ -496,57 +672,13 @@ def propagate_particles(
     # Log-likelihood terms that are the same for every particle (the normalising constants,
     # and with the optimal proposal the whole predictive variance) cancel when the weights are
     # normalised; they are left out of the per-particle loop.
-    half_inv_se = 0.5 / s_e
-    heavy = theta[TH_OUTLIER_P] > 0.0
-    # Outlier lockout: a cloud that has drifted away reads every fix as an outlier, and the
-    # mixture then gives it no pull back. After ``outlier_release`` fixes in a row that the
-    # cloud (its weighted inlier probability) read as outliers, the next one is taken as an
-    # inlier, the cloud first moved onto it by its mean innovation (a reset, counted).
-    release = np.zeros(n_fix, dtype=np.bool_)
-    if heavy and n_fix > 0:
-        for j in range(n_fix):
-            p_cloud = 0.0
-            nu_bar = 0.0
-            for i in range(n):
-                wi = math.exp(logw[i])
-                nu = (
-                    gnss_z[j]
-                    - gnss_position(x[i, D], x[i, V], x[i, A], gnss_tau[j])
-                    - beta_e[j] * x[i, E_MEAN]
-                )
-                p_cloud += wi * gnss_mixture(nu, s_e[j], theta)[1]
-                nu_bar += wi * nu
-            if p_cloud < 0.5:
-                gnss_state[2] += 1.0
-            else:
-                gnss_state[2] = 0.0
-            if gnss_state[2] > outlier_release:
-                release[j] = True
-                gnss_state[2] = 0.0
-                gnss_state[3] += 1.0
-                for i in range(n):
-                    x[i, D] += nu_bar
     half_inv_pred = 0.5 / (var_a + var_acc)  # optimal proposal: S-free predictive variance
     half_inv_acc = 0.5 / var_acc
     for i in range(n):
-        d = x[i, D]
         v = x[i, V]
         a = x[i, A]
-        inc = 0.0
-        for j in range(n_fix):
-            e_pred = beta_e[j] * x[i, E_MEAN]
-            nu_g = gnss_z[j] - gnss_position(d, v, a, gnss_tau[j]) - e_pred
-            if heavy and not release[j]:
-                # a particle that reads the fix as an outlier leaves its GNSS-error mean alone
-                # (assumed-density approximation: the shared variance takes the inlier update)
-                ll, p_in = gnss_mixture(nu_g, s_e[j], theta)
-                inc += ll
-                x[i, E_MEAN] = e_pred + (k_e[j] * nu_g if p_in >= 0.5 else 0.0)
-            else:
-                inc -= nu_g * nu_g * half_inv_se[j]
-                x[i, E_MEAN] = e_pred + k_e[j] * nu_g
-        x[i, D] = d + v * dt + 0.5 * a * dt * dt
-        x[i, V] = v + a * dt + sd_v * rng.standard_normal()
+        x[i, D] += v * dt + 0.5 * a * dt * dt
+        x[i, V] = v + a * dt + (sd_v * rng.standard_normal() if sampled else 0.0)
         b = beta_b * x[i, B] + sd_b * rng.standard_normal()
         s = beta_s * x[i, S] + sd_s * rng.standard_normal()
         x[i, B] = b
@@ -559,12 +691,105 @@ def propagate_particles(
         elif optimal:
             # s_pred = g²·p_a + var_acc = var_a + var_acc: the same for every particle
             nu = gamma - acc_mean(a, b, s)
-            inc -= nu * nu * half_inv_pred
-            gain = p_a * g * (2.0 * half_inv_pred)
-            x[i, A] = a + gain * nu + math.sqrt(p_a * var_acc * 2.0 * half_inv_pred) * w_a
+            logw[i] -= nu * nu * half_inv_pred
+            k_a = p_a * g * (2.0 * half_inv_pred)
+            x[i, A] = a + k_a * nu + math.sqrt(p_a * var_acc * 2.0 * half_inv_pred) * w_a
         else:
             a_new = a + math.sqrt(p_a) * w_a
             x[i, A] = a_new
             r = gamma - acc_mean(a_new, b, s)
-            inc -= r * r * half_inv_acc
-        logw[i] += inc
+            logw[i] -= r * r * half_inv_acc
+
+
+@njit(cache=True)
+def propagate_particles(
+    x: np.ndarray,
+    logw: np.ndarray,
+    cov: np.ndarray,
+    dt: float,
+    var_a_extra: float,
+    gamma: float,
+    var_acc: float,
+    use_acc: bool,
+    gnss_t: np.ndarray,
+    gnss_tau: np.ndarray,
+    gnss_z: np.ndarray,
+    gnss_var: np.ndarray,
+    gnss_state: np.ndarray,
+    theta: np.ndarray,
+    optimal: bool,
+    common_draw: bool,
+    outlier_release: int,
+    monitor_limit: float,
+    nis_hist: np.ndarray,
+    rng: np.random.Generator,
+) -> float:
+    """One step of the model for every particle, in place: the fixes inside the step
+    (:func:`gnss_update_particles`), then the transition and the accelerometer
+    (:func:`transition_particles`).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 6)
+        Particles at t_{k−1} (the five states and ``E_MEAN``; ``D``, ``V`` and ``E_MEAN`` are
+        Kalman means when ``cov``'s position block is non-zero); on return at t_k.
+    logw : ndarray, shape (N,)
+        Log-weights; the step's log-likelihood increments are added.
+    cov : ndarray, shape (3, 3)
+        The shared covariance of (d, v, e) (layout ``CV_*``), updated in place.
+    dt : float
+        t_k − t_{k−1}, s.
+    var_a_extra : float
+        Extra prior variance of ``a`` for this step ((m/s²)², in sensor units like the jerk
+        noise): the prior's spread at the first step, 0 afterwards.
+    gamma, var_acc : float
+        Accelerometer sample (m/s²) and its noise variance.
+    use_acc : bool
+        False when the sample carries no accelerometer information (the first sample, which
+        only starts the clock).
+    gnss_t, gnss_tau, gnss_z, gnss_var : ndarray
+        GNSS fixes inside (t_{k−1}, t_k]: times (s), offsets τ from t_{k−1} (s), positions (m),
+        white-noise variances (m²).
+    gnss_state : ndarray, shape (N_GNSS_STATE,)
+        The bookkeeping between fixes (layout ``GS_*``), updated in place.
+    optimal, common_draw : bool
+        The proposal for the acceleration (see :func:`transition_particles`).
+    outlier_release : int
+        With the outlier mixture: fixes in a row the cloud may read as outliers before the
+        next is forced in.
+    monitor_limit : float
+        The divergence monitor's limit on the sum of the last M fixes' NIS.
+    nis_hist : ndarray, shape (3, M)
+        Those fixes, updated in place (see :func:`gnss_update_particles`); M = 0: no monitor.
+
+    Returns
+    -------
+    float
+        The NIS sum on which the monitor re-seeded the cloud in this step, else NaN.
+
+    Notes
+    -----
+    The paper's two weight sets: the accelerometer set ``w_acc ∝ w_{k−1}·p(γ_k | ·)`` and, when
+    fixes are present, the GNSS set ``w ∝ w_acc·Π_g p(z_g | ·)``. Measurements are independent
+    given the state, so combining them is a product (a sum of log-likelihoods); with no fix the
+    accelerometer set alone is the weight.
+    """
+    nis = gnss_update_particles(
+        x,
+        logw,
+        cov,
+        gnss_t,
+        gnss_tau,
+        gnss_z,
+        gnss_var,
+        gnss_state,
+        theta,
+        outlier_release,
+        monitor_limit,
+        nis_hist,
+        rng,
+    )
+    transition_particles(
+        x, logw, cov, dt, var_a_extra, gamma, var_acc, use_acc, theta, optimal, common_draw, rng
+    )
+    return nis

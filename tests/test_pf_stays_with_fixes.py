@@ -1,0 +1,129 @@
+"""The particle filter stays with the fixes: on the real drive with every 1-D filter beside
+it, from a prior 2 km off, over the paper's seeds, and on gentle drives that barely excite the
+scale factor. The references are independent: the truth track, and the RBPF on the same run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import require_data
+
+from pfnav.config import load_config
+from pfnav.evaluate.outages import Outage
+from pfnav.fusion import degraded_inputs, fuse, fuse_simulated, read_log
+from pfnav.models.along_track import TH_S_MAX, TH_S_MIN
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "drive0708.toml"
+WINDOWS = [Outage(float(s), 20.0) for s in (60, 90, 230, 290, 460)]
+
+
+@pytest.fixture(scope="module")
+def drive():
+    imu = require_data("drive0708/imu_1934.csv")
+    pos = require_data("drive0708/gnss_1934_sf.pos")
+    cfg = load_config(EXAMPLE)
+    return cfg, read_log(cfg, imu, pos, pos)
+
+
+def _run_drive(cfg, log, method, degrade, seed=0, particles=None):
+    upd = {"method": method, "seed": seed}
+    if particles is not None:
+        upd["particles"] = particles
+    c = cfg.model_copy(update={"filter": cfg.filter.model_copy(update=upd)})
+    c, d_in, d_std = degraded_inputs(c, log, (2.0, 0.0) if degrade else None, seed)
+    return fuse(c, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, WINDOWS, log.truth)
+
+
+@pytest.mark.parametrize("degrade", [False, True], ids=["rtk", "degraded-2m"])
+def test_every_1d_filter_on_drive0708(drive, degrade):
+    cfg, log = drive
+    ref = _run_drive(cfg, log, "rbpf", degrade).summary["rmse_position_m"]
+    for method, n in (("pf", None), ("pf", 100), ("ekf", None), ("ukf", None)):
+        run = _run_drive(cfg, log, method, degrade, particles=n)
+        s = run.summary
+        label = f"{method} N={n or cfg.filter.particles}"
+        assert np.isfinite(run.result.mean).all() and np.isfinite(run.result.std).all(), label
+        # every window is back within 3 m of the truth at most 2 s after its first fix
+        rec = [o["recovery_s"] for o in s["outages"]]
+        assert all(r is not None and r <= 2.0 for r in rec), (label, rec)
+        if method == "pf":
+            # README: 1.13-1.50x the RBPF's RMSE with RTK fixes, 0.55-0.75x degraded (10 seeds)
+            assert s["rmse_position_m"] < 1.5 * ref, (label, s["rmse_position_m"], ref)
+
+
+def test_cloud_started_2km_away_returns_and_is_reported():
+    from pfnav.evaluate.metrics import truth_at
+    from pfnav.sim import simulate
+
+    errors, summaries = {}, {}
+    for label, over in (("2 km off", {"model.prior_d_mean": 2000.0}), ("on the fixes", {})):
+        cfg = load_config(None, {**over, "filter.seed": 4})
+        sim = simulate(cfg.simulation, 4)
+        run = fuse(cfg, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d, truth=sim.truth)
+        t = run.result.t
+        errors[label] = np.abs(run.result.mean[:, 0] - truth_at(t, sim.truth["t"], sim.truth["d"]))
+        summaries[label] = run.summary
+    far, near = errors["2 km off"], errors["on the fixes"]
+    assert far[0] > 1900.0
+    # measured: 0.6 m at 5 s; from then on no worse than the run that started on the fixes
+    # (its worst, 5.5 m, is the 2 m Gauss–Markov GNSS error of the simulation)
+    assert far[np.searchsorted(t, 5.0)] < 3.0
+    assert far[t >= 5.0].max() <= near[t >= 5.0].max() + 0.5
+    reseeds = summaries["2 km off"]["reseeds"]
+    # the first five fixes are implausible as a run: the monitor re-seeds and says so, then is
+    # quiet once the cloud is back; the run that started on the fixes never needs it
+    assert reseeds[0]["t_s"] < 1.5 and reseeds[0]["nis_sum"] > 1e4, reseeds
+    assert reseeds[0]["reason"].startswith("5 fixes implausible")
+    assert all(r["t_s"] < 5.0 for r in reseeds), reseeds
+    assert summaries["on the fixes"]["reseeds"] == []
+
+
+def test_monitor_silent_on_the_paper_seeds():
+    cfg = load_config(None, {"filter.particles": 100})
+    drifts = []
+    for seed in range(1, 21):
+        c = cfg.model_copy(update={"filter": cfg.filter.model_copy(update={"seed": seed})})
+        s = fuse_simulated(c, seed, [Outage(60.0, 20.0)]).summary
+        assert s["reseeds"] == [], (seed, s["reseeds"])
+        drifts.append(s["outages"][0]["drift_m"])
+    # the paper scenario keeps its accuracy (README: median 3.23 m, worst 7.34 m)
+    assert np.median(drifts) < 4.0 and max(drifts) < 12.0, drifts
+
+
+def gentle_drive(duration_s: float, seed: int):
+    """A drive written here, not by pfnav's simulator: a 0.05 m/s² sinusoid of period 60 s
+    about 10 m/s, an accelerometer with 2 % scale error, 0.05 m/s² bias and 0.002 m/s²/√Hz
+    noise at 100 Hz, and 3 m white GNSS at 4 Hz."""
+    rng = np.random.default_rng(seed)
+    dt = 0.01
+    t = np.arange(0.0, duration_s + dt / 2, dt)
+    w = 2 * np.pi / 60.0
+    a = 0.05 * np.sin(w * t)
+    v = 10.0 + 0.05 / w * (1 - np.cos(w * t))
+    d = 10.0 * t + 0.05 / w * t - 0.05 / w**2 * np.sin(w * t)
+    acc = 1.02 * a + 0.05 + 0.002 / np.sqrt(dt) * rng.standard_normal(t.size)
+    gt = np.arange(0.25, duration_s, 0.25)
+    gd = np.interp(gt, t, d) + 3.0 * rng.standard_normal(gt.size)
+    return t, acc, gt, gd, {"t": t, "d": d, "v": v}
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_gentle_drive_keeps_the_scale_factor_where_the_data_leave_it(seed):
+    t, acc, gt, gd, truth = gentle_drive(600.0, seed)
+    rmse = {}
+    for method in ("pf", "rbpf"):
+        over = {"filter.method": method, "filter.seed": seed}
+        cfg = load_config(None, {**over, "model.gnss_sigma_m": 3.0, "model.gnss_gm_sigma_m": 0.0})
+        run = fuse(cfg, t, acc, gt, gd, truth=truth)
+        rmse[method] = run.summary["rmse_position_m"]
+        if method == "pf":
+            th = cfg.model.build().theta
+            s_hat = run.result.mean[:, 4]
+            assert s_hat.min() >= th[TH_S_MIN] and s_hat.max() <= th[TH_S_MAX], (
+                s_hat.min(),
+                s_hat.max(),
+            )
+    assert rmse["pf"] < 1.5 * rmse["rbpf"], rmse
+    assert rmse["rbpf"] < 1.5  # 3 m fixes averaged over a smooth drive
