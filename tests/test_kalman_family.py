@@ -8,7 +8,7 @@ import pytest
 from kalman_reference import linear_model, reference_kf
 
 from pfnav.config import ModelConfig, SimulationConfig
-from pfnav.filters.kalman import KalmanFilter
+from pfnav.filters.kalman import KalmanFilter, project_scale
 from pfnav.filters.particle import ParticleFilterSettings, run_filter
 from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
 from pfnav.sim import simulate
@@ -71,3 +71,23 @@ def test_kalman_filters_and_rbpf_cover_the_truth():
         err = res.mean[:, 0] - sim.truth["d"]
         assert np.mean(np.abs(err) <= 2 * res.std[:, 0]) > 0.9
         assert np.sqrt(np.mean(err**2)) < 4.0
+
+
+def test_scale_projection_is_the_conditional_mean_on_the_bound():
+    """Outside its support S goes to the bound and every other state to its Gaussian
+    conditional mean given S there (the independent reference: the textbook formula for a
+    partitioned Gaussian); inside, nothing moves."""
+    rng = np.random.default_rng(3)
+    m = rng.standard_normal((6, 6))
+    p = m @ m.T + 0.1 * np.eye(6)
+    x = rng.standard_normal(6)
+    lo, hi = x[4] - 0.5, x[4] - 0.1  # S above its interval
+    others = [0, 1, 2, 3, 5]
+    expect = x[others] + p[others, 4] / p[4, 4] * (hi - x[4])
+    y = x.copy()
+    project_scale(y, p.copy(), lo, hi)
+    assert y[4] == hi
+    np.testing.assert_allclose(y[others], expect, rtol=1e-12)
+    z = x.copy()
+    project_scale(z, p, x[4] - 1.0, x[4] + 1.0)
+    np.testing.assert_array_equal(z, x)

@@ -48,9 +48,10 @@ def test_every_1d_filter_on_drive0708(drive, degrade):
         # every window is back within 3 m of the truth at most 2 s after its first fix
         rec = [o["recovery_s"] for o in s["outages"]]
         assert all(r is not None and r <= 2.0 for r in rec), (label, rec)
-        if method == "pf":
-            # README: 1.13-1.50x the RBPF's RMSE with RTK fixes, 0.55-0.75x degraded (10 seeds)
-            assert s["rmse_position_m"] < 1.5 * ref, (label, s["rmse_position_m"], ref)
+        # README, seeds 0-9: the PF 1.13-1.50x the RBPF's RMSE with RTK fixes, 0.55-0.82x
+        # degraded; the EKF and UKF 1.11-1.12x and 1.09-1.10x
+        bar = 1.5 if method == "pf" else 1.2
+        assert s["rmse_position_m"] < bar * ref, (label, s["rmse_position_m"], ref)
 
 
 def test_cloud_started_2km_away_returns_and_is_reported():

@@ -12,11 +12,17 @@ Kalman filters carry as a state, moving it only at fixes exactly as the model do
 - UKF: the same measurement through the unscented transform (Wan & van der Merwe: α = 1,
   β = 2, κ = 0; 2n + 1 sigma points). The transition is linear, so both predict exactly.
 
-The scale factor is projected back into its prior's support (the interval widened by 4 σ of
-its Gauss–Markov part) after each update: a state constraint, which only binds when the
-linearisation has run away. GNSS updates are linear; with ``gate > 0`` a fix whose
-normalised innovation squared exceeds ``gate`` is rejected and counted (the Kalman filters'
-answer to GNSS outliers, where the particle filter uses a heavy-tailed likelihood).
+The scale factor is kept in its prior's support (the interval widened by 4 σ of its
+Gauss–Markov part) by estimate projection (Simon & Chia 2002): when an update leaves it
+outside, the whole estimate moves to the Gaussian's conditional mean given S on the bound, so
+the bias (and everything else correlated with S) moves with it. On a real car the linearised
+filters read road grade and turns into S and, once there, amplify it: on drive0708 S runs to
+−0.9 unconstrained; clipping S alone left the bias holding what S had absorbed (RMSE 13.6 m,
+2.6× the RBPF's); the projection gives 5.8 m, 1.11×.
+
+GNSS updates are linear; with ``gate > 0`` a fix whose normalised innovation squared exceeds
+``gate`` is rejected and counted (the Kalman filters' answer to GNSS outliers, where the
+particle filter uses a heavy-tailed likelihood).
 Covariance updates use the Joseph form, which stays symmetric and positive semi-definite with
 the accelerometer's tiny noise at 100 Hz.
 """
@@ -116,6 +122,21 @@ def gnss_error_predict(x: np.ndarray, p: np.ndarray, beta: float, drive: float) 
         p[E, j] *= beta
         p[j, E] *= beta
     p[E, E] += drive * drive
+
+
+@njit(cache=True)
+def project_scale(x: np.ndarray, p: np.ndarray, lo: float, hi: float) -> None:
+    """Move the estimate onto lo ≤ S ≤ hi, in place: where S is outside, every state to its
+    conditional mean given S on the nearer bound, x ← x + P[:, S]·(bound − S)/P[S, S]
+    (Simon & Chia 2002, estimate projection with the covariance as the weight). P is kept: the
+    bound is a support, not a measurement, and S must stay free to leave it."""
+    target = min(max(x[S], lo), hi)
+    if target == x[S] or p[S, S] <= 0.0:
+        return
+    shift = (target - x[S]) / p[S, S]
+    for i in range(x.size):
+        x[i] += p[i, S] * shift
+    x[S] = target
 
 
 @njit(cache=True)
@@ -237,7 +258,7 @@ def kalman_steps(
                 kf_scalar_update(x, p, h, var_acc[k], nu)
             # S lives in its prior's support: a linearised filter that reads road grade as a
             # scale factor would otherwise run it to −1, where the model has no meaning
-            x[S] = min(max(x[S], theta[TH_S_MIN]), theta[TH_S_MAX])
+            project_scale(x, p, theta[TH_S_MIN], theta[TH_S_MAX])
         for j in range(N_STATES):
             out_mean[k, j] = x[j]
             out_std[k, j] = math.sqrt(max(p[j, j], 0.0))
