@@ -505,7 +505,10 @@ def gnss_update_particles(
     particles' innovations; ν̄²/var is the fix's normalised innovation squared (NIS). For a
     cloud that is with the fixes the NIS of M = ``nis_hist.shape[1]`` fixes in a row sum to a χ²_M
     variable; when their sum exceeds ``monitor_limit`` (its 99.9 % point, say) the fixes are
-    implausible as a run — not one outlier — and the cloud is re-seeded on the fix: position
+    implausible as a run and the cloud is re-seeded on the fix. Under the outlier mixture a fix
+    the cloud reads as an outlier does not enter the run (one 30 m outlier alone would pass the
+    limit; before this the heavy-tail scenario re-seeded on every outlier, RMSE 5.8× the
+    bound). On re-seeding: position
     moved onto it, its spread widened to the run's mean squared miss (a cloud 2 km off is
     re-seeded km wide, one that misses RTK fixes by decimetres only decimetres wide) and the
     velocity's to the prior's, the GNSS error restarted from its prior, the sensor-error
@@ -541,6 +544,7 @@ def gnss_update_particles(
         tau = gnss_tau[j]
         s_nu = _fix_innovation(cov, tau, gnss_var[j], ph)
         release = False
+        p_cloud = 1.0
         if monitor_fixes > 0 or heavy:
             nu_bar = 0.0
             nu_sq = 0.0
@@ -561,7 +565,9 @@ def gnss_update_particles(
             nu_sq /= w_sum
             e_bar /= w_sum
             p_cloud /= w_sum
-            if monitor_fixes > 0:
+            # a fix the cloud reads as an outlier is the mixture's to handle (and the lockout
+            # release's, should the cloud read every fix so): it does not enter the run
+            if monitor_fixes > 0 and (not heavy or p_cloud >= 0.5):
                 nis = nu_bar * nu_bar / (s_nu + max(nu_sq - nu_bar * nu_bar, 0.0))
                 seen = int(gnss_state[GS_MONITOR_RUN])
                 slot = seen % monitor_fixes
@@ -593,9 +599,16 @@ def gnss_update_particles(
                     gnss_state[GS_RELEASES] += 1.0
                     for i in range(n):
                         x[i, D] += nu_bar
-        # the shared Kalman step of (d, v, e)
+        # The shared Kalman step of (d, v, e). With the outlier mixture each particle's
+        # posterior is a two-component mixture; it is collapsed onto one component, and since
+        # the covariance is shared the choice is the cloud's (its weighted inlier
+        # probability): a fix the cloud reads as an outlier moves neither the means nor the
+        # covariance. (Shrinking the covariance for a fix whose information was thrown away
+        # left the cloud overconfident: NEES 17 on the heavy-tail scenario.)
+        inlier = not heavy or release or p_cloud >= 0.5
+        k_c = 1.0 if inlier else 0.0
         for m in range(3):
-            gain[m] = ph[m] / s_nu
+            gain[m] = k_c * ph[m] / s_nu
         for m in range(3):
             for m2 in range(3):
                 cov[m, m2] -= gain[m] * ph[m2]
@@ -603,18 +616,13 @@ def gnss_update_particles(
         for i in range(n):
             e_pred = be * x[i, E_MEAN]
             nu = gnss_z[j] - gnss_position(x[i, D], x[i, V], x[i, A], tau) - e_pred
-            k_i = 1.0
             if heavy and not release:
-                # a particle that reads the fix as an outlier leaves its means alone
-                # (assumed-density approximation: the shared covariance takes the inlier update)
-                ll, p_in = gnss_mixture(nu, s_nu, theta)
-                logw[i] += ll
-                k_i = 1.0 if p_in >= 0.5 else 0.0
+                logw[i] += gnss_mixture(nu, s_nu, theta)[0]
             else:
                 logw[i] -= nu * nu * half_inv_s
-            x[i, D] += k_i * gain[CV_D] * nu
-            x[i, V] += k_i * gain[CV_V] * nu
-            x[i, E_MEAN] = e_pred + k_i * gain[CV_E] * nu
+            x[i, D] += gain[CV_D] * nu
+            x[i, V] += gain[CV_V] * nu
+            x[i, E_MEAN] = e_pred + gain[CV_E] * nu
     return reseed_nis
 
 
