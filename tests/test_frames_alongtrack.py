@@ -87,29 +87,44 @@ def test_degrade_is_seeded_and_has_its_sigma():
     assert np.corrcoef(g[:-4], g[4:])[0, 1] == pytest.approx(np.exp(-1 / 30), abs=0.02)
 
 
-def test_forward_force_on_a_synthetic_pitched_yawed_imu():
+@pytest.mark.parametrize(
+    "mount", [(1.0, -6.8, 5.0), (180.0, 0.0, -90.0), (0.0, 3.0, 90.0), (-170.0, 10.0, 135.0)]
+)
+@pytest.mark.parametrize("t_start", [0.0, 21.0], ids=["standing", "moving"])
+def test_mount_found_in_motion_at_any_orientation(mount, t_start):
+    """A synthetic IMU mounted at any orientation (upside down, turned 90°...), on a drive
+    that accelerates, turns and brakes: the mount is found from the motion alone, whether the
+    log starts standing or already moving, and the forward specific force is the truth."""
     t = np.arange(0, 60, 0.01)
 
     def pulse(t0, dur):  # smooth in jerk, as a car drives
         s = np.clip((t - t0) / dur, 0, 1)
         return np.sin(np.pi * s) ** 2
 
-    acc = 1.5 * pulse(20, 10) - 1.5 * pulse(40, 10)
-    speed = np.concatenate([[0], np.cumsum(0.5 * (acc[1:] + acc[:-1]) * 0.01)])
-    lat_acc = 2.0 * pulse(22, 6)  # a turn while accelerating
+    acc = 1.5 * pulse(5, 10) - 1.5 * pulse(40, 10) + 0.3
+    speed = 2.0 + np.concatenate([[0], np.cumsum(0.5 * (acc[1:] + acc[:-1]) * 0.01)])
+    lat_acc = 2.0 * pulse(22, 6) - 1.5 * pulse(31, 5)  # turns while accelerating
+    rate = lat_acc / speed  # the course turns at the centripetal acceleration over speed
+    course = np.concatenate([[0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * 0.01)])
     f_vehicle = np.stack([acc, lat_acc, -G0 * np.ones_like(t)], axis=1)
-    r = rotation_rpy(1.0, -6.8, 5.0)
+    r = rotation_rpy(*mount)
     f_imu = f_vehicle @ r  # (Rᵀ f)ᵀ: the IMU's reading
-    imu = ImuSamples(t, f_imu @ axis_map("-x,+y,-z").T)  # logged on x-back, z-up axes
+    k = t >= t_start
+    imu = ImuSamples(t[k], (f_imu @ axis_map("-x,+y,-z").T)[k])  # logged on x-back, z-up
     tg = t[::25]
+    vel_enu = np.stack([speed * np.sin(course), speed * np.cos(course), 0 * speed], 1)[::25]
     from pfnav.alongtrack import AlongTrack
 
     track = AlongTrack(
-        tg, np.zeros(tg.size), np.interp(tg, t, speed), np.zeros((tg.size, 3)), (0, 0, 0)
+        tg, np.zeros(tg.size), speed[::25], np.zeros((tg.size, 3)), (0, 0, 0), vel_enu
     )
     ff = forward_specific_force(imu, track, ImuConfig(axes="-x,+y,-z"))
-    assert ff.mount_rpy_deg == pytest.approx((1.0, -6.8, 5.0), abs=0.3)
-    assert np.max(np.abs(ff.f_fwd - acc)) < 0.05
+    # the same rotation (Euler angles of an upside-down mount have two spellings)
+    # (the whole rotation by Wahba's fit; the yaw again from the forward axis alone)
+    for rpy in (ff.estimated["estimated_rpy_deg"], ff.mount_rpy_deg):
+        assert np.degrees(np.abs(rotation_rpy(*rpy) - r).max()) < 0.5, rpy
+    assert ff.estimated["sigma_yaw_deg"] < 1.0
+    assert np.max(np.abs(ff.f_fwd - acc[k])) < 0.05
 
 
 def test_shared_drive_reduction():

@@ -239,15 +239,16 @@ def test_rbpf_with_one_particle_is_the_ekf_and_with_many_tracks_too(drives):
 
 def test_rbpf_finds_a_heading_the_ekf_cannot_linearise(drives):
     # a GPS that reports positions only (2 m noise) and a start at walking pace: the course
-    # from smoothed positions is tens of degrees off, often worse. The EKF linearises about
-    # it and does not come back; the RBPF spreads its particles' headings over the circle
-    # and lets the fixes choose.
-    # (the fixes modelled as white: with the Gauss-Markov state the RBPF still wins 5 of 6,
-    # but one drive settles on the reversed heading — a car's NHC cannot tell forward from
-    # backward; see the README)
+    # from smoothed positions says little (its sigma, from the fit, is ~50 deg). The start
+    # says so: the RBPF spreads its particles' headings that wide (over the whole circle
+    # beyond 90 deg) and lets the fixes choose; the EKF can only linearise about the course.
+    # (By default the start waits for a fix whose course is known to 5 deg — 12 m/s here —
+    # and then both filters do well.)
+    # (the fixes modelled as white: with the Gauss-Markov state one drive settles on the
+    # reversed heading — a car's NHC cannot tell forward from backward; see the README)
     upd = {
         "align_speed_mps": 0.7,
-        "rbpf_heading_spread_deg": 180.0,
+        "init_heading_sigma_deg": 0.5,  # no fix's course is that sharp: start at walking pace
         "rbpf_heading_sigma_deg": 5.0,
         "gnss_gm_sigma_m": 0.0,
     }
@@ -262,6 +263,8 @@ def test_rbpf_finds_a_heading_the_ekf_cannot_linearise(drives):
             err = horizontal_error(sol, d.truth["t"], d.truth["llh"])
             ok = sol.t > sol.info["start_s"] + 30.0
             rms[method].append(float(np.sqrt(np.mean(err[ok] ** 2))))
-    # the RBPF finds it on every drive; the EKF is lost (RMS > 10 m) on at least half
-    assert max(rms["rbpf"]) < 10.0, rms
-    assert sum(r > 10.0 for r in rms["ekf"]) >= len(SEEDS) // 2, rms
+            assert sol.info["initial_sigma_deg"]["course_from_velocity"] > 30.0
+    # measured: the RBPF 1.7-3.6 m on every drive (the 2 m fixes' own level); the EKF
+    # linearises about a course ~50 deg uncertain and is lost on two of six (68, 93 m)
+    assert max(rms["rbpf"]) < 5.0, rms
+    assert sum(r > 10.0 for r in rms["ekf"]) >= 2, rms

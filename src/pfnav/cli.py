@@ -155,6 +155,14 @@ def run(
     gnss_degrade: Annotated[
         str | None, typer.Option(help="SIGMA[:TAU]: feed a seeded noisier copy of the fixes")
     ] = None,
+    from_s: Annotated[
+        float | None,
+        typer.Option("--from", help="cut the logs: start this many s after the first fix"),
+    ] = None,
+    to_s: Annotated[
+        float | None,
+        typer.Option("--to", help="cut the logs: end this many s after the first fix"),
+    ] = None,
     model: Annotated[
         str, typer.Option(help="along-track (the paper's 1-D model) | strapdown (3-D INS)")
     ] = "along-track",
@@ -180,6 +188,7 @@ def run(
             imu_format,
             gnss_format,
             gnss_degrade,
+            (from_s, to_s),
         )
         return
     try:
@@ -205,6 +214,8 @@ def run(
         if fmt == "pfnav-csv":
             if degrade_spec is not None:
                 raise InputError("--gnss-degrade needs GNSS fixes (e.g. an RTKLIB .pos file)")
+            if from_s is not None or to_s is not None:
+                raise InputError("--from/--to cut real logs; simulated CSVs are cut by hand")
             result = run_files(cfg, imu, gnss, out, truth, outages, figures=figures)
         else:
             result = run_logs(
@@ -217,6 +228,7 @@ def run(
                 degrade_spec,
                 cfg.filter.seed,
                 figures=figures,
+                span=(from_s, to_s),
             )
     except (InputError, ConfigError, FilterDegeneracyError) as e:
         _fail(str(e))
@@ -238,6 +250,7 @@ def _run_strapdown(
     imu_format,
     gnss_format,
     gnss_degrade,
+    span,
 ) -> None:
     from pfnav.fusion import parse_degrade
     from pfnav.fusion3d import run_logs_3d
@@ -258,7 +271,17 @@ def _run_strapdown(
         outages = [Outage.parse(o) for o in (outage or [])]
         degrade_spec = parse_degrade(gnss_degrade)
         summary = run_logs_3d(
-            cfg, imu, gnss, out, method, truth, outages, degrade_spec, cfg.filter.seed, figures
+            cfg,
+            imu,
+            gnss,
+            out,
+            method,
+            truth,
+            outages,
+            degrade_spec,
+            cfg.filter.seed,
+            figures,
+            span,
         )
     except (InputError, ConfigError, ValueError) as e:
         _fail(str(e))

@@ -255,7 +255,17 @@ class StrapdownConfig(_Section):
         30.0, gt=0, description="chi-square gate on a fix's 3-D position innovation"
     )
     gnss_gate_release: int = Field(8, ge=1, description="accept after this many rejections")
-    nhc: bool = Field(True, description="non-holonomic constraint while moving")
+    platform: Literal["auto", "vehicle", "pedestrian"] = Field(
+        "auto",
+        description="vehicle: non-holonomic constraint; pedestrian: a carried sensor's "
+        "looser one (walking_sigma_mps); auto: told from the speed and the steps",
+    )
+    walking_sigma_mps: float = Field(
+        0.5,
+        gt=0,
+        description="pedestrian: sideways/vertical velocity sigma of the carried sensor [m/s]",
+    )
+    nhc: bool = Field(True, description="vehicle: non-holonomic constraint while moving")
     nhc_sigma_mps: float = Field(0.1, gt=0, description="sideways/vertical velocity sigma [m/s]")
     nhc_rate_hz: float = Field(10.0, gt=0, description="NHC update rate [Hz]")
     nhc_lever_arm_frd_m: list[float] = Field(
@@ -283,7 +293,10 @@ class StrapdownConfig(_Section):
         0.2, gt=0, description="alignment: the fixes say the vehicle stands below this [m/s]"
     )
     align_speed_mps: float = Field(
-        3.0, gt=0, description="start once a fix is this fast: heading from its course [m/s]"
+        0.5,
+        gt=0,
+        description="start at the first fix this fast whose course is known to "
+        "init_heading_sigma_deg (velocity sigma / speed) [m/s]",
     )
     init_vel_sigma_mps: float = Field(0.3, gt=0, description="initial velocity sigma [m/s]")
     init_tilt_sigma_deg: float = Field(1.0, gt=0, description="initial roll/pitch sigma [deg]")
@@ -398,10 +411,14 @@ class ImuConfig(_Section):
     axes: str = Field(
         "+x,+y,+z", description="body forward, right, down as signed sensor axes, e.g. -x,+y,-z"
     )
-    mount_roll_deg: float | None = Field(None, description="unset: from a static period [deg]")
-    mount_pitch_deg: float | None = Field(None, description="unset: from a static period [deg]")
+    mount_roll_deg: float | None = Field(
+        None, description="unset: estimated in motion against the GNSS acceleration [deg]"
+    )
+    mount_pitch_deg: float | None = Field(
+        None, description="unset: estimated in motion against the GNSS acceleration [deg]"
+    )
     mount_yaw_deg: float | None = Field(
-        None, description="unset: least squares against the GNSS acceleration [deg]"
+        None, description="unset: estimated in motion against the GNSS acceleration [deg]"
     )
     time_offset_s: float = Field(0.0, description="added to the IMU time stamps [s]")
     csv_columns: list[str] = Field(
@@ -417,7 +434,6 @@ class ImuConfig(_Section):
         0.0, description="generic CSV: GPST of its time zero [s since 1980-01-06]"
     )
     static_window_s: float = Field(2.0, gt=0, description="static detection window [s]")
-    static_speed_mps: float = Field(0.2, gt=0, description="GNSS speed below which at rest [m/s]")
 
 
 class GnssConfig(_Section):

@@ -277,10 +277,17 @@ def read_fixes(path: str | Path, fmt: str):
     if fmt == "auto":
         if looks_like_rtklib(p):
             fmt = "rtklib"
+        elif looks_like_ubx(p):
+            # a receiver's own log interleaves NMEA with UBX: NAV-PVT carries what NMEA
+            # lacks (velocities, accuracies); NMEA only where there is no NAV-PVT at all
+            try:
+                return read_ubx(p)
+            except InputError:
+                if not looks_like_nmea(p):
+                    raise
+                fmt = "nmea"
         elif looks_like_nmea(p):
             fmt = "nmea"
-        elif looks_like_ubx(p):
-            fmt = "ubx"
         elif p.open("rb").read(2) == b"//":
             fmt = "xsens"
         else:
@@ -320,18 +327,24 @@ def read_log(
     imu_path: str | Path,
     gnss_path: str | Path,
     truth_path: str | Path | None = None,
+    span: tuple[float | None, float | None] | None = None,
 ) -> AlongTrackLog:
     """Read an IMU log and GNSS fixes and reduce them to the along-track model: the forward
     specific force (mount estimated or given), the along-track distance of the fixes, and
-    the truth file's fixes on the same origin."""
+    the truth file's fixes on the same origin. ``span`` (from, to) [s from the first fix]
+    keeps only that part of the logs, as if they had been cut there (the truth stays whole)."""
     from pfnav.alongtrack import along_track, forward_specific_force
     from pfnav.io.imu_logs import read_imu_log
+    from pfnav.io.records import cut_to_span
 
     fixes_all = read_fixes(gnss_path, cfg.gnss.format)
     keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)
     fixes = fixes_all.select(keep_q)
     dropped_q = int((~keep_q).sum())
     imu, time_info = read_imu_log(imu_path, cfg.imu)
+    imu, fixes = cut_to_span(imu, fixes, span)
+    if len(fixes) < 2 or len(imu) < 2:
+        raise InputError(f"--from/--to {span}: fewer than two fixes or IMU samples inside")
     track = along_track(fixes, cfg.gnss)
     force = forward_specific_force(imu, track, cfg.imu)
     t0 = float(imu.t[0])  # a run's own origin keeps float64 time steps exact
@@ -339,7 +352,10 @@ def read_log(
     if truth_path is not None:
         tfix = read_fixes(truth_path, "auto")
         ttrack = along_track(tfix, cfg.gnss, origin=track.origin)
-        truth = {"t": ttrack.t - t0, "d": ttrack.d, "v": ttrack.speed}
+        # the truth's distance counted from the fixes' first epoch, not its own (a truth file
+        # may begin before the fixes do: a log cut with --from, a reference that runs longer)
+        d0 = float(np.interp(track.t[0], ttrack.t, ttrack.d))
+        truth = {"t": ttrack.t - t0, "d": ttrack.d - d0, "v": ttrack.speed}
     d_std = None
     if cfg.gnss.use_reported_std and fixes.std_enu_m is not None:
         # the along-track share of the reported horizontal sigmas
@@ -390,10 +406,12 @@ def run_logs(
     degrade_spec: tuple[float, float] | None = None,
     degrade_seed: int = 0,
     figures: bool = True,
+    span: tuple[float | None, float | None] | None = None,
 ) -> FusionRun:
     """A real drive: IMU log and GNSS fixes in, reduced to the along-track model, fused,
-    scored against ``truth_path``'s fixes (the same reduction) when given."""
-    log = read_log(cfg, imu_path, gnss_path, truth_path)
+    scored against ``truth_path``'s fixes (the same reduction) when given; ``span`` cuts the
+    logs (:func:`read_log`)."""
+    log = read_log(cfg, imu_path, gnss_path, truth_path, span)
     cfg, d_in, d_std = degraded_inputs(cfg, log, degrade_spec, degrade_seed)
     track, fixes, t0 = log.track, log.fixes, log.t0
     run = fuse(

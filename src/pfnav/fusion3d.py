@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pfnav.alignment import mount_rotation
+from pfnav.alongtrack import along_track
 from pfnav.config import PfnavConfig, StrapdownConfig
 from pfnav.earth import OMEGA_IE, radii_array
 from pfnav.evaluate.outages import Outage, apply_outages, outage_metrics
@@ -44,7 +46,8 @@ from pfnav.filters.ins import (
     ins_bank_run,
 )
 from pfnav.filters.resampling import RESAMPLER_CODES
-from pfnav.frames import static_mask
+from pfnav.frames import axis_map, rotation_rpy, static_mask
+from pfnav.io.records import cut_to_span
 from pfnav.io.tables import InputError
 from pfnav.models.strapdown import StrapdownModel
 from pfnav.strapdown import q_from_euler, q_from_euler_array, q_to_dcm
@@ -119,6 +122,61 @@ def detect_static(t: np.ndarray, w_frd: np.ndarray, f_frd: np.ndarray, c: Strapd
     )
 
 
+def platform_settings(c: StrapdownConfig, speed: np.ndarray) -> tuple[StrapdownConfig, dict]:
+    """The strapdown settings for the platform (``c.platform``, or told from the fixes'
+    speeds — :func:`pfnav.alignment.detect_platform`) and how it was found.
+
+    A vehicle keeps the non-holonomic constraint as configured. A walker carries the sensor
+    facing roughly where they go, but a hand sways and the steps bob: no rigid constraint,
+    only the sensor's sideways and vertical velocity near zero with ``walking_sigma_mps``
+    (from walking pace up, no lever arm to a rear axle; its sigma still grows with the yaw
+    rate by ``nhc_turn_sigma_m``: in a tight turn the hand swings the sensor across the path),
+    and a wider initial heading (the sensor's yaw to the walking direction wanders by several
+    degrees)."""
+    from pfnav.alignment import detect_platform
+
+    if c.platform == "auto":
+        platform, why = detect_platform(speed)
+    else:
+        platform, why = c.platform, "configured"
+    if platform == "pedestrian":
+        c = c.model_copy(
+            update={
+                "nhc": True,
+                "nhc_sigma_mps": c.walking_sigma_mps,
+                "nhc_min_speed_mps": c.align_speed_mps,
+                "nhc_lever_arm_frd_m": [0.0, 0.0, 0.0],
+                "init_heading_sigma_deg": max(c.init_heading_sigma_deg, 15.0),
+                "rbpf_heading_spread_deg": max(c.rbpf_heading_spread_deg, 20.0),
+            }
+        )
+    return c, {"platform": platform, "how": why}
+
+
+def _tilt_in_motion(
+    f_frd: np.ndarray, t: np.ndarray, k0: int, fixes: Fixes3D, j0: int, vel_ned: np.ndarray
+) -> tuple[float, float]:
+    """Roll and pitch [rad] of the platform at ``t[k0]`` while it moves: its specific force
+    (averaged over a second) against what the GNSS acceleration says it must be there,
+    f_n = a_n − g_n, seen in the level frame turned to the course. Levelling on f alone
+    would read a 1 m/s² acceleration as 6° of tilt."""
+    win = (t >= t[k0] - 0.5) & (t <= t[k0] + 0.5)
+    f_b = f_frd[win].mean(axis=0)
+    near = np.abs(fixes.t - fixes.t[j0]) <= 1.0
+    a_n = np.gradient(vel_ned, fixes.t, axis=0)[near].mean(axis=0)
+    a_n = np.where(np.isfinite(a_n), a_n, 0.0)
+    f_n = a_n - np.array([0.0, 0.0, 9.80665])
+    yaw = math.atan2(vel_ned[j0, 1], vel_ned[j0, 0])
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    f_h = np.array([cy * f_n[0] + sy * f_n[1], -sy * f_n[0] + cy * f_n[1], f_n[2]])
+
+    def tilt(f):  # the tilt a frame at rest with specific force f would have
+        return math.atan2(-f[1], -f[2]), math.atan2(f[0], math.hypot(f[1], f[2]))
+
+    (rb, pb), (rh, ph) = tilt(f_b), tilt(f_h)
+    return rb - rh, pb - ph
+
+
 def run_ins(
     cfg: PfnavConfig,
     t: np.ndarray,
@@ -133,12 +191,12 @@ def run_ins(
 ) -> InsSolution:
     """Align and run the EKF (``method="ekf"``) or the RBPF (``"rbpf"``) over a log."""
     c = cfg.strapdown
-    model = model_from_config(c)
-    n = model.n_states
     if static is None:
         static = detect_static(t, w_frd, f_frd, c)
     keep = apply_outages(fixes.t, outages or [], float(t[-1]))
     speed = np.hypot(fixes.vel_ned[:, 0], fixes.vel_ned[:, 1])
+    vel_sd = np.hypot(fixes.vel_std_ned[:, 0], fixes.vel_std_ned[:, 1])
+    vel_sd = np.where(np.isfinite(vel_sd), vel_sd, math.sqrt(2.0) * c.gnss_vel_sigma_mps)
     if not np.isfinite(speed).any():
         # no reported velocities: from the positions, smoothed over [gnss] smoothing_s (the
         # difference of two noisy fixes a quarter second apart is no speed at all)
@@ -154,18 +212,37 @@ def run_ins(
             north, east = (savgol_filter(x, win, 2) for x in (north, east))
         course_vel = np.stack([np.gradient(north, fixes.t), np.gradient(east, fixes.t)], axis=1)
         speed = np.hypot(course_vel[:, 0], course_vel[:, 1])
+        # the slope of a least-squares fit over `win` fixes dt apart has the sigma
+        # σ_p·√(12 / (n(n²−1)))/dt per axis (two axes: ×√2)
+        pos_sd = np.nanmedian(fixes.std_ned[:, :2]) if np.isfinite(fixes.std_ned).any() else None
+        pos_sd = c.gnss_sigma_m if pos_sd is None or not pos_sd > 0 else float(pos_sd)
+        vel_sd[:] = pos_sd * math.sqrt(2 * 12.0 / (win * (win * win - 1))) / dt_fix
     else:
         course_vel = fixes.vel_ned[:, :2]
-    # a fix fast enough, at a time the IMU does not call a standstill (noisy fixes without
-    # velocities can look fast while the vehicle stands)
+    c, platform_info = platform_settings(c, speed)
+    model = model_from_config(c)
+    n = model.n_states
+    # the first fix fast enough that its course gives the heading to init_heading_sigma_deg
+    # (the course's sigma is the velocity's over the speed), at a time the IMU does not call
+    # a standstill (noisy fixes without velocities can look fast while the vehicle stands)
     k_fix = np.clip(np.searchsorted(t, fixes.t), 0, t.size - 1)
     moving = ~static[k_fix]
-    cand = np.nonzero(keep & (speed >= c.align_speed_mps) & (fixes.t > t[0]) & moving)[0]
+    usable = keep & (speed >= c.align_speed_mps) & (fixes.t > t[0] + 0.5) & moving
+    sharp = usable & (speed * math.radians(c.init_heading_sigma_deg) >= vel_sd)
+    cand = np.nonzero(sharp)[0]
+    if cand.size == 0:
+        # no fix's course is that sharp (positions alone, noisy): start at the first fix fast
+        # enough, the heading as uncertain as its course — the RBPF spreads its hypotheses
+        # that wide, over the whole circle when the course says nothing
+        cand = np.nonzero(usable)[0]
     if cand.size == 0:
         raise InputError(
-            f"no GNSS fix reaches {c.align_speed_mps} m/s: cannot find the heading to start from"
+            f"no GNSS fix reaches {c.align_speed_mps} m/s while the IMU moves: cannot find "
+            "the heading to start from (fixes that never move?)"
         )
     j0 = int(cand[0])
+    course_sd_deg = min(180.0, math.degrees(vel_sd[j0] / max(speed[j0], 1e-9)))
+    heading_sd_deg = max(c.init_heading_sigma_deg, course_sd_deg)
     k0 = int(np.searchsorted(t, fixes.t[j0]))
     if k0 >= t.size - 2:
         raise InputError("the IMU log ends before the vehicle moves")
@@ -191,10 +268,17 @@ def run_ins(
         f_mean = np.median(f_frd[sel], axis=0)
         w_mean = np.median(w_frd[sel], axis=0)
         static_info = {"from_s": float(t[sel[0]]), "to_s": float(t[sel[-1]]), "samples": sel.size}
+    if static_info is not None:
+        roll = math.atan2(-f_mean[1], -f_mean[2])
+        pitch = math.atan2(f_mean[0], math.hypot(f_mean[1], f_mean[2]))
+        how = "levelled at the standstill before it, heading from the course"
     else:
-        f_mean = f_frd[max(0, k0 - 100) : k0].mean(axis=0)
-    roll = math.atan2(-f_mean[1], -f_mean[2])
-    pitch = math.atan2(f_mean[0], math.hypot(f_mean[1], f_mean[2]))
+        vel_for_tilt = np.column_stack([course_vel, np.nan_to_num(fixes.vel_ned[:, 2])])
+        roll, pitch = _tilt_in_motion(f_frd, t, k0, fixes, j0, vel_for_tilt)
+        how = (
+            "in motion: tilt from the specific force against the GNSS acceleration, "
+            "heading from the course"
+        )
     yaw = math.atan2(course_vel[j0, 1], course_vel[j0, 0])
     q0 = q_from_euler(roll, pitch, yaw)
     c_nb = q_to_dcm(q0)
@@ -221,7 +305,7 @@ def run_ins(
         [
             pos_sd**2 + np.sum(lever_ned**2) * 0.01,
             np.full(3, c.init_vel_sigma_mps**2),
-            np.radians([c.init_tilt_sigma_deg, c.init_tilt_sigma_deg, c.init_heading_sigma_deg])
+            np.radians([c.init_tilt_sigma_deg, c.init_tilt_sigma_deg, heading_sd_deg])
             ** 2,
             np.full(3, c.acc_bias_sigma**2),
             np.full(
@@ -253,8 +337,11 @@ def run_ins(
     q = np.tile(q0, (n_p, 1))
     vel0 = np.tile(v0, (n_p, 1))
     if n_p > 1:
-        spread = math.radians(c.rbpf_heading_spread_deg)
-        yaws = yaw + spread * rng.standard_normal(n_p)
+        spread = math.radians(max(c.rbpf_heading_spread_deg, course_sd_deg))
+        if course_sd_deg >= 90.0:  # the course says nothing: hypotheses over the circle
+            yaws = yaw + rng.uniform(-math.pi, math.pi, n_p)
+        else:
+            yaws = yaw + spread * rng.standard_normal(n_p)
         q = q_from_euler_array(np.stack([np.full(n_p, roll), np.full(n_p, pitch), yaws], 1))
         p0[8, 8] = math.radians(c.rbpf_heading_sigma_deg) ** 2
         # each heading hypothesis drives forward along its own nose: a shared velocity
@@ -329,7 +416,15 @@ def run_ins(
         k0,
         {
             "start_s": float(t[k0]),
+            "method": how,
             "initial_rpy_deg": [math.degrees(roll), math.degrees(pitch), math.degrees(yaw)],
+            "initial_sigma_deg": {
+                "tilt": c.init_tilt_sigma_deg,
+                "heading": heading_sd_deg,
+                "course_from_velocity": course_sd_deg,
+            },
+            "speed_at_start_mps": float(speed[j0]),
+            **platform_info,
             "initial_gyro_bias_dps": np.degrees(bg0).tolist(),
             "static_for_alignment": static_info,
             "particles": n_p,
@@ -377,19 +472,26 @@ def read_logs_3d(
     gnss_path,
     mount_yaw_deg: float | None = None,
     outages: list[Outage] | None = None,
+    span: tuple[float | None, float | None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fixes3D, dict]:
     """An IMU log and GNSS fixes for the 3-D filters: the IMU through the axis map and the
-    mount into the vehicle frame (roll and pitch from the static start, yaw from the fixes'
-    velocities outside ``outages`` — :func:`pfnav.alignment.estimate_mount_yaw` — unless the
-    config or ``mount_yaw_deg`` gives them), the fixes in NED, one run clock (seconds from the
-    first IMU sample). Returns t, ω_frd, f_frd, fixes, info."""
-    from pfnav.frames import axis_map, roll_pitch_from_gravity, rotation_rpy
+    mount into the platform frame (estimated in motion from the fixes' velocities outside
+    ``outages`` — :func:`pfnav.alignment.estimate_mount` — where the config or
+    ``mount_yaw_deg`` does not give it), the fixes in NED, one run clock (seconds from the
+    first IMU sample). ``span`` (from, to) [s from the first fix] keeps only that part of
+    the logs, as if they had been cut there. Returns t, ω_frd, f_frd, fixes, info."""
     from pfnav.fusion import read_fixes
     from pfnav.io.imu_logs import read_imu_log
 
     imu, time_info = read_imu_log(imu_path, cfg.imu)
     fx_all = read_fixes(gnss_path, cfg.gnss.format)
-    fx = fx_all.select((fx_all.quality >= 1) & (fx_all.quality <= cfg.gnss.max_quality))
+    keep_q = (fx_all.quality >= 1) & (fx_all.quality <= cfg.gnss.max_quality)
+    fx = fx_all.select(keep_q)
+    if (~keep_q).any():
+        fx.skipped[f"quality_worse_than_{cfg.gnss.max_quality}"] = int((~keep_q).sum())
+    imu, fx = cut_to_span(imu, fx, span)
+    if len(imu) < 2:
+        raise InputError(f"{imu_path}: fewer than two IMU samples inside --from/--to")
     if len(fx) < 2:
         raise InputError(
             f"{gnss_path}: {len(fx)} of {len(fx_all)} fixes have quality 1..{cfg.gnss.max_quality}"
@@ -397,34 +499,24 @@ def read_logs_3d(
         )
     m = axis_map(cfg.imu.axes)
     f, w = imu.f_m_s2 @ m.T, imu.w_rad_s @ m.T
-    roll, pitch = cfg.imu.mount_roll_deg, cfg.imu.mount_pitch_deg
-    if roll is None or pitch is None:
-        if fx.vel_enu_mps is None:
-            raise InputError(f"{gnss_path}: no velocities to find the static start from")
-        speed = np.interp(imu.t, fx.t, np.linalg.norm(fx.vel_enu_mps, axis=1))
-        rest = (speed < cfg.imu.static_speed_mps) & (imu.t < fx.t[0] + 30.0)
-        if rest.sum() < 50:
-            raise InputError(f"{imu_path}: no static start to level the IMU from")
-        r_est, p_est = roll_pitch_from_gravity(f[rest])
-        roll = r_est if roll is None else roll
-        pitch = p_est if pitch is None else pitch
-    yaw = cfg.imu.mount_yaw_deg if mount_yaw_deg is None else mount_yaw_deg
-    yaw_info = None
     t0 = float(imu.t[0])
-    if yaw is None:
-        if fx.vel_enu_mps is None:
-            raise InputError(f"{gnss_path}: no velocities to find the mount's yaw; set it")
-        from pfnav.alignment import estimate_mount_yaw
-        from pfnav.evaluate.outages import apply_outages
-
-        use = apply_outages(fx.t - t0, outages or [], float(imu.t[-1] - t0))
-        vel = fx.vel_enu_mps[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
-        try:
-            yaw, yaw_info = estimate_mount_yaw(
-                imu.t, f @ rotation_rpy(roll, pitch, 0.0).T, fx.t, vel, use
-            )
-        except ValueError as e:
-            raise InputError(f"{gnss_path}: {e}; set [imu] mount_yaw_deg") from None
+    # the fixes' velocity (reported, or of the smoothed track) for the mount's estimate
+    vel_enu = along_track(fx, cfg.gnss).vel_enu
+    use = apply_outages(fx.t - t0, outages or [], float(imu.t[-1] - t0))
+    yaw_cfg = cfg.imu.mount_yaw_deg if mount_yaw_deg is None else mount_yaw_deg
+    try:
+        (roll, pitch, yaw), yaw_info = mount_rotation(
+            imu.t,
+            f,
+            fx.t,
+            vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0]),
+            cfg.imu.mount_roll_deg,
+            cfg.imu.mount_pitch_deg,
+            yaw_cfg,
+            use,
+        )
+    except ValueError as e:
+        raise InputError(f"{gnss_path}: {e}; set [imu] mount_roll_deg/pitch/yaw") from None
     r = rotation_rpy(roll, pitch, yaw)
     llh = np.stack([np.radians(fx.lat_deg), np.radians(fx.lon_deg), fx.h_m], axis=1)
     k = len(fx)
@@ -440,9 +532,13 @@ def read_logs_3d(
     )
     info = {
         "mount_rpy_deg": [float(roll), float(pitch), float(yaw)],
-        "mount_yaw_estimate": yaw_info,
+        "mount_estimate": yaw_info,
         "time_origin_gpst_s": t0,
         "imu_time_base": time_info,
+        "input_counts": {
+            "imu": {"read": imu.rows_read, "used": len(imu), "skipped": dict(imu.skipped)},
+            "gnss": {"read": fx_all.rows_read, "used": len(fx), "skipped": dict(fx.skipped)},
+        },
     }
     return imu.t - t0, w @ r.T, f @ r.T, fixes, info
 
@@ -476,6 +572,22 @@ def degraded_config(cfg: PfnavConfig, sigma: float, tau: float) -> PfnavConfig:
     return cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=upd)})
 
 
+def gnss_error_settings(cfg: PfnavConfig, fixes: Fixes3D) -> tuple[PfnavConfig, dict]:
+    """The slow (Gauss–Markov) GNSS error the filter carries: the configured sigma, but never
+    more than the fixes' own reported horizontal sigma (median) — a receiver that says 1 cm
+    has no metre-level wander to carry, and a 2 m state on RTK fixes lets the track float."""
+    gm = cfg.strapdown.gnss_gm_sigma_m
+    sd = fixes.std_ned[:, :2]
+    reported = float(np.nanmedian(sd)) if np.isfinite(sd).any() else None
+    info = {"configured": gm, "used": gm, "reported_median_m": reported}
+    if reported is not None and 0.0 < reported < gm:
+        info["used"] = reported
+        info["why"] = "capped at the fixes' reported sigma"
+        upd = {"gnss_gm_sigma_m": reported}
+        cfg = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=upd)})
+    return cfg, info
+
+
 def run_logs_3d(
     cfg: PfnavConfig,
     imu_path,
@@ -487,6 +599,7 @@ def run_logs_3d(
     degrade_spec: tuple[float, float] | None = None,
     degrade_seed: int = 0,
     figures: bool = True,
+    span: tuple[float | None, float | None] | None = None,
 ) -> dict:
     """``pfnav run --model strapdown``: read, align, fuse, score against ``truth_path`` (any
     GNSS format) and write the solution, summary, track and figures. Returns the summary."""
@@ -505,11 +618,12 @@ def run_logs_3d(
     if method not in ("ekf", "rbpf"):
         raise InputError(f"--model strapdown runs --filter ekf or rbpf, not {method!r}")
     outages = outages or []
-    t, w, f, fixes, info = read_logs_3d(cfg, imu_path, gnss_path, None, outages)
+    t, w, f, fixes, info = read_logs_3d(cfg, imu_path, gnss_path, None, outages, span)
     fed = fixes
     if degrade_spec is not None:
         fed = degrade_fixes(fixes, degrade_spec[0], degrade_spec[1], degrade_seed)
         cfg = degraded_config(cfg, *degrade_spec)
+    cfg, gm_info = gnss_error_settings(cfg, fed)
     import time
 
     tic = time.perf_counter()
@@ -541,8 +655,10 @@ def run_logs_3d(
         "counts": sol.counts,
         "alignment": sol.info,
         "mount_rpy_deg": info["mount_rpy_deg"],
-        "mount_yaw_estimate": info["mount_yaw_estimate"],
+        "mount_estimate": info["mount_estimate"],
+        "gnss_gm_sigma_m": gm_info,
         "imu_time_base": info["imu_time_base"],
+        "input_counts": info["input_counts"],
         "time_origin_gpst_s": t0,
         "gnss_degrade": None
         if degrade_spec is None

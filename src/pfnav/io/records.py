@@ -106,3 +106,37 @@ def note_skip(obj, reason: str, where: str) -> None:
     """Count one skipped line under ``reason`` on ``obj`` (GnssFixes or ImuSamples)."""
     obj.skipped[reason] = obj.skipped.get(reason, 0) + 1
     obj.first_skipped.setdefault(reason, where)
+
+
+SPAN_REASON = "outside_span"
+
+
+def cut_to_span(
+    imu: ImuSamples, fixes: GnssFixes, span: tuple[float | None, float | None] | None
+) -> tuple[ImuSamples, GnssFixes]:
+    """The samples and fixes inside ``span`` = (from, to) [s from the first fix; None: open],
+    as if the logs had been cut there; what is left out is counted under ``outside_span``.
+
+    The time base is fitted on the whole log first (a cut log's tags would say the same)."""
+    if span is None or span == (None, None):
+        return imu, fixes
+    t_ref = float(fixes.t[0])
+    lo = -np.inf if span[0] is None else t_ref + span[0]
+    hi = np.inf if span[1] is None else t_ref + span[1]
+    k_imu = (imu.t >= lo) & (imu.t <= hi)
+    k_fix = (fixes.t >= lo) & (fixes.t <= hi)
+    cut_imu = ImuSamples(
+        imu.t[k_imu],
+        imu.f_m_s2[k_imu],
+        None if imu.w_rad_s is None else imu.w_rad_s[k_imu],
+        imu.frame,
+        imu.source,
+        imu.rows_read,
+        dict(imu.skipped),
+        dict(imu.first_skipped),
+    )
+    cut_fix = fixes.select(k_fix)
+    for obj, n in ((cut_imu, int((~k_imu).sum())), (cut_fix, int((~k_fix).sum()))):
+        if n:
+            obj.skipped[SPAN_REASON] = obj.skipped.get(SPAN_REASON, 0) + n
+    return cut_imu, cut_fix
