@@ -4,8 +4,8 @@
         [--mount-yaw DEG]
 
 Prints the horizontal ``drift_m`` per window with and without the non-holonomic constraint.
-The mount's roll and pitch come from the static start, its yaw from the fixes' velocities
-outside the windows (upstream's figures: 0, -6.8, +5.35 deg). ``--degrade 2`` adds seeded
+The mount is estimated from the data (tilt where the car stands, yaw from the motion outside
+the windows; upstream's figures: 0, -6.8, +5.35 deg). ``--degrade 2`` adds seeded
 white noise of 2 m per horizontal axis (3 m vertical) and 0.1 m/s to the fixes, reported as
 their sigmas, and scores against the untouched RTK track.
 """

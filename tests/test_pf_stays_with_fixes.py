@@ -48,8 +48,8 @@ def test_every_1d_filter_on_drive0708(drive, degrade):
         # every window is back within 3 m of the truth at most 2 s after its first fix
         rec = [o["recovery_s"] for o in s["outages"]]
         assert all(r is not None and r <= 2.0 for r in rec), (label, rec)
-        # README, seeds 0-9: the PF 1.13-1.50x the RBPF's RMSE with RTK fixes, 0.55-0.82x
-        # degraded; the EKF and UKF 1.11-1.12x and 1.09-1.10x
+        # README, seeds 0-9: the PF 1.21-1.38x the RBPF's RMSE with RTK fixes, 0.63-0.79x
+        # degraded; the EKF and UKF 1.13x and 1.10x
         bar = 1.5 if method == "pf" else 1.2
         assert s["rmse_position_m"] < bar * ref, (label, s["rmse_position_m"], ref)
 

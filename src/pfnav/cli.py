@@ -299,7 +299,9 @@ def _run_strapdown(
     for o in summary.get("outages", []):
         tab.add_row(
             f"outage {o['start_s']:g}+{o['length_s']:g} s",
-            f"horizontal drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m",
+            o["not_scored"]
+            if o.get("not_scored")
+            else f"horizontal drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m",
         )
     console.print(tab)
     console.print(f"wrote {out}/solution.csv, solution.pos, track.geojson, summary.json")

@@ -462,8 +462,19 @@ def score_outages(
     sol: InsSolution, err_h: np.ndarray, outages: list[Outage], t_first_fix: float
 ) -> list[dict]:
     """``drift_m`` and friends per outage (:func:`pfnav.evaluate.outages.outage_metrics`) on the
-    horizontal error."""
-    return [outage_metrics(sol.t, err_h, o, t_first_fix) for o in outages]
+    horizontal error. A window that opens before the filter has started tests nothing: its
+    figures are None and ``not_scored`` says why."""
+    out = []
+    for o in outages:
+        if o.window(t_first_fix)[0] < sol.info["start_s"]:
+            keys = ("drift_m", "error_at_start_m", "error_after_first_fix_m", "max_error_m")
+            m = {"start_s": o.start_s, "length_s": o.length_s, **dict.fromkeys(keys)}
+            m["recovery_s"] = None
+            m["not_scored"] = f"opens before the filter starts ({sol.info['start_s']:.1f} s)"
+            out.append(m)
+        else:
+            out.append(outage_metrics(sol.t, err_h, o, t_first_fix))
+    return out
 
 
 def read_logs_3d(
