@@ -305,8 +305,7 @@ def run_ins(
         [
             pos_sd**2 + np.sum(lever_ned**2) * 0.01,
             np.full(3, c.init_vel_sigma_mps**2),
-            np.radians([c.init_tilt_sigma_deg, c.init_tilt_sigma_deg, heading_sd_deg])
-            ** 2,
+            np.radians([c.init_tilt_sigma_deg, c.init_tilt_sigma_deg, heading_sd_deg]) ** 2,
             np.full(3, c.acc_bias_sigma**2),
             np.full(
                 3,
