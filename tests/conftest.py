@@ -45,3 +45,15 @@ def short_drive_files(tmp_path_factory, short_drive):
     out = tmp_path_factory.mktemp("drive")
     write_simulation(short_drive, out)
     return out
+
+
+def drive0708_mount_error_deg(rpy_deg) -> float:
+    """The angle [deg] between an estimated mount of drive0708's IMU (raw axes to FRD) and
+    upstream's: axes x backward, z up, then roll 0, pitch -6.8, yaw +5.35 deg."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from pfnav.frames import axis_map, rotation_rpy
+
+    up = rotation_rpy(0.0, -6.8, 5.35) @ axis_map("-x,+y,-z")
+    return float(np.degrees(Rotation.from_matrix(rotation_rpy(*rpy_deg) @ up.T).magnitude()))

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from conftest import require_data
+from conftest import drive0708_mount_error_deg, require_data
 from typer.testing import CliRunner
 
 from pfnav.cli import app
@@ -51,7 +51,10 @@ def test_drive0708_end_to_end(tmp_path):
     # Q <= 2 keeps the 8 float epochs; the log starts 3.4 s after the first fix
     assert s["samples"]["gnss"]["skipped"] == {"before_first_imu_sample": 14}
     assert abs(s["imu_time_base"]["counter_fit_residual_s"] - 0.0046) < 0.0005
-    assert abs(s["mount_rpy_deg"][1] + 6.8) < 0.6
+    # the mount, axes and all, near upstream's: 3.9 deg off, as the 1-D model takes the
+    # forward axis that explains d|v|/dt (3.4 deg of yaw from upstream's; Wahba's whole-
+    # rotation fit, which the 3-D model takes, is 1.6 deg off)
+    assert drive0708_mount_error_deg(s["mount_rpy_deg"]) < 4.5
     assert s["gnss_degrade"] == {"sigma_m": 2.0, "tau_s": 0.0, "seed": 1}
     assert (tmp_path / "solution.csv").stat().st_size > 1_000_000
     header = (tmp_path / "solution.csv").read_text().splitlines()[0]
@@ -89,8 +92,8 @@ def test_bad_degrade_and_undetectable_imu(tmp_path, short_drive_files):
 
 
 def test_drive0708_strapdown_ekf_bridges_the_outages():
-    # the 3-D error-state EKF on the RTK fixes, the issue's five windows; the mount's yaw is
-    # upstream's +5.35 deg until the filter estimates it (roll and pitch from the static start)
+    # the 3-D error-state EKF on the RTK fixes, the issue's five windows; the mount, the IMU's
+    # time offset and the axes from the data
     import numpy as np
 
     from pfnav.config import load_config
@@ -100,8 +103,10 @@ def test_drive0708_strapdown_ekf_bridges_the_outages():
     imu = require_data("drive0708/imu_1934.csv")
     pos = require_data("drive0708/gnss_1934_sf.pos")
     cfg = load_config(EXAMPLE)
-    t, w, f, fixes, info = read_logs_3d(cfg, imu, pos, mount_yaw_deg=5.35)
-    assert abs(info["mount_rpy_deg"][1] + 6.8) < 0.5  # upstream's pitch
+    t, w, f, fixes, info = read_logs_3d(cfg, imu, pos)
+    assert drive0708_mount_error_deg(info["mount_rpy_deg"]) < 2.0
+    # the tags' clock against the course rate: upstream's README found -0.11 s
+    assert abs(info["imu_time_base"]["residual_offset"]["offset_s"] + 0.12) < 0.03
     outages = [Outage(float(s.split(":")[0]), 20.0) for s in WINDOWS]
     drifts = {}
     for nhc in (True, False):
@@ -133,6 +138,5 @@ def test_drive0708_strapdown_rbpf_through_the_command_line(tmp_path):
     assert len(drifts) == 5 and drifts[2] < 8.0, drifts
     assert s["gnss_degrade"]["sigma_m"] == 2.0
     # the mount as estimated from the data, near upstream's (0, -6.8, +5.35) deg
-    roll, pitch, yaw = s["mount_rpy_deg"]
-    assert abs(pitch + 6.8) < 0.5 and abs(yaw - 5.35) < 1.5
+    assert drive0708_mount_error_deg(s["mount_rpy_deg"]) < 2.0
     assert (out / "solution.pos").exists() and (out / "track.kml").exists()

@@ -153,3 +153,33 @@ def test_no_usable_start_is_one_clear_line(tmp_path, drive_full, model):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "too few to find the mount" in lines[0], r.stderr
+
+
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+@pytest.mark.parametrize("case", ["moving", "positions-only", "yaw-90", "upside-down", "walking"])
+def test_simulated_starts(case):
+    """Seeded simulations through the whole read path (files written and read, mount
+    estimated, aligned): a log cut while driving, positions alone, the IMU turned 90° or
+    upside down, a walker with a handheld IMU — against the truth, beside a standing start
+    (benchmarks/starts_3d.py measures ten seeds of each)."""
+    from starts_3d import run_case
+
+    ref = run_case("standing", "ekf", 1)
+    got = run_case(case, "ekf", 1)
+    assert got["platform"] == ("pedestrian" if case == "walking" else "vehicle")
+    # aligned within seconds of the log's start; measured over seeds 0-9 (worst): 3.0-6.8 s
+    assert 0.0 < got["start_after_s"] < 10.0, got
+    # 30 s later (worst over seeds 0-9): heading 0.2-2.9 deg, tilt 0.3-0.9 deg
+    assert got["heading_err_deg"] < 3.0 and got["tilt_err_deg"] < 1.0, got
+    if case in ("yaw-90", "upside-down"):
+        # the mount is found and undone: the same run as the standing start's
+        assert got["drift_m"] == pytest.approx(ref["drift_m"], abs=0.05), (got, ref)
+    elif case != "walking":
+        # the drift is mostly the 2 m Gauss-Markov GNSS error the filter has had less time
+        # to separate (seed 1: standing 2.3, moving 7.0, positions alone 8.0 m; medians over
+        # seeds 0-9: 6.5, 6.8, 8.7 m)
+        assert got["drift_m"] < 12.0, (got, ref)
+    else:  # 15 s at walking pace, the carried-sensor constraint (seeds 0-9: 5.6, worst 9.5)
+        assert got["drift_m"] < 10.0, got

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -18,7 +19,7 @@ from pfnav.earth import (
     radii_array,
     transport_rate_ned,
 )
-from pfnav.sim3d import simulate_drive_3d
+from pfnav.sim3d import simulate_drive_3d, walking_config
 from pfnav.strapdown import (
     dcm_from_q_array,
     euler_from_q_array,
@@ -155,25 +156,45 @@ def test_constant_speed_circle_closes():
     assert abs(math.remainder(heading - psi_end[-1], 2 * math.pi)) < 1e-5
 
 
-def test_simulated_3d_drive_is_reproduced_by_the_mechanization():
+ERROR_FREE = {
+    "acc_noise_density": 0.0,
+    "acc_bias_turn_on": 0.0,
+    "acc_bias_sigma": 0.0,
+    "gyro_noise_density_dps": 0.0,
+    "gyro_bias_sigma_dps": 0.0,
+    "mount_rpy_deg": [0.0, 0.0, 0.0],
+}
+
+
+@pytest.mark.parametrize("platform", ["vehicle", "walker"])
+def test_simulated_3d_drive_is_reproduced_by_the_mechanization(platform):
     # the simulator builds its IMU from the trajectory (inverse mechanization); error-free
-    # sensors must navigate back onto the truth over a drive with turns, hills and stops
-    cfg = Simulation3DConfig(
-        acc_noise_density=0.0,
-        acc_bias_turn_on=0.0,
-        acc_bias_sigma=0.0,
-        gyro_noise_density_dps=0.0,
-        gyro_bias_sigma_dps=0.0,
-    )
+    # sensors must navigate back onto the truth over a drive with turns, hills and stops, and
+    # over a walk with tight turns, stops and steps (bob, surge, sway)
+    if platform == "vehicle":
+        cfg = Simulation3DConfig(**ERROR_FREE)
+    else:
+        cfg = walking_config(**ERROR_FREE)
     d = simulate_drive_3d(cfg, seed=3)
     tr = d.truth
     assert np.ptp(np.unwrap(tr["rpy"][:, 2])) > math.radians(90)  # it turns
-    assert np.abs(tr["rpy"][:, 1]).max() > math.radians(2)  # it climbs
-    assert (tr["speed"] < 1e-6).sum() > 20 * cfg.imu_rate_hz  # it stops
+    if platform == "vehicle":
+        assert np.abs(tr["rpy"][:, 1]).max() > math.radians(2)  # it climbs
+    else:  # it steps: the vertical velocity bobs by A/ω = 1.5/(2π·1.9) ≈ 0.13 m/s
+        assert 0.08 < np.abs(tr["vel_ned"][:, 2]).max() < 0.2
+    assert (tr["speed"] < 1e-6).sum() > 5 * cfg.imu_rate_hz  # it stops
     q, v, p = navigate(d.imu_t, d.w_imu, d.f_imu, tr["q_nb"][0], tr["vel_ned"][0], tr["llh"][0])
     err = _ned_error_m(p, tr["llh"])
-    assert np.abs(err).max() < 0.02  # 2 cm over ~1.8 km
-    assert np.abs(v - tr["vel_ned"]).max() < 1e-3
+    assert np.abs(err[:, :2]).max() < 0.02  # 2 cm over ~1.8 km (the walk: 150 m)
+    if platform == "vehicle":
+        assert np.abs(err[:, 2]).max() < 0.02
+        assert np.abs(v - tr["vel_ned"]).max() < 1e-3
+    else:
+        # a sensor swaying 3° at the step rate under gravity: the 100 Hz velocity update's
+        # second-order remainder rectifies to 1.2 mm/s vertically (quadratic in the sway:
+        # 0.13 mm/s at 1°), 0.10 m of height in 180 s; the horizontal stays at mm
+        assert np.abs(err[:, 2]).max() < 0.2
+        assert np.abs(v - tr["vel_ned"]).max() < 2e-3
     att = euler_from_q_array(q) - tr["rpy"]
     att[:, 2] = np.remainder(att[:, 2] + math.pi, 2 * math.pi) - math.pi
     assert np.abs(att).max() < 1e-6

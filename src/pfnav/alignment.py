@@ -245,3 +245,82 @@ def detect_platform(speed_mps: np.ndarray, min_speed_mps: float = 0.5) -> tuple[
     if p95 < WALKING_SPEED_MAX_MPS:
         return "pedestrian", f"moving speed at walking pace (95th percentile {p95:.2f} m/s)"
     return "vehicle", f"moving speed beyond walking pace (95th percentile {p95:.2f} m/s)"
+
+
+def estimate_time_offset(
+    t_imu: np.ndarray,
+    f_imu: np.ndarray,
+    w_imu: np.ndarray | None,
+    t_gnss: np.ndarray,
+    vel_ned: np.ndarray,
+    search_s: float = 0.5,
+    min_speed_mps: float = 0.5,
+) -> tuple[float, dict]:
+    """The offset τ [s] to add to the IMU's time stamps so that its yaw rate lines up with the
+    GNSS course rate (their cross-correlation's peak over ±``search_s``, refined by a parabola
+    through the three best lags), and how well they agree.
+
+    The yaw rate is the gyro's component along the mean specific force (up, whatever the
+    mount: no mount needed yet); the course rate is the fixes' velocity's, at the moving
+    epochs. Turns carry it; a log without them (or without a gyro) gets τ = 0 and says why.
+    An offset of 0.1 s at 20°/s turns is 2° of heading, and on drive0708 the 3-D windows
+    end 1.5–3× further off without it."""
+    if w_imu is None:
+        return 0.0, {"estimated": False, "why": "no gyro"}
+    up = f_imu.mean(axis=0)
+    up /= np.linalg.norm(up)
+    yaw_rate = -(w_imu @ up)  # about the down axis, as the course turns
+    speed = np.hypot(vel_ned[:, 0], vel_ned[:, 1])
+    course = np.unwrap(np.arctan2(vel_ned[:, 1], vel_ned[:, 0]))
+    rate = np.gradient(course, t_gnss)
+    dt_g = float(np.median(np.diff(t_gnss)))
+    m = (speed > min_speed_mps) & (t_gnss > t_imu[0] + search_s) & (t_gnss < t_imu[-1] - search_s)
+    if m.sum() < 20 or np.std(rate[m]) < math.radians(1.0):
+        return 0.0, {"estimated": False, "why": "too few turns to line the gyro up with"}
+    n_imu = max(1, int(round(dt_g / float(np.median(np.diff(t_imu))))))
+    yr = uniform_filter1d(yaw_rate, n_imu)  # the same bandwidth as a difference of fixes
+    lags = np.arange(-search_s, search_s + 1e-9, 0.005)
+    ref = rate[m] - rate[m].mean()
+    corr = np.empty(lags.size)
+    for i, lag in enumerate(lags):  # a hundred-odd lags, not samples
+        x = np.interp(t_gnss[m] - lag, t_imu, yr)
+        x = x - x.mean()
+        corr[i] = float(np.sum(x * ref) / math.sqrt(np.sum(x * x) * np.sum(ref * ref) + 1e-30))
+    k = int(np.argmax(corr))
+    if corr[k] < 0.5 or k in (0, lags.size - 1):
+        why = f"gyro and course rate agree poorly (correlation {corr[k]:.2f}) or beyond the search"
+        return 0.0, {"estimated": False, "why": why}
+    c0, c1, c2 = corr[k - 1], corr[k], corr[k + 1]
+    den = c0 - 2 * c1 + c2
+    frac = 0.5 * (c0 - c2) / den if den < 0 else 0.0
+    tau = float(lags[k] + frac * (lags[1] - lags[0]))
+    return tau, {
+        "estimated": True,
+        "offset_s": tau,
+        "correlation": float(c1),
+        "epochs": int(m.sum()),
+    }
+
+
+def align_imu_clock(
+    imu, fixes_t: np.ndarray, vel_ned: np.ndarray, estimate: bool, platform: str
+) -> dict:
+    """Shift ``imu.t`` in place by the offset :func:`estimate_time_offset` finds, when
+    ``estimate`` and the platform is a vehicle; returns what was found.
+
+    Only a rigid vehicle turns its body exactly as its path turns. A walker turns the hand (and
+    the torso) before the path: on walk0827 the sensor's yaw rate leads the course rate by
+    0.32 s (correlation 0.90), behaviour and not clock, and shifting the IMU by it tripled the
+    outage drift. The lag is reported and not applied."""
+    if not estimate:
+        return {"estimated": False, "why": "[imu] estimate_time_offset = false"}
+    tau, info = estimate_time_offset(imu.t, imu.f_m_s2, imu.w_rad_s, fixes_t, vel_ned)
+    if platform != "vehicle" and info.get("estimated"):
+        info = {
+            "estimated": False,
+            "why": f"a {platform} turns before its path: the {tau:+.3f} s lead is not a clock",
+            "lead_s": tau,
+        }
+        return info
+    imu.t = imu.t + tau
+    return info

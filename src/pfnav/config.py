@@ -76,6 +76,16 @@ class Simulation3DConfig(_Section):
     max_lateral_acc: float = Field(2.5, gt=0, description="highest centripetal acc. [m/s^2]")
     max_grade_deg: float = Field(5.0, ge=0, description="steepest road grade [deg]")
     stops: int = Field(1, ge=0, description="stops during the drive (besides start and end)")
+    max_yaw_rate_dps: float = Field(20.0, gt=0, description="fastest turn [deg/s]")
+    max_turn_deg: float = Field(120.0, gt=0, description="largest heading change of a turn [deg]")
+    step_hz: float = Field(
+        0.0, ge=0, description="a walker's step frequency (0: a vehicle, no steps) [Hz]"
+    )
+    step_bob_acc: float = Field(1.5, ge=0, description="vertical step acceleration [m/s^2]")
+    step_surge_acc: float = Field(0.8, ge=0, description="forward step acceleration [m/s^2]")
+    step_sway_deg: float = Field(
+        3.0, ge=0, description="roll (half the step rate) and pitch sway of a carried sensor [deg]"
+    )
     roll_per_lateral_acc_deg: float = Field(
         0.6, ge=0, description="body roll outward per m/s^2 of centripetal acc. [deg]"
     )
@@ -421,6 +431,11 @@ class ImuConfig(_Section):
         None, description="unset: estimated in motion against the GNSS acceleration [deg]"
     )
     time_offset_s: float = Field(0.0, description="added to the IMU time stamps [s]")
+    estimate_time_offset: bool = Field(
+        True,
+        description="line the gyro's yaw rate up with the GNSS course rate and add the "
+        "offset found (within +-0.5 s) to the IMU time stamps",
+    )
     csv_columns: list[str] = Field(
         ["t", "acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z"],
         min_length=7,

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnav.alignment import mount_rotation
+from pfnav.alignment import align_imu_clock, detect_platform, mount_rotation
 from pfnav.alongtrack import along_track
 from pfnav.config import PfnavConfig, StrapdownConfig
 from pfnav.earth import OMEGA_IE, radii_array
@@ -133,7 +133,6 @@ def platform_settings(c: StrapdownConfig, speed: np.ndarray) -> tuple[StrapdownC
     rate by ``nhc_turn_sigma_m``: in a tight turn the hand swings the sensor across the path),
     and a wider initial heading (the sensor's yaw to the walking direction wanders by several
     degrees)."""
-    from pfnav.alignment import detect_platform
 
     if c.platform == "auto":
         platform, why = detect_platform(speed)
@@ -508,10 +507,19 @@ def read_logs_3d(
             " ([gnss] max_quality)"
         )
     m = axis_map(cfg.imu.axes)
+    # the fixes' velocity (reported, or of the smoothed track) for the clock and the mount
+    vel_enu = along_track(fx, cfg.gnss).vel_enu
+    vel_ned = vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
+    platform = (
+        detect_platform(np.hypot(vel_ned[:, 0], vel_ned[:, 1]))[0]
+        if cfg.strapdown.platform == "auto"
+        else cfg.strapdown.platform
+    )
+    time_info["residual_offset"] = align_imu_clock(
+        imu, fx.t, vel_ned, cfg.imu.estimate_time_offset, platform
+    )
     f, w = imu.f_m_s2 @ m.T, imu.w_rad_s @ m.T
     t0 = float(imu.t[0])
-    # the fixes' velocity (reported, or of the smoothed track) for the mount's estimate
-    vel_enu = along_track(fx, cfg.gnss).vel_enu
     use = apply_outages(fx.t - t0, outages or [], float(imu.t[-1] - t0))
     yaw_cfg = cfg.imu.mount_yaw_deg if mount_yaw_deg is None else mount_yaw_deg
     try:
@@ -519,7 +527,7 @@ def read_logs_3d(
             imu.t,
             f,
             fx.t,
-            vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0]),
+            vel_ned,
             cfg.imu.mount_roll_deg,
             cfg.imu.mount_pitch_deg,
             yaw_cfg,

@@ -114,8 +114,10 @@ def drive_plan(cfg: Simulation3DConfig, rng: np.random.Generator):
         kind = kinds[i % len(kinds)] if i < len(kinds) else rng.choice(kinds)
         i += 1
         if kind == "turn":
-            angle = rng.uniform(math.radians(30), math.radians(120)) * rng.choice([-1.0, 1.0])
-            r_peak = min(0.35, cfg.max_lateral_acc / max(v, 1.0)) * math.copysign(1.0, angle)
+            angle = rng.uniform(math.radians(30), math.radians(cfg.max_turn_deg))
+            angle *= rng.choice([-1.0, 1.0])
+            r_max = math.radians(cfg.max_yaw_rate_dps)
+            r_peak = min(r_max, cfg.max_lateral_acc / max(v, 1.0)) * math.copysign(1.0, angle)
             dur = 2.0 * angle / r_peak
             step = (t + gap, dur, r_peak)
         elif kind == "hill":
@@ -169,12 +171,41 @@ def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
     roll_dot = -k_roll * (a * r + v * r_dot)
     pitch = gam + k_pitch * a
     pitch_dot = gam_dot + k_pitch * jerk
+    bob = np.zeros((tf.size, 3))  # a walker's steps: velocity and its rate, NED
+    bob_dot = np.zeros((tf.size, 3))
+    if cfg.step_hz > 0:
+        # steps only while walking, faded in with the speed (m = (v/v_max)², smooth at rest)
+        v_ref = max(float(v.max()), 0.1)
+        m, m_dot = (v / v_ref) ** 2, 2.0 * v * a / v_ref**2
+        w_s = 2.0 * math.pi * cfg.step_hz
+        sway = math.radians(cfg.step_sway_deg)
+        # the sensor rolls at half the step rate (left, right) and pitches at the step rate
+        roll = roll + sway * m * np.sin(0.5 * w_s * tf)
+        roll_dot = roll_dot + sway * (
+            m_dot * np.sin(0.5 * w_s * tf) + m * 0.5 * w_s * np.cos(0.5 * w_s * tf)
+        )
+        pitch = pitch + 0.5 * sway * m * np.sin(w_s * tf)
+        pitch_dot = pitch_dot + 0.5 * sway * (m_dot * np.sin(w_s * tf) + m * w_s * np.cos(w_s * tf))
+        # vertical bob and forward surge: accelerations A·sin(ω t), velocities −A/ω·cos(ω t)
+        along = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1)
+        for amp, axis in ((cfg.step_bob_acc, None), (cfg.step_surge_acc, along)):
+            vv = -amp / w_s * np.cos(w_s * tf) * m
+            vd = amp * np.sin(w_s * tf) * m - amp / w_s * np.cos(w_s * tf) * m_dot
+            if axis is None:
+                bob[:, 2] += vv
+                bob_dot[:, 2] += vd
+            else:
+                bob += vv[:, None] * axis
+                bob_dot += vd[:, None] * axis + (vv * r)[:, None] * np.stack(
+                    [-np.sin(psi), np.cos(psi), np.zeros_like(psi)], axis=1
+                )
 
     cg, sg, cp, sp = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi)
-    vel = v[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1)
+    vel = v[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1) + bob
     vel_dot = a[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1) + v[:, None] * np.stack(
         [-sg * gam_dot * cp - cg * sp * r, -sg * gam_dot * sp + cg * cp * r, -cg * gam_dot], axis=1
     )
+    vel_dot = vel_dot + bob_dot
 
     # position over the ellipsoid: integrate, then once more with the radii at the result
     lat0, lon0, h0 = (
@@ -322,10 +353,11 @@ def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
     )
 
 
-def write_drive_3d(d: Drive3D, out) -> dict:
+def write_drive_3d(d: Drive3D, out, velocities: bool = True) -> dict:
     """Write a simulated 3-D drive as a user's logs: ``imu.csv`` (the generic IMU CSV: t in
     GPS seconds, SI units, the IMU's axes), ``gnss.pos`` (RTKLIB, the antenna fixes with
-    velocities and their sigmas) and ``truth.pos`` (the IMU's error-free track at 10 Hz)."""
+    velocities and their sigmas, or positions alone) and ``truth.pos`` (the IMU's error-free
+    track at 10 Hz)."""
     from pathlib import Path
 
     from pfnav.io.tables import write_csv
@@ -359,8 +391,8 @@ def write_drive_3d(d: Drive3D, out) -> dict:
         quality=5,
         program="pfnav simulate --model strapdown",
         mode="simulated GPS fixes (antenna)",
-        vel_enu_mps=vel_enu,
-        vel_std_enu_mps=np.full_like(vel_enu, d.config.gnss_vel_sigma_mps),
+        vel_enu_mps=vel_enu if velocities else None,
+        vel_std_enu_mps=np.full_like(vel_enu, d.config.gnss_vel_sigma_mps) if velocities else None,
     )
     tr = d.truth
     step = max(1, int(round(d.config.imu_rate_hz / 10.0)))
@@ -376,3 +408,33 @@ def write_drive_3d(d: Drive3D, out) -> dict:
         mode="simulated truth (IMU)",
     )
     return {"imu_samples": int(d.imu_t.size), "fixes": int(d.gnss_t.size)}
+
+
+def walking_config(**overrides) -> Simulation3DConfig:
+    """A walker carrying a consumer IMU and an RTK receiver (cf. walk0827): 1.2–1.5 m/s,
+    tight turns (up to 180° at 70°/s), two stops, steps at 1.9 Hz (1.5 m/s² of bob, 0.8 m/s²
+    of surge, 3° of sway), no grade or suspension, the sensor in the hand held upside down and
+    turned, antenna with it; RTK-like fixes (2 cm white, 5 cm/s velocities)."""
+    base = {
+        "duration_s": 180.0,
+        "static_s": 10.0,
+        "max_speed_mps": 1.5,
+        "max_lateral_acc": 1.5,
+        "max_yaw_rate_dps": 70.0,
+        "max_turn_deg": 180.0,
+        "max_grade_deg": 0.0,
+        "stops": 2,
+        "roll_per_lateral_acc_deg": 0.0,
+        "pitch_per_acc_deg": 0.0,
+        "step_hz": 1.9,
+        "mount_rpy_deg": [180.0, 0.0, -90.0],
+        "lever_arm_frd_m": [0.0, 0.0, 0.0],
+        "acc_noise_density": 0.01,
+        "gyro_noise_density_dps": 0.1,
+        "gyro_bias_sigma_dps": 0.5,
+        "gnss_white_sigma_m": 0.02,
+        "gnss_gm_sigma_m": 0.0,
+        "gnss_vel_sigma_mps": 0.05,
+    }
+    base.update(overrides)
+    return Simulation3DConfig(**base)

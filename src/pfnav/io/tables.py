@@ -159,8 +159,10 @@ def read_truth(path: str | Path) -> Table:
     return read_table(path, ("t", "d"), optional=("v", "a", "b", "S"))
 
 
-def write_csv(path: str | Path, columns: dict[str, np.ndarray], fmt: str = "%.9g") -> None:
-    """Write equal-length columns with a header row."""
+def write_csv(path: str | Path, columns: dict[str, np.ndarray], fmt: str = "%.15g") -> None:
+    """Write equal-length columns with a header row. Fifteen significant digits: GPS seconds
+    (1.4·10⁹) keep their microseconds and longitudes their 0.1 mm (nine digits left GPST on
+    a 10 s grid and longitude on 9 cm)."""
     names = list(columns)
     data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
     np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt=fmt)
