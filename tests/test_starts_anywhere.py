@@ -107,11 +107,9 @@ def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, cut):
     ref = {w: o["drift_m"] for w, o in zip(DRIVE_WINDOWS, full["outages"], strict=True)}
     got = {w: o["drift_m"] for w, o in zip(later, s["outages"], strict=True)}
     for w in later:
-        # within 1.5x + 1 m of the whole log's drift (measured: 230 s 3.2-3.3 vs 3.3, 460 s
-        # 2.6-3.1 vs 2.1) — except the 290 s window, whose 0.65 m on the whole log the cut
-        # runs do not repeat (2.2 m): see the README
-        bar = 3.0 if w == 290 else 1.5 * ref[w] + 1.0
-        assert got[w] < bar, (w, got, ref)
+        # within 1.5x + 1 m of the whole log's drift (measured, whole log / cut at 45 and
+        # 100 s: 230 s 1.02 / 1.02, 0.89; 290 s 1.66 / 2.76, 2.88; 460 s 1.85 / 3.39, 3.60)
+        assert got[w] < 1.5 * ref[w] + 1.0, (w, got, ref)
 
 
 @pytest.mark.parametrize("method", ["pf", "rbpf", "ekf"])
@@ -130,13 +128,9 @@ def test_drive0708_cut_while_moving_1d(drive_full, method):
         drifts[cut] = {w: o["drift_m"] for w, o in zip(later, run.summary["outages"], strict=True)}
     for cut in (45.0, 100.0):
         for w, d in drifts[cut].items():
-            # the whole log's window, or for the PF (one seed of a random filter) the README's
-            # median over seeds 0-9 if larger: 1.5x + 1 m (measured: within it but the PF's
-            # 460 s window, 7.3 and 12.6 m against 3.9 on seed 0 and 8.3 over seeds)
-            ref = drifts[0.0][w]
-            if method == "pf":
-                ref = max(ref, {90: 41.8, 230: 29.2, 290: 40.6, 460: 8.3}[w])
-            assert d < 1.5 * ref + 1.0, (cut, w, drifts)
+            # within 1.5x + 1 m of the whole log's window (measured: every filter and window;
+            # the closest, the RBPF's 460 s window, 1.88 m against 0.68 on the whole log)
+            assert d < 1.5 * drifts[0.0][w] + 1.0, (cut, w, drifts)
 
 
 @pytest.mark.parametrize("model", ["along-track", "strapdown"])

@@ -141,6 +141,15 @@ def fuse(
         "gnss_gated": int(res.gated),
         "gnss_outlier_releases": int(filt.gnss_state[GS_RELEASES]),
         "reseeds": list(getattr(filt, "reseeds", [])),
+        # no standstill needed: the prior is centred on the first fixes, moving or not
+        "start": {
+            "method": "position and velocity: a robust line through the first 3 s of fixes",
+            "t_s": float(imu_t[0]),
+            "d0_m": filt.d_mean,
+            "v0_mps": filt.v_mean,
+            "sigma_d_m": cfg.model.prior_d_sigma,
+            "sigma_v_mps": cfg.model.prior_v_sigma,
+        },
     }
     run = FusionRun(res, gnss_t, gnss_d, keep, outages, summary, truth)
     if truth is not None:

@@ -189,6 +189,7 @@ def run_ins(
     static: np.ndarray | None = None,
 ) -> InsSolution:
     """Align and run the EKF (``method="ekf"``) or the RBPF (``"rbpf"``) over a log."""
+    cfg, gm_info = gnss_error_settings(cfg, fixes)
     c = cfg.strapdown
     if static is None:
         static = detect_static(t, w_frd, f_frd, c)
@@ -422,6 +423,7 @@ def run_ins(
                 "course_from_velocity": course_sd_deg,
             },
             "speed_at_start_mps": float(speed[j0]),
+            "gnss_gm_sigma_m": gm_info,
             **platform_info,
             "initial_gyro_bias_dps": np.degrees(bg0).tolist(),
             "static_for_alignment": static_info,
@@ -641,7 +643,6 @@ def run_logs_3d(
     if degrade_spec is not None:
         fed = degrade_fixes(fixes, degrade_spec[0], degrade_spec[1], degrade_seed)
         cfg = degraded_config(cfg, *degrade_spec)
-    cfg, gm_info = gnss_error_settings(cfg, fed)
     import time
 
     tic = time.perf_counter()
@@ -674,7 +675,7 @@ def run_logs_3d(
         "alignment": sol.info,
         "mount_rpy_deg": info["mount_rpy_deg"],
         "mount_estimate": info["mount_estimate"],
-        "gnss_gm_sigma_m": gm_info,
+        "gnss_gm_sigma_m": sol.info["gnss_gm_sigma_m"],
         "imu_time_base": info["imu_time_base"],
         "input_counts": info["input_counts"],
         "time_origin_gpst_s": t0,
