@@ -48,7 +48,7 @@ def test_every_1d_filter_on_drive0708(drive, degrade):
         # every window is back within 3 m of the truth at most 2 s after its first fix
         rec = [o["recovery_s"] for o in s["outages"]]
         assert all(r is not None and r <= 2.0 for r in rec), (label, rec)
-        # README, seeds 0-9: the PF 1.21-1.38x the RBPF's RMSE with RTK fixes, 0.63-0.79x
+        # README, seeds 0-9: the PF 1.23-1.38x the RBPF's RMSE with RTK fixes, 0.64-0.84x
         # degraded; the EKF and UKF 1.13x and 1.10x
         bar = 1.5 if method == "pf" else 1.2
         assert s["rmse_position_m"] < bar * ref, (label, s["rmse_position_m"], ref)
@@ -89,7 +89,7 @@ def test_monitor_silent_on_the_paper_seeds():
         s = fuse_simulated(c, seed, [Outage(60.0, 20.0)]).summary
         assert s["reseeds"] == [], (seed, s["reseeds"])
         drifts.append(s["outages"][0]["drift_m"])
-    # the paper scenario keeps its accuracy (README: median 3.23 m, worst 7.34 m)
+    # the paper scenario keeps its accuracy (README: median 3.15 m, worst 7.38 m)
     assert np.median(drifts) < 4.0 and max(drifts) < 12.0, drifts
 
 

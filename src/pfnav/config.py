@@ -369,7 +369,7 @@ class FilterConfig(_Section):
         0.2, ge=0, description="roughening K: jitter sigma = K * range * N^(-1/5) [1]"
     )
     roughening_preserve_variance: bool = Field(
-        False, description="shrink copies to their mean so roughening keeps the variance"
+        True, description="shrink copies to their mean so roughening keeps the variance"
     )
     monitor_fixes: int = Field(
         5, ge=0, description="pf: fixes whose NIS the divergence monitor sums; 0: off"

@@ -105,7 +105,7 @@ class ParticleFilterSettings:
     resample: str = "ess"
     ess_threshold: float = 0.5
     roughening: float = 0.2
-    roughening_preserve_variance: bool = False
+    roughening_preserve_variance: bool = True
     monitor_fixes: int = 5
     monitor_false_alarm: float = 1e-6
     seed: int = 0
