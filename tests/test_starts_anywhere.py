@@ -181,3 +181,23 @@ def test_simulated_starts(case):
         assert got["drift_m"] < 12.0, (got, ref)
     else:  # 15 s at walking pace, the carried-sensor constraint (seeds 0-9: 5.6, worst 9.5)
         assert got["drift_m"] < 10.0, got
+
+
+@pytest.mark.parametrize("model", ["along-track", "strapdown"])
+def test_an_imu_that_never_varies_is_one_clear_line(tmp_path, drive_full, model):
+    # a dead sensor logging the same reading for the whole drive, beside good fixes
+    _, pos = drive_full
+    fx = read_fixes(pos, "auto")
+    t = np.arange(fx.t[0], fx.t[-1], 0.01)
+    imu = tmp_path / "imu.csv"
+    rows = "\n".join(f"{x:.3f},0,0,-9.81,0,0,0" for x in t)
+    imu.write_text("t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z\n" + rows + "\n")
+    r = subprocess.run(
+        [sys.executable, "-m", "pfnav.cli", "run", "--model", model, "--imu", str(imu)]
+        + ["--gnss", str(pos), "--out", str(tmp_path / "out"), "--no-figures"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "never varies" in lines[0], r.stderr
