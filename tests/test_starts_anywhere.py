@@ -151,6 +151,7 @@ def test_no_usable_start_is_one_clear_line(tmp_path, drive_full, model):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "too few to find the mount" in lines[0], r.stderr
+    assert str(imu) not in lines[0] or model == "along-track"  # 3-D names the fixes' file
 
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -201,3 +202,4 @@ def test_an_imu_that_never_varies_is_one_clear_line(tmp_path, drive_full, model)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "never varies" in lines[0], r.stderr
+    assert str(imu) in lines[0]  # the sensor's file is named, not the fixes'

@@ -536,7 +536,9 @@ def read_logs_3d(
             use,
         )
     except ValueError as e:
-        raise InputError(f"{gnss_path}: {e}; set [imu] mount_roll_deg/pitch/yaw") from None
+        # name the file the trouble is in: the sensor's, or the fixes'
+        where = imu_path if "IMU's" in str(e) else gnss_path
+        raise InputError(f"{where}: {e}; set [imu] mount_roll_deg/pitch/yaw") from None
     r = rotation_rpy(roll, pitch, yaw)
     llh = np.stack([np.radians(fx.lat_deg), np.radians(fx.lon_deg), fx.h_m], axis=1)
     k = len(fx)
