@@ -203,3 +203,28 @@ def test_an_imu_that_never_varies_is_one_clear_line(tmp_path, drive_full, model)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "never varies" in lines[0], r.stderr
     assert str(imu) in lines[0]  # the sensor's file is named, not the fixes'
+
+
+def test_walk0827_along_track_runs_with_its_example_config(tmp_path):
+    # the default 1-D filter on the walk: it starts (no standstill needed, the handheld mount
+    # found) and stays finite, but cannot bridge a walk (README: RMSE 10.7 m, windows 28.8 and
+    # 33.7 m — a hand tilts the sensor, and one fixed mount reads gravity into the forward axis)
+    pos = require_data("walk0827/gnss_1730_sf.pos")
+    s = _pfnav(
+        "--config",
+        str(WALK),
+        "--imu",
+        str(require_data("walk0827/imu_1730.csv")),
+        "--gnss",
+        str(pos),
+        "--truth",
+        str(pos),
+        "--outage",
+        "25:15",
+        "--outage",
+        "55:15",
+        out=tmp_path,
+    )
+    assert s["samples"]["imu"]["skipped"] == {"truncated_line": 2}
+    assert s["rmse_position_m"] < 12.0
+    assert max(o["drift_m"] for o in s["outages"]) < 40.0
