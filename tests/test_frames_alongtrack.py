@@ -147,3 +147,28 @@ def test_shared_drive_reduction():
     f_s = np.interp(tr.t, ff.t, np.convolve(ff.f_fwd, np.ones(25) / 25, "same"))
     inside = (tr.t > imu.t[0] + 1) & (tr.t < imu.t[-1] - 1)
     assert np.corrcoef(f_s[inside], acc[inside])[0, 1] > 0.85
+
+
+def test_levelled_forward_axis_removes_a_slow_tilt():
+    """A carried sensor whose pitch wanders by ±5° over seconds while the walker's forward
+    acceleration is a step rhythm: the fixed forward axis reads g·sin(pitch) (up to 0.85
+    m/s²); levelled against the 2 s mean specific force it reads the acceleration again."""
+    from pfnav.alongtrack import level_forward_axis
+
+    t = np.arange(0.0, 60.0, 0.01)
+    a_fwd = 0.8 * np.sin(2 * np.pi * 1.9 * t)  # steps average out within the window
+    pitch = np.radians(5.0) * np.sin(2 * np.pi * t / 20.0)
+    # the specific force in a frame pitched nose-up by θ: C_bn (a, 0, −g) =
+    # (a cosθ + g sinθ, 0, a sinθ − g cosθ)
+    f = np.stack(
+        [
+            a_fwd * np.cos(pitch) + G0 * np.sin(pitch),
+            0 * t,
+            a_fwd * np.sin(pitch) - G0 * np.cos(pitch),
+        ],
+        axis=1,
+    )
+    fixed_err = np.abs(f[:, 0] - a_fwd).max()
+    levelled_err = np.abs(level_forward_axis(f, t, 2.0) - a_fwd)[200:-200].max()
+    assert fixed_err > 0.8
+    assert levelled_err < 0.1, levelled_err

@@ -206,9 +206,10 @@ def test_an_imu_that_never_varies_is_one_clear_line(tmp_path, drive_full, model)
 
 
 def test_walk0827_along_track_runs_with_its_example_config(tmp_path):
-    # the default 1-D filter on the walk: it starts (no standstill needed, the handheld mount
-    # found) and stays finite, but cannot bridge a walk (README: RMSE 10.7 m, windows 28.8 and
-    # 33.7 m — a hand tilts the sensor, and one fixed mount reads gravity into the forward axis)
+    # the default 1-D filter on the walk: the handheld mount found, the walker told, and the
+    # forward axis levelled against the slowly varying gravity (a hand tilts the sensor: with
+    # one fixed mount the windows ended 28.8 and 33.7 m off). README: RMSE 2.12 m, windows
+    # 9.9 and 8.0 m
     pos = require_data("walk0827/gnss_1730_sf.pos")
     s = _pfnav(
         "--config",
@@ -226,5 +227,6 @@ def test_walk0827_along_track_runs_with_its_example_config(tmp_path):
         out=tmp_path,
     )
     assert s["samples"]["imu"]["skipped"] == {"truncated_line": 2}
-    assert s["rmse_position_m"] < 12.0
-    assert max(o["drift_m"] for o in s["outages"]) < 40.0
+    assert s["mount_estimated"]["forward_axis_levelled_over_s"] == 2.0
+    assert s["rmse_position_m"] < 2.5
+    assert max(o["drift_m"] for o in s["outages"]) < 11.0

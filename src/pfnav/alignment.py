@@ -302,6 +302,14 @@ def estimate_time_offset(
     }
 
 
+def resolve_platform(setting: str, vel_ned: np.ndarray) -> tuple[str, str]:
+    """``(platform, how)``: the configured platform, or for ``"auto"`` the one
+    :func:`detect_platform` tells from the fixes' NED velocities [m/s]."""
+    if setting == "auto":
+        return detect_platform(np.hypot(vel_ned[:, 0], vel_ned[:, 1]))
+    return setting, "configured"
+
+
 def align_imu_clock(
     imu, fixes_t: np.ndarray, vel_ned: np.ndarray, estimate: bool, platform: str
 ) -> dict:

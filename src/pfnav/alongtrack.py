@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import uniform_filter1d
 from scipy.signal import savgol_filter
 
 from pfnav.config import GnssConfig, ImuConfig
@@ -83,12 +84,38 @@ class ForwardForce:
     estimated: dict
 
 
+CARRIED_LEVEL_WINDOW_S = 2.0  # a walker's accelerations average out over a few steps
+
+
+def level_forward_axis(f_frd: np.ndarray, t: np.ndarray, window_s: float) -> np.ndarray:
+    """The specific force [m/s²] along the platform's forward axis made horizontal at each
+    sample: "up" is the mean specific force over ``window_s`` (gravity, where the platform's
+    own accelerations average out), and the forward axis has its component along it removed.
+
+    For a sensor carried in a hand, which tilts it by degrees as it walks: a fixed mount reads
+    ~0.5 m/s² of gravity into the forward axis (walk0827: outage drift 29 and 34 m; levelled
+    over 2 s, 10 and 8 m). Not for vehicles, whose accelerations last seconds and would be
+    taken for tilt."""
+    n = max(3, int(round(window_s / float(np.median(np.diff(t))))))
+    up = uniform_filter1d(f_frd, n, axis=0, mode="nearest")
+    up /= np.linalg.norm(up, axis=1, keepdims=True)
+    fwd = np.array([1.0, 0.0, 0.0]) - up[:, :1] * up  # x minus its share along up
+    fwd /= np.linalg.norm(fwd, axis=1, keepdims=True)
+    return np.sum(f_frd * fwd, axis=1)
+
+
 def forward_specific_force(
-    imu: ImuSamples, track: AlongTrack, cfg: ImuConfig, use: np.ndarray | None = None
+    imu: ImuSamples,
+    track: AlongTrack,
+    cfg: ImuConfig,
+    use: np.ndarray | None = None,
+    platform: str = "vehicle",
 ) -> ForwardForce:
     """Map the IMU to FRD, remove the mount (given, or estimated in motion:
-    :func:`pfnav.alignment.estimate_mount`) and return the forward specific force (m/s²).
-    ``use`` marks the fixes the estimate may see (not those inside a test outage)."""
+    :func:`pfnav.alignment.estimate_mount`) and return the forward specific force (m/s²);
+    for a pedestrian the forward axis is levelled against the slowly varying gravity
+    (:func:`level_forward_axis`). ``use`` marks the fixes the estimate may see (not those
+    inside a test outage)."""
     from pfnav.alignment import forward_axis_yaw, mount_rotation
 
     f = imu.f_m_s2 @ axis_map(cfg.axes).T
@@ -113,4 +140,9 @@ def forward_specific_force(
         rpy = (rpy[0], rpy[1], forward_axis_yaw(imu.t, f_level, track.t, vel_ned))
         estimated["forward_axis_yaw_deg"] = rpy[2]
     f_vehicle = f @ rotation_rpy(*rpy).T
-    return ForwardForce(imu.t, f_vehicle[:, 0], rpy, estimated or {})
+    estimated = estimated or {}
+    if platform == "pedestrian":
+        estimated["forward_axis_levelled_over_s"] = CARRIED_LEVEL_WINDOW_S
+        f_fwd = level_forward_axis(f_vehicle, imu.t, CARRIED_LEVEL_WINDOW_S)
+        return ForwardForce(imu.t, f_fwd, rpy, estimated)
+    return ForwardForce(imu.t, f_vehicle[:, 0], rpy, estimated)

@@ -342,7 +342,7 @@ def read_log(
     specific force (mount estimated or given), the along-track distance of the fixes, and
     the truth file's fixes on the same origin. ``span`` (from, to) [s from the first fix]
     keeps only that part of the logs, as if they had been cut there (the truth stays whole)."""
-    from pfnav.alignment import align_imu_clock, detect_platform
+    from pfnav.alignment import align_imu_clock, resolve_platform
     from pfnav.alongtrack import along_track, forward_specific_force
     from pfnav.io.imu_logs import read_imu_log
     from pfnav.io.records import cut_to_span
@@ -357,15 +357,11 @@ def read_log(
         raise InputError(f"--from/--to {span}: fewer than two fixes or IMU samples inside")
     track = along_track(fixes, cfg.gnss)
     vel_ned = track.vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
-    platform = (
-        detect_platform(np.hypot(vel_ned[:, 0], vel_ned[:, 1]))[0]
-        if cfg.strapdown.platform == "auto"
-        else cfg.strapdown.platform
-    )
+    platform, _ = resolve_platform(cfg.strapdown.platform, vel_ned)
     time_info["residual_offset"] = align_imu_clock(
         imu, track.t, vel_ned, cfg.imu.estimate_time_offset, platform
     )
-    force = forward_specific_force(imu, track, cfg.imu)
+    force = forward_specific_force(imu, track, cfg.imu, platform=platform)
     t0 = float(imu.t[0])  # a run's own origin keeps float64 time steps exact
     truth = None
     if truth_path is not None:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnav.alignment import align_imu_clock, detect_platform, mount_rotation
+from pfnav.alignment import align_imu_clock, detect_platform, mount_rotation, resolve_platform
 from pfnav.alongtrack import along_track
 from pfnav.config import PfnavConfig, StrapdownConfig
 from pfnav.earth import OMEGA_IE, radii_array
@@ -512,11 +512,7 @@ def read_logs_3d(
     # the fixes' velocity (reported, or of the smoothed track) for the clock and the mount
     vel_enu = along_track(fx, cfg.gnss).vel_enu
     vel_ned = vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
-    platform = (
-        detect_platform(np.hypot(vel_ned[:, 0], vel_ned[:, 1]))[0]
-        if cfg.strapdown.platform == "auto"
-        else cfg.strapdown.platform
-    )
+    platform, _ = resolve_platform(cfg.strapdown.platform, vel_ned)
     time_info["residual_offset"] = align_imu_clock(
         imu, fx.t, vel_ned, cfg.imu.estimate_time_offset, platform
     )
