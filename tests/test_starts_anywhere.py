@@ -34,6 +34,16 @@ def _pfnav(*args: str, out: Path) -> dict:
     return json.loads((out / "summary.json").read_text())
 
 
+def _walk_inputs(gnss: str) -> list[str]:
+    """walk0827's IMU, the fixes ``gnss``, the RTK track as truth and the two 15 s windows."""
+    pos = str(require_data("walk0827/gnss_1730_sf.pos"))
+    return [
+        *("--imu", str(require_data("walk0827/imu_1730.csv"))),
+        *("--gnss", str(require_data(f"walk0827/{gnss}")), "--truth", pos),
+        *("--outage", "25:15", "--outage", "55:15"),
+    ]
+
+
 def test_receivers_own_log_gives_nav_pvt_with_velocities():
     # NMEA, RAWX and SFRBX interleaved with NAV-PVT: the UBX frames win the detection
     fx = read_fixes(require_data("walk0827/gnss_1730.ubx"), "auto")
@@ -44,7 +54,6 @@ def test_receivers_own_log_gives_nav_pvt_with_velocities():
 @pytest.mark.parametrize("gnss", ["gnss_1730_sf.pos", "gnss_1730.ubx"], ids=["rtk", "nav-pvt"])
 @pytest.mark.parametrize("method", ["ekf", "rbpf"])
 def test_walk0827_bridges_both_windows(tmp_path, method, gnss):
-    pos = require_data("walk0827/gnss_1730_sf.pos")
     s = _pfnav(
         "--config",
         str(WALK),
@@ -52,16 +61,7 @@ def test_walk0827_bridges_both_windows(tmp_path, method, gnss):
         "strapdown",
         "--filter",
         method,
-        "--imu",
-        str(require_data("walk0827/imu_1730.csv")),
-        "--gnss",
-        str(require_data(f"walk0827/{gnss}")),
-        "--truth",
-        str(pos),
-        "--outage",
-        "25:15",
-        "--outage",
-        "55:15",
+        *_walk_inputs(gnss),
         out=tmp_path,
     )
     assert s["alignment"]["platform"] == "pedestrian", s["alignment"]["how"]
@@ -151,7 +151,8 @@ def test_no_usable_start_is_one_clear_line(tmp_path, drive_full, model):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "too few to find the mount" in lines[0], r.stderr
-    assert str(imu) not in lines[0] or model == "along-track"  # 3-D names the fixes' file
+    if model == "strapdown":  # the trouble is in the fixes: their file is named
+        assert lines[0].startswith(f"pfnav: error: {pos}:"), lines[0]
 
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -210,22 +211,7 @@ def test_walk0827_along_track_runs_with_its_example_config(tmp_path):
     # forward axis levelled against the slowly varying gravity (a hand tilts the sensor: with
     # one fixed mount the windows ended 28.8 and 33.7 m off). README: RMSE 2.12 m, windows
     # 9.9 and 8.0 m
-    pos = require_data("walk0827/gnss_1730_sf.pos")
-    s = _pfnav(
-        "--config",
-        str(WALK),
-        "--imu",
-        str(require_data("walk0827/imu_1730.csv")),
-        "--gnss",
-        str(pos),
-        "--truth",
-        str(pos),
-        "--outage",
-        "25:15",
-        "--outage",
-        "55:15",
-        out=tmp_path,
-    )
+    s = _pfnav("--config", str(WALK), *_walk_inputs("gnss_1730_sf.pos"), out=tmp_path)
     assert s["samples"]["imu"]["skipped"] == {"truncated_line": 2}
     assert s["mount_estimated"]["forward_axis_levelled_over_s"] == 2.0
     assert s["rmse_position_m"] < 2.5
