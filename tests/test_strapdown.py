@@ -162,6 +162,7 @@ ERROR_FREE = {
     "acc_bias_sigma": 0.0,
     "gyro_noise_density_dps": 0.0,
     "gyro_bias_sigma_dps": 0.0,
+    "gyro_bias_turn_on_dps": 0.0,
     "mount_rpy_deg": [0.0, 0.0, 0.0],
 }
 
@@ -211,6 +212,7 @@ def test_simulated_sensor_errors_have_their_configured_size():
                 acc_bias_sigma=0.0,
                 gyro_noise_density_dps=0.0,
                 gyro_bias_sigma_dps=0.0,
+                gyro_bias_turn_on_dps=0.0,
             )
         ),
         seed=5,

@@ -108,8 +108,11 @@ class Simulation3DConfig(_Section):
     gyro_noise_density_dps: float = Field(
         0.05, ge=0, description="gyro white noise [deg/s/sqrt(Hz)]"
     )
+    gyro_bias_turn_on_dps: float = Field(
+        1.0, ge=0, description="gyro turn-on bias, Gaussian sigma, constant [deg/s]"
+    )
     gyro_bias_sigma_dps: float = Field(
-        1.0, ge=0, description="gyro bias stability: GM sigma, drawn at turn-on [deg/s]"
+        0.1, ge=0, description="gyro in-run bias: GM sigma about the turn-on value [deg/s]"
     )
     gyro_bias_tau_s: float = Field(1000.0, gt=0, description="gyro bias correlation time [s]")
     gyro_scale_sigma: float = Field(0.0, ge=0, description="gyro scale-factor sigma [1]")
@@ -225,12 +228,26 @@ class StrapdownConfig(_Section):
     Everything is converted to SI units (radians) before a kernel sees it."""
 
     acc_noise_density: float = Field(
-        0.002, gt=0, description="accelerometer white noise [m/s^2/sqrt(Hz)]"
+        0.002,
+        gt=0,
+        description="accelerometer white noise [m/s^2/sqrt(Hz)]; on a real log left unset, "
+        "estimated from the log (pfnav.sensors.noise)",
     )
-    gyro_noise_density_dps: float = Field(0.05, gt=0, description="gyro noise [deg/s/sqrt(Hz)]")
+    gyro_noise_density_dps: float = Field(
+        0.05,
+        gt=0,
+        description="gyro noise [deg/s/sqrt(Hz)]; on a real log left unset, estimated",
+    )
     acc_bias_sigma: float = Field(0.1, gt=0, description="accelerometer bias GM sigma [m/s^2]")
     acc_bias_tau_s: float = Field(1000.0, gt=0, description="accelerometer bias GM time [s]")
-    gyro_bias_sigma_dps: float = Field(1.0, gt=0, description="gyro bias GM sigma [deg/s]")
+    gyro_bias_sigma_dps: float = Field(
+        0.1, gt=0, description="gyro in-run bias GM sigma (its wander while running) [deg/s]"
+    )
+    gyro_bias_turn_on_dps: float = Field(
+        1.0,
+        gt=0,
+        description="gyro bias sigma at turn-on: the prior when no standstill gives it [deg/s]",
+    )
     gyro_bias_tau_s: float = Field(1000.0, gt=0, description="gyro bias GM time [s]")
     scale_factors: bool = Field(False, description="21 states: estimate scale factors too")
     acc_scale_sigma: float = Field(0.01, gt=0, description="accelerometer scale sigma [1]")

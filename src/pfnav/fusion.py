@@ -5,6 +5,7 @@ Used by ``pfnav run`` and ``pfnav demo``; a library user can call :func:`fuse` o
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -35,6 +36,7 @@ from pfnav.io.writers import (
     write_rtklib_pos,
 )
 from pfnav.models.along_track import GS_RELEASES, STATE_NAMES, AlongTrackModel
+from pfnav.sensors.noise import white_noise_density
 
 
 @dataclass
@@ -329,6 +331,7 @@ class AlongTrackLog:
     counts: dict
     time_info: dict
     force: object
+    acc_noise_density: float = math.nan  # what the log shows (pfnav.sensors.noise) [m/s²/√Hz]
 
 
 def read_log(
@@ -381,9 +384,59 @@ def read_log(
     }
     if dropped_q:
         counts["gnss"]["skipped"][f"quality_worse_than_{cfg.gnss.max_quality}"] = dropped_q
+    q = white_noise_density(imu.t, force.f_fwd)
     return AlongTrackLog(
-        t0, imu.t - t0, force.f_fwd, track, fixes, d_std, truth, counts, time_info, force
+        t0, imu.t - t0, force.f_fwd, track, fixes, d_std, truth, counts, time_info, force, q
     )
+
+
+# The along-track model on a real log reads whatever its one axis cannot tell apart from a
+# bias as bias: the share of gravity on a grade (1 deg: 0.17 m/s²), the vibration's slow
+# part, the turn's lever on a mount a little off the forward axis. The paper's datasheet
+# Gauss–Markov bias (0.0447 m/s² over 1000 s) is a sensor's; a reduction's wanders by a
+# tenth of a m/s² over a minute (drive0708 and walk0827 alike), from a prior of ±0.3.
+REDUCTION_BIAS = {
+    "bias_sigma": 0.1,
+    "bias_tau_s": 60.0,
+    "prior_bias_low": -0.3,
+    "prior_bias_high": 0.3,
+}
+
+
+# The along-track distance is the fixes' path length: its slow error is at least the
+# reduction's (the path smoothed over [gnss] smoothing_s, a walker's sway), whatever the
+# receiver says of its own fix.
+REDUCTION_GNSS_FLOOR_M = 0.05
+
+
+def log_model_settings(cfg: PfnavConfig, log: AlongTrackLog) -> tuple[PfnavConfig, dict]:
+    """The along-track model the filter assumes on a real log, wherever ``[model]`` leaves a
+    value unset: the accelerometer noise the log shows, the reduction's bias
+    (:data:`REDUCTION_BIAS`), and a slow GNSS error no larger than the fixes' own reported
+    sigma (a receiver that says 1 cm has no metre-level wander to carry; but at least
+    :data:`REDUCTION_GNSS_FLOOR_M`). Returns the
+    configuration and, per value, where it came from."""
+    m = cfg.model
+    given = m.model_fields_set
+    upd, info = {}, {}
+    if "acc_noise_density" not in given and np.isfinite(log.acc_noise_density):
+        upd["acc_noise_density"] = log.acc_noise_density
+        info["acc_noise_density"] = "estimated from the log"
+    for k, v in REDUCTION_BIAS.items():
+        if k not in given:
+            upd[k] = v
+            info[k] = "the along-track reduction's bias"
+    if log.d_std is not None and "gnss_gm_sigma_m" not in given:
+        reported = max(float(np.nanmedian(log.d_std)), REDUCTION_GNSS_FLOOR_M)
+        if reported < m.gnss_gm_sigma_m:
+            upd["gnss_gm_sigma_m"] = reported
+            info["gnss_gm_sigma_m"] = "capped at the fixes' reported sigma (5 cm at least)"
+    cfg = cfg.model_copy(update={"model": m.model_copy(update=upd)})
+    out = {
+        k: {"value": getattr(cfg.model, k), "source": info.get(k, "config or default")}
+        for k in ("acc_noise_density", *REDUCTION_BIAS, "gnss_sigma_m", "gnss_gm_sigma_m")
+    }
+    return cfg, out
 
 
 def degraded_inputs(
@@ -393,6 +446,7 @@ def degraded_inputs(
     — their σ, and the configuration that tells the filter what was done to them."""
     from pfnav.alongtrack import degrade
 
+    cfg, _ = log_model_settings(cfg, log)
     if degrade_spec is None:
         return cfg, log.track.d, log.d_std
     sigma, tau = degrade_spec
@@ -427,6 +481,7 @@ def run_logs(
     scored against ``truth_path``'s fixes (the same reduction) when given; ``span`` cuts the
     logs (:func:`read_log`)."""
     log = read_log(cfg, imu_path, gnss_path, truth_path, span)
+    _, model_info = log_model_settings(cfg, log)
     cfg, d_in, d_std = degraded_inputs(cfg, log, degrade_spec, degrade_seed)
     track, fixes, t0 = log.track, log.fixes, log.t0
     run = fuse(
@@ -447,6 +502,7 @@ def run_logs(
         "time_origin_gpst_s": t0,
     }
     run.summary["imu_time_base"] = log.time_info
+    run.summary["model_settings"] = model_info
     run.summary["mount_rpy_deg"] = list(log.force.mount_rpy_deg)
     run.summary["mount_estimated"] = log.force.estimated
     # the fused along-track position back on the map: along the fixes' track

@@ -190,6 +190,7 @@ def run_ins(
 ) -> InsSolution:
     """Align and run the EKF (``method="ekf"``) or the RBPF (``"rbpf"``) over a log."""
     cfg, gm_info = gnss_error_settings(cfg, fixes)
+    cfg, noise_info = noise_settings(cfg, t, w_frd, f_frd)
     c = cfg.strapdown
     if static is None:
         static = detect_static(t, w_frd, f_frd, c)
@@ -310,7 +311,7 @@ def run_ins(
             np.full(
                 3,
                 math.radians(
-                    c.init_gyro_bias_sigma_dps if w_mean is not None else c.gyro_bias_sigma_dps
+                    c.init_gyro_bias_sigma_dps if w_mean is not None else c.gyro_bias_turn_on_dps
                 )
                 ** 2,
             ),
@@ -368,6 +369,12 @@ def run_ins(
     if c.gnss_gm_sigma_m > 0:
         # a receiver's sigma is its whole error; the Gauss-Markov state takes its slow part
         std = np.sqrt(np.clip(std**2 - gm**2, 0.0, None))
+    if not c.estimate_time_offset:
+        # the IMU's clock is known to the fixes' only to time_offset_sigma_s: a timing error
+        # dt puts the fix v*dt along each axis from where the IMU's track is at that time
+        v_h = np.nan_to_num(course_vel)
+        v_d = np.nan_to_num(fixes.vel_ned[:, 2])
+        std = np.hypot(std, np.column_stack([v_h, v_d]) * c.time_offset_sigma_s)
     std = np.maximum(std, c.gnss_sigma_floor_m)
     res = ins_bank_run(
         np.ascontiguousarray(t, float),
@@ -424,6 +431,7 @@ def run_ins(
             },
             "speed_at_start_mps": float(speed[j0]),
             "gnss_gm_sigma_m": gm_info,
+            "imu_noise": noise_info,
             **platform_info,
             "initial_gyro_bias_dps": np.degrees(bg0).tolist(),
             "static_for_alignment": static_info,
@@ -590,6 +598,34 @@ def degraded_config(cfg: PfnavConfig, sigma: float, tau: float) -> PfnavConfig:
     return cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=upd)})
 
 
+def noise_settings(
+    cfg: PfnavConfig, t: np.ndarray, w_frd: np.ndarray, f_frd: np.ndarray
+) -> tuple[PfnavConfig, dict]:
+    """The accelerometer and gyro noise densities the filter assumes: the config's where it
+    sets them, else what the log shows (:func:`pfnav.sensors.noise.white_noise_density`: the
+    sensor's white noise with the platform's vibration, which a datasheet does not know)."""
+    from pfnav.sensors.noise import white_noise_density
+
+    c = cfg.strapdown
+    info, upd = {}, {}
+    for name, x, unit in (
+        ("acc_noise_density", f_frd, 1.0),
+        ("gyro_noise_density_dps", w_frd, math.degrees(1.0)),
+    ):
+        if name in c.model_fields_set:
+            info[name] = {"value": getattr(c, name), "source": "config"}
+            continue
+        q = white_noise_density(t, x) * unit
+        if not (np.isfinite(q) and q > 0):
+            info[name] = {"value": getattr(c, name), "source": "default (log too short)"}
+            continue
+        upd[name] = q
+        info[name] = {"value": q, "source": "estimated from the log"}
+    if upd:
+        cfg = cfg.model_copy(update={"strapdown": c.model_copy(update=upd)})
+    return cfg, info
+
+
 def gnss_error_settings(cfg: PfnavConfig, fixes: Fixes3D) -> tuple[PfnavConfig, dict]:
     """The slow (Gauss–Markov) GNSS error the filter carries: the configured sigma, but never
     more than the fixes' own reported horizontal sigma (median) — a receiver that says 1 cm
@@ -674,6 +710,7 @@ def run_logs_3d(
         "mount_rpy_deg": info["mount_rpy_deg"],
         "mount_estimate": info["mount_estimate"],
         "gnss_gm_sigma_m": sol.info["gnss_gm_sigma_m"],
+        "imu_noise": sol.info["imu_noise"],
         "imu_time_base": info["imu_time_base"],
         "input_counts": info["input_counts"],
         "time_origin_gpst_s": t0,

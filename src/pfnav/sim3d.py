@@ -268,8 +268,14 @@ def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
         axis=1,
     )
     g_sigma = math.radians(cfg.gyro_bias_sigma_dps)
+    g_on = math.radians(cfg.gyro_bias_turn_on_dps)
     b_g = np.stack(
-        [simulate_gauss_markov(t, g_sigma, cfg.gyro_bias_tau_s, rng) for _ in range(3)], axis=1
+        [
+            g_on * rng.standard_normal()
+            + simulate_gauss_markov(t, g_sigma, cfg.gyro_bias_tau_s, rng)
+            for _ in range(3)
+        ],
+        axis=1,
     )
     s_a = rng.normal(0.0, cfg.acc_scale_sigma, 3) if cfg.acc_scale_sigma > 0 else np.zeros(3)
     s_g = rng.normal(0.0, cfg.gyro_scale_sigma, 3) if cfg.gyro_scale_sigma > 0 else np.zeros(3)
@@ -431,7 +437,7 @@ def walking_config(**overrides) -> Simulation3DConfig:
         "lever_arm_frd_m": [0.0, 0.0, 0.0],
         "acc_noise_density": 0.01,
         "gyro_noise_density_dps": 0.1,
-        "gyro_bias_sigma_dps": 0.5,
+        "gyro_bias_turn_on_dps": 0.5,
         "gnss_white_sigma_m": 0.02,
         "gnss_gm_sigma_m": 0.0,
         "gnss_vel_sigma_mps": 0.05,
