@@ -124,10 +124,18 @@ class Simulation3DConfig(_Section):
 
 
 class ModelConfig(_Section):
-    """The along-track model as the filter believes it (noises and prior)."""
+    """The along-track model as the filter believes it (noises and prior).
+
+    On a real log (``pfnav run`` with log formats) a value left unset is not this default
+    but the log's: the accelerometer noise estimated from it, the reduction's bias
+    (``fusion.REDUCTION_BIAS``), the GNSS wander capped at the fixes' reported sigma;
+    ``summary.json`` ``model_settings`` says which."""
 
     acc_noise_density: float = Field(
-        0.002, gt=0, description="accelerometer white noise [m/s^2/sqrt(Hz)]"
+        0.002,
+        gt=0,
+        description="accelerometer white noise [m/s^2/sqrt(Hz)]; on a real log left unset, "
+        "estimated from the log",
     )
     jerk_noise_density: float = Field(
         1.0, gt=0, description="random-walk density of the acceleration [m/s^3/sqrt(Hz)]"
