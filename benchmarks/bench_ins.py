@@ -17,7 +17,7 @@ import numpy as np
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage
 from pfnav.fusion3d import Fixes3D, run_ins
-from pfnav.sim3d import simulate_drive_3d
+from pfnav.sim.drive3d import simulate_drive_3d
 
 
 def main() -> None:

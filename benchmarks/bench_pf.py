@@ -19,7 +19,7 @@ import time
 
 from pfnav.config import PfnavConfig
 from pfnav.filters.particle import run_particle_filter
-from pfnav.sim import simulate
+from pfnav.sim.drive1d import simulate
 
 
 def main() -> None:

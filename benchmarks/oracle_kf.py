@@ -20,7 +20,7 @@ import numpy as np
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage, end_index
 from pfnav.filters.sequential import initial_guess
-from pfnav.sim import simulate
+from pfnav.sim.drive1d import simulate
 
 
 def run(seed: int, cfg: PfnavConfig, jerk: float = 1.0) -> tuple[float, float, float]:

@@ -23,7 +23,7 @@ import numpy as np
 from pfnav.config import Simulation3DConfig, load_config
 from pfnav.evaluate.outages import Outage
 from pfnav.fusion3d import run_logs_3d
-from pfnav.sim3d import simulate_drive_3d, walking_config, write_drive_3d
+from pfnav.sim.drive3d import simulate_drive_3d, walking_config, write_drive_3d
 
 CASES = ("standing", "moving", "positions-only", "yaw-90", "upside-down", "walking")
 

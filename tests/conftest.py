@@ -9,7 +9,7 @@ import pytest
 
 from pfnav.cli import write_simulation
 from pfnav.config import SimulationConfig
-from pfnav.sim import simulate
+from pfnav.sim.drive1d import simulate
 
 
 def data_dir() -> Path | None:
@@ -53,7 +53,7 @@ def drive0708_mount_error_deg(rpy_deg) -> float:
     import numpy as np
     from scipy.spatial.transform import Rotation
 
-    from pfnav.frames import axis_map, rotation_rpy
+    from pfnav.nav.frames import axis_map, rotation_rpy
 
     up = rotation_rpy(0.0, -6.8, 5.35) @ axis_map("-x,+y,-z")
     return float(np.degrees(Rotation.from_matrix(rotation_rpy(*rpy_deg) @ up.T).magnitude()))

@@ -8,10 +8,10 @@ import pymap3d
 import pytest
 from conftest import require_data
 
-from pfnav.alongtrack import along_track, degrade, forward_specific_force
 from pfnav.config import GnssConfig, ImuConfig
-from pfnav.frames import G0, axis_map, geodetic_to_enu, roll_pitch_from_gravity, rotation_rpy
 from pfnav.io.records import GnssFixes, ImuSamples
+from pfnav.nav.frames import G0, axis_map, geodetic_to_enu, roll_pitch_from_gravity, rotation_rpy
+from pfnav.nav.reduction import along_track, degrade, forward_specific_force
 
 
 def test_geodetic_conversions_against_published_points():
@@ -113,7 +113,7 @@ def test_mount_found_in_motion_at_any_orientation(mount, t_start):
     imu = ImuSamples(t[k], (f_imu @ axis_map("-x,+y,-z").T)[k])  # logged on x-back, z-up
     tg = t[::25]
     vel_enu = np.stack([speed * np.sin(course), speed * np.cos(course), 0 * speed], 1)[::25]
-    from pfnav.alongtrack import AlongTrack
+    from pfnav.nav.reduction import AlongTrack
 
     track = AlongTrack(
         tg, np.zeros(tg.size), speed[::25], np.zeros((tg.size, 3)), (0, 0, 0), vel_enu
@@ -153,7 +153,7 @@ def test_levelled_forward_axis_removes_a_slow_tilt():
     """A carried sensor whose pitch wanders by ±5° over seconds while the walker's forward
     acceleration is a step rhythm: the fixed forward axis reads g·sin(pitch) (up to 0.85
     m/s²); levelled against the 2 s mean specific force it reads the acceleration again."""
-    from pfnav.alongtrack import level_forward_axis
+    from pfnav.nav.reduction import level_forward_axis
 
     t = np.arange(0.0, 60.0, 0.01)
     a_fwd = 0.8 * np.sin(2 * np.pi * 1.9 * t)  # steps average out within the window

@@ -22,8 +22,8 @@ from pfnav.models.strapdown import (
     nhc_rows,
     scalar_update,
 )
-from pfnav.sim3d import simulate_drive_3d
-from pfnav.strapdown import mechanize_step, q_from_euler, q_mul
+from pfnav.nav.mechanization import mechanize_step, q_from_euler, q_mul
+from pfnav.sim.drive3d import simulate_drive_3d
 
 LLH0 = np.array([math.radians(40.1), math.radians(-105.1), 1600.0])
 

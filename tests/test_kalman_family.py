@@ -11,7 +11,7 @@ from pfnav.config import ModelConfig, SimulationConfig
 from pfnav.filters.kalman import KalmanFilter, project_scale
 from pfnav.filters.particle import ParticleFilterSettings, run_filter
 from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
-from pfnav.sim import simulate
+from pfnav.sim.drive1d import simulate
 
 
 @pytest.fixture(scope="module")

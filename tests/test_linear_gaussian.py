@@ -13,7 +13,7 @@ from kalman_reference import linear_model, reference_kf
 
 from pfnav.config import SimulationConfig
 from pfnav.filters.particle import ParticleFilterSettings, run_particle_filter
-from pfnav.sim import simulate
+from pfnav.sim.drive1d import simulate
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import pytest
 
 from pfnav.config import Simulation3DConfig
 from pfnav.sensors.noise import white_noise_density
-from pfnav.sim3d import simulate_drive_3d, walking_config
+from pfnav.sim.drive3d import simulate_drive_3d, walking_config
 
 
 @pytest.mark.parametrize("rate_hz", [100.0, 200.0])

@@ -56,7 +56,7 @@ def test_every_1d_filter_on_drive0708(drive, degrade):
 
 def test_cloud_started_2km_away_returns_and_is_reported():
     from pfnav.evaluate.metrics import truth_at
-    from pfnav.sim import simulate
+    from pfnav.sim.drive1d import simulate
 
     errors, summaries = {}, {}
     for label, over in (("2 km off", {"model.prior_d_mean": 2000.0}), ("on the fixes", {})):

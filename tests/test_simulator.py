@@ -7,7 +7,7 @@ import pytest
 
 from pfnav.config import SimulationConfig
 from pfnav.sensors.gauss_markov import simulate_gauss_markov
-from pfnav.sim import simulate
+from pfnav.sim.drive1d import simulate
 
 
 def test_drive_shape_and_kinematics():

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pfnav.config import Simulation3DConfig
-from pfnav.earth import (
+from pfnav.nav.earth import (
     OMEGA_IE,
     gravity_ned,
     gravity_ned_array,
@@ -19,8 +19,7 @@ from pfnav.earth import (
     radii_array,
     transport_rate_ned,
 )
-from pfnav.sim3d import simulate_drive_3d, walking_config
-from pfnav.strapdown import (
+from pfnav.nav.mechanization import (
     dcm_from_q_array,
     euler_from_q_array,
     navigate,
@@ -28,6 +27,7 @@ from pfnav.strapdown import (
     q_from_euler_array,
     q_to_dcm,
 )
+from pfnav.sim.drive3d import simulate_drive_3d, walking_config
 
 
 def _ned_error_m(llh: np.ndarray, ref: np.ndarray) -> np.ndarray:

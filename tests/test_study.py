@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 from pfnav.cli import app
 from pfnav.evaluate import study
 from pfnav.evaluate.bound import mixture_information, pcrlb
-from pfnav.scenarios import get_scenario
+from pfnav.sim.scenarios import get_scenario
 
 runner = CliRunner()
 

@@ -38,7 +38,7 @@ def _load(config: Path | None, overrides: dict, scenario: str | None = None) -> 
     """The file's settings, then the scenario's, then the command line's."""
     base: dict = {}
     if scenario is not None:
-        from pfnav.scenarios import get_scenario
+        from pfnav.sim.scenarios import get_scenario
 
         try:
             base = dict(get_scenario(scenario).overrides)
@@ -70,10 +70,10 @@ def simulate(
     ] = "along-track",
 ) -> None:
     """Simulate a drive with an MTi-G-like IMU and GPS (1-D, or 3-D with the gyro)."""
-    from pfnav.sim import simulate as simulate_drive
+    from pfnav.sim.drive1d import simulate as simulate_drive
 
     if model == "strapdown":
-        from pfnav.sim3d import simulate_drive_3d, write_drive_3d
+        from pfnav.sim.drive3d import simulate_drive_3d, write_drive_3d
 
         try:
             cfg = _load(config, {"simulation3d.duration_s": duration})
@@ -313,7 +313,7 @@ def demo(
 ) -> None:
     """Simulate seed 1, fuse with N = 100 and a 20 s outage at 60 s, print a summary."""
     from pfnav.fusion import run_files
-    from pfnav.sim import simulate as simulate_drive
+    from pfnav.sim.drive1d import simulate as simulate_drive
 
     cfg = PfnavConfig()
     data = out / "data"
@@ -334,7 +334,7 @@ def demo(
 def compare(
     out: Annotated[Path, typer.Option(help="output folder")],
     runs: Annotated[int, typer.Option(help="seeded simulations R")] = 20,
-    scenario: Annotated[str, typer.Option(help="a scenario name (see pfnav.scenarios)")] = (
+    scenario: Annotated[str, typer.Option(help="a scenario name (see pfnav.sim.scenarios)")] = (
         "paper"
     ),
     particles: Annotated[
@@ -355,7 +355,7 @@ def compare(
 ) -> None:
     """Every filter on R seeded simulations of a scenario, beside the PCRLB, on Dask."""
     from pfnav.evaluate import study
-    from pfnav.scenarios import get_scenario
+    from pfnav.sim.scenarios import get_scenario
 
     try:
         sc = get_scenario(scenario)

@@ -175,7 +175,7 @@ def fuse(
 def fuse_simulated(cfg: PfnavConfig, seed: int, outages: list[Outage]) -> FusionRun:
     """Simulate the drive of ``cfg.simulation`` with ``seed`` and fuse it, scored against its
     truth (the filter keeps its own seed, ``cfg.filter.seed``)."""
-    from pfnav.sim import simulate
+    from pfnav.sim.drive1d import simulate
 
     sim = simulate(cfg.simulation, seed)
     return fuse(cfg, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d, outages=outages, truth=sim.truth)
@@ -345,10 +345,10 @@ def read_log(
     specific force (mount estimated or given), the along-track distance of the fixes, and
     the truth file's fixes on the same origin. ``span`` (from, to) [s from the first fix]
     keeps only that part of the logs, as if they had been cut there (the truth stays whole)."""
-    from pfnav.alignment import align_imu_clock, resolve_platform
-    from pfnav.alongtrack import along_track, forward_specific_force
     from pfnav.io.imu_logs import read_imu_log
     from pfnav.io.records import cut_to_span
+    from pfnav.nav.alignment import align_imu_clock, resolve_platform
+    from pfnav.nav.reduction import along_track, forward_specific_force
 
     fixes_all = read_fixes(gnss_path, cfg.gnss.format)
     keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)
@@ -444,7 +444,7 @@ def degraded_inputs(
 ) -> tuple[PfnavConfig, np.ndarray, np.ndarray | None]:
     """The fixes the filter is fed — the log's, or a seeded noisier copy (``--gnss-degrade``)
     — their σ, and the configuration that tells the filter what was done to them."""
-    from pfnav.alongtrack import degrade
+    from pfnav.nav.reduction import degrade
 
     cfg, _ = log_model_settings(cfg, log)
     if degrade_spec is None:

@@ -22,10 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnav.alignment import align_imu_clock, detect_platform, mount_rotation, resolve_platform
-from pfnav.alongtrack import along_track
 from pfnav.config import PfnavConfig, StrapdownConfig
-from pfnav.earth import OMEGA_IE, radii_array
 from pfnav.evaluate.outages import Outage, apply_outages, outage_metrics
 from pfnav.filters.ins import (
     N_OPT,
@@ -46,11 +43,14 @@ from pfnav.filters.ins import (
     ins_bank_run,
 )
 from pfnav.filters.resampling import RESAMPLER_CODES
-from pfnav.frames import axis_map, rotation_rpy, static_mask
 from pfnav.io.records import cut_to_span
 from pfnav.io.tables import InputError
 from pfnav.models.strapdown import StrapdownModel
-from pfnav.strapdown import q_from_euler, q_from_euler_array, q_to_dcm
+from pfnav.nav.alignment import align_imu_clock, detect_platform, mount_rotation, resolve_platform
+from pfnav.nav.earth import OMEGA_IE, radii_array
+from pfnav.nav.frames import axis_map, rotation_rpy, static_mask
+from pfnav.nav.mechanization import q_from_euler, q_from_euler_array, q_to_dcm
+from pfnav.nav.reduction import along_track
 
 
 @dataclass
@@ -124,7 +124,7 @@ def detect_static(t: np.ndarray, w_frd: np.ndarray, f_frd: np.ndarray, c: Strapd
 
 def platform_settings(c: StrapdownConfig, speed: np.ndarray) -> tuple[StrapdownConfig, dict]:
     """The strapdown settings for the platform (``c.platform``, or told from the fixes'
-    speeds — :func:`pfnav.alignment.detect_platform`) and how it was found.
+    speeds — :func:`pfnav.nav.alignment.detect_platform`) and how it was found.
 
     A vehicle keeps the non-holonomic constraint as configured. A walker carries the sensor
     facing roughly where they go, but a hand sways and the steps bob: no rigid constraint,
@@ -495,7 +495,7 @@ def read_logs_3d(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fixes3D, dict]:
     """An IMU log and GNSS fixes for the 3-D filters: the IMU through the axis map and the
     mount into the platform frame (estimated in motion from the fixes' velocities outside
-    ``outages`` — :func:`pfnav.alignment.estimate_mount` — where the config or
+    ``outages`` — :func:`pfnav.nav.alignment.estimate_mount` — where the config or
     ``mount_yaw_deg`` does not give it), the fixes in NED, one run clock (seconds from the
     first IMU sample). ``span`` (from, to) [s from the first fix] keeps only that part of
     the logs, as if they had been cut there. Returns t, ω_frd, f_frd, fixes, info."""

@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from pfnav.config import PfnavConfig
-from pfnav.sim import simulate
+from pfnav.sim.drive1d import simulate
 
 N_BOUND = 8
 

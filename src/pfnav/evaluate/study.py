@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from pfnav.evaluate.outages import Outage
-from pfnav.scenarios import get_scenario
+from pfnav.sim.scenarios import get_scenario
 
 ERROR_RATE_HZ = 10.0  # per-time errors are kept at this rate for the RMSE-over-time figure
 ROW_KEYS = (

@@ -26,7 +26,6 @@ import math
 import numpy as np
 from numba import njit
 
-from pfnav.earth import earth_rate_ned, radii
 from pfnav.filters.particle import normalise_log_weights
 from pfnav.filters.resampling import draw_ancestors
 from pfnav.models.strapdown import (
@@ -50,7 +49,8 @@ from pfnav.models.strapdown import (
     propagate_covariance,
     scalar_update,
 )
-from pfnav.strapdown import euler_from_q, mechanize_step, q_from_rotvec, q_mul, q_to_dcm
+from pfnav.nav.earth import earth_rate_ned, radii
+from pfnav.nav.mechanization import euler_from_q, mechanize_step, q_from_rotvec, q_mul, q_to_dcm
 
 # option vector of the kernel
 OPT_NHC = 0  # 1: non-holonomic constraint while moving

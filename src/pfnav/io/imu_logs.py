@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from pfnav.config import ImuConfig
-from pfnav.frames import G0
 from pfnav.io.records import ImuSamples, note_skip
 from pfnav.io.tables import InputError
 from pfnav.io.timetag import counter_time_base, line_end_offsets, read_timetag
+from pfnav.nav.frames import G0
 
 
 def timetag_path(path: Path) -> Path:

@@ -1,6 +1,6 @@
 """The strapdown INS/GNSS error-state model: what is estimated, for every 3-D filter.
 
-The nominal state of one navigator is the strapdown solution of :mod:`pfnav.strapdown`
+The nominal state of one navigator is the strapdown solution of :mod:`pfnav.nav.mechanization`
 (attitude ``q_nb``, NED velocity, geodetic position) plus the sensor-error estimates: the
 accelerometer and gyro biases ``b_a`` [m/s²], ``b_g`` [rad/s] and, optionally, scale-factor errors
 ``s_a``, ``s_g`` [1], all in body FRD (the vehicle frame: the IMU mapped through its axes and
@@ -61,8 +61,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from pfnav.earth import earth_rate_ned, gravity_ned, radii, transport_rate_ned
-from pfnav.strapdown import q_from_rotvec, q_mul, q_to_dcm
+from pfnav.nav.earth import earth_rate_ned, gravity_ned, radii, transport_rate_ned
+from pfnav.nav.mechanization import q_from_rotvec, q_mul, q_to_dcm
 
 P_, V_, ATT, BA, BG, SA, SG = 0, 3, 6, 9, 12, 15, 18
 STATE_NAMES_15 = (

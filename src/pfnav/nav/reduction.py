@@ -5,7 +5,7 @@
   ``smoothing_s`` — never the raw arc length of noisy fixes, which grows with their noise.
 - The forward specific force: the IMU mapped to body forward-right-down and the mount removed
   (given, or estimated in motion from the specific force against the GNSS acceleration:
-  :func:`pfnav.alignment.estimate_mount`; no standstill needed).
+  :func:`pfnav.nav.alignment.estimate_mount`; no standstill needed).
 - ``degrade``: a seeded, noisier copy of the along-track fixes — the along-track component of
   an isotropic horizontal error, white or Gauss–Markov — to turn an RTK log into an outage
   test while the untouched fixes score it.
@@ -20,9 +20,9 @@ from scipy.ndimage import uniform_filter1d
 from scipy.signal import savgol_filter
 
 from pfnav.config import GnssConfig, ImuConfig
-from pfnav.frames import axis_map, geodetic_to_enu, rotation_rpy
 from pfnav.io.records import GnssFixes, ImuSamples
 from pfnav.io.tables import InputError
+from pfnav.nav.frames import axis_map, geodetic_to_enu, rotation_rpy
 from pfnav.sensors.gauss_markov import simulate_gauss_markov
 
 
@@ -112,11 +112,11 @@ def forward_specific_force(
     platform: str = "vehicle",
 ) -> ForwardForce:
     """Map the IMU to FRD, remove the mount (given, or estimated in motion:
-    :func:`pfnav.alignment.estimate_mount`) and return the forward specific force (m/s²);
+    :func:`pfnav.nav.alignment.estimate_mount`) and return the forward specific force (m/s²);
     for a pedestrian the forward axis is levelled against the slowly varying gravity
     (:func:`level_forward_axis`). ``use`` marks the fixes the estimate may see (not those
     inside a test outage)."""
-    from pfnav.alignment import forward_axis_yaw, mount_rotation
+    from pfnav.nav.alignment import forward_axis_yaw, mount_rotation
 
     f = imu.f_m_s2 @ axis_map(cfg.axes).T
     vel_ned = track.vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])

@@ -12,7 +12,7 @@ times finer than the IMU's. The IMU's truth is the inverse of the mechanization:
 
 averaged over each sample interval (Simpson on the fine grid: an integrating IMU whose sample
 is the mean rate over the interval ending at its time stamp, the convention of
-:mod:`pfnav.strapdown`). Sensor errors, per axis (the defaults of
+:mod:`pfnav.nav.mechanization`). Sensor errors, per axis (the defaults of
 :class:`~pfnav.config.Simulation3DConfig`)::
 
     f̃ = (1 + s_a) f + b_a0 + b_a,gm(t) + η_a        η_a ~ N(0, n_a²·f_imu)
@@ -32,10 +32,10 @@ import numpy as np
 from scipy.integrate import cumulative_simpson
 
 from pfnav.config import Simulation3DConfig
-from pfnav.earth import OMEGA_IE, gravity_ned_array, radii_array
-from pfnav.frames import rotation_rpy
+from pfnav.nav.earth import OMEGA_IE, gravity_ned_array, radii_array
+from pfnav.nav.frames import rotation_rpy
+from pfnav.nav.mechanization import dcm_from_q_array, q_from_euler_array
 from pfnav.sensors.gauss_markov import simulate_gauss_markov
-from pfnav.strapdown import dcm_from_q_array, q_from_euler_array
 
 OVERSAMPLE = 10  # fine-grid points per IMU interval (even, for Simpson)
 

@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-from pfnav.earth import earth_rate_ned, gravity_ned, radii, transport_rate_ned
+from pfnav.nav.earth import earth_rate_ned, gravity_ned, radii, transport_rate_ned
 
 # ---------------------------------------------------------------------------------------------
 # quaternions and rotations (scalar-first, Hamilton product)

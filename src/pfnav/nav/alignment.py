@@ -175,7 +175,7 @@ def mount_rotation(
     model — and the yaw from the motion on the levelled axes (:func:`level_yaw`); a log that
     never stands gets the whole rotation from the motion (:func:`estimate_mount`). Both are
     reported: ``info["in_motion_rpy_deg"]`` is the in-motion fit either way."""
-    from pfnav.frames import roll_pitch_from_gravity, rotation_rpy
+    from pfnav.nav.frames import roll_pitch_from_gravity, rotation_rpy
 
     given = (roll_deg, pitch_deg, yaw_deg)
     if all(a is not None for a in given):
