@@ -18,7 +18,8 @@ import resource
 import time
 
 from pfnav.config import PfnavConfig
-from pfnav.filters.particle import run_particle_filter
+from pfnav.filters.particle import ParticleFilterSettings, run_particle_filter
+from pfnav.models.along_track import AlongTrackModel
 from pfnav.sim.drive1d import simulate
 
 
@@ -31,7 +32,7 @@ def main() -> None:
 
     cfg = PfnavConfig()
     sim = simulate(cfg.simulation, seed=1)
-    model = cfg.model.build()
+    model = AlongTrackModel.from_config(cfg.model)
     span = sim.imu_t[-1] - sim.imu_t[0]
     print(f"drive: {sim.imu_t.size} IMU samples over {span:.0f} s, {sim.gnss_t.size} fixes")
     print(
@@ -42,7 +43,9 @@ def main() -> None:
         n = 10**e
         steps = int(min(sim.imu_t.size, max(500, args.budget // n)))
         sel_g = sim.gnss_t <= sim.imu_t[steps - 1]
-        settings = cfg.filter.model_copy(update={"particles": n}).build()
+        settings = ParticleFilterSettings.from_config(
+            cfg.filter.model_copy(update={"particles": n})
+        )
 
         def once(settings=settings, steps=steps, sel_g=sel_g):
             t0 = time.perf_counter()

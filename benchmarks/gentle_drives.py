@@ -17,7 +17,7 @@ from pathlib import Path
 
 from pfnav.config import load_config
 from pfnav.fusion import fuse
-from pfnav.models.along_track import TH_S_MAX, TH_S_MIN
+from pfnav.models.along_track import TH_S_MAX, TH_S_MIN, AlongTrackModel
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_pf_stays_with_fixes import gentle_drive  # noqa: E402
@@ -46,7 +46,7 @@ def main() -> None:
                 if method == "pf":
                     s_hat = run.result.mean[:, 4]
                     s_range = (s_hat.min(), s_hat.max())
-                    th = cfg.model.build().theta
+                    th = AlongTrackModel.from_config(cfg.model).theta
             ratio = rmse.get("pf", float("nan")) / rmse.get("rbpf", float("nan"))
             line = f"{duration:>7.0f} {seed:>4} " + " ".join(f"{rmse[f]:>7.2f}" for f in rmse)
             if s_range is not None:

@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from pfnav.config import ModelConfig
+from pfnav.models.along_track import AlongTrackModel
 
 SIG_B, TAU_B = 0.05, 200.0
 Q_V, Q_J, N_A = 0.05, 1.0, 0.002
@@ -40,7 +41,7 @@ def linear_model():
         prior_scale_low=-1e-15,
         prior_scale_high=1e-15,
     )
-    return cfg.build()
+    return AlongTrackModel.from_config(cfg)
 
 
 def reference_kf(imu_t, acc, gnss_t, gnss_d):

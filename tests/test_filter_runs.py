@@ -9,12 +9,13 @@ from pfnav.config import ModelConfig, PfnavConfig
 from pfnav.evaluate.outages import Outage
 from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings, run_particle_filter
 from pfnav.fusion import fuse_simulated
+from pfnav.models.along_track import AlongTrackModel
 
 
 @pytest.mark.parametrize("position", ["marginalised", "sampled"])
 def test_batch_and_online_are_identical(short_drive, position):
     sim = short_drive
-    model = ModelConfig().build()
+    model = AlongTrackModel.from_config(ModelConfig())
     # a high ESS threshold so that the comparison goes through resampling and roughening
     settings = ParticleFilterSettings(particles=64, seed=5, position=position, ess_threshold=0.9)
     n = 1500
@@ -38,7 +39,7 @@ def test_batch_and_online_are_identical(short_drive, position):
 
 def test_seeded_runs_repeat_exactly_and_seeds_differ(short_drive):
     sim = short_drive
-    model = ModelConfig().build()
+    model = AlongTrackModel.from_config(ModelConfig())
 
     def go(seed):
         s = ParticleFilterSettings(particles=100, seed=seed)

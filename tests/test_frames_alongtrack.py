@@ -10,8 +10,9 @@ from conftest import require_data
 
 from pfnav.config import GnssConfig, ImuConfig
 from pfnav.io.records import GnssFixes, ImuSamples
-from pfnav.nav.frames import G0, axis_map, geodetic_to_enu, roll_pitch_from_gravity, rotation_rpy
+from pfnav.nav.frames import axis_map, geodetic_to_enu, roll_pitch_from_gravity, rotation_rpy
 from pfnav.nav.reduction import along_track, degrade, forward_specific_force
+from pfnav.units import G0
 
 
 def test_geodetic_conversions_against_published_points():

@@ -11,6 +11,7 @@ from pfnav.config import ModelConfig, SimulationConfig
 from pfnav.filters.kalman import KalmanFilter, project_scale
 from pfnav.filters.particle import ParticleFilterSettings, run_filter
 from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
+from pfnav.models.along_track import AlongTrackModel
 from pfnav.sim.drive1d import simulate
 
 
@@ -50,7 +51,7 @@ def test_ukf_and_ekf_agree_closely_on_the_mild_nonlinearity():
     """With ±3 % scale factor the product S·a is mildly nonlinear: the unscented and the
     linearised update differ, but by far less than their own uncertainty."""
     sim = simulate(seed=5)
-    m = ModelConfig().build()
+    m = AlongTrackModel.from_config(ModelConfig())
     e = run_filter(KalmanFilter(m, "ekf"), sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d)
     u = run_filter(KalmanFilter(m, "ukf"), sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d)
     assert np.max(np.abs(e.mean[:, 0] - u.mean[:, 0]) / e.std[:, 0]) < 0.2
@@ -59,7 +60,7 @@ def test_ukf_and_ekf_agree_closely_on_the_mild_nonlinearity():
 
 def test_kalman_filters_and_rbpf_cover_the_truth():
     sim = simulate(seed=2)
-    m = ModelConfig().build()
+    m = AlongTrackModel.from_config(ModelConfig())
     keep = ~((sim.gnss_t > 60.0) & (sim.gnss_t < 80.0))
     gt, gd = sim.gnss_t[keep], sim.gnss_d[keep]
     for filt in (

@@ -13,7 +13,7 @@ from conftest import require_data
 from pfnav.config import load_config
 from pfnav.evaluate.outages import Outage
 from pfnav.fusion import degraded_inputs, fuse, fuse_simulated, read_log
-from pfnav.models.along_track import TH_S_MAX, TH_S_MIN
+from pfnav.models.along_track import TH_S_MAX, TH_S_MIN, AlongTrackModel
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "drive0708.toml"
 WINDOWS = [Outage(float(s), 20.0) for s in (60, 90, 230, 290, 460)]
@@ -120,7 +120,7 @@ def test_gentle_drive_keeps_the_scale_factor_where_the_data_leave_it(seed):
         run = fuse(cfg, t, acc, gt, gd, truth=truth)
         rmse[method] = run.summary["rmse_position_m"]
         if method == "pf":
-            th = cfg.model.build().theta
+            th = AlongTrackModel.from_config(cfg.model).theta
             s_hat = run.result.mean[:, 4]
             assert s_hat.min() >= th[TH_S_MIN] and s_hat.max() <= th[TH_S_MAX], (
                 s_hat.min(),

@@ -12,6 +12,7 @@ from pfnav.filters.particle import (
     normalise_log_weights,
     run_particle_filter,
 )
+from pfnav.models.along_track import AlongTrackModel
 
 
 def test_normalise_survives_loglik_around_minus_1e4():
@@ -42,7 +43,7 @@ def test_far_outlier_fix_is_survived(short_drive):
     gd = sim.gnss_d.copy()
     gd[40] += 2000.0
     res = run_particle_filter(
-        ModelConfig().build(),
+        AlongTrackModel.from_config(ModelConfig()),
         ParticleFilterSettings(particles=200, seed=1),
         sim.imu_t,
         sim.acc_x,
@@ -59,7 +60,7 @@ def test_nan_measurement_fails_loudly(short_drive):
     acc[500] = np.nan
     with pytest.raises(FilterDegeneracyError, match="t = 5.000 s"):
         run_particle_filter(
-            ModelConfig().build(),
+            AlongTrackModel.from_config(ModelConfig()),
             ParticleFilterSettings(particles=50),
             sim.imu_t,
             acc,

@@ -196,39 +196,6 @@ class ModelConfig(_Section):
             raise ValueError("prior_scale_low must be below prior_scale_high")
         return self
 
-    def build(self):
-        """The :class:`~pfnav.models.along_track.AlongTrackModel` these settings describe."""
-        from pfnav.models.along_track import AlongTrackModel, AlongTrackPrior
-
-        prior = AlongTrackPrior(
-            d_mean=self.prior_d_mean,
-            d_sigma=self.prior_d_sigma,
-            v_mean=self.prior_v_mean,
-            v_sigma=self.prior_v_sigma,
-            a_mean=0.0,
-            a_sigma=self.prior_a_sigma,
-            bias_low=self.prior_bias_low,
-            bias_high=self.prior_bias_high,
-            scale_low=self.prior_scale_low,
-            scale_high=self.prior_scale_high,
-        )
-        return AlongTrackModel(
-            acc_noise_density=self.acc_noise_density,
-            jerk_noise_density=self.jerk_noise_density,
-            velocity_noise_density=self.velocity_noise_density,
-            bias_sigma=self.bias_sigma,
-            bias_tau_s=self.bias_tau_s,
-            scale_model=self.scale_model,
-            scale_sigma=self.scale_sigma,
-            scale_tau_s=self.scale_tau_s,
-            gnss_sigma_m=self.gnss_sigma_m,
-            gnss_gm_sigma_m=self.gnss_gm_sigma_m,
-            gnss_gm_tau_s=self.gnss_gm_tau_s,
-            gnss_outlier_prob=self.gnss_outlier_prob,
-            gnss_outlier_sigma_m=self.gnss_outlier_sigma_m,
-            prior=prior,
-        )
-
 
 class StrapdownConfig(_Section):
     """The 3-D strapdown model and its aiding (--model strapdown); angles in degrees.
@@ -406,26 +373,6 @@ class FilterConfig(_Section):
     snapshots_s: list[float] = Field(
         [40.0, 60.0, 80.0], description="times whose particle cloud is kept for fig. 1 [s]"
     )
-
-    def build(self):
-        """The :class:`~pfnav.filters.particle.ParticleFilterSettings` of this section."""
-        from pfnav.filters.particle import ParticleFilterSettings
-
-        return ParticleFilterSettings(
-            particles=self.particles,
-            position=self.position,
-            proposal=self.proposal,
-            acceleration_draws=self.acceleration_draws,
-            outlier_release=self.gnss_gate_release,
-            resampler=self.resampler,
-            resample=self.resample,
-            ess_threshold=self.ess_threshold,
-            roughening=self.roughening,
-            roughening_preserve_variance=self.roughening_preserve_variance,
-            monitor_false_alarm=self.monitor_false_alarm,
-            monitor_fixes=self.monitor_fixes,
-            seed=self.seed,
-        )
 
 
 class ImuConfig(_Section):

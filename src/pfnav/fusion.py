@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +16,9 @@ from pfnav.config import PfnavConfig
 from pfnav.evaluate.metrics import coverage, rmse, truth_at
 from pfnav.evaluate.outages import Outage, apply_outages, outage_metrics
 from pfnav.filters.kalman import KalmanFilter
-from pfnav.filters.particle import ParticleFilter, run_filter, warm_up
+from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings, run_filter, warm_up
 from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
-from pfnav.filters.sequential import FilterResult, SequentialFilter, initial_guess
+from pfnav.filters.sequential import SequentialFilter, initial_guess
 from pfnav.io.tables import (
     InputError,
     Table,
@@ -36,22 +36,8 @@ from pfnav.io.writers import (
     write_rtklib_pos,
 )
 from pfnav.models.along_track import GS_RELEASES, STATE_NAMES, AlongTrackModel
+from pfnav.pipeline.types import FusionRun
 from pfnav.sensors.noise import white_noise_density
-
-
-@dataclass
-class FusionRun:
-    """Everything a run produced, for writing and plotting."""
-
-    result: FilterResult
-    gnss_t: np.ndarray
-    gnss_d: np.ndarray
-    gnss_kept: np.ndarray
-    outages: list[Outage]
-    summary: dict
-    truth: dict[str, np.ndarray] | None = None
-    truth_gnss_d: np.ndarray | None = None
-    extra: dict = field(default_factory=dict)
 
 
 def build_filter(
@@ -62,8 +48,8 @@ def build_filter(
     particles: int | None = None,
 ) -> SequentialFilter:
     """The filter ``cfg.filter.method`` names, on the model of ``cfg.model``."""
-    model = model or cfg.model.build()
-    settings = cfg.filter.build()
+    model = model or AlongTrackModel.from_config(cfg.model)
+    settings = ParticleFilterSettings.from_config(cfg.filter)
     if particles is not None:
         settings = replace(settings, particles=particles)
     method = cfg.filter.method
@@ -106,7 +92,7 @@ def fuse(
     if gnss_t.size == 0:
         raise InputError("the GNSS data has no usable fixes")
     keep = apply_outages(gnss_t, outages, float(imu_t[-1]))
-    model = cfg.model.build()
+    model = AlongTrackModel.from_config(cfg.model)
     var = None if gnss_std is None else gnss_std[keep] ** 2
     d0, v0 = initial_guess(gnss_t[keep], gnss_d[keep])
     warm_up(lambda: build_filter(cfg, model, d0, v0, particles=4))

@@ -83,38 +83,6 @@ class InsSolution:
     time_offset: np.ndarray | None = None  # (K,) the estimated residual IMU time offset [s]
 
 
-def model_from_config(c: StrapdownConfig) -> StrapdownModel:
-    """The error-state model's parameters in SI units."""
-    return StrapdownModel(
-        acc_noise_density=c.acc_noise_density,
-        gyro_noise_density=math.radians(c.gyro_noise_density_dps),
-        acc_bias_sigma=c.acc_bias_sigma,
-        acc_bias_tau_s=c.acc_bias_tau_s,
-        gyro_bias_sigma=math.radians(c.gyro_bias_sigma_dps),
-        gyro_bias_tau_s=c.gyro_bias_tau_s,
-        scale_factors=c.scale_factors,
-        acc_scale_sigma=c.acc_scale_sigma,
-        acc_scale_tau_s=c.scale_tau_s,
-        gyro_scale_sigma=c.gyro_scale_sigma,
-        gyro_scale_tau_s=c.scale_tau_s,
-        lever_arm_frd_m=tuple(c.lever_arm_frd_m),
-        nhc_sigma_y_mps=c.nhc_sigma_mps,
-        nhc_sigma_z_mps=c.nhc_sigma_mps,
-        zupt_sigma_mps=c.zupt_sigma_mps,
-        zaru_sigma=math.radians(c.zaru_sigma_dps),
-        gnss_sigma_m=c.gnss_sigma_m,
-        gnss_vel_sigma_mps=c.gnss_vel_sigma_mps,
-        gnss_gate=c.gnss_gate,
-        nhc_lever_arm_frd_m=tuple(c.nhc_lever_arm_frd_m),
-        nhc_turn_sigma_m=c.nhc_turn_sigma_m,
-        time_offset=c.estimate_time_offset,
-        time_offset_rw=c.time_offset_rw,
-        gnss_gm_sigma_m=c.gnss_gm_sigma_m,
-        gnss_gm_tau_s=c.gnss_gm_tau_s,
-        gnss_gm_vertical_factor=c.gnss_gm_vertical_factor,
-    )
-
-
 def detect_static(t: np.ndarray, w_frd: np.ndarray, f_frd: np.ndarray, c: StrapdownConfig):
     """Standstill samples, from the IMU alone (see the module notes)."""
     return static_mask(
@@ -221,7 +189,7 @@ def run_ins(
     else:
         course_vel = fixes.vel_ned[:, :2]
     c, platform_info = platform_settings(c, speed)
-    model = model_from_config(c)
+    model = StrapdownModel.from_config(c)
     n = model.n_states
     # the first fix fast enough that its course gives the heading to init_heading_sigma_deg
     # (the course's sigma is the velocity's over the speed), at a time the IMU does not call
@@ -687,7 +655,7 @@ def run_logs_3d(
     summary: dict = {
         "model": "strapdown",
         "filter": method,
-        "states": model_from_config(cfg.strapdown).n_states,
+        "states": StrapdownModel.from_config(cfg.strapdown).n_states,
         "imu_time_offset_s": {
             "configured": cfg.imu.time_offset_s,
             "estimated_residual": sol.info["time_offset_s"],

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from pfnav.evaluate.outages import Outage
+from pfnav.report.figures import filter_label
 from pfnav.sim.scenarios import get_scenario
 
 ERROR_RATE_HZ = 10.0  # per-time errors are kept at this rate for the RMSE-over-time figure
@@ -207,10 +208,6 @@ def run_serial(jobs: list[Job], results_dir: Path) -> float:
     return time.perf_counter() - t0
 
 
-def label(filt: str, particles: int) -> str:
-    return f"{filt} N={particles}" if filt in ("pf", "rbpf") else filt
-
-
 def summarise(table, bound: dict[str, np.ndarray], scenario: str) -> tuple[list[dict], str]:
     """Per-filter medians and 90th percentiles beside the bound, and the Markdown table."""
     cols = table.to_pydict()
@@ -241,7 +238,11 @@ def summarise(table, bound: dict[str, np.ndarray], scenario: str) -> tuple[list[
         # the RMSE over runs and time, comparable with the bound's RMS
         e = np.array([cols["err_position_m"][i] for i in idx])
         rms_all = float(np.sqrt(np.mean(e**2)))
-        row = {"filter": label(f, n), "rmse_all_runs_m": rms_all, "ratio_to_bound": rms_all / b_pos}
+        row = {
+            "filter": filter_label(f, n),
+            "rmse_all_runs_m": rms_all,
+            "ratio_to_bound": rms_all / b_pos,
+        }
         for name in ROW_KEYS[4:]:
             row[name] = q(name)
         stats.append(row)
@@ -250,7 +251,7 @@ def summarise(table, bound: dict[str, np.ndarray], scenario: str) -> tuple[list[
             return f"{pair[0]:.{p}f} ({pair[1]:.{p}f})"
 
         lines.append(
-            f"| {label(f, n)} | {fmt(row['rmse_position_m'], 3)} | {rms_all / b_pos:.3f} "
+            f"| {filter_label(f, n)} | {fmt(row['rmse_position_m'], 3)} | {rms_all / b_pos:.3f} "
             f"| {fmt(row['rmse_velocity_mps'], 3)} | {fmt(row['drift_m'])} "
             f"| {fmt(row['max_error_m'])} | {fmt(row['coverage_2sigma_position'], 3)} "
             f"| {fmt(row['nees'])} | {fmt(row['runtime_s'], 3)} |"

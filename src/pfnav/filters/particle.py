@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 from scipy.stats import chi2
 
+from pfnav.config import FilterConfig
 from pfnav.filters.resampling import RESAMPLER_CODES, draw_ancestors
 from pfnav.filters.sequential import (
     FilterResult,
@@ -109,6 +110,25 @@ class ParticleFilterSettings:
     monitor_fixes: int = 5
     monitor_false_alarm: float = 1e-6
     seed: int = 0
+
+    @classmethod
+    def from_config(cls, c: FilterConfig) -> ParticleFilterSettings:
+        """The settings a ``[filter]`` section describes."""
+        return cls(
+            particles=c.particles,
+            position=c.position,
+            proposal=c.proposal,
+            acceleration_draws=c.acceleration_draws,
+            outlier_release=c.gnss_gate_release,
+            resampler=c.resampler,
+            resample=c.resample,
+            ess_threshold=c.ess_threshold,
+            roughening=c.roughening,
+            roughening_preserve_variance=c.roughening_preserve_variance,
+            monitor_false_alarm=c.monitor_false_alarm,
+            monitor_fixes=c.monitor_fixes,
+            seed=c.seed,
+        )
 
     def __post_init__(self) -> None:
         if self.particles < 1:

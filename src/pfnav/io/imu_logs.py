@@ -12,7 +12,7 @@ from pfnav.config import ImuConfig
 from pfnav.io.records import ImuSamples, note_skip
 from pfnav.io.tables import InputError
 from pfnav.io.timetag import counter_time_base, line_end_offsets, read_timetag
-from pfnav.nav.frames import G0
+from pfnav.units import G0
 
 
 def timetag_path(path: Path) -> Path:

@@ -60,6 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from pfnav.config import ModelConfig
 from pfnav.sensors.gauss_markov import gm_coefficients
 
 STATE_NAMES: tuple[str, ...] = ("d", "v", "a", "b", "S")
@@ -232,6 +233,39 @@ class AlongTrackModel:
     gnss_outlier_prob: float = 0.0
     gnss_outlier_sigma_m: float = 30.0
     prior: AlongTrackPrior = AlongTrackPrior()
+
+    @classmethod
+    def from_config(cls, c: ModelConfig) -> AlongTrackModel:
+        """The model a ``[model]`` section describes."""
+
+        prior = AlongTrackPrior(
+            d_mean=c.prior_d_mean,
+            d_sigma=c.prior_d_sigma,
+            v_mean=c.prior_v_mean,
+            v_sigma=c.prior_v_sigma,
+            a_mean=0.0,
+            a_sigma=c.prior_a_sigma,
+            bias_low=c.prior_bias_low,
+            bias_high=c.prior_bias_high,
+            scale_low=c.prior_scale_low,
+            scale_high=c.prior_scale_high,
+        )
+        return cls(
+            acc_noise_density=c.acc_noise_density,
+            jerk_noise_density=c.jerk_noise_density,
+            velocity_noise_density=c.velocity_noise_density,
+            bias_sigma=c.bias_sigma,
+            bias_tau_s=c.bias_tau_s,
+            scale_model=c.scale_model,
+            scale_sigma=c.scale_sigma,
+            scale_tau_s=c.scale_tau_s,
+            gnss_sigma_m=c.gnss_sigma_m,
+            gnss_gm_sigma_m=c.gnss_gm_sigma_m,
+            gnss_gm_tau_s=c.gnss_gm_tau_s,
+            gnss_outlier_prob=c.gnss_outlier_prob,
+            gnss_outlier_sigma_m=c.gnss_outlier_sigma_m,
+            prior=prior,
+        )
 
     @property
     def theta(self) -> np.ndarray:

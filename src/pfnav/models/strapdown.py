@@ -61,6 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from pfnav.config import StrapdownConfig
 from pfnav.nav.earth import earth_rate_ned, gravity_ned, radii, transport_rate_ned
 from pfnav.nav.mechanization import q_from_rotvec, q_mul, q_to_dcm
 
@@ -131,6 +132,38 @@ class StrapdownModel:
     gnss_gm_sigma_m: float = 0.0
     gnss_gm_tau_s: float = 30.0
     gnss_gm_vertical_factor: float = 1.5
+
+    @classmethod
+    def from_config(cls, c: StrapdownConfig) -> StrapdownModel:
+        """The model a ``[strapdown]`` section describes, in SI units."""
+        return cls(
+            acc_noise_density=c.acc_noise_density,
+            gyro_noise_density=math.radians(c.gyro_noise_density_dps),
+            acc_bias_sigma=c.acc_bias_sigma,
+            acc_bias_tau_s=c.acc_bias_tau_s,
+            gyro_bias_sigma=math.radians(c.gyro_bias_sigma_dps),
+            gyro_bias_tau_s=c.gyro_bias_tau_s,
+            scale_factors=c.scale_factors,
+            acc_scale_sigma=c.acc_scale_sigma,
+            acc_scale_tau_s=c.scale_tau_s,
+            gyro_scale_sigma=c.gyro_scale_sigma,
+            gyro_scale_tau_s=c.scale_tau_s,
+            lever_arm_frd_m=tuple(c.lever_arm_frd_m),
+            nhc_sigma_y_mps=c.nhc_sigma_mps,
+            nhc_sigma_z_mps=c.nhc_sigma_mps,
+            zupt_sigma_mps=c.zupt_sigma_mps,
+            zaru_sigma=math.radians(c.zaru_sigma_dps),
+            gnss_sigma_m=c.gnss_sigma_m,
+            gnss_vel_sigma_mps=c.gnss_vel_sigma_mps,
+            gnss_gate=c.gnss_gate,
+            nhc_lever_arm_frd_m=tuple(c.nhc_lever_arm_frd_m),
+            nhc_turn_sigma_m=c.nhc_turn_sigma_m,
+            time_offset=c.estimate_time_offset,
+            time_offset_rw=c.time_offset_rw,
+            gnss_gm_sigma_m=c.gnss_gm_sigma_m,
+            gnss_gm_tau_s=c.gnss_gm_tau_s,
+            gnss_gm_vertical_factor=c.gnss_gm_vertical_factor,
+        )
 
     @property
     def n_states(self) -> int:

@@ -11,8 +11,6 @@ from __future__ import annotations
 import numpy as np
 import pymap3d
 
-G0 = 9.80665  # standard gravity, m/s²
-
 
 def axis_map(spec: str) -> np.ndarray:
     """The matrix of an axis mapping such as ``"-x,+y,-z"``: FRD forward, right, down as

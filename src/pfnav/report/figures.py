@@ -15,7 +15,7 @@ from pfnav.evaluate.metrics import truth_at  # noqa: E402
 from pfnav.evaluate.outages import end_index  # noqa: E402
 
 if TYPE_CHECKING:
-    from pfnav.fusion import FusionRun
+    from pfnav.pipeline.types import FusionRun
 
 FIGURES = ("fig1_posterior.png", "fig2_states.png", "fig3_position.png", "fig4_outage.png")
 
@@ -185,12 +185,15 @@ def write_figures(run: FusionRun, out_dir: str | Path) -> list[Path]:
     return paths
 
 
-def _groups(cols: dict) -> dict[str, list[int]]:
-    from pfnav.evaluate.study import label
+def filter_label(filt: str, particles: int) -> str:
+    """A filter's name in tables and legends: the particle filters with their N."""
+    return f"{filt} N={particles}" if filt in ("pf", "rbpf") else filt
 
+
+def _groups(cols: dict) -> dict[str, list[int]]:
     groups: dict[str, list[int]] = {}
     for i, (f, n) in enumerate(zip(cols["filter"], cols["particles"], strict=True)):
-        groups.setdefault(label(f, n), []).append(i)
+        groups.setdefault(filter_label(f, n), []).append(i)
     return groups
 
 
