@@ -22,13 +22,18 @@ def data_dir() -> Path | None:
     return cand if cand.is_dir() else None
 
 
+def ci_run() -> bool:
+    """Any truthy CI (``true``, ``1``, ``True``, ``yes``): not empty, 0, false, no or off."""
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no", "off")
+
+
 def require_data(relpath: str) -> Path:
-    """A file of the shared data; a skip locally, a failure under CI=true."""
+    """A file of the shared data; a skip locally, a failure under any truthy CI."""
     base = data_dir()
     path = base / relpath if base is not None else None
     if path is None or not path.exists():
         msg = f"shared data file {relpath} not found (set PFNAV_DATA)"
-        if os.environ.get("CI") == "true":
+        if ci_run():
             pytest.fail(msg)
         pytest.skip(msg)
     return path

@@ -51,7 +51,12 @@ def test_far_outlier_fix_is_survived(short_drive):
         gd,
     )
     assert np.all(np.isfinite(res.mean)) and np.all(np.isfinite(res.std))
-    assert res.ess.min() >= 1.0 - 1e-9
+    # a Gaussian likelihood (no outlier mixture configured) is pulled hundreds of metres by
+    # the fix; the fixes after it bring it back: by the
+    # end of the drive within 3 m of the truth
+    err = np.abs(np.interp(sim.gnss_t, res.t, res.mean[:, 0]) - sim.gnss_truth_d)
+    assert err[40] > 10.0
+    assert err[-10:].max() < 3.0, err[-10:]
 
 
 def test_nan_measurement_fails_loudly(short_drive):
