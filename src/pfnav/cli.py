@@ -153,7 +153,12 @@ def run(
         str | None, typer.Option(help="auto | pfnav-csv | rtklib | nmea | ubx | xsens")
     ] = None,
     gnss_degrade: Annotated[
-        str | None, typer.Option(help="SIGMA[:TAU]: feed a seeded noisier copy of the fixes")
+        str | None,
+        typer.Option(
+            help="SIGMA[:TAU]: feed a seeded noisier copy of the fixes: SIGMA m per horizontal "
+            "axis (1.5x vertically), white or Gauss-Markov over TAU s; 3-D: their velocities "
+            "get 0.05*SIGMA m/s. Scored against the untouched --truth"
+        ),
     ] = None,
     from_s: Annotated[
         float | None,

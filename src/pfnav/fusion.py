@@ -259,7 +259,7 @@ def parse_degrade(text: str | None) -> tuple[float, float] | None:
         sigma, tau = (parts + [0.0])[:2] if len(parts) in (1, 2) else (None, None)
     except ValueError:
         sigma = tau = None
-    if sigma is None or not (sigma > 0 and tau >= 0):
+    if sigma is None or not (0 < sigma < math.inf and 0 <= tau < math.inf):
         raise InputError(f"--gnss-degrade {text!r}: expected SIGMA[:TAU], e.g. 2 or 2:30")
     return sigma, tau
 

@@ -537,10 +537,16 @@ def read_logs_3d(
     return imu.t - t0, w @ r.T, f @ r.T, fixes, info
 
 
+# A receiver whose positions are off by SIGMA still measures its velocity from the Doppler
+# shift, an order of magnitude better per second: 2 m of position error beside 0.1 m/s.
+DEGRADE_VEL_PER_POS = 0.05  # m/s of velocity noise per m of position noise
+
+
 def degrade_fixes(fixes: Fixes3D, sigma: float, tau: float, seed: int) -> Fixes3D:
     """A seeded, noisier copy of the fixes: ``sigma`` [m] per horizontal axis (1.5× that
     vertically), white (``tau`` ≤ 0) or Gauss–Markov with correlation time ``tau`` [s], and
-    0.1 m/s of white noise on the velocities; the reported sigmas become the degradation's."""
+    white noise of ``DEGRADE_VEL_PER_POS``·``sigma`` [m/s] on each velocity axis; the
+    reported sigmas become the degradation's."""
     from pfnav.sensors.gauss_markov import simulate_gauss_markov
 
     rng = np.random.default_rng(seed)
@@ -555,8 +561,9 @@ def degrade_fixes(fixes: Fixes3D, sigma: float, tau: float, seed: int) -> Fixes3
     llh[:, 0] += e[:, 0] / (r_n + llh[:, 2])
     llh[:, 1] += e[:, 1] / ((r_e + llh[:, 2]) * np.cos(llh[:, 0]))
     llh[:, 2] -= e[:, 2]
-    vel = fixes.vel_ned + 0.1 * rng.standard_normal((k, 3))
-    return Fixes3D(fixes.t, llh, vel, np.tile(scale, (k, 1)), np.full((k, 3), 0.1))
+    vel_sigma = DEGRADE_VEL_PER_POS * sigma
+    vel = fixes.vel_ned + vel_sigma * rng.standard_normal((k, 3))
+    return Fixes3D(fixes.t, llh, vel, np.tile(scale, (k, 1)), np.full((k, 3), vel_sigma))
 
 
 def degraded_config(cfg: PfnavConfig, sigma: float, tau: float) -> PfnavConfig:
