@@ -62,3 +62,16 @@ def drive0708_mount_error_deg(rpy_deg) -> float:
 
     up = rotation_rpy(0.0, -6.8, 5.35) @ axis_map("-x,+y,-z")
     return float(np.degrees(Rotation.from_matrix(rotation_rpy(*rpy_deg) @ up.T).magnitude()))
+
+
+def extrapolation_drift(truth: dict, start_s: float, length_s: float) -> float:
+    """The drift [m] at the end of an outage of one that ignores the IMU and goes on at the
+    true speed of the window's start: the baseline an inertial filter must beat (it does not
+    even know that speed exactly). ``truth``: ``t`` [s], ``d`` [m], ``v`` [m/s]; the window
+    in the same clock."""
+    import numpy as np
+
+    t, d, v = (np.asarray(truth[k], float) for k in ("t", "d", "v"))
+    end = start_s + length_s
+    pred = np.interp(start_s, t, d) + np.interp(start_s, t, v) * length_s
+    return float(abs(pred - np.interp(end, t, d)))

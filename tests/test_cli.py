@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import extrapolation_drift
 from typer.testing import CliRunner
 
 from pfnav.cli import app
@@ -193,7 +194,7 @@ def test_nan_rows_are_skipped_counted_and_reported(good):
 
 
 @pytest.mark.parametrize("method", ["rbpf", "ekf", "ukf"])
-def test_every_filter_writes_the_same_outputs(short_drive_files, tmp_path, method):
+def test_every_filter_writes_the_same_outputs(short_drive_files, short_drive, tmp_path, method):
     d = short_drive_files
     out = tmp_path / method
     r = runner.invoke(
@@ -220,5 +221,8 @@ def test_every_filter_writes_the_same_outputs(short_drive_files, tmp_path, metho
     header = (out / "solution.csv").read_text().splitlines()[0]
     assert header == "t,d,d_std,v,v_std,a,a_std,b,b_std,S,S_std,ess"
     s = json.loads((out / "summary.json").read_text())
-    assert s["filter"] == method and s["outages"][0]["drift_m"] < 20.0
+    # the drift against the one of going on at the true speed of the window's start (13.8 m
+    # here; measured: RBPF 8.3, EKF 8.7, UKF 8.8 m)
+    base = extrapolation_drift(short_drive.truth, short_drive.gnss_t[0] + 20.0, 10.0)
+    assert s["filter"] == method and s["outages"][0]["drift_m"] < 0.75 * base, base
     assert all((out / "figures" / f).stat().st_size > 10_000 for f in FIGURES)

@@ -59,8 +59,9 @@ def test_simulated_3d_drive_through_the_command_line(sim3d, tmp_path):
     # the simulated IMU sits level and straight in the vehicle: the estimated mount is near 0
     assert np.abs(summary["mount_rpy_deg"]).max() < 1.5
     (o,) = summary["outages"]
-    assert o["drift_m"] < 30.0  # 20 s with a 1 deg/s-class gyro; the EKF test bounds it too
-    assert summary["rms_horizontal_error_m"] < 5.0
+    # measured 3.3 m and 2.1 m RMS (the simulated starts' median drift: 2.9 m, README)
+    assert o["drift_m"] < 6.0
+    assert summary["rms_horizontal_error_m"] < 3.0
     sol = read_csv(out / "solution.csv")
     for col in ("lat", "lon", "h", "e", "n", "u", "n_std", "vel_n", "vel_n_std", "roll", "yaw"):
         assert col in sol

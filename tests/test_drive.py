@@ -114,10 +114,10 @@ def test_drive0708_strapdown_ekf_bridges_the_outages():
         sol = run_ins(c, t, w, f, fixes, "ekf", outages)
         err = horizontal_error(sol, fixes.t, fixes.llh)
         drifts[nhc] = [m["drift_m"] for m in score_outages(sol, err, outages, float(fixes.t[0]))]
-    # the bar for the RBPF: median below 5 m, no window above 15 m (peer EKF with its
-    # constraint: 11.7 m median, 58.9 m worst); the constraint is what makes it
-    assert np.median(drifts[True]) < 5.0, drifts
-    assert max(drifts[True]) < 15.0, drifts
+    # README: 2.2, 0.5, 1.0, 2.0, 1.4 m (median 1.4, worst 2.2; peer EKF with its constraint:
+    # 11.7 m median, 58.9 m worst); the constraint is what makes it (median 19.4 m without)
+    assert np.median(drifts[True]) < 2.0, drifts
+    assert max(drifts[True]) < 3.0, drifts
     assert np.median(drifts[True]) < 0.3 * np.median(drifts[False]), drifts
 
 
@@ -134,8 +134,9 @@ def test_drive0708_strapdown_rbpf_through_the_command_line(tmp_path):
     assert r.exit_code == 0, r.output
     s = json.loads((out / "summary.json").read_text())
     drifts = sorted(o["drift_m"] for o in s["outages"])
-    # the bar with an MTi-G-like GPS (2 m sigma): median below 8 m
-    assert len(drifts) == 5 and drifts[2] < 8.0, drifts
+    # an MTi-G-like GPS (2 m sigma), 20 particles, seed 1: 1.6, 0.7, 1.1, 7.6, 2.6 m (the
+    # README's EKF and 200-particle RBPF: median 1.7, worst 5.4)
+    assert len(drifts) == 5 and drifts[2] < 2.5 and drifts[-1] < 10.0, drifts
     assert s["gnss_degrade"]["sigma_m"] == 2.0
     # the mount as estimated from the data, near upstream's (0, -6.8, +5.35) deg
     assert drive0708_mount_error_deg(s["mount_rpy_deg"]) < 2.0

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import extrapolation_drift
 
 from pfnav.config import ModelConfig, PfnavConfig
 from pfnav.evaluate.outages import Outage
 from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings, run_particle_filter
 from pfnav.fusion import fuse_simulated
 from pfnav.models.along_track import AlongTrackModel
+from pfnav.sim.drive1d import simulate
 
 
 @pytest.mark.parametrize("position", ["marginalised", "sampled"])
@@ -51,13 +53,16 @@ def test_seeded_runs_repeat_exactly_and_seeds_differ(short_drive):
 
 
 def test_outage_drift_bounded_on_a_few_seeds():
-    """Default filter, N = 100, a 20 s outage at 60 s: every seed ends the outage within
-    20 m (the issue's bound) and the 2σ band covers the truth most of the time."""
+    """Default filter, a 20 s outage at 60 s: every seed ends the outage within 20 m (the
+    issue's bound) and far inside the drift of going on at the true speed (22-39 m; the
+    filter's: 0.2-3.2 m), and the 2σ band covers the truth most of the time."""
     cfg = PfnavConfig()
     for seed in (1, 2, 3, 4):
         cfg.filter.seed = seed
         s = fuse_simulated(cfg, seed, [Outage(60.0, 20.0)]).summary
-        assert s["outages"][0]["drift_m"] < 20.0, (seed, s["outages"])
+        sim = simulate(cfg.simulation, seed)
+        base = extrapolation_drift(sim.truth, float(sim.gnss_t[0]) + 60.0, 20.0)
+        assert s["outages"][0]["drift_m"] < min(20.0, 0.25 * base), (seed, s["outages"], base)
         assert s["coverage_2sigma_position"] > 0.8, (seed, s["coverage_2sigma_position"])
         # velocity, which GNSS positions only give by differencing metres of wandering error,
         # is known to a few tenths of a m/s through the outage

@@ -52,7 +52,8 @@ def test_bound_lies_below_every_filter(tmp_path):
     stats, md = study.summarise(table, bound, "paper")
     assert len(stats) == 4
     for row in stats:
-        assert row["ratio_to_bound"] > 0.97, (row["filter"], row["ratio_to_bound"])
+        # and not far above it: a filter that lost the outage would be several times over
+        assert 0.97 < row["ratio_to_bound"] < 1.2, (row["filter"], row["ratio_to_bound"])
     b = bound["pcrlb_position_m"]
     t = bound["t"]
     before, end = np.searchsorted(t, [59.9, 80.0])
