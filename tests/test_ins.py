@@ -147,6 +147,59 @@ def test_sequential_scalar_updates_equal_the_batch_kalman_update():
     assert abs(ll - ll_joint) < 1e-9
 
 
+def test_scalar_update_is_exactly_symmetric_and_equals_the_joseph_form():
+    # the update an error-state filter makes thousands of times an hour: against the Joseph
+    # form (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ, written out here, on an ill-conditioned P
+    rng = np.random.default_rng(11)
+    u, _ = np.linalg.qr(rng.normal(size=(21, 21)))
+    p = u @ np.diag(np.logspace(-10, 4, 21)) @ u.T
+    p = 0.5 * (p + p.T)
+    pp = p.copy()
+    for _ in range(50):
+        h = rng.normal(size=21)
+        r = float(rng.uniform(1e-4, 1.0))
+        joseph_p = pp.copy()
+        scalar_update(pp, np.zeros(21), h, float(rng.normal()), r)
+        k = joseph_p @ h / (h @ joseph_p @ h + r)
+        a = np.eye(21) - np.outer(k, h)
+        joseph = a @ joseph_p @ a.T + r * np.outer(k, k)
+        assert np.array_equal(pp, pp.T)
+        np.testing.assert_allclose(pp, joseph, rtol=1e-6, atol=1e-9 * np.abs(joseph).max())
+
+
+def test_joint_innovation_likelihood_is_the_gaussians():
+    # the RBPF weighs a gated fix by this and an accepted one by the sequential updates' sum:
+    # both must be log N(dz; 0, H P Hᵀ + R), checked against scipy
+    from scipy.stats import multivariate_normal
+
+    from pfnav.filters.ins import _nis
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(15, 15))
+    p = a @ a.T + np.eye(15)
+    hm = rng.normal(size=(6, 15))
+    r = rng.uniform(0.5, 2.0, 6)
+    dz = rng.normal(size=6)
+    for rows in ((0, 1, 2), (0, 1, 2, 3, 4, 5)):
+        idx = list(rows)
+        s = hm[idx] @ p @ hm[idx].T + np.diag(r[idx])
+        nis, ll = _nis(p, hm, dz, r, rows)
+        assert nis == pytest.approx(dz[idx] @ np.linalg.solve(s, dz[idx]), rel=1e-10)
+        assert ll == pytest.approx(multivariate_normal(np.zeros(len(idx)), s).logpdf(dz[idx]))
+
+
+def test_a_navigator_that_turns_non_finite_stops_the_run_with_its_time(drives):
+    from pfnav.filters.particle import FilterDegeneracyError
+
+    d = drives[1]
+    f = d.f_imu.copy()
+    k = int(np.searchsorted(d.imu_t, 150.0))
+    f[k] = np.inf  # a sample no reader would pass, straight into the kernel
+    for method in ("ekf", "rbpf"):
+        with pytest.raises(FilterDegeneracyError, match=rf"t = {d.imu_t[k]:.3f} s"):
+            run_ins(_cfg(), d.imu_t, d.w_imu, f, _fixes(d), method, particles=4)
+
+
 def _fixes(d) -> Fixes3D:
     return Fixes3D(
         d.gnss_t,

@@ -92,3 +92,21 @@ def test_scale_projection_is_the_conditional_mean_on_the_bound():
     z = x.copy()
     project_scale(z, p, x[4] - 1.0, x[4] + 1.0)
     np.testing.assert_array_equal(z, x)
+
+
+def test_ukf_factorisation_counts_a_matrix_that_is_not_psd():
+    # a state held fixed (zero variance) is a zero column, silently; a negative pivot (P not
+    # positive semi-definite) is a zero column too, but counted for the run to report
+    from pfnav.filters.kalman import chol_psd
+
+    rng = np.random.default_rng(2)
+    a = rng.normal(size=(5, 5))
+    p = a @ a.T
+    p[4, :] = p[:, 4] = 0.0  # held fixed
+    flags = np.zeros(1, np.int64)
+    low = chol_psd(p, flags)
+    np.testing.assert_allclose(low @ low.T, p, atol=1e-10)
+    assert flags[0] == 0
+    p[2, 2] = -1.0
+    chol_psd(p, flags)
+    assert flags[0] >= 1

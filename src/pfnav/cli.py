@@ -288,7 +288,7 @@ def _run_strapdown(
             figures,
             span,
         )
-    except (InputError, ConfigError, ValueError) as e:
+    except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:
         _fail(str(e))
     tab = RichTable(title="pfnav run --model strapdown")
     tab.add_column("quantity")

@@ -127,6 +127,7 @@ def fuse(
         "resampling_steps": int(res.resampled.sum()),
         "min_ess": float(np.min(res.ess)),
         "gnss_gated": int(res.gated),
+        "ukf_negative_pivots": int(res.negative_pivots),
         "gnss_outlier_releases": int(filt.gnss_state[GS_RELEASES]),
         "reseeds": list(getattr(filt, "reseeds", [])),
         # no standstill needed: the prior is centred on the first fixes, moving or not

@@ -25,6 +25,8 @@ import numpy as np
 from pfnav.config import PfnavConfig, StrapdownConfig
 from pfnav.evaluate.outages import Outage, apply_outages, outage_metrics
 from pfnav.filters.ins import (
+    COUNT_FLOORED,
+    COUNT_NONFINITE,
     N_OPT,
     OPT_COV_EVERY,
     OPT_ESS,
@@ -42,6 +44,7 @@ from pfnav.filters.ins import (
     OPT_ZUPT_MAX_SPEED,
     ins_bank_run,
 )
+from pfnav.filters.particle import FilterDegeneracyError
 from pfnav.filters.resampling import RESAMPLER_CODES
 from pfnav.io.records import cut_to_span
 from pfnav.io.tables import InputError
@@ -371,6 +374,12 @@ def run_ins(
         rng,
     )
     idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau = res
+    if counts[COUNT_NONFINITE] >= 0:
+        k_bad = int(counts[COUNT_NONFINITE])
+        raise FilterDegeneracyError(
+            f"the navigator's state turned non-finite at t = {t[k_bad]:.3f} s (IMU sample "
+            f"{k_bad}): the IMU's samples there or the filter's settings cannot be navigated"
+        )
     return InsSolution(
         t[idx],
         llh,
@@ -385,6 +394,7 @@ def run_ins(
             "gnss_rejected": int(counts[1]),
             "resamplings": int(counts[2]),
             "gate_releases": int(counts[3]),
+            "covariance_floors": int(counts[COUNT_FLOORED]),
             "static_samples": int(static.sum()),
         },
         k0,

@@ -67,6 +67,9 @@ OPT_GATE_RELEASE = 10  # accept a fix after this many rejected in a row
 OPT_ZUPT_MAX_SPEED = 11  # m/s: a standstill the IMU reports is believed only below this speed
 OPT_JITTER_MIN = 12  # rad: the heading jitter's floor (a collapsed cloud keeps exploring)
 OPT_COV_EVERY = 13  # propagate the covariances every this many samples (and before updates)
+N_COUNTS = 6
+COUNT_FLOORED = 4  # variances floored (rounding drove them below zero)
+COUNT_NONFINITE = 5  # the IMU sample at which a navigator's state turned non-finite
 N_OPT = 14
 
 # output columns of the error-state spread
@@ -96,8 +99,9 @@ def _update_rows(p, x, hmat, dz, r_var, rows) -> float:
 
 
 @njit(cache=True)
-def _nis(p, hmat, dz, r_var, rows) -> float:
-    """Normalised innovation squared of the rows taken jointly: dzᵀ (H P Hᵀ + R)⁻¹ dz."""
+def _nis(p, hmat, dz, r_var, rows) -> tuple[float, float]:
+    """Normalised innovation squared of the rows taken jointly, dzᵀ S⁻¹ dz with S = H P Hᵀ +
+    R, and the joint Gaussian log-likelihood −½(NIS + log det S + m log 2π)."""
     m = len(rows)
     s = np.zeros((m, m))
     v = np.zeros(m)
@@ -123,7 +127,32 @@ def _nis(p, hmat, dz, r_var, rows) -> float:
     out = 0.0
     for a in range(m):
         out += v[a] * sol[a]
-    return out
+    _, logdet = np.linalg.slogdet(s)
+    return out, -0.5 * (out + logdet + m * math.log(2.0 * math.pi))
+
+
+@njit(cache=True)
+def _finite_state(q: np.ndarray, vel: np.ndarray, llh: np.ndarray) -> bool:
+    for a in range(3):
+        if not (math.isfinite(vel[a]) and math.isfinite(llh[a]) and math.isfinite(q[a])):
+            return False
+    return math.isfinite(q[3])
+
+
+@njit(cache=True)
+def _floor_variances(p: np.ndarray) -> int:
+    """Variances rounding has driven below zero: each such state is decoupled (its row and
+    column zeroed) and its variance set to zero, which keeps P positive semi-definite. Returns
+    how many; the run reports the total (``covariance_floors``), which should stay 0."""
+    n = p.shape[0]
+    bad = 0
+    for i in range(n):
+        if p[i, i] < 0.0:
+            bad += 1
+            for j in range(n):
+                p[i, j] = 0.0
+                p[j, i] = 0.0
+    return bad
 
 
 @njit(cache=True)
@@ -178,7 +207,10 @@ def ins_bank_run(
     o_std = np.empty((n_out, N_OUT_STD))
     o_ess = np.empty(n_out)
     o_tau = np.empty(n_out)
-    counts = np.zeros(4, np.int64)  # gnss used, gnss rejected, resamplings, gate releases
+    # gnss used, gnss rejected, resamplings, gate releases, variances floored, the sample at
+    # which a navigator's state turned non-finite (-1: none; the run stops there)
+    counts = np.zeros(N_COUNTS, np.int64)
+    counts[COUNT_NONFINITE] = -1
     x = np.zeros(n)
     rejected = np.zeros(n_p, np.int64)
     wbuf = np.empty(n_p)
@@ -212,11 +244,15 @@ def ins_bank_run(
                 mechanize_step(
                     q[i], vel[i], llh[i], wc * dt, fc * dt, wp * dt_prev, fp * dt_prev, dt
                 )
+                if not _finite_state(q[i], vel[i], llh[i]):
+                    counts[COUNT_NONFINITE] = k
                 for a in range(3):
                     w_sum[i, a] += wc[a]
                     w_acc[i, a] += wc[a] * dt
                     f_acc[i, a] += fc[a] * dt
                     aux[i, AUX_E + a] *= beta_e  # the GNSS error's mean decays between fixes
+            if counts[COUNT_NONFINITE] >= 0:
+                break
             dt_acc += dt
             n_sum += 1
             update_due = (
@@ -238,6 +274,7 @@ def ins_bank_run(
                         dt_acc,
                         theta,
                     )
+                    counts[COUNT_FLOORED] += _floor_variances(p[i])
                 w_acc[:, :] = 0.0
                 f_acc[:, :] = 0.0
                 dt_acc = 0.0
@@ -307,13 +344,18 @@ def ins_bank_run(
                             theta,
                             aux[i],
                         )
-                        nis = _nis(p[i], hg, dzg, r6, (0, 1, 2))
+                        nis, _ = _nis(p[i], hg, dzg, r6, (0, 1, 2))
                         if nis > theta[TH_GNSS_GATE] and rejected[i] < opts[OPT_GATE_RELEASE]:
                             rejected[i] += 1
                             # a rejected fix still weighs the particle (an off-heading
-                            # hypothesis must not escape its evidence by being gated)
+                            # hypothesis must not escape its evidence by being gated), on
+                            # the scale an accepted one does: the joint Gaussian likelihood
+                            # of the same rows (the sequential updates' sum equals it)
                             if n_p > 1:
-                                logw[i] += -0.5 * nis
+                                if use_vel:
+                                    logw[i] += _nis(p[i], hg, dzg, r6, (0, 1, 2, 3, 4, 5))[1]
+                                else:
+                                    logw[i] += _nis(p[i], hg, dzg, r6, (0, 1, 2))[1]
                             continue
                         if rejected[i] >= opts[OPT_GATE_RELEASE]:
                             released = True
@@ -365,8 +407,15 @@ def ins_bank_run(
                     logw[:] = -math.log(n_p)
                     if sig > 0.0:
                         for i in range(n_p):
-                            qq = q_mul(q_from_rotvec(0.0, 0.0, sig * rng.standard_normal()), q[i])
-                            q[i] = qq
+                            dpsi = sig * rng.standard_normal()
+                            q[i] = q_mul(q_from_rotvec(0.0, 0.0, dpsi), q[i])
+                            # the velocity turns with the heading, as each hypothesis drives
+                            # along its own nose from the start: a copy left moving along its
+                            # parent's nose would be "corrected" back by the constraint
+                            c_, s_ = math.cos(dpsi), math.sin(dpsi)
+                            vn, ve = vel[i, 0], vel[i, 1]
+                            vel[i, 0] = c_ * vn - s_ * ve
+                            vel[i, 1] = s_ * vn + c_ * ve
         if (k - k_start) % out_every == 0:
             _output(
                 o,
@@ -387,13 +436,29 @@ def ins_bank_run(
                 o_bg,
                 o_std,
             )
-            o_ess[o] = ess
+            # the ESS of the weights now: the constraints and standstill updates move them
+            # between fixes too (the resampling decision is taken at fixes)
+            acc_w2 = 0.0
+            for i in range(n_p):
+                acc_w2 += wbuf[i] * wbuf[i]
+            o_ess[o] = 1.0 / acc_w2
             acc_tau = 0.0
             for i in range(n_p):
                 acc_tau += wbuf[i] * aux[i, AUX_TAU]
             o_tau[o] = acc_tau
             o += 1
-    return o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std, o_ess, counts, o_tau
+    return (
+        o_idx[:o],
+        o_llh[:o],
+        o_vel[:o],
+        o_rpy[:o],
+        o_ba[:o],
+        o_bg[:o],
+        o_std[:o],
+        o_ess[:o],
+        counts,
+        o_tau[:o],
+    )
 
 
 @njit(cache=True)

@@ -140,9 +140,11 @@ def project_scale(x: np.ndarray, p: np.ndarray, lo: float, hi: float) -> None:
 
 
 @njit(cache=True)
-def chol_psd(a: np.ndarray) -> np.ndarray:
+def chol_psd(a: np.ndarray, flags: np.ndarray) -> np.ndarray:
     """Lower Cholesky factor of a positive semi-definite matrix; a direction without variance
-    (a pivot ≤ 0, e.g. a state held fixed) gets a zero column instead of a failure."""
+    (a zero pivot, e.g. a state held fixed) gets a zero column instead of a failure. A pivot
+    clearly below zero means ``a`` is not positive semi-definite: it gets a zero column too,
+    and is counted in ``flags[0]`` (the run reports it; it should stay 0)."""
     n = a.shape[0]
     low = np.zeros((n, n))
     for j in range(n):
@@ -150,6 +152,8 @@ def chol_psd(a: np.ndarray) -> np.ndarray:
         for m in range(j):
             acc -= low[j, m] ** 2
         if acc <= 1e-300:
+            if acc < -1e-9 * max(abs(a[j, j]), 1e-300):
+                flags[0] += 1
             continue
         low[j, j] = math.sqrt(acc)
         for r in range(j + 1, n):
@@ -161,10 +165,11 @@ def chol_psd(a: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def ukf_acc_update(x: np.ndarray, p: np.ndarray, gamma: float, r: float) -> None:
-    """Unscented update with the accelerometer γ = (1 + S)·a + b + η (α = 1, β = 2, κ = 0)."""
+def ukf_acc_update(x: np.ndarray, p: np.ndarray, gamma: float, r: float, flags: np.ndarray) -> None:
+    """Unscented update with the accelerometer γ = (1 + S)·a + b + η (α = 1, β = 2, κ = 0);
+    ``flags[0]`` counts negative pivots of P's factorisation (:func:`chol_psd`)."""
     n = x.size
-    low = chol_psd(p)
+    low = chol_psd(p, flags)
     c = math.sqrt(n)  # √(n + λ), λ = α²(n + κ) − n = 0
     n_sig = 2 * n + 1
     chi = np.empty((n_sig, n))
@@ -214,6 +219,7 @@ def kalman_steps(
     gate_run: np.ndarray,
     out_mean: np.ndarray,
     out_std: np.ndarray,
+    flags: np.ndarray,
 ) -> int:
     """Run an EKF (or UKF) over K prepared steps; returns the number of gated fixes.
 
@@ -251,7 +257,7 @@ def kalman_steps(
             f[E, E] = 1.0  # e moves only at fixes
             kf_predict(x, p, f, q)
             if unscented:
-                ukf_acc_update(x, p, gamma[k], var_acc[k])
+                ukf_acc_update(x, p, gamma[k], var_acc[k], flags)
             else:
                 acc_jacobian_row(x, h)
                 nu = gamma[k] - acc_mean(x[A], x[B], x[S])
@@ -296,6 +302,7 @@ class KalmanFilter(SequentialFilter):
         self.gate = float(gate)
         self.gate_release = int(gate_release)
         self._gate_run = np.zeros(1, dtype=np.int64)
+        self._flags = np.zeros(1, dtype=np.int64)  # the UKF's negative pivots
         mean, cov = model.prior_mean_cov(self.d_mean, self.v_mean)
         self.x = np.zeros(N_KF)
         self.x[:N_STATES] = mean
@@ -320,6 +327,7 @@ class KalmanFilter(SequentialFilter):
             self._gate_run,
             mean,
             std,
+            self._flags,
         )
         self.gated += gated
         mix = {
@@ -334,4 +342,5 @@ class KalmanFilter(SequentialFilter):
             np.zeros(k, dtype=bool),
             snapshot_mixtures=mix,
             gated=gated,
+            negative_pivots=int(self._flags[0]),
         )

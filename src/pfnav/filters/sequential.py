@@ -39,6 +39,9 @@ class FilterResult:
         Gaussian mixture (one component for a Kalman filter) that is the position posterior.
     gated : int
         GNSS fixes rejected by innovation gating.
+    negative_pivots : int
+        UKF: factorisations of P that met a negative pivot so far (P not positive
+        semi-definite; the direction was dropped from the sigma points). Should stay 0.
     """
 
     t: np.ndarray
@@ -52,6 +55,7 @@ class FilterResult:
     )
     runtime_s: float = 0.0
     gated: int = 0
+    negative_pivots: int = 0
 
 
 @dataclass

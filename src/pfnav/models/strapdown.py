@@ -381,7 +381,9 @@ def scalar_update(
     """Sequential scalar Kalman update of the error state ``x`` and ``p`` in place with the
     row ``h``, the measured-minus-… ``dz`` = z_predicted − z_measured and noise variance
     ``r``. Returns the innovation ``ν = dz − h·x`` and its variance ``s`` (for the weights and
-    the gate). ``P ← P − k (P h)ᵀ`` keeps P symmetric by construction."""
+    the gate). ``P ← P − (P h)(P h)ᵀ/s``, each pair computed once and mirrored, so P stays
+    exactly symmetric (rounding cannot split P[i, j] from P[j, i]); a variance rounding takes
+    below zero is caught and counted where the covariance is next propagated."""
     n = x.size
     ph = np.zeros(n)
     for i in range(n):
@@ -397,8 +399,10 @@ def scalar_update(
     for i in range(n):
         k = ph[i] / s
         x[i] += k * nu
-        for j in range(n):
-            p[i, j] -= k * ph[j]
+        for j in range(i + 1):
+            v = p[i, j] - k * ph[j]
+            p[i, j] = v
+            p[j, i] = v
     return nu, s
 
 
