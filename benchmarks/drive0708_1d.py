@@ -50,7 +50,10 @@ def main() -> None:
     args = ap.parse_args()
     cfg = load_config(ROOT / "examples" / "drive0708.toml")
     gnss = DATA / "gnss_1934_sf.pos"
-    log = read_log(cfg, DATA / "imu_1934.csv", gnss, gnss)
+    # the windows kept from the set-up too (mount, clock), as `pfnav run --outage` does
+    log = read_log(
+        cfg, DATA / "imu_1934.csv", gnss, gnss, outages=[Outage(w, 20.0) for w in WINDOWS]
+    )
     for fixes in args.fixes:
         print(f"\n## {fixes} fixes, seeds 0..{args.seeds - 1}")
         print(

@@ -26,7 +26,7 @@ WINDOWS = (60, 90, 230, 290, 460)
 def main() -> None:
     cfg = load_config(ROOT / "examples" / "drive0708.toml")
     gnss = DATA / "gnss_1934_sf.pos"
-    log = read_log(cfg, DATA / "imu_1934.csv", gnss, gnss)
+    log = read_log(cfg, DATA / "imu_1934.csv", gnss, gnss)  # only its fixes are used
     t = log.track.t - log.t0  # the run's clock
     first = float(t[0])
     drifts = []

@@ -51,10 +51,10 @@ def test_drive0708_end_to_end(tmp_path):
     # Q <= 2 keeps the 8 float epochs; the log starts 3.4 s after the first fix
     assert s["samples"]["gnss"]["skipped"] == {"before_first_imu_sample": 14}
     assert abs(s["imu_time_base"]["counter_fit_residual_s"] - 0.0046) < 0.0005
-    # the mount, axes and all, near upstream's: 3.9 deg off, as the 1-D model takes the
-    # forward axis that explains d|v|/dt (3.4 deg of yaw from upstream's; Wahba's whole-
-    # rotation fit, which the 3-D model takes, is 1.6 deg off)
-    assert drive0708_mount_error_deg(s["mount_rpy_deg"]) < 4.5
+    # the mount, axes and all, near upstream's: 4.9 deg off, as the 1-D model takes the
+    # forward axis that explains d|v|/dt, fitted outside the windows (1.1 deg of yaw from the
+    # fit that saw them; Wahba's whole-rotation fit, the 3-D model's, is 1.6 deg off)
+    assert drive0708_mount_error_deg(s["mount_rpy_deg"]) < 5.5
     assert s["gnss_degrade"] == {"sigma_m": 2.0, "tau_s": 0.0, "seed": 1}
     assert (tmp_path / "solution.csv").stat().st_size > 1_000_000
     header = (tmp_path / "solution.csv").read_text().splitlines()[0]

@@ -24,7 +24,7 @@ def drive():
     imu = require_data("drive0708/imu_1934.csv")
     pos = require_data("drive0708/gnss_1934_sf.pos")
     cfg = load_config(EXAMPLE)
-    return cfg, read_log(cfg, imu, pos, pos)
+    return cfg, read_log(cfg, imu, pos, pos, outages=WINDOWS)
 
 
 def _run_drive(cfg, log, method, degrade, seed=0, particles=None):

@@ -141,10 +141,10 @@ def test_drive0708_cut_while_moving_1d(drive_full, method):
     c = cfg.model_copy(update={"filter": cfg.filter.model_copy(update={"method": method})})
     drifts = {}
     for cut in (0.0, 45.0, 100.0):
-        log = read_log(c, imu, pos, pos, span=(cut, None) if cut else None)
         later = [w for w in DRIVE_WINDOWS if w - cut >= 30]
-        c2, d_in, d_std = degraded_inputs(c, log, None, 0)
         outs = [Outage(w - cut, 20.0) for w in later]
+        log = read_log(c, imu, pos, pos, span=(cut, None) if cut else None, outages=outs)
+        c2, d_in, d_std = degraded_inputs(c, log, None, 0)
         run = fuse(c2, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, outs, log.truth)
         assert np.isfinite(run.result.mean).all()
         drifts[cut] = {w: o["drift_m"] for w, o in zip(later, run.summary["outages"], strict=True)}
@@ -152,11 +152,11 @@ def test_drive0708_cut_while_moving_1d(drive_full, method):
         for w, d in drifts[cut].items():
             # within 1.5x + 1 m of the whole log's window — for the PF, a random filter run
             # on one seed, of its worst over seeds 0-9 on the whole log where that is larger
-            # (benchmarks/drive0708_1d.py; its 460 s window: 4.2 m on seed 0, 8.5 m the
-            # median over seeds, 36.8 the worst; cut at 45 s: 20.9 m)
+            # (benchmarks/drive0708_1d.py; its 460 s window: 6.5 m on seed 0, 14.1 m the
+            # median over seeds, 31.1 the worst)
             ref = drifts[0.0][w]
             if method == "pf":
-                ref = max(ref, {90: 60.5, 230: 36.6, 290: 53.2, 460: 36.8}[w])
+                ref = max(ref, {90: 48.0, 230: 33.2, 290: 45.2, 460: 31.1}[w])
             assert d < 1.5 * ref + 1.0, (cut, w, drifts)
 
 
@@ -232,10 +232,10 @@ def test_an_imu_that_never_varies_is_one_clear_line(tmp_path, drive_full, model)
 def test_walk0827_along_track_runs_with_its_example_config(tmp_path):
     # the default 1-D filter on the walk: the handheld mount found, the walker told, and the
     # forward axis levelled against the slowly varying gravity (a hand tilts the sensor: with
-    # one fixed mount the windows ended 28.8 and 33.7 m off). README: RMSE 1.73 m, windows
-    # 6.6 and 8.3 m (noise and bias from the log and the reduction's rules)
+    # one fixed mount the windows ended 28.8 and 33.7 m off). README: RMSE 2.35 m, windows
+    # 3.3 and 12.8 m (noise and bias from the log, the mount from outside the windows)
     s = _pfnav("--config", str(WALK), *_walk_inputs("gnss_1730_sf.pos"), out=tmp_path)
     assert s["samples"]["imu"]["skipped"] == {"truncated_line": 2}
     assert s["mount_estimated"]["forward_axis_levelled_over_s"] == 2.0
-    assert s["rmse_position_m"] < 2.2
-    assert max(o["drift_m"] for o in s["outages"]) < 10.0
+    assert s["rmse_position_m"] < 2.7
+    assert max(o["drift_m"] for o in s["outages"]) < 14.0

@@ -66,6 +66,9 @@ class Simulation3DConfig(_Section):
     static_s: float = Field(20.0, ge=0.0, description="standstill at the start [s]")
     imu_rate_hz: float = Field(100.0, gt=0, description="IMU sample rate [Hz]")
     gnss_rate_hz: float = Field(4.0, gt=0, description="GPS fix rate [Hz]")
+    # where and when the simulated drive starts: any place and time will do (latitude sets
+    # gravity and the Earth rate's split); these are drive0708's start (Boulder, CO, 1600 m,
+    # 2025-07-08), so that a simulated and the shared real log share a map and a time base
     start_gpst_s: float = Field(
         1435952058.0, ge=0, description="GPS time of the first sample [s since 1980-01-06]"
     )
@@ -273,6 +276,9 @@ class StrapdownConfig(_Section):
     nhc_lever_arm_frd_m: list[float] = Field(
         [0.0, 0.0, 0.0], description="the point with no sideways slip (rear axle), from the IMU [m]"
     )
+    # a car's no-slip point (its rear axle) lies 1-1.5 m behind an IMU mounted mid-car and is
+    # rarely measured: 1 m of doubt about it is 1 m x the yaw rate of sideways velocity at
+    # the IMU in a turn (a geometric figure, not one fitted to a log)
     nhc_turn_sigma_m: float = Field(
         1.0, ge=0, description="NHC sigma grows by this x yaw rate (the point is uncertain) [m]"
     )

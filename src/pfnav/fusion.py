@@ -327,11 +327,13 @@ def read_log(
     gnss_path: str | Path,
     truth_path: str | Path | None = None,
     span: tuple[float | None, float | None] | None = None,
+    outages: list[Outage] | None = None,
 ) -> AlongTrackLog:
     """Read an IMU log and GNSS fixes and reduce them to the along-track model: the forward
     specific force (mount estimated or given), the along-track distance of the fixes, and
     the truth file's fixes on the same origin. ``span`` (from, to) [s from the first fix]
-    keeps only that part of the logs, as if they had been cut there (the truth stays whole)."""
+    keeps only that part of the logs, as if they had been cut there (the truth stays whole).
+    The fixes inside ``outages`` reach neither the IMU's clock, the platform nor the mount."""
     from pfnav.io.imu_logs import read_imu_log
     from pfnav.io.records import cut_to_span
     from pfnav.nav.alignment import align_imu_clock, resolve_platform
@@ -347,11 +349,12 @@ def read_log(
         raise InputError(f"--from/--to {span}: fewer than two fixes or IMU samples inside")
     track = along_track(fixes, cfg.gnss)
     vel_ned = track.vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
-    platform, _ = resolve_platform(cfg.strapdown.platform, vel_ned)
+    use = apply_outages(track.t - imu.t[0], outages or [], float(imu.t[-1] - imu.t[0]))
+    platform, _ = resolve_platform(cfg.strapdown.platform, vel_ned[use])
     time_info["residual_offset"] = align_imu_clock(
-        imu, track.t, vel_ned, cfg.imu.estimate_time_offset, platform
+        imu, track.t[use], vel_ned[use], cfg.imu.estimate_time_offset, platform
     )
-    force = forward_specific_force(imu, track, cfg.imu, platform=platform)
+    force = forward_specific_force(imu, track, cfg.imu, use=use, platform=platform)
     t0 = float(imu.t[0])  # a run's own origin keeps float64 time steps exact
     truth = None
     if truth_path is not None:
@@ -467,7 +470,7 @@ def run_logs(
     """A real drive: IMU log and GNSS fixes in, reduced to the along-track model, fused,
     scored against ``truth_path``'s fixes (the same reduction) when given; ``span`` cuts the
     logs (:func:`read_log`)."""
-    log = read_log(cfg, imu_path, gnss_path, truth_path, span)
+    log = read_log(cfg, imu_path, gnss_path, truth_path, span, outages)
     _, model_info = log_model_settings(cfg, log)
     cfg, d_in, d_std = degraded_inputs(cfg, log, degrade_spec, degrade_seed)
     track, fixes, t0 = log.track, log.fixes, log.t0

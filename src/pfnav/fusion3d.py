@@ -147,65 +147,58 @@ def _tilt_in_motion(
     return rb - rh, pb - ph
 
 
-def run_ins(
-    cfg: PfnavConfig,
-    t: np.ndarray,
-    w_frd: np.ndarray,
-    f_frd: np.ndarray,
-    fixes: Fixes3D,
-    method: str,
-    outages: list[Outage] | None = None,
-    particles: int | None = None,
-    seed: int | None = None,
-    static: np.ndarray | None = None,
-) -> InsSolution:
-    """Align and run the EKF (``method="ekf"``) or the RBPF (``"rbpf"``) over a log."""
-    cfg, gm_info = gnss_error_settings(cfg, fixes)
-    cfg, noise_info = noise_settings(cfg, t, w_frd, f_frd)
+def fix_velocities(cfg: PfnavConfig, fixes: Fixes3D) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each fix's horizontal speed [m/s], its sigma [m/s] and its NED course velocity (N, E)
+    [m/s]: the reported velocities, or without them the slope of the positions smoothed over
+    ``[gnss] smoothing_s`` (the difference of two noisy fixes a quarter second apart is no
+    speed at all) with that slope's own sigma."""
     c = cfg.strapdown
-    if static is None:
-        static = detect_static(t, w_frd, f_frd, c)
-    keep = apply_outages(fixes.t, outages or [], float(t[-1]))
     speed = np.hypot(fixes.vel_ned[:, 0], fixes.vel_ned[:, 1])
     vel_sd = np.hypot(fixes.vel_std_ned[:, 0], fixes.vel_std_ned[:, 1])
     vel_sd = np.where(np.isfinite(vel_sd), vel_sd, math.sqrt(2.0) * c.gnss_vel_sigma_mps)
-    if not np.isfinite(speed).any():
-        # no reported velocities: from the positions, smoothed over [gnss] smoothing_s (the
-        # difference of two noisy fixes a quarter second apart is no speed at all)
-        from scipy.signal import savgol_filter
+    if np.isfinite(speed).any():
+        return speed, vel_sd, fixes.vel_ned[:, :2]
+    from scipy.signal import savgol_filter
 
-        r_n, r_e = radii_array(fixes.llh[:, 0])
-        north = (fixes.llh[:, 0] - fixes.llh[0, 0]) * (r_n + fixes.llh[:, 2])
-        east = (fixes.llh[:, 1] - fixes.llh[0, 1]) * (r_e + fixes.llh[:, 2])
-        east *= np.cos(fixes.llh[:, 0])
-        dt_fix = float(np.median(np.diff(fixes.t)))
-        win = max(5, int(round(cfg.gnss.smoothing_s / dt_fix)) | 1)
-        if win < fixes.t.size:
-            north, east = (savgol_filter(x, win, 2) for x in (north, east))
-        course_vel = np.stack([np.gradient(north, fixes.t), np.gradient(east, fixes.t)], axis=1)
-        speed = np.hypot(course_vel[:, 0], course_vel[:, 1])
-        # the slope of a least-squares fit over `win` fixes dt apart has the sigma
-        # σ_p·√(12 / (n(n²−1)))/dt per axis (two axes: ×√2)
-        pos_sd = np.nanmedian(fixes.std_ned[:, :2]) if np.isfinite(fixes.std_ned).any() else None
-        pos_sd = c.gnss_sigma_m if pos_sd is None or not pos_sd > 0 else float(pos_sd)
-        vel_sd[:] = pos_sd * math.sqrt(2 * 12.0 / (win * (win * win - 1))) / dt_fix
-    else:
-        course_vel = fixes.vel_ned[:, :2]
-    c, platform_info = platform_settings(c, speed)
-    model = StrapdownModel.from_config(c)
-    n = model.n_states
-    # the first fix fast enough that its course gives the heading to init_heading_sigma_deg
-    # (the course's sigma is the velocity's over the speed), at a time the IMU does not call
-    # a standstill (noisy fixes without velocities can look fast while the vehicle stands)
+    r_n, r_e = radii_array(fixes.llh[:, 0])
+    north = (fixes.llh[:, 0] - fixes.llh[0, 0]) * (r_n + fixes.llh[:, 2])
+    east = (fixes.llh[:, 1] - fixes.llh[0, 1]) * (r_e + fixes.llh[:, 2])
+    east *= np.cos(fixes.llh[:, 0])
+    dt_fix = float(np.median(np.diff(fixes.t)))
+    win = max(5, int(round(cfg.gnss.smoothing_s / dt_fix)) | 1)
+    if win < fixes.t.size:
+        north, east = (savgol_filter(x, win, 2) for x in (north, east))
+    course_vel = np.stack([np.gradient(north, fixes.t), np.gradient(east, fixes.t)], axis=1)
+    speed = np.hypot(course_vel[:, 0], course_vel[:, 1])
+    # the slope of a least-squares fit over `win` fixes dt apart has the sigma
+    # σ_p·√(12 / (n(n²−1)))/dt per axis (two axes: ×√2)
+    pos_sd = np.nanmedian(fixes.std_ned[:, :2]) if np.isfinite(fixes.std_ned).any() else None
+    pos_sd = c.gnss_sigma_m if pos_sd is None or not pos_sd > 0 else float(pos_sd)
+    vel_sd[:] = pos_sd * math.sqrt(2 * 12.0 / (win * (win * win - 1))) / dt_fix
+    return speed, vel_sd, course_vel
+
+
+def choose_start(
+    c: StrapdownConfig,
+    t: np.ndarray,
+    fixes: Fixes3D,
+    static: np.ndarray,
+    keep: np.ndarray,
+    speed: np.ndarray,
+    vel_sd: np.ndarray,
+) -> tuple[int, int, float, float]:
+    """The fix to start at and its IMU sample, with the course's and the heading's sigma
+    [deg]: the first fix fast enough that its course gives the heading to
+    ``init_heading_sigma_deg`` (the course's sigma is the velocity's over the speed), at a
+    time the IMU does not call a standstill (noisy fixes without velocities can look fast
+    while the vehicle stands); failing that, the first fast enough, its heading as uncertain
+    as its course (the RBPF spreads its hypotheses that wide, over the whole circle when the
+    course says nothing)."""
     k_fix = np.clip(np.searchsorted(t, fixes.t), 0, t.size - 1)
     moving = ~static[k_fix]
     usable = keep & (speed >= c.align_speed_mps) & (fixes.t > t[0] + 0.5) & moving
-    sharp = usable & (speed * math.radians(c.init_heading_sigma_deg) >= vel_sd)
-    cand = np.nonzero(sharp)[0]
+    cand = np.nonzero(usable & (speed * math.radians(c.init_heading_sigma_deg) >= vel_sd))[0]
     if cand.size == 0:
-        # no fix's course is that sharp (positions alone, noisy): start at the first fix fast
-        # enough, the heading as uncertain as its course — the RBPF spreads its hypotheses
-        # that wide, over the whole circle when the course says nothing
         cand = np.nonzero(usable)[0]
     if cand.size == 0:
         raise InputError(
@@ -218,9 +211,24 @@ def run_ins(
     k0 = int(np.searchsorted(t, fixes.t[j0]))
     if k0 >= t.size - 2:
         raise InputError("the IMU log ends before the vehicle moves")
-    # levelling and gyro bias from the last standstill before the start: where the fixes
-    # (when there are any) say the vehicle stood, and the IMU agrees — the IMU alone takes a
-    # slow creep for a standstill, and one bad second of "static" sets the gyro bias wrong
+    return j0, k0, course_sd_deg, heading_sd_deg
+
+
+def standstill_before(
+    c: StrapdownConfig,
+    t: np.ndarray,
+    w_frd: np.ndarray,
+    f_frd: np.ndarray,
+    fixes: Fixes3D,
+    static: np.ndarray,
+    keep: np.ndarray,
+    speed: np.ndarray,
+    k0: int,
+) -> tuple[np.ndarray | None, np.ndarray | None, dict | None]:
+    """The median specific force [m/s²] and rate [rad/s] (FRD) of the last standstill before
+    IMU sample ``k0``, and where it was; Nones without one. A standstill is where the fixes
+    (when there are any) say the vehicle stood and the IMU agrees: the IMU alone takes a slow
+    creep for one, and one bad second of "static" sets the gyro bias wrong."""
     slow = np.ones(k0, bool)
     if np.isfinite(fixes.vel_ned[:, :2]).all(axis=1).any():
         ok = keep & np.isfinite(speed)
@@ -229,18 +237,111 @@ def run_ins(
         thr = c.align_static_speed_mps + 3.0 * np.where(np.isfinite(vsd), vsd, 0.0)
         slow = np.interp(t[:k0], fixes.t[ok], speed[ok] - thr[ok]) < 0.0
     stand = slow & static[:k0]
-    static_info = None
-    w_mean = None
     sel = _last_run(slow)
     if stand[sel].sum() >= 50:
         sel = sel[stand[sel]]
-    if sel.size >= 50:
-        # medians: a second of creeping into a turn among half a minute of standing must not
-        # set the gyro bias
-        f_mean = np.median(f_frd[sel], axis=0)
-        w_mean = np.median(w_frd[sel], axis=0)
-        static_info = {"from_s": float(t[sel[0]]), "to_s": float(t[sel[-1]]), "samples": sel.size}
-    if static_info is not None:
+    if sel.size < 50:
+        return None, None, None
+    # medians: a second of creeping into a turn among half a minute of standing must not set
+    # the gyro bias
+    info = {"from_s": float(t[sel[0]]), "to_s": float(t[sel[-1]]), "samples": sel.size}
+    return np.median(f_frd[sel], axis=0), np.median(w_frd[sel], axis=0), info
+
+
+def initial_covariance(
+    c: StrapdownConfig,
+    model: StrapdownModel,
+    pos_sd: np.ndarray,
+    lever_ned: np.ndarray,
+    heading_sd_deg: float,
+    gyro_bias_sd_dps: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The error state's prior covariance and the GNSS Gauss–Markov sigmas per NED axis [m]."""
+    n = model.n_states
+    diag = np.concatenate(
+        [
+            pos_sd**2 + np.sum(lever_ned**2) * 0.01,
+            np.full(3, c.init_vel_sigma_mps**2),
+            np.radians([c.init_tilt_sigma_deg, c.init_tilt_sigma_deg, heading_sd_deg]) ** 2,
+            np.full(3, c.acc_bias_sigma**2),
+            np.full(3, math.radians(gyro_bias_sd_dps) ** 2),
+        ]
+    )
+    if model.scale_factors:
+        diag = np.concatenate(
+            [diag, np.full(3, c.acc_scale_sigma**2), np.full(3, c.gyro_scale_sigma**2)]
+        )
+    gm = np.array([1.0, 1.0, c.gnss_gm_vertical_factor]) * c.gnss_gm_sigma_m
+    if c.gnss_gm_sigma_m > 0:
+        diag = np.concatenate([diag, gm**2])
+    if model.time_offset:
+        diag = np.concatenate([diag, [c.time_offset_sigma_s**2]])
+    p0 = np.zeros((n, n))
+    p0[np.diag_indices(n)] = diag
+    if c.gnss_gm_sigma_m > 0:
+        # the first fix carries the GNSS error: position error = e + white, ê = 0 (error −e)
+        ie = 21 if model.scale_factors else 15
+        for a in range(3):
+            p0[a, ie + a] = p0[ie + a, a] = -(gm[a] ** 2)
+    return p0, gm
+
+
+def kernel_options(cfg: PfnavConfig, c: StrapdownConfig, t: np.ndarray) -> np.ndarray:
+    """The kernel's option vector (layout ``OPT_*`` of :mod:`pfnav.filters.ins`)."""
+    opts = np.zeros(N_OPT)
+    imu_rate = 1.0 / float(np.median(np.diff(t)))
+    opts[OPT_NHC] = 1.0 if c.nhc else 0.0
+    opts[OPT_NHC_EVERY] = max(1, round(imu_rate / c.nhc_rate_hz))
+    opts[OPT_NHC_MIN_SPEED] = c.nhc_min_speed_mps
+    opts[OPT_ZUPT] = 1.0 if c.zupt else 0.0
+    opts[OPT_ZUPT_EVERY] = max(1, round(imu_rate / c.zupt_rate_hz))
+    opts[OPT_GNSS_VEL] = 1.0 if c.gnss_velocity else 0.0
+    opts[OPT_ESS] = cfg.filter.ess_threshold if cfg.filter.resample == "ess" else 1.01
+    opts[OPT_ROUGHEN] = cfg.filter.roughening
+    opts[OPT_RESAMPLER] = RESAMPLER_CODES[cfg.filter.resampler]
+    opts[OPT_OUT_EVERY] = 1 if c.output_rate_hz <= 0 else max(1, round(imu_rate / c.output_rate_hz))
+    opts[OPT_GATE_RELEASE] = c.gnss_gate_release
+    opts[OPT_ZUPT_MAX_SPEED] = c.zupt_max_speed_mps
+    opts[OPT_JITTER_MIN] = math.radians(c.rbpf_heading_jitter_deg)
+    opts[OPT_COV_EVERY] = max(1, round(imu_rate / c.covariance_rate_hz))
+    return opts
+
+
+def fix_sigmas(
+    c: StrapdownConfig, fixes: Fixes3D, gm: np.ndarray, course_vel: np.ndarray
+) -> np.ndarray:
+    """The white sigma [m] per fix and NED axis the filter takes: the reported, less the slow
+    part its Gauss–Markov state carries, widened by the IMU clock's uncertainty, floored."""
+    std = fixes.std_ned
+    if c.gnss_gm_sigma_m > 0:
+        # a receiver's sigma is its whole error; the Gauss-Markov state takes its slow part
+        std = np.sqrt(np.clip(std**2 - gm**2, 0.0, None))
+    if not c.estimate_time_offset:
+        # the IMU's clock is known to the fixes' only to time_offset_sigma_s: a timing error
+        # dt puts the fix v*dt along each axis from where the IMU's track is at that time
+        v_h = np.nan_to_num(course_vel)
+        v_d = np.nan_to_num(fixes.vel_ned[:, 2])
+        std = np.hypot(std, np.column_stack([v_h, v_d]) * c.time_offset_sigma_s)
+    return np.maximum(std, c.gnss_sigma_floor_m)
+
+
+def initial_state(
+    c: StrapdownConfig,
+    t: np.ndarray,
+    f_frd: np.ndarray,
+    fixes: Fixes3D,
+    j0: int,
+    k0: int,
+    course_vel: np.ndarray,
+    f_mean: np.ndarray | None,
+    w_mean: np.ndarray | None,
+) -> tuple:
+    """The navigator's start at fix ``j0``: roll, pitch, yaw [rad] (levelled at the standstill
+    before it when there was one, else from the specific force against the GNSS acceleration;
+    the heading from the course), the gyro bias [rad/s] from the standstill, the IMU's
+    position (rad, rad, m) and NED velocity [m/s] from the fix through the lever arm, the
+    lever arm in NED [m], and how the start was found."""
+    if f_mean is not None:
         roll = math.atan2(-f_mean[1], -f_mean[2])
         pitch = math.atan2(f_mean[0], math.hypot(f_mean[1], f_mean[2]))
         how = "levelled at the standstill before it, heading from the course"
@@ -269,84 +370,79 @@ def run_ins(
     v0 = fixes.vel_ned[j0].copy()
     if not np.isfinite(v0).all():
         v0 = np.array([course_vel[j0, 0], course_vel[j0, 1], 0.0])
-    # the prior covariance
+    return roll, pitch, yaw, bg0, llh0, v0, lever_ned, how
+
+
+def heading_hypotheses(
+    c: StrapdownConfig,
+    roll: float,
+    pitch: float,
+    yaw: float,
+    v0: np.ndarray,
+    course_sd_deg: float,
+    n_p: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The RBPF's particles' attitudes (quaternions) and NED velocities: headings spread
+    about ``yaw`` [rad] by the course's sigma (at least ``rbpf_heading_spread_deg``), over the
+    whole circle when the course says nothing; each hypothesis drives forward along its own
+    nose — a shared velocity vector would let the non-holonomic constraint "measure" the
+    heading from it."""
+    spread = math.radians(max(c.rbpf_heading_spread_deg, course_sd_deg))
+    if course_sd_deg >= 90.0:
+        yaws = yaw + rng.uniform(-math.pi, math.pi, n_p)
+    else:
+        yaws = yaw + spread * rng.standard_normal(n_p)
+    q = q_from_euler_array(np.stack([np.full(n_p, roll), np.full(n_p, pitch), yaws], 1))
+    vel0 = np.tile(v0, (n_p, 1))
+    v_h = math.hypot(v0[0], v0[1])
+    vel0[:, 0] = v_h * np.cos(yaws)
+    vel0[:, 1] = v_h * np.sin(yaws)
+    return q, vel0
+
+
+def run_ins(
+    cfg: PfnavConfig,
+    t: np.ndarray,
+    w_frd: np.ndarray,
+    f_frd: np.ndarray,
+    fixes: Fixes3D,
+    method: str,
+    outages: list[Outage] | None = None,
+    particles: int | None = None,
+    seed: int | None = None,
+    static: np.ndarray | None = None,
+) -> InsSolution:
+    """Align and run the EKF (``method="ekf"``) or the RBPF (``"rbpf"``) over a log."""
+    cfg, gm_info = gnss_error_settings(cfg, fixes)
+    cfg, noise_info = noise_settings(cfg, t, w_frd, f_frd)
+    c = cfg.strapdown
+    if static is None:
+        static = detect_static(t, w_frd, f_frd, c)
+    keep = apply_outages(fixes.t, outages or [], float(t[-1]))
+    speed, vel_sd, course_vel = fix_velocities(cfg, fixes)
+    c, platform_info = platform_settings(c, speed)
+    model = StrapdownModel.from_config(c)
+    j0, k0, course_sd_deg, heading_sd_deg = choose_start(c, t, fixes, static, keep, speed, vel_sd)
+    f_mean, w_mean, static_info = standstill_before(
+        c, t, w_frd, f_frd, fixes, static, keep, speed, k0
+    )
+    roll, pitch, yaw, bg0, llh0, v0, lever_ned, how = initial_state(
+        c, t, f_frd, fixes, j0, k0, course_vel, f_mean, w_mean
+    )
     sd = fixes.std_ned[j0]
     pos_sd = np.where(np.isfinite(sd) & (sd > 0), sd, c.gnss_sigma_m)
-    p0 = np.zeros((n, n))
-    diag = np.concatenate(
-        [
-            pos_sd**2 + np.sum(lever_ned**2) * 0.01,
-            np.full(3, c.init_vel_sigma_mps**2),
-            np.radians([c.init_tilt_sigma_deg, c.init_tilt_sigma_deg, heading_sd_deg]) ** 2,
-            np.full(3, c.acc_bias_sigma**2),
-            np.full(
-                3,
-                math.radians(
-                    c.init_gyro_bias_sigma_dps if w_mean is not None else c.gyro_bias_turn_on_dps
-                )
-                ** 2,
-            ),
-        ]
-    )
-    if model.scale_factors:
-        diag = np.concatenate(
-            [diag, np.full(3, c.acc_scale_sigma**2), np.full(3, c.gyro_scale_sigma**2)]
-        )
-    gm = np.array([1.0, 1.0, c.gnss_gm_vertical_factor]) * c.gnss_gm_sigma_m
-    if c.gnss_gm_sigma_m > 0:
-        diag = np.concatenate([diag, gm**2])
-    if model.time_offset:
-        diag = np.concatenate([diag, [c.time_offset_sigma_s**2]])
-    p0[np.diag_indices(n)] = diag
-    if c.gnss_gm_sigma_m > 0:
-        # the first fix carries the GNSS error: position error = e + white, ê = 0 (error −e)
-        ie = 21 if model.scale_factors else 15
-        for a in range(3):
-            p0[a, ie + a] = p0[ie + a, a] = -(gm[a] ** 2)
+    bg_sd = c.init_gyro_bias_sigma_dps if w_mean is not None else c.gyro_bias_turn_on_dps
+    p0, gm = initial_covariance(c, model, pos_sd, lever_ned, heading_sd_deg, bg_sd)
     n_p = 1 if method == "ekf" else int(particles or cfg.filter.particles)
     rng = np.random.default_rng(cfg.filter.seed if seed is None else seed)
-    q = np.tile(q0, (n_p, 1))
+    q = np.tile(q_from_euler(roll, pitch, yaw), (n_p, 1))
     vel0 = np.tile(v0, (n_p, 1))
     if n_p > 1:
-        spread = math.radians(max(c.rbpf_heading_spread_deg, course_sd_deg))
-        if course_sd_deg >= 90.0:  # the course says nothing: hypotheses over the circle
-            yaws = yaw + rng.uniform(-math.pi, math.pi, n_p)
-        else:
-            yaws = yaw + spread * rng.standard_normal(n_p)
-        q = q_from_euler_array(np.stack([np.full(n_p, roll), np.full(n_p, pitch), yaws], 1))
+        q, vel0 = heading_hypotheses(c, roll, pitch, yaw, v0, course_sd_deg, n_p, rng)
         p0[8, 8] = math.radians(c.rbpf_heading_sigma_deg) ** 2
-        # each heading hypothesis drives forward along its own nose: a shared velocity
-        # vector would let the non-holonomic constraint "measure" the heading from it
-        v_h = math.hypot(v0[0], v0[1])
-        vel0[:, 0] = v_h * np.cos(yaws)
-        vel0[:, 1] = v_h * np.sin(yaws)
-    opts = np.zeros(N_OPT)
-    imu_rate = 1.0 / float(np.median(np.diff(t)))
-    opts[OPT_NHC] = 1.0 if c.nhc else 0.0
-    opts[OPT_NHC_EVERY] = max(1, round(imu_rate / c.nhc_rate_hz))
-    opts[OPT_NHC_MIN_SPEED] = c.nhc_min_speed_mps
-    opts[OPT_ZUPT] = 1.0 if c.zupt else 0.0
-    opts[OPT_ZUPT_EVERY] = max(1, round(imu_rate / c.zupt_rate_hz))
-    opts[OPT_GNSS_VEL] = 1.0 if c.gnss_velocity else 0.0
-    opts[OPT_ESS] = cfg.filter.ess_threshold if cfg.filter.resample == "ess" else 1.01
-    opts[OPT_ROUGHEN] = cfg.filter.roughening
-    opts[OPT_RESAMPLER] = RESAMPLER_CODES[cfg.filter.resampler]
-    opts[OPT_OUT_EVERY] = 1 if c.output_rate_hz <= 0 else max(1, round(imu_rate / c.output_rate_hz))
-    opts[OPT_GATE_RELEASE] = c.gnss_gate_release
-    opts[OPT_ZUPT_MAX_SPEED] = c.zupt_max_speed_mps
-    opts[OPT_JITTER_MIN] = math.radians(c.rbpf_heading_jitter_deg)
-    opts[OPT_COV_EVERY] = max(1, round(imu_rate / c.covariance_rate_hz))
-    std = fixes.std_ned
-    if c.gnss_gm_sigma_m > 0:
-        # a receiver's sigma is its whole error; the Gauss-Markov state takes its slow part
-        std = np.sqrt(np.clip(std**2 - gm**2, 0.0, None))
-    if not c.estimate_time_offset:
-        # the IMU's clock is known to the fixes' only to time_offset_sigma_s: a timing error
-        # dt puts the fix v*dt along each axis from where the IMU's track is at that time
-        v_h = np.nan_to_num(course_vel)
-        v_d = np.nan_to_num(fixes.vel_ned[:, 2])
-        std = np.hypot(std, np.column_stack([v_h, v_d]) * c.time_offset_sigma_s)
-    std = np.maximum(std, c.gnss_sigma_floor_m)
+    opts = kernel_options(cfg, c, t)
+    std = fix_sigmas(c, fixes, gm, course_vel)
     res = ins_bank_run(
         np.ascontiguousarray(t, float),
         np.ascontiguousarray(w_frd, float),
@@ -498,13 +594,14 @@ def read_logs_3d(
     # the fixes' velocity (reported, or of the smoothed track) for the clock and the mount
     vel_enu = along_track(fx, cfg.gnss).vel_enu
     vel_ned = vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
-    platform, _ = resolve_platform(cfg.strapdown.platform, vel_ned)
+    t0 = float(imu.t[0])
+    # nothing from inside an outage window reaches the set-up: clock, platform or mount
+    use = apply_outages(fx.t - t0, outages or [], float(imu.t[-1] - t0))
+    platform, _ = resolve_platform(cfg.strapdown.platform, vel_ned[use])
     time_info["residual_offset"] = align_imu_clock(
-        imu, fx.t, vel_ned, cfg.imu.estimate_time_offset, platform
+        imu, fx.t[use], vel_ned[use], cfg.imu.estimate_time_offset, platform
     )
     f, w = imu.f_m_s2 @ m.T, imu.w_rad_s @ m.T
-    t0 = float(imu.t[0])
-    use = apply_outages(fx.t - t0, outages or [], float(imu.t[-1] - t0))
     yaw_cfg = cfg.imu.mount_yaw_deg if mount_yaw_deg is None else mount_yaw_deg
     try:
         (roll, pitch, yaw), yaw_info = mount_rotation(

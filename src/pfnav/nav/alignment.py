@@ -205,6 +205,7 @@ def forward_axis_yaw(
     t_gnss: np.ndarray,
     vel_ned: np.ndarray,
     min_speed_mps: float = 0.5,
+    use: np.ndarray | None = None,
 ) -> float:
     """The yaw [deg] of the levelled IMU axis whose specific force best predicts the
     along-track acceleration d|v|/dt (least squares over the moving epochs, both series
@@ -214,12 +215,15 @@ def forward_axis_yaw(
     :func:`estimate_mount` fits the whole rotation to the forward and the centripetal
     acceleration alike; a model that only sees the forward axis is served best by the axis that
     explains the forward acceleration (on drive0708 the two differ by 3°, and the 1-D filters
-    are 10-20 % more accurate on this one)."""
+    are 10-20 % more accurate on this one). ``use`` marks the fixes it may see: IMU samples
+    between fixes not to be used (an outage window) are left out too."""
     a_fwd = np.gradient(np.linalg.norm(vel_ned, axis=1), t_gnss)
     n_g = max(1, int(round(1.0 / float(np.median(np.diff(t_gnss))))))
     a = np.interp(t_imu, t_gnss, uniform_filter1d(a_fwd, n_g))
     speed = np.interp(t_imu, t_gnss, np.hypot(vel_ned[:, 0], vel_ned[:, 1]))
     m = speed > min_speed_mps
+    if use is not None:
+        m &= np.interp(t_imu, t_gnss, use.astype(float)) > 0.999
     fx = f_level[m, 0] - f_level[m, 0].mean()
     fy = f_level[m, 1] - f_level[m, 1].mean()
     c, *_ = np.linalg.lstsq(np.stack([fx, fy], axis=1), a[m] - a[m].mean(), rcond=None)

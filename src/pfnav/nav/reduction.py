@@ -137,7 +137,8 @@ def forward_specific_force(
         # the along-track model reads the forward axis only: the yaw that explains the forward
         # acceleration on the levelled axes, not the one that also fits the turns
         f_level = f @ rotation_rpy(rpy[0], rpy[1], 0.0).T
-        rpy = (rpy[0], rpy[1], forward_axis_yaw(imu.t, f_level, track.t, vel_ned))
+        yaw = forward_axis_yaw(imu.t, f_level, track.t, vel_ned, use=use)
+        rpy = (rpy[0], rpy[1], yaw)
         estimated["forward_axis_yaw_deg"] = rpy[2]
     f_vehicle = f @ rotation_rpy(*rpy).T
     estimated = estimated or {}
