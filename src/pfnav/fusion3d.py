@@ -724,49 +724,18 @@ def gnss_error_settings(cfg: PfnavConfig, fixes: Fixes3D) -> tuple[PfnavConfig, 
     return cfg, info
 
 
-def run_logs_3d(
+def summary_3d(
     cfg: PfnavConfig,
-    imu_path,
-    gnss_path,
-    out_dir,
+    sol: InsSolution,
+    info: dict,
     method: str,
-    truth_path=None,
-    outages: list[Outage] | None = None,
-    degrade_spec: tuple[float, float] | None = None,
-    degrade_seed: int = 0,
-    figures: bool = True,
-    span: tuple[float | None, float | None] | None = None,
+    paths: dict,
+    runtime: float,
+    duration: float,
+    degrade: dict | None,
 ) -> dict:
-    """``pfnav run --model strapdown``: read, align, fuse, score against ``truth_path`` (any
-    GNSS format) and write the solution, summary, track and figures. Returns the summary."""
-    import pymap3d
-
-    from pfnav.fusion import read_fixes
-    from pfnav.io.tables import write_csv, write_json
-    from pfnav.io.writers import (
-        track_layers,
-        write_geojson,
-        write_kml,
-        write_parquet,
-        write_rtklib_pos,
-    )
-
-    if method not in ("ekf", "rbpf"):
-        raise InputError(f"--model strapdown runs --filter ekf or rbpf, not {method!r}")
-    outages = outages or []
-    t, w, f, fixes, info = read_logs_3d(cfg, imu_path, gnss_path, None, outages, span)
-    fed = fixes
-    if degrade_spec is not None:
-        fed = degrade_fixes(fixes, degrade_spec[0], degrade_spec[1], degrade_seed)
-        cfg = degraded_config(cfg, *degrade_spec)
-    import time
-
-    tic = time.perf_counter()
-    sol = run_ins(cfg, t, w, f, fed, method, outages)
-    runtime = time.perf_counter() - tic
-    t0 = info["time_origin_gpst_s"]
-    t_first = float(fixes.t[0])
-    summary: dict = {
+    """The run's ``summary.json`` before scoring: settings, inputs, the start, the counts."""
+    return {
         "model": "strapdown",
         "filter": method,
         "states": StrapdownModel.from_config(cfg.strapdown).n_states,
@@ -779,14 +748,10 @@ def run_logs_3d(
             "zupt": cfg.strapdown.zupt,
             "gnss_velocity": cfg.strapdown.gnss_velocity,
         },
-        "inputs": {
-            "imu": str(imu_path),
-            "gnss": str(gnss_path),
-            "truth": None if truth_path is None else str(truth_path),
-        },
+        "inputs": {k: None if v is None else str(v) for k, v in paths.items()},
         "particles": sol.info["particles"],
         "runtime_s": runtime,
-        "real_time_factor": float((t[-1] - t[0]) / max(runtime, 1e-9)),
+        "real_time_factor": float(duration / max(runtime, 1e-9)),
         "counts": sol.counts,
         "alignment": sol.info,
         "mount_rpy_deg": info["mount_rpy_deg"],
@@ -795,27 +760,34 @@ def run_logs_3d(
         "imu_noise": sol.info["imu_noise"],
         "imu_time_base": info["imu_time_base"],
         "input_counts": info["input_counts"],
-        "time_origin_gpst_s": t0,
-        "gnss_degrade": None
-        if degrade_spec is None
-        else {"sigma_m": degrade_spec[0], "tau_s": degrade_spec[1], "seed": degrade_seed},
+        "time_origin_gpst_s": info["time_origin_gpst_s"],
+        "gnss_degrade": degrade,
     }
-    err_h = None
-    if truth_path is not None:
-        tf = read_fixes(truth_path, "auto")
-        truth_llh = np.stack([np.radians(tf.lat_deg), np.radians(tf.lon_deg), tf.h_m], axis=1)
-        err_h = horizontal_error(sol, tf.t - t0, truth_llh)
-        ok = sol.t >= sol.info["start_s"]
-        summary["rms_horizontal_error_m"] = float(np.sqrt(np.mean(err_h[ok] ** 2)))
-        summary["outages"] = score_outages(sol, err_h, outages, t_first)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+
+
+def score_3d(
+    sol: InsSolution, truth_path, t0: float, outages: list[Outage], t_first: float
+) -> tuple[np.ndarray, dict]:
+    """The horizontal error [m] of the solution against ``truth_path``'s fixes (any format,
+    GPST; ``t0`` the run's origin) and the scores: RMS after the start and per outage."""
+    from pfnav.fusion import read_fixes
+
+    tf = read_fixes(truth_path, "auto")
+    truth_llh = np.stack([np.radians(tf.lat_deg), np.radians(tf.lon_deg), tf.h_m], axis=1)
+    err_h = horizontal_error(sol, tf.t - t0, truth_llh)
+    ok = sol.t >= sol.info["start_s"]
+    return err_h, {
+        "rms_horizontal_error_m": float(np.sqrt(np.mean(err_h[ok] ** 2))),
+        "outages": score_outages(sol, err_h, outages, t_first),
+    }
+
+
+def solution_columns_3d(sol: InsSolution, origin: tuple, t0: float) -> dict[str, np.ndarray]:
+    """The solution table: run time and GPST [s], geodetic and ENU position about ``origin``
+    (lat, lon [deg], h [m]) with sigmas, NED velocity, attitude [deg], biases, ESS."""
+    import pymap3d
+
     lat_deg, lon_deg = np.degrees(sol.llh[:, 0]), np.degrees(sol.llh[:, 1])
-    origin = (
-        float(np.degrees(fixes.llh[0, 0])),
-        float(np.degrees(fixes.llh[0, 1])),
-        float(fixes.llh[0, 2]),
-    )
     e, n_, u = pymap3d.geodetic2enu(lat_deg, lon_deg, sol.llh[:, 2], *origin)
     sd = sol.std
     cols = {
@@ -849,33 +821,61 @@ def run_logs_3d(
     if sol.info["time_offset_s"] is not None:
         cols["imu_time_offset_s"] = sol.time_offset
     cols["ess"] = sol.ess
+    return cols
+
+
+def write_outputs_3d(
+    out: Path,
+    cols: dict,
+    sol: InsSolution,
+    fixes: Fixes3D,
+    fed: Fixes3D,
+    origin: tuple,
+    t0: float,
+    windows: list[tuple[float, float]],
+    err_h: np.ndarray | None,
+    method: str,
+    figures: bool,
+) -> None:
+    """solution.csv/.parquet/.pos, track.geojson/.kml (fixes, solution, outages) and the
+    figures; ``windows`` in the run's clock, whose origin is GPST ``t0`` [s]."""
+    from pfnav.io.tables import write_csv
+    from pfnav.io.writers import (
+        track_layers,
+        write_geojson,
+        write_kml,
+        write_parquet,
+        write_rtklib_pos,
+    )
+
+    sd = sol.std
     write_csv(out / "solution.csv", cols)
     write_parquet(out / "solution.parquet", cols)
     vel_enu = sol.vel_ned[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
     write_rtklib_pos(
         out / "solution.pos",
-        sol.t + t0,
-        lat_deg,
-        lon_deg,
-        sol.llh[:, 2],
+        cols["t_gpst"],
+        cols["lat"],
+        cols["lon"],
+        cols["h"],
         np.stack([sd[:, 1], sd[:, 0], sd[:, 2]], axis=1),
         vel_enu_mps=vel_enu,
         vel_std_enu_mps=np.stack([sd[:, 4], sd[:, 3], sd[:, 5]], axis=1),
         mode=f"strapdown INS/GNSS, {method}",
     )
-    windows = [o.window(t_first) for o in outages]
     layers = track_layers(
         np.degrees(fixes.llh[:, 0]),
         np.degrees(fixes.llh[:, 1]),
-        sol.t + t0,
-        lat_deg,
-        lon_deg,
+        cols["t_gpst"],
+        cols["lat"],
+        cols["lon"],
         [(a + t0, b + t0) for a, b in windows],
     )
     write_geojson(out / "track.geojson", layers)
     write_kml(out / "track.kml", layers)
-    write_json(out / "summary.json", summary)
     if figures:
+        import pymap3d
+
         from pfnav.report.figures3d import write_figures_3d
 
         fe, fn, _ = pymap3d.geodetic2enu(
@@ -884,7 +884,7 @@ def run_logs_3d(
         write_figures_3d(
             out / "figures",
             sol.t,
-            np.stack([e, n_], axis=1),
+            np.stack([cols["e"], cols["n"]], axis=1),
             np.stack([fe, fn], axis=1),
             windows,
             err_h,
@@ -894,4 +894,55 @@ def run_logs_3d(
             np.degrees(sol.bias_gyro),
             np.degrees(sd[:, 12:15]),
         )
+
+
+def run_logs_3d(
+    cfg: PfnavConfig,
+    imu_path,
+    gnss_path,
+    out_dir,
+    method: str,
+    truth_path=None,
+    outages: list[Outage] | None = None,
+    degrade_spec: tuple[float, float] | None = None,
+    degrade_seed: int = 0,
+    figures: bool = True,
+    span: tuple[float | None, float | None] | None = None,
+) -> dict:
+    """``pfnav run --model strapdown``: read, align, fuse, score against ``truth_path`` (any
+    GNSS format) and write the solution, summary, track and figures. Returns the summary."""
+    import time
+
+    from pfnav.io.tables import write_json
+
+    if method not in ("ekf", "rbpf"):
+        raise InputError(f"--model strapdown runs --filter ekf or rbpf, not {method!r}")
+    outages = outages or []
+    # read
+    t, w, f, fixes, info = read_logs_3d(cfg, imu_path, gnss_path, None, outages, span)
+    fed, degrade = fixes, None
+    if degrade_spec is not None:
+        fed = degrade_fixes(fixes, degrade_spec[0], degrade_spec[1], degrade_seed)
+        cfg = degraded_config(cfg, *degrade_spec)
+        degrade = {"sigma_m": degrade_spec[0], "tau_s": degrade_spec[1], "seed": degrade_seed}
+    # start and filter
+    tic = time.perf_counter()
+    sol = run_ins(cfg, t, w, f, fed, method, outages)
+    runtime = time.perf_counter() - tic
+    paths = {"imu": imu_path, "gnss": gnss_path, "truth": truth_path}
+    summary = summary_3d(cfg, sol, info, method, paths, runtime, float(t[-1] - t[0]), degrade)
+    # score
+    t0, t_first = info["time_origin_gpst_s"], float(fixes.t[0])
+    err_h = None
+    if truth_path is not None:
+        err_h, scores = score_3d(sol, truth_path, t0, outages, t_first)
+        summary.update(scores)
+    # solution and write
+    origin = tuple(float(v) for v in (*np.degrees(fixes.llh[0, :2]), fixes.llh[0, 2]))
+    cols = solution_columns_3d(sol, origin, t0)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    windows = [o.window(t_first) for o in outages]
+    write_outputs_3d(out, cols, sol, fixes, fed, origin, t0, windows, err_h, method, figures)
+    write_json(out / "summary.json", summary)
     return summary
