@@ -152,62 +152,51 @@ def _ned_to_llh_rates(lat, h, vel):
     return vel[:, 0] / (r_n + h), vel[:, 1] / ((r_e + h) * np.cos(lat)), -vel[:, 2], r_n, r_e
 
 
-def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
-    """Simulate one seeded 3-D drive (see the module notes)."""
-    rng = np.random.default_rng(seed)
-    acc_p, yaw_p, grade_p = drive_plan(cfg, rng)
-    dt = 1.0 / cfg.imu_rate_hz
-    n_imu = int(round(cfg.duration_s * cfg.imu_rate_hz)) + 1
-    tf = np.arange((n_imu - 1) * OVERSAMPLE + 1) * (dt / OVERSAMPLE)
-
-    a, jerk, v = _pulse_sums(tf, acc_p)
-    v = np.maximum(v, 0.0)
-    r, r_dot, psi = _pulse_sums(tf, yaw_p)
-    psi = psi + rng.uniform(-math.pi, math.pi)
-    gam_dot, _, gam = _pulse_sums(tf, grade_p)
-    k_roll = math.radians(cfg.roll_per_lateral_acc_deg)
-    k_pitch = math.radians(cfg.pitch_per_acc_deg)
-    roll = -k_roll * v * r
-    roll_dot = -k_roll * (a * r + v * r_dot)
-    pitch = gam + k_pitch * a
-    pitch_dot = gam_dot + k_pitch * jerk
-    bob = np.zeros((tf.size, 3))  # a walker's steps: velocity and its rate, NED
+def _walker_steps(
+    cfg: Simulation3DConfig,
+    tf: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    r: np.ndarray,
+    psi: np.ndarray,
+) -> tuple[np.ndarray, ...]:
+    """A walker's steps on the fine grid ``tf`` [s]: the sensor's extra roll and pitch [rad]
+    and their rates [rad/s], the bob and surge velocity [m/s, NED] and its rate [m/s²]; faded
+    in with the speed ``v`` (m = (v/v_max)², smooth at rest). Zeros without steps."""
+    zero = np.zeros(tf.size)
+    bob = np.zeros((tf.size, 3))
     bob_dot = np.zeros((tf.size, 3))
-    if cfg.step_hz > 0:
-        # steps only while walking, faded in with the speed (m = (v/v_max)², smooth at rest)
-        v_ref = max(float(v.max()), 0.1)
-        m, m_dot = (v / v_ref) ** 2, 2.0 * v * a / v_ref**2
-        w_s = 2.0 * math.pi * cfg.step_hz
-        sway = math.radians(cfg.step_sway_deg)
-        # the sensor rolls at half the step rate (left, right) and pitches at the step rate
-        roll = roll + sway * m * np.sin(0.5 * w_s * tf)
-        roll_dot = roll_dot + sway * (
-            m_dot * np.sin(0.5 * w_s * tf) + m * 0.5 * w_s * np.cos(0.5 * w_s * tf)
-        )
-        pitch = pitch + 0.5 * sway * m * np.sin(w_s * tf)
-        pitch_dot = pitch_dot + 0.5 * sway * (m_dot * np.sin(w_s * tf) + m * w_s * np.cos(w_s * tf))
-        # vertical bob and forward surge: accelerations A·sin(ω t), velocities −A/ω·cos(ω t)
-        along = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1)
-        for amp, axis in ((cfg.step_bob_acc, None), (cfg.step_surge_acc, along)):
-            vv = -amp / w_s * np.cos(w_s * tf) * m
-            vd = amp * np.sin(w_s * tf) * m - amp / w_s * np.cos(w_s * tf) * m_dot
-            if axis is None:
-                bob[:, 2] += vv
-                bob_dot[:, 2] += vd
-            else:
-                bob += vv[:, None] * axis
-                bob_dot += vd[:, None] * axis + (vv * r)[:, None] * np.stack(
-                    [-np.sin(psi), np.cos(psi), np.zeros_like(psi)], axis=1
-                )
+    if cfg.step_hz <= 0:
+        return zero, zero, zero, zero, bob, bob_dot
+    v_ref = max(float(v.max()), 0.1)
+    m, m_dot = (v / v_ref) ** 2, 2.0 * v * a / v_ref**2
+    w_s = 2.0 * math.pi * cfg.step_hz
+    sway = math.radians(cfg.step_sway_deg)
+    # the sensor rolls at half the step rate (left, right) and pitches at the step rate
+    d_roll = sway * m * np.sin(0.5 * w_s * tf)
+    d_roll_dot = sway * (m_dot * np.sin(0.5 * w_s * tf) + m * 0.5 * w_s * np.cos(0.5 * w_s * tf))
+    d_pitch = 0.5 * sway * m * np.sin(w_s * tf)
+    d_pitch_dot = 0.5 * sway * (m_dot * np.sin(w_s * tf) + m * w_s * np.cos(w_s * tf))
+    # vertical bob and forward surge: accelerations A·sin(ω t), velocities −A/ω·cos(ω t)
+    along = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=1)
+    for amp, axis in ((cfg.step_bob_acc, None), (cfg.step_surge_acc, along)):
+        vv = -amp / w_s * np.cos(w_s * tf) * m
+        vd = amp * np.sin(w_s * tf) * m - amp / w_s * np.cos(w_s * tf) * m_dot
+        if axis is None:
+            bob[:, 2] += vv
+            bob_dot[:, 2] += vd
+        else:
+            bob += vv[:, None] * axis
+            bob_dot += vd[:, None] * axis + (vv * r)[:, None] * np.stack(
+                [-np.sin(psi), np.cos(psi), np.zeros_like(psi)], axis=1
+            )
+    return d_roll, d_roll_dot, d_pitch, d_pitch_dot, bob, bob_dot
 
-    cg, sg, cp, sp = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi)
-    vel = v[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1) + bob
-    vel_dot = a[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1) + v[:, None] * np.stack(
-        [-sg * gam_dot * cp - cg * sp * r, -sg * gam_dot * sp + cg * cp * r, -cg * gam_dot], axis=1
-    )
-    vel_dot = vel_dot + bob_dot
 
-    # position over the ellipsoid: integrate, then once more with the radii at the result
+def _geodetic_path(cfg: Simulation3DConfig, tf: np.ndarray, vel: np.ndarray) -> tuple:
+    """Latitude, longitude [rad], height [m] and the radii of curvature along the path of
+    NED velocity ``vel`` from the origin: integrated, then once more with the radii at the
+    result."""
     lat0, lon0, h0 = (
         math.radians(cfg.origin_lat_deg),
         math.radians(cfg.origin_lon_deg),
@@ -221,43 +210,34 @@ def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
         lat = lat0 + cumulative_simpson(dlat, x=tf, initial=0.0)
     dlat, dlon, dh, r_n, r_e = _ned_to_llh_rates(lat, h, vel)
     lon = lon0 + cumulative_simpson(dlon, x=tf, initial=0.0)
+    return lat, lon, h, r_n, r_e
 
-    rpy = np.stack([roll, pitch, psi], axis=1)
-    q_nb = q_from_euler_array(rpy)
-    c_nb = dcm_from_q_array(q_nb)
-    # ω_nb^b from the Euler rates (z-y-x)
-    cr, sr, cth, sth = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-    w_nb = np.stack(
-        [roll_dot - r * sth, pitch_dot * cr + r * sr * cth, -pitch_dot * sr + r * cr * cth], axis=1
-    )
-    w_ie = OMEGA_IE * np.stack([np.cos(lat), np.zeros_like(lat), -np.sin(lat)], axis=1)
-    w_en = np.stack(
-        [vel[:, 1] / (r_e + h), -vel[:, 0] / (r_n + h), -vel[:, 1] * np.tan(lat) / (r_e + h)],
-        axis=1,
-    )
-    w_ib = w_nb + np.einsum("kji,kj->ki", c_nb, w_ie + w_en)
-    g_n = gravity_ned_array(lat, h)
-    f_ib = np.einsum("kji,kj->ki", c_nb, vel_dot + np.cross(2.0 * w_ie + w_en, vel) - g_n)
 
-    # integrating IMU: the mean over each interval (Simpson over the fine grid)
-    def interval_mean(x: np.ndarray) -> np.ndarray:
-        out = np.empty((n_imu, x.shape[1]))
-        out[0] = x[0]
-        xs = x[: (n_imu - 1) * OVERSAMPLE + 1]
-        wgt = np.ones(OVERSAMPLE + 1)
-        wgt[1:-1:2] = 4.0
-        wgt[2:-1:2] = 2.0
-        wgt /= 3.0 * OVERSAMPLE
-        idx = np.arange(n_imu - 1)[:, None] * OVERSAMPLE + np.arange(OVERSAMPLE + 1)[None, :]
-        out[1:] = np.einsum("kj,kjc->kc", np.broadcast_to(wgt, idx.shape), xs[idx])
-        return out
+def _interval_mean(x: np.ndarray, n_imu: int) -> np.ndarray:
+    """What an integrating IMU reports: the mean of ``x`` (fine grid) over each sample
+    interval (Simpson over the OVERSAMPLE sub-steps)."""
+    out = np.empty((n_imu, x.shape[1]))
+    out[0] = x[0]
+    xs = x[: (n_imu - 1) * OVERSAMPLE + 1]
+    wgt = np.ones(OVERSAMPLE + 1)
+    wgt[1:-1:2] = 4.0
+    wgt[2:-1:2] = 2.0
+    wgt /= 3.0 * OVERSAMPLE
+    idx = np.arange(n_imu - 1)[:, None] * OVERSAMPLE + np.arange(OVERSAMPLE + 1)[None, :]
+    out[1:] = np.einsum("kj,kjc->kc", np.broadcast_to(wgt, idx.shape), xs[idx])
+    return out
 
-    w_true = interval_mean(w_ib)
-    f_true = interval_mean(f_ib)
-    sl = slice(0, None, OVERSAMPLE)
-    t = tf[sl]
 
-    # sensor errors per axis
+def _imu_errors(
+    cfg: Simulation3DConfig,
+    t: np.ndarray,
+    f_true: np.ndarray,
+    w_true: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, ...]:
+    """The IMU's readings in its own axes (specific force [m/s²], rate [rad/s]) from the true
+    vehicle-frame ones: turn-on and Gauss–Markov biases, scale factors, white noise, mount.
+    Returns f_imu, w_imu and the biases (vehicle frame)."""
     sq = math.sqrt(cfg.imu_rate_hz)
     b_a = np.stack(
         [
@@ -291,8 +271,22 @@ def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
     r_mount = rotation_rpy(*cfg.mount_rpy_deg)
     f_imu = f_meas @ r_mount
     w_imu = w_meas @ r_mount
+    return f_imu, w_imu, b_a, b_g
 
-    # GNSS at the antenna, on its own clock (between IMU samples)
+
+def _gnss_fixes(
+    cfg: Simulation3DConfig,
+    tf: np.ndarray,
+    rpy: np.ndarray,
+    lat: np.ndarray,
+    lon: np.ndarray,
+    h: np.ndarray,
+    vel: np.ndarray,
+    w_nb: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, ...]:
+    """GNSS fixes at the antenna, on the receiver's own clock (between IMU samples): times,
+    noisy llh (rad, rad, m), noisy NED velocity, their reported sigmas, the true antenna llh."""
     t_g = np.arange(0.0137, cfg.duration_s, 1.0 / cfg.gnss_rate_hz)
     j = np.searchsorted(tf, t_g)
     j = np.clip(j, 1, tf.size - 1)
@@ -334,6 +328,66 @@ def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
     vel_ant = at(vel) + np.einsum("kij,kj->ki", c_g, np.cross(w_g, lever))
     fix_vel = vel_ant + cfg.gnss_vel_sigma_mps * rng.standard_normal(vel_ant.shape)
     std = np.hypot(cfg.gnss_white_sigma_m, cfg.gnss_gm_sigma_m) * vert
+    return t_g, fix_llh, fix_vel, std, np.stack([ant_lat, ant_lon, ant_h], axis=1)
+
+
+def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
+    """Simulate one seeded 3-D drive (see the module notes)."""
+    rng = np.random.default_rng(seed)
+    acc_p, yaw_p, grade_p = drive_plan(cfg, rng)
+    dt = 1.0 / cfg.imu_rate_hz
+    n_imu = int(round(cfg.duration_s * cfg.imu_rate_hz)) + 1
+    tf = np.arange((n_imu - 1) * OVERSAMPLE + 1) * (dt / OVERSAMPLE)
+
+    a, jerk, v = _pulse_sums(tf, acc_p)
+    v = np.maximum(v, 0.0)
+    r, r_dot, psi = _pulse_sums(tf, yaw_p)
+    psi = psi + rng.uniform(-math.pi, math.pi)
+    gam_dot, _, gam = _pulse_sums(tf, grade_p)
+    k_roll = math.radians(cfg.roll_per_lateral_acc_deg)
+    k_pitch = math.radians(cfg.pitch_per_acc_deg)
+    roll = -k_roll * v * r
+    roll_dot = -k_roll * (a * r + v * r_dot)
+    pitch = gam + k_pitch * a
+    pitch_dot = gam_dot + k_pitch * jerk
+    d_roll, d_roll_dot, d_pitch, d_pitch_dot, bob, bob_dot = _walker_steps(cfg, tf, v, a, r, psi)
+    roll, roll_dot = roll + d_roll, roll_dot + d_roll_dot
+    pitch, pitch_dot = pitch + d_pitch, pitch_dot + d_pitch_dot
+
+    cg, sg, cp, sp = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi)
+    vel = v[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1) + bob
+    vel_dot = a[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1) + v[:, None] * np.stack(
+        [-sg * gam_dot * cp - cg * sp * r, -sg * gam_dot * sp + cg * cp * r, -cg * gam_dot], axis=1
+    )
+    vel_dot = vel_dot + bob_dot
+
+    lat, lon, h, r_n, r_e = _geodetic_path(cfg, tf, vel)
+
+    rpy = np.stack([roll, pitch, psi], axis=1)
+    q_nb = q_from_euler_array(rpy)
+    c_nb = dcm_from_q_array(q_nb)
+    # ω_nb^b from the Euler rates (z-y-x)
+    cr, sr, cth, sth = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    w_nb = np.stack(
+        [roll_dot - r * sth, pitch_dot * cr + r * sr * cth, -pitch_dot * sr + r * cr * cth], axis=1
+    )
+    w_ie = OMEGA_IE * np.stack([np.cos(lat), np.zeros_like(lat), -np.sin(lat)], axis=1)
+    w_en = np.stack(
+        [vel[:, 1] / (r_e + h), -vel[:, 0] / (r_n + h), -vel[:, 1] * np.tan(lat) / (r_e + h)],
+        axis=1,
+    )
+    w_ib = w_nb + np.einsum("kji,kj->ki", c_nb, w_ie + w_en)
+    g_n = gravity_ned_array(lat, h)
+    f_ib = np.einsum("kji,kj->ki", c_nb, vel_dot + np.cross(2.0 * w_ie + w_en, vel) - g_n)
+
+    w_true = _interval_mean(w_ib, n_imu)
+    f_true = _interval_mean(f_ib, n_imu)
+    sl = slice(0, None, OVERSAMPLE)
+    t = tf[sl]
+
+    f_imu, w_imu, b_a, b_g = _imu_errors(cfg, t, f_true, w_true, rng)
+
+    t_g, fix_llh, fix_vel, std, ant_llh = _gnss_fixes(cfg, tf, rpy, lat, lon, h, vel, w_nb, rng)
     truth = {
         "t": t,
         "llh": np.stack([lat[sl], lon[sl], h[sl]], axis=1),
@@ -343,7 +397,7 @@ def simulate_drive_3d(cfg: Simulation3DConfig, seed: int) -> Drive3D:
         "bias_acc": b_a,
         "bias_gyro": b_g,
         "speed": v[sl],
-        "gnss_llh": np.stack([ant_lat, ant_lon, ant_h], axis=1),
+        "gnss_llh": ant_llh,
     }
     return Drive3D(
         t,
