@@ -257,6 +257,28 @@ def _sensor_time_base(
     return t_ref + a, r * NOMINAL_TICK_S, tag0, info
 
 
+def _rows_by_tag(
+    tag: np.ndarray, dtype: np.ndarray, value: np.ndarray, msg_of: np.ndarray, n_msgs: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The ESF entries grouped by sensor time tag: the tags, one row of the six raw values
+    (gyro x, y, z, accelerometer x, y, z) per tag, how often each axis came, and the first
+    message each tag was seen in (for the skipped rows' report)."""
+    axis = np.full(dtype.shape, -1)
+    for code, j in ESF_GYRO.items():
+        axis[dtype == code] = j
+    for code, j in ESF_ACC.items():
+        axis[dtype == code] = 3 + j
+    used = axis >= 0
+    tags, group = np.unique(tag[used], return_inverse=True)
+    count = np.zeros((tags.size, 6), dtype=int)
+    np.add.at(count, (group, axis[used]), 1)
+    rows = np.zeros((tags.size, 6))
+    rows[group, axis[used]] = value[used]
+    first_msg = np.full(tags.size, n_msgs)
+    np.minimum.at(first_msg, group, msg_of[used])
+    return tags, rows, count, first_msg
+
+
 def read_ubx_imu_timed(path: str | Path, cfg: ImuConfig | None = None) -> tuple[ImuSamples, dict]:
     """Read the receiver's IMU samples of a UBX log, with a description of the time base.
 
@@ -347,20 +369,7 @@ def read_ubx_imu_timed(path: str | Path, cfg: ImuConfig | None = None) -> tuple[
     keep = pvt_t > np.concatenate([[-np.inf], np.maximum.accumulate(pvt_t)[:-1]])
     t0, b, tag0, info = _sensor_time_base(p, np.array(pvt_n)[keep], pvt_t[keep], esf_n, esf_tag)
 
-    # one row per tag holding each of the six axes once
-    axis = np.full(dtype.shape, -1)
-    for code, j in ESF_GYRO.items():
-        axis[dtype == code] = j
-    for code, j in ESF_ACC.items():
-        axis[dtype == code] = 3 + j
-    used = axis >= 0
-    tags, group = np.unique(tag[used], return_inverse=True)
-    count = np.zeros((tags.size, 6), dtype=int)
-    np.add.at(count, (group, axis[used]), 1)
-    rows = np.zeros((tags.size, 6))
-    rows[group, axis[used]] = value[used]
-    first_msg = np.full(tags.size, len(msgs))
-    np.minimum.at(first_msg, group, msg_of[used])
+    tags, rows, count, first_msg = _rows_by_tag(tag, dtype, value, msg_of, len(msgs))
     samples.rows_read = int(tags.size)
     for reason, bad in (
         ("incomplete_sample", np.any(count == 0, axis=1)),
