@@ -277,6 +277,62 @@ def test_nhc_and_zupt_each_reduce_outage_drift(drives):
     assert np.median(with_z) < 0.5 * np.median(no_z)
 
 
+def test_rbpf_weights_are_each_navigators_innovation_likelihood():
+    # one IMU step and one fix through the compiled bank, against the weights computed here:
+    # each navigator mechanized and its covariance propagated with the model's own
+    # functions, then log N(δz; 0, H P Hᵀ + R) of the fix from scipy
+    from scipy.stats import multivariate_normal
+
+    from pfnav.filters.ins import OPT_ESS, OPT_NHC, OPT_ZUPT, ins_bank_run
+    from pfnav.fusion3d import kernel_options
+    from pfnav.models.strapdown import propagate_covariance
+
+    cfg = PfnavConfig()
+    c = cfg.strapdown
+    model = StrapdownModel.from_config(c)
+    theta, n, n_p = model.theta(), model.n_states, 3
+    t = np.array([0.0, 0.01])
+    f_raw = np.tile([0.3, -0.1, -9.79], (2, 1))
+    w_raw = np.tile([0.001, -0.002, 0.05], (2, 1))
+    yaws = np.radians([10.0, 14.0, 30.0])
+    q0 = np.array([q_from_euler(0.01, -0.02, y) for y in yaws])
+    vel0 = np.array([[5.0 * math.cos(y), 5.0 * math.sin(y), 0.0] for y in yaws])
+    llh0 = np.tile(LLH0, (n_p, 1))
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(n, n))
+    p0 = np.tile(0.01 * (a @ a.T) + 0.01 * np.eye(n), (n_p, 1, 1))
+    fix_llh = (LLH0 + [3e-7, -2e-7, 0.4])[None, :]
+    fix_vel = np.array([[4.8, 1.2, 0.05]])
+    std, vstd = np.full((1, 3), 0.5), np.full((1, 3), 0.1)
+    opts = kernel_options(cfg, c, t)
+    opts[OPT_NHC] = opts[OPT_ZUPT] = 0.0
+    opts[OPT_ESS] = 0.0  # no resampling: the weights are the likelihoods
+    state = [
+        q0.copy(), vel0.copy(), llh0.copy(), np.zeros((n_p, 3)), np.zeros((n_p, 3)),
+        np.zeros((n_p, 3)), np.zeros((n_p, 3)), np.zeros((n_p, 4)), p0.copy(),
+    ]  # fmt: skip
+    logw = np.full(n_p, -math.log(n_p))
+    ins_bank_run(
+        t, w_raw, f_raw, np.zeros(2, np.bool_), t[1:], fix_llh, fix_vel, std, vstd,
+        np.ones(1, np.bool_), *state, logw, theta, opts, 0, np.random.default_rng(0),
+    )  # fmt: skip
+    expected = []
+    for i in range(n_p):
+        q, vel, llh, pp = q0[i].copy(), vel0[i].copy(), llh0[i].copy(), p0[i].copy()
+        dt = t[1] - t[0]
+        mechanize_step(q, vel, llh, w_raw[1] * dt, f_raw[1] * dt, 0 * w_raw[0], 0 * f_raw[0], dt)
+        propagate_covariance(pp, q, vel, llh, w_raw[1], f_raw[1], dt, theta)
+        hm, dz = gnss_rows(
+            q, vel, llh, w_raw[1], fix_llh[0], fix_vel[0], 0.0, n, theta, np.zeros(4)
+        )
+        s = hm @ pp @ hm.T + np.diag(np.concatenate([std[0] ** 2, vstd[0] ** 2]))
+        expected.append(multivariate_normal(np.zeros(6), s).logpdf(dz))
+    expected = np.array(expected)
+    # up to the normalisation: the differences between navigators
+    np.testing.assert_allclose(logw - logw[0], expected - expected[0], rtol=1e-8, atol=1e-8)
+    assert abs(expected[2] - expected[0]) > 1.0  # the test distinguishes the hypotheses
+
+
 def test_rbpf_with_one_particle_is_the_ekf_and_with_many_tracks_too(drives):
     d = drives[1]
     out = [Outage(120.0, 20.0)]
