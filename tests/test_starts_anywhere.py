@@ -16,7 +16,8 @@ from conftest import require_data
 
 from pfnav.config import load_config
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion import degraded_inputs, fuse, read_fixes, read_log
+from pfnav.fusion import degraded_inputs, fuse, read_log
+from pfnav.io.fixes import read_fixes
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVE = ROOT / "examples" / "drive0708.toml"

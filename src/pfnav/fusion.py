@@ -19,6 +19,7 @@ from pfnav.filters.kalman import KalmanFilter
 from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings, run_filter, warm_up
 from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
 from pfnav.filters.sequential import SequentialFilter, initial_guess
+from pfnav.io.fixes import read_fixes
 from pfnav.io.tables import (
     InputError,
     Table,
@@ -265,44 +266,6 @@ def parse_degrade(text: str | None) -> tuple[float, float] | None:
     return sigma, tau
 
 
-def read_fixes(path: str | Path, fmt: str):
-    """GNSS fixes of any supported format (``auto`` detects it)."""
-    from pfnav.io.nmea import looks_like_nmea, read_nmea
-    from pfnav.io.rtklib import looks_like_rtklib, read_rtklib_pos
-    from pfnav.io.ubx import looks_like_ubx, read_ubx
-
-    p = Path(path)
-    if fmt == "auto":
-        if looks_like_rtklib(p):
-            fmt = "rtklib"
-        elif looks_like_ubx(p):
-            # a receiver's own log interleaves NMEA with UBX: NAV-PVT carries what NMEA
-            # lacks (velocities, accuracies); NMEA only where there is no NAV-PVT at all
-            try:
-                return read_ubx(p)
-            except InputError:
-                if not looks_like_nmea(p):
-                    raise
-                fmt = "nmea"
-        elif looks_like_nmea(p):
-            fmt = "nmea"
-        elif p.open("rb").read(2) == b"//":
-            fmt = "xsens"
-        else:
-            fmt = "pfnav-csv"
-    if fmt == "rtklib":
-        return read_rtklib_pos(p)
-    if fmt == "nmea":
-        return read_nmea(p)
-    if fmt == "ubx":
-        return read_ubx(p)
-    if fmt == "xsens":
-        from pfnav.io.imu_logs import read_xsens_gnss
-
-        return read_xsens_gnss(p)
-    raise InputError(f"{p}: GNSS format {fmt!r} holds along-track positions, not fixes")
-
-
 @dataclass
 class AlongTrackLog:
     """A real log reduced to the along-track model: what :func:`fuse` takes, on the run's own
@@ -334,28 +297,13 @@ def read_log(
     the truth file's fixes on the same origin. ``span`` (from, to) [s from the first fix]
     keeps only that part of the logs, as if they had been cut there (the truth stays whole).
     The fixes inside ``outages`` reach neither the IMU's clock, the platform nor the mount."""
-    from pfnav.io.imu_logs import read_imu_log
-    from pfnav.io.records import cut_to_span
-    from pfnav.nav.alignment import align_imu_clock, resolve_platform
     from pfnav.nav.reduction import along_track, forward_specific_force
+    from pfnav.pipeline.read import read_inputs
 
-    fixes_all = read_fixes(gnss_path, cfg.gnss.format)
-    keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)
-    fixes = fixes_all.select(keep_q)
-    dropped_q = int((~keep_q).sum())
-    imu, time_info = read_imu_log(imu_path, cfg.imu)
-    imu, fixes = cut_to_span(imu, fixes, span)
-    if len(fixes) < 2 or len(imu) < 2:
-        raise InputError(f"--from/--to {span}: fewer than two fixes or IMU samples inside")
-    track = along_track(fixes, cfg.gnss)
-    vel_ned = track.vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
-    use = apply_outages(track.t - imu.t[0], outages or [], float(imu.t[-1] - imu.t[0]))
-    platform, _ = resolve_platform(cfg.strapdown.platform, vel_ned[use])
-    time_info["residual_offset"] = align_imu_clock(
-        imu, track.t[use], vel_ned[use], cfg.imu.estimate_time_offset, platform
-    )
-    force = forward_specific_force(imu, track, cfg.imu, use=use, platform=platform)
-    t0 = float(imu.t[0])  # a run's own origin keeps float64 time steps exact
+    log = read_inputs(cfg, imu_path, gnss_path, outages, span)
+    imu, fixes, track = log.imu, log.fixes, log.track
+    force = forward_specific_force(imu, track, cfg.imu, use=log.use, platform=log.platform)
+    t0 = log.t0  # a run's own origin keeps float64 time steps exact
     truth = None
     if truth_path is not None:
         tfix = read_fixes(truth_path, "auto")
@@ -368,12 +316,7 @@ def read_log(
     if cfg.gnss.use_reported_std and fixes.std_enu_m is not None:
         # the along-track share of the reported horizontal sigmas
         d_std = np.sqrt(np.mean(fixes.std_enu_m[:, :2] ** 2, axis=1))
-    counts = {
-        "imu": {"read": imu.rows_read, "skipped": dict(imu.skipped)},
-        "gnss": {"read": fixes_all.rows_read, "skipped": dict(fixes_all.skipped)},
-    }
-    if dropped_q:
-        counts["gnss"]["skipped"][f"quality_worse_than_{cfg.gnss.max_quality}"] = dropped_q
+    counts, time_info = log.counts, log.time_info
     q = white_noise_density(imu.t, force.f_fwd)
     return AlongTrackLog(
         t0, imu.t - t0, force.f_fwd, track, fixes, d_std, truth, counts, time_info, force, q

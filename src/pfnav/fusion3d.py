@@ -46,14 +46,12 @@ from pfnav.filters.ins import (
 )
 from pfnav.filters.particle import FilterDegeneracyError
 from pfnav.filters.resampling import RESAMPLER_CODES
-from pfnav.io.records import cut_to_span
 from pfnav.io.tables import InputError
 from pfnav.models.strapdown import StrapdownModel
-from pfnav.nav.alignment import align_imu_clock, detect_platform, mount_rotation, resolve_platform
+from pfnav.nav.alignment import detect_platform, mount_rotation
 from pfnav.nav.earth import OMEGA_IE, radii_array
 from pfnav.nav.frames import axis_map, rotation_rpy, static_mask
 from pfnav.nav.mechanization import q_from_euler, q_from_euler_array, q_to_dcm
-from pfnav.nav.reduction import along_track
 
 
 @dataclass
@@ -573,34 +571,12 @@ def read_logs_3d(
     ``mount_yaw_deg`` does not give it), the fixes in NED, one run clock (seconds from the
     first IMU sample). ``span`` (from, to) [s from the first fix] keeps only that part of
     the logs, as if they had been cut there. Returns t, ω_frd, f_frd, fixes, info."""
-    from pfnav.fusion import read_fixes
-    from pfnav.io.imu_logs import read_imu_log
+    from pfnav.pipeline.read import read_inputs
 
-    imu, time_info = read_imu_log(imu_path, cfg.imu)
-    fx_all = read_fixes(gnss_path, cfg.gnss.format)
-    keep_q = (fx_all.quality >= 1) & (fx_all.quality <= cfg.gnss.max_quality)
-    fx = fx_all.select(keep_q)
-    if (~keep_q).any():
-        fx.skipped[f"quality_worse_than_{cfg.gnss.max_quality}"] = int((~keep_q).sum())
-    imu, fx = cut_to_span(imu, fx, span)
-    if len(imu) < 2:
-        raise InputError(f"{imu_path}: fewer than two IMU samples inside --from/--to")
-    if len(fx) < 2:
-        raise InputError(
-            f"{gnss_path}: {len(fx)} of {len(fx_all)} fixes have quality 1..{cfg.gnss.max_quality}"
-            " ([gnss] max_quality)"
-        )
+    log = read_inputs(cfg, imu_path, gnss_path, outages, span)
+    imu, fx, vel_ned, use, t0 = log.imu, log.fixes, log.vel_ned, log.use, log.t0
+    time_info = log.time_info
     m = axis_map(cfg.imu.axes)
-    # the fixes' velocity (reported, or of the smoothed track) for the clock and the mount
-    vel_enu = along_track(fx, cfg.gnss).vel_enu
-    vel_ned = vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
-    t0 = float(imu.t[0])
-    # nothing from inside an outage window reaches the set-up: clock, platform or mount
-    use = apply_outages(fx.t - t0, outages or [], float(imu.t[-1] - t0))
-    platform, _ = resolve_platform(cfg.strapdown.platform, vel_ned[use])
-    time_info["residual_offset"] = align_imu_clock(
-        imu, fx.t[use], vel_ned[use], cfg.imu.estimate_time_offset, platform
-    )
     f, w = imu.f_m_s2 @ m.T, imu.w_rad_s @ m.T
     yaw_cfg = cfg.imu.mount_yaw_deg if mount_yaw_deg is None else mount_yaw_deg
     try:
@@ -636,10 +612,7 @@ def read_logs_3d(
         "mount_estimate": yaw_info,
         "time_origin_gpst_s": t0,
         "imu_time_base": time_info,
-        "input_counts": {
-            "imu": {"read": imu.rows_read, "used": len(imu), "skipped": dict(imu.skipped)},
-            "gnss": {"read": fx_all.rows_read, "used": len(fx), "skipped": dict(fx.skipped)},
-        },
+        "input_counts": log.counts,
     }
     return imu.t - t0, w @ r.T, f @ r.T, fixes, info
 
@@ -770,7 +743,7 @@ def score_3d(
 ) -> tuple[np.ndarray, dict]:
     """The horizontal error [m] of the solution against ``truth_path``'s fixes (any format,
     GPST; ``t0`` the run's origin) and the scores: RMS after the start and per outage."""
-    from pfnav.fusion import read_fixes
+    from pfnav.io.fixes import read_fixes
 
     tf = read_fixes(truth_path, "auto")
     truth_llh = np.stack([np.radians(tf.lat_deg), np.radians(tf.lon_deg), tf.h_m], axis=1)

@@ -1,0 +1,67 @@
+"""The read stage every real-log run takes, whatever the model: the IMU log and the GNSS
+fixes of any format, the fixes' quality filter, a cut (``--from``/``--to``), the fixes'
+velocity, the outage windows' mask, the platform and the IMU's clock — with the counts of
+everything skipped. The models' own front ends (the along-track reduction, the 3-D mount
+and axes) start from the :class:`~pfnav.pipeline.types.Log` it returns."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pfnav.config import PfnavConfig
+from pfnav.evaluate.outages import Outage, apply_outages
+from pfnav.io.fixes import read_fixes
+from pfnav.io.imu_logs import read_imu_log
+from pfnav.io.records import cut_to_span
+from pfnav.io.tables import InputError
+from pfnav.nav.alignment import align_imu_clock, resolve_platform
+from pfnav.nav.reduction import along_track
+from pfnav.pipeline.types import Log
+
+
+def read_inputs(
+    cfg: PfnavConfig,
+    imu_path: str | Path,
+    gnss_path: str | Path,
+    outages: list[Outage] | None = None,
+    span: tuple[float | None, float | None] | None = None,
+) -> Log:
+    """Read an IMU log and its GNSS fixes onto one clock (see the module notes). Nothing
+    from inside ``outages`` (windows from the first fix) reaches the platform or the clock.
+
+    Raises
+    ------
+    InputError
+        A file that cannot be read, or too little inside the cut or the quality filter."""
+    imu, time_info = read_imu_log(imu_path, cfg.imu)
+    fixes_all = read_fixes(gnss_path, cfg.gnss.format)
+    keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)
+    fixes = fixes_all.select(keep_q)
+    if (~keep_q).any():
+        fixes.skipped[f"quality_worse_than_{cfg.gnss.max_quality}"] = int((~keep_q).sum())
+    imu, fixes = cut_to_span(imu, fixes, span)
+    if len(imu) < 2:
+        raise InputError(f"{imu_path}: fewer than two IMU samples inside --from/--to")
+    if len(fixes) < 2:
+        raise InputError(
+            f"{gnss_path}: {len(fixes)} of {len(fixes_all)} fixes have quality 1.."
+            f"{cfg.gnss.max_quality} ([gnss] max_quality) inside --from/--to"
+        )
+    # the fixes' velocity (reported, or of the smoothed track) for the clock and the mount
+    track = along_track(fixes, cfg.gnss)
+    vel_ned = track.vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
+    t0 = float(imu.t[0])
+    use = apply_outages(fixes.t - t0, outages or [], float(imu.t[-1] - t0))
+    platform, platform_how = resolve_platform(cfg.strapdown.platform, vel_ned[use])
+    time_info["residual_offset"] = align_imu_clock(
+        imu, fixes.t[use], vel_ned[use], cfg.imu.estimate_time_offset, platform
+    )
+    counts = {
+        "imu": {"read": imu.rows_read, "used": len(imu), "skipped": dict(imu.skipped)},
+        "gnss": {"read": fixes_all.rows_read, "used": len(fixes), "skipped": dict(fixes.skipped)},
+    }
+    return Log(
+        imu, fixes, track, vel_ned, use, platform, platform_how, time_info, counts, float(imu.t[0])
+    )
