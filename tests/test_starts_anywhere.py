@@ -240,3 +240,44 @@ def test_walk0827_along_track_runs_with_its_example_config(tmp_path):
     assert s["mount_estimated"]["forward_axis_levelled_over_s"] == 2.0
     assert s["rmse_position_m"] < 2.7
     assert max(o["drift_m"] for o in s["outages"]) < 14.0
+
+
+def test_nothing_from_inside_a_window_reaches_the_1d_filter(tmp_path, drive_full):
+    # corrupt every fix inside a window (position 50 m east, velocity doubled): the mount, the
+    # IMU's clock and every distance the filter is fed outside the window must not move
+    imu, pos = drive_full
+    cfg = load_config(DRIVE)
+    lines = pos.read_text().splitlines()
+    data = [i for i, ln in enumerate(lines) if ln and not ln.startswith("%")]
+    t_first = lines[data[0]].split()[1]
+    h0, m0, s0 = (float(x) for x in t_first.split(":"))
+    window = (60.0, 80.0)
+    out = list(lines)
+    hit = 0
+    for i in data:
+        f = lines[i].split()
+        h, m, sec = (float(x) for x in f[1].split(":"))
+        dt = (h - h0) * 3600 + (m - m0) * 60 + (sec - s0)
+        if window[0] <= dt < window[1]:
+            f[3] = f"{float(f[3]) + 50.0 / 85000.0:.9f}"  # ~50 m east
+            for k in (15, 16, 17):
+                f[k] = f"{2.0 * float(f[k]):.7f}"
+            out[i] = " ".join(f)
+            hit += 1
+    assert hit > 50
+    bad = tmp_path / "corrupt.pos"
+    bad.write_text("\n".join(out) + "\n")
+    outs = [Outage(window[0], window[1] - window[0])]
+    a = read_log(cfg, imu, pos, pos, outages=outs)
+    b = read_log(cfg, imu, bad, pos, outages=outs)
+    assert a.force.mount_rpy_deg == b.force.mount_rpy_deg
+    assert a.time_info["residual_offset"] == b.time_info["residual_offset"]
+    keep = (a.track.t < a.track.t[0] + window[0]) | (a.track.t >= a.track.t[0] + window[1])
+    np.testing.assert_array_equal(a.track.d[keep], b.track.d[keep])
+    # and the 3-D front end: the mount and the clock
+    from pfnav.fusion3d import read_logs_3d
+
+    ia = read_logs_3d(cfg, imu, pos, outages=outs)[4]
+    ib = read_logs_3d(cfg, imu, bad, outages=outs)[4]
+    assert ia["mount_rpy_deg"] == ib["mount_rpy_deg"]
+    assert ia["imu_time_base"]["residual_offset"] == ib["imu_time_base"]["residual_offset"]

@@ -284,6 +284,29 @@ class AlongTrackLog:
     acc_noise_density: float = math.nan  # what the log shows (pfnav.sensors.noise) [m/s²/√Hz]
 
 
+def _without_windows(track, fixes, use: np.ndarray, cfg: PfnavConfig):
+    """The along-track distance of the fixes the filter is fed, with nothing from inside the
+    outage windows: across each window it grows by the trapezoid of the speeds at the fixes
+    on either side (the fixes inside never reach it). That is not the path's true length, so
+    after each window the fed distances and the truth's differ by what the window hid; the
+    returned ``shift(t)`` [m] (that difference, held from the last fed fix at or before t)
+    puts the truth into the fed frame — where the fed fixes are, on the map, is where the
+    truth is. Entries inside the windows (never fed) are interpolated, for the plots."""
+    from pfnav.nav.reduction import along_track
+
+    fed = along_track(fixes.select(use), cfg.gnss, origin=track.origin) if not use.all() else track
+    d_fed = np.interp(track.t, fed.t, fed.d)
+    gap_shift = track.d[use] - fed.d
+
+    def shift(t):
+        k = np.searchsorted(fed.t, np.asarray(t, float), side="right") - 1
+        return gap_shift[np.clip(k, 0, None)]
+
+    # the fed fixes at which the shift steps (the first after each window)
+    shift.steps = fed.t[1:][np.abs(np.diff(gap_shift)) > 0.0]
+    return replace(track, d=d_fed), shift
+
+
 def read_log(
     cfg: PfnavConfig,
     imu_path: str | Path,
@@ -304,14 +327,21 @@ def read_log(
     imu, fixes, track = log.imu, log.fixes, log.track
     force = forward_specific_force(imu, track, cfg.imu, use=log.use, platform=log.platform)
     t0 = log.t0  # a run's own origin keeps float64 time steps exact
+    track, shift = _without_windows(track, fixes, log.use, cfg)
     truth = None
     if truth_path is not None:
         tfix = read_fixes(truth_path, "auto")
         ttrack = along_track(tfix, cfg.gnss, origin=track.origin)
         # the truth's distance counted from the fixes' first epoch, not its own (a truth file
-        # may begin before the fixes do: a log cut with --from, a reference that runs longer)
+        # may begin before the fixes do: a log cut with --from, a reference that runs longer),
+        # in the frame the fed fixes define (see _without_windows)
         d0 = float(np.interp(track.t[0], ttrack.t, ttrack.d))
-        truth = {"t": ttrack.t - t0, "d": ttrack.d - d0, "v": ttrack.speed}
+        # the shift steps at the first fed fix after each window: a truth sample just before
+        # each step keeps the scorer's interpolation from smearing it into the window
+        steps = shift.steps
+        tt = np.unique(np.concatenate([ttrack.t, steps - 1e-6, steps]))
+        d_tt = np.interp(tt, ttrack.t, ttrack.d) - d0 - shift(tt)
+        truth = {"t": tt - t0, "d": d_tt, "v": np.interp(tt, ttrack.t, ttrack.speed)}
     d_std = None
     if cfg.gnss.use_reported_std and fixes.std_enu_m is not None:
         # the along-track share of the reported horizontal sigmas

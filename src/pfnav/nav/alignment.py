@@ -45,6 +45,16 @@ def platform_specific_force(t_gnss: np.ndarray, vel_ned: np.ndarray) -> np.ndarr
     )
 
 
+def clear_of_unused(use: np.ndarray, n: int) -> np.ndarray:
+    """The fixes at least ``n`` fixes away from any that may not be used: what a smoothing
+    over ``2n + 1`` fixes computes there holds nothing of an outage window."""
+    bad = ~np.asarray(use, bool)
+    if not bad.any():
+        return ~bad
+    near = uniform_filter1d(bad.astype(float), 2 * n + 1, mode="nearest") > 1e-12
+    return ~near
+
+
 def estimate_mount(
     t_imu: np.ndarray,
     f_imu: np.ndarray,
@@ -102,7 +112,7 @@ def estimate_mount(
     m = (speed > min_speed_mps) & (t_gnss >= t_imu[0]) & (t_gnss <= t_imu[-1])
     m &= np.isfinite(f_p).all(axis=1)
     if use is not None:
-        m &= use
+        m &= clear_of_unused(use, n_g + 1)
     if m.sum() < 20:
         raise ValueError(
             f"only {int(m.sum())} fixes faster than {min_speed_mps} m/s inside the IMU log: "
@@ -184,13 +194,18 @@ def mount_rotation(
     info["in_motion_rpy_deg"] = list(est)
     speed_imu = np.interp(t_imu, t_gnss, np.linalg.norm(vel_ned, axis=1))
     rest = speed_imu < rest_speed_mps
+    if use is not None:
+        # a standstill inside an outage window is not known to be one
+        clear = clear_of_unused(use, 2)
+        rest &= np.interp(t_imu, t_gnss, clear.astype(float)) > 0.999
     if rest.sum() >= 50:
         roll, pitch = roll_pitch_from_gravity(np.median(f_imu[rest], axis=0)[None, :])
         f_level = f_imu @ rotation_rpy(roll, pitch, 0.0).T
         speed = np.hypot(vel_ned[:, 0], vel_ned[:, 1])
         moving = (speed > 0.5) & (t_gnss >= t_imu[0]) & (t_gnss <= t_imu[-1])
         if use is not None:
-            moving &= use
+            n_g = max(1, int(round(1.0 / float(np.median(np.diff(t_gnss))))))
+            moving &= clear_of_unused(use, n_g + 1)
         est = (roll, pitch, level_yaw(t_imu, f_level, t_gnss, vel_ned, moving))
         info["method"] = "tilt levelled where the platform stands, yaw from the motion"
         info["rest_samples"] = int(rest.sum())
@@ -223,7 +238,8 @@ def forward_axis_yaw(
     speed = np.interp(t_imu, t_gnss, np.hypot(vel_ned[:, 0], vel_ned[:, 1]))
     m = speed > min_speed_mps
     if use is not None:
-        m &= np.interp(t_imu, t_gnss, use.astype(float)) > 0.999
+        clear = clear_of_unused(use, n_g + 1)
+        m &= np.interp(t_imu, t_gnss, clear.astype(float)) > 0.999
     fx = f_level[m, 0] - f_level[m, 0].mean()
     fy = f_level[m, 1] - f_level[m, 1].mean()
     c, *_ = np.linalg.lstsq(np.stack([fx, fy], axis=1), a[m] - a[m].mean(), rcond=None)
