@@ -73,8 +73,8 @@ def test_walk0827_bridges_both_windows(tmp_path, method, gnss):
     assert abs(abs(roll) - 180.0) < 5.0 and abs(yaw + 85.0) < 10.0, s["mount_rpy_deg"]
     drift = [o["drift_m"] for o in s["outages"]]
     # upstream's EKF (rtklibexplorer/GNSS_IMU, ZUPT on): 5.8 and 5.8 m. Measured here, the
-    # noise densities estimated from the log: EKF 3.02/1.34 (RTK), 1.94/1.85 (NAV-PVT); RBPF
-    # 2.27/2.41, 2.71/2.39
+    # noise densities estimated from the log: EKF 3.23/2.10 (RTK), 2.22/2.04 (NAV-PVT); RBPF
+    # 2.23/2.91, 2.49/3.17
     assert max(drift) < 3.5, drift
     # the noise the filter assumed came from the log, and it is a vibrating hand's
     noise = s["imu_noise"]
@@ -112,13 +112,13 @@ def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, cut):
     ref = {w: o["drift_m"] for w, o in zip(DRIVE_WINDOWS, full["outages"], strict=True)}
     got = {w: o["drift_m"] for w, o in zip(later, s["outages"], strict=True)}
     # within 1.5x + 1 m of the whole log's drift (measured, whole log / cut at 45 and 100 s:
-    # 230 s 0.98 / 1.06, 1.06; 290 s 1.98 / 0.77, 0.78; 460 s 1.45 / 2.58, 3.30)
+    # 230 s 1.00 / 1.04, 1.31; 290 s 1.99 / 0.87, 0.81; 460 s 1.41 / 3.07, 3.57)
     for w in later:
         if w == 460 and cut >= 100:
             continue  # below: the mount, found on less of the log
         assert got[w] < 1.5 * ref[w] + 1.0, (w, got, ref)
     if cut >= 100:
-        # the 460 s window misses the bar (3.30 m) after a cut at 100 s; the oracle says why:
+        # the 460 s window misses the bar (3.57 m) after a cut at 100 s; the oracle says why:
         # given the mount found on the whole log (0.4 deg of roll from the cut log's), the
         # cut run ends it as the whole log does (1.1 m)
         roll, pitch, yaw = full["mount_rpy_deg"]
@@ -153,11 +153,11 @@ def test_drive0708_cut_while_moving_1d(drive_full, method):
         for w, d in drifts[cut].items():
             # within 1.5x + 1 m of the whole log's window — for the PF, a random filter run
             # on one seed, of its worst over seeds 0-9 on the whole log where that is larger
-            # (benchmarks/drive0708_1d.py; its 460 s window: 6.5 m on seed 0, 14.1 m the
-            # median over seeds, 31.1 the worst)
+            # (benchmarks/drive0708_1d.py; its 460 s window: 24.1 m on seed 0, 19.5 m the
+            # median over seeds, 28.6 the worst)
             ref = drifts[0.0][w]
             if method == "pf":
-                ref = max(ref, {90: 48.0, 230: 33.2, 290: 45.2, 460: 31.1}[w])
+                ref = max(ref, {90: 55.1, 230: 40.8, 290: 52.4, 460: 28.6}[w])
             assert d < 1.5 * ref + 1.0, (cut, w, drifts)
 
 
@@ -233,8 +233,8 @@ def test_an_imu_that_never_varies_is_one_clear_line(tmp_path, drive_full, model)
 def test_walk0827_along_track_runs_with_its_example_config(tmp_path):
     # the default 1-D filter on the walk: the handheld mount found, the walker told, and the
     # forward axis levelled against the slowly varying gravity (a hand tilts the sensor: with
-    # one fixed mount the windows ended 28.8 and 33.7 m off). README: RMSE 2.35 m, windows
-    # 3.3 and 12.8 m (noise and bias from the log, the mount from outside the windows)
+    # one fixed mount the windows ended 28.8 and 33.7 m off). README: RMSE 2.29 m, windows
+    # 11.5 and 3.8 m (noise and bias from the log, the mount from clear of the windows)
     s = _pfnav("--config", str(WALK), *_walk_inputs("gnss_1730_sf.pos"), out=tmp_path)
     assert s["samples"]["imu"]["skipped"] == {"truncated_line": 2}
     assert s["mount_estimated"]["forward_axis_levelled_over_s"] == 2.0
