@@ -19,7 +19,7 @@ import numpy as np
 
 from pfnav.config import load_config
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion import fuse_simulated
+from pfnav.pipeline.run import fuse_simulated
 
 
 def one(job: tuple[int, int, str, dict]) -> tuple[float, ...]:

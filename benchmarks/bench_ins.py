@@ -16,7 +16,8 @@ import numpy as np
 
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion3d import Fixes3D, run_ins
+from pfnav.pipeline.filtering import run_ins
+from pfnav.pipeline.types import Fixes3D
 from pfnav.sim.drive3d import simulate_drive_3d
 
 

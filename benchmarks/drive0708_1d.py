@@ -23,7 +23,9 @@ import numpy as np
 
 from pfnav.config import load_config
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion import degraded_inputs, fuse, read_log
+from pfnav.pipeline.run import fuse
+from pfnav.pipeline.start_along_track import degraded_inputs, read_log
+from pfnav.pipeline.types import GnssDegrade
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("PFNAV_DATA", ROOT.parent / "shared" / "data")) / "drive0708"
@@ -35,7 +37,7 @@ def run_one(cfg, log, method: str, n: int | None, seed: int, degrade: bool) -> d
     if n is not None:
         over["filter"] = over["filter"].model_copy(update={"particles": n})
     c, d_in, d_std = degraded_inputs(
-        cfg.model_copy(update=over), log, (2.0, 0.0) if degrade else None, seed
+        cfg.model_copy(update=over), log, GnssDegrade(2.0, 0.0, seed) if degrade else None
     )
     outages = [Outage(float(s), 20.0) for s in WINDOWS]
     run = fuse(c, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, outages, log.truth)

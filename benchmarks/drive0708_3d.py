@@ -21,14 +21,10 @@ import numpy as np
 
 from pfnav.config import load_config
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion3d import (
-    degrade_fixes,
-    degraded_config,
-    horizontal_error,
-    read_logs_3d,
-    run_ins,
-    score_outages,
-)
+from pfnav.pipeline.filtering import run_ins
+from pfnav.pipeline.score import horizontal_error, score_outages
+from pfnav.pipeline.start_strapdown import degrade_fixes, degraded_config, read_logs_3d
+from pfnav.pipeline.types import GnssDegrade
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("PFNAV_DATA", ROOT.parent / "shared" / "data")) / "drive0708"
@@ -51,8 +47,9 @@ def main() -> None:
     mount = info["mount_rpy_deg"]
     truth_llh, truth_t = fixes.llh.copy(), fixes.t.copy()
     if args.degrade > 0:
-        fixes = degrade_fixes(fixes, args.degrade, 0.0, args.seed)
-        cfg = degraded_config(cfg, args.degrade, 0.0)
+        spec = GnssDegrade(args.degrade, 0.0, args.seed)
+        fixes = degrade_fixes(fixes, spec)
+        cfg = degraded_config(cfg, spec)
     print(f"mount roll {mount[0]:.2f} pitch {mount[1]:.2f} yaw {mount[2]:.2f} deg")
     for nhc in (True, False):
         c = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update={"nhc": nhc})})

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pfnav.config import load_config
-from pfnav.fusion import read_log
+from pfnav.pipeline.start_along_track import read_log
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("PFNAV_DATA", ROOT.parent / "shared" / "data")) / "drive0708"

@@ -16,8 +16,8 @@ import time
 from pathlib import Path
 
 from pfnav.config import load_config
-from pfnav.fusion import fuse
 from pfnav.models.along_track import TH_S_MAX, TH_S_MIN, AlongTrackModel
+from pfnav.pipeline.run import fuse
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_pf_stays_with_fixes import gentle_drive  # noqa: E402

@@ -22,7 +22,8 @@ import numpy as np
 
 from pfnav.config import Simulation3DConfig, load_config
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion3d import run_logs_3d
+from pfnav.pipeline.run import run
+from pfnav.pipeline.types import RunRequest
 from pfnav.sim.drive3d import simulate_drive_3d, walking_config, write_drive_3d
 
 CASES = ("standing", "moving", "positions-only", "yaw-90", "upside-down", "walking")
@@ -46,17 +47,16 @@ def run_case(case: str, method: str, seed: int) -> dict:
     cfg = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=over)})
     with tempfile.TemporaryDirectory() as tmp:
         write_drive_3d(d, tmp, velocities=vel)
-        s = run_logs_3d(
-            cfg,
+        req = RunRequest(
             Path(tmp) / "imu.csv",
             Path(tmp) / "gnss.pos",
-            Path(tmp) / "out",
-            method,
             Path(tmp) / "truth.pos",
+            "strapdown",
+            method,
             [outage],
-            figures=False,
-            span=None if cut is None else (cut, None),
+            None if cut is None else (cut, None),
         )
+        s = run(cfg, req, Path(tmp) / "out").summary
         import csv
 
         rows = list(csv.DictReader(open(Path(tmp) / "out" / "solution.csv")))

@@ -98,7 +98,9 @@ def test_drive0708_strapdown_ekf_bridges_the_outages():
 
     from pfnav.config import load_config
     from pfnav.evaluate.outages import Outage
-    from pfnav.fusion3d import horizontal_error, read_logs_3d, run_ins, score_outages
+    from pfnav.pipeline.filtering import run_ins
+    from pfnav.pipeline.score import horizontal_error, score_outages
+    from pfnav.pipeline.start_strapdown import read_logs_3d
 
     imu = require_data("drive0708/imu_1934.csv")
     pos = require_data("drive0708/gnss_1934_sf.pos")

@@ -9,8 +9,8 @@ from conftest import extrapolation_drift
 from pfnav.config import ModelConfig, PfnavConfig
 from pfnav.evaluate.outages import Outage
 from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings, run_particle_filter
-from pfnav.fusion import fuse_simulated
 from pfnav.models.along_track import AlongTrackModel
+from pfnav.pipeline.run import fuse_simulated
 from pfnav.sim.drive1d import simulate
 
 

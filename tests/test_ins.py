@@ -11,7 +11,6 @@ import pytest
 
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion3d import Fixes3D, horizontal_error, run_ins, score_outages
 from pfnav.models.strapdown import (
     StrapdownModel,
     apply_correction,
@@ -23,6 +22,9 @@ from pfnav.models.strapdown import (
     scalar_update,
 )
 from pfnav.nav.mechanization import mechanize_step, q_from_euler, q_mul
+from pfnav.pipeline.filtering import run_ins
+from pfnav.pipeline.score import horizontal_error, score_outages
+from pfnav.pipeline.types import Fixes3D
 from pfnav.sim.drive3d import simulate_drive_3d
 
 LLH0 = np.array([math.radians(40.1), math.radians(-105.1), 1600.0])
@@ -284,8 +286,8 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
     from scipy.stats import multivariate_normal
 
     from pfnav.filters.ins import OPT_ESS, OPT_NHC, OPT_ZUPT, ins_bank_run
-    from pfnav.fusion3d import kernel_options
     from pfnav.models.strapdown import propagate_covariance
+    from pfnav.pipeline.start_strapdown import kernel_options
 
     cfg = PfnavConfig()
     c = cfg.strapdown

@@ -12,8 +12,10 @@ from conftest import require_data
 
 from pfnav.config import load_config
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion import degraded_inputs, fuse, fuse_simulated, read_log
 from pfnav.models.along_track import TH_S_MAX, TH_S_MIN, AlongTrackModel
+from pfnav.pipeline.run import fuse, fuse_simulated
+from pfnav.pipeline.start_along_track import degraded_inputs, read_log
+from pfnav.pipeline.types import GnssDegrade
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "drive0708.toml"
 WINDOWS = [Outage(float(s), 20.0) for s in (60, 90, 230, 290, 460)]
@@ -32,7 +34,7 @@ def _run_drive(cfg, log, method, degrade, seed=0, particles=None):
     if particles is not None:
         upd["particles"] = particles
     c = cfg.model_copy(update={"filter": cfg.filter.model_copy(update=upd)})
-    c, d_in, d_std = degraded_inputs(c, log, (2.0, 0.0) if degrade else None, seed)
+    c, d_in, d_std = degraded_inputs(c, log, GnssDegrade(2.0, 0.0, seed) if degrade else None)
     return fuse(c, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, WINDOWS, log.truth)
 
 

@@ -16,8 +16,9 @@ from conftest import require_data
 
 from pfnav.config import load_config
 from pfnav.evaluate.outages import Outage
-from pfnav.fusion import degraded_inputs, fuse, read_log
 from pfnav.io.fixes import read_fixes
+from pfnav.pipeline.run import fuse
+from pfnav.pipeline.start_along_track import degraded_inputs, read_log
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVE = ROOT / "examples" / "drive0708.toml"
@@ -145,7 +146,7 @@ def test_drive0708_cut_while_moving_1d(drive_full, method):
         later = [w for w in DRIVE_WINDOWS if w - cut >= 30]
         outs = [Outage(w - cut, 20.0) for w in later]
         log = read_log(c, imu, pos, pos, span=(cut, None) if cut else None, outages=outs)
-        c2, d_in, d_std = degraded_inputs(c, log, None, 0)
+        c2, d_in, d_std = degraded_inputs(c, log, None)
         run = fuse(c2, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, outs, log.truth)
         assert np.isfinite(run.result.mean).all()
         drifts[cut] = {w: o["drift_m"] for w, o in zip(later, run.summary["outages"], strict=True)}
@@ -275,7 +276,7 @@ def test_nothing_from_inside_a_window_reaches_the_1d_filter(tmp_path, drive_full
     keep = (a.track.t < a.track.t[0] + window[0]) | (a.track.t >= a.track.t[0] + window[1])
     np.testing.assert_array_equal(a.track.d[keep], b.track.d[keep])
     # and the 3-D front end: the mount and the clock
-    from pfnav.fusion3d import read_logs_3d
+    from pfnav.pipeline.start_strapdown import read_logs_3d
 
     ia = read_logs_3d(cfg, imu, pos, outages=outs)[4]
     ib = read_logs_3d(cfg, imu, bad, outages=outs)[4]

@@ -17,9 +17,9 @@ import pytest
 from typer.testing import CliRunner
 
 from pfnav.cli import app
-from pfnav.evaluate import study
 from pfnav.evaluate.bound import mixture_information, pcrlb
-from pfnav.sim.scenarios import get_scenario
+from pfnav.montecarlo import study
+from pfnav.montecarlo.scenarios import get_scenario
 
 runner = CliRunner()
 

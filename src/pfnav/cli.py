@@ -38,7 +38,7 @@ def _load(config: Path | None, overrides: dict, scenario: str | None = None) -> 
     """The file's settings, then the scenario's, then the command line's."""
     base: dict = {}
     if scenario is not None:
-        from pfnav.sim.scenarios import get_scenario
+        from pfnav.montecarlo.scenarios import get_scenario
 
         try:
             base = dict(get_scenario(scenario).overrides)
@@ -173,123 +173,46 @@ def run(
     ] = "along-track",
 ) -> None:
     """Fuse an IMU log with GNSS fixes; write solution, summary and figures."""
-    from pfnav.fusion import parse_degrade, run_files, run_logs
-    from pfnav.io.imu_logs import detect_imu_format
+    from pfnav.pipeline.run import run as run_pipeline
+    from pfnav.pipeline.types import GnssDegrade, RunRequest
+    from pfnav.report.figures import draw_solution
 
-    if model not in ("along-track", "strapdown"):
-        _fail(f"--model {model!r}: along-track or strapdown")
-    if model == "strapdown":
-        _run_strapdown(
-            imu,
-            gnss,
-            out,
-            truth,
-            particles,
-            outage,
-            seed,
-            filter_,
-            config,
-            figures,
-            imu_format,
-            gnss_format,
-            gnss_degrade,
-            (from_s, to_s),
-        )
-        return
     try:
+        if model not in ("along-track", "strapdown"):
+            raise InputError(f"--model {model!r}: along-track or strapdown")
         if particles is not None and particles < 1:
             raise InputError(f"--particles {particles}: the particle count must be at least 1")
-        cfg = _load(
-            config,
-            {
-                "filter.particles": particles,
-                "filter.seed": seed,
-                "filter.proposal": proposal,
-                "filter.method": filter_,
-                "imu.format": imu_format,
-                "gnss.format": gnss_format,
-            },
-            scenario,
+        overrides = {
+            "filter.particles": particles,
+            "filter.seed": seed,
+            "imu.format": imu_format,
+            "gnss.format": gnss_format,
+        }
+        if model == "along-track":
+            overrides.update({"filter.proposal": proposal, "filter.method": filter_})
+        cfg = _load(config, overrides, scenario if model == "along-track" else None)
+        req = RunRequest(
+            imu,
+            gnss,
+            truth,
+            model,
+            filter_ if model == "strapdown" else None,
+            [Outage.parse(o) for o in (outage or [])],
+            (from_s, to_s),
+            GnssDegrade.parse(gnss_degrade, cfg.filter.seed),
         )
-        outages = [Outage.parse(o) for o in (outage or [])]
-        degrade_spec = parse_degrade(gnss_degrade)
-        fmt = cfg.imu.format
-        if fmt == "auto":
-            fmt = detect_imu_format(imu)
-        if fmt == "pfnav-csv":
-            if degrade_spec is not None:
-                raise InputError("--gnss-degrade needs GNSS fixes (e.g. an RTKLIB .pos file)")
-            if from_s is not None or to_s is not None:
-                raise InputError("--from/--to cut real logs; simulated CSVs are cut by hand")
-            result = run_files(cfg, imu, gnss, out, truth, outages, figures=figures)
-        else:
-            result = run_logs(
-                cfg,
-                imu,
-                gnss,
-                out,
-                truth,
-                outages,
-                degrade_spec,
-                cfg.filter.seed,
-                figures=figures,
-                span=(from_s, to_s),
-            )
-    except (InputError, ConfigError, FilterDegeneracyError) as e:
+        sol = run_pipeline(cfg, req, out, draw_solution if figures else None)
+    except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:
         _fail(str(e))
-    console.print(_summary_table(result.summary))
+    if sol.model == "strapdown":
+        console.print(_strapdown_table(sol.summary))
+        console.print(f"wrote {out}/solution.csv, solution.pos, track.geojson, summary.json")
+        return
+    console.print(_summary_table(sol.summary))
     console.print(f"wrote {out}/solution.csv, summary.json" + (", figures/" if figures else ""))
 
 
-def _run_strapdown(
-    imu,
-    gnss,
-    out,
-    truth,
-    particles,
-    outage,
-    seed,
-    filter_,
-    config,
-    figures,
-    imu_format,
-    gnss_format,
-    gnss_degrade,
-    span,
-) -> None:
-    from pfnav.fusion import parse_degrade
-    from pfnav.fusion3d import run_logs_3d
-
-    try:
-        if particles is not None and particles < 1:
-            raise InputError(f"--particles {particles}: the particle count must be at least 1")
-        cfg = _load(
-            config,
-            {
-                "filter.particles": particles,
-                "filter.seed": seed,
-                "imu.format": imu_format,
-                "gnss.format": gnss_format,
-            },
-        )
-        method = filter_ or "ekf"
-        outages = [Outage.parse(o) for o in (outage or [])]
-        degrade_spec = parse_degrade(gnss_degrade)
-        summary = run_logs_3d(
-            cfg,
-            imu,
-            gnss,
-            out,
-            method,
-            truth,
-            outages,
-            degrade_spec,
-            cfg.filter.seed,
-            figures,
-            span,
-        )
-    except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:
-        _fail(str(e))
+def _strapdown_table(summary: dict) -> RichTable:
     tab = RichTable(title="pfnav run --model strapdown")
     tab.add_column("quantity")
     tab.add_column("value", justify="right")
@@ -308,8 +231,7 @@ def _run_strapdown(
             if o.get("not_scored")
             else f"horizontal drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m",
         )
-    console.print(tab)
-    console.print(f"wrote {out}/solution.csv, solution.pos, track.geojson, summary.json")
+    return tab
 
 
 @app.command()
@@ -317,21 +239,19 @@ def demo(
     out: Annotated[Path, typer.Option(help="output folder")] = Path("out/demo"),
 ) -> None:
     """Simulate seed 1, fuse with N = 100 and a 20 s outage at 60 s, print a summary."""
-    from pfnav.fusion import run_files
+    from pfnav.pipeline.run import run as run_pipeline
+    from pfnav.pipeline.types import RunRequest
+    from pfnav.report.figures import draw_solution
     from pfnav.sim.drive1d import simulate as simulate_drive
 
     cfg = PfnavConfig()
     data = out / "data"
     write_simulation(simulate_drive(cfg.simulation, seed=1), data)
-    result = run_files(
-        cfg,
-        data / "imu.csv",
-        data / "gnss.csv",
-        out,
-        data / "truth.csv",
-        [Outage(60.0, 20.0)],
+    req = RunRequest(
+        data / "imu.csv", data / "gnss.csv", data / "truth.csv", outages=[Outage(60.0, 20.0)]
     )
-    console.print(_summary_table(result.summary))
+    sol = run_pipeline(cfg, req, out, draw_solution)
+    console.print(_summary_table(sol.summary))
     console.print(f"figures in {out}/figures/, solution in {out}/solution.csv")
 
 
@@ -339,9 +259,9 @@ def demo(
 def compare(
     out: Annotated[Path, typer.Option(help="output folder")],
     runs: Annotated[int, typer.Option(help="seeded simulations R")] = 20,
-    scenario: Annotated[str, typer.Option(help="a scenario name (see pfnav.sim.scenarios)")] = (
-        "paper"
-    ),
+    scenario: Annotated[
+        str, typer.Option(help="a scenario name (see pfnav.montecarlo.scenarios)")
+    ] = ("paper"),
     particles: Annotated[
         list[int] | None, typer.Option(help="PF particle counts; repeatable")
     ] = None,
@@ -359,8 +279,8 @@ def compare(
     serial: Annotated[bool, typer.Option(help="run in this process, no Dask")] = False,
 ) -> None:
     """Every filter on R seeded simulations of a scenario, beside the PCRLB, on Dask."""
-    from pfnav.evaluate import study
-    from pfnav.sim.scenarios import get_scenario
+    from pfnav.montecarlo import study
+    from pfnav.montecarlo.scenarios import get_scenario
 
     try:
         sc = get_scenario(scenario)

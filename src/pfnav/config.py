@@ -131,8 +131,8 @@ class ModelConfig(_Section):
 
     On a real log (``pfnav run`` with log formats) a value left unset is not this default
     but the log's: the accelerometer noise estimated from it, the reduction's bias
-    (``fusion.REDUCTION_BIAS``), the GNSS wander capped at the fixes' reported sigma;
-    ``summary.json`` ``model_settings`` says which."""
+    (``pipeline.start_along_track.REDUCTION_BIAS``), the GNSS wander capped at the fixes'
+    reported sigma; ``summary.json`` ``model_settings`` says which."""
 
     acc_noise_density: float = Field(
         0.002,

@@ -1,8 +1,12 @@
-"""The read stage every real-log run takes, whatever the model: the IMU log and the GNSS
-fixes of any format, the fixes' quality filter, a cut (``--from``/``--to``), the fixes'
-velocity, the outage windows' mask, the platform and the IMU's clock — with the counts of
-everything skipped. The models' own front ends (the along-track reduction, the 3-D mount
-and axes) start from the :class:`~pfnav.pipeline.types.Log` it returns."""
+"""The read stage every run takes, whatever the model: every format to one
+:class:`~pfnav.pipeline.types.Log`, with the counts of everything skipped.
+
+For a sensor log: the IMU log and the GNSS fixes of any format, the fixes' quality filter,
+a cut (``--from``/``--to``), the fixes' velocity, the outage windows' mask, the platform,
+the IMU's clock, and the truth's fixes. pfnav's own simulated CSVs (``pfnav simulate``) are
+a format like the others: they are along-track already, and the log carries their series.
+The models' own front ends (the along-track reduction, the 3-D mount and axes) start from
+the log."""
 
 from __future__ import annotations
 
@@ -13,12 +17,53 @@ import numpy as np
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage, apply_outages
 from pfnav.io.fixes import read_fixes
-from pfnav.io.imu_logs import read_imu_log
+from pfnav.io.imu_logs import detect_imu_format, read_imu_log
 from pfnav.io.records import cut_to_span
-from pfnav.io.tables import InputError
+from pfnav.io.tables import InputError, Table, read_gnss, read_imu, read_truth
 from pfnav.nav.alignment import align_imu_clock, resolve_platform
 from pfnav.nav.reduction import along_track
-from pfnav.pipeline.types import Log
+from pfnav.pipeline.types import AlongTrackSeries, Log, RunRequest
+
+
+def read_run(cfg: PfnavConfig, req: RunRequest) -> Log:
+    """The log a run reads: pfnav's along-track CSVs or a sensor log with its fixes (and the
+    truth's), whichever ``[imu] format`` names or the IMU file's first line shows."""
+    fmt = cfg.imu.format
+    if fmt == "auto":
+        fmt = detect_imu_format(req.imu)
+    if fmt == "pfnav-csv":
+        if req.degrade is not None:
+            raise InputError("--gnss-degrade needs GNSS fixes (e.g. an RTKLIB .pos file)")
+        if req.span is not None and any(v is not None for v in req.span):
+            raise InputError("--from/--to cut real logs; simulated CSVs are cut by hand")
+        return read_along_track_csvs(req.imu, req.gnss, req.truth)
+    log = read_inputs(cfg, req.imu, req.gnss, req.outages, req.span)
+    if req.truth is not None:
+        log.truth_fixes = read_fixes(req.truth, "auto")
+    return log
+
+
+def _counts(tab: Table) -> dict:
+    return {"read": tab.rows_read, "skipped": dict(tab.skipped)}
+
+
+def read_along_track_csvs(
+    imu_path: str | Path, gnss_path: str | Path, truth_path: str | Path | None = None
+) -> Log:
+    """pfnav's along-track CSVs: ``imu.csv`` (t, acc_x), ``gnss.csv`` (t, d [, d_std]) and
+    the optional ``truth.csv`` (t, d [, v, a, b, S]), on their own clock [s]."""
+    imu, gnss = read_imu(imu_path), read_gnss(gnss_path)
+    truth = None if truth_path is None else dict(read_truth(truth_path).columns)
+    series = AlongTrackSeries(
+        imu["t"],
+        imu["acc_x"],
+        gnss["t"],
+        gnss["d"],
+        gnss.columns.get("d_std"),
+        truth,
+        Path(imu_path),
+    )
+    return Log({"imu": _counts(imu), "gnss": _counts(gnss)}, along=series)
 
 
 def read_inputs(
@@ -63,5 +108,6 @@ def read_inputs(
         "gnss": {"read": fixes_all.rows_read, "used": len(fixes), "skipped": dict(fixes.skipped)},
     }
     return Log(
-        imu, fixes, track, vel_ned, use, platform, platform_how, time_info, counts, float(imu.t[0])
-    )
+        counts, imu, fixes, track, vel_ned, use, platform, platform_how, time_info,
+        float(imu.t[0]),  # the run's origin: the first IMU sample on the aligned clock
+    )  # fmt: skip

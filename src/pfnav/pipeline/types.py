@@ -1,21 +1,120 @@
-"""What passes between a run's stages."""
+"""What passes between a run's stages: the request, the log the read stage returns, each
+model's filter result, and the one solution table both models end in. Every stage imports
+its input's shape from here, never from the stage before it."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from pfnav.evaluate.outages import Outage
 from pfnav.filters.sequential import FilterResult
 from pfnav.io.records import GnssFixes, ImuSamples
+from pfnav.io.tables import InputError
+
+MODELS = ("along-track", "strapdown")
+
+
+@dataclass(frozen=True)
+class GnssDegrade:
+    """``--gnss-degrade SIGMA[:TAU]``: feed a seeded noisier copy of the fixes, ``sigma`` [m]
+    per horizontal axis, white (``tau_s`` = 0) or Gauss–Markov over ``tau_s`` [s]."""
+
+    sigma_m: float
+    tau_s: float = 0.0
+    seed: int = 0
+
+    @classmethod
+    def parse(cls, text: str | None, seed: int = 0) -> GnssDegrade | None:
+        """``SIGMA[:TAU]`` (m, s); TAU omitted or 0: white. None: no degradation."""
+        if text is None:
+            return None
+        try:
+            parts = [float(p) for p in text.split(":")]
+            sigma, tau = (parts + [0.0])[:2] if len(parts) in (1, 2) else (None, None)
+        except ValueError:
+            sigma = tau = None
+        if sigma is None or not (0 < sigma < math.inf and 0 <= tau < math.inf):
+            raise InputError(f"--gnss-degrade {text!r}: expected SIGMA[:TAU], e.g. 2 or 2:30")
+        return cls(sigma, tau, seed)
+
+    def summary(self) -> dict:
+        return {"sigma_m": self.sigma_m, "tau_s": self.tau_s, "seed": self.seed}
+
+
+@dataclass
+class RunRequest:
+    """One run as the user asked for it: the input files, the model and its filter, the
+    outage windows (s from the first fix), a cut of the logs (``span``: from, to [s from the
+    first fix]) and a degradation of the fixes."""
+
+    imu: Path
+    gnss: Path
+    truth: Path | None = None
+    model: str = "along-track"
+    method: str | None = None  # None: the model's default (cfg.filter.method; 3-D: ekf)
+    outages: list[Outage] = field(default_factory=list)
+    span: tuple[float | None, float | None] | None = None
+    degrade: GnssDegrade | None = None
+
+    def paths(self) -> dict:
+        return {
+            "imu": str(self.imu),
+            "gnss": str(self.gnss),
+            "truth": None if self.truth is None else str(self.truth),
+        }
+
+
+@dataclass
+class AlongTrackSeries:
+    """A log that is along-track already (pfnav's simulated CSVs): IMU times [s] and forward
+    specific force [m/s²], fix times [s], along-track positions [m] and their optional σ [m],
+    and the truth's columns (``t``, ``d`` and optionally ``v, a, b, S``)."""
+
+    imu_t: np.ndarray
+    acc_x: np.ndarray
+    gnss_t: np.ndarray
+    gnss_d: np.ndarray
+    d_std: np.ndarray | None
+    truth: dict[str, np.ndarray] | None
+    imu_path: Path | None = None
+
+
+@dataclass
+class Log:
+    """Every format as the read stage leaves it for either model, with the counts of what
+    was read, used and skipped.
+
+    A sensor log (every format but pfnav's along-track CSVs) has the IMU samples on GPST
+    (the sensor's axes, its clock aligned when that was estimated), the fixes kept (quality,
+    cut), their along-track series and NED velocity [m/s] (reported or of the smoothed
+    track), the mask of the fixes outside the outage windows, the platform and how it was
+    told, the IMU's time base, the run's time origin ``t0`` (GPST s of the first IMU sample)
+    and the truth's fixes when given. An along-track CSV has ``along`` instead."""
+
+    counts: dict
+    imu: ImuSamples | None = None
+    fixes: GnssFixes | None = None
+    track: object = None
+    vel_ned: np.ndarray | None = None
+    use: np.ndarray | None = None
+    platform: str = "auto"
+    platform_how: str = ""
+    time_info: dict = field(default_factory=dict)
+    t0: float = 0.0
+    truth_fixes: GnssFixes | None = None
+    along: AlongTrackSeries | None = None
 
 
 @dataclass
 class FusionRun:
-    """Everything an along-track run produced, for writing and plotting: the filter's result
-    (run clock, s), the fixes it was offered (``gnss_t`` s, ``gnss_d`` m along the track) and
-    which it kept, the outage windows, the summary, and the truth where there was one."""
+    """Everything an along-track filter run produced, for scoring, the table and the paper's
+    figures: the filter's result (run clock, s), the fixes it was offered (``gnss_t`` s,
+    ``gnss_d`` m along the track) and which it kept, the outage windows, the summary, and the
+    truth where there was one."""
 
     result: FilterResult
     gnss_t: np.ndarray
@@ -25,25 +124,76 @@ class FusionRun:
     summary: dict
     truth: dict[str, np.ndarray] | None = None
     truth_gnss_d: np.ndarray | None = None
-    extra: dict = field(default_factory=dict)
 
 
 @dataclass
-class Log:
-    """A real log as the read stage leaves it for either model: the IMU samples on GPST (the
-    sensor's axes, its clock aligned when that was estimated), the fixes kept (quality, cut),
-    their along-track series and NED velocity [m/s] (reported or of the smoothed track), the
-    mask of the fixes outside the outage windows, the platform and how it was told, the IMU's
-    time base, the counts of what was read, used and skipped, and the run's time origin
-    (GPST s of the first IMU sample)."""
+class Fixes3D:
+    """GNSS fixes for the 3-D filters: time [s, run clock], antenna llh (rad, rad, m), NED
+    velocity [m/s] (NaN: none), NED sigmas [m] and [m/s] (NaN: none reported)."""
 
-    imu: ImuSamples
-    fixes: GnssFixes
-    track: object
+    t: np.ndarray
+    llh: np.ndarray
     vel_ned: np.ndarray
-    use: np.ndarray
-    platform: str
-    platform_how: str
-    time_info: dict
+    std_ned: np.ndarray
+    vel_std_ned: np.ndarray
+
+
+@dataclass
+class InsSolution:
+    """What a 3-D filter run produced, at the output times ``t`` [s, run clock]: position llh
+    (rad, rad, m), NED velocity [m/s], roll/pitch/yaw [rad], the accelerometer [m/s²] and gyro
+    [rad/s] biases (FRD), the error states' standard deviations, the ESS, the kernel's counts,
+    the IMU sample it started at, how it started, and the estimated residual IMU time offset
+    [s] where that was a state."""
+
+    t: np.ndarray
+    llh: np.ndarray
+    vel_ned: np.ndarray
+    rpy: np.ndarray
+    bias_acc: np.ndarray
+    bias_gyro: np.ndarray
+    std: np.ndarray  # (K, 15+): the error states' standard deviations
+    ess: np.ndarray
     counts: dict
-    t0: float
+    start_index: int
+    info: dict = field(default_factory=dict)
+    time_offset: np.ndarray | None = None
+
+
+@dataclass
+class GeoTrack:
+    """A solution on the map, for the ``.pos``, GeoJSON and KML writers: GPST [s], latitude
+    and longitude [deg], ellipsoidal height [m], ENU sigmas [m] (K, 3), optional ENU velocity
+    and its sigmas [m/s]; the fixes' positions [deg] and the outage windows in GPST [s]."""
+
+    t_gpst: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    h_m: np.ndarray
+    std_enu_m: np.ndarray
+    fix_lat_deg: np.ndarray
+    fix_lon_deg: np.ndarray
+    windows_gpst: list[tuple[float, float]]
+    vel_enu_mps: np.ndarray | None = None
+    vel_std_enu_mps: np.ndarray | None = None
+    mode: str = ""
+
+
+@dataclass
+class Solution:
+    """The one table every run ends in, whichever the model: the solution's columns (run time
+    ``t`` [s] first; the model's states with their σ), the summary, the run clock's origin
+    ``t0`` (GPST s; 0 for a simulated log), the track on the map (None for an along-track
+    CSV), the outage windows on the run clock [s], the error against the truth at ``t``
+    (along-track [m] or horizontal [m]; None without truth), and the model's own filter
+    result (:class:`FusionRun` or :class:`InsSolution`) for its figures."""
+
+    model: str
+    columns: dict[str, np.ndarray]
+    summary: dict
+    t0: float = 0.0
+    track: GeoTrack | None = None
+    windows: list[tuple[float, float]] = field(default_factory=list)
+    error: np.ndarray | None = None
+    result: FusionRun | InsSolution | None = None
+    extra: dict = field(default_factory=dict)

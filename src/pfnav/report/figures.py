@@ -15,7 +15,7 @@ from pfnav.evaluate.metrics import truth_at  # noqa: E402
 from pfnav.evaluate.outages import end_index  # noqa: E402
 
 if TYPE_CHECKING:
-    from pfnav.pipeline.types import FusionRun
+    from pfnav.pipeline.types import FusionRun, Solution
 
 FIGURES = ("fig1_posterior.png", "fig2_states.png", "fig3_position.png", "fig4_outage.png")
 
@@ -183,6 +183,16 @@ def write_figures(run: FusionRun, out_dir: str | Path) -> list[Path]:
     for fn, p in zip((fig1_posterior, fig2_states, fig3_position, fig4_outage), paths, strict=True):
         fn(run, p)
     return paths
+
+
+def draw_solution(sol: Solution, out_dir: str | Path) -> list[Path]:
+    """A run's figures, whichever the model: the paper's four for the along-track model, the
+    track, errors and sensor errors for the strapdown model. Returns their paths."""
+    if sol.model == "along-track":
+        return write_figures(sol.result, out_dir)
+    from pfnav.report.figures3d import draw_strapdown
+
+    return draw_strapdown(sol, out_dir)
 
 
 def filter_label(filt: str, particles: int) -> str:

@@ -4,12 +4,16 @@ sensor-error estimates."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+if TYPE_CHECKING:
+    from pfnav.pipeline.types import Solution
 
 FIGURES_3D = ("track.png", "errors.png", "biases.png")
 
@@ -86,3 +90,22 @@ def write_figures_3d(
     fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
     plt.close(fig)
     return paths
+
+
+def draw_strapdown(sol: Solution, out_dir: str | Path) -> list[Path]:
+    """The three figures of a 3-D run's solution (:func:`write_figures_3d`)."""
+    cols, ins = sol.columns, sol.result
+    sd = ins.std
+    return write_figures_3d(
+        out_dir,
+        ins.t,
+        np.stack([cols["e"], cols["n"]], axis=1),
+        sol.extra["fed_fix_enu"],
+        sol.windows,
+        sol.error,
+        np.hypot(sd[:, 0], sd[:, 1]),
+        ins.bias_acc,
+        sd[:, 9:12],
+        np.degrees(ins.bias_gyro),
+        np.degrees(sd[:, 12:15]),
+    )

@@ -1,2 +1,2 @@
 """Simulators: the paper's along-track drive (``drive1d``), the 3-D drive and walk
-(``drive3d``) and the named scenarios built on them."""
+(``drive3d``)."""

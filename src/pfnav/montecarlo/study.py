@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from pfnav.evaluate.outages import Outage
+from pfnav.montecarlo.scenarios import get_scenario
 from pfnav.report.figures import filter_label
-from pfnav.sim.scenarios import get_scenario
 
 ERROR_RATE_HZ = 10.0  # per-time errors are kept at this rate for the RMSE-over-time figure
 ROW_KEYS = (
@@ -77,7 +77,7 @@ def job_outage(job: Job) -> Outage:
 
 def run_job(job: Job) -> dict:
     """Run one job; returns its row (``ROW_KEYS``) and its position errors over time."""
-    from pfnav.fusion import fuse_simulated
+    from pfnav.pipeline.run import fuse_simulated
 
     sc = get_scenario(job.scenario)
     cfg = sc.config(

@@ -1,0 +1,198 @@
+"""The filter stage: a model and a filter over a log's samples, for both models. The filter
+is built from the configuration; the equations are the model's (:mod:`pfnav.models`) and
+the loops the compiled kernels' (:mod:`pfnav.filters`)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from pfnav.config import PfnavConfig
+from pfnav.evaluate.outages import Outage, apply_outages
+from pfnav.filters.ins import COUNT_FLOORED, COUNT_NONFINITE, ins_bank_run
+from pfnav.filters.kalman import KalmanFilter
+from pfnav.filters.particle import (
+    FilterDegeneracyError,
+    ParticleFilter,
+    ParticleFilterSettings,
+    run_filter,
+    warm_up,
+)
+from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
+from pfnav.filters.sequential import SequentialFilter, initial_guess
+from pfnav.io.tables import InputError
+from pfnav.models.along_track import GS_RELEASES, AlongTrackModel
+from pfnav.pipeline.start_strapdown import InsStart, start_ins
+from pfnav.pipeline.types import Fixes3D, FusionRun, InsSolution
+
+
+def build_filter(
+    cfg: PfnavConfig,
+    model: AlongTrackModel | None = None,
+    d0: float | None = None,
+    v0: float | None = None,
+    particles: int | None = None,
+) -> SequentialFilter:
+    """The along-track filter ``cfg.filter.method`` names, on the model of ``cfg.model``."""
+    model = model or AlongTrackModel.from_config(cfg.model)
+    settings = ParticleFilterSettings.from_config(cfg.filter)
+    if particles is not None:
+        settings = replace(settings, particles=particles)
+    method = cfg.filter.method
+    if method == "pf":
+        return ParticleFilter(model, settings, d0, v0)
+    if method == "rbpf":
+        return RaoBlackwellisedParticleFilter(model, settings, d0, v0)
+    return KalmanFilter(model, method, cfg.filter.gnss_gate, d0, v0, cfg.filter.gnss_gate_release)
+
+
+def _gnss_counts(counts: dict | None, keep, gnss_t, imu_t) -> dict:
+    """The read stage's counts with what the filter did not take: the fixes the outages
+    removed and those outside the IMU's time span."""
+    samples = {k: dict(v) for k, v in (counts or {}).items()}
+    samples.setdefault("imu", {})
+    samples.setdefault("gnss", {})
+    samples["imu"]["used"] = int(imu_t.size)
+    samples["gnss"]["removed_by_outage"] = int((~keep).sum())
+    samples["gnss"]["skipped"] = dict(samples["gnss"].get("skipped", {}))
+    before = int((keep & (gnss_t < imu_t[0])).sum())
+    after = int((keep & (gnss_t > imu_t[-1])).sum())
+    if before:
+        samples["gnss"]["skipped"]["before_first_imu_sample"] = before
+    if after:
+        samples["gnss"]["skipped"]["after_last_imu_sample"] = after
+    used = keep & (gnss_t >= imu_t[0]) & (gnss_t <= imu_t[-1])
+    samples["gnss"]["used"] = int(used.sum())
+    return samples
+
+
+def filter_along_track(
+    cfg: PfnavConfig,
+    imu_t: np.ndarray,
+    acc_x: np.ndarray,
+    gnss_t: np.ndarray,
+    gnss_d: np.ndarray,
+    gnss_std: np.ndarray | None = None,
+    outages: list[Outage] | None = None,
+    counts: dict | None = None,
+) -> FusionRun:
+    """The along-track filter over a log's arrays: IMU times [s, strictly increasing] and
+    forward specific force [m/s²]; fix times [s], along-track positions [m] and optional σ
+    [m], less those inside ``outages``. The summary holds the run's settings, counts and
+    start; :func:`pfnav.pipeline.score.score_along_track` adds the truth's scores."""
+    outages = outages or []
+    if imu_t.size < 2:
+        raise InputError("the IMU data has fewer than two usable samples")
+    if gnss_t.size == 0:
+        raise InputError("the GNSS data has no usable fixes")
+    keep = apply_outages(gnss_t, outages, float(imu_t[-1]))
+    model = AlongTrackModel.from_config(cfg.model)
+    var = None if gnss_std is None else gnss_std[keep] ** 2
+    d0, v0 = initial_guess(gnss_t[keep], gnss_d[keep])
+    warm_up(lambda: build_filter(cfg, model, d0, v0, particles=4))
+    wall0 = time.perf_counter()
+    filt = build_filter(cfg, model, d0, v0)
+    res = run_filter(
+        filt, imu_t, acc_x, gnss_t[keep], gnss_d[keep], var, tuple(cfg.filter.snapshots_s)
+    )
+    wall = time.perf_counter() - wall0
+    duration = float(imu_t[-1] - imu_t[0])
+    summary: dict = {
+        "settings": cfg.model_dump(exclude={"simulation"}),
+        "samples": _gnss_counts(counts, keep, gnss_t, imu_t),
+        "duration_s": duration,
+        "runtime_s": wall,  # filtering only: the kernels were compiled before the clock
+        "real_time_factor": duration / wall if wall > 0 else float("inf"),
+        "filter": cfg.filter.method,
+        "resampling_steps": int(res.resampled.sum()),
+        "min_ess": float(np.min(res.ess)),
+        "gnss_gated": int(res.gated),
+        "ukf_negative_pivots": int(res.negative_pivots),
+        "gnss_outlier_releases": int(filt.gnss_state[GS_RELEASES]),
+        "reseeds": list(getattr(filt, "reseeds", [])),
+        # no standstill needed: the prior is centred on the first fixes, moving or not
+        "start": {
+            "method": "position and velocity: a robust line through the first 3 s of fixes",
+            "t_s": float(imu_t[0]),
+            "d0_m": filt.d_mean,
+            "v0_mps": filt.v_mean,
+            "sigma_d_m": cfg.model.prior_d_sigma,
+            "sigma_v_mps": cfg.model.prior_v_sigma,
+        },
+    }
+    return FusionRun(res, gnss_t, gnss_d, keep, outages, summary)
+
+
+def filter_ins(s: InsStart) -> InsSolution:
+    """The 3-D kernel from its start; a navigator whose state turns non-finite stops the run
+    with the time (:class:`pfnav.filters.particle.FilterDegeneracyError`)."""
+    n_p = s.q.shape[0]
+    fx = s.fixes
+    res = ins_bank_run(
+        np.ascontiguousarray(s.t, float),
+        np.ascontiguousarray(s.w_frd, float),
+        np.ascontiguousarray(s.f_frd, float),
+        np.ascontiguousarray(s.static, np.bool_),
+        np.ascontiguousarray(fx.t, float),
+        np.ascontiguousarray(fx.llh, float),
+        np.ascontiguousarray(fx.vel_ned, float),
+        np.ascontiguousarray(s.fix_std_ned, float),
+        np.ascontiguousarray(fx.vel_std_ned, float),
+        np.ascontiguousarray(s.keep, np.bool_),
+        s.q,
+        s.vel_ned,
+        s.llh,
+        np.zeros((n_p, 3)),
+        s.bias_gyro,
+        np.zeros((n_p, 3)),
+        np.zeros((n_p, 3)),
+        np.zeros((n_p, 4)),
+        s.p0,
+        s.log_w,
+        s.theta,
+        s.opts,
+        s.k0,
+        s.rng,
+    )
+    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau = res
+    if counts[COUNT_NONFINITE] >= 0:
+        k_bad = int(counts[COUNT_NONFINITE])
+        raise FilterDegeneracyError(
+            f"the navigator's state turned non-finite at t = {s.t[k_bad]:.3f} s (IMU sample "
+            f"{k_bad}): the IMU's samples there or the filter's settings cannot be navigated"
+        )
+    kernel_counts = {
+        "gnss_used": int(counts[0]),
+        "gnss_rejected": int(counts[1]),
+        "resamplings": int(counts[2]),
+        "gate_releases": int(counts[3]),
+        "covariance_floors": int(counts[COUNT_FLOORED]),
+        "static_samples": int(s.static.sum()),
+    }
+    info = {**s.info, "time_offset_s": float(tau[-1]) if s.time_offset_state else None}
+    offset = tau if s.time_offset_state else None
+    return InsSolution(
+        s.t[idx], llh, vel, rpy, ba, bg, sd_out, ess, kernel_counts, s.k0, info, offset
+    )
+
+
+def run_ins(
+    cfg: PfnavConfig,
+    t: np.ndarray,
+    w_frd: np.ndarray,
+    f_frd: np.ndarray,
+    fixes: Fixes3D,
+    method: str,
+    outages: list[Outage] | None = None,
+    particles: int | None = None,
+    seed: int | None = None,
+    static: np.ndarray | None = None,
+) -> InsSolution:
+    """Start (:func:`pfnav.pipeline.start_strapdown.start_ins`) and run the EKF
+    (``method="ekf"``) or the RBPF (``"rbpf"``) over a log on the run clock [s]: ω [rad/s]
+    and f [m/s²] in FRD, the fixes in NED."""
+    return filter_ins(
+        start_ins(cfg, t, w_frd, f_frd, fixes, method, outages, particles, seed, static)
+    )

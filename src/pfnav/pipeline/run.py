@@ -1,0 +1,179 @@
+"""The run every model takes: read → start → filter → solution → score → write.
+
+:func:`run` is ``pfnav run`` and ``pfnav demo``: the request's files in, the solution's
+files out. Each model plugs its own start (its front end) into the same stages; on arrays,
+:func:`fuse` is the along-track run without the files."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from pfnav.config import PfnavConfig
+from pfnav.evaluate.outages import Outage
+from pfnav.io.tables import InputError
+from pfnav.models.strapdown import StrapdownModel
+from pfnav.pipeline.filtering import filter_along_track, filter_ins
+from pfnav.pipeline.read import read_run
+from pfnav.pipeline.score import score_along_track, score_strapdown
+from pfnav.pipeline.solution import solution_along_track, solution_strapdown
+from pfnav.pipeline.start_along_track import degraded_inputs, log_model_settings, reduce_log
+from pfnav.pipeline.start_strapdown import (
+    degrade_fixes,
+    degraded_config,
+    sensor_frames,
+    start_ins,
+)
+from pfnav.pipeline.types import FusionRun, Log, RunRequest, Solution
+from pfnav.pipeline.write import write_solution
+
+
+def fuse(
+    cfg: PfnavConfig,
+    imu_t: np.ndarray,
+    acc_x: np.ndarray,
+    gnss_t: np.ndarray,
+    gnss_d: np.ndarray,
+    gnss_std: np.ndarray | None = None,
+    outages: list[Outage] | None = None,
+    truth: dict[str, np.ndarray] | None = None,
+    counts: dict | None = None,
+) -> FusionRun:
+    """The along-track filter on arrays, scored against ``truth`` when given.
+
+    Parameters
+    ----------
+    cfg : PfnavConfig
+    imu_t, acc_x : ndarray
+        IMU times (s, strictly increasing) and forward specific force (m/s²).
+    gnss_t, gnss_d, gnss_std : ndarray
+        GNSS times (s), along-track positions (m), optional standard deviations (m).
+    outages : list of Outage
+        Windows whose fixes are removed before filtering.
+    truth : dict with "t" and "d" (and optionally "v", ...), or None
+    counts : dict
+        What the readers read and skipped, copied into the summary.
+    """
+    run = filter_along_track(cfg, imu_t, acc_x, gnss_t, gnss_d, gnss_std, outages, counts)
+    score_along_track(run, truth)
+    return run
+
+
+def fuse_simulated(cfg: PfnavConfig, seed: int, outages: list[Outage]) -> FusionRun:
+    """Simulate the drive of ``cfg.simulation`` with ``seed`` and fuse it, scored against its
+    truth (the filter keeps its own seed, ``cfg.filter.seed``)."""
+    from pfnav.sim.drive1d import simulate
+
+    sim = simulate(cfg.simulation, seed)
+    return fuse(cfg, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d, outages=outages, truth=sim.truth)
+
+
+def run_along_track(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
+    """The along-track model's start, filter, score and solution over a read log."""
+    if req.method is not None:
+        cfg = cfg.model_copy(
+            update={"filter": cfg.filter.model_copy(update={"method": req.method})}
+        )
+    alog = reduce_log(cfg, log)  # start
+    _, model_info = log_model_settings(cfg, alog)
+    cfg, d_in, d_std = degraded_inputs(cfg, alog, req.degrade)
+    run = filter_along_track(
+        cfg, alog.imu_t, alog.f_fwd, alog.gnss_t, d_in, d_std, req.outages, alog.counts
+    )
+    err = score_along_track(run, alog.truth)
+    s = run.summary
+    s["inputs"] = req.paths()
+    if alog.track is not None:
+        s["inputs"]["time_origin_gpst_s"] = alog.t0
+        s["imu_time_base"] = alog.time_info
+        s["model_settings"] = model_info
+        s["mount_rpy_deg"] = list(alog.force.mount_rpy_deg)
+        s["mount_estimated"] = alog.force.estimated
+        s["gnss_degrade"] = None if req.degrade is None else req.degrade.summary()
+    return solution_along_track(run, alog, err)
+
+
+def _strapdown_summary(
+    cfg: PfnavConfig, ins, info: dict, req: RunRequest, runtime: float, duration: float
+) -> dict:
+    """The 3-D run's ``summary.json`` before scoring: settings, inputs, the start, the counts;
+    ``duration`` [s] the log's, ``runtime`` [s] the filter's."""
+    return {
+        "model": "strapdown",
+        "filter": req.method or "ekf",
+        "states": StrapdownModel.from_config(cfg.strapdown).n_states,
+        "imu_time_offset_s": {
+            "configured": cfg.imu.time_offset_s,
+            "estimated_residual": ins.info["time_offset_s"],
+        },
+        "aiding": {
+            "nhc": cfg.strapdown.nhc,
+            "zupt": cfg.strapdown.zupt,
+            "gnss_velocity": cfg.strapdown.gnss_velocity,
+        },
+        "inputs": req.paths(),
+        "particles": ins.info["particles"],
+        "runtime_s": runtime,
+        "real_time_factor": float(duration / max(runtime, 1e-9)),
+        "counts": ins.counts,
+        "alignment": ins.info,
+        "mount_rpy_deg": info["mount_rpy_deg"],
+        "mount_estimate": info["mount_estimate"],
+        "gnss_gm_sigma_m": ins.info["gnss_gm_sigma_m"],
+        "imu_noise": ins.info["imu_noise"],
+        "imu_time_base": info["imu_time_base"],
+        "input_counts": info["input_counts"],
+        "time_origin_gpst_s": info["time_origin_gpst_s"],
+        "gnss_degrade": None if req.degrade is None else req.degrade.summary(),
+    }
+
+
+def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
+    """The strapdown model's start, filter, score and solution over a read log."""
+    method = req.method or "ekf"
+    if method not in ("ekf", "rbpf"):
+        raise InputError(f"--model strapdown runs --filter ekf or rbpf, not {method!r}")
+    t, w, f, fixes, info = sensor_frames(cfg, log)  # start: the platform frame
+    fed = fixes
+    if req.degrade is not None:
+        fed = degrade_fixes(fixes, req.degrade)
+        cfg = degraded_config(cfg, req.degrade)
+    tic = time.perf_counter()
+    ins = filter_ins(start_ins(cfg, t, w, f, fed, method, req.outages))
+    runtime = time.perf_counter() - tic
+    summary = _strapdown_summary(cfg, ins, info, req, runtime, float(t[-1] - t[0]))
+    t_first = float(fixes.t[0])
+    err_h = None
+    if log.truth_fixes is not None:
+        err_h, scores = score_strapdown(ins, log.truth_fixes, log.t0, req.outages, t_first)
+        summary.update(scores)
+    windows = [o.window(t_first) for o in req.outages]
+    return solution_strapdown(ins, fixes, fed, log.t0, windows, summary, err_h)
+
+
+MODEL_RUNS: dict[str, Callable[[PfnavConfig, Log, RunRequest], Solution]] = {
+    "along-track": run_along_track,
+    "strapdown": run_strapdown,
+}
+
+
+def run(
+    cfg: PfnavConfig,
+    req: RunRequest,
+    out_dir: str | Path,
+    draw: Callable[[Solution, Path], object] | None = None,
+) -> Solution:
+    """One run: read the request's files, start the model, filter, score against the truth,
+    and write the solution into ``out_dir``; ``draw`` (e.g.
+    :func:`pfnav.report.figures.draw_solution`) draws its figures into ``out_dir/figures``."""
+    if req.model not in MODEL_RUNS:
+        raise InputError(f"--model {req.model!r}: along-track or strapdown")
+    log = read_run(cfg, req)
+    sol = MODEL_RUNS[req.model](cfg, log, req)
+    out = write_solution(sol, out_dir)
+    if draw is not None:
+        draw(sol, out / "figures")
+    return sol

@@ -1,0 +1,86 @@
+"""The score stage: a run against its truth, for both models — the error over time (along
+the track, or horizontal), its RMS, the filter's 2σ coverage of it, and each outage's drift,
+largest error and recovery (:func:`pfnav.evaluate.outages.outage_metrics`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pfnav.evaluate.metrics import coverage, rmse, truth_at
+from pfnav.evaluate.outages import Outage, outage_metrics
+from pfnav.io.records import GnssFixes
+from pfnav.nav.earth import radii_array
+from pfnav.pipeline.types import FusionRun, InsSolution
+
+
+def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np.ndarray | None:
+    """Score an along-track run against ``truth`` (``t`` [s], ``d`` [m], optionally ``v``
+    [m/s], on the run's clock and frame) into ``run.summary``; returns the position error [m]
+    at the run's output times (None without truth)."""
+    run.truth = truth
+    if truth is None:
+        return None
+    res, summary = run.result, run.summary
+    d_true = truth_at(res.t, truth["t"], truth["d"])
+    ok = np.isfinite(d_true)
+    err = res.mean[:, 0] - d_true
+    summary["rmse_position_m"] = rmse(err[ok])
+    if "v" in truth:
+        v_err = res.mean[:, 1] - truth_at(res.t, truth["t"], truth["v"])
+        summary["rmse_velocity_mps"] = rmse(v_err[ok])
+    summary["coverage_2sigma_position"] = coverage(err[ok], res.std[ok, 0])
+    t_first = float(run.gnss_t[0])
+    summary["outages"] = [outage_metrics(res.t[ok], err[ok], o, t_first) for o in run.outages]
+    run.truth_gnss_d = truth_at(run.gnss_t, truth["t"], truth["d"])
+    gnss_err = run.gnss_d - run.truth_gnss_d
+    summary["rmse_gnss_only_m"] = rmse(gnss_err[np.isfinite(gnss_err)])
+    return err
+
+
+def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarray) -> np.ndarray:
+    """Horizontal distance [m] of the solution from a truth track (run clock [s]; llh in rad,
+    rad, m) interpolated to its times — the times the states describe: with an estimated IMU
+    time offset τ, the state the filter holds at its time t is the vehicle's at t + τ
+    (``drift_m`` still picks its samples by the filter's own time: before the first fix after
+    an outage was used)."""
+    t_state = sol.t if sol.time_offset is None else sol.t + sol.time_offset
+    lat = np.interp(t_state, truth_t, truth_llh[:, 0])
+    lon = np.interp(t_state, truth_t, truth_llh[:, 1])
+    r_n, r_e = radii_array(lat)
+    dn = (sol.llh[:, 0] - lat) * r_n
+    de = (sol.llh[:, 1] - lon) * r_e * np.cos(lat)
+    return np.hypot(dn, de)
+
+
+def score_outages(
+    sol: InsSolution, err_h: np.ndarray, outages: list[Outage], t_first_fix: float
+) -> list[dict]:
+    """``drift_m`` and friends per outage (:func:`pfnav.evaluate.outages.outage_metrics`) on the
+    horizontal error. A window that opens before the filter has started tests nothing: its
+    figures are None and ``not_scored`` says why."""
+    out = []
+    for o in outages:
+        if o.window(t_first_fix)[0] < sol.info["start_s"]:
+            keys = ("drift_m", "error_at_start_m", "error_after_first_fix_m", "max_error_m")
+            m = {"start_s": o.start_s, "length_s": o.length_s, **dict.fromkeys(keys)}
+            m["recovery_s"] = None
+            m["not_scored"] = f"opens before the filter starts ({sol.info['start_s']:.1f} s)"
+            out.append(m)
+        else:
+            out.append(outage_metrics(sol.t, err_h, o, t_first_fix))
+    return out
+
+
+def score_strapdown(
+    sol: InsSolution, truth: GnssFixes, t0: float, outages: list[Outage], t_first: float
+) -> tuple[np.ndarray, dict]:
+    """The horizontal error [m] of a 3-D solution against the truth's fixes (GPST; ``t0``
+    the run's origin, ``t_first`` the first fix on the run clock [s]) and the scores: RMS
+    after the start and per outage."""
+    truth_llh = np.stack([np.radians(truth.lat_deg), np.radians(truth.lon_deg), truth.h_m], 1)
+    err_h = horizontal_error(sol, truth.t - t0, truth_llh)
+    ok = sol.t >= sol.info["start_s"]
+    return err_h, {
+        "rms_horizontal_error_m": float(np.sqrt(np.mean(err_h[ok] ** 2))),
+        "outages": score_outages(sol, err_h, outages, t_first),
+    }

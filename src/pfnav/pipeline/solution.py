@@ -1,0 +1,113 @@
+"""The solution stage: each model's filter result as the one table every run ends in
+(:class:`~pfnav.pipeline.types.Solution`), with the track on the map where the log has one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pymap3d
+
+from pfnav.models.along_track import STATE_NAMES
+from pfnav.pipeline.types import Fixes3D, FusionRun, GeoTrack, InsSolution, Solution
+
+
+def solution_along_track(run: FusionRun, alog, error: np.ndarray | None = None) -> Solution:
+    """The along-track solution: run time [s], each state with its σ, the ESS; on a sensor
+    log (``alog.track`` set) the fused distance put back on the map along the fixes' track
+    (its σ as each axis's)."""
+    res = run.result
+    cols: dict[str, np.ndarray] = {"t": res.t}
+    for j, name in enumerate(STATE_NAMES):
+        cols[name] = res.mean[:, j]
+        cols[f"{name}_std"] = res.std[:, j]
+    cols["ess"] = res.ess
+    t_first = float(run.gnss_t[0])
+    windows = [o.window(t_first) for o in run.outages]
+    track, t0 = None, 0.0
+    if alog is not None and alog.track is not None:
+        path, t0 = alog.track, alog.t0
+        d_hat = res.mean[:, 0]
+        enu = [np.interp(d_hat, path.d, path.enu[:, j]) for j in range(3)]
+        lat, lon, h = (np.asarray(a) for a in pymap3d.enu2geodetic(*enu, *path.origin))
+        cols["lat"], cols["lon"], cols["h"] = lat, lon, h
+        sd = res.std[:, 0]
+        track = GeoTrack(
+            res.t + t0,
+            lat,
+            lon,
+            h,
+            np.stack([sd, sd, sd], axis=1),
+            alog.fixes.lat_deg,
+            alog.fixes.lon_deg,
+            [(a + t0, b + t0) for a, b in windows],
+            mode=f"along-track {run.summary['filter']} fused with GNSS",
+        )
+    return Solution("along-track", cols, run.summary, t0, track, windows, error, run)
+
+
+def solution_strapdown(
+    sol: InsSolution,
+    fixes: Fixes3D,
+    fed: Fixes3D,
+    t0: float,
+    windows: list[tuple[float, float]],
+    summary: dict,
+    error: np.ndarray | None = None,
+) -> Solution:
+    """The 3-D solution: run time and GPST [s], geodetic and ENU position about the first fix
+    (lat, lon [deg], h [m]) with sigmas, NED velocity, attitude [deg], biases, ESS; the track
+    with the fixes ``fixes`` (the log's) and ``fed`` (what the filter was given, for the
+    figures); ``windows`` on the run clock [s]."""
+    origin = tuple(float(v) for v in (*np.degrees(fixes.llh[0, :2]), fixes.llh[0, 2]))
+    lat_deg, lon_deg = np.degrees(sol.llh[:, 0]), np.degrees(sol.llh[:, 1])
+    e, n_, u = pymap3d.geodetic2enu(lat_deg, lon_deg, sol.llh[:, 2], *origin)
+    sd = sol.std
+    cols = {
+        "t": sol.t,
+        "t_gpst": sol.t + t0,
+        "lat": lat_deg,
+        "lon": lon_deg,
+        "h": sol.llh[:, 2],
+        "e": e,
+        "n": n_,
+        "u": u,
+        "e_std": sd[:, 1],
+        "n_std": sd[:, 0],
+        "u_std": sd[:, 2],
+    }
+    for j, a in enumerate("ned"):
+        cols[f"vel_{a}"] = sol.vel_ned[:, j]
+        cols[f"vel_{a}_std"] = sd[:, 3 + j]
+    for j, a in enumerate(("roll", "pitch", "yaw")):
+        cols[a] = np.degrees(sol.rpy[:, j])
+    # ψ is the NED attitude error; its down component is the heading's, the level ones the tilt's
+    cols["tilt_n_std"] = np.degrees(sd[:, 6])
+    cols["tilt_e_std"] = np.degrees(sd[:, 7])
+    cols["yaw_std"] = np.degrees(sd[:, 8])
+    for j, a in enumerate("xyz"):
+        cols[f"ba_{a}"] = sol.bias_acc[:, j]
+        cols[f"ba_{a}_std"] = sd[:, 9 + j]
+    for j, a in enumerate("xyz"):
+        cols[f"bg_{a}_dps"] = np.degrees(sol.bias_gyro[:, j])
+        cols[f"bg_{a}_std_dps"] = np.degrees(sd[:, 12 + j])
+    if sol.info["time_offset_s"] is not None:
+        cols["imu_time_offset_s"] = sol.time_offset
+    cols["ess"] = sol.ess
+    track = GeoTrack(
+        cols["t_gpst"],
+        lat_deg,
+        lon_deg,
+        cols["h"],
+        np.stack([sd[:, 1], sd[:, 0], sd[:, 2]], axis=1),
+        np.degrees(fixes.llh[:, 0]),
+        np.degrees(fixes.llh[:, 1]),
+        [(a + t0, b + t0) for a, b in windows],
+        vel_enu_mps=sol.vel_ned[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0]),
+        vel_std_enu_mps=np.stack([sd[:, 4], sd[:, 3], sd[:, 5]], axis=1),
+        mode=f"strapdown INS/GNSS, {summary['filter']}",
+    )
+    fe, fn, _ = pymap3d.geodetic2enu(
+        np.degrees(fed.llh[:, 0]), np.degrees(fed.llh[:, 1]), fed.llh[:, 2], *origin
+    )
+    out = Solution("strapdown", cols, summary, t0, track, windows, error, sol)
+    out.extra["fed_fix_enu"] = np.stack([fe, fn], axis=1)
+    return out

@@ -1,0 +1,203 @@
+"""The along-track model's front end (the start stage of ``--model along-track``): a sensor
+log reduced to the paper's one axis — the forward specific force (mount estimated or
+given), the fixes' along-track distance with nothing from inside the outage windows, the
+truth in the same frame — and the model the filter assumes on it. pfnav's along-track CSVs
+are that already and pass through."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from pfnav.config import PfnavConfig
+from pfnav.evaluate.outages import Outage
+from pfnav.nav.reduction import along_track, degrade, forward_specific_force
+from pfnav.pipeline.read import read_inputs
+from pfnav.pipeline.types import GnssDegrade, Log
+from pfnav.sensors.noise import white_noise_density
+
+
+@dataclass
+class AlongTrackLog:
+    """A log on the along-track model: what the filter takes, on the run's own time origin
+    (``t0``, GPST s: the first IMU sample; 0 for a simulated log) — IMU times [s] and forward
+    specific force [m/s²], fix times [s] and along-track distances [m] with their optional σ
+    [m], the truth (``t``, ``d``, ``v`` …) — and what the outputs need besides: the fixes'
+    track and the fixes (None for a simulated log), the counts, the IMU's time base, how the
+    mount was found."""
+
+    t0: float
+    imu_t: np.ndarray
+    f_fwd: np.ndarray
+    track: object
+    fixes: object
+    d_std: np.ndarray | None
+    truth: dict[str, np.ndarray] | None
+    counts: dict
+    time_info: dict
+    force: object
+    acc_noise_density: float = math.nan  # what the log shows (pfnav.sensors.noise) [m/s²/√Hz]
+    gnss_t: np.ndarray | None = None  # the fixes' times on the run clock [s]
+    gnss_d: np.ndarray | None = None  # their along-track distances [m]
+
+
+def _without_windows(track, fixes, use: np.ndarray, cfg: PfnavConfig):
+    """The along-track distance of the fixes the filter is fed, with nothing from inside the
+    outage windows: across each window it grows by the trapezoid of the speeds at the fixes
+    on either side (the fixes inside never reach it). That is not the path's true length, so
+    after each window the fed distances and the truth's differ by what the window hid; the
+    returned ``shift(t)`` [m] (that difference, held from the last fed fix at or before t)
+    puts the truth into the fed frame — where the fed fixes are, on the map, is where the
+    truth is. Entries inside the windows (never fed) are interpolated, for the plots."""
+    fed = along_track(fixes.select(use), cfg.gnss, origin=track.origin) if not use.all() else track
+    d_fed = np.interp(track.t, fed.t, fed.d)
+    gap_shift = track.d[use] - fed.d
+
+    def shift(t):
+        k = np.searchsorted(fed.t, np.asarray(t, float), side="right") - 1
+        return gap_shift[np.clip(k, 0, None)]
+
+    # the fed fixes at which the shift steps (the first after each window)
+    shift.steps = fed.t[1:][np.abs(np.diff(gap_shift)) > 0.0]
+    return replace(track, d=d_fed), shift
+
+
+def _truth_along(cfg: PfnavConfig, tfix, track, shift, t0: float) -> dict[str, np.ndarray]:
+    """The truth's fixes reduced the fixes' way, on their origin, in the fed frame."""
+    ttrack = along_track(tfix, cfg.gnss, origin=track.origin)
+    # the truth's distance counted from the fixes' first epoch, not its own (a truth file may
+    # begin before the fixes do: a log cut with --from, a reference that runs longer), in the
+    # frame the fed fixes define (see _without_windows)
+    d0 = float(np.interp(track.t[0], ttrack.t, ttrack.d))
+    # the shift steps at the first fed fix after each window: a truth sample just before each
+    # step keeps the scorer's interpolation from smearing it into the window
+    steps = shift.steps
+    tt = np.unique(np.concatenate([ttrack.t, steps - 1e-6, steps]))
+    d_tt = np.interp(tt, ttrack.t, ttrack.d) - d0 - shift(tt)
+    return {"t": tt - t0, "d": d_tt, "v": np.interp(tt, ttrack.t, ttrack.speed)}
+
+
+def reduce_log(cfg: PfnavConfig, log: Log) -> AlongTrackLog:
+    """A log on the along-track model (see the module notes). The fixes inside the outage
+    windows (``log.use`` False) reach neither the mount nor the fed distances."""
+    if log.along is not None:
+        a = log.along
+        return AlongTrackLog(
+            0.0, a.imu_t, a.acc_x, None, None, a.d_std, a.truth, log.counts, {}, None,
+            gnss_t=a.gnss_t, gnss_d=a.gnss_d,
+        )  # fmt: skip
+    imu, fixes, track = log.imu, log.fixes, log.track
+    force = forward_specific_force(imu, track, cfg.imu, use=log.use, platform=log.platform)
+    t0 = log.t0  # a run's own origin keeps float64 time steps exact
+    track, shift = _without_windows(track, fixes, log.use, cfg)
+    truth = None
+    if log.truth_fixes is not None:
+        truth = _truth_along(cfg, log.truth_fixes, track, shift, t0)
+    d_std = None
+    if cfg.gnss.use_reported_std and fixes.std_enu_m is not None:
+        # the along-track share of the reported horizontal sigmas
+        d_std = np.sqrt(np.mean(fixes.std_enu_m[:, :2] ** 2, axis=1))
+    q = white_noise_density(imu.t, force.f_fwd)
+    return AlongTrackLog(
+        t0, imu.t - t0, force.f_fwd, track, fixes, d_std, truth, log.counts, log.time_info,
+        force, q, track.t - t0, track.d,
+    )  # fmt: skip
+
+
+def read_log(
+    cfg: PfnavConfig,
+    imu_path: str | Path,
+    gnss_path: str | Path,
+    truth_path: str | Path | None = None,
+    span: tuple[float | None, float | None] | None = None,
+    outages: list[Outage] | None = None,
+) -> AlongTrackLog:
+    """Read a sensor log and its fixes (:func:`pfnav.pipeline.read.read_inputs`) and reduce
+    them to the along-track model; ``span`` (from, to) [s from the first fix] keeps only that
+    part of the logs, as if they had been cut there (the truth stays whole)."""
+    from pfnav.io.fixes import read_fixes
+
+    log = read_inputs(cfg, imu_path, gnss_path, outages, span)
+    if truth_path is not None:
+        log.truth_fixes = read_fixes(truth_path, "auto")
+    return reduce_log(cfg, log)
+
+
+# The along-track model on a real log reads whatever its one axis cannot tell apart from a
+# bias as bias: the share of gravity on a grade (1 deg: 0.17 m/s²), the vibration's slow
+# part, the turn's lever on a mount a little off the forward axis. The paper's datasheet
+# Gauss–Markov bias (0.0447 m/s² over 1000 s) is a sensor's; a reduction's wanders by a
+# tenth of a m/s² over a minute (drive0708 and walk0827 alike), from a prior of ±0.3.
+REDUCTION_BIAS = {
+    "bias_sigma": 0.1,
+    "bias_tau_s": 60.0,
+    "prior_bias_low": -0.3,
+    "prior_bias_high": 0.3,
+}
+
+
+# The along-track distance is the fixes' path length: its slow error is at least the
+# reduction's (the path smoothed over [gnss] smoothing_s, a walker's sway), whatever the
+# receiver says of its own fix.
+REDUCTION_GNSS_FLOOR_M = 0.05
+
+
+def log_model_settings(cfg: PfnavConfig, log: AlongTrackLog) -> tuple[PfnavConfig, dict]:
+    """The along-track model the filter assumes on a sensor log, wherever ``[model]`` leaves
+    a value unset: the accelerometer noise the log shows, the reduction's bias
+    (:data:`REDUCTION_BIAS`), and a slow GNSS error no larger than the fixes' own reported
+    sigma (a receiver that says 1 cm has no metre-level wander to carry; but at least
+    :data:`REDUCTION_GNSS_FLOOR_M`). Returns the configuration and, per value, where it came
+    from. A simulated log keeps the configuration as it is."""
+    if log.track is None:
+        return cfg, {}
+    m = cfg.model
+    given = m.model_fields_set
+    upd, info = {}, {}
+    if "acc_noise_density" not in given and np.isfinite(log.acc_noise_density):
+        upd["acc_noise_density"] = log.acc_noise_density
+        info["acc_noise_density"] = "estimated from the log"
+    for k, v in REDUCTION_BIAS.items():
+        if k not in given:
+            upd[k] = v
+            info[k] = "the along-track reduction's bias"
+    if log.d_std is not None and "gnss_gm_sigma_m" not in given:
+        reported = max(float(np.nanmedian(log.d_std)), REDUCTION_GNSS_FLOOR_M)
+        if reported < m.gnss_gm_sigma_m:
+            upd["gnss_gm_sigma_m"] = reported
+            info["gnss_gm_sigma_m"] = "capped at the fixes' reported sigma (5 cm at least)"
+    cfg = cfg.model_copy(update={"model": m.model_copy(update=upd)})
+    out = {
+        k: {"value": getattr(cfg.model, k), "source": info.get(k, "config or default")}
+        for k in ("acc_noise_density", *REDUCTION_BIAS, "gnss_sigma_m", "gnss_gm_sigma_m")
+    }
+    return cfg, out
+
+
+def degraded_inputs(
+    cfg: PfnavConfig, log: AlongTrackLog, spec: GnssDegrade | None
+) -> tuple[PfnavConfig, np.ndarray, np.ndarray | None]:
+    """The model the filter assumes (:func:`log_model_settings`), the fixes it is fed — the
+    log's, or a seeded noisier copy (``--gnss-degrade``) — and their σ; with a degradation
+    the configuration tells the filter what was done to them."""
+    cfg, _ = log_model_settings(cfg, log)
+    if spec is None:
+        return cfg, log.gnss_d, log.d_std
+    sigma, tau = spec.sigma_m, spec.tau_s
+    t_fix = log.track.t if log.track is not None else log.gnss_t
+    d_in = degrade(log.gnss_d, t_fix, sigma, tau, spec.seed)
+    # the fixes' reported sigmas no longer describe them; the filter is told the
+    # degradation instead (white, or Gauss–Markov over a small white part)
+    upd = (
+        {"gnss_sigma_m": sigma}
+        if tau <= 0
+        else {
+            "gnss_sigma_m": min(0.1 * sigma, cfg.model.gnss_sigma_m),
+            "gnss_gm_sigma_m": sigma,
+            "gnss_gm_tau_s": tau,
+        }
+    )
+    return cfg.model_copy(update={"model": cfg.model.model_copy(update=upd)}), d_in, None

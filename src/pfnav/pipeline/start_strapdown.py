@@ -1,0 +1,625 @@
+"""The strapdown model's front end (the start stage of ``--model strapdown``).
+
+The IMU reaches the filter in the vehicle frame (FRD): through the axis map and the mount
+(estimated in motion from the fixes' velocities outside the windows where the config does
+not give it). Alignment, from the data:
+
+- standstill is detected from the IMU (moving standard deviations of |f| and |ω| below the
+  configured thresholds);
+- roll and pitch from the mean specific force of the last standstill before the start, the
+  gyro biases' initial values from its mean rate (minus the Earth's rate); without one, the
+  tilt from the specific force against the GNSS acceleration;
+- the filter starts at the first fix whose speed reaches ``align_speed_mps``: position and
+  velocity from that fix (antenna minus lever arm), heading from its course (the vehicle moves
+  along its forward axis).
+
+The EKF is the kernel with one navigator; the RBPF spreads its particles' initial headings
+(``rbpf_heading_spread_deg``) around the course. :func:`start_ins` returns everything the
+kernel takes (:class:`InsStart`); :mod:`pfnav.pipeline.filtering` runs it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pfnav.config import PfnavConfig, StrapdownConfig
+from pfnav.evaluate.outages import Outage, apply_outages
+from pfnav.filters.ins import (
+    N_OPT,
+    OPT_COV_EVERY,
+    OPT_ESS,
+    OPT_GATE_RELEASE,
+    OPT_GNSS_VEL,
+    OPT_JITTER_MIN,
+    OPT_NHC,
+    OPT_NHC_EVERY,
+    OPT_NHC_MIN_SPEED,
+    OPT_OUT_EVERY,
+    OPT_RESAMPLER,
+    OPT_ROUGHEN,
+    OPT_ZUPT,
+    OPT_ZUPT_EVERY,
+    OPT_ZUPT_MAX_SPEED,
+)
+from pfnav.filters.resampling import RESAMPLER_CODES
+from pfnav.io.tables import InputError
+from pfnav.models.strapdown import StrapdownModel
+from pfnav.nav.alignment import detect_platform, mount_rotation
+from pfnav.nav.earth import OMEGA_IE, radii_array
+from pfnav.nav.frames import axis_map, rotation_rpy, static_mask
+from pfnav.nav.mechanization import q_from_euler, q_from_euler_array, q_to_dcm
+from pfnav.pipeline.read import read_inputs
+from pfnav.pipeline.types import Fixes3D, GnssDegrade, Log
+
+
+def sensor_frames(
+    cfg: PfnavConfig, log: Log, mount_yaw_deg: float | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fixes3D, dict]:
+    """A sensor log for the 3-D filters: the IMU through the axis map and the mount into the
+    platform frame (:func:`pfnav.nav.alignment.mount_rotation`, from the fixes outside the
+    windows, where the config or ``mount_yaw_deg`` does not give it), the fixes in NED, on
+    the run clock (s from the first IMU sample). Returns t, ω_frd, f_frd, fixes, info."""
+    if log.along is not None:
+        raise InputError(
+            f"{log.along.imu_path}: pfnav's along-track CSV has one axis and no gyro: run it "
+            "with --model along-track"
+        )
+    imu, fx, vel_ned, use, t0 = log.imu, log.fixes, log.vel_ned, log.use, log.t0
+    m = axis_map(cfg.imu.axes)
+    f, w = imu.f_m_s2 @ m.T, imu.w_rad_s @ m.T
+    yaw_cfg = cfg.imu.mount_yaw_deg if mount_yaw_deg is None else mount_yaw_deg
+    try:
+        (roll, pitch, yaw), yaw_info = mount_rotation(
+            imu.t, f, fx.t, vel_ned, cfg.imu.mount_roll_deg, cfg.imu.mount_pitch_deg, yaw_cfg, use
+        )
+    except ValueError as e:
+        # name the file the trouble is in: the sensor's, or the fixes'
+        where = (imu.source if "IMU's" in str(e) else fx.source) or "the log"
+        raise InputError(f"{where}: {e}; set [imu] mount_roll_deg/pitch/yaw") from None
+    r = rotation_rpy(roll, pitch, yaw)
+    info = {
+        "mount_rpy_deg": [float(roll), float(pitch), float(yaw)],
+        "mount_estimate": yaw_info,
+        "time_origin_gpst_s": t0,
+        "imu_time_base": log.time_info,
+        "input_counts": log.counts,
+    }
+    return imu.t - t0, w @ r.T, f @ r.T, fixes_ned(fx, t0), info
+
+
+def fixes_ned(fx, t0: float) -> Fixes3D:
+    """GNSS fixes (:class:`pfnav.io.records.GnssFixes`) on the run clock, llh in radians,
+    velocities and sigmas in NED."""
+    llh = np.stack([np.radians(fx.lat_deg), np.radians(fx.lon_deg), fx.h_m], axis=1)
+    k = len(fx)
+
+    def ned(a, sign_down=-1.0):
+        if a is None:
+            return np.full((k, 3), np.nan)
+        return np.stack([a[:, 1], a[:, 0], sign_down * a[:, 2]], axis=1)
+
+    # sigmas swap axes but keep their sign
+    return Fixes3D(
+        fx.t - t0, llh, ned(fx.vel_enu_mps), ned(fx.std_enu_m, 1.0), ned(fx.vel_std_enu_mps, 1.0)
+    )
+
+
+def read_logs_3d(
+    cfg: PfnavConfig,
+    imu_path: str | Path,
+    gnss_path: str | Path,
+    mount_yaw_deg: float | None = None,
+    outages: list[Outage] | None = None,
+    span: tuple[float | None, float | None] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fixes3D, dict]:
+    """Read a sensor log and its fixes (:func:`pfnav.pipeline.read.read_inputs`) into the 3-D
+    filters' frames (:func:`sensor_frames`); ``span`` (from, to) [s from the first fix] keeps
+    only that part of the logs, as if they had been cut there."""
+    log = read_inputs(cfg, imu_path, gnss_path, outages, span)
+    return sensor_frames(cfg, log, mount_yaw_deg)
+
+
+@dataclass
+class InsStart:
+    """Everything the 3-D kernel takes (:func:`pfnav.filters.ins.ins_bank_run`): the IMU on
+    the run clock [s] (rad/s, m/s², FRD) and its standstill mask, the fixes with the white σ
+    the filter gives them and the mask of those outside the windows, the navigators' initial
+    states and covariances, log-weights, the model's parameter vector, the kernel's options,
+    the IMU sample to start at, the random generator, and how the start was found."""
+
+    t: np.ndarray
+    w_frd: np.ndarray
+    f_frd: np.ndarray
+    static: np.ndarray
+    fixes: Fixes3D
+    fix_std_ned: np.ndarray
+    keep: np.ndarray
+    q: np.ndarray
+    vel_ned: np.ndarray
+    llh: np.ndarray
+    bias_gyro: np.ndarray
+    p0: np.ndarray
+    log_w: np.ndarray
+    theta: np.ndarray
+    opts: np.ndarray
+    k0: int
+    rng: np.random.Generator
+    time_offset_state: bool
+    info: dict
+
+
+def start_ins(
+    cfg: PfnavConfig,
+    t: np.ndarray,
+    w_frd: np.ndarray,
+    f_frd: np.ndarray,
+    fixes: Fixes3D,
+    method: str,
+    outages: list[Outage] | None = None,
+    particles: int | None = None,
+    seed: int | None = None,
+    static: np.ndarray | None = None,
+) -> InsStart:
+    """The start of the EKF (``method="ekf"``: one navigator) or the RBPF (``"rbpf"``) over a
+    log: the settings the log implies, the start fix, the alignment and the priors."""
+    cfg, gm_info = gnss_error_settings(cfg, fixes)
+    cfg, noise_info = noise_settings(cfg, t, w_frd, f_frd)
+    c = cfg.strapdown
+    if static is None:
+        static = detect_static(t, w_frd, f_frd, c)
+    keep = apply_outages(fixes.t, outages or [], float(t[-1]))
+    speed, vel_sd, course_vel = fix_velocities(cfg, fixes)
+    c, platform_info = platform_settings(c, speed)
+    model = StrapdownModel.from_config(c)
+    j0, k0, course_sd_deg, heading_sd_deg = choose_start(c, t, fixes, static, keep, speed, vel_sd)
+    f_mean, w_mean, static_info = standstill_before(
+        c, t, w_frd, f_frd, fixes, static, keep, speed, k0
+    )
+    roll, pitch, yaw, bg0, llh0, v0, lever_ned, how = initial_state(
+        c, t, f_frd, fixes, j0, k0, course_vel, f_mean, w_mean
+    )
+    sd = fixes.std_ned[j0]
+    pos_sd = np.where(np.isfinite(sd) & (sd > 0), sd, c.gnss_sigma_m)
+    bg_sd = c.init_gyro_bias_sigma_dps if w_mean is not None else c.gyro_bias_turn_on_dps
+    p0, gm = initial_covariance(c, model, pos_sd, lever_ned, heading_sd_deg, bg_sd)
+    n_p = 1 if method == "ekf" else int(particles or cfg.filter.particles)
+    rng = np.random.default_rng(cfg.filter.seed if seed is None else seed)
+    q = np.tile(q_from_euler(roll, pitch, yaw), (n_p, 1))
+    vel0 = np.tile(v0, (n_p, 1))
+    if n_p > 1:
+        q, vel0 = heading_hypotheses(c, roll, pitch, yaw, v0, course_sd_deg, n_p, rng)
+        p0[8, 8] = math.radians(c.rbpf_heading_sigma_deg) ** 2
+    info = {
+        "start_s": float(t[k0]),
+        "method": how,
+        "initial_rpy_deg": [math.degrees(roll), math.degrees(pitch), math.degrees(yaw)],
+        "initial_sigma_deg": {
+            "tilt": c.init_tilt_sigma_deg,
+            "heading": heading_sd_deg,
+            "course_from_velocity": course_sd_deg,
+        },
+        "speed_at_start_mps": float(speed[j0]),
+        "gnss_gm_sigma_m": gm_info,
+        "imu_noise": noise_info,
+        **platform_info,
+        "initial_gyro_bias_dps": np.degrees(bg0).tolist(),
+        "static_for_alignment": static_info,
+        "particles": n_p,
+    }
+    return InsStart(
+        t, w_frd, f_frd, static, fixes, fix_sigmas(c, fixes, gm, course_vel), keep, q, vel0,
+        np.tile(llh0, (n_p, 1)), np.tile(bg0, (n_p, 1)), np.tile(p0, (n_p, 1, 1)),
+        np.full(n_p, -math.log(n_p)), model.theta(), kernel_options(cfg, c, t), k0, rng,
+        model.time_offset, info,
+    )  # fmt: skip
+
+
+def detect_static(t: np.ndarray, w_frd: np.ndarray, f_frd: np.ndarray, c: StrapdownConfig):
+    """Standstill samples, from the IMU alone (see the module notes)."""
+    return static_mask(
+        t, f_frd, w_frd, c.static_window_s, c.static_acc_std, math.radians(c.static_gyro_std_dps)
+    )
+
+
+def platform_settings(c: StrapdownConfig, speed: np.ndarray) -> tuple[StrapdownConfig, dict]:
+    """The strapdown settings for the platform (``c.platform``, or told from the fixes'
+    speeds — :func:`pfnav.nav.alignment.detect_platform`) and how it was found.
+
+    A vehicle keeps the non-holonomic constraint as configured. A walker carries the sensor
+    facing roughly where they go, but a hand sways and the steps bob: no rigid constraint,
+    only the sensor's sideways and vertical velocity near zero with ``walking_sigma_mps``
+    (from walking pace up, no lever arm to a rear axle; its sigma still grows with the yaw
+    rate by ``nhc_turn_sigma_m``: in a tight turn the hand swings the sensor across the path),
+    and a wider initial heading (the sensor's yaw to the walking direction wanders by several
+    degrees)."""
+
+    if c.platform == "auto":
+        platform, why = detect_platform(speed)
+    else:
+        platform, why = c.platform, "configured"
+    if platform == "pedestrian":
+        c = c.model_copy(
+            update={
+                "nhc": True,
+                "nhc_sigma_mps": c.walking_sigma_mps,
+                "nhc_min_speed_mps": c.align_speed_mps,
+                "nhc_lever_arm_frd_m": [0.0, 0.0, 0.0],
+                "init_heading_sigma_deg": max(c.init_heading_sigma_deg, 15.0),
+                "rbpf_heading_spread_deg": max(c.rbpf_heading_spread_deg, 20.0),
+            }
+        )
+    return c, {"platform": platform, "how": why}
+
+
+def _tilt_in_motion(
+    f_frd: np.ndarray, t: np.ndarray, k0: int, fixes: Fixes3D, j0: int, vel_ned: np.ndarray
+) -> tuple[float, float]:
+    """Roll and pitch [rad] of the platform at ``t[k0]`` while it moves: its specific force
+    (averaged over a second) against what the GNSS acceleration says it must be there,
+    f_n = a_n − g_n, seen in the level frame turned to the course. Levelling on f alone
+    would read a 1 m/s² acceleration as 6° of tilt."""
+    win = (t >= t[k0] - 0.5) & (t <= t[k0] + 0.5)
+    f_b = f_frd[win].mean(axis=0)
+    near = np.abs(fixes.t - fixes.t[j0]) <= 1.0
+    a_n = np.gradient(vel_ned, fixes.t, axis=0)[near].mean(axis=0)
+    a_n = np.where(np.isfinite(a_n), a_n, 0.0)
+    f_n = a_n - np.array([0.0, 0.0, 9.80665])
+    yaw = math.atan2(vel_ned[j0, 1], vel_ned[j0, 0])
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    f_h = np.array([cy * f_n[0] + sy * f_n[1], -sy * f_n[0] + cy * f_n[1], f_n[2]])
+
+    def tilt(f):  # the tilt a frame at rest with specific force f would have
+        return math.atan2(-f[1], -f[2]), math.atan2(f[0], math.hypot(f[1], f[2]))
+
+    (rb, pb), (rh, ph) = tilt(f_b), tilt(f_h)
+    return rb - rh, pb - ph
+
+
+def fix_velocities(cfg: PfnavConfig, fixes: Fixes3D) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each fix's horizontal speed [m/s], its sigma [m/s] and its NED course velocity (N, E)
+    [m/s]: the reported velocities, or without them the slope of the positions smoothed over
+    ``[gnss] smoothing_s`` (the difference of two noisy fixes a quarter second apart is no
+    speed at all) with that slope's own sigma."""
+    c = cfg.strapdown
+    speed = np.hypot(fixes.vel_ned[:, 0], fixes.vel_ned[:, 1])
+    vel_sd = np.hypot(fixes.vel_std_ned[:, 0], fixes.vel_std_ned[:, 1])
+    vel_sd = np.where(np.isfinite(vel_sd), vel_sd, math.sqrt(2.0) * c.gnss_vel_sigma_mps)
+    if np.isfinite(speed).any():
+        return speed, vel_sd, fixes.vel_ned[:, :2]
+    from scipy.signal import savgol_filter
+
+    r_n, r_e = radii_array(fixes.llh[:, 0])
+    north = (fixes.llh[:, 0] - fixes.llh[0, 0]) * (r_n + fixes.llh[:, 2])
+    east = (fixes.llh[:, 1] - fixes.llh[0, 1]) * (r_e + fixes.llh[:, 2])
+    east *= np.cos(fixes.llh[:, 0])
+    dt_fix = float(np.median(np.diff(fixes.t)))
+    win = max(5, int(round(cfg.gnss.smoothing_s / dt_fix)) | 1)
+    if win < fixes.t.size:
+        north, east = (savgol_filter(x, win, 2) for x in (north, east))
+    course_vel = np.stack([np.gradient(north, fixes.t), np.gradient(east, fixes.t)], axis=1)
+    speed = np.hypot(course_vel[:, 0], course_vel[:, 1])
+    # the slope of a least-squares fit over `win` fixes dt apart has the sigma
+    # σ_p·√(12 / (n(n²−1)))/dt per axis (two axes: ×√2)
+    pos_sd = np.nanmedian(fixes.std_ned[:, :2]) if np.isfinite(fixes.std_ned).any() else None
+    pos_sd = c.gnss_sigma_m if pos_sd is None or not pos_sd > 0 else float(pos_sd)
+    vel_sd[:] = pos_sd * math.sqrt(2 * 12.0 / (win * (win * win - 1))) / dt_fix
+    return speed, vel_sd, course_vel
+
+
+def choose_start(
+    c: StrapdownConfig,
+    t: np.ndarray,
+    fixes: Fixes3D,
+    static: np.ndarray,
+    keep: np.ndarray,
+    speed: np.ndarray,
+    vel_sd: np.ndarray,
+) -> tuple[int, int, float, float]:
+    """The fix to start at and its IMU sample, with the course's and the heading's sigma
+    [deg]: the first fix fast enough that its course gives the heading to
+    ``init_heading_sigma_deg`` (the course's sigma is the velocity's over the speed), at a
+    time the IMU does not call a standstill (noisy fixes without velocities can look fast
+    while the vehicle stands); failing that, the first fast enough, its heading as uncertain
+    as its course (the RBPF spreads its hypotheses that wide, over the whole circle when the
+    course says nothing)."""
+    k_fix = np.clip(np.searchsorted(t, fixes.t), 0, t.size - 1)
+    moving = ~static[k_fix]
+    usable = keep & (speed >= c.align_speed_mps) & (fixes.t > t[0] + 0.5) & moving
+    cand = np.nonzero(usable & (speed * math.radians(c.init_heading_sigma_deg) >= vel_sd))[0]
+    if cand.size == 0:
+        cand = np.nonzero(usable)[0]
+    if cand.size == 0:
+        raise InputError(
+            f"no GNSS fix reaches {c.align_speed_mps} m/s while the IMU moves: cannot find "
+            "the heading to start from (fixes that never move?)"
+        )
+    j0 = int(cand[0])
+    course_sd_deg = min(180.0, math.degrees(vel_sd[j0] / max(speed[j0], 1e-9)))
+    heading_sd_deg = max(c.init_heading_sigma_deg, course_sd_deg)
+    k0 = int(np.searchsorted(t, fixes.t[j0]))
+    if k0 >= t.size - 2:
+        raise InputError("the IMU log ends before the vehicle moves")
+    return j0, k0, course_sd_deg, heading_sd_deg
+
+
+def _last_run(mask: np.ndarray) -> np.ndarray:
+    """Indices of the last contiguous run of True in ``mask`` (empty if none)."""
+    idx = np.nonzero(mask)[0]
+    if idx.size == 0:
+        return idx
+    breaks = np.nonzero(np.diff(idx) > 1)[0]
+    start = idx[breaks[-1] + 1] if breaks.size else idx[0]
+    return np.arange(start, idx[-1] + 1)
+
+
+def standstill_before(
+    c: StrapdownConfig,
+    t: np.ndarray,
+    w_frd: np.ndarray,
+    f_frd: np.ndarray,
+    fixes: Fixes3D,
+    static: np.ndarray,
+    keep: np.ndarray,
+    speed: np.ndarray,
+    k0: int,
+) -> tuple[np.ndarray | None, np.ndarray | None, dict | None]:
+    """The median specific force [m/s²] and rate [rad/s] (FRD) of the last standstill before
+    IMU sample ``k0``, and where it was; Nones without one. A standstill is where the fixes
+    (when there are any) say the vehicle stood and the IMU agrees: the IMU alone takes a slow
+    creep for one, and one bad second of "static" sets the gyro bias wrong."""
+    slow = np.ones(k0, bool)
+    if np.isfinite(fixes.vel_ned[:, :2]).all(axis=1).any():
+        ok = keep & np.isfinite(speed)
+        # a receiver's speed at rest is its velocity noise: allow three of its sigmas
+        vsd = np.hypot(fixes.vel_std_ned[:, 0], fixes.vel_std_ned[:, 1])
+        thr = c.align_static_speed_mps + 3.0 * np.where(np.isfinite(vsd), vsd, 0.0)
+        slow = np.interp(t[:k0], fixes.t[ok], speed[ok] - thr[ok]) < 0.0
+    stand = slow & static[:k0]
+    sel = _last_run(slow)
+    if stand[sel].sum() >= 50:
+        sel = sel[stand[sel]]
+    if sel.size < 50:
+        return None, None, None
+    # medians: a second of creeping into a turn among half a minute of standing must not set
+    # the gyro bias
+    info = {"from_s": float(t[sel[0]]), "to_s": float(t[sel[-1]]), "samples": sel.size}
+    return np.median(f_frd[sel], axis=0), np.median(w_frd[sel], axis=0), info
+
+
+def initial_covariance(
+    c: StrapdownConfig,
+    model: StrapdownModel,
+    pos_sd: np.ndarray,
+    lever_ned: np.ndarray,
+    heading_sd_deg: float,
+    gyro_bias_sd_dps: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The error state's prior covariance and the GNSS Gauss–Markov sigmas per NED axis [m]."""
+    n = model.n_states
+    diag = np.concatenate(
+        [
+            pos_sd**2 + np.sum(lever_ned**2) * 0.01,
+            np.full(3, c.init_vel_sigma_mps**2),
+            np.radians([c.init_tilt_sigma_deg, c.init_tilt_sigma_deg, heading_sd_deg]) ** 2,
+            np.full(3, c.acc_bias_sigma**2),
+            np.full(3, math.radians(gyro_bias_sd_dps) ** 2),
+        ]
+    )
+    if model.scale_factors:
+        diag = np.concatenate(
+            [diag, np.full(3, c.acc_scale_sigma**2), np.full(3, c.gyro_scale_sigma**2)]
+        )
+    gm = np.array([1.0, 1.0, c.gnss_gm_vertical_factor]) * c.gnss_gm_sigma_m
+    if c.gnss_gm_sigma_m > 0:
+        diag = np.concatenate([diag, gm**2])
+    if model.time_offset:
+        diag = np.concatenate([diag, [c.time_offset_sigma_s**2]])
+    p0 = np.zeros((n, n))
+    p0[np.diag_indices(n)] = diag
+    if c.gnss_gm_sigma_m > 0:
+        # the first fix carries the GNSS error: position error = e + white, ê = 0 (error −e)
+        ie = 21 if model.scale_factors else 15
+        for a in range(3):
+            p0[a, ie + a] = p0[ie + a, a] = -(gm[a] ** 2)
+    return p0, gm
+
+
+def initial_state(
+    c: StrapdownConfig,
+    t: np.ndarray,
+    f_frd: np.ndarray,
+    fixes: Fixes3D,
+    j0: int,
+    k0: int,
+    course_vel: np.ndarray,
+    f_mean: np.ndarray | None,
+    w_mean: np.ndarray | None,
+) -> tuple:
+    """The navigator's start at fix ``j0``: roll, pitch, yaw [rad] (levelled at the standstill
+    before it when there was one, else from the specific force against the GNSS acceleration;
+    the heading from the course), the gyro bias [rad/s] from the standstill, the IMU's
+    position (rad, rad, m) and NED velocity [m/s] from the fix through the lever arm, the
+    lever arm in NED [m], and how the start was found."""
+    if f_mean is not None:
+        roll = math.atan2(-f_mean[1], -f_mean[2])
+        pitch = math.atan2(f_mean[0], math.hypot(f_mean[1], f_mean[2]))
+        how = "levelled at the standstill before it, heading from the course"
+    else:
+        vel_for_tilt = np.column_stack([course_vel, np.nan_to_num(fixes.vel_ned[:, 2])])
+        roll, pitch = _tilt_in_motion(f_frd, t, k0, fixes, j0, vel_for_tilt)
+        how = (
+            "in motion: tilt from the specific force against the GNSS acceleration, "
+            "heading from the course"
+        )
+    yaw = math.atan2(course_vel[j0, 1], course_vel[j0, 0])
+    q0 = q_from_euler(roll, pitch, yaw)
+    c_nb = q_to_dcm(q0)
+    lat0 = fixes.llh[j0, 0]
+    bg0 = np.zeros(3)
+    if w_mean is not None:
+        w_ie = OMEGA_IE * np.array([math.cos(lat0), 0.0, -math.sin(lat0)])
+        bg0 = w_mean - c_nb.T @ w_ie
+    # position and velocity of the IMU from the fix
+    lever_ned = c_nb @ np.asarray(c.lever_arm_frd_m, float)
+    r_n, r_e = radii_array(lat0)
+    llh0 = fixes.llh[j0].copy()
+    llh0[0] -= lever_ned[0] / (r_n + llh0[2])
+    llh0[1] -= lever_ned[1] / ((r_e + llh0[2]) * math.cos(lat0))
+    llh0[2] += lever_ned[2]
+    v0 = fixes.vel_ned[j0].copy()
+    if not np.isfinite(v0).all():
+        v0 = np.array([course_vel[j0, 0], course_vel[j0, 1], 0.0])
+    return roll, pitch, yaw, bg0, llh0, v0, lever_ned, how
+
+
+def heading_hypotheses(
+    c: StrapdownConfig,
+    roll: float,
+    pitch: float,
+    yaw: float,
+    v0: np.ndarray,
+    course_sd_deg: float,
+    n_p: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The RBPF's particles' attitudes (quaternions) and NED velocities: headings spread
+    about ``yaw`` [rad] by the course's sigma (at least ``rbpf_heading_spread_deg``), over the
+    whole circle when the course says nothing; each hypothesis drives forward along its own
+    nose — a shared velocity vector would let the non-holonomic constraint "measure" the
+    heading from it."""
+    spread = math.radians(max(c.rbpf_heading_spread_deg, course_sd_deg))
+    if course_sd_deg >= 90.0:
+        yaws = yaw + rng.uniform(-math.pi, math.pi, n_p)
+    else:
+        yaws = yaw + spread * rng.standard_normal(n_p)
+    q = q_from_euler_array(np.stack([np.full(n_p, roll), np.full(n_p, pitch), yaws], 1))
+    vel0 = np.tile(v0, (n_p, 1))
+    v_h = math.hypot(v0[0], v0[1])
+    vel0[:, 0] = v_h * np.cos(yaws)
+    vel0[:, 1] = v_h * np.sin(yaws)
+    return q, vel0
+
+
+def kernel_options(cfg: PfnavConfig, c: StrapdownConfig, t: np.ndarray) -> np.ndarray:
+    """The kernel's option vector (layout ``OPT_*`` of :mod:`pfnav.filters.ins`)."""
+    opts = np.zeros(N_OPT)
+    imu_rate = 1.0 / float(np.median(np.diff(t)))
+    opts[OPT_NHC] = 1.0 if c.nhc else 0.0
+    opts[OPT_NHC_EVERY] = max(1, round(imu_rate / c.nhc_rate_hz))
+    opts[OPT_NHC_MIN_SPEED] = c.nhc_min_speed_mps
+    opts[OPT_ZUPT] = 1.0 if c.zupt else 0.0
+    opts[OPT_ZUPT_EVERY] = max(1, round(imu_rate / c.zupt_rate_hz))
+    opts[OPT_GNSS_VEL] = 1.0 if c.gnss_velocity else 0.0
+    opts[OPT_ESS] = cfg.filter.ess_threshold if cfg.filter.resample == "ess" else 1.01
+    opts[OPT_ROUGHEN] = cfg.filter.roughening
+    opts[OPT_RESAMPLER] = RESAMPLER_CODES[cfg.filter.resampler]
+    opts[OPT_OUT_EVERY] = 1 if c.output_rate_hz <= 0 else max(1, round(imu_rate / c.output_rate_hz))
+    opts[OPT_GATE_RELEASE] = c.gnss_gate_release
+    opts[OPT_ZUPT_MAX_SPEED] = c.zupt_max_speed_mps
+    opts[OPT_JITTER_MIN] = math.radians(c.rbpf_heading_jitter_deg)
+    opts[OPT_COV_EVERY] = max(1, round(imu_rate / c.covariance_rate_hz))
+    return opts
+
+
+def fix_sigmas(
+    c: StrapdownConfig, fixes: Fixes3D, gm: np.ndarray, course_vel: np.ndarray
+) -> np.ndarray:
+    """The white sigma [m] per fix and NED axis the filter takes: the reported, less the slow
+    part its Gauss–Markov state carries, widened by the IMU clock's uncertainty, floored."""
+    std = fixes.std_ned
+    if c.gnss_gm_sigma_m > 0:
+        # a receiver's sigma is its whole error; the Gauss-Markov state takes its slow part
+        std = np.sqrt(np.clip(std**2 - gm**2, 0.0, None))
+    if not c.estimate_time_offset:
+        # the IMU's clock is known to the fixes' only to time_offset_sigma_s: a timing error
+        # dt puts the fix v*dt along each axis from where the IMU's track is at that time
+        v_h = np.nan_to_num(course_vel)
+        v_d = np.nan_to_num(fixes.vel_ned[:, 2])
+        std = np.hypot(std, np.column_stack([v_h, v_d]) * c.time_offset_sigma_s)
+    return np.maximum(std, c.gnss_sigma_floor_m)
+
+
+def noise_settings(
+    cfg: PfnavConfig, t: np.ndarray, w_frd: np.ndarray, f_frd: np.ndarray
+) -> tuple[PfnavConfig, dict]:
+    """The accelerometer and gyro noise densities the filter assumes: the config's where it
+    sets them, else what the log shows (:func:`pfnav.sensors.noise.white_noise_density`: the
+    sensor's white noise with the platform's vibration, which a datasheet does not know)."""
+    from pfnav.sensors.noise import white_noise_density
+
+    c = cfg.strapdown
+    info, upd = {}, {}
+    for name, x, unit in (
+        ("acc_noise_density", f_frd, 1.0),
+        ("gyro_noise_density_dps", w_frd, math.degrees(1.0)),
+    ):
+        if name in c.model_fields_set:
+            info[name] = {"value": getattr(c, name), "source": "config"}
+            continue
+        q = white_noise_density(t, x) * unit
+        if not (np.isfinite(q) and q > 0):
+            info[name] = {"value": getattr(c, name), "source": "default (log too short)"}
+            continue
+        upd[name] = q
+        info[name] = {"value": q, "source": "estimated from the log"}
+    if upd:
+        cfg = cfg.model_copy(update={"strapdown": c.model_copy(update=upd)})
+    return cfg, info
+
+
+def gnss_error_settings(cfg: PfnavConfig, fixes: Fixes3D) -> tuple[PfnavConfig, dict]:
+    """The slow (Gauss–Markov) GNSS error the filter carries: the configured sigma, but never
+    more than the fixes' own reported horizontal sigma (median) — a receiver that says 1 cm
+    has no metre-level wander to carry, and a 2 m state on RTK fixes lets the track float."""
+    gm = cfg.strapdown.gnss_gm_sigma_m
+    sd = fixes.std_ned[:, :2]
+    reported = float(np.nanmedian(sd)) if np.isfinite(sd).any() else None
+    info = {"configured": gm, "used": gm, "reported_median_m": reported}
+    if reported is not None and 0.0 < reported < gm:
+        info["used"] = reported
+        info["why"] = "capped at the fixes' reported sigma"
+        upd = {"gnss_gm_sigma_m": reported}
+        cfg = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=upd)})
+    return cfg, info
+
+
+# A receiver whose positions are off by SIGMA still measures its velocity from the Doppler
+# shift, an order of magnitude better per second: 2 m of position error beside 0.1 m/s.
+DEGRADE_VEL_PER_POS = 0.05  # m/s of velocity noise per m of position noise
+
+
+def degrade_fixes(fixes: Fixes3D, spec: GnssDegrade) -> Fixes3D:
+    """A seeded, noisier copy of the fixes: ``sigma`` [m] per horizontal axis (1.5× that
+    vertically), white (``tau`` ≤ 0) or Gauss–Markov with correlation time ``tau`` [s], and
+    white noise of ``DEGRADE_VEL_PER_POS``·``sigma`` [m/s] on each velocity axis; the
+    reported sigmas become the degradation's."""
+    from pfnav.sensors.gauss_markov import simulate_gauss_markov
+
+    sigma, tau = spec.sigma_m, spec.tau_s
+    rng = np.random.default_rng(spec.seed)
+    k = fixes.t.size
+    scale = np.array([sigma, sigma, 1.5 * sigma])
+    if tau <= 0:
+        e = rng.standard_normal((k, 3)) * scale
+    else:
+        e = np.stack([simulate_gauss_markov(fixes.t, s, tau, rng) for s in scale], axis=1)
+    r_n, r_e = radii_array(fixes.llh[:, 0])
+    llh = fixes.llh.copy()
+    llh[:, 0] += e[:, 0] / (r_n + llh[:, 2])
+    llh[:, 1] += e[:, 1] / ((r_e + llh[:, 2]) * np.cos(llh[:, 0]))
+    llh[:, 2] -= e[:, 2]
+    vel_sigma = DEGRADE_VEL_PER_POS * sigma
+    vel = fixes.vel_ned + vel_sigma * rng.standard_normal((k, 3))
+    return Fixes3D(fixes.t, llh, vel, np.tile(scale, (k, 1)), np.full((k, 3), vel_sigma))
+
+
+def degraded_config(cfg: PfnavConfig, spec: GnssDegrade) -> PfnavConfig:
+    """The configuration that tells the filter what ``--gnss-degrade SIGMA[:TAU]`` did: white
+    noise (``tau`` ≤ 0) or a Gauss–Markov error of that sigma and time."""
+    sigma, tau = spec.sigma_m, spec.tau_s
+    upd = {"gnss_gm_sigma_m": 0.0} if tau <= 0 else {"gnss_gm_sigma_m": sigma, "gnss_gm_tau_s": tau}
+    return cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=upd)})
