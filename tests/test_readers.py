@@ -12,6 +12,7 @@ from pfnav.io.gnsstime import datetime_to_gpst, gpst_to_datetime, leap_seconds
 from pfnav.io.rtklib import looks_like_rtklib, read_rtklib_pos
 from pfnav.io.tables import InputError
 from pfnav.io.timetag import counter_time_base, line_end_offsets, read_timetag
+from pfnav.io.validate import validate_fixes
 
 LLH_HEADER = (
     "% program   : RTKLIB\n"
@@ -47,8 +48,11 @@ def test_rtklib_llh_with_velocity_and_a_bad_line(tmp_path):
     f.write_text(body)
     assert looks_like_rtklib(f)
     fx = read_rtklib_pos(f)
+    assert len(fx) == 3 and list(fx.lines) == [3, 6, 7]  # the file's epochs, in its order
+    fx = validate_fixes(fx)  # the read stage's one validation layer drops the repeat
     assert len(fx) == 2 and fx.rows_read == 5
     assert fx.skipped == {"truncated_line": 1, "malformed_line": 1, "repeated_epoch": 1}
+    assert fx.first_skipped["repeated_epoch"] == f"{f}, line 7"
     assert fx.first_skipped["truncated_line"] == "line 4"
     assert fx.first_skipped["malformed_line"] == "line 5"
     assert list(fx.quality) == [1, 5]

@@ -68,7 +68,7 @@ def test_walk0827_bridges_both_windows(tmp_path, method, gnss):
     )
     assert s["alignment"]["platform"] == "pedestrian", s["alignment"]["how"]
     # the truncated first and last lines are counted, not lost
-    assert s["input_counts"]["imu"]["skipped"] == {"truncated_line": 2}
+    assert s["samples"]["imu"]["skipped"] == {"truncated_line": 2}
     # the sensor is held upside down and turned (upstream: roll 180, yaw -90): found
     roll, _, yaw = s["mount_rpy_deg"]
     assert abs(abs(roll) - 180.0) < 5.0 and abs(yaw + 85.0) < 10.0, s["mount_rpy_deg"]
@@ -109,7 +109,7 @@ def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, cut):
     a = s["alignment"]
     # the car is moving at the cut: no standstill to level from, aligned in motion at once
     assert a["method"].startswith("in motion") and a["start_s"] < 30.0, a
-    assert s["input_counts"]["imu"]["skipped"]["outside_span"] > 0
+    assert s["samples"]["imu"]["skipped"]["outside_span"] > 0
     ref = {w: o["drift_m"] for w, o in zip(DRIVE_WINDOWS, full["outages"], strict=True)}
     got = {w: o["drift_m"] for w, o in zip(later, s["outages"], strict=True)}
     # within 1.5x + 1 m of the whole log's drift (measured, whole log / cut at 45 and 100 s:
@@ -227,7 +227,7 @@ def test_an_imu_that_never_varies_is_one_clear_line(tmp_path, drive_full, model)
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "never varies" in lines[0], r.stderr
+    assert len(lines) == 1 and "dead" in lines[0], r.stderr
     assert str(imu) in lines[0]  # the sensor's file is named, not the fixes'
 
 

@@ -6,6 +6,8 @@ never a traceback.
 
 from __future__ import annotations
 
+import csv
+import os
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -13,24 +15,77 @@ from typing import Annotated
 import typer
 from rich.console import Console
 from rich.table import Table as RichTable
+from typer.core import TyperGroup
+from typer.exceptions import TyperException
 
 from pfnav.config import ConfigError, PfnavConfig, dump_config, load_config
 from pfnav.evaluate.outages import Outage
 from pfnav.filters.particle import FilterDegeneracyError
 from pfnav.io.tables import InputError, write_csv
 
+EXIT_BAD_INPUT = 2
+# what bad input raises on its way up; anything else is pfnav's own bug
+BAD_INPUT = (InputError, ConfigError, FilterDegeneracyError, OSError, csv.Error, UnicodeError)
+
+
+def _error_line(msg: str) -> int:
+    # plain text, one line: rich would wrap a long path over several
+    sys.stderr.write(f"pfnav: error: {' '.join(str(msg).split())}\n")
+    return EXIT_BAD_INPUT
+
+
+def _describe(e: BaseException) -> str:
+    """One line for an exception that reached the command line."""
+    if isinstance(e, OSError) and e.filename is not None:
+        return f"{e.filename}: {e.strerror or e}"
+    if isinstance(e, MemoryError):
+        return "not enough memory for this run (fewer particles, or a shorter log?)"
+    return str(e) or type(e).__name__
+
+
+class OneErrorPath(TyperGroup):
+    """Every command's one error path: a usage error (an option typer cannot read), bad
+    input from any stage, and even a bug end as one line on stderr and exit status 2 —
+    never a traceback (``PFNAV_TRACEBACK=1`` shows a bug's)."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except typer.Abort:
+            rv = 1
+        except TyperException as e:
+            if type(e).__name__ == "NoArgsIsHelpError":  # a bare command: its help
+                typer.echo(e.ctx.get_help())
+                rv = 0
+            else:
+                rv = _error_line(e.format_message())
+        except (*BAD_INPUT, MemoryError) as e:
+            rv = _error_line(_describe(e))
+        except Exception as e:
+            if os.environ.get("PFNAV_TRACEBACK"):
+                raise
+            rv = _error_line(
+                f"internal error, not your input's fault ({type(e).__name__}: {e}); "
+                "PFNAV_TRACEBACK=1 shows where"
+            )
+        code = rv if isinstance(rv, int) else 0
+        if standalone_mode:
+            sys.exit(code)
+        return code
+
+
 app = typer.Typer(
+    cls=OneErrorPath,
     add_completion=False,
     no_args_is_help=True,
+    pretty_exceptions_enable=False,
     help="Particle-filter fusion of a MEMS accelerometer with GNSS (Bistrovs & Kluga 2011).",
 )
 console = Console()
-EXIT_BAD_INPUT = 2
 
 
 def _fail(msg: str) -> None:
-    # plain text, one line: rich would wrap a long path over several
-    sys.stderr.write(f"pfnav: error: {' '.join(msg.split())}\n")
+    _error_line(msg)
     raise typer.Exit(EXIT_BAD_INPUT)
 
 
@@ -59,7 +114,7 @@ def write_simulation(sim, out: Path) -> None:
 @app.command()
 def simulate(
     out: Annotated[Path, typer.Option(help="output folder")],
-    seed: Annotated[int, typer.Option(help="random seed of the drive")] = 1,
+    seed: Annotated[int, typer.Option(min=0, help="random seed of the drive")] = 1,
     duration: Annotated[float | None, typer.Option(help="drive length [s]")] = None,
     scenario: Annotated[
         str | None, typer.Option(help="paper | uniform-prior | heavy-tail-gps | large-scale-factor")
@@ -70,27 +125,28 @@ def simulate(
     ] = "along-track",
 ) -> None:
     """Simulate a drive with an MTi-G-like IMU and GPS (1-D, or 3-D with the gyro)."""
+    from pfnav.io.writers import prepare_output_dir
     from pfnav.sim.drive1d import simulate as simulate_drive
 
+    if model not in ("along-track", "strapdown"):
+        raise InputError(f"--model {model!r}: along-track or strapdown")
     if model == "strapdown":
         from pfnav.sim.drive3d import simulate_drive_3d, write_drive_3d
 
-        try:
-            cfg = _load(config, {"simulation3d.duration_s": duration})
-        except ConfigError as e:
-            _fail(str(e))
+        if scenario is not None:
+            raise InputError(
+                "--scenario names an along-track simulation; not with --model strapdown"
+            )
+        cfg = _load(config, {"simulation3d.duration_s": duration})
+        prepare_output_dir(out, (config,))
         n = write_drive_3d(simulate_drive_3d(cfg.simulation3d, seed), out)
         console.print(
             f"wrote {out}/imu.csv ({n['imu_samples']} samples), gnss.pos ({n['fixes']} fixes), "
             f"truth.pos — {cfg.simulation3d.duration_s:g} s, seed {seed}"
         )
         return
-    if model != "along-track":
-        _fail(f"--model {model!r}: along-track or strapdown")
-    try:
-        cfg = _load(config, {"simulation.duration_s": duration}, scenario)
-    except ConfigError as e:
-        _fail(str(e))
+    cfg = _load(config, {"simulation.duration_s": duration}, scenario)
+    prepare_output_dir(out, (config,))
     sim = simulate_drive(cfg.simulation, seed=seed)
     write_simulation(sim, out)
     console.print(
@@ -190,6 +246,11 @@ def run(
         }
         if model == "along-track":
             overrides.update({"filter.proposal": proposal, "filter.method": filter_})
+        elif proposal is not None or scenario is not None:
+            raise InputError(
+                f"--{'proposal' if proposal is not None else 'scenario'} sets the along-track "
+                "particle filter; the strapdown model has no such setting"
+            )
         cfg = _load(config, overrides, scenario if model == "along-track" else None)
         req = RunRequest(
             imu,
@@ -239,12 +300,14 @@ def demo(
     out: Annotated[Path, typer.Option(help="output folder")] = Path("out/demo"),
 ) -> None:
     """Simulate seed 1, fuse with N = 100 and a 20 s outage at 60 s, print a summary."""
+    from pfnav.io.writers import prepare_output_dir
     from pfnav.pipeline.run import run as run_pipeline
     from pfnav.pipeline.types import RunRequest
     from pfnav.report.figures import draw_solution
     from pfnav.sim.drive1d import simulate as simulate_drive
 
     cfg = PfnavConfig()
+    prepare_output_dir(out)
     data = out / "data"
     write_simulation(simulate_drive(cfg.simulation, seed=1), data)
     req = RunRequest(
@@ -279,18 +342,20 @@ def compare(
     serial: Annotated[bool, typer.Option(help="run in this process, no Dask")] = False,
 ) -> None:
     """Every filter on R seeded simulations of a scenario, beside the PCRLB, on Dask."""
+    from pfnav.io.writers import prepare_output_dir
     from pfnav.montecarlo import study
     from pfnav.montecarlo.scenarios import get_scenario
 
     try:
         sc = get_scenario(scenario)
-        if runs < 1:
-            raise InputError(f"--runs {runs}: at least one run")
-        if any(n < 1 for n in (particles or []) + (rbpf_particles or [])):
-            raise InputError("particle counts must be at least 1")
-        o = Outage.parse(outage) if outage else sc.outage
-    except (InputError, ValueError) as e:
-        _fail(str(e))
+    except ValueError as e:
+        raise InputError(f"--scenario: {e}") from None
+    if runs < 1:
+        raise InputError(f"--runs {runs}: at least one run")
+    if any(n < 1 for n in (particles or []) + (rbpf_particles or [])):
+        raise InputError("particle counts must be at least 1")
+    o = Outage.parse(outage) if outage else sc.outage
+    prepare_output_dir(out)
     jobs = study.plan_jobs(
         scenario,
         runs,

@@ -9,9 +9,16 @@ from __future__ import annotations
 import math
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
 
 
 class ConfigError(ValueError):
@@ -19,13 +26,39 @@ class ConfigError(ValueError):
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    # no NaN or infinity anywhere: every setting is a finite number
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
+
+
+# the longest simulated drive: six hours at 100 Hz is two million samples (a few hundred MB
+# for the 3-D drive); longer is a mistake, not a study
+MAX_SIM_S = 6 * 3600.0
+
+# a vector of the three axes of a frame (FRD, NED, ...), finite
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+# three column indices of a CSV
+Columns3 = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=3, max_length=3)]
+
+
+def _check_axes(spec: str) -> str:
+    parts = [p.strip().lower() for p in spec.split(",")]
+    axes = [p.lstrip("+-") for p in parts]
+    if (
+        len(parts) != 3
+        or sorted(axes) != ["x", "y", "z"]
+        or any(p[:1] not in "+-xyz" or len(p) > 2 for p in parts)
+    ):
+        raise ValueError(f"{spec!r}: each of x, y, z once with an optional sign, e.g. '-x,+y,-z'")
+    return spec
+
+
+AxisMap = Annotated[str, AfterValidator(_check_axes)]
 
 
 class SimulationConfig(_Section):
     """The simulated drive and its MTi-G-like sensors (``pfnav simulate``)."""
 
-    duration_s: float = Field(150.0, ge=20.0, description="drive length [s]")
+    duration_s: float = Field(150.0, ge=20.0, le=MAX_SIM_S, description="drive length [s]")
     imu_rate_hz: float = Field(100.0, gt=0, description="accelerometer sample rate [Hz]")
     gnss_rate_hz: float = Field(4.0, gt=0, description="GPS fix rate [Hz]")
     gnss_offset_s: float = Field(
@@ -62,7 +95,7 @@ class Simulation3DConfig(_Section):
 
     ``pfnav simulate --model strapdown`` writes it as a user's logs."""
 
-    duration_s: float = Field(240.0, ge=60.0, description="drive length [s]")
+    duration_s: float = Field(240.0, ge=60.0, le=MAX_SIM_S, description="drive length [s]")
     static_s: float = Field(20.0, ge=0.0, description="standstill at the start [s]")
     imu_rate_hz: float = Field(100.0, gt=0, description="IMU sample rate [Hz]")
     gnss_rate_hz: float = Field(4.0, gt=0, description="GPS fix rate [Hz]")
@@ -95,10 +128,10 @@ class Simulation3DConfig(_Section):
     pitch_per_acc_deg: float = Field(
         0.3, ge=0, description="body pitch (nose up) per m/s^2 of forward acc. [deg]"
     )
-    mount_rpy_deg: list[float] = Field(
+    mount_rpy_deg: Vector3 = Field(
         [0.0, 0.0, 0.0], description="IMU axes in the vehicle frame: roll, pitch, yaw [deg]"
     )
-    lever_arm_frd_m: list[float] = Field(
+    lever_arm_frd_m: Vector3 = Field(
         [0.3, 0.0, -1.0], description="GNSS antenna from the IMU, vehicle FRD [m]"
     )
     acc_noise_density: float = Field(
@@ -231,7 +264,7 @@ class StrapdownConfig(_Section):
     acc_scale_sigma: float = Field(0.01, gt=0, description="accelerometer scale sigma [1]")
     gyro_scale_sigma: float = Field(0.01, gt=0, description="gyro scale sigma [1]")
     scale_tau_s: float = Field(1000.0, gt=0, description="scale-factor GM time [s]")
-    lever_arm_frd_m: list[float] = Field(
+    lever_arm_frd_m: Vector3 = Field(
         [0.3, 0.0, -1.0], description="GNSS antenna from the IMU, vehicle FRD [m]"
     )
     estimate_time_offset: bool = Field(
@@ -273,7 +306,7 @@ class StrapdownConfig(_Section):
     nhc: bool = Field(True, description="vehicle: non-holonomic constraint while moving")
     nhc_sigma_mps: float = Field(0.1, gt=0, description="sideways/vertical velocity sigma [m/s]")
     nhc_rate_hz: float = Field(10.0, gt=0, description="NHC update rate [Hz]")
-    nhc_lever_arm_frd_m: list[float] = Field(
+    nhc_lever_arm_frd_m: Vector3 = Field(
         [0.0, 0.0, 0.0], description="the point with no sideways slip (rear axle), from the IMU [m]"
     )
     # a car's no-slip point (its rear axle) lies 1-1.5 m behind an IMU mounted mid-car and is
@@ -376,7 +409,7 @@ class FilterConfig(_Section):
         1e-6, gt=0, lt=1, description="pf: chance a consistent cloud trips the monitor per run"
     )
     seed: int = Field(0, ge=0, description="seed of the filter's random stream")
-    snapshots_s: list[float] = Field(
+    snapshots_s: list[Annotated[float, Field(ge=0)]] = Field(
         [40.0, 60.0, 80.0], description="times whose particle cloud is kept for fig. 1 [s]"
     )
 
@@ -387,8 +420,8 @@ class ImuConfig(_Section):
     format: Literal["auto", "pfnav-csv", "csv-timetag", "generic-csv", "xsens", "ubx-esf"] = Field(
         "auto", description="auto: from the content (a .tag file beside a headerless CSV)"
     )
-    acc_columns: list[int] = Field([0, 1, 2], description="columns of the specific force x, y, z")
-    gyro_columns: list[int] = Field([3, 4, 5], description="columns of the angular rate x, y, z")
+    acc_columns: Columns3 = Field([0, 1, 2], description="columns of the specific force x, y, z")
+    gyro_columns: Columns3 = Field([3, 4, 5], description="columns of the angular rate x, y, z")
     counter_column: int = Field(6, ge=0, description="column of the sample counter")
     acc_unit: Literal["g", "m/s^2"] = Field("m/s^2", description="unit of the specific force")
     gyro_unit: Literal["deg/s", "rad/s"] = Field("rad/s", description="unit of the angular rate")
@@ -396,8 +429,11 @@ class ImuConfig(_Section):
     timetag_eol_bytes: int = Field(
         2, ge=1, le=2, description="line-end bytes the time tags counted (2: CRLF) [bytes]"
     )
-    axes: str = Field(
+    axes: AxisMap = Field(
         "+x,+y,+z", description="body forward, right, down as signed sensor axes, e.g. -x,+y,-z"
+    )
+    max_gap_s: float = Field(
+        1.0, gt=0, description="the longest silence of the IMU the filters bridge [s]"
     )
     mount_roll_deg: float | None = Field(
         None, description="unset: estimated in motion against the GNSS acceleration [deg]"
@@ -444,6 +480,12 @@ class GnssConfig(_Section):
     smoothing_s: float = Field(
         3.0, gt=0, description="track smoothing when fixes carry no velocity [s]"
     )
+    max_speed_mps: float = Field(
+        150.0,
+        gt=0,
+        description="a fix that only this speed or more reaches from both neighbours is a "
+        "jump, skipped (faster than cars and walkers; raise it for aircraft) [m/s]",
+    )
 
 
 class PfnavConfig(_Section):
@@ -472,6 +514,8 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     data: dict[str, Any] = {}
     if path is not None:
         p = Path(path)
+        if p.is_dir():
+            raise ConfigError(f"{p}: a folder, not a configuration file")
         try:
             data = tomllib.loads(p.read_text())
         except FileNotFoundError as e:

@@ -338,7 +338,7 @@ class KalmanFilter(SequentialFilter):
             plan.t,
             mean,
             std,
-            np.full(k, np.nan),
+            np.ones(k),  # one Gaussian: an effective sample size of one, never resampled
             np.zeros(k, dtype=bool),
             snapshot_mixtures=mix,
             gated=gated,

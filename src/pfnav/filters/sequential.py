@@ -30,7 +30,7 @@ class FilterResult:
     mean, std : ndarray (K, 5)
         Posterior mean and standard deviation of [d, v, a, b, S] after each sample.
     ess : ndarray (K,)
-        Effective sample size after the sample's update (NaN for Kalman filters).
+        Effective sample size after the sample's update (1 for Kalman filters: one Gaussian).
     resampled : ndarray (K,) of bool
     snapshots : dict[float, tuple[ndarray, ndarray]]
         Particle filters: requested time → (particles (N, 5), normalised weights (N,)).

@@ -9,8 +9,9 @@ from pfnav.io.records import GnssFixes
 from pfnav.io.tables import InputError
 
 
-def read_fixes(path: str | Path, fmt: str) -> GnssFixes:
-    """GNSS fixes of any supported format (``auto`` detects it)."""
+def read_fixes(path: str | Path, fmt: str, date_hint_gpst: float | None = None) -> GnssFixes:
+    """GNSS fixes of any supported format (``auto`` detects it); ``date_hint_gpst`` [s] dates
+    a log that gives only times of day (NMEA without RMC): the IMU log's time."""
     from pfnav.io.nmea import looks_like_nmea, read_nmea
     from pfnav.io.rtklib import looks_like_rtklib, read_rtklib_pos
     from pfnav.io.ubx import looks_like_ubx, read_ubx
@@ -30,18 +31,31 @@ def read_fixes(path: str | Path, fmt: str) -> GnssFixes:
                 fmt = "nmea"
         elif looks_like_nmea(p):
             fmt = "nmea"
-        elif p.open("rb").read(2) == b"//":
-            fmt = "xsens"
         else:
-            fmt = "pfnav-csv"
+            with p.open("rb") as fh:
+                head = fh.read(256)
+            first = head.lstrip(b"\xef\xbb\xbf").split(b"\n")[0].decode("ascii", "replace")
+            if head.startswith(b"//"):
+                fmt = "xsens"
+            elif [c.strip() for c in first.split(",")][:2] == ["t", "d"]:
+                fmt = "pfnav-csv"
+            else:
+                raise InputError(
+                    f"{p}: cannot tell the GNSS format: not an RTKLIB .pos (a '%  GPST' "
+                    "header line), NMEA ('$' sentences), UBX or an Xsens export; name it "
+                    "with --gnss-format"
+                )
     if fmt == "rtklib":
         return read_rtklib_pos(p)
     if fmt == "nmea":
-        return read_nmea(p)
+        return read_nmea(p, date_hint_gpst)
     if fmt == "ubx":
         return read_ubx(p)
     if fmt == "xsens":
         from pfnav.io.imu_logs import read_xsens_gnss
 
         return read_xsens_gnss(p)
-    raise InputError(f"{p}: GNSS format {fmt!r} holds along-track positions, not fixes")
+    raise InputError(
+        f"{p}: pfnav's along-track gnss.csv (t, d) holds distances along a track, not "
+        "fixes on the map; a sensor log needs RTKLIB .pos, NMEA, UBX or Xsens fixes"
+    )

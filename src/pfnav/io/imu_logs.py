@@ -11,6 +11,7 @@ import numpy as np
 from pfnav.config import ImuConfig
 from pfnav.io.records import ImuSamples, note_skip
 from pfnav.io.tables import InputError
+from pfnav.io.text import read_text_lines, strict_float
 from pfnav.io.timetag import counter_time_base, line_end_offsets, read_timetag
 from pfnav.units import G0
 
@@ -29,6 +30,7 @@ def detect_imu_format(path: Path) -> str:
             first = fh.readline()
     except OSError as e:
         raise InputError(f"{path}: cannot read: {e}") from e
+    first = first.lstrip("\ufeff")  # a byte-order mark is not part of the header
     if first.startswith("//") or "Acc_X" in first:
         return "xsens"
     head = [h.strip() for h in first.split(",")]
@@ -54,10 +56,7 @@ def read_csv_timetag(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict
     is skipped and counted; its bytes still count for the time tags.
     """
     p = Path(path)
-    try:
-        lines = p.read_text(errors="replace").splitlines()
-    except FileNotFoundError as e:
-        raise InputError(f"{p}: no such file") from e
+    lines = read_text_lines(p)
     tags = read_timetag(timetag_path(p))
     ends = line_end_offsets(np.array([len(ln) for ln in lines]), cfg.timetag_eol_bytes)
     cols = list(cfg.acc_columns) + list(cfg.gyro_columns) + [cfg.counter_column]
@@ -74,7 +73,7 @@ def read_csv_timetag(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict
             note_skip(samples, "truncated_line", f"line {i + 1}")
             continue
         try:
-            out[i] = [float(tok[c]) for c in cols]
+            out[i] = [strict_float(tok[c]) for c in cols]
             parsed[i] = True
         except ValueError:
             note_skip(samples, "malformed_line", f"line {i + 1}")
@@ -94,6 +93,7 @@ def read_csv_timetag(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict
     f = out[good, 0:3] * (G0 if cfg.acc_unit == "g" else 1.0)
     w = out[good, 3:6] * (np.pi / 180.0 if cfg.gyro_unit == "deg/s" else 1.0)
     samples.t, samples.f_m_s2, samples.w_rad_s = t, f, w
+    samples.lines = np.nonzero(good)[0] + 1
     info = {
         "time_tags": str(timetag_path(p)),
         "counter_fit_residual_s": base.residual_std_s,
@@ -122,17 +122,14 @@ def read_generic_csv(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict
     f = f * (G0 if cfg.acc_unit == "g" else 1.0)
     w = w * (np.pi / 180.0 if cfg.gyro_unit == "deg/s" else 1.0)
     t = cfg.csv_time_origin_gpst_s + tab[names[0]] * cfg.csv_time_unit_s + cfg.time_offset_s
-    s = ImuSamples(t, f, w, source=Path(path))
+    s = ImuSamples(t, f, w, source=Path(path), lines=tab.line_numbers)
     s.rows_read, s.skipped = tab.rows_read, dict(tab.skipped)
     return s, {"time_offset_s": cfg.time_offset_s}
 
 
 def _xsens_table(path: Path) -> tuple[list[str], np.ndarray, int, dict, dict]:
     """Header and rows of an MT Manager ASCII export (``//`` comments, tab-separated)."""
-    try:
-        lines = path.read_text(errors="replace").splitlines()
-    except FileNotFoundError as e:
-        raise InputError(f"{path}: no such file") from e
+    lines = read_text_lines(path)
     body = [(i, ln) for i, ln in enumerate(lines) if ln.strip() and not ln.startswith("//")]
     if not body:
         raise InputError(f"{path}: no header line after the '//' comments")
@@ -143,7 +140,7 @@ def _xsens_table(path: Path) -> tuple[list[str], np.ndarray, int, dict, dict]:
         if len(tok) < len(header):
             tok = tok + [""] * (len(header) - len(tok))  # empty trailing fields: NaN
         try:
-            rows.append([float(v) if v.strip() else np.nan for v in tok[: len(header)]])
+            rows.append([strict_float(v) if v.strip() else np.nan for v in tok[: len(header)]])
         except ValueError:
             skipped["malformed_line"] = skipped.get("malformed_line", 0) + 1
             first.setdefault("malformed_line", f"line {i + 1}")

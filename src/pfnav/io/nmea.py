@@ -23,6 +23,7 @@ import pynmea2
 from pfnav.io.gnsstime import datetime_to_gpst
 from pfnav.io.records import GnssFixes, note_skip
 from pfnav.io.tables import InputError
+from pfnav.io.text import read_text_lines
 
 GGA_TO_Q = {4: 1, 5: 2, 2: 4, 1: 5, 3: 5, 6: 0}
 KNOT = 1852.0 / 3600.0
@@ -37,13 +38,24 @@ def looks_like_nmea(path: Path) -> bool:
         return False
 
 
-def read_nmea(path: str | Path) -> GnssFixes:
-    """Read an NMEA log into :class:`GnssFixes` (GPST seconds)."""
+def _date_near(tod: dt.time, gpst_s: float) -> dt.date:
+    """The UTC date that puts the time of day ``tod`` nearest to the GPST ``gpst_s``."""
+    from pfnav.io.gnsstime import gpst_to_datetime, leap_seconds
+
+    near_gpst = gpst_to_datetime(np.array([gpst_s]))[0]
+    near = near_gpst - np.timedelta64(int(leap_seconds(near_gpst)), "s")
+    day = near.astype("datetime64[D]").item()
+    cands = [day + dt.timedelta(days=k) for k in (-1, 0, 1)]
+    ref = near.astype("datetime64[us]").item()
+    return min(cands, key=lambda d: abs((dt.datetime.combine(d, tod) - ref).total_seconds()))
+
+
+def read_nmea(path: str | Path, date_hint_gpst: float | None = None) -> GnssFixes:
+    """Read an NMEA log into :class:`GnssFixes` (GPST seconds). Without RMC sentences the
+    date comes from ``date_hint_gpst`` [s] (the IMU log's time: the fixes are the day's
+    that puts them nearest it)."""
     p = Path(path)
-    try:
-        lines = p.read_text(errors="replace").splitlines()
-    except FileNotFoundError as e:
-        raise InputError(f"{p}: no such file") from e
+    lines = read_text_lines(p, binary_ok=True)
     fixes = GnssFixes(
         np.empty(0), np.empty(0), np.empty(0), np.empty(0), np.empty(0, int), source=p
     )
@@ -76,8 +88,14 @@ def read_nmea(path: str | Path) -> GnssFixes:
                     "ns": int(msg.num_sats or 0),
                 }
                 tod = msg.timestamp.replace(tzinfo=None)
+                if last is not None and tod < last and _seconds(last) - _seconds(tod) < 43200:
+                    # back by less than half a day: a stale sentence from the receiver's
+                    # buffer, not midnight
+                    note_skip(fixes, "stale_sentence", f"line {i + 1}")
+                    continue
                 if tod not in epochs:
                     order.append(tod)
+                ep["line"] = i + 1
                 epochs.setdefault(tod, {}).update(ep)
                 last = tod
             elif kind == "RMC" and msg.timestamp is not None and msg.datestamp is not None:
@@ -105,11 +123,13 @@ def read_nmea(path: str | Path) -> GnssFixes:
     order = [tod for tod in order if "lat" in epochs[tod]]
     if not order:
         raise InputError(f"{p}: no GGA fixes")
+    date = None
     if not dates:
-        raise InputError(f"{p}: no RMC sentence, so no date for the fixes' times of day")
+        if date_hint_gpst is None:
+            raise InputError(f"{p}: no RMC sentence, so no date for the fixes' times of day")
+        date = _date_near(order[0], date_hint_gpst)
     # each epoch takes the date of the nearest RMC before it, rolling over at midnight
     stamps = []
-    date = None
     rmc_sorted = sorted(dates)
     prev_tod = None
     for tod in order:
@@ -129,11 +149,23 @@ def read_nmea(path: str | Path) -> GnssFixes:
     fixes.h_m = np.array([e["h"] for e in ep])
     fixes.quality = np.array([e["q"] for e in ep], dtype=int)
     fixes.n_sats = np.array([e["ns"] for e in ep], dtype=int)
-    if all("std" in e for e in ep):
-        fixes.std_enu_m = np.array([e["std"] for e in ep])
-    if all("vel" in e for e in ep):
-        fixes.vel_enu_mps = np.array([e["vel"] for e in ep])
-    _, first = np.unique(fixes.t, return_index=True)
-    if first.size < fixes.t.size:
-        fixes.skipped["repeated_epoch"] = fixes.t.size - first.size
-    return fixes.select(first)
+    fixes.lines = np.array([e["line"] for e in ep], dtype=np.int64)
+    keep = np.ones(len(ep), bool)
+    for key, attr, reason in (
+        ("std", "std_enu_m", "no_gst_sentence"),
+        ("vel", "vel_enu_mps", "no_velocity_sentence"),
+    ):
+        has = np.array([key in e for e in ep])
+        # a log that carries velocities (sigmas) carries them for nearly every epoch: the
+        # few without (an RMC cut short at the end) are left out and counted rather than
+        # dropping every epoch's
+        if has.mean() >= 0.9:
+            setattr(fixes, attr, np.array([e.get(key, (np.nan,) * 3) for e in ep]))
+            if (~has).any():
+                keep &= has
+                fixes.skipped[reason] = int((~has).sum())
+    return fixes.select(keep)
+
+
+def _seconds(tod: dt.time) -> float:
+    return tod.hour * 3600.0 + tod.minute * 60.0 + tod.second + tod.microsecond * 1e-6

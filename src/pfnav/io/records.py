@@ -46,6 +46,8 @@ class GnssFixes:
     rows_read: int = 0
     skipped: dict[str, int] = field(default_factory=dict)
     first_skipped: dict[str, str] = field(default_factory=dict)
+    lines: np.ndarray | None = None  # where each fix is in its file, for messages
+    row_unit: str = "line"  # what ``lines`` counts: "line", or "byte" for binary logs
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -70,6 +72,8 @@ class GnssFixes:
             self.rows_read,
             dict(self.skipped),
             dict(self.first_skipped),
+            pick(self.lines),
+            self.row_unit,
         )
 
 
@@ -97,9 +101,26 @@ class ImuSamples:
     rows_read: int = 0
     skipped: dict[str, int] = field(default_factory=dict)
     first_skipped: dict[str, str] = field(default_factory=dict)
+    lines: np.ndarray | None = None  # where each sample is in its file, for messages
+    row_unit: str = "line"  # what ``lines`` counts: "line", or "byte" for binary logs
 
     def __len__(self) -> int:
         return int(self.t.size)
+
+    def select(self, mask: np.ndarray) -> ImuSamples:
+        """The samples where ``mask`` is True (counts carried over)."""
+        return ImuSamples(
+            self.t[mask],
+            self.f_m_s2[mask],
+            None if self.w_rad_s is None else self.w_rad_s[mask],
+            self.frame,
+            self.source,
+            self.rows_read,
+            dict(self.skipped),
+            dict(self.first_skipped),
+            None if self.lines is None else self.lines[mask],
+            self.row_unit,
+        )
 
 
 def note_skip(obj, reason: str, where: str) -> None:
@@ -125,16 +146,7 @@ def cut_to_span(
     hi = np.inf if span[1] is None else t_ref + span[1]
     k_imu = (imu.t >= lo) & (imu.t <= hi)
     k_fix = (fixes.t >= lo) & (fixes.t <= hi)
-    cut_imu = ImuSamples(
-        imu.t[k_imu],
-        imu.f_m_s2[k_imu],
-        None if imu.w_rad_s is None else imu.w_rad_s[k_imu],
-        imu.frame,
-        imu.source,
-        imu.rows_read,
-        dict(imu.skipped),
-        dict(imu.first_skipped),
-    )
+    cut_imu = imu.select(k_imu)
     cut_fix = fixes.select(k_fix)
     for obj, n in ((cut_imu, int((~k_imu).sum())), (cut_fix, int((~k_fix).sum()))):
         if n:

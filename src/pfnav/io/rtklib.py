@@ -12,6 +12,7 @@ rotated to east-north-up at each fix, ECEF velocities likewise.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,11 @@ import pymap3d
 from pfnav.io.gnsstime import datetime_to_gpst, week_tow_to_gpst
 from pfnav.io.records import GnssFixes, note_skip
 from pfnav.io.tables import InputError
+from pfnav.io.text import read_text_lines, strict_float
+
+# RTKLIB's time columns: yyyy/mm/dd hh:mm:ss.sss (numpy would also take a time zone)
+DATE = re.compile(r"\d{4}/\d{2}/\d{2}", re.A)
+CLOCK = re.compile(r"\d{2}:\d{2}:\d{2}(\.\d+)?", re.A)
 
 
 def looks_like_rtklib(path: Path) -> bool:
@@ -57,12 +63,7 @@ def read_rtklib_pos(path: str | Path) -> GnssFixes:
         usable epoch.
     """
     p = Path(path)
-    try:
-        text = p.read_text(errors="replace").splitlines()
-    except FileNotFoundError as e:
-        raise InputError(f"{p}: no such file") from e
-    except OSError as e:
-        raise InputError(f"{p}: cannot read: {e}") from e
+    text = read_text_lines(p)
     header = None
     first_data = None
     for i, ln in enumerate(text):
@@ -98,7 +99,7 @@ def read_rtklib_pos(path: str | Path) -> GnssFixes:
     if first_data is None:
         raise InputError(f"{p}: no solution epochs after the header")
     week_tow = "/" not in text[first_data].split()[0]
-    rows, times = [], []
+    rows, times, lines = [], [], []
     for i in range(first_data, len(text)):
         ln = text[i]
         if not ln.strip() or ln.startswith("%"):
@@ -109,15 +110,18 @@ def read_rtklib_pos(path: str | Path) -> GnssFixes:
             note_skip(fixes, "truncated_line", f"line {i + 1}")
             continue
         try:
-            vals = [float(v) for v in tok[2 : 2 + n_after_time]]
+            vals = [strict_float(v) for v in tok[2 : 2 + n_after_time]]
             if week_tow:
-                times.append((float(tok[0]), float(tok[1])))
+                times.append((strict_float(tok[0]), strict_float(tok[1])))
             else:
+                if not (DATE.fullmatch(tok[0]) and CLOCK.fullmatch(tok[1])):
+                    raise ValueError(f"not a GPST date and time: {tok[0]} {tok[1]}")
                 times.append(np.datetime64(tok[0].replace("/", "-") + "T" + tok[1], "ns"))
         except ValueError:
             note_skip(fixes, "malformed_line", f"line {i + 1}")
             continue
         rows.append(vals)
+        lines.append(i + 1)
     if not rows:
         raise InputError(f"{p}: no usable solution epochs")
     a = np.array(rows)
@@ -128,8 +132,8 @@ def read_rtklib_pos(path: str | Path) -> GnssFixes:
             raise InputError(f"{p}: week/time-of-week on the UTC scale is not supported")
     else:
         t = datetime_to_gpst(np.array(times), scale)
-    q = a[:, 3].astype(int)
-    ns = a[:, 4].astype(int)
+    q = np.nan_to_num(a[:, 3]).astype(int)  # no Q: 0, "unknown", which no filter keeps
+    ns = np.nan_to_num(a[:, 4]).astype(int)
     if kind == "llh":
         lat, lon, h = a[:, 0], a[:, 1], a[:, 2]
         std_enu = np.stack([a[:, 6], a[:, 5], a[:, 7]], axis=1)  # sde, sdn, sdu
@@ -155,14 +159,13 @@ def read_rtklib_pos(path: str | Path) -> GnssFixes:
             for j in range(3):
                 cv[:, j, j] = a[:, 16 + j] ** 2
             vstd = np.sqrt(np.diagonal(r @ cv @ np.transpose(r, (0, 2, 1)), axis1=1, axis2=2))
-    # epochs in time order, a repeated epoch kept once (and counted)
-    _, order = np.unique(t, return_index=True)
-    if order.size < t.size:
-        fixes.skipped["repeated_epoch"] = t.size - order.size
-    fixes.t = t[order]
-    fixes.lat_deg, fixes.lon_deg, fixes.h_m = lat[order], lon[order], h[order]
-    fixes.quality, fixes.n_sats = q[order], ns[order]
-    fixes.std_enu_m = std_enu[order]
-    fixes.vel_enu_mps = None if vel is None else vel[order]
-    fixes.vel_std_enu_mps = None if vstd is None else vstd[order]
+    # in the file's order: time that repeats or goes back is for the validation layer
+    # (pfnav.io.validate) to count or refuse, with the line
+    fixes.t = t
+    fixes.lat_deg, fixes.lon_deg, fixes.h_m = lat, lon, h
+    fixes.quality, fixes.n_sats = q, ns
+    fixes.std_enu_m = std_enu
+    fixes.vel_enu_mps = vel
+    fixes.vel_std_enu_mps = vstd
+    fixes.lines = np.array(lines, dtype=np.int64)
     return fixes

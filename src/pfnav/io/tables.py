@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pfnav.io.text import InputError, check_input_file, read_text_lines, strict_float
 
-class InputError(ValueError):
-    """Input that pfnav cannot use: one line naming the file, the line and the problem."""
+__all__ = ["InputError", "check_input_file", "Table", "read_table"]
 
 
 @dataclass
@@ -68,13 +68,14 @@ def read_table(
         times that do not increase strictly, or no rows.
     """
     p = Path(path)
+    reader = csv.reader(read_text_lines(p))
+    rows = []
     try:
-        with p.open(newline="") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError as e:
-        raise InputError(f"{p}: no such file") from e
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{p}: cannot read: {e}") from e
+        for r in reader:
+            rows.append(r)
+    except csv.Error as e:
+        # a field over the csv module's limit (128 KiB), a stray quote
+        raise InputError(f"{p}, line {reader.line_num}: not CSV: {e}") from None
     if not rows:
         raise InputError(f"{p}: the file is empty (expected a header row: {','.join(required)})")
     header = [h.strip() for h in rows[0]]
@@ -99,14 +100,18 @@ def read_table(
         j = header.index(name)
         raw = [r[j].strip() for _, r in numbered]
         try:
+            # numpy reads what float() reads; a log's numbers are ASCII, with no "_"
+            if any("_" in v or not v.isascii() for v in raw):
+                raise ValueError
             cols[name] = np.array(raw, dtype=float)
         except ValueError:
             for line, val in zip(lines, raw, strict=True):
                 try:
-                    float(val)
+                    strict_float(val)
                 except ValueError:
+                    shown = val if len(val) <= 40 else val[:40] + "…"
                     raise InputError(
-                        f"{p}, line {line}: {val!r} in column {name!r} is not a number"
+                        f"{p}, line {line}: {shown!r} in column {name!r} is not a number"
                     ) from None
             raise
     skipped: dict[str, int] = {}
@@ -124,6 +129,12 @@ def read_table(
             skipped["nonfinite_value"] = n_bad
             cols = {k: v[finite] for k, v in cols.items()}
             lines = lines[finite]
+        if "t" in cols and cols["t"].size and (np.abs(cols["t"]) >= 4.0e9).any():
+            k = int(np.argmax(np.abs(cols["t"]) >= 4.0e9))
+            raise InputError(
+                f"{p}, line {lines[k]}: time t = {cols['t'][k]:.6g} s is not a time (GPS "
+                "seconds end before 4e9)"
+            )
         if "t" in cols and cols["t"].size > 1:
             dt = np.diff(cols["t"])
             if (dt <= 0).any():

@@ -74,7 +74,16 @@ def _ubx_messages(p: Path, record) -> Iterator[tuple[int, object]]:
             stream, protfilter=UBX_PROTOCOL, quitonerror=ERR_LOG, errorhandler=on_error
         )
         while True:
-            raw, msg = reader.read()
+            at = stream.tell()
+            try:
+                raw, msg = reader.read()
+            except (UnicodeDecodeError, ValueError, IndexError) as err:
+                # pyubx2 decodes a '$' among binary bytes as an NMEA sentence outside its
+                # own error handling: the bytes it took are a frame it could not read
+                on_error(err)
+                if stream.tell() == at:
+                    return
+                continue
             if raw is None:
                 return
             n += 1
@@ -87,11 +96,14 @@ def read_ubx(path: str | Path) -> GnssFixes:
     fixes = GnssFixes(
         np.empty(0), np.empty(0), np.empty(0), np.empty(0), np.empty(0, int), source=p
     )
-    rows = []
+    rows, numbers = [], []
     for n, msg in _ubx_messages(p, fixes):
         if msg is None or getattr(msg, "identity", "") != "NAV-PVT":
             continue
         fixes.rows_read += 1
+        if not hasattr(msg, "carrSoln"):  # a frame shorter than a NAV-PVT's 92 bytes
+            note_skip(fixes, "short_frame", f"message {n}")
+            continue
         if not (msg.validDate and msg.validTime):
             note_skip(fixes, "no_valid_time", f"message {n}")
             continue
@@ -103,9 +115,15 @@ def read_ubx(path: str | Path) -> GnssFixes:
             q = 2
         else:
             q = 5
+        try:
+            stamp = _pvt_stamp(msg)
+        except ValueError:  # a date that is no date (a frame corrupted inside its checksum)
+            note_skip(fixes, "bad_time", f"message {n}")
+            continue
+        numbers.append(n)
         rows.append(
             (
-                _pvt_stamp(msg),
+                stamp,
                 msg.lat,
                 msg.lon,
                 msg.height / 1000.0,
@@ -129,10 +147,9 @@ def read_ubx(path: str | Path) -> GnssFixes:
     h_std = a[:, 5] / np.sqrt(2.0)  # hAcc is horizontal: per axis
     fixes.std_enu_m = np.stack([h_std, h_std, a[:, 6]], axis=1)
     fixes.vel_enu_mps = a[:, 7:10]
-    _, first = np.unique(fixes.t, return_index=True)
-    if first.size < t.size:
-        fixes.skipped["repeated_epoch"] = t.size - first.size
-    return fixes.select(first)
+    # in the log's order: repeats and time going back are the validation layer's
+    fixes.lines, fixes.row_unit = np.array(numbers, dtype=np.int64), "message"
+    return fixes
 
 
 def _uint(v: bytes | int) -> int:

@@ -13,6 +13,39 @@ import numpy as np
 from pfnav.io.gnsstime import gpst_to_datetime
 
 
+def prepare_output_dir(out: str | Path, inputs: tuple = ()) -> Path:
+    """Make the output folder ``out`` and check that pfnav can write there — before any
+    work is done, so that a run never fails at its end. ``inputs`` are the run's input
+    files, which an output folder must not be.
+
+    Raises
+    ------
+    InputError
+        One line naming the folder and why it cannot be written."""
+    import os
+    import tempfile
+
+    from pfnav.io.tables import InputError
+
+    p = Path(out)
+    for f in inputs:
+        if f is not None and Path(f).exists() and Path(f).resolve() == p.resolve():
+            raise InputError(f"{p}: the output folder would overwrite an input file")
+    if p.exists() and not p.is_dir():
+        raise InputError(f"{p}: exists and is not a folder (--out names the folder to write)")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=p):
+            pass
+    except (FileExistsError, NotADirectoryError):
+        raise InputError(f"{p}: lies under a file, not a folder") from None
+    except OSError as e:
+        raise InputError(f"{p}: cannot write there ({e.strerror or e})") from None
+    if not os.access(p, os.W_OK):
+        raise InputError(f"{p}: cannot write there (no permission)")
+    return p
+
+
 def write_parquet(path: str | Path, columns: dict[str, np.ndarray]) -> None:
     """Equal-length float columns as one Parquet table."""
     import pyarrow as pa

@@ -24,6 +24,7 @@ from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
 from pfnav.filters.sequential import SequentialFilter, initial_guess
 from pfnav.io.tables import InputError
 from pfnav.models.along_track import GS_RELEASES, AlongTrackModel
+from pfnav.pipeline.resources import check_particle_memory
 from pfnav.pipeline.start_strapdown import InsStart, start_ins
 from pfnav.pipeline.types import Fixes3D, FusionRun, InsSolution
 
@@ -48,9 +49,10 @@ def build_filter(
     return KalmanFilter(model, method, cfg.filter.gnss_gate, d0, v0, cfg.filter.gnss_gate_release)
 
 
-def _gnss_counts(counts: dict | None, keep, gnss_t, imu_t) -> dict:
-    """The read stage's counts with what the filter did not take: the fixes the outages
-    removed and those outside the IMU's time span."""
+def sample_counts(counts: dict | None, keep, gnss_t, imu_t) -> dict:
+    """The ``samples`` section of either model's summary: the read stage's counts (read,
+    used, skipped by reason) with what the filter did not take — the fixes the outages
+    removed and those outside the IMU's time span. Times on one clock [s]."""
     samples = {k: dict(v) for k, v in (counts or {}).items()}
     samples.setdefault("imu", {})
     samples.setdefault("gnss", {})
@@ -87,6 +89,11 @@ def filter_along_track(
         raise InputError("the IMU data has fewer than two usable samples")
     if gnss_t.size == 0:
         raise InputError("the GNSS data has no usable fixes")
+    if cfg.filter.method in ("pf", "rbpf"):
+        # a particle's state, its copy in resampling, weights, and the snapshots' clouds;
+        # an RBPF particle carries its Kalman filter's mean and covariance besides
+        each = 64.0 * (5 + len(cfg.filter.snapshots_s)) * (3 if cfg.filter.method == "rbpf" else 1)
+        check_particle_memory(cfg.filter.particles, each, f"along-track {cfg.filter.method}")
     keep = apply_outages(gnss_t, outages, float(imu_t[-1]))
     model = AlongTrackModel.from_config(cfg.model)
     var = None if gnss_std is None else gnss_std[keep] ** 2
@@ -101,7 +108,7 @@ def filter_along_track(
     duration = float(imu_t[-1] - imu_t[0])
     summary: dict = {
         "settings": cfg.model_dump(exclude={"simulation"}),
-        "samples": _gnss_counts(counts, keep, gnss_t, imu_t),
+        "samples": sample_counts(counts, keep, gnss_t, imu_t),
         "duration_s": duration,
         "runtime_s": wall,  # filtering only: the kernels were compiled before the clock
         "real_time_factor": duration / wall if wall > 0 else float("inf"),

@@ -14,20 +14,37 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnav.config import PfnavConfig
+from pfnav.config import ImuConfig, PfnavConfig
 from pfnav.evaluate.outages import Outage, apply_outages
 from pfnav.io.fixes import read_fixes
 from pfnav.io.imu_logs import detect_imu_format, read_imu_log
-from pfnav.io.records import cut_to_span
-from pfnav.io.tables import InputError, Table, read_gnss, read_imu, read_truth
+from pfnav.io.records import ImuSamples, cut_to_span
+from pfnav.io.tables import (
+    InputError,
+    Table,
+    check_input_file,
+    read_gnss,
+    read_imu,
+    read_truth,
+)
+from pfnav.io.validate import check_overlap, validate_fixes, validate_imu
 from pfnav.nav.alignment import align_imu_clock, resolve_platform
 from pfnav.nav.reduction import along_track
 from pfnav.pipeline.types import AlongTrackSeries, Log, RunRequest
 
 
+def check_inputs(req: RunRequest) -> None:
+    """Every input file of the request exists, is a file and is not empty — checked before
+    anything is read (:func:`pfnav.io.tables.check_input_file`)."""
+    for p in (req.imu, req.gnss, req.truth):
+        if p is not None:
+            check_input_file(p)
+
+
 def read_run(cfg: PfnavConfig, req: RunRequest) -> Log:
     """The log a run reads: pfnav's along-track CSVs or a sensor log with its fixes (and the
     truth's), whichever ``[imu] format`` names or the IMU file's first line shows."""
+    check_inputs(req)
     fmt = cfg.imu.format
     if fmt == "auto":
         fmt = detect_imu_format(req.imu)
@@ -36,10 +53,17 @@ def read_run(cfg: PfnavConfig, req: RunRequest) -> Log:
             raise InputError("--gnss-degrade needs GNSS fixes (e.g. an RTKLIB .pos file)")
         if req.span is not None and any(v is not None for v in req.span):
             raise InputError("--from/--to cut real logs; simulated CSVs are cut by hand")
-        return read_along_track_csvs(req.imu, req.gnss, req.truth)
+        if cfg.gnss.format not in ("auto", "pfnav-csv"):
+            raise InputError(
+                f"{req.imu}: pfnav's along-track CSV goes with its gnss.csv, not with "
+                f"--gnss-format {cfg.gnss.format}"
+            )
+        return read_along_track_csvs(req.imu, req.gnss, req.truth, cfg.imu)
     log = read_inputs(cfg, req.imu, req.gnss, req.outages, req.span)
     if req.truth is not None:
-        log.truth_fixes = read_fixes(req.truth, "auto")
+        log.truth_fixes = validate_fixes(read_fixes(req.truth, "auto", float(log.imu.t[0])))
+        check_overlap(log.imu, log.truth_fixes, "truth")
+        log.counts["truth"] = _record_counts(log.truth_fixes)
     return log
 
 
@@ -47,13 +71,42 @@ def _counts(tab: Table) -> dict:
     return {"read": tab.rows_read, "skipped": dict(tab.skipped)}
 
 
+def _record_counts(rec) -> dict:
+    return {"read": rec.rows_read, "used": len(rec), "skipped": dict(rec.skipped)}
+
+
 def read_along_track_csvs(
-    imu_path: str | Path, gnss_path: str | Path, truth_path: str | Path | None = None
+    imu_path: str | Path,
+    gnss_path: str | Path,
+    truth_path: str | Path | None = None,
+    cfg_imu: ImuConfig | None = None,
 ) -> Log:
     """pfnav's along-track CSVs: ``imu.csv`` (t, acc_x), ``gnss.csv`` (t, d [, d_std]) and
-    the optional ``truth.csv`` (t, d [, v, a, b, S]), on their own clock [s]."""
+    the optional ``truth.csv`` (t, d [, v, a, b, S]), on their own clock [s]; ``cfg_imu``
+    the ``[imu]`` settings (the longest gap bridged)."""
+    cfg_imu = cfg_imu or ImuConfig()
     imu, gnss = read_imu(imu_path), read_gnss(gnss_path)
-    truth = None if truth_path is None else dict(read_truth(truth_path).columns)
+    # the IMU through the one validation layer: its gaps, a sensor that reads a constant
+    acc = np.column_stack([imu["acc_x"], np.zeros((imu["acc_x"].size, 2))])
+    samples = ImuSamples(imu["t"], acc, source=Path(imu_path), lines=imu.line_numbers)
+    validate_imu(samples, cfg_imu.max_gap_s, gravity=False)
+    inside = (gnss["t"] >= imu["t"][0]) & (gnss["t"] <= imu["t"][-1])
+    if inside.sum() < 2:
+        raise InputError(
+            f"{gnss_path}: {int(inside.sum())} of its fixes (t {gnss['t'][0]:g}–"
+            f"{gnss['t'][-1]:g} s) fall inside the IMU's time in {imu_path} "
+            f"({imu['t'][0]:g}–{imu['t'][-1]:g} s)"
+        )
+    truth = None
+    if truth_path is not None:
+        tt = read_truth(truth_path)
+        if not ((tt["t"] <= imu["t"][-1]) & (tt["t"] >= imu["t"][0])).any():
+            raise InputError(
+                f"{truth_path}: the truth (t {tt['t'][0]:g}–{tt['t'][-1]:g} s) lies outside "
+                f"the IMU's time in {imu_path} ({imu['t'][0]:g}–{imu['t'][-1]:g} s)"
+            )
+        truth = dict(tt.columns)
+        truth_counts = _counts(tt)
     series = AlongTrackSeries(
         imu["t"],
         imu["acc_x"],
@@ -63,7 +116,10 @@ def read_along_track_csvs(
         truth,
         Path(imu_path),
     )
-    return Log({"imu": _counts(imu), "gnss": _counts(gnss)}, along=series)
+    counts = {"imu": _counts(imu), "gnss": _counts(gnss)}
+    if truth is not None:
+        counts["truth"] = truth_counts
+    return Log(counts, along=series)
 
 
 def read_inputs(
@@ -81,7 +137,10 @@ def read_inputs(
     InputError
         A file that cannot be read, or too little inside the cut or the quality filter."""
     imu, time_info = read_imu_log(imu_path, cfg.imu)
-    fixes_all = read_fixes(gnss_path, cfg.gnss.format)
+    imu = validate_imu(imu, cfg.imu.max_gap_s)
+    raw = read_fixes(gnss_path, cfg.gnss.format, date_hint_gpst=float(imu.t[0]))
+    fixes_all = validate_fixes(raw, cfg.gnss.max_speed_mps)
+    check_overlap(imu, fixes_all)
     keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)
     fixes = fixes_all.select(keep_q)
     if (~keep_q).any():
@@ -103,10 +162,8 @@ def read_inputs(
     time_info["residual_offset"] = align_imu_clock(
         imu, fixes.t[use], vel_ned[use], cfg.imu.estimate_time_offset, platform
     )
-    counts = {
-        "imu": {"read": imu.rows_read, "used": len(imu), "skipped": dict(imu.skipped)},
-        "gnss": {"read": fixes_all.rows_read, "used": len(fixes), "skipped": dict(fixes.skipped)},
-    }
+    counts = {"imu": _record_counts(imu), "gnss": _record_counts(fixes)}
+    counts["gnss"]["read"] = fixes_all.rows_read
     return Log(
         counts, imu, fixes, track, vel_ned, use, platform, platform_how, time_info,
         float(imu.t[0]),  # the run's origin: the first IMU sample on the aligned clock

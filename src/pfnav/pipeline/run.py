@@ -15,9 +15,10 @@ import numpy as np
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage
 from pfnav.io.tables import InputError
+from pfnav.io.writers import prepare_output_dir
 from pfnav.models.strapdown import StrapdownModel
-from pfnav.pipeline.filtering import filter_along_track, filter_ins
-from pfnav.pipeline.read import read_run
+from pfnav.pipeline.filtering import filter_along_track, filter_ins, sample_counts
+from pfnav.pipeline.read import check_inputs, read_run
 from pfnav.pipeline.score import score_along_track, score_strapdown
 from pfnav.pipeline.solution import solution_along_track, solution_strapdown
 from pfnav.pipeline.start_along_track import degraded_inputs, log_model_settings, reduce_log
@@ -125,7 +126,6 @@ def _strapdown_summary(
         "gnss_gm_sigma_m": ins.info["gnss_gm_sigma_m"],
         "imu_noise": ins.info["imu_noise"],
         "imu_time_base": info["imu_time_base"],
-        "input_counts": info["input_counts"],
         "time_origin_gpst_s": info["time_origin_gpst_s"],
         "gnss_degrade": None if req.degrade is None else req.degrade.summary(),
     }
@@ -142,9 +142,11 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
         fed = degrade_fixes(fixes, req.degrade)
         cfg = degraded_config(cfg, req.degrade)
     tic = time.perf_counter()
-    ins = filter_ins(start_ins(cfg, t, w, f, fed, method, req.outages))
+    start = start_ins(cfg, t, w, f, fed, method, req.outages)
+    ins = filter_ins(start)
     runtime = time.perf_counter() - tic
     summary = _strapdown_summary(cfg, ins, info, req, runtime, float(t[-1] - t[0]))
+    summary["samples"] = sample_counts(log.counts, start.keep, fixes.t, t)
     t_first = float(fixes.t[0])
     err_h = None
     if log.truth_fixes is not None:
@@ -171,6 +173,9 @@ def run(
     :func:`pfnav.report.figures.draw_solution`) draws its figures into ``out_dir/figures``."""
     if req.model not in MODEL_RUNS:
         raise InputError(f"--model {req.model!r}: along-track or strapdown")
+    # the files first, then the output folder — both before any work is done
+    check_inputs(req)
+    prepare_output_dir(out_dir, (req.imu, req.gnss, req.truth))
     log = read_run(cfg, req)
     sol = MODEL_RUNS[req.model](cfg, log, req)
     out = write_solution(sol, out_dir)

@@ -42,11 +42,11 @@ def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarra
     rad, m) interpolated to its times — the times the states describe: with an estimated IMU
     time offset τ, the state the filter holds at its time t is the vehicle's at t + τ
     (``drift_m`` still picks its samples by the filter's own time: before the first fix after
-    an outage was used)."""
+    an outage was used). NaN outside the truth's time span: never scored by clamping."""
     t_state = sol.t if sol.time_offset is None else sol.t + sol.time_offset
-    lat = np.interp(t_state, truth_t, truth_llh[:, 0])
-    lon = np.interp(t_state, truth_t, truth_llh[:, 1])
-    r_n, r_e = radii_array(lat)
+    lat = truth_at(t_state, truth_t, truth_llh[:, 0])  # NaN where the truth has no sample
+    lon = truth_at(t_state, truth_t, truth_llh[:, 1])
+    r_n, r_e = radii_array(np.nan_to_num(lat))
     dn = (sol.llh[:, 0] - lat) * r_n
     de = (sol.llh[:, 1] - lon) * r_e * np.cos(lat)
     return np.hypot(dn, de)
@@ -67,7 +67,8 @@ def score_outages(
             m["not_scored"] = f"opens before the filter starts ({sol.info['start_s']:.1f} s)"
             out.append(m)
         else:
-            out.append(outage_metrics(sol.t, err_h, o, t_first_fix))
+            ok = np.isfinite(err_h)
+            out.append(outage_metrics(sol.t[ok], err_h[ok], o, t_first_fix))
     return out
 
 
@@ -79,7 +80,7 @@ def score_strapdown(
     after the start and per outage."""
     truth_llh = np.stack([np.radians(truth.lat_deg), np.radians(truth.lon_deg), truth.h_m], 1)
     err_h = horizontal_error(sol, truth.t - t0, truth_llh)
-    ok = sol.t >= sol.info["start_s"]
+    ok = (sol.t >= sol.info["start_s"]) & np.isfinite(err_h)
     return err_h, {
         "rms_horizontal_error_m": float(np.sqrt(np.mean(err_h[ok] ** 2))),
         "outages": score_outages(sol, err_h, outages, t_first),

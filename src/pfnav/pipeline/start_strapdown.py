@@ -53,6 +53,7 @@ from pfnav.nav.earth import OMEGA_IE, radii_array
 from pfnav.nav.frames import axis_map, rotation_rpy, static_mask
 from pfnav.nav.mechanization import q_from_euler, q_from_euler_array, q_to_dcm
 from pfnav.pipeline.read import read_inputs
+from pfnav.pipeline.resources import check_particle_memory
 from pfnav.pipeline.types import Fixes3D, GnssDegrade, Log
 
 
@@ -86,7 +87,6 @@ def sensor_frames(
         "mount_estimate": yaw_info,
         "time_origin_gpst_s": t0,
         "imu_time_base": log.time_info,
-        "input_counts": log.counts,
     }
     return imu.t - t0, w @ r.T, f @ r.T, fixes_ned(fx, t0), info
 
@@ -187,6 +187,9 @@ def start_ins(
     bg_sd = c.init_gyro_bias_sigma_dps if w_mean is not None else c.gyro_bias_turn_on_dps
     p0, gm = initial_covariance(c, model, pos_sd, lever_ned, heading_sd_deg, bg_sd)
     n_p = 1 if method == "ekf" else int(particles or cfg.filter.particles)
+    # each navigator's covariance three times over (its own, the update's, the resampled
+    # copy) and its nominal state
+    check_particle_memory(n_p, 3 * 8.0 * p0.shape[0] ** 2 + 1024, "strapdown RBPF")
     rng = np.random.default_rng(cfg.filter.seed if seed is None else seed)
     q = np.tile(q_from_euler(roll, pitch, yaw), (n_p, 1))
     vel0 = np.tile(v0, (n_p, 1))
