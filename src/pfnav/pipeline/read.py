@@ -149,9 +149,11 @@ def read_inputs(
     if len(imu) < 2:
         raise InputError(f"{imu_path}: fewer than two IMU samples inside --from/--to")
     if len(fixes) < 2:
+        if len(fixes_all) < 2:
+            raise InputError(f"{gnss_path}: fewer than two usable fixes ({len(fixes_all)})")
         raise InputError(
-            f"{gnss_path}: {len(fixes)} of {len(fixes_all)} fixes have quality 1.."
-            f"{cfg.gnss.max_quality} ([gnss] max_quality) inside --from/--to"
+            f"{gnss_path}: fewer than two fixes to use: {len(fixes)} of {len(fixes_all)} have "
+            f"quality 1..{cfg.gnss.max_quality} ([gnss] max_quality) inside --from/--to"
         )
     # the fixes' velocity (reported, or of the smoothed track) for the clock and the mount
     track = along_track(fixes, cfg.gnss)
