@@ -442,3 +442,76 @@ def test_property_cli_options(tmp_path_factory, drive3d, particles, outage, degr
             for x in np.genfromtxt(out / "solution.csv", delimiter=",", skip_header=1).ravel()
         )  # noqa: E501
         assert "NaN" not in json.dumps(s)
+
+
+@PROPS
+@given(ops=OPS, data=st.data())
+def test_property_nmea(tmp_path_factory, drive3d, ops, data):
+    from hostile_inputs import pos_to_nmea
+
+    d = tmp_path_factory.mktemp("nmea")
+    pos_to_nmea(drive3d / "gnss.pos", d / "clean.nmea")
+    lines = (d / "clean.nmea").read_text().splitlines()[:120]
+    p = d / "g.nmea"
+    p.write_text("\n".join(_mutate(lines, ops, data)) + "\n")
+    fx = _promise(lambda q: validate_fixes(read_nmea(q)), p)
+    if fx is not None:
+        assert np.all(np.isfinite(fx.lat_deg)) and np.all(np.isfinite(fx.h_m))
+        assert fx.vel_enu_mps is None or np.all(np.isfinite(fx.vel_enu_mps))
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck))
+@given(data=st.data(), edits=st.integers(1, 8))
+def test_property_ubx(tmp_path_factory, edits, data):
+    src = require_data("walk0827/gnss_1730.ubx").read_bytes()[:60_000]
+    buf = bytearray(src)
+    for _ in range(edits):
+        i = data.draw(st.integers(0, len(buf) - 1))
+        kind = data.draw(st.sampled_from(["flip", "delete", "insert"]))
+        if kind == "flip":
+            buf[i] ^= data.draw(st.integers(1, 255))
+        elif kind == "delete":
+            del buf[i : i + data.draw(st.integers(1, 50))]
+        else:
+            buf[i:i] = data.draw(st.binary(min_size=1, max_size=40))
+    p = tmp_path_factory.mktemp("ubx") / "g.ubx"
+    p.write_bytes(bytes(buf))
+    fx = _promise(lambda q: validate_fixes(read_fixes(q, "ubx")), p)
+    if fx is not None:
+        assert np.all(np.isfinite(fx.lat_deg)) and np.all(np.isfinite(fx.vel_enu_mps))
+
+
+@PROPS
+@given(ops=OPS, data=st.data())
+def test_property_generic_imu_csv(tmp_path_factory, drive3d, ops, data):
+    from pfnav.config import ImuConfig
+    from pfnav.io.imu_logs import read_imu_log
+    from pfnav.io.validate import validate_imu
+
+    lines = (drive3d / "imu.csv").read_text().splitlines()[:300]
+    p = tmp_path_factory.mktemp("imu") / "imu.csv"
+    p.write_text("\n".join(_mutate(lines, ops, data)) + "\n")
+    cfg = ImuConfig(format="generic-csv")
+    imu = _promise(lambda q: validate_imu(read_imu_log(q, cfg)[0], cfg.max_gap_s), p)
+    if imu is not None:
+        assert np.all(np.isfinite(imu.f_m_s2)) and np.all(np.isfinite(imu.w_rad_s))
+        assert imu.rows_read - len(imu) <= sum(imu.skipped.values())
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+@given(ops=OPS, data=st.data())
+def test_property_timetag_imu_csv(tmp_path_factory, ops, data):
+    from pfnav.config import load_config
+    from pfnav.io.imu_logs import read_imu_log
+    from pfnav.io.validate import validate_imu
+
+    src = require_data("drive0708/imu_1934.csv")
+    cfg = load_config(Path(__file__).resolve().parents[1] / "examples" / "drive0708.toml").imu
+    lines = src.read_text().splitlines()[:3000]
+    d = tmp_path_factory.mktemp("tag")
+    p = d / "imu.csv"
+    p.write_text("\r\n".join(_mutate(lines, ops, data)) + "\r\n")
+    (d / "imu.csv.tag").write_bytes(src.with_name(src.name + ".tag").read_bytes())
+    imu = _promise(lambda q: validate_imu(read_imu_log(q, cfg)[0], cfg.max_gap_s), p)
+    if imu is not None:
+        assert np.all(np.isfinite(imu.f_m_s2)) and np.all(np.isfinite(imu.w_rad_s))
