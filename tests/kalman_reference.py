@@ -91,3 +91,75 @@ def reference_kf(imu_t, acc, gnss_t, gnss_d):
         means[k] = x[:4]
         var[k] = np.diag(p)[:4]
     return means, var
+
+
+def reference_fixed_point(imu_t, acc, gnss_t, gnss_d, k_fix):
+    """The smoothed mean and variance of d, v, a, b at IMU sample ``k_fix`` given all the data,
+    by fixed-point smoothing: the exact filter above on the state augmented with a copy of
+    x(t_k) frozen from that sample on (no motion, no noise), whose estimate at the end is the
+    smoothed one (Gelb 1974, §5.2) — a way to the smoothed law that shares nothing with a
+    backward pass."""
+    n = 5
+    x = np.zeros(2 * n)
+    p = np.zeros((2 * n, 2 * n))
+    p[:n, :n] = np.diag([D_SIG**2, V_SIG**2, 0.0, SIG_B**2, SIG_E**2])
+    g = 0
+    t_fix_prev = None
+
+    def freeze():
+        # the copy takes the state as it is now: x' = x, with their covariances
+        x[n:] = x[:n]
+        p[n:, :] = 0.0
+        p[:, n:] = 0.0
+        p[n:, :n] = p[:n, :n]
+        p[:n, n:] = p[:n, :n]
+        p[n:, n:] = p[:n, :n]
+
+    frozen = False
+    for k in range(imu_t.size):
+        t_prev = imu_t[k - 1] if k else imu_t[0]
+        while g < gnss_t.size and gnss_t[g] <= imu_t[k]:
+            if gnss_t[g] < imu_t[0]:
+                g += 1
+                continue
+            if t_fix_prev is not None:
+                be = math.exp(-(gnss_t[g] - t_fix_prev) / TAU_E)
+                f = np.eye(2 * n)
+                f[4, 4] = be
+                x = f @ x
+                p = f @ p @ f.T
+                p[4, 4] += SIG_E**2 * (1 - be * be)
+            t_fix_prev = gnss_t[g]
+            tau = gnss_t[g] - t_prev
+            h = np.zeros(2 * n)
+            h[:5] = [1.0, tau, 0.5 * tau * tau, 0.0, 1.0]
+            s = h @ p @ h + SIG_W**2
+            kg = p @ h / s
+            x = x + kg * (gnss_d[g] - h @ x)
+            p = p - np.outer(kg, h @ p)
+            g += 1
+        if k > 0:
+            if k == k_fix + 1 and not frozen:
+                # the fixes that fall after t_k measure the state at t_k (the filter's own
+                # model): the copy is taken once they are in, before the motion
+                freeze()
+                frozen = True
+            dt = imu_t[k] - t_prev
+            bb = math.exp(-dt / TAU_B)
+            f = np.eye(2 * n)
+            f[0, 1], f[0, 2], f[1, 2], f[3, 3] = dt, 0.5 * dt * dt, dt, bb
+            q = np.zeros((2 * n, 2 * n))
+            q[:n, :n] = np.diag([0.0, Q_V**2 * dt, Q_J**2 * dt, SIG_B**2 * (1 - bb * bb), 0.0])
+            if k == 1:
+                q[2, 2] += A_SIG**2
+            x = f @ x
+            p = f @ p @ f.T + q
+            h = np.zeros(2 * n)
+            h[[2, 3]] = 1.0
+            s = h @ p @ h + N_A**2 / dt
+            kg = p @ h / s
+            x = x + kg * (acc[k] - h @ x)
+            p = p - np.outer(kg, h @ p)
+    if not frozen:
+        return x[:4], np.diag(p)[:4]
+    return x[n : n + 4], np.diag(p)[n : n + 4]

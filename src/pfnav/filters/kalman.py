@@ -207,6 +207,70 @@ def ukf_acc_update(x: np.ndarray, p: np.ndarray, gamma: float, r: float, flags: 
 
 
 @njit(cache=True)
+def _record(x, p, kind, a, b, k, rec_x, rec_p, rec_par, rec_step, rec_n) -> None:
+    i = rec_n[0]
+    rec_x[i] = x
+    rec_p[i] = p
+    rec_par[i, 0], rec_par[i, 1], rec_par[i, 2] = kind, a, b
+    rec_step[i] = k
+    rec_n[0] = i + 1
+
+
+@njit(cache=True)
+def prediction_matrices(x: np.ndarray, par: np.ndarray, theta: np.ndarray, f, q) -> None:
+    """F and Q of a recorded prediction (:func:`kalman_steps`) from the state before it: the
+    GNSS error's move between fixes, or the motion over a step (whose Q depends on S)."""
+    n = x.size
+    for i in range(n):
+        for j in range(n):
+            f[i, j] = 1.0 if i == j else 0.0
+            q[i, j] = 0.0
+    if par[0] == 0.0:
+        f[E, E] = par[1]
+        q[E, E] = par[2] * par[2]
+    else:
+        kalman_transition(par[1], theta, x[S], par[2], f, q)
+        f[E, E] = 1.0
+
+
+@njit(cache=True)
+def rts_backward(
+    rec_x: np.ndarray,
+    rec_p: np.ndarray,
+    rec_par: np.ndarray,
+    theta: np.ndarray,
+    x_end: np.ndarray,
+    p_end: np.ndarray,
+    sm_x: np.ndarray,
+    sm_var: np.ndarray,
+) -> None:
+    """The Rauch–Tung–Striebel pass over the recorded predictions, last to first: the
+    smoothed state before prediction i is x⁺ + C (xˢ − x⁻), its covariance P⁺ + C (Pˢ − P⁻) Cᵀ,
+    C = P⁺ Fᵀ (P⁻)⁺ (a pseudo-inverse: a state held fixed has no variance), where xˢ, Pˢ are
+    the smoothed state after it — the one before the next prediction, the updates between
+    them changing no time. Fills ``sm_x`` and ``sm_var`` (the diagonal) per record."""
+    n = x_end.size
+    xs = x_end.copy()
+    ps = p_end.copy()
+    f = np.zeros((n, n))
+    q = np.zeros((n, n))
+    for i in range(rec_x.shape[0] - 1, -1, -1):
+        xp = rec_x[i]
+        pp = rec_p[i]
+        prediction_matrices(xp, rec_par[i], theta, f, q)
+        x_minus = f @ xp
+        p_minus = f @ pp @ f.T + q
+        c = pp @ f.T @ np.linalg.pinv(p_minus)
+        xs = xp + c @ (xs - x_minus)
+        ps = pp + c @ (ps - p_minus) @ c.T
+        ps = 0.5 * (ps + ps.T)
+        project_scale(xs, ps, theta[TH_S_MIN], theta[TH_S_MAX])
+        sm_x[i] = xs
+        for j in range(n):
+            sm_var[i, j] = max(ps[j, j], 0.0)
+
+
+@njit(cache=True)
 def kalman_steps(
     x: np.ndarray,
     p: np.ndarray,
@@ -220,13 +284,24 @@ def kalman_steps(
     out_mean: np.ndarray,
     out_std: np.ndarray,
     flags: np.ndarray,
+    rec_x: np.ndarray,
+    rec_p: np.ndarray,
+    rec_par: np.ndarray,
+    rec_step: np.ndarray,
+    rec_n: np.ndarray,
 ) -> int:
     """Run an EKF (or UKF) over K prepared steps; returns the number of gated fixes.
 
     After ``gate_release`` fixes in a row have been rejected the next is taken whatever its
     innovation (``gate_run[0]`` carries the count between calls): a filter that has drifted
-    away would otherwise reject every good fix for ever."""
+    away would otherwise reject every good fix for ever.
+
+    For the smoother (``rec_x`` with rows; none: no recording) every prediction is recorded
+    as it starts: the filtered state and covariance before it, what it was (``rec_par``: 0 and
+    β, drive for the GNSS error's move between fixes; 1 and dt, the extra acceleration
+    variance for the motion) and the step it happened in; ``rec_n[0]`` counts them."""
     dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
+    record = rec_x.shape[0] > 0
 
     f = np.zeros((N_KF, N_KF))
     q = np.zeros((N_KF, N_KF))
@@ -236,6 +311,8 @@ def kalman_steps(
         for j in range(fix_lo[k], fix_hi[k]):
             if np.isfinite(gnss_state[0]):
                 be, qe = gnss_error_step(fix_t[j] - gnss_state[0], theta)
+                if record:
+                    _record(x, p, 0.0, be, qe, k, rec_x, rec_p, rec_par, rec_step, rec_n)
                 gnss_error_predict(x, p, be, qe)
             gnss_state[0] = fix_t[j]
             gnss_jacobian_row(fix_tau[j], h)
@@ -253,6 +330,8 @@ def kalman_steps(
             gate_run[0] = 0
             kf_scalar_update(x, p, h, fix_var[j], nu)
         if use_acc[k]:
+            if record:
+                _record(x, p, 1.0, dt[k], var_a_extra[k], k, rec_x, rec_p, rec_par, rec_step, rec_n)
             kalman_transition(dt[k], theta, x[S], var_a_extra[k], f, q)
             f[E, E] = 1.0  # e moves only at fixes
             kf_predict(x, p, f, q)
@@ -294,6 +373,7 @@ class KalmanFilter(SequentialFilter):
         d0: float | None = None,
         v0: float | None = None,
         gate_release: int = 8,
+        smooth: bool = False,
     ) -> None:
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
@@ -310,11 +390,22 @@ class KalmanFilter(SequentialFilter):
         self.p[:N_STATES, :N_STATES] = cov
         self.p[E, E] = model.gnss_gm_sigma_m**2
         self.gated = 0
+        self.smooth = bool(smooth)
+        self._records: list[tuple] = []  # per block: x⁺, P⁺, what, step (global)
+        self._n_out = 0
 
     def _run(self, plan: StepPlan) -> FilterResult:
         k = plan.t.size
         mean = np.empty((k, N_STATES))
         std = np.empty((k, N_STATES))
+        cap = (k + plan.fix_t.size) if self.smooth else 0
+        rec = (
+            np.empty((cap, N_KF)),
+            np.empty((cap, N_KF, N_KF)),
+            np.empty((cap, 3)),
+            np.empty(cap, dtype=np.int64),
+            np.zeros(1, dtype=np.int64),
+        )
         gated = kalman_steps(
             self.x,
             self.p,
@@ -328,7 +419,12 @@ class KalmanFilter(SequentialFilter):
             mean,
             std,
             self._flags,
+            *rec,
         )
+        if self.smooth:
+            n = int(rec[4][0])
+            self._records.append((rec[0][:n], rec[1][:n], rec[2][:n], rec[3][:n] + self._n_out))
+        self._n_out += k
         self.gated += gated
         mix = {
             float(ts): (np.ones(1), mean[i : i + 1, 0].copy(), std[i : i + 1, 0].copy())
@@ -344,3 +440,33 @@ class KalmanFilter(SequentialFilter):
             gated=gated,
             negative_pivots=int(self._flags[0]),
         )
+
+    def smoothed(self) -> tuple[np.ndarray, np.ndarray]:
+        """The Rauch–Tung–Striebel smoothed means and standard deviations (K, 5) of every
+        output so far, each given all the data (:func:`rts_backward` over the recorded
+        predictions). Needs ``smooth=True``. Memory: one 6-vector and 6×6 matrix per IMU
+        sample and fix, 330 B: an hour at 100 Hz is 120 MB."""
+        if not self.smooth:
+            raise ValueError("the filter was not built with smooth=True")
+        if self._records:
+            rx, rp, rpar, rstep = (np.concatenate(c) for c in zip(*self._records, strict=True))
+        else:
+            rx, rp, rpar = np.empty((0, N_KF)), np.empty((0, N_KF, N_KF)), np.empty((0, 3))
+            rstep = np.empty(0, dtype=np.int64)
+        sm_x = np.empty_like(rx)
+        sm_var = np.empty_like(rx)
+        rts_backward(rx, rp, rpar, self.theta, self.x, self.p, sm_x, sm_var)
+        # output j is the state before the first motion after it (the fixes between take
+        # the state at its time); after the last motion, the final filtered state
+        motion = np.nonzero(rpar[:, 0] == 1.0)[0]
+        pos = np.searchsorted(rstep[motion], np.arange(self._n_out), side="right")
+        mean = np.empty((self._n_out, N_STATES))
+        var = np.empty((self._n_out, N_STATES))
+        has = pos < motion.size
+        node = motion[np.minimum(pos, max(motion.size - 1, 0))]
+        if has.any():
+            mean[has] = sm_x[node[has], :N_STATES]
+            var[has] = sm_var[node[has], :N_STATES]
+        mean[~has] = self.x[:N_STATES]
+        var[~has] = np.maximum(np.diag(self.p)[:N_STATES], 0.0)
+        return mean, np.sqrt(var)

@@ -1,0 +1,41 @@
+"""Smoothers: each given all the data, checked against an independent way to the same law."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from kalman_reference import linear_model, reference_fixed_point, reference_kf
+
+from pfnav.config import SimulationConfig
+from pfnav.filters.kalman import KalmanFilter
+from pfnav.sim.drive1d import simulate
+
+
+@pytest.fixture(scope="module")
+def linear_case():
+    sim = simulate(SimulationConfig(duration_s=25.0, scale_turn_on=0.0, scale_sigma=0.0), 7)
+    keep = ~((sim.gnss_t > 14.0) & (sim.gnss_t < 19.0))  # an outage: where smoothing pays
+    return sim, sim.gnss_t[keep], sim.gnss_d[keep]
+
+
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_rts_equals_fixed_point_smoothing_on_the_linear_gaussian_case(linear_case, kind):
+    sim, gt, gd = linear_case
+    kf = KalmanFilter(linear_model(), kind, smooth=True)
+    res = kf.process(sim.imu_t, sim.acc_x, gt, gd, np.full(gt.size, 0.5**2))
+    mean, std = kf.smoothed()
+    ref_mean, ref_var = reference_kf(sim.imu_t, sim.acc_x, gt, gd)
+    # the forward pass is the reference filter; the smoother must then be the fixed-point one
+    np.testing.assert_allclose(res.mean[:, :4], ref_mean, atol=1e-6)
+    for t in (3.0, 14.5, 16.5, 18.9, 24.9):
+        k = int(np.searchsorted(sim.imu_t, t))
+        m_fp, v_fp = reference_fixed_point(sim.imu_t, sim.acc_x, gt, gd, k)
+        sd = np.sqrt(v_fp)
+        # the same Gaussian to rounding: means within 1e-6 of a σ, σ within 1e-6 relative
+        assert np.all(np.abs(mean[k, :4] - m_fp) <= 1e-6 * sd + 1e-9), (t, mean[k, :4], m_fp)
+        np.testing.assert_allclose(std[k, :4], sd, rtol=1e-6, atol=1e-12)
+    # smoothing never knows less than filtering, and the last sample is the filter's
+    assert np.all(std <= res.std + 1e-12)
+    np.testing.assert_allclose(mean[-1], res.mean[-1], atol=1e-12)
+    inside = (sim.imu_t > 15.0) & (sim.imu_t < 18.0)
+    assert np.mean(std[inside, 0]) < 0.8 * np.mean(res.std[inside, 0])
