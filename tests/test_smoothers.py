@@ -39,3 +39,41 @@ def test_rts_equals_fixed_point_smoothing_on_the_linear_gaussian_case(linear_cas
     np.testing.assert_allclose(mean[-1], res.mean[-1], atol=1e-12)
     inside = (sim.imu_t > 15.0) & (sim.imu_t < 18.0)
     assert np.mean(std[inside, 0]) < 0.8 * np.mean(res.std[inside, 0])
+
+
+def test_run_smooth_end_to_end(short_drive_files, tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from pfnav.cli import app
+
+    d, out = short_drive_files, tmp_path / "run"
+    args = ["run", "--imu", d / "imu.csv", "--gnss", d / "gnss.csv", "--truth", d / "truth.csv"]
+    args += ["--filter", "ekf", "--outage", "15:15", "--smooth", "--out", out]
+    r = CliRunner().invoke(app, [str(a) for a in args])
+    assert r.exit_code == 0, r.output
+    fwd = np.genfromtxt(out / "solution.csv", delimiter=",", names=True)
+    sm = np.genfromtxt(out / "solution_smoothed.csv", delimiter=",", names=True)
+    assert fwd.dtype.names == sm.dtype.names and fwd.size == sm.size
+    assert np.all(sm["d_std"] <= fwd["d_std"] + 1e-12)
+    s = json.loads((out / "summary.json").read_text())
+    o = s["outages"][0]
+    # through a 15 s outage the smoother, pinned at both ends, stays far closer than the
+    # forward pass drifts (seed 3: 1.56 m against an 11.6 m drift)
+    assert o["smoothed_max_error_m"] < 0.5 * o["max_error_m"]
+    assert s["smoothed"]["rmse_position_m"] < s["rmse_position_m"]
+    assert 0.5 < s["smoothed"]["coverage_2sigma_position"] <= 1.0
+
+
+@pytest.mark.parametrize("extra", [["--filter", "pf"], ["--model", "strapdown"]])
+def test_smooth_where_there_is_no_smoother_yet_is_one_line(short_drive_files, tmp_path, extra):
+    from typer.testing import CliRunner
+
+    from pfnav.cli import app
+
+    d = short_drive_files
+    args = ["run", "--imu", d / "imu.csv", "--gnss", d / "gnss.csv", "--smooth", *extra]
+    r = CliRunner().invoke(app, [str(a) for a in args + ["--out", tmp_path / "o"]])
+    err = r.stderr if r.stderr_bytes is not None else r.output
+    assert r.exit_code == 2 and len(err.strip().splitlines()) == 1, err

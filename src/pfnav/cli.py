@@ -174,11 +174,19 @@ def _summary_table(summary: dict) -> RichTable:
     ):
         if key in summary:
             tab.add_row(label, f"{summary[key]:.3f}")
+    for key, label in (
+        ("rmse_position_m", "RMSE position, smoothed [m]"),
+        ("coverage_2sigma_position", "2σ coverage, smoothed"),
+    ):
+        if key in summary.get("smoothed", {}):
+            tab.add_row(label, f"{summary['smoothed'][key]:.3f}")
     for o in summary.get("outages", []):
         rec = "never" if o["recovery_s"] is None else f"{o['recovery_s']:.2f} s"
+        sm = o.get("smoothed_max_error_m")
         tab.add_row(
             f"outage {o['start_s']:g}+{o['length_s']:g} s",
-            f"drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m, recovery {rec}",
+            f"drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m, recovery {rec}"
+            + ("" if sm is None else f"; smoothed max {sm:.2f} m"),
         )
     return tab
 
@@ -227,6 +235,13 @@ def run(
     model: Annotated[
         str, typer.Option(help="along-track (the paper's 1-D model) | strapdown (3-D INS)")
     ] = "along-track",
+    smooth: Annotated[
+        bool,
+        typer.Option(
+            help="also the smoothed solution (each instant given all the data): "
+            "solution_smoothed.*, a track layer, summary 'smoothed'"
+        ),
+    ] = False,
 ) -> None:
     """Fuse an IMU log with GNSS fixes; write solution, summary and figures."""
     from pfnav.pipeline.run import run as run_pipeline
@@ -261,6 +276,7 @@ def run(
             [Outage.parse(o) for o in (outage or [])],
             (from_s, to_s),
             GnssDegrade.parse(gnss_degrade, cfg.filter.seed),
+            smooth,
         )
         sol = run_pipeline(cfg, req, out, draw_solution if figures else None)
     except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:

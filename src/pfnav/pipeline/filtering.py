@@ -21,12 +21,15 @@ from pfnav.filters.particle import (
     warm_up,
 )
 from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
-from pfnav.filters.sequential import SequentialFilter, initial_guess
+from pfnav.filters.sequential import FilterResult, SequentialFilter, initial_guess
 from pfnav.io.tables import InputError
 from pfnav.models.along_track import GS_RELEASES, AlongTrackModel
 from pfnav.pipeline.resources import check_particle_memory
 from pfnav.pipeline.start_strapdown import InsStart, start_ins
 from pfnav.pipeline.types import Fixes3D, FusionRun, InsSolution
+
+# the along-track filters with a smoother
+SMOOTHED_METHODS = ("ekf", "ukf")
 
 
 def build_filter(
@@ -35,8 +38,10 @@ def build_filter(
     d0: float | None = None,
     v0: float | None = None,
     particles: int | None = None,
+    smooth: bool = False,
 ) -> SequentialFilter:
-    """The along-track filter ``cfg.filter.method`` names, on the model of ``cfg.model``."""
+    """The along-track filter ``cfg.filter.method`` names, on the model of ``cfg.model``;
+    ``smooth``: one that keeps what its smoother needs."""
     model = model or AlongTrackModel.from_config(cfg.model)
     settings = ParticleFilterSettings.from_config(cfg.filter)
     if particles is not None:
@@ -46,7 +51,9 @@ def build_filter(
         return ParticleFilter(model, settings, d0, v0)
     if method == "rbpf":
         return RaoBlackwellisedParticleFilter(model, settings, d0, v0)
-    return KalmanFilter(model, method, cfg.filter.gnss_gate, d0, v0, cfg.filter.gnss_gate_release)
+    return KalmanFilter(
+        model, method, cfg.filter.gnss_gate, d0, v0, cfg.filter.gnss_gate_release, smooth
+    )
 
 
 def sample_counts(counts: dict | None, keep, gnss_t, imu_t) -> dict:
@@ -79,12 +86,19 @@ def filter_along_track(
     gnss_std: np.ndarray | None = None,
     outages: list[Outage] | None = None,
     counts: dict | None = None,
+    smooth: bool = False,
 ) -> FusionRun:
     """The along-track filter over a log's arrays: IMU times [s, strictly increasing] and
     forward specific force [m/s²]; fix times [s], along-track positions [m] and optional σ
     [m], less those inside ``outages``. The summary holds the run's settings, counts and
-    start; :func:`pfnav.pipeline.score.score_along_track` adds the truth's scores."""
+    start; :func:`pfnav.pipeline.score.score_along_track` adds the truth's scores. ``smooth``:
+    the smoothed solution too (``FusionRun.smoothed``; the Kalman filters' RTS)."""
     outages = outages or []
+    if smooth and cfg.filter.method not in SMOOTHED_METHODS:
+        raise InputError(
+            f"--smooth: the along-track {cfg.filter.method} has no smoother yet; the Kalman "
+            f"filters have ({', '.join(SMOOTHED_METHODS)})"
+        )
     if imu_t.size < 2:
         raise InputError("the IMU data has fewer than two usable samples")
     if gnss_t.size == 0:
@@ -100,11 +114,18 @@ def filter_along_track(
     d0, v0 = initial_guess(gnss_t[keep], gnss_d[keep])
     warm_up(lambda: build_filter(cfg, model, d0, v0, particles=4))
     wall0 = time.perf_counter()
-    filt = build_filter(cfg, model, d0, v0)
+    filt = build_filter(cfg, model, d0, v0, smooth=smooth)
     res = run_filter(
         filt, imu_t, acc_x, gnss_t[keep], gnss_d[keep], var, tuple(cfg.filter.snapshots_s)
     )
     wall = time.perf_counter() - wall0
+    smoothed, wall_s = None, 0.0
+    if smooth:
+        tic = time.perf_counter()
+        mean, std = filt.smoothed()
+        wall_s = time.perf_counter() - tic
+        k = res.t.size
+        smoothed = FilterResult(res.t, mean, std, np.ones(k), np.zeros(k, dtype=bool))
     duration = float(imu_t[-1] - imu_t[0])
     summary: dict = {
         "settings": cfg.model_dump(exclude={"simulation"}),
@@ -129,7 +150,9 @@ def filter_along_track(
             "sigma_v_mps": cfg.model.prior_v_sigma,
         },
     }
-    return FusionRun(res, gnss_t, gnss_d, keep, outages, summary)
+    if smooth:
+        summary["smoother_runtime_s"] = wall_s
+    return FusionRun(res, gnss_t, gnss_d, keep, outages, summary, smoothed=smoothed)
 
 
 def filter_ins(s: InsStart) -> InsSolution:

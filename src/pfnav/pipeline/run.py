@@ -82,8 +82,9 @@ def run_along_track(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     _, model_info = log_model_settings(cfg, alog)
     cfg, d_in, d_std = degraded_inputs(cfg, alog, req.degrade)
     run = filter_along_track(
-        cfg, alog.imu_t, alog.f_fwd, alog.gnss_t, d_in, d_std, req.outages, alog.counts
-    )
+        cfg, alog.imu_t, alog.f_fwd, alog.gnss_t, d_in, d_std, req.outages, alog.counts,
+        smooth=req.smooth,
+    )  # fmt: skip
     err = score_along_track(run, alog.truth)
     s = run.summary
     s["inputs"] = req.paths()
@@ -136,6 +137,8 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     method = req.method or "ekf"
     if method not in ("ekf", "rbpf"):
         raise InputError(f"--model strapdown runs --filter ekf or rbpf, not {method!r}")
+    if req.smooth:
+        raise InputError("--smooth: the strapdown model has no smoother yet")
     t, w, f, fixes, info = sensor_frames(cfg, log)  # start: the platform frame
     fed = fixes
     if req.degrade is not None:

@@ -34,7 +34,35 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
     run.truth_gnss_d = truth_at(run.gnss_t, truth["t"], truth["d"])
     gnss_err = run.gnss_d - run.truth_gnss_d
     summary["rmse_gnss_only_m"] = rmse(gnss_err[np.isfinite(gnss_err)])
+    if run.smoothed is not None:
+        sm = run.smoothed
+        err_s = sm.mean[:, 0] - d_true
+        scores = {
+            "rmse_position_m": rmse(err_s[ok]),
+            "coverage_2sigma_position": coverage(err_s[ok], sm.std[ok, 0]),
+        }
+        if "v" in truth:
+            v_err = sm.mean[:, 1] - truth_at(sm.t, truth["t"], truth["v"])
+            scores["rmse_velocity_mps"] = rmse(v_err[ok])
+        summary["smoothed"] = scores
+        for o, m in zip(run.outages, summary["outages"], strict=True):
+            m["smoothed_max_error_m"] = window_max(res.t[ok], err_s[ok], o, t_first)
     return err
+
+
+def window_max(t: np.ndarray, err: np.ndarray, outage: Outage, t_first_fix: float) -> float:
+    """The largest |error| [m] inside an outage window (NaN when no sample falls in it)."""
+    a, b = outage.window(t_first_fix)
+    inside = (t >= a) & (t <= b)
+    return float(np.abs(err[inside]).max()) if inside.any() else float("nan")
+
+
+def smoothed_error(run: FusionRun) -> np.ndarray | None:
+    """The smoothed along-track position error [m] at the run's times (None without a
+    smoother or a truth)."""
+    if run.smoothed is None or run.truth is None:
+        return None
+    return run.smoothed.mean[:, 0] - truth_at(run.smoothed.t, run.truth["t"], run.truth["d"])
 
 
 def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarray) -> np.ndarray:

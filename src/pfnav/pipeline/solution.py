@@ -3,23 +3,34 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pymap3d
 
 from pfnav.models.along_track import STATE_NAMES
+from pfnav.pipeline.score import smoothed_error
 from pfnav.pipeline.types import Fixes3D, FusionRun, GeoTrack, InsSolution, Solution
 
 
-def solution_along_track(run: FusionRun, alog, error: np.ndarray | None = None) -> Solution:
-    """The along-track solution: run time [s], each state with its σ, the ESS; on a sensor
-    log (``alog.track`` set) the fused distance put back on the map along the fixes' track
-    (its σ as each axis's)."""
-    res = run.result
+def _columns_along_track(res) -> dict[str, np.ndarray]:
     cols: dict[str, np.ndarray] = {"t": res.t}
     for j, name in enumerate(STATE_NAMES):
         cols[name] = res.mean[:, j]
         cols[f"{name}_std"] = res.std[:, j]
     cols["ess"] = res.ess
+    return cols
+
+
+def solution_along_track(
+    run: FusionRun, alog, error: np.ndarray | None = None, smoothed: bool = True
+) -> Solution:
+    """The along-track solution: run time [s], each state with its σ, the ESS; on a sensor
+    log (``alog.track`` set) the fused distance put back on the map along the fixes' track
+    (its σ as each axis's). With a smoother, ``Solution.smoothed`` is the same table of
+    the smoothed states."""
+    res = run.result
+    cols = _columns_along_track(res)
     t_first = float(run.gnss_t[0])
     windows = [o.window(t_first) for o in run.outages]
     track, t0 = None, 0.0
@@ -41,7 +52,13 @@ def solution_along_track(run: FusionRun, alog, error: np.ndarray | None = None) 
             [(a + t0, b + t0) for a, b in windows],
             mode=f"along-track {run.summary['filter']} fused with GNSS",
         )
-    return Solution("along-track", cols, run.summary, t0, track, windows, error, run)
+    sol = Solution("along-track", cols, run.summary, t0, track, windows, error, run)
+    if smoothed and run.smoothed is not None:
+        as_run = replace(run, result=run.smoothed, smoothed=None)
+        sol.smoothed = solution_along_track(as_run, alog, smoothed_error(run), smoothed=False)
+        if sol.smoothed.track is not None:
+            sol.smoothed.track.mode = f"along-track {run.summary['filter']}, RTS-smoothed"
+    return sol
 
 
 def solution_strapdown(

@@ -59,6 +59,7 @@ class RunRequest:
     outages: list[Outage] = field(default_factory=list)
     span: tuple[float | None, float | None] | None = None
     degrade: GnssDegrade | None = None
+    smooth: bool = False  # also the smoothed solution: every instant given all the data
 
     def paths(self) -> dict:
         return {
@@ -124,6 +125,7 @@ class FusionRun:
     summary: dict
     truth: dict[str, np.ndarray] | None = None
     truth_gnss_d: np.ndarray | None = None
+    smoothed: FilterResult | None = None  # the smoother's, at the same times
 
 
 @dataclass
@@ -197,3 +199,4 @@ class Solution:
     error: np.ndarray | None = None
     result: FusionRun | InsSolution | None = None
     extra: dict = field(default_factory=dict)
+    smoothed: Solution | None = None  # the same table from the smoother, when asked for

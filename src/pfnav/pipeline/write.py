@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from pfnav.io.tables import write_csv, write_json
 from pfnav.io.writers import (
     track_layers,
@@ -19,16 +21,13 @@ from pfnav.io.writers import (
 from pfnav.pipeline.types import Solution
 
 
-def write_solution(sol: Solution, out_dir: str | Path) -> Path:
-    """Write the solution's files into ``out_dir`` (made if missing); returns it."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "solution.csv", sol.columns)
-    write_parquet(out / "solution.parquet", sol.columns)
+def _write_table(sol: Solution, out: Path, stem: str) -> None:
+    write_csv(out / f"{stem}.csv", sol.columns)
+    write_parquet(out / f"{stem}.parquet", sol.columns)
     g = sol.track
     if g is not None:
         write_rtklib_pos(
-            out / "solution.pos",
+            out / f"{stem}.pos",
             g.t_gpst,
             g.lat_deg,
             g.lon_deg,
@@ -38,9 +37,31 @@ def write_solution(sol: Solution, out_dir: str | Path) -> Path:
             vel_std_enu_mps=g.vel_std_enu_mps,
             **({"mode": g.mode} if g.mode else {}),
         )
+
+
+def write_solution(sol: Solution, out_dir: str | Path) -> Path:
+    """Write the solution's files into ``out_dir`` (made if missing); returns it. A smoothed
+    solution goes beside the forward one (``solution_smoothed.*``, the same columns) and into
+    the track files as a layer of its own."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_table(sol, out, "solution")
+    if sol.smoothed is not None:
+        _write_table(sol.smoothed, out, "solution_smoothed")
+    g = sol.track
+    if g is not None:
         layers = track_layers(
             g.fix_lat_deg, g.fix_lon_deg, g.t_gpst, g.lat_deg, g.lon_deg, g.windows_gpst
         )
+        if sol.smoothed is not None and sol.smoothed.track is not None:
+            s = sol.smoothed.track
+            layers.append(
+                {
+                    "name": "smoothed track",
+                    "kind": "line",
+                    "coords": np.stack([s.lon_deg[::10], s.lat_deg[::10]], axis=1),
+                }
+            )
         write_geojson(out / "track.geojson", layers)
         write_kml(out / "track.kml", layers)
     write_json(out / "summary.json", sol.summary)

@@ -91,6 +91,18 @@ def fig2_states(run: FusionRun, path: Path) -> None:
     plt.close(fig)
 
 
+def _plot_smoothed(ax, run: FusionRun, sel: np.ndarray | None = None) -> None:
+    """The smoothed error and its ±2σ, where the run has a smoother and a truth."""
+    sm = run.smoothed
+    if sm is None or run.truth is None:
+        return
+    sel = np.ones(sm.t.size, bool) if sel is None else sel
+    err = sm.mean[:, 0] - truth_at(sm.t, run.truth["t"], run.truth["d"])
+    t, e, s = sm.t[sel], err[sel], sm.std[sel, 0]
+    ax.fill_between(t, e - 2 * s, e + 2 * s, color="tab:green", alpha=0.15, label="smoothed ±2σ")
+    ax.plot(t, e, color="tab:green", lw=1.0, label="smoothed")
+
+
 def fig3_position(run: FusionRun, path: Path) -> None:
     """Position error of the fused estimate and of GNSS alone (or position, without truth)."""
     res = run.result
@@ -111,6 +123,7 @@ def fig3_position(run: FusionRun, path: Path) -> None:
             alpha=0.15,
             label="±2σ",
         )
+        _plot_smoothed(ax, run)
         ax.set_ylabel("position error [m]")
     else:
         ax.plot(run.gnss_t, run.gnss_d, ".", ms=2, color="tab:orange", label="GNSS")
@@ -148,6 +161,7 @@ def fig4_outage(run: FusionRun, path: Path) -> None:
                 label="±2σ",
             )
             axis.plot(res.t[sel], err[sel], color="tab:blue", label="error")
+            _plot_smoothed(axis, run, sel)
             axis.axvspan(a0, a1, color="0.85", zorder=0)
             axis.axhline(0, color="k", lw=0.5)
         k_end = end_index(res.t, a1)
