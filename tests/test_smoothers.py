@@ -77,3 +77,37 @@ def test_smooth_where_there_is_no_smoother_yet_is_one_line(short_drive_files, tm
     r = CliRunner().invoke(app, [str(a) for a in args + ["--out", tmp_path / "o"]])
     err = r.stderr if r.stderr_bytes is not None else r.output
     assert r.exit_code == 2 and len(err.strip().splitlines()) == 1, err
+
+
+def test_strapdown_rts_beats_the_forward_pass_inside_an_outage():
+    from pfnav.config import Simulation3DConfig, load_config
+    from pfnav.evaluate.outages import Outage
+    from pfnav.pipeline.filtering import filter_ins
+    from pfnav.pipeline.score import horizontal_error, window_max
+    from pfnav.pipeline.start_strapdown import start_ins
+    from pfnav.pipeline.types import Fixes3D
+    from pfnav.sim.drive3d import simulate_drive_3d
+
+    d = simulate_drive_3d(Simulation3DConfig(duration_s=240.0), 1)
+    cfg = load_config(None)
+    vel_sd = np.full_like(d.gnss_vel_ned, cfg.simulation3d.gnss_vel_sigma_mps)
+    fixes = Fixes3D(d.gnss_t, d.gnss_llh, d.gnss_vel_ned, d.gnss_std_ned, vel_sd)
+    outage = Outage(100.0, 30.0)
+    sol = filter_ins(start_ins(cfg, d.imu_t, d.w_imu, d.f_imu, fixes, "ekf", [outage]), True)
+    sm = sol.smoothed
+    assert sm is not None and sm.t.size == sol.t.size
+    e = horizontal_error(sol, d.truth["t"], d.truth["llh"])
+    e_s = horizontal_error(sm, d.truth["t"], d.truth["llh"])
+    t0 = float(d.gnss_t[0])
+    fwd_max, sm_max = window_max(sol.t, e, outage, t0), window_max(sm.t, e_s, outage, t0)
+    # seed 1: 5.6 m forward, 2.3 m smoothed (the fixes' own 2 m Gauss-Markov error bounds
+    # what either end of the window can pin)
+    assert sm_max < 0.5 * fwd_max, (sm_max, fwd_max)
+    ok = sol.t > sol.info["start_s"]
+    assert np.sqrt(np.mean(e_s[ok] ** 2)) < np.sqrt(np.mean(e[ok] ** 2))
+    # smoothed variances never exceed the forward ones (to rounding)
+    assert np.all(sm.std[ok, :15] <= sol.std[ok, :15] * (1 + 1e-6) + 1e-12)
+    # at the end of the log the smoother knows about what the filter knows: the last output
+    # falls up to four samples before the log's end, whose fixes the smoother has and the
+    # filter had not yet (seed 1: 1.4 cm apart)
+    assert abs(e_s[-1] - e[-1]) < 0.05

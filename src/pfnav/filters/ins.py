@@ -42,11 +42,13 @@ from pfnav.models.strapdown import (
     V_,
     apply_correction,
     corrected_imu,
+    error_transition,
     gnss_error_index,
     gnss_rows,
     ned_difference,
     nhc_rows,
     propagate_covariance,
+    propagate_with,
     scalar_update,
 )
 from pfnav.nav.earth import earth_rate_ned, radii
@@ -181,6 +183,12 @@ def ins_bank_run(
     opts: np.ndarray,
     k_start: int,
     rng: np.random.Generator,
+    rec_p: np.ndarray,
+    rec_phi: np.ndarray,
+    rec_qd: np.ndarray,
+    rec_du: np.ndarray,
+    rec_k: np.ndarray,
+    rec_n: np.ndarray,
 ):
     """Run N navigators with an error-state Kalman filter each over the IMU samples
     ``k_start+1 …`` (see the module notes). All state arrays have N rows and are advanced in
@@ -192,7 +200,13 @@ def ins_bank_run(
     Returns the output times' indices, the weighted mean position (llh), velocity (NED),
     roll-pitch-yaw, biases, the standard deviations of the 15 core error states (including
     the spread between particles), the ESS, and counts (GNSS used, rejected, resamplings).
+
+    For the smoother (the EKF, N = 1; ``rec_p`` with rows, else none is kept) each covariance
+    propagation is recorded as it starts: P before it, Φ and the diagonal of Q, the sample,
+    and (``rec_du``) the sum of the corrections fed back into the nominal right after it, in
+    the error convention; ``rec_n[0]`` counts them.
     """
+    record = rec_p.shape[0] > 0 and q.shape[0] == 1
     n_p = q.shape[0]
     n = p.shape[1]
     k_n = t.size
@@ -264,16 +278,30 @@ def ins_bank_run(
             )
             if update_due and dt_acc > 0.0:
                 for i in range(n_p):
-                    propagate_covariance(
-                        p[i],
-                        q[i],
-                        vel[i],
-                        llh[i],
-                        w_acc[i] / dt_acc,
-                        f_acc[i] / dt_acc,
-                        dt_acc,
-                        theta,
-                    )
+                    if record and rec_n[0] < rec_p.shape[0]:
+                        r = rec_n[0]
+                        phi, qd = error_transition(
+                            n, q[i], vel[i], llh[i], w_acc[i] / dt_acc, f_acc[i] / dt_acc,
+                            dt_acc, theta,
+                        )  # fmt: skip
+                        rec_p[r] = p[i]
+                        rec_phi[r] = phi
+                        rec_qd[r] = qd
+                        rec_du[r] = 0.0
+                        rec_k[r] = k
+                        rec_n[0] = r + 1
+                        propagate_with(p[i], phi, qd)
+                    else:
+                        propagate_covariance(
+                            p[i],
+                            q[i],
+                            vel[i],
+                            llh[i],
+                            w_acc[i] / dt_acc,
+                            f_acc[i] / dt_acc,
+                            dt_acc,
+                            theta,
+                        )
                     counts[COUNT_FLOORED] += _floor_variances(p[i])
                 w_acc[:, :] = 0.0
                 f_acc[:, :] = 0.0
@@ -299,6 +327,8 @@ def ins_bank_run(
                         )
                         rz[3 + a] = theta[TH_ZARU_SIGMA] ** 2
                     logw[i] += _update_rows(p[i], x, hz, dzz, rz, (0, 1, 2, 3, 4, 5))
+                    if record and rec_n[0] > 0:
+                        rec_du[rec_n[0] - 1] += x
                     apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i])
             # --- moving: no sideways or vertical body velocity
             elif opts[OPT_NHC] > 0 and not static[k] and k % int(opts[OPT_NHC_EVERY]) == 0:
@@ -309,6 +339,8 @@ def ins_bank_run(
                     wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
                     hn, dzn, rn = nhc_rows(q[i], vel[i], wc, n, theta)
                     logw[i] += _update_rows(p[i], x, hn, dzn, rn, (0, 1))
+                    if record and rec_n[0] > 0:
+                        rec_du[rec_n[0] - 1] += x
                     apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i])
             if not static[k] or k % int(opts[OPT_ZUPT_EVERY]) == 0:
                 w_sum[:, :] = 0.0  # the ZARU averages the rate over a stretch of standstill
@@ -365,6 +397,8 @@ def ins_bank_run(
                             logw[i] += _update_rows(p[i], x, hg, dzg, r6, (0, 1, 2, 3, 4, 5))
                         else:
                             logw[i] += _update_rows(p[i], x, hg, dzg, r6, (0, 1, 2))
+                        if record and rec_n[0] > 0:
+                            rec_du[rec_n[0] - 1] += x
                         apply_correction(
                             x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i]
                         )
@@ -526,3 +560,44 @@ def _output(
     o_rpy[o, 2] = yaw
     for a in range(N_OUT_STD):
         o_std[o, a] = math.sqrt(max(var[a], 0.0))
+
+
+@njit(cache=True)
+def ins_rts_backward(
+    rec_p: np.ndarray,
+    rec_phi: np.ndarray,
+    rec_qd: np.ndarray,
+    rec_du: np.ndarray,
+    p_end: np.ndarray,
+    sm_before: np.ndarray,
+    var_before: np.ndarray,
+    sm_pre: np.ndarray,
+) -> None:
+    """The Rauch–Tung–Striebel pass of the closed-loop error-state EKF over its recorded
+    covariance propagations, last to first.
+
+    The filter feeds every estimate back into its nominal, so its error estimate is zero at
+    each node: the smoothed error about the nominal after the updates at propagation i's
+    sample, eˢ, becomes eˢ + δuᵢ about the nominal before them (δuᵢ: the corrections fed back
+    there), and the smoothed error at the node before the propagation is C (eˢ + δuᵢ),
+    C = P⁺ Φᵀ (P⁻)⁺, with Pˢ = P⁺ + C (Pˢ − P⁻) Cᵀ, P⁻ = Φ P⁺ Φᵀ + Q. Fills, per record,
+    ``sm_before`` and ``var_before`` (the smoothed error and its variances at the node before
+    it) and ``sm_pre`` (the smoothed error about the nominal just before the updates)."""
+    n_rec, n = rec_qd.shape
+    e = np.zeros(n)
+    ps = p_end.copy()
+    for i in range(n_rec - 1, -1, -1):
+        e_pre = e + rec_du[i]
+        sm_pre[i] = e_pre
+        pp = rec_p[i]
+        phi = rec_phi[i]
+        p_minus = phi @ pp @ phi.T
+        for a in range(n):
+            p_minus[a, a] += rec_qd[i, a]
+        c = pp @ phi.T @ np.linalg.pinv(p_minus)
+        e = c @ e_pre
+        ps = pp + c @ (ps - p_minus) @ c.T
+        ps = 0.5 * (ps + ps.T)
+        sm_before[i] = e
+        for a in range(n):
+            var_before[i, a] = max(ps[a, a], 0.0)

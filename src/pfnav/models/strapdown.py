@@ -350,10 +350,15 @@ def propagate_covariance(
     dt: float,
     theta: np.ndarray,
 ) -> None:
-    """P ← Φ P Φᵀ + Q in place (:func:`error_transition`), skipping Φ's zeros (it is mostly
-    the identity)."""
+    """P ← Φ P Φᵀ + Q in place (:func:`error_transition`, :func:`propagate_with`)."""
+    phi, qd = error_transition(p.shape[0], q, vel, llh, w_b, f_b, dt, theta)
+    propagate_with(p, phi, qd)
+
+
+@njit(cache=True)
+def propagate_with(p: np.ndarray, phi: np.ndarray, qd: np.ndarray) -> None:
+    """P ← Φ P Φᵀ + diag(qd) in place, skipping Φ's zeros (it is mostly the identity)."""
     n = p.shape[0]
-    phi, qd = error_transition(n, q, vel, llh, w_b, f_b, dt, theta)
     tmp = np.zeros((n, n))
     for i in range(n):
         for m in range(n):

@@ -11,7 +11,14 @@ import numpy as np
 
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage, apply_outages
-from pfnav.filters.ins import COUNT_FLOORED, COUNT_NONFINITE, ins_bank_run
+from pfnav.filters.ins import (
+    COUNT_FLOORED,
+    COUNT_NONFINITE,
+    OPT_COV_EVERY,
+    OPT_NHC_EVERY,
+    OPT_ZUPT_EVERY,
+    ins_bank_run,
+)
 from pfnav.filters.kalman import KalmanFilter
 from pfnav.filters.particle import (
     FilterDegeneracyError,
@@ -155,11 +162,37 @@ def filter_along_track(
     return FusionRun(res, gnss_t, gnss_d, keep, outages, summary, smoothed=smoothed)
 
 
-def filter_ins(s: InsStart) -> InsSolution:
+def _propagations(s: InsStart) -> int:
+    """How many covariance propagations the 3-D kernel makes over the log (its
+    ``update_due`` samples), so the smoother's records are allocated once, to size."""
+    k = np.arange(s.k0 + 1, s.t.size)
+    o = s.opts
+    due = ((k - s.k0) % max(1, int(o[OPT_COV_EVERY])) == 0) | (k == s.t.size - 1)
+    due |= (k % int(o[OPT_ZUPT_EVERY]) == 0) | (k % int(o[OPT_NHC_EVERY]) == 0)
+    fx_t = s.fixes.t[s.fixes.t > s.t[s.k0]]
+    at = np.searchsorted(s.t, fx_t, side="left") - (s.k0 + 1)
+    due[at[(at >= 0) & (at < k.size)]] = True
+    return int(due.sum())
+
+
+def filter_ins(s: InsStart, smooth: bool = False) -> InsSolution:
     """The 3-D kernel from its start; a navigator whose state turns non-finite stops the run
-    with the time (:class:`pfnav.filters.particle.FilterDegeneracyError`)."""
+    with the time (:class:`pfnav.filters.particle.FilterDegeneracyError`). ``smooth`` (the
+    EKF): ``InsSolution.smoothed``, the RTS-smoothed solution at the same times."""
     n_p = s.q.shape[0]
     fx = s.fixes
+    n = s.p0.shape[1]
+    cap = _propagations(s) + 1 if smooth else 0
+    if smooth and n_p > 1:
+        raise InputError("--smooth: the strapdown RBPF has no smoother yet; the EKF has")
+    rec = (
+        np.empty((cap, n, n)),
+        np.empty((cap, n, n)),
+        np.empty((cap, n)),
+        np.empty((cap, n)),
+        np.empty(cap, np.int64),
+        np.zeros(1, np.int64),
+    )
     res = ins_bank_run(
         np.ascontiguousarray(s.t, float),
         np.ascontiguousarray(s.w_frd, float),
@@ -185,6 +218,7 @@ def filter_ins(s: InsStart) -> InsSolution:
         s.opts,
         s.k0,
         s.rng,
+        *rec,
     )
     idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau = res
     if counts[COUNT_NONFINITE] >= 0:
@@ -203,8 +237,64 @@ def filter_ins(s: InsStart) -> InsSolution:
     }
     info = {**s.info, "time_offset_s": float(tau[-1]) if s.time_offset_state else None}
     offset = tau if s.time_offset_state else None
-    return InsSolution(
+    sol = InsSolution(
         s.t[idx], llh, vel, rpy, ba, bg, sd_out, ess, kernel_counts, s.k0, info, offset
+    )
+    if smooth:
+        m = int(rec[5][0])
+        # the kernel advanced the start's covariance in place: it ends as the last P
+        sol.smoothed = _smoothed_ins(sol, idx, [r[:m] for r in rec[:5]], s.p0[0])
+    return sol
+
+
+def _smoothed_ins(fwd: InsSolution, idx: np.ndarray, rec: list, p_end: np.ndarray) -> InsSolution:
+    """The forward 3-D solution with the RTS-smoothed errors fed back at its output samples
+    ``idx``: at a propagation's sample, the smoothed error after its updates; between two,
+    interpolated from that to the next one's before its updates (the nominal runs
+    continuously between them)."""
+    from dataclasses import replace
+
+    from scipy.spatial.transform import Rotation
+
+    from pfnav.filters.ins import ins_rts_backward
+    from pfnav.nav.earth import radii_array
+
+    rec_p, rec_phi, rec_qd, rec_du, rec_k = rec
+    n_rec, n = rec_qd.shape
+    before, var_before, pre = (np.empty((n_rec, n)) for _ in range(3))
+    ins_rts_backward(rec_p, rec_phi, rec_qd, rec_du, p_end, before, var_before, pre)
+    # after propagation i's updates: the node before propagation i + 1 (the last: the end)
+    post = np.vstack([before[1:], np.zeros((1, n))])
+    var_post = np.vstack([var_before[1:], np.diag(p_end)[None, :]])
+    i = np.searchsorted(rec_k, idx, side="right") - 1
+    e = np.empty((idx.size, n))
+    var = np.empty((idx.size, n))
+    first = i < 0  # the start, before any propagation
+    e[first], var[first] = before[0], var_before[0]
+    j = np.clip(i, 0, n_rec - 1)
+    nxt = np.minimum(j + 1, n_rec - 1)
+    span = np.maximum(rec_k[nxt] - rec_k[j], 1)
+    w = np.where(nxt > j, (idx - rec_k[j]) / span, 0.0)[:, None]
+    e[~first] = (post[j] + w * (pre[nxt] - post[j]))[~first]
+    var[~first] = (var_post[j] + w * (var_post[nxt] - var_post[j]))[~first]
+    # truth = estimate − error, as the filter feeds its own estimates back
+    llh = fwd.llh.copy()
+    r_n, r_e = radii_array(llh[:, 0])
+    llh[:, 0] -= e[:, 0] / (r_n + llh[:, 2])
+    llh[:, 1] -= e[:, 1] / ((r_e + llh[:, 2]) * np.cos(llh[:, 0]))
+    llh[:, 2] += e[:, 2]
+    att = Rotation.from_rotvec(e[:, 6:9]) * Rotation.from_euler("ZYX", fwd.rpy[:, ::-1])
+    std = fwd.std.copy()
+    std[:, :15] = np.sqrt(var[:, :15])
+    return replace(
+        fwd,
+        llh=llh,
+        vel_ned=fwd.vel_ned - e[:, 3:6],
+        rpy=att.as_euler("ZYX")[:, ::-1],
+        bias_acc=fwd.bias_acc - e[:, 9:12],
+        bias_gyro=fwd.bias_gyro - e[:, 12:15],
+        std=std,
+        ess=np.ones(idx.size),
     )
 
 

@@ -19,7 +19,7 @@ from pfnav.io.writers import prepare_output_dir
 from pfnav.models.strapdown import StrapdownModel
 from pfnav.pipeline.filtering import filter_along_track, filter_ins, sample_counts
 from pfnav.pipeline.read import check_inputs, read_run
-from pfnav.pipeline.score import score_along_track, score_strapdown
+from pfnav.pipeline.score import score_along_track, score_strapdown, window_max
 from pfnav.pipeline.solution import solution_along_track, solution_strapdown
 from pfnav.pipeline.start_along_track import degraded_inputs, log_model_settings, reduce_log
 from pfnav.pipeline.start_strapdown import (
@@ -137,8 +137,6 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     method = req.method or "ekf"
     if method not in ("ekf", "rbpf"):
         raise InputError(f"--model strapdown runs --filter ekf or rbpf, not {method!r}")
-    if req.smooth:
-        raise InputError("--smooth: the strapdown model has no smoother yet")
     t, w, f, fixes, info = sensor_frames(cfg, log)  # start: the platform frame
     fed = fixes
     if req.degrade is not None:
@@ -146,17 +144,28 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
         cfg = degraded_config(cfg, req.degrade)
     tic = time.perf_counter()
     start = start_ins(cfg, t, w, f, fed, method, req.outages)
-    ins = filter_ins(start)
+    ins = filter_ins(start, smooth=req.smooth)
     runtime = time.perf_counter() - tic
     summary = _strapdown_summary(cfg, ins, info, req, runtime, float(t[-1] - t[0]))
     summary["samples"] = sample_counts(log.counts, start.keep, fixes.t, t)
     t_first = float(fixes.t[0])
     err_h = None
+    err_s = None
     if log.truth_fixes is not None:
         err_h, scores = score_strapdown(ins, log.truth_fixes, log.t0, req.outages, t_first)
         summary.update(scores)
+        if ins.smoothed is not None:
+            err_s, sm = score_strapdown(ins.smoothed, log.truth_fixes, log.t0, req.outages, t_first)
+            summary["smoothed"] = {"rms_horizontal_error_m": sm["rms_horizontal_error_m"]}
+            for o, m in zip(req.outages, summary["outages"], strict=True):
+                if not m.get("not_scored"):
+                    m["smoothed_max_error_m"] = window_max(ins.t, err_s, o, t_first)
     windows = [o.window(t_first) for o in req.outages]
-    return solution_strapdown(ins, fixes, fed, log.t0, windows, summary, err_h)
+    sol = solution_strapdown(ins, fixes, fed, log.t0, windows, summary, err_h)
+    if ins.smoothed is not None:
+        sol.smoothed = solution_strapdown(ins.smoothed, fixes, fed, log.t0, windows, summary, err_s)
+        sol.smoothed.track.mode = f"strapdown INS/GNSS, {summary['filter']}, RTS-smoothed"
+    return sol
 
 
 MODEL_RUNS: dict[str, Callable[[PfnavConfig, Log, RunRequest], Solution]] = {

@@ -160,6 +160,7 @@ class InsSolution:
     start_index: int
     info: dict = field(default_factory=dict)
     time_offset: np.ndarray | None = None
+    smoothed: InsSolution | None = None  # the EKF's RTS-smoothed solution, same times
 
 
 @dataclass
