@@ -562,6 +562,19 @@ def _output(
         o_std[o, a] = math.sqrt(max(var[a], 0.0))
 
 
+def smoother_records(capacity: int, n: int) -> tuple:
+    """The record arrays :func:`ins_bank_run` fills for the smoother: room for ``capacity``
+    propagations of an ``n``-state error (0: keep none)."""
+    return (
+        np.empty((capacity, n, n)),
+        np.empty((capacity, n, n)),
+        np.empty((capacity, n)),
+        np.empty((capacity, n)),
+        np.empty(capacity, np.int64),
+        np.zeros(1, np.int64),
+    )
+
+
 @njit(cache=True)
 def ins_rts_backward(
     rec_p: np.ndarray,

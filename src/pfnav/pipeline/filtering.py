@@ -18,6 +18,7 @@ from pfnav.filters.ins import (
     OPT_NHC_EVERY,
     OPT_ZUPT_EVERY,
     ins_bank_run,
+    smoother_records,
 )
 from pfnav.filters.kalman import KalmanFilter
 from pfnav.filters.particle import (
@@ -185,14 +186,7 @@ def filter_ins(s: InsStart, smooth: bool = False) -> InsSolution:
     cap = _propagations(s) + 1 if smooth else 0
     if smooth and n_p > 1:
         raise InputError("--smooth: the strapdown RBPF has no smoother yet; the EKF has")
-    rec = (
-        np.empty((cap, n, n)),
-        np.empty((cap, n, n)),
-        np.empty((cap, n)),
-        np.empty((cap, n)),
-        np.empty(cap, np.int64),
-        np.zeros(1, np.int64),
-    )
+    rec = smoother_records(cap, n)
     res = ins_bank_run(
         np.ascontiguousarray(s.t, float),
         np.ascontiguousarray(s.w_frd, float),
