@@ -564,10 +564,11 @@ def _output(
 
 def smoother_records(capacity: int, n: int) -> tuple:
     """The record arrays :func:`ins_bank_run` fills for the smoother: room for ``capacity``
-    propagations of an ``n``-state error (0: keep none)."""
+    propagations of an ``n``-state error (0: keep none). P and Φ are kept in single
+    precision (7 digits: the smoother's gain needs no more), which halves what an hour costs."""
     return (
-        np.empty((capacity, n, n)),
-        np.empty((capacity, n, n)),
+        np.empty((capacity, n, n), np.float32),
+        np.empty((capacity, n, n), np.float32),
         np.empty((capacity, n)),
         np.empty((capacity, n)),
         np.empty(capacity, np.int64),
@@ -602,8 +603,8 @@ def ins_rts_backward(
     for i in range(n_rec - 1, -1, -1):
         e_pre = e + rec_du[i]
         sm_pre[i] = e_pre
-        pp = rec_p[i]
-        phi = rec_phi[i]
+        pp = rec_p[i].astype(np.float64)
+        phi = rec_phi[i].astype(np.float64)
         p_minus = phi @ pp @ phi.T
         for a in range(n):
             p_minus[a, a] += rec_qd[i, a]

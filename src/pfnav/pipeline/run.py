@@ -42,8 +42,10 @@ def fuse(
     outages: list[Outage] | None = None,
     truth: dict[str, np.ndarray] | None = None,
     counts: dict | None = None,
+    smooth: bool = False,
 ) -> FusionRun:
-    """The along-track filter on arrays, scored against ``truth`` when given.
+    """The along-track filter on arrays, scored against ``truth`` when given (and with
+    ``smooth``, its smoother too: ``FusionRun.smoothed``, ``summary["smoothed"]``).
 
     Parameters
     ----------
@@ -58,18 +60,25 @@ def fuse(
     counts : dict
         What the readers read and skipped, copied into the summary.
     """
-    run = filter_along_track(cfg, imu_t, acc_x, gnss_t, gnss_d, gnss_std, outages, counts)
+    run = filter_along_track(
+        cfg, imu_t, acc_x, gnss_t, gnss_d, gnss_std, outages, counts, smooth=smooth
+    )
     score_along_track(run, truth)
     return run
 
 
-def fuse_simulated(cfg: PfnavConfig, seed: int, outages: list[Outage]) -> FusionRun:
+def fuse_simulated(
+    cfg: PfnavConfig, seed: int, outages: list[Outage], smooth: bool = False
+) -> FusionRun:
     """Simulate the drive of ``cfg.simulation`` with ``seed`` and fuse it, scored against its
     truth (the filter keeps its own seed, ``cfg.filter.seed``)."""
     from pfnav.sim.drive1d import simulate
 
     sim = simulate(cfg.simulation, seed)
-    return fuse(cfg, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d, outages=outages, truth=sim.truth)
+    return fuse(
+        cfg, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d, outages=outages, truth=sim.truth,
+        smooth=smooth,
+    )  # fmt: skip
 
 
 def run_along_track(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:

@@ -1,0 +1,162 @@
+"""Smoothers beside their forward filters: accuracy inside GNSS outages, speed, memory.
+
+    python benchmarks/smoothers.py [--seeds 20] [--skip-drive] [--skip-hour]
+
+1. The simulated ``paper`` scenario (20 s outage at 60 s), seeds 1..S: per filter with a
+   smoother, the median over seeds of the smoothed largest error inside the window over the
+   forward drift, and the smoothed 2σ coverage.
+2. drive0708, RTK fixes and fixes degraded to 2 m, the five 20 s windows, 3-D with the
+   non-holonomic constraint: forward drift and largest error, smoothed largest error.
+3. Throughput: the forward pass and the smoother's backward pass, and the peak memory of a
+   one-hour simulated drive (100 Hz) smoothed, each in its own process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(os.environ.get("PFNAV_DATA", ROOT.parent / "shared" / "data")) / "drive0708"
+
+
+def paper(seeds: int) -> None:
+    from pfnav.evaluate.outages import Outage
+    from pfnav.montecarlo.scenarios import get_scenario
+    from pfnav.pipeline.run import fuse_simulated
+
+    sc = get_scenario("paper")
+    o = sc.outage
+    print(f"## paper scenario, outage {o.start_s:g}:{o.length_s:g}, seeds 1..{seeds}")
+    print("  filter  median smoothed max / median forward drift   per seed: median (worst)")
+    print("          mean smoothed 2σ coverage (worst seed)")
+    for method in ("ekf", "ukf"):
+        ratio, cov, sm, dr = [], [], [], []
+        for seed in range(1, seeds + 1):
+            cfg = sc.config({"filter.method": method, "filter.seed": seed})
+            run = fuse_simulated(cfg, seed, [Outage(o.start_s, o.length_s)], True)
+            m = run.summary["outages"][0]
+            ratio.append(m["smoothed_max_error_m"] / m["drift_m"])
+            sm.append(m["smoothed_max_error_m"])
+            dr.append(m["drift_m"])
+            cov.append(run.summary["smoothed"]["coverage_2sigma_position"])
+        print(
+            f"  {method:6s}  {np.median(sm):.2f} m / {np.median(dr):.2f} m = "
+            f"{np.median(sm) / np.median(dr):.2f}   {np.median(ratio):.2f} ({max(ratio):.2f})"
+            f"   coverage {np.mean(cov):.3f} ({min(cov):.3f})"
+        )
+
+
+def drive() -> None:
+    pos = DATA / "gnss_1934_sf.pos"
+    windows = (60, 90, 230, 290, 460)
+    print(
+        "\n## drive0708 3-D EKF + NHC, five 20 s windows (m): drift / max forward -> max smoothed"
+    )
+    for extra in ([], ["--gnss-degrade", "2"]):
+        with tempfile.TemporaryDirectory() as tmp:
+            args = [sys.executable, "-m", "pfnav.cli", "run", "--config",
+                    str(ROOT / "examples" / "drive0708.toml"), "--model", "strapdown",
+                    "--imu", str(DATA / "imu_1934.csv"), "--gnss", str(pos), "--truth", str(pos),
+                    "--smooth", "--no-figures", "--out", tmp, *extra]  # fmt: skip
+            for w in windows:
+                args += ["--outage", f"{w}:20"]
+            subprocess.run(args, check=True, capture_output=True)
+            s = json.loads((Path(tmp) / "summary.json").read_text())
+        sm = [o["smoothed_max_error_m"] for o in s["outages"]]
+        cells = "  ".join(
+            f"{o['drift_m']:.2f}/{o['max_error_m']:.2f}->{o['smoothed_max_error_m']:.2f}"
+            for o in s["outages"]
+        )
+        label = "2 m σ" if extra else "RTK  "
+        print(f"  {label} {cells}   smoothed median {np.median(sm):.2f}, max {max(sm):.2f}")
+
+
+def _child(kind: str) -> None:
+    """One measurement in this process: prints JSON (time [s], peak RSS [MB]). ``kind``:
+    1d|3d, -hour (an hour instead of the short drive), -smooth (with the smoother)."""
+    from pfnav.config import Simulation3DConfig, SimulationConfig, load_config
+
+    hour, smooth = "-hour" in kind, "-smooth" in kind
+    out = {}
+    if kind.startswith("1d"):
+        from pfnav.filters.kalman import KalmanFilter
+        from pfnav.filters.particle import run_filter
+        from pfnav.models.along_track import AlongTrackModel
+        from pfnav.sim.drive1d import simulate
+
+        dur = 3600.0 if hour else 150.0
+        sim = simulate(SimulationConfig(duration_s=dur), 1)
+        kf = KalmanFilter(
+            AlongTrackModel.from_config(load_config(None).model), "ekf", smooth=smooth
+        )
+        tic = time.perf_counter()
+        run_filter(kf, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d)
+        out["forward_s"] = time.perf_counter() - tic
+        if smooth:
+            tic = time.perf_counter()
+            kf.smoothed()
+            out["backward_s"] = time.perf_counter() - tic
+    else:
+        from pfnav.pipeline.filtering import filter_ins
+        from pfnav.pipeline.start_strapdown import start_ins
+        from pfnav.pipeline.types import Fixes3D
+        from pfnav.sim.drive3d import simulate_drive_3d
+
+        dur = 3600.0 if hour else 240.0
+        d = simulate_drive_3d(Simulation3DConfig(duration_s=dur), 1)
+        cfg = load_config(None)
+        vsd = np.full_like(d.gnss_vel_ned, cfg.simulation3d.gnss_vel_sigma_mps)
+        fixes = Fixes3D(d.gnss_t, d.gnss_llh, d.gnss_vel_ned, d.gnss_std_ned, vsd)
+        st = start_ins(cfg, d.imu_t, d.w_imu, d.f_imu, fixes, "ekf", [])
+        tic = time.perf_counter()
+        filter_ins(st, smooth=smooth)  # forward, recording, backward, feeding back
+        out["forward_s"] = time.perf_counter() - tic
+    out["duration_s"] = dur
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps(out))
+
+
+def speed(hour: bool) -> None:
+    print("\n## throughput and memory (one core, compiled; each line its own process)")
+    for model in ("1d", "3d"):
+        for length in ("", "-hour") if hour else ("",):
+            cells = []
+            for smooth in ("", "-smooth"):
+                r = subprocess.run(
+                    [sys.executable, __file__, "--child", model + length + smooth],
+                    capture_output=True, text=True, check=True,
+                )  # fmt: skip
+                m = json.loads(r.stdout.strip().splitlines()[-1])
+                t = m["forward_s"] + m.get("backward_s", 0.0)
+                cells.append(f"{t:.3f} s ({m['duration_s'] / t:.0f}x), {m['peak_rss_mb']:.0f} MB")
+            print(f"  {model} {m['duration_s']:6.0f} s: forward {cells[0]}; smoothed {cells[1]}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--skip-drive", action="store_true")
+    ap.add_argument("--skip-hour", action="store_true")
+    ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        _child(args.child)
+        return
+    paper(args.seeds)
+    if not args.skip_drive:
+        drive()
+    speed(not args.skip_hour)
+
+
+if __name__ == "__main__":
+    main()
