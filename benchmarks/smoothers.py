@@ -39,8 +39,20 @@ def paper(seeds: int) -> None:
     print(f"## paper scenario, outage {o.start_s:g}:{o.length_s:g}, seeds 1..{seeds}")
     print("  filter  median smoothed max / median forward drift   per seed: median (worst)")
     print("          mean smoothed 2σ coverage (worst seed)")
+    from pfnav.evaluate.bound import pcrlb
+    from pfnav.evaluate.outages import apply_outages
+
+    cfg0 = sc.config()
+    b = pcrlb(cfg0, seeds, lambda gt: apply_outages(gt, [o], cfg0.simulation.duration_s), 1, True)
+    a, z = o.window(0.0)
+    inside = (b["t"] >= a) & (b["t"] <= z)
+    bound_s, bound_f = b["pcrlb_smoothed_position_m"], b["pcrlb_position_m"]
+    print(
+        f"  bound inside the window: forward up to {bound_f[inside].max():.2f} m, smoothing "
+        f"up to {bound_s[inside].max():.2f} m (mean {bound_s[inside].mean():.2f} m)"
+    )
     for method in ("ekf", "ukf"):
-        ratio, cov, sm, dr = [], [], [], []
+        ratio, cov, sm, dr, err = [], [], [], [], []
         for seed in range(1, seeds + 1):
             cfg = sc.config({"filter.method": method, "filter.seed": seed})
             run = fuse_simulated(cfg, seed, [Outage(o.start_s, o.length_s)], True)
@@ -49,11 +61,16 @@ def paper(seeds: int) -> None:
             sm.append(m["smoothed_max_error_m"])
             dr.append(m["drift_m"])
             cov.append(run.summary["smoothed"]["coverage_2sigma_position"])
+            d = np.interp(run.result.t, run.truth["t"], run.truth["d"])
+            err.append(run.smoothed.mean[:, 0] - d)
         print(
             f"  {method:6s}  {np.median(sm):.2f} m / {np.median(dr):.2f} m = "
             f"{np.median(sm) / np.median(dr):.2f}   {np.median(ratio):.2f} ({max(ratio):.2f})"
             f"   coverage {np.mean(cov):.3f} ({min(cov):.3f})"
         )
+        rmse = np.sqrt(np.mean(np.square(err), axis=0))
+        print(f"          smoothed RMSE over the smoothing bound in the window "
+              f"{np.mean(rmse[inside] / bound_s[inside]):.2f}")  # fmt: skip
 
 
 def drive() -> None:

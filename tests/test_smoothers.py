@@ -111,3 +111,35 @@ def test_strapdown_rts_beats_the_forward_pass_inside_an_outage():
     # falls up to four samples before the log's end, whose fixes the smoother has and the
     # filter had not yet (seed 1: 1.4 cm apart)
     assert abs(e_s[-1] - e[-1]) < 0.05
+
+
+def test_the_smoothing_bound_and_the_ekf_smoother_on_it():
+    from pfnav.evaluate.bound import pcrlb
+    from pfnav.evaluate.outages import apply_outages
+    from pfnav.montecarlo.scenarios import get_scenario
+    from pfnav.pipeline.run import fuse_simulated
+
+    sc = get_scenario("paper")
+    cfg, o = sc.config(), sc.outage
+    b = pcrlb(cfg, 10, lambda gt: apply_outages(gt, [o], cfg.simulation.duration_s), 1, True)
+    t, fwd, sm = b["t"], b["pcrlb_position_m"], b["pcrlb_smoothed_position_m"]
+    a, z = o.window(0.0)
+    inside = (t >= a) & (t <= z)
+    # the data after an instant can only add information; at the end there is none after
+    assert np.all(sm <= fwd * (1 + 1e-9)) and sm[-1] == pytest.approx(fwd[-1])
+    # both ends of the window pin it: the smoothing bound inside stays near the fixes' own
+    # error, the forward one grows to the window's end (10 runs: 1.7 m against 5.1 m)
+    assert sm[inside].max() < 0.5 * fwd[inside].max()
+    err = []
+    for seed in range(1, 11):
+        run = fuse_simulated(
+            sc.config({"filter.method": "ekf", "filter.seed": seed}), seed, [o], True
+        )
+        d = np.interp(run.result.t, run.truth["t"], run.truth["d"])
+        err.append(run.smoothed.mean[:, 0] - d)
+    rmse = np.sqrt(np.mean(np.square(err), axis=0))
+    # the RTS-smoothed EKF sits on the bound inside the window (20 seeds: 0.99); the bound
+    # carries the acceleration as the filters' random walk, not the simulator's smoother
+    # profile, so a ratio a little under 1 is the bound's approximation, not a violation
+    ratio = float(np.mean(rmse[inside] / sm[inside]))
+    assert 0.85 < ratio < 1.25, ratio

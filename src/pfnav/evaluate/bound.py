@@ -49,6 +49,35 @@ def mixture_information(sigma: float, eps: float, sigma_out: float) -> float:
 
 
 @njit(cache=True)
+def _record_bound(p, f, q, k, rec_p, rec_f, rec_q, rec_step, rec_n) -> None:
+    i = rec_n[0]
+    rec_p[i] = p
+    rec_f[i] = f
+    rec_q[i] = q
+    rec_step[i] = k
+    rec_n[0] = i + 1
+
+
+@njit(cache=True)
+def _smoothing_backward(rec_p, rec_f, rec_q, p_end, sm_var) -> None:
+    """The smoothing bound: the information of the whole record (before and after each
+    instant) is the block-tridiagonal joint information of the linear-Gaussian recursion
+    above, whose marginal inverses the Rauch–Tung–Striebel covariance pass gives exactly:
+    Pˢ = P⁺ + C (Pˢ − P⁻) Cᵀ, C = P⁺ Fᵀ (P⁻)⁻¹, last to first; the position and velocity
+    variances per record into ``sm_var``."""
+    ps = p_end.copy()
+    for i in range(rec_p.shape[0] - 1, -1, -1):
+        pp = rec_p[i]
+        f = rec_f[i]
+        p_minus = f @ pp @ f.T + rec_q[i]
+        c = pp @ f.T @ np.linalg.pinv(p_minus)
+        ps = pp + c @ (ps - p_minus) @ c.T
+        ps = 0.5 * (ps + ps.T)
+        sm_var[i, 0] = ps[0, 0]
+        sm_var[i, 1] = ps[1, 1]
+
+
+@njit(cache=True)
 def _bound_recursion(
     p0: np.ndarray,
     dt: np.ndarray,
@@ -66,13 +95,26 @@ def _bound_recursion(
     e_sigma: float,
     e_tau: float,
     out_var: np.ndarray,
+    rec_p: np.ndarray,
+    rec_f: np.ndarray,
+    rec_q: np.ndarray,
+    rec_step: np.ndarray,
+    rec_n: np.ndarray,
+    p_end: np.ndarray,
 ) -> None:
     n = N_BOUND
     p = p0.copy()
+    record = rec_p.shape[0] > 0
     for k in range(dt.size):
         for j in range(fix_lo[k], fix_hi[k]):
             if fix_dt[j] > 0.0:  # the GNSS error moves between fixes
                 be = math.exp(-fix_dt[j] / e_tau)
+                if record:
+                    f = np.eye(n)
+                    f[7, 7] = be
+                    q = np.zeros((n, n))
+                    q[7, 7] = e_sigma * e_sigma * (1.0 - be * be)
+                    _record_bound(p, f, q, k, rec_p, rec_f, rec_q, rec_step, rec_n)
                 for m in range(n):
                     p[7, m] *= be
                     p[m, 7] *= be
@@ -100,11 +142,14 @@ def _bound_recursion(
             q[2, 2] = q_a * d
             q[4, 4] = bias_sigma**2 * (1.0 - bb * bb)
             q[6, 6] = scale_sigma**2 * (1.0 - bs * bs)
+            if record:
+                _record_bound(p, f, q, k, rec_p, rec_f, rec_q, rec_step, rec_n)
             p = f @ np.ascontiguousarray(p) @ np.ascontiguousarray(f.T) + q
             info = np.linalg.inv(p) + acc_info[k]
             p = np.linalg.inv(0.5 * (info + info.T))
         out_var[k, 0] = p[0, 0]
         out_var[k, 1] = p[1, 1]
+    p_end[:, :] = p
 
 
 def pcrlb(
@@ -112,6 +157,7 @@ def pcrlb(
     runs: int,
     gnss_keep=None,
     seed0: int = 1,
+    smoothing: bool = False,
 ) -> dict[str, np.ndarray]:
     """The bound over time for the drive of ``cfg.simulation``, the expectation over
     ``runs`` simulated trajectories (seeds ``seed0``…).
@@ -124,6 +170,10 @@ def pcrlb(
         Trajectories in the Monte Carlo expectation.
     gnss_keep : callable, optional
         ``gnss_keep(gnss_t) -> bool mask`` of the fixes the filters get (an outage's cut).
+
+    smoothing : bool
+        Also the bound on estimates that use the data after each instant too (a smoother's):
+        ``pcrlb_smoothed_position_m``, ``pcrlb_smoothed_velocity_mps``.
 
     Returns
     -------
@@ -178,6 +228,15 @@ def pcrlb(
         max(sc.gnss_white_sigma_m, 1e-3), sc.gnss_outlier_prob, sc.gnss_outlier_sigma_m
     )
     out = np.empty((t.size, 2))
+    cap = t.size + gnss_t.size if smoothing else 0
+    rec = (
+        np.empty((cap, N_BOUND, N_BOUND)),
+        np.empty((cap, N_BOUND, N_BOUND)),
+        np.empty((cap, N_BOUND, N_BOUND)),
+        np.empty(cap, np.int64),
+        np.zeros(1, np.int64),
+    )
+    p_end = p0.copy()
     _bound_recursion(
         p0,
         dt,
@@ -195,9 +254,25 @@ def pcrlb(
         sc.gnss_gm_sigma_m,
         sc.gnss_gm_tau_s,
         out,
+        *rec,
+        p_end,
     )
-    return {
+    res = {
         "t": t,
         "pcrlb_position_m": np.sqrt(out[:, 0]),
         "pcrlb_velocity_mps": np.sqrt(out[:, 1]),
     }
+    if smoothing:
+        m = int(rec[4][0])
+        rec_p, rec_f, rec_q, rec_step = (r[:m] for r in rec[:4])
+        sm = np.empty((m, 2))
+        _smoothing_backward(rec_p, rec_f, rec_q, p_end, sm)
+        # sample k is the state before the first motion after it; after the last, the end
+        motion = np.nonzero(rec_f[:, 0, 1] != 0.0)[0]
+        pos = np.searchsorted(rec_step[motion], np.arange(t.size), side="right")
+        var = np.tile(out[-1], (t.size, 1))
+        has = pos < motion.size
+        var[has] = sm[motion[pos[has]]]
+        res["pcrlb_smoothed_position_m"] = np.sqrt(var[:, 0])
+        res["pcrlb_smoothed_velocity_mps"] = np.sqrt(var[:, 1])
+    return res
