@@ -66,17 +66,32 @@ def test_run_smooth_end_to_end(short_drive_files, tmp_path):
     assert 0.5 < s["smoothed"]["coverage_2sigma_position"] <= 1.0
 
 
-@pytest.mark.parametrize("extra", [["--filter", "pf"], ["--model", "strapdown"]])
-def test_smooth_where_there_is_no_smoother_yet_is_one_line(short_drive_files, tmp_path, extra):
+@pytest.mark.parametrize("case", ["pf", "rbpf", "strapdown-rbpf"])
+def test_smooth_where_there_is_no_smoother_yet_is_one_line(
+    short_drive_files, tmp_path_factory, case
+):
     from typer.testing import CliRunner
 
     from pfnav.cli import app
 
-    d = short_drive_files
-    args = ["run", "--imu", d / "imu.csv", "--gnss", d / "gnss.csv", "--smooth", *extra]
-    r = CliRunner().invoke(app, [str(a) for a in args + ["--out", tmp_path / "o"]])
+    out = tmp_path_factory.mktemp("o") / "o"
+    if case == "strapdown-rbpf":
+        from pfnav.config import Simulation3DConfig
+        from pfnav.sim.drive3d import simulate_drive_3d, write_drive_3d
+
+        d = tmp_path_factory.mktemp("d3")
+        write_drive_3d(simulate_drive_3d(Simulation3DConfig(duration_s=60.0), 2), d)
+        args = ["run", "--model", "strapdown", "--filter", "rbpf", "--imu", d / "imu.csv"]
+        args += ["--gnss", d / "gnss.pos"]
+    else:
+        d = short_drive_files
+        args = ["run", "--filter", case, "--imu", d / "imu.csv", "--gnss", d / "gnss.csv"]
+    r = CliRunner().invoke(app, [str(a) for a in args + ["--smooth", "--out", out]])
     err = r.stderr if r.stderr_bytes is not None else r.output
-    assert r.exit_code == 2 and len(err.strip().splitlines()) == 1, err
+    lines = err.strip().splitlines()
+    assert r.exit_code == 2 and len(lines) == 1, err
+    assert "no smoother yet" in lines[0], lines[0]  # refused for that, not another reason
+    assert not (out / "solution.csv").exists()
 
 
 def test_strapdown_rts_beats_the_forward_pass_inside_an_outage():
