@@ -41,6 +41,38 @@ def test_rts_equals_fixed_point_smoothing_on_the_linear_gaussian_case(linear_cas
     assert np.mean(std[inside, 0]) < 0.8 * np.mean(res.std[inside, 0])
 
 
+@pytest.mark.parametrize("draws", ["independent", "common"])
+def test_particle_smoother_converges_to_fixed_point_smoothing(linear_case, draws):
+    from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings, run_filter
+
+    sim, gt, gd = linear_case
+    st = ParticleFilterSettings(particles=20_000, roughening=0.0, acceleration_draws=draws, seed=11)
+    pf = ParticleFilter(linear_model(), st, 0.0, 0.0, smooth=True)
+    res = run_filter(pf, sim.imu_t, sim.acc_x, gt, gd, np.full(gt.size, 0.5**2))
+    mean, std = pf.smoothed()
+    # the replay is the forward run: at the last sample smoothing and filtering agree
+    np.testing.assert_allclose(mean[-1], res.mean[-1], atol=1e-9)
+    np.testing.assert_allclose(std[-1], res.std[-1], rtol=1e-9)
+    # d, v, b (and a with independent draws; common draws leave the draw's share out of a's
+    # spread, see test_linear_gaussian); measured at N = 20 000: within 0.06 σ in mean and
+    # 5 % in variance (a: 11 %, the fast state whose lines resampling thins most); 0.1 σ and
+    # 10 % (a: 20 %) leave room for Monte Carlo noise, not for a bias
+    cols = [0, 1, 2, 3] if draws == "independent" else [0, 1, 3]
+    var_tol = np.array([0.1, 0.1, 0.2, 0.1])
+    for t in (3.0, 14.5, 16.5, 18.9, 24.9):
+        k = int(np.searchsorted(sim.imu_t, t))
+        m_fp, v_fp = reference_fixed_point(sim.imu_t, sim.acc_x, gt, gd, k)
+        err = np.abs(mean[k, :4] - m_fp) / np.sqrt(v_fp)
+        ratio = std[k, :4] ** 2 / v_fp
+        assert np.all(err[cols] < 0.1), (t, err)
+        assert np.all(np.abs(ratio[cols] - 1.0) < var_tol[cols]), (t, ratio)
+    # the smoothed position never knows less than the filtered one (1 % for the mixture's
+    # Monte Carlo spread), and inside the outage it knows much more
+    assert np.all(std[:, 0] <= res.std[:, 0] * 1.01)
+    inside = (sim.imu_t > 15.0) & (sim.imu_t < 18.0)
+    assert np.mean(std[inside, 0]) < 0.8 * np.mean(res.std[inside, 0])
+
+
 def test_run_smooth_end_to_end(short_drive_files, tmp_path):
     import json
 
@@ -66,7 +98,7 @@ def test_run_smooth_end_to_end(short_drive_files, tmp_path):
     assert 0.5 < s["smoothed"]["coverage_2sigma_position"] <= 1.0
 
 
-@pytest.mark.parametrize("case", ["pf", "rbpf", "strapdown-rbpf"])
+@pytest.mark.parametrize("case", ["rbpf", "strapdown-rbpf"])
 def test_smooth_where_there_is_no_smoother_yet_is_one_line(
     short_drive_files, tmp_path_factory, case
 ):

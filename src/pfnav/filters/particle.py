@@ -21,6 +21,12 @@ from numba import njit
 from scipy.stats import chi2
 
 from pfnav.config import FilterConfig
+from pfnav.filters.particle_smoother import (
+    new_records,
+    no_smoothing,
+    pf_backward,
+    smoothed_step,
+)
 from pfnav.filters.resampling import RESAMPLER_CODES, draw_ancestors
 from pfnav.filters.sequential import (
     FilterResult,
@@ -38,7 +44,8 @@ from pfnav.models.along_track import (
     AlongTrackModel,
     D,
     V,
-    propagate_particles,
+    gnss_update_particles,
+    transition_particles,
 )
 
 PROPOSALS: tuple[str, ...] = ("optimal", "prior")
@@ -225,7 +232,9 @@ def resample_and_roughen(
     data do not constrain the range then grows geometrically when resampling is frequent. With
     ``preserve_variance`` the copies are first pulled towards their mean so that, jittered, they
     have the weighted variance of the cloud before resampling (the kernel shrinkage of Liu &
-    West 2001): no growth, but on this model a lower coverage (see the README's measurements)."""
+    West 2001): no growth, but on this model a lower coverage (see the README's measurements).
+
+    Returns the ancestors: row i is now a copy of old row ``idx[i]``."""
     n = x.shape[0]
     m = rough_cols.size
     w = np.empty(n)
@@ -283,6 +292,7 @@ def resample_and_roughen(
                 if j == couple_src:
                     x[i, couple_dst] += couple_gain * (new - x[i, j])
                 x[i, j] = new
+    return idx
 
 
 @njit(cache=True)
@@ -307,13 +317,23 @@ def pf_steps(
     out_resampled: np.ndarray,
     out_reseed_nis: np.ndarray,
     rng: np.random.Generator,
+    rec: tuple,
+    smooth: tuple,
 ) -> int:
     """Run the filter over K prepared steps. Returns −1, or the index of the step at which
     every weight vanished (the particles are then left as they were after that step).
 
     ``options`` = (optimal, common_draw, outlier_release, monitor_limit, always, ess_min,
     scheme, rough_k, preserve_variance), as :class:`ParticleFilterSettings` says; ``nis_hist``
-    the divergence monitor's last NIS values."""
+    the divergence monitor's last NIS values.
+
+    ``rec`` — what the smoother's backward pass needs (:func:`pfnav.filters.particle_smoother.
+    new_records`; arrays with no rows: nothing recorded) — the fixes' linear-part records of
+    :func:`~pfnav.models.along_track.gnss_update_particles`, the shared covariance before
+    each step's motion, and the ancestors of every resampling. ``smooth`` — on the replay
+    after that pass (:func:`pfnav.filters.particle_smoother.smoothed_moments`; no rows: none)
+    — the smoothing weights and Kalman corrections, from which the smoothed moments of each
+    step are written beside the forward ones."""
     dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
     (
         optimal,
@@ -327,6 +347,8 @@ def pf_steps(
         preserve_variance,
     ) = options
 
+    fx_p, fx_par, fx_g, fx_nu, fx_break, mo_p, res_slot, res_idx, res_n = rec
+    record = mo_p.shape[0] > 0
     k_steps = dt.size
     n_snap = snap_steps.size
     s = 0
@@ -334,7 +356,28 @@ def pf_steps(
     for k in range(k_steps):
         lo = fix_lo[k]
         hi = fix_hi[k]
-        out_reseed_nis[k] = propagate_particles(
+        # propagate_particles, with the smoother's records between its two halves
+        out_reseed_nis[k] = gnss_update_particles(
+            x,
+            logw,
+            cov,
+            fix_t[lo:hi],
+            fix_tau[lo:hi],
+            fix_z[lo:hi],
+            fix_var[lo:hi],
+            gnss_state,
+            theta,
+            outlier_release,
+            monitor_limit,
+            nis_hist,
+            rng,
+            # (with nothing recorded these are empty: the slices are too)
+            (fx_p[lo:hi], fx_par[lo:hi], fx_g[lo:hi], fx_nu[lo:hi], fx_break[lo:hi]),
+        )
+        if record:
+            mo_p[k] = cov
+            res_slot[k] = -1
+        transition_particles(
             x,
             logw,
             cov,
@@ -343,17 +386,9 @@ def pf_steps(
             gamma[k],
             var_acc[k],
             use_acc[k],
-            fix_t[lo:hi],
-            fix_tau[lo:hi],
-            fix_z[lo:hi],
-            fix_var[lo:hi],
-            gnss_state,
             theta,
             optimal,
             common_draw,
-            outlier_release,
-            monitor_limit,
-            nis_hist,
             rng,
         )
         lse, ess = normalise_log_weights(logw, w)
@@ -364,13 +399,15 @@ def pf_steps(
         out_std[k, D] = math.sqrt(out_std[k, D] ** 2 + cov[CV_D, CV_D])
         out_std[k, V] = math.sqrt(out_std[k, V] ** 2 + cov[CV_V, CV_V])
         out_ess[k] = ess
+        if smooth[0].shape[0] > 0:
+            smoothed_step(x, cov, smooth, k)
         while s < n_snap and snap_steps[s] == k:
             snap_x[s] = x
             snap_logw[s] = logw
             snap_cov[s] = cov
             s += 1
         if always or ess < ess_min:
-            resample_and_roughen(
+            idx = resample_and_roughen(
                 x,
                 rough_cols,
                 logw,
@@ -382,6 +419,10 @@ def pf_steps(
                 coupling[2],
                 rng,
             )
+            if record:
+                res_slot[k] = res_n[0]
+                res_idx[res_n[0]] = idx
+                res_n[0] += 1
             out_resampled[k] = True
         else:
             out_resampled[k] = False
@@ -399,6 +440,9 @@ class ParticleFilter(SequentialFilter):
     d0, v0 : float
         Prior means of position (m) and velocity (m/s) where the model's prior leaves them to
         the data (see :func:`~pfnav.filters.sequential.initial_guess`).
+    smooth : bool
+        Keep what the smoother needs (:mod:`pfnav.filters.particle_smoother`), so that
+        :meth:`smoothed` can give every output so far given all the data.
 
     Attributes
     ----------
@@ -418,6 +462,7 @@ class ParticleFilter(SequentialFilter):
         settings: ParticleFilterSettings,
         d0: float | None = None,
         v0: float | None = None,
+        smooth: bool = False,
     ) -> None:
         super().__init__(model, d0, v0)
         self.settings = settings
@@ -426,6 +471,8 @@ class ParticleFilter(SequentialFilter):
             settings.particles, self.rng, self.d_mean, self.v_mean, settings.position
         )
         self.logw = np.full(settings.particles, -math.log(settings.particles))
+        self.smooth = bool(smooth)
+        self._blocks: list[tuple] = []  # per block: its plan and the kernel's records
         self.reseeds: list[dict] = []
         self.nis_hist = np.zeros((3, settings.monitor_fixes))
         # the run's NIS sum is χ² with M degrees of freedom while the cloud is with the fixes
@@ -433,6 +480,33 @@ class ParticleFilter(SequentialFilter):
             float(chi2.isf(settings.monitor_false_alarm, settings.monitor_fixes))
             if settings.monitor_fixes
             else math.inf
+        )
+        # the smoother replays the filter from here, with the same random stream
+        self._start = self._state() if self.smooth else None
+
+    def _state(self) -> tuple:
+        """A copy of everything the kernel changes (the random stream's state included)."""
+        return (
+            self.x.copy(),
+            self.logw.copy(),
+            self.cov.copy(),
+            self.gnss_state.copy(),
+            self.nis_hist.copy(),
+            self.rng.bit_generator.state,
+        )
+
+    def _options(self) -> tuple:
+        s = self.settings
+        return (
+            s.proposal == "optimal",
+            s.acceleration_draws == "common",
+            s.outlier_release,
+            self.monitor_limit,
+            s.resample == "always",
+            s.ess_threshold * s.particles,
+            RESAMPLER_CODES[s.resampler],
+            s.roughening,
+            s.roughening_preserve_variance,
         )
 
     def _run(self, plan: StepPlan) -> FilterResult:
@@ -448,17 +522,7 @@ class ParticleFilter(SequentialFilter):
         ess = np.empty(k)
         resampled = np.zeros(k, dtype=np.bool_)
         reseed_nis = np.empty(k)
-        options = (
-            s.proposal == "optimal",
-            s.acceleration_draws == "common",
-            s.outlier_release,
-            self.monitor_limit,
-            s.resample == "always",
-            s.ess_threshold * n,
-            RESAMPLER_CODES[s.resampler],
-            s.roughening,
-            s.roughening_preserve_variance,
-        )
+        rec = new_records(k, plan.fix_t.size, n) if self.smooth else new_records(0, 0, n)
         status = pf_steps(
             self.x,
             self.logw,
@@ -466,7 +530,7 @@ class ParticleFilter(SequentialFilter):
             plan.kernel_args(),
             self.gnss_state,
             self.theta,
-            options,
+            self._options(),
             self.nis_hist,
             np.array(SAMPLED_COLUMNS[s.position], dtype=np.int64),
             ROUGHEN_COUPLING,
@@ -480,12 +544,17 @@ class ParticleFilter(SequentialFilter):
             resampled,
             reseed_nis,
             self.rng,
+            rec,
+            no_smoothing(n),
         )
         if status >= 0:
             raise FilterDegeneracyError(
                 f"every particle weight vanished at t = {plan.t[status]:.3f} s "
                 "(a measurement far outside the cloud, or a NaN in the input)"
             )
+        if self.smooth:
+            used = int(rec[8][0])  # release the resampling rows never touched
+            self._blocks.append((plan, (*rec[:7], rec[7][:used].copy())))
         hit = np.flatnonzero(np.isfinite(reseed_nis))
         new = [
             {
@@ -512,6 +581,65 @@ class ParticleFilter(SequentialFilter):
             for i, st in enumerate(plan.snap_t)
         }
         return FilterResult(plan.t, mean, std, ess, resampled, snaps)
+
+    def smoothed(self) -> tuple[np.ndarray, np.ndarray]:
+        """The smoothed means and standard deviations (K, 5) of every output so far, each
+        given all the data (:mod:`pfnav.filters.particle_smoother`: the backward pass over
+        the records, then the forward filter replayed from its start with the same random
+        stream). Needs ``smooth=True``. Memory: per fix about 5·N numbers, per IMU sample a
+        few 3×3 matrices (an hour at 100 Hz with 5 Hz fixes and N = 100: about 100 MB)."""
+        if not self.smooth:
+            raise ValueError("the filter was not built with smooth=True")
+        n = self.settings.particles
+        if not self._blocks:
+            return np.empty((0, N_STATES)), np.empty((0, N_STATES))
+        recs = [b[1] for b in self._blocks]
+        plans = [b[0] for b in self._blocks]
+        fx = [np.concatenate([r[i] for r in recs]) for i in range(5)]
+        mo_p = np.concatenate([r[5] for r in recs])
+        res_idx = np.concatenate([r[7] for r in recs])
+        offsets = np.cumsum([0] + [r[7].shape[0] for r in recs[:-1]])
+        res_slot = np.concatenate(
+            [np.where(r[6] >= 0, r[6] + o, -1) for r, o in zip(recs, offsets, strict=True)]
+        )
+        dt = np.concatenate([pl.dt for pl in plans])
+        per_step = np.concatenate([pl.fix_hi - pl.fix_lo for pl in plans]).astype(np.int64)
+        k = dt.size
+        n_anchor = 1 + fx[0].shape[0] + res_idx.shape[0]
+        psi = np.empty((k, 3, 3))
+        anchor = np.empty(k, dtype=np.int64)
+        var = np.empty((k, 3))
+        anc_w = np.empty((n_anchor, n))
+        anc_d = np.empty((n_anchor, n, 3))
+        w_end = np.exp(self.logw - self.logw.max())
+        pf_backward(
+            *fx, mo_p, dt, per_step, res_slot, res_idx, self.theta, w_end / w_end.sum(),
+            self.cov, psi, anchor, var, anc_w, anc_d,
+        )  # fmt: skip
+        # the replay: the same kernel from the same start, writing the smoothed moments
+        x, logw, cov, gnss_state, nis_hist, rng_state = (
+            c.copy() if isinstance(c, np.ndarray) else c for c in self._start
+        )
+        rng = np.random.default_rng()
+        rng.bit_generator.state = rng_state
+        sm_mean = np.empty((k, N_STATES))
+        sm_std = np.empty((k, N_STATES))
+        s = self.settings
+        k0 = 0
+        for pl in plans:
+            kb = pl.t.size
+            sl = slice(k0, k0 + kb)
+            pf_steps(
+                x, logw, cov, pl.kernel_args(), gnss_state, self.theta, self._options(),
+                nis_hist, np.array(SAMPLED_COLUMNS[s.position], dtype=np.int64),
+                ROUGHEN_COUPLING, np.empty(0, dtype=np.int64), np.empty((0, n, N_COLUMNS)),
+                np.empty((0, n)), np.empty((0, 3, 3)), np.empty((kb, N_STATES)),
+                np.empty((kb, N_STATES)), np.empty(kb), np.zeros(kb, dtype=np.bool_),
+                np.empty(kb), rng, new_records(0, 0, n),
+                (psi[sl], anchor[sl], var[sl], anc_w, anc_d, sm_mean[sl], sm_std[sl]),
+            )  # fmt: skip
+            k0 += kb
+        return sm_mean, sm_std
 
 
 def run_filter(

@@ -523,6 +523,7 @@ def gnss_update_particles(
     monitor_limit: float,
     nis_hist: np.ndarray,
     rng: np.random.Generator,
+    rec: tuple,
 ) -> float:
     """The fixes inside (t_{k−1}, t_k] against every particle at t_{k−1}, in place: their
     log-likelihoods added to ``logw`` and the Kalman means each particle carries updated.
@@ -551,16 +552,27 @@ def gnss_update_particles(
     run: each fix's NIS, squared mean innovation (m²) and time (s). Counted in
     ``gnss_state[GS_RESEEDS]``.
 
+    ``rec`` (for the smoother, :mod:`pfnav.filters.particle_smoother`; arrays with a row per fix
+    of this step, or none: nothing recorded) = (cov before the GNSS error's move (n_fix, 3, 3),
+    that move's (β_e, σ_e) (n_fix, 2), the shared gain (n_fix, 3), every particle's innovation
+    (n_fix, N), whether the fix re-seeded or released the cloud (n_fix,)) — the linear part's
+    prediction and update, which given the particles' paths is all a smoother needs of a fix.
+
     Returns the NIS of the fix that triggered a re-seed in this step, else NaN.
     """
     n = x.shape[0]
     n_fix = gnss_tau.size
+    rec_p, rec_par, rec_g, rec_nu, rec_break = rec
+    record = rec_p.shape[0] > 0
     heavy = theta[TH_OUTLIER_P] > 0.0
     monitor_fixes = nis_hist.shape[1]
     reseed_nis = np.nan
     ph = np.empty(3)
     gain = np.empty(3)
     for j in range(n_fix):
+        if record:
+            rec_p[j] = cov
+            rec_break[j] = False
         # the GNSS error to the fix time (Gauss–Markov), or from its stationary prior
         if np.isfinite(gnss_state[GS_T_LAST]):
             be, qe = gnss_error_step(gnss_t[j] - gnss_state[GS_T_LAST], theta)
@@ -569,11 +581,13 @@ def gnss_update_particles(
                 cov[m, CV_E] *= be
             cov[CV_E, CV_E] += qe * qe
         else:
-            be = 0.0
+            be, qe = 0.0, theta[TH_GNSS_GM_SIGMA]
             for m in range(3):
                 cov[CV_E, m] = 0.0
                 cov[m, CV_E] = 0.0
-            cov[CV_E, CV_E] = theta[TH_GNSS_GM_SIGMA] ** 2
+            cov[CV_E, CV_E] = qe * qe
+        if record:
+            rec_par[j, 0], rec_par[j, 1] = be, qe
         gnss_state[GS_T_LAST] = gnss_t[j]
         tau = gnss_tau[j]
         s_nu = _fix_innovation(cov, tau, gnss_var[j], ph)
@@ -620,6 +634,8 @@ def gnss_update_particles(
                     cov[CV_E, CV_E] = theta[TH_GNSS_GM_SIGMA] ** 2
                     s_nu = _fix_innovation(cov, tau, gnss_var[j], ph)
                     p_cloud = 1.0
+                    if record:
+                        rec_break[j] = True
             # Outlier lockout: a cloud that has drifted away reads every fix as an outlier, and
             # the mixture then gives it no pull back. After ``outlier_release`` fixes in a row
             # that the cloud (its weighted inlier probability) read as outliers, the next one is
@@ -631,6 +647,8 @@ def gnss_update_particles(
                     release = True
                     gnss_state[GS_OUTLIER_RUN] = 0.0
                     gnss_state[GS_RELEASES] += 1.0
+                    if record:
+                        rec_break[j] = True
                     for i in range(n):
                         x[i, D] += nu_bar
         # The shared Kalman step of (d, v, e). With the outlier mixture each particle's
@@ -647,9 +665,13 @@ def gnss_update_particles(
             for m2 in range(3):
                 cov[m, m2] -= gain[m] * ph[m2]
         half_inv_s = 0.5 / s_nu
+        if record:
+            rec_g[j] = gain
         for i in range(n):
             e_pred = be * x[i, E_MEAN]
             nu = gnss_z[j] - gnss_position(x[i, D], x[i, V], x[i, A], tau) - e_pred
+            if record:
+                rec_nu[j, i] = nu
             if heavy and not release:
                 logw[i] += gnss_mixture(nu, s_nu, theta)[0]
             else:
@@ -658,6 +680,42 @@ def gnss_update_particles(
             x[i, V] += gain[CV_V] * nu
             x[i, E_MEAN] = e_pred + gain[CV_E] * nu
     return reseed_nis
+
+
+@njit(cache=True)
+def no_record(n: int) -> tuple:
+    """The record argument of :func:`gnss_update_particles` that records nothing."""
+    return (
+        np.empty((0, 3, 3)),
+        np.empty((0, 2)),
+        np.empty((0, 3)),
+        np.empty((0, n)),
+        np.empty(0, dtype=np.bool_),
+    )
+
+
+@njit(cache=True)
+def linear_part_matrices(
+    motion: bool, a: float, b: float, theta: np.ndarray, sampled: bool, f: np.ndarray, q: np.ndarray
+) -> None:
+    """F and Q (3×3, layout ``CV_*``) of one prediction of the linear part (d, v, e) that
+    every particle shares (the covariance moves of :func:`transition_particles` and
+    :func:`gnss_update_particles`, for the smoother): ``motion`` — a step of ``a`` = dt
+    seconds, d ← d + v·dt, v ← v + noise (none when position and velocity are ``sampled``;
+    the particle's acceleration is its own input); else the GNSS error's move between fixes,
+    e ← ``a``·e + N(0, ``b``²)."""
+    for i in range(3):
+        for j in range(3):
+            f[i, j] = 1.0 if i == j else 0.0
+            q[i, j] = 0.0
+    if motion:
+        f[CV_D, CV_V] = a
+        if not sampled:
+            sd_v = step_coefficients(a, theta)[0]
+            q[CV_V, CV_V] = sd_v * sd_v
+    else:
+        f[CV_E, CV_E] = a
+        q[CV_E, CV_E] = b * b
 
 
 @njit(cache=True)
@@ -830,6 +888,7 @@ def propagate_particles(
         monitor_limit,
         nis_hist,
         rng,
+        no_record(x.shape[0]),
     )
     transition_particles(
         x, logw, cov, dt, var_a_extra, gamma, var_acc, use_acc, theta, optimal, common_draw, rng

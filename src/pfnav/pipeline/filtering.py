@@ -37,7 +37,7 @@ from pfnav.pipeline.start_strapdown import InsStart, start_ins
 from pfnav.pipeline.types import Fixes3D, FusionRun, InsSolution
 
 # the along-track filters with a smoother
-SMOOTHED_METHODS = ("ekf", "ukf")
+SMOOTHED_METHODS = ("pf", "ekf", "ukf")
 
 
 def build_filter(
@@ -56,7 +56,7 @@ def build_filter(
         settings = replace(settings, particles=particles)
     method = cfg.filter.method
     if method == "pf":
-        return ParticleFilter(model, settings, d0, v0)
+        return ParticleFilter(model, settings, d0, v0, smooth=smooth)
     if method == "rbpf":
         return RaoBlackwellisedParticleFilter(model, settings, d0, v0)
     return KalmanFilter(
