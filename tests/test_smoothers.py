@@ -73,7 +73,60 @@ def test_particle_smoother_converges_to_fixed_point_smoothing(linear_case, draws
     assert np.mean(std[inside, 0]) < 0.8 * np.mean(res.std[inside, 0])
 
 
-def test_run_smooth_end_to_end(short_drive_files, tmp_path):
+def test_rbpf_smoother_is_fixed_point_smoothing_on_the_linear_gaussian_case(linear_case):
+    from pfnav.filters.particle import ParticleFilterSettings, run_filter
+    from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
+
+    sim, gt, gd = linear_case
+    rb = RaoBlackwellisedParticleFilter(
+        linear_model(), ParticleFilterSettings(particles=20, seed=3), 0.0, 0.0, smooth=True
+    )
+    res = run_filter(rb, sim.imu_t, sim.acc_x, gt, gd, np.full(gt.size, 0.5**2))
+    mean, std = rb.smoothed()
+    # S known (0) makes every particle the exact filter, and its line's smoother the exact
+    # smoother: equal to fixed-point smoothing to rounding, whatever N
+    for t in (3.0, 14.5, 16.5, 18.9, 24.9):
+        k = int(np.searchsorted(sim.imu_t, t))
+        m_fp, v_fp = reference_fixed_point(sim.imu_t, sim.acc_x, gt, gd, k)
+        assert np.all(np.abs(mean[k, :4] - m_fp) <= 1e-6 * np.sqrt(v_fp) + 1e-9), t
+        np.testing.assert_allclose(std[k, :4], np.sqrt(v_fp), rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(mean[-1], res.mean[-1], atol=1e-9)
+    assert np.all(std <= res.std + 1e-9)
+
+
+def test_rbpf_smoother_reads_each_line_through_its_resamplings():
+    """With S uncertain and resampling forced at every step every line is stitched from many
+    particles; traced through them, the lines' smoothers must still pin both ends of an
+    outage, and agree with the EKF's smoother about the posterior."""
+    from pfnav.filters.particle import ParticleFilterSettings, run_filter
+    from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
+    from pfnav.models.along_track import AlongTrackModel
+
+    sim = simulate(SimulationConfig(duration_s=40.0), 6)
+    keep = ~((sim.gnss_t > 20.0) & (sim.gnss_t < 32.0))
+    gt, gd = sim.gnss_t[keep], sim.gnss_d[keep]
+    st = ParticleFilterSettings(particles=30, seed=2, resample="always")
+    rb = RaoBlackwellisedParticleFilter(AlongTrackModel(), st, smooth=True)
+    res = run_filter(rb, sim.imu_t, sim.acc_x, gt, gd)
+    assert res.resampled.all()
+    mean, std = rb.smoothed()
+    kf = KalmanFilter(AlongTrackModel(), "ekf", smooth=True)
+    run_filter(kf, sim.imu_t, sim.acc_x, gt, gd)
+    m_kf, s_kf = kf.smoothed()
+    truth_d = sim.truth["d"]
+    inside = (sim.imu_t > 21.0) & (sim.imu_t < 31.0)
+    e_f = np.abs(res.mean[inside, 0] - truth_d[inside]).max()
+    e_s = np.abs(mean[inside, 0] - truth_d[inside]).max()
+    # seed 6: 8.6 m forward, 0.54 m smoothed (the EKF's smoother: 0.76 m)
+    assert e_s < 0.2 * e_f, (e_s, e_f)
+    # the same posterior to within its non-Gaussian part: measured 0.46 σ apart at most,
+    # the σ themselves within 0.2 %
+    assert np.max(np.abs(mean[:, 0] - m_kf[:, 0]) / s_kf[:, 0]) < 1.0
+    np.testing.assert_allclose(std[inside, 0], s_kf[inside, 0], rtol=0.05)
+
+
+@pytest.mark.parametrize("method", ["ekf", "pf", "rbpf"])
+def test_run_smooth_end_to_end(short_drive_files, tmp_path, method):
     import json
 
     from typer.testing import CliRunner
@@ -82,13 +135,15 @@ def test_run_smooth_end_to_end(short_drive_files, tmp_path):
 
     d, out = short_drive_files, tmp_path / "run"
     args = ["run", "--imu", d / "imu.csv", "--gnss", d / "gnss.csv", "--truth", d / "truth.csv"]
-    args += ["--filter", "ekf", "--outage", "15:15", "--smooth", "--out", out]
+    args += ["--filter", method, "--outage", "15:15", "--smooth", "--out", out]
     r = CliRunner().invoke(app, [str(a) for a in args])
     assert r.exit_code == 0, r.output
     fwd = np.genfromtxt(out / "solution.csv", delimiter=",", names=True)
     sm = np.genfromtxt(out / "solution_smoothed.csv", delimiter=",", names=True)
     assert fwd.dtype.names == sm.dtype.names and fwd.size == sm.size
-    assert np.all(sm["d_std"] <= fwd["d_std"] + 1e-12)
+    # a particle smoother's mixture is a Monte Carlo estimate: 1 % of room for its spread
+    rel = 0.0 if method == "ekf" else 0.01
+    assert np.all(sm["d_std"] <= fwd["d_std"] * (1 + rel) + 1e-12)
     s = json.loads((out / "summary.json").read_text())
     o = s["outages"][0]
     # through a 15 s outage the smoother, pinned at both ends, stays far closer than the
@@ -98,7 +153,7 @@ def test_run_smooth_end_to_end(short_drive_files, tmp_path):
     assert 0.5 < s["smoothed"]["coverage_2sigma_position"] <= 1.0
 
 
-@pytest.mark.parametrize("case", ["rbpf", "strapdown-rbpf"])
+@pytest.mark.parametrize("case", ["strapdown-rbpf"])
 def test_smooth_where_there_is_no_smoother_yet_is_one_line(
     short_drive_files, tmp_path_factory, case
 ):

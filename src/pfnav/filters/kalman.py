@@ -207,6 +207,15 @@ def ukf_acc_update(x: np.ndarray, p: np.ndarray, gamma: float, r: float, flags: 
 
 
 @njit(cache=True)
+def _pin_scale(x: np.ndarray, p: np.ndarray, s: float) -> None:
+    """S known: its value set, its variance and covariances zero."""
+    x[S] = s
+    for m in range(x.size):
+        p[S, m] = 0.0
+        p[m, S] = 0.0
+
+
+@njit(cache=True)
 def _record(x, p, kind, a, b, k, rec_x, rec_p, rec_par, rec_step, rec_n) -> None:
     i = rec_n[0]
     rec_x[i] = x
@@ -289,6 +298,7 @@ def kalman_steps(
     rec_par: np.ndarray,
     rec_step: np.ndarray,
     rec_n: np.ndarray,
+    s_path: np.ndarray,
 ) -> int:
     """Run an EKF (or UKF) over K prepared steps; returns the number of gated fixes.
 
@@ -299,7 +309,11 @@ def kalman_steps(
     For the smoother (``rec_x`` with rows; none: no recording) every prediction is recorded
     as it starts: the filtered state and covariance before it, what it was (``rec_par``: 0 and
     β, drive for the GNSS error's move between fixes; 1 and dt, the extra acceleration
-    variance for the motion) and the step it happened in; ``rec_n[0]`` counts them."""
+    variance for the motion) and the step it happened in; ``rec_n[0]`` counts them.
+
+    ``s_path`` (K values, or none): the scale factor is not estimated but given, step by step
+    — the Kalman filter an RBPF particle carries along its ancestral line (S known from
+    each motion on, :mod:`pfnav.filters.rbpf`), which the RBPF's smoother re-runs."""
     dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
     record = rec_x.shape[0] > 0
 
@@ -330,11 +344,16 @@ def kalman_steps(
             gate_run[0] = 0
             kf_scalar_update(x, p, h, fix_var[j], nu)
         if use_acc[k]:
+            given = s_path.size > 0
+            if given:
+                _pin_scale(x, p, s_path[k])
             if record:
                 _record(x, p, 1.0, dt[k], var_a_extra[k], k, rec_x, rec_p, rec_par, rec_step, rec_n)
             kalman_transition(dt[k], theta, x[S], var_a_extra[k], f, q)
             f[E, E] = 1.0  # e moves only at fixes
             kf_predict(x, p, f, q)
+            if given:
+                _pin_scale(x, p, s_path[k])
             if unscented:
                 ukf_acc_update(x, p, gamma[k], var_acc[k], flags)
             else:
@@ -393,6 +412,8 @@ class KalmanFilter(SequentialFilter):
         self.smooth = bool(smooth)
         self._records: list[tuple] = []  # per block: x⁺, P⁺, what, step (global)
         self._n_out = 0
+        # the scale factor per IMU sample when it is given, not estimated (see kalman_steps)
+        self.s_path: np.ndarray | None = None
 
     def _run(self, plan: StepPlan) -> FilterResult:
         k = plan.t.size
@@ -420,6 +441,9 @@ class KalmanFilter(SequentialFilter):
             std,
             self._flags,
             *rec,
+            np.empty(0)
+            if self.s_path is None
+            else np.ascontiguousarray(self.s_path[self._n_out : self._n_out + k]),
         )
         if self.smooth:
             n = int(rec[4][0])

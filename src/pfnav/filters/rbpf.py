@@ -78,10 +78,20 @@ def rbpf_steps(
     snap_mu: np.ndarray,
     snap_sd: np.ndarray,
     rng: np.random.Generator,
+    res_slot: np.ndarray,
+    res_idx: np.ndarray,
+    res_n: np.ndarray,
+    watch_idx: np.ndarray,
+    watch_s: np.ndarray,
 ) -> int:
     """Run the RBPF over K prepared steps (particles: ``x`` (N, 6) Kalman means with column
     ``S`` the particle's scale factor, ``p`` (N, 6, 6) covariances). Returns −1 or the step
-    at which every weight vanished."""
+    at which every weight vanished.
+
+    For the smoother: ``res_slot`` (K, or none) gets each step's resampling slot (−1: none)
+    and ``res_idx[slot]`` its ancestors (``res_n[0]`` counts them); on the replay,
+    ``watch_s[k, m]`` (or none) gets the scale factor of particle ``watch_idx[k, m]`` after
+    step k — the S path of an ancestral line."""
     dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
 
     n = x.shape[0]
@@ -154,6 +164,10 @@ def rbpf_steps(
             out_mean[k, j] = mu
             out_std[k, j] = math.sqrt(max(var, 0.0))
         out_ess[k] = ess
+        for m in range(watch_s.shape[1] if watch_s.shape[0] > 0 else 0):
+            watch_s[k, m] = x[watch_idx[k, m], S]
+        if res_slot.size > 0:
+            res_slot[k] = -1
         while s_i < n_snap and snap_steps[s_i] == k:
             for i in range(n):
                 snap_w[s_i, i] = w[i]
@@ -162,6 +176,10 @@ def rbpf_steps(
             s_i += 1
         if always or ess < ess_min:
             idx = draw_ancestors(scheme, w, rng)
+            if res_slot.size > 0:
+                res_slot[k] = res_n[0]
+                res_idx[res_n[0]] = idx
+                res_n[0] += 1
             x[:, :] = x[idx].copy()
             p[:, :, :] = p[idx].copy()
             logw[:] = -math.log(n)
@@ -190,6 +208,8 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
     settings : ParticleFilterSettings
         Particle count, resampling, roughening (of ``S``) and seed; the proposal settings do
         not apply (``S`` is drawn from its transition, the rest is exact).
+    smooth : bool
+        Keep what :meth:`smoothed` needs (the ancestors of every resampling, the start).
     """
 
     def __init__(
@@ -198,6 +218,7 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
         settings: ParticleFilterSettings,
         d0: float | None = None,
         v0: float | None = None,
+        smooth: bool = False,
     ) -> None:
         super().__init__(model, d0, v0)
         self.settings = settings
@@ -214,6 +235,39 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
         self.p[:, :, S] = 0.0
         self.p[:, E, E] = model.gnss_gm_sigma_m**2
         self.logw = np.full(n, -math.log(n))
+        self.smooth = bool(smooth)
+        self._blocks: list[tuple] = []  # per block: its plan, resampling slots and ancestors
+        self._start = (
+            (self.x.copy(), self.p.copy(), self.logw.copy(), self.gnss_state.copy(),
+             self.rng.bit_generator.state)
+            if self.smooth else None
+        )  # fmt: skip
+
+    def _kernel(self, state: tuple, plan: StepPlan, out: tuple, rng, rec: tuple, watch: tuple):
+        s = self.settings
+        ns = plan.snap_steps.size
+        n = s.particles
+        x, p, logw, gnss_state = state
+        return rbpf_steps(
+            x,
+            p,
+            logw,
+            plan.kernel_args(),
+            gnss_state,
+            self.theta,
+            s.resample == "always",
+            s.ess_threshold * n,
+            RESAMPLER_CODES[s.resampler],
+            s.roughening,
+            *out,
+            plan.snap_steps,
+            np.empty((ns, n)),
+            np.empty((ns, n)),
+            np.empty((ns, n)),
+            rng,
+            *rec,
+            *watch,
+        )
 
     def _run(self, plan: StepPlan) -> FilterResult:
         s = self.settings
@@ -225,6 +279,8 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
         ess = np.empty(k)
         resampled = np.zeros(k, dtype=np.bool_)
         snap_w, snap_mu, snap_sd = np.empty((ns, n)), np.empty((ns, n)), np.empty((ns, n))
+        kk = k if self.smooth else 0
+        rec = (np.empty(kk, np.int64), np.empty((kk, n), np.int64), np.zeros(1, np.int64))
         status = rbpf_steps(
             self.x,
             self.p,
@@ -245,7 +301,12 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             snap_mu,
             snap_sd,
             self.rng,
+            *rec,
+            np.empty((0, 1), np.int64),
+            np.empty((0, 1)),
         )
+        if self.smooth:
+            self._blocks.append((plan, rec[0], rec[1][: int(rec[2][0])].copy()))
         if status >= 0:
             raise FilterDegeneracyError(
                 f"every particle weight vanished at t = {plan.t[status]:.3f} s "
@@ -253,3 +314,86 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             )
         mix = {float(ts): (snap_w[i], snap_mu[i], snap_sd[i]) for i, ts in enumerate(plan.snap_t)}
         return FilterResult(plan.t, mean, std, ess, resampled, snapshot_mixtures=mix)
+
+    def smoothed(
+        self, lines: int = 16, weight_share: float = 0.999
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The smoothed means and standard deviations (K, 5) of every output so far: the RTS
+        smoother run along the surviving ancestral lines, mixed by their final weights.
+
+        Given its line's S path a particle's Kalman filter is exact and linear, so its
+        conditional smoother is the Rauch–Tung–Striebel pass of that filter: each line is
+        traced back through the recorded resamplings, its S path read off a replay of the
+        filter (same random stream, the same particles), and the Kalman filter with that S
+        given (:func:`pfnav.filters.kalman.kalman_steps`, ``s_path``) re-run with its
+        smoother. Backward simulation would instead redraw each S path from the transition
+        density, but S moves by ~10⁻⁵ a sample: the lines the filter already carries are the
+        posterior's paths, and their Kalman parts are what smoothing changes. The heaviest
+        lines holding ``weight_share`` of the final weight are used, at most ``lines`` of
+        them (their weights renormalised): the cost is that many Kalman smoothers."""
+        from pfnav.filters.kalman import KalmanFilter  # its smoother, re-run per line
+
+        if not self.smooth:
+            raise ValueError("the filter was not built with smooth=True")
+        plans = [b[0] for b in self._blocks]
+        k = sum(pl.t.size for pl in plans)
+        if k == 0:
+            return np.empty((0, N_STATES)), np.empty((0, N_STATES))
+        w_end = np.exp(self.logw - self.logw.max())
+        w_end /= w_end.sum()
+        order = np.argsort(-w_end, kind="stable")
+        m = int(min(lines, np.searchsorted(np.cumsum(w_end[order]), weight_share) + 1))
+        chosen = order[:m]
+        w_line = w_end[chosen] / w_end[chosen].sum()
+        # each line's particle at every output (a step's output comes before its resampling)
+        res_step = np.concatenate(
+            [
+                np.flatnonzero(b[1] >= 0) + k0
+                for b, k0 in zip(self._blocks, self._offsets(), strict=True)
+            ]
+        ).astype(np.int64)
+        res_idx = np.concatenate([b[2] for b in self._blocks])
+        watch = np.empty((k, m), dtype=np.int64)
+        cur, hi = chosen.astype(np.int64), k
+        for r, anc in zip(res_step[::-1], res_idx[::-1], strict=True):  # per resampling
+            watch[r + 1 : hi] = cur
+            cur = anc[cur]
+            watch[r] = cur
+            hi = r
+        watch[:hi] = cur
+        # the replay, reading the lines' S paths
+        x, p, logw, gnss_state, rng_state = (
+            c.copy() if isinstance(c, np.ndarray) else c for c in self._start
+        )
+        rng = np.random.default_rng()
+        rng.bit_generator.state = rng_state
+        s_path = np.empty((k, m))
+        none = (np.empty(0, np.int64), np.empty((0, 1), np.int64), np.zeros(1, np.int64))
+        for pl, k0 in zip(plans, self._offsets(), strict=True):
+            kb = pl.t.size
+            out = (np.empty((kb, N_STATES)), np.empty((kb, N_STATES)), np.empty(kb),
+                   np.zeros(kb, dtype=np.bool_))  # fmt: skip
+            watch_b = (watch[k0 : k0 + kb], s_path[k0 : k0 + kb])
+            self._kernel((x, p, logw, gnss_state), pl, out, rng, none, watch_b)
+        # each line's Kalman smoother, and their mixture
+        mus, sds = [], []
+        for j in range(m):
+            kf = KalmanFilter(self.model, "ekf", d0=self.d_mean, v0=self.v_mean, smooth=True)
+            kf.s_path = s_path[:, j]
+            for pl in plans:
+                kf._run(pl)
+            mu, sd = kf.smoothed()
+            mus.append(mu)
+            sds.append(sd)
+        mean = sum(wj * mu for wj, mu in zip(w_line, mus, strict=True))
+        var = sum(
+            wj * (sd**2 + (mu - mean) ** 2) for wj, mu, sd in zip(w_line, mus, sds, strict=True)
+        )
+        return mean, np.sqrt(var)
+
+    def _offsets(self) -> list[int]:
+        out, k0 = [], 0
+        for b in self._blocks:
+            out.append(k0)
+            k0 += b[0].t.size
+        return out

@@ -37,7 +37,7 @@ from pfnav.pipeline.start_strapdown import InsStart, start_ins
 from pfnav.pipeline.types import Fixes3D, FusionRun, InsSolution
 
 # the along-track filters with a smoother
-SMOOTHED_METHODS = ("pf", "ekf", "ukf")
+SMOOTHED_METHODS = ("pf", "rbpf", "ekf", "ukf")
 
 
 def build_filter(
@@ -58,7 +58,7 @@ def build_filter(
     if method == "pf":
         return ParticleFilter(model, settings, d0, v0, smooth=smooth)
     if method == "rbpf":
-        return RaoBlackwellisedParticleFilter(model, settings, d0, v0)
+        return RaoBlackwellisedParticleFilter(model, settings, d0, v0, smooth=smooth)
     return KalmanFilter(
         model, method, cfg.filter.gnss_gate, d0, v0, cfg.filter.gnss_gate_release, smooth
     )
@@ -104,8 +104,8 @@ def filter_along_track(
     outages = outages or []
     if smooth and cfg.filter.method not in SMOOTHED_METHODS:
         raise InputError(
-            f"--smooth: the along-track {cfg.filter.method} has no smoother yet; the Kalman "
-            f"filters have ({', '.join(SMOOTHED_METHODS)})"
+            f"--smooth: the along-track {cfg.filter.method} has no smoother yet; these have "
+            f"({', '.join(SMOOTHED_METHODS)})"
         )
     if imu_t.size < 2:
         raise InputError("the IMU data has fewer than two usable samples")
