@@ -51,10 +51,11 @@ def paper(seeds: int) -> None:
         f"  bound inside the window: forward up to {bound_f[inside].max():.2f} m, smoothing "
         f"up to {bound_s[inside].max():.2f} m (mean {bound_s[inside].mean():.2f} m)"
     )
-    for method in ("ekf", "ukf"):
+    for method, n in (("pf", 1000), ("rbpf", 100), ("ekf", 1), ("ukf", 1)):
         ratio, cov, sm, dr, err = [], [], [], [], []
         for seed in range(1, seeds + 1):
-            cfg = sc.config({"filter.method": method, "filter.seed": seed})
+            extra = {"filter.method": method, "filter.seed": seed, "filter.particles": n}
+            cfg = sc.config(extra)
             run = fuse_simulated(cfg, seed, [Outage(o.start_s, o.length_s)], True)
             m = run.summary["outages"][0]
             ratio.append(m["smoothed_max_error_m"] / m["drift_m"])
@@ -63,8 +64,9 @@ def paper(seeds: int) -> None:
             cov.append(run.summary["smoothed"]["coverage_2sigma_position"])
             d = np.interp(run.result.t, run.truth["t"], run.truth["d"])
             err.append(run.smoothed.mean[:, 0] - d)
+        label = f"{method}{n}" if n > 1 else method
         print(
-            f"  {method:6s}  {np.median(sm):.2f} m / {np.median(dr):.2f} m = "
+            f"  {label:8s}  {np.median(sm):.2f} m / {np.median(dr):.2f} m = "
             f"{np.median(sm) / np.median(dr):.2f}   {np.median(ratio):.2f} ({max(ratio):.2f})"
             f"   coverage {np.mean(cov):.3f} ({min(cov):.3f})"
         )

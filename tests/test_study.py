@@ -188,3 +188,29 @@ def test_study_through_real_scheduler_survives_a_killed_worker(tmp_path, dask_cl
     table = study.read_results(res_dir).to_pydict()
     rows = list(zip(table["run"], table["filter"], table["particles"], strict=True))
     assert len(rows) == len(jobs) == len(set(rows))
+
+
+def test_compare_smooth_reports_each_smoother_beside_the_smoothing_bound(tmp_path):
+    out = tmp_path / "cmp"
+    args = ["compare", "--runs", "2", "--particles", "100", "--rbpf-particles", "10"]
+    r = runner.invoke(app, args + ["--serial", "--smooth", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    md = (out / "compare.md").read_text()
+    table = md.split("## Smoothed")[1]
+    rows = [ln for ln in table.splitlines() if ln.startswith("| ") and "filter" not in ln]
+    assert [ln.split("|")[1].strip() for ln in rows] == ["ekf", "ukf", "pf N=100", "rbpf N=10"]
+    with (out / "compare.csv").open() as fh:
+        head = fh.readline().strip().split(",")
+        data = [dict(zip(head, ln.strip().split(","), strict=True)) for ln in fh]
+    bound = np.genfromtxt(out / "bound.csv", delimiter=",", names=True)
+    b_s = np.sqrt(np.mean(bound["pcrlb_smoothed_position_m"] ** 2))
+    for row in data:
+        rmse, fwd = float(row["smoothed_rmse_position_m"]), float(row["rmse_position_m"])
+        # a smoother is no better than its bound (its RMSE is a run's, the bound an
+        # expectation over runs: 0.8 leaves room for two lucky drives) and, given the data
+        # after each instant too, better than its forward pass — the Kalman smoothers on every
+        # run (measured: 6-20 % better), the particle smoothers at N = 100 within their
+        # Monte Carlo error of it (measured: 8 % better to 1.2 % worse; 5 % allowed)
+        slack = 1.0 if row["filter"] in ("ekf", "ukf") else 1.05
+        assert 0.8 * b_s < rmse < slack * fwd, row
+        assert 0.5 < float(row["smoothed_coverage_2sigma_position"]) <= 1.0

@@ -356,6 +356,9 @@ def compare(
     workers: Annotated[int | None, typer.Option(help="local cluster: worker processes")] = None,
     resume: Annotated[bool, typer.Option(help="keep finished runs in OUT/results")] = False,
     serial: Annotated[bool, typer.Option(help="run in this process, no Dask")] = False,
+    smooth: Annotated[
+        bool, typer.Option(help="each filter's smoother too, beside the smoothing PCRLB")
+    ] = False,
 ) -> None:
     """Every filter on R seeded simulations of a scenario, beside the PCRLB, on Dask."""
     from pfnav.io.writers import prepare_output_dir
@@ -378,6 +381,7 @@ def compare(
         particles or [100, 1000],
         rbpf_particles or [50],
         (o.start_s, o.length_s),
+        smooth,
     )
     res_dir = out / "results"
     if serial:
@@ -396,7 +400,7 @@ def compare(
         f"{info['ran']} filter runs in {info['wall_s']:.1f} s"
         + (f" ({info['jobs'] - info['ran']} kept from before)" if resume else "")
     )
-    _, md = study.write_study_outputs(out, scenario, runs, o)
+    _, md = study.write_study_outputs(out, scenario, runs, o, smooth=smooth)
     sys.stdout.write(md)
     console.print(f"wrote {out}/compare.csv, compare.md, bound.csv, figures/, results/")
 

@@ -34,6 +34,11 @@ ROW_KEYS = (
     "coverage_2sigma_position",
     "nees",
     "runtime_s",
+    # with --smooth (NaN without): the smoother's scores
+    "smoothed_rmse_position_m",
+    "smoothed_max_error_m",
+    "smoothed_coverage_2sigma_position",
+    "smoother_runtime_s",
 )
 
 
@@ -46,10 +51,12 @@ class Job:
     filter: str
     particles: int
     outage: tuple[float, float] | None = None
+    smooth: bool = False
 
     @property
     def key(self) -> str:
-        return f"{self.scenario}_r{self.run:04d}_{self.filter}_n{self.particles}"
+        tail = "_smoothed" if self.smooth else ""
+        return f"{self.scenario}_r{self.run:04d}_{self.filter}_n{self.particles}{tail}"
 
 
 def plan_jobs(
@@ -58,14 +65,16 @@ def plan_jobs(
     particles: list[int],
     rbpf_particles: list[int],
     outage: tuple[float, float] | None = None,
+    smooth: bool = False,
 ) -> list[Job]:
-    """Every filter (and every particle count) on runs 1..``runs``."""
+    """Every filter (and every particle count) on runs 1..``runs``; ``smooth``: each with its
+    smoother too."""
     jobs: list[Job] = []
     for r in range(1, runs + 1):
-        jobs.append(Job(scenario, r, "ekf", 1, outage))
-        jobs.append(Job(scenario, r, "ukf", 1, outage))
-        jobs.extend(Job(scenario, r, "pf", n, outage) for n in particles)
-        jobs.extend(Job(scenario, r, "rbpf", n, outage) for n in rbpf_particles)
+        jobs.append(Job(scenario, r, "ekf", 1, outage, smooth))
+        jobs.append(Job(scenario, r, "ukf", 1, outage, smooth))
+        jobs.extend(Job(scenario, r, "pf", n, outage, smooth) for n in particles)
+        jobs.extend(Job(scenario, r, "rbpf", n, outage, smooth) for n in rbpf_particles)
     return jobs
 
 
@@ -84,7 +93,7 @@ def run_job(job: Job) -> dict:
         {"filter.method": job.filter, "filter.particles": job.particles, "filter.seed": job.run}
     )
     outage = job_outage(job)
-    run = fuse_simulated(cfg, job.run, [outage])
+    run = fuse_simulated(cfg, job.run, [outage], job.smooth)
     s = run.summary
     res = run.result
     truth_d = np.interp(res.t, run.truth["t"], run.truth["d"])
@@ -95,6 +104,9 @@ def run_job(job: Job) -> dict:
         nees = np.nanmean(0.5 * (e_d**2 / res.std[:, 0] ** 2 + e_v**2 / res.std[:, 1] ** 2))
     o = s["outages"][0]
     stride = max(1, int(round(1.0 / (ERROR_RATE_HZ * np.median(np.diff(res.t))))))
+    nan = float("nan")
+    sm = s.get("smoothed", {})
+    e_s = run.smoothed.mean[:, 0] - truth_d if run.smoothed is not None else np.empty(0)
     return {
         "scenario": job.scenario,
         "run": job.run,
@@ -110,6 +122,11 @@ def run_job(job: Job) -> dict:
         "t": res.t[::stride].tolist(),
         "err_position_m": e_d[::stride].tolist(),
         "err_velocity_mps": e_v[::stride].tolist(),
+        "smoothed_rmse_position_m": sm.get("rmse_position_m", nan),
+        "smoothed_max_error_m": o.get("smoothed_max_error_m", nan),
+        "smoothed_coverage_2sigma_position": sm.get("coverage_2sigma_position", nan),
+        "smoother_runtime_s": s.get("smoother_runtime_s", nan),
+        "err_smoothed_position_m": e_s[::stride].tolist(),
     }
 
 
@@ -243,7 +260,7 @@ def summarise(table, bound: dict[str, np.ndarray], scenario: str) -> tuple[list[
             "rmse_all_runs_m": rms_all,
             "ratio_to_bound": rms_all / b_pos,
         }
-        for name in ROW_KEYS[4:]:
+        for name in ROW_KEYS[4:11]:
             row[name] = q(name)
         stats.append(row)
 
@@ -263,13 +280,64 @@ def summarise(table, bound: dict[str, np.ndarray], scenario: str) -> tuple[list[
         "(e_d²/σ_d² + e_v²/σ_v²)/2, 1 for a consistent filter.",
         "",
     ]
+    if "pcrlb_smoothed_position_m" in bound:
+        lines += _smoothed_table(cols, groups, bound, stats)
     return stats, "\n".join(lines)
 
 
+def _smoothed_table(cols: dict, groups: dict, bound: dict, stats: list[dict]) -> list[str]:
+    """The smoothers' rows (``compare --smooth``): RMSE over the smoothing bound, the largest
+    error inside the outage against the forward drift, coverage, time."""
+    b_s = float(np.sqrt(np.mean(bound["pcrlb_smoothed_position_m"] ** 2)))
+    lines = [
+        "## Smoothed (each filter's smoother, given all the data)",
+        "",
+        f"Smoothing PCRLB, RMS over time: position {b_s:.3f} m. Median (90th percentile).",
+        "",
+        "| filter | RMSE position [m] | ÷ smoothing bound | max error in outage [m] "
+        "| ÷ forward drift (medians) | coverage 2σ | smoother time [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    by_label = {row["filter"]: row for row in stats}
+    order = {"ekf": 0, "ukf": 1, "pf": 2, "rbpf": 3}
+    for (f, n), idx in sorted(groups.items(), key=lambda kv: (order.get(kv[0][0], 9), kv[0][1])):
+        e = np.array([cols["err_smoothed_position_m"][i] for i in idx], dtype=float)
+        if e.size == 0 or e.ndim != 2 or e.shape[1] == 0:
+            continue
+        rms = float(np.sqrt(np.mean(e**2)))
+
+        def q(name, idx=idx):
+            v = np.asarray(cols[name], dtype=float)[idx]
+            return float(np.median(v)), float(np.percentile(v, 90))
+
+        row = by_label[filter_label(f, n)]
+        row["smoothed_rmse_all_runs_m"] = rms
+        row["smoothed_ratio_to_bound"] = rms / b_s
+        for name in ROW_KEYS[11:]:
+            row[name] = q(name)
+        drift = float(np.median(np.asarray(cols["drift_m"], dtype=float)[idx]))
+        sm_max = row["smoothed_max_error_m"]
+        lines.append(
+            f"| {row['filter']} | {row['smoothed_rmse_position_m'][0]:.3f} "
+            f"({row['smoothed_rmse_position_m'][1]:.3f}) | {rms / b_s:.3f} "
+            f"| {sm_max[0]:.2f} ({sm_max[1]:.2f}) | {sm_max[0] / drift:.2f} "
+            f"| {row['smoothed_coverage_2sigma_position'][0]:.3f} "
+            f"({row['smoothed_coverage_2sigma_position'][1]:.3f}) "
+            f"| {row['smoother_runtime_s'][0]:.3f} ({row['smoother_runtime_s'][1]:.3f}) |"
+        )
+    return lines + [""]
+
+
 def write_study_outputs(
-    out: Path, scenario: str, runs: int, outage: Outage, bound_runs: int | None = None
+    out: Path,
+    scenario: str,
+    runs: int,
+    outage: Outage,
+    bound_runs: int | None = None,
+    smooth: bool = False,
 ) -> tuple[list[dict], str]:
-    """From the results on disk: ``bound.csv``, ``compare.csv``, ``compare.md``, figures."""
+    """From the results on disk: ``bound.csv``, ``compare.csv``, ``compare.md``, figures;
+    ``smooth``: the smoothing bound and the smoothers' table too."""
     from pfnav.evaluate.bound import pcrlb
     from pfnav.io.tables import write_csv
     from pfnav.report.figures import drift_distribution, rmse_over_time
@@ -282,7 +350,7 @@ def write_study_outputs(
         a, b = outage.window(float(gnss_t[0]))
         return ~((gnss_t >= a) & (gnss_t < b))
 
-    bound = pcrlb(cfg, bound_runs or runs, keep)
+    bound = pcrlb(cfg, bound_runs or runs, keep, smoothing=smooth)
     write_csv(out / "bound.csv", bound)
     order = sorted(
         range(len(cols["run"])),
