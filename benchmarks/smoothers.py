@@ -108,16 +108,23 @@ def _child(kind: str) -> None:
     hour, smooth = "-hour" in kind, "-smooth" in kind
     out = {}
     if kind.startswith("1d"):
-        from pfnav.filters.kalman import KalmanFilter
-        from pfnav.filters.particle import run_filter
-        from pfnav.models.along_track import AlongTrackModel
+        from pfnav.filters.particle import run_filter, warm_up
+        from pfnav.pipeline.filtering import build_filter
         from pfnav.sim.drive1d import simulate
 
         dur = 3600.0 if hour else 150.0
         sim = simulate(SimulationConfig(duration_s=dur), 1)
-        kf = KalmanFilter(
-            AlongTrackModel.from_config(load_config(None).model), "ekf", smooth=smooth
-        )
+        cfg = load_config(None, {"filter.method": kind.split("-")[1]})
+
+        def make(smooth=smooth):
+            return build_filter(cfg, smooth=smooth)
+
+        warm_up(make)  # compiled kernels loaded before the clock, the smoother's too
+        if smooth:
+            w = make()
+            run_filter(w, sim.imu_t[:50], sim.acc_x[:50], sim.gnss_t[:2], sim.gnss_d[:2])
+            w.smoothed()
+        kf = make()
         tic = time.perf_counter()
         run_filter(kf, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d)
         out["forward_s"] = time.perf_counter() - tic
@@ -147,7 +154,7 @@ def _child(kind: str) -> None:
 
 def speed(hour: bool) -> None:
     print("\n## throughput and memory (one core, compiled; each line its own process)")
-    for model in ("1d", "3d"):
+    for model in ("1d-ekf", "1d-pf", "1d-rbpf", "3d"):
         for length in ("", "-hour") if hour else ("",):
             cells = []
             for smooth in ("", "-smooth"):
@@ -158,7 +165,7 @@ def speed(hour: bool) -> None:
                 m = json.loads(r.stdout.strip().splitlines()[-1])
                 t = m["forward_s"] + m.get("backward_s", 0.0)
                 cells.append(f"{t:.3f} s ({m['duration_s'] / t:.0f}x), {m['peak_rss_mb']:.0f} MB")
-            print(f"  {model} {m['duration_s']:6.0f} s: forward {cells[0]}; smoothed {cells[1]}")
+            print(f"  {model:7s} {m['duration_s']:6.0f} s: forward {cells[0]}; smoothed {cells[1]}")
 
 
 def main() -> None:

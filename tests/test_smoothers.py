@@ -245,3 +245,42 @@ def test_the_smoothing_bound_and_the_ekf_smoother_on_it():
     # profile, so a ratio a little under 1 is the bound's approximation, not a violation
     ratio = float(np.mean(rmse[inside] / sm[inside]))
     assert 0.85 < ratio < 1.25, ratio
+
+
+def test_linear_part_matrices_are_what_the_particle_kernels_do_to_the_covariance():
+    """The PF smoother takes F and Q of the cloud's shared (d, v, e) part from the model's
+    ``linear_part_matrices``; they must be what the forward kernels do to the covariance."""
+    from pfnav.models.along_track import (
+        N_GNSS_STATE,
+        AlongTrackModel,
+        gnss_update_particles,
+        linear_part_matrices,
+        transition_particles,
+    )
+
+    theta = AlongTrackModel().theta
+    a = np.random.default_rng(0).standard_normal((3, 3))
+    cov0 = a @ a.T + np.eye(3)
+    f, q = np.zeros((3, 3)), np.zeros((3, 3))
+    # the motion over a step
+    x, logw, cov = np.zeros((4, 6)), np.zeros(4), cov0.copy()
+    rng = np.random.default_rng(1)
+    transition_particles(x, logw, cov, 0.01, 0.0, 0.0, 1.0, True, theta, True, True, rng)
+    linear_part_matrices(True, 0.01, 0.0, theta, False, f, q)
+    np.testing.assert_allclose(cov, f @ cov0 @ f.T + q, rtol=1e-12, atol=1e-14)
+    # a fix: the GNSS error's move, then the update, as recorded
+    cov = cov0.copy()
+    gs = np.zeros(N_GNSS_STATE)
+    gs[0] = -0.2  # the last fix 0.2 s before this one
+    rec = (np.empty((1, 3, 3)), np.empty((1, 2)), np.empty((1, 3)), np.empty((1, 4)),
+           np.zeros(1, dtype=bool))  # fmt: skip
+    tau, r = 0.004, 0.25
+    args = (np.array([0.0]), np.array([tau]), np.array([1.0]), np.array([r]), gs, theta)
+    gnss_update_particles(x, logw, cov, *args, 8, np.inf, np.zeros((3, 0)), rng, rec)
+    np.testing.assert_array_equal(rec[0][0], cov0)
+    linear_part_matrices(False, rec[1][0, 0], rec[1][0, 1], theta, False, f, q)
+    pm = f @ cov0 @ f.T + q
+    h = np.array([1.0, tau, 1.0])
+    gain = pm @ h / (h @ pm @ h + r)
+    np.testing.assert_allclose(rec[2][0], gain, rtol=1e-12)
+    np.testing.assert_allclose(cov, pm - np.outer(gain, h @ pm), rtol=1e-10, atol=1e-12)
