@@ -376,19 +376,23 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             watch_b = (watch[k0 : k0 + kb], s_path[k0 : k0 + kb])
             self._kernel((x, p, logw, gnss_state), pl, out, rng, none, watch_b)
         # each line's Kalman smoother, and their mixture
-        mus, sds = [], []
+        # the mixture's moments accumulated line by line about the first line's mean (no
+        # cancellation, and no line's moments kept: an hour's would be ~30 MB a line)
+        mean = var = ref = None
         for j in range(m):
             kf = KalmanFilter(self.model, "ekf", d0=self.d_mean, v0=self.v_mean, smooth=True)
             kf.s_path = s_path[:, j]
             for pl in plans:
                 kf._run(pl)
             mu, sd = kf.smoothed()
-            mus.append(mu)
-            sds.append(sd)
-        mean = sum(wj * mu for wj, mu in zip(w_line, mus, strict=True))
-        var = sum(
-            wj * (sd**2 + (mu - mean) ** 2) for wj, mu, sd in zip(w_line, mus, sds, strict=True)
-        )
+            del kf  # its records go before the next line's
+            if ref is None:
+                ref, mean, var = mu, np.zeros_like(mu), np.zeros_like(mu)
+            dev = mu - ref
+            mean += w_line[j] * dev
+            var += w_line[j] * (sd**2 + dev**2)
+        var = np.maximum(var - mean**2, 0.0)
+        mean += ref
         return mean, np.sqrt(var)
 
     def _offsets(self) -> list[int]:
