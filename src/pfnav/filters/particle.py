@@ -400,7 +400,7 @@ def pf_steps(
         out_std[k, V] = math.sqrt(out_std[k, V] ** 2 + cov[CV_V, CV_V])
         out_ess[k] = ess
         if smooth[0].shape[0] > 0:
-            smoothed_step(x, cov, smooth, k)
+            smoothed_step(x, smooth, k)
         while s < n_snap and snap_steps[s] == k:
             snap_x[s] = x
             snap_logw[s] = logw

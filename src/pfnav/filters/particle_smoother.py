@@ -186,12 +186,12 @@ def pf_backward(
 
 
 @njit(cache=True)
-def smoothed_step(x: np.ndarray, cov: np.ndarray, smooth: tuple, k: int) -> None:
+def smoothed_step(x: np.ndarray, smooth: tuple, k: int) -> None:
     """The smoothed mean and standard deviation of [d, v, a, b, S] at step k into
     ``smooth``'s outputs, from the replayed particles ``x`` (N, 6) and the backward pass's
     anchors: position and velocity as the mixture of the particles' smoothed Kalman means
     with the shared smoothed covariance, the sampled states weighed by the smoothing
-    weights. (``cov`` is the forward covariance, unused: the smoothed one is recorded.)"""
+    weights (the smoothed covariance is the backward pass's, not the replay's)."""
     psi_all, anchor, var, anc_w, anc_d, out_mean, out_std = smooth
     a = anchor[k]
     w = anc_w[a]

@@ -243,9 +243,12 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             if self.smooth else None
         )  # fmt: skip
 
-    def _kernel(self, state: tuple, plan: StepPlan, out: tuple, rng, rec: tuple, watch: tuple):
+    def _kernel(
+        self, state: tuple, plan: StepPlan, out: tuple, snaps: tuple, rng, rec: tuple, watch: tuple
+    ) -> int:
+        """One call of :func:`rbpf_steps`: the forward run (``_run``) and the smoother's replay
+        share it."""
         s = self.settings
-        ns = plan.snap_steps.size
         n = s.particles
         x, p, logw, gnss_state = state
         return rbpf_steps(
@@ -261,9 +264,7 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             s.roughening,
             *out,
             plan.snap_steps,
-            np.empty((ns, n)),
-            np.empty((ns, n)),
-            np.empty((ns, n)),
+            *snaps,
             rng,
             *rec,
             *watch,
@@ -281,29 +282,14 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
         snap_w, snap_mu, snap_sd = np.empty((ns, n)), np.empty((ns, n)), np.empty((ns, n))
         kk = k if self.smooth else 0
         rec = (np.empty(kk, np.int64), np.empty((kk, n), np.int64), np.zeros(1, np.int64))
-        status = rbpf_steps(
-            self.x,
-            self.p,
-            self.logw,
-            plan.kernel_args(),
-            self.gnss_state,
-            self.theta,
-            s.resample == "always",
-            s.ess_threshold * n,
-            RESAMPLER_CODES[s.resampler],
-            s.roughening,
-            mean,
-            std,
-            ess,
-            resampled,
-            plan.snap_steps,
-            snap_w,
-            snap_mu,
-            snap_sd,
+        status = self._kernel(
+            (self.x, self.p, self.logw, self.gnss_state),
+            plan,
+            (mean, std, ess, resampled),
+            (snap_w, snap_mu, snap_sd),
             self.rng,
-            *rec,
-            np.empty((0, 1), np.int64),
-            np.empty((0, 1)),
+            rec,
+            (np.empty((0, 1), np.int64), np.empty((0, 1))),
         )
         if self.smooth:
             self._blocks.append((plan, rec[0], rec[1][: int(rec[2][0])].copy()))
@@ -374,7 +360,13 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             out = (np.empty((kb, N_STATES)), np.empty((kb, N_STATES)), np.empty(kb),
                    np.zeros(kb, dtype=np.bool_))  # fmt: skip
             watch_b = (watch[k0 : k0 + kb], s_path[k0 : k0 + kb])
-            self._kernel((x, p, logw, gnss_state), pl, out, rng, none, watch_b)
+            ns = pl.snap_steps.size
+            snaps = (
+                np.empty((ns, self.settings.particles)),
+                np.empty((ns, self.settings.particles)),
+                np.empty((ns, self.settings.particles)),
+            )
+            self._kernel((x, p, logw, gnss_state), pl, out, snaps, rng, none, watch_b)
         # each line's Kalman smoother, and their mixture
         # the mixture's moments accumulated line by line about the first line's mean (no
         # cancellation, and no line's moments kept: an hour's would be ~30 MB a line)
