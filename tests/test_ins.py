@@ -285,7 +285,14 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
     # functions, then log N(δz; 0, H P Hᵀ + R) of the fix from scipy
     from scipy.stats import multivariate_normal
 
-    from pfnav.filters.ins import OPT_ESS, OPT_NHC, OPT_ZUPT, ins_bank_run, smoother_records
+    from pfnav.filters.ins import (
+        OPT_ESS,
+        OPT_NHC,
+        OPT_ZUPT,
+        ins_bank_run,
+        line_records,
+        smoother_records,
+    )
     from pfnav.models.strapdown import propagate_covariance
     from pfnav.pipeline.start_strapdown import kernel_options
 
@@ -317,7 +324,7 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
     ins_bank_run(
         t, w_raw, f_raw, np.zeros(2, np.bool_), t[1:], fix_llh, fix_vel, std, vstd,
         np.ones(1, np.bool_), *state, logw, theta, opts, 0, np.random.default_rng(0),
-        *smoother_records(0, n),
+        *smoother_records(0, n), line_records(),
     )  # fmt: skip
     expected = []
     for i in range(n_p):

@@ -153,35 +153,64 @@ def test_run_smooth_end_to_end(short_drive_files, tmp_path, method):
     assert 0.5 < s["smoothed"]["coverage_2sigma_position"] <= 1.0
 
 
-@pytest.mark.parametrize("case", ["strapdown-rbpf"])
-def test_smooth_where_there_is_no_smoother_yet_is_one_line(
-    short_drive_files, tmp_path_factory, case
-):
+def test_strapdown_rbpf_smooth_end_to_end(tmp_path_factory):
     from typer.testing import CliRunner
 
     from pfnav.cli import app
+    from pfnav.config import Simulation3DConfig
+    from pfnav.sim.drive3d import simulate_drive_3d, write_drive_3d
 
+    d = tmp_path_factory.mktemp("d3")
     out = tmp_path_factory.mktemp("o") / "o"
-    if case == "strapdown-rbpf":
-        from pfnav.config import Simulation3DConfig
-        from pfnav.sim.drive3d import simulate_drive_3d, write_drive_3d
-
-        d = tmp_path_factory.mktemp("d3")
-        write_drive_3d(simulate_drive_3d(Simulation3DConfig(duration_s=60.0), 2), d)
-        args = ["run", "--model", "strapdown", "--filter", "rbpf", "--imu", d / "imu.csv"]
-        args += ["--gnss", d / "gnss.pos"]
-    else:
-        d = short_drive_files
-        args = ["run", "--filter", case, "--imu", d / "imu.csv", "--gnss", d / "gnss.csv"]
+    write_drive_3d(simulate_drive_3d(Simulation3DConfig(duration_s=60.0), 2), d)
+    args = ["run", "--model", "strapdown", "--filter", "rbpf", "--particles", "8"]
+    args += ["--imu", d / "imu.csv", "--gnss", d / "gnss.pos", "--truth", d / "truth.pos"]
+    args += ["--outage", "30:10"]
     r = CliRunner().invoke(app, [str(a) for a in args + ["--smooth", "--out", out]])
-    err = r.stderr if r.stderr_bytes is not None else r.output
-    lines = err.strip().splitlines()
-    assert r.exit_code == 2 and len(lines) == 1, err
-    assert "no smoother yet" in lines[0], lines[0]  # refused for that, not another reason
-    assert not (out / "solution.csv").exists()
+    assert r.exit_code == 0, r.output
+    fwd = np.genfromtxt(out / "solution.csv", delimiter=",", names=True)
+    sm = np.genfromtxt(out / "solution_smoothed.csv", delimiter=",", names=True)
+    assert fwd.dtype.names == sm.dtype.names and fwd.size == sm.size
+    import json
+
+    s = json.loads((out / "summary.json").read_text())
+    assert "smoothed" in s and np.isfinite(s["outages"][0]["smoothed_max_error_m"])
 
 
-def test_strapdown_rts_beats_the_forward_pass_inside_an_outage():
+def test_strapdown_rbpf_line_replay_is_its_particle():
+    """A line replayed as one navigator, with the heading jitters it met at its resamplings,
+    must end bit for bit where the RBPF's particle ended: the smoother smooths the particles
+    the filter had, not look-alikes."""
+    from pfnav.config import Simulation3DConfig, load_config
+    from pfnav.filters.ins import OPT_ESS, line_records, smoother_records
+    from pfnav.pipeline.filtering import _copy_start, _kernel, line_start
+    from pfnav.pipeline.start_strapdown import start_ins
+    from pfnav.pipeline.types import Fixes3D
+    from pfnav.sim.drive3d import simulate_drive_3d
+
+    d = simulate_drive_3d(Simulation3DConfig(duration_s=60.0), 3)
+    cfg = load_config(None)
+    vel_sd = np.full_like(d.gnss_vel_ned, cfg.simulation3d.gnss_vel_sigma_mps)
+    fixes = Fixes3D(d.gnss_t, d.gnss_llh, d.gnss_vel_ned, d.gnss_std_ned, vel_sd)
+    st = start_ins(cfg, d.imu_t, d.w_imu, d.f_imu, fixes, "rbpf", [], particles=12, seed=4)
+    st.opts[OPT_ESS] = 1.01  # resample at every fix: every line crosses many particles
+    start = _copy_start(st)
+    n = st.p0.shape[1]
+    lines = line_records(fixes.t.size, 12)
+    _kernel(st, smoother_records(0, n), lines)
+    n_res = int(lines[5][0])
+    assert n_res > 50
+    for final in (0, 5, 11):
+        one, jitters = line_start(start, lines, final)
+        assert np.count_nonzero(jitters[1]) > 0.9 * n_res
+        _kernel(one, smoother_records(0, n), line_records(0, 1, *jitters))
+        np.testing.assert_array_equal(one.llh[0], st.llh[final])
+        np.testing.assert_array_equal(one.q[0], st.q[final])
+        np.testing.assert_array_equal(one.p0[0], st.p0[final])
+
+
+@pytest.mark.parametrize("method", ["ekf", "rbpf"])
+def test_strapdown_rts_beats_the_forward_pass_inside_an_outage(method):
     from pfnav.config import Simulation3DConfig, load_config
     from pfnav.evaluate.outages import Outage
     from pfnav.pipeline.filtering import filter_ins
@@ -195,7 +224,7 @@ def test_strapdown_rts_beats_the_forward_pass_inside_an_outage():
     vel_sd = np.full_like(d.gnss_vel_ned, cfg.simulation3d.gnss_vel_sigma_mps)
     fixes = Fixes3D(d.gnss_t, d.gnss_llh, d.gnss_vel_ned, d.gnss_std_ned, vel_sd)
     outage = Outage(100.0, 30.0)
-    sol = filter_ins(start_ins(cfg, d.imu_t, d.w_imu, d.f_imu, fixes, "ekf", [outage]), True)
+    sol = filter_ins(start_ins(cfg, d.imu_t, d.w_imu, d.f_imu, fixes, method, [outage]), True)
     sm = sol.smoothed
     assert sm is not None and sm.t.size == sol.t.size
     e = horizontal_error(sol, d.truth["t"], d.truth["llh"])

@@ -189,6 +189,7 @@ def ins_bank_run(
     rec_du: np.ndarray,
     rec_k: np.ndarray,
     rec_n: np.ndarray,
+    lines: tuple,
 ):
     """Run N navigators with an error-state Kalman filter each over the IMU samples
     ``k_start+1 …`` (see the module notes). All state arrays have N rows and are advanced in
@@ -205,7 +206,15 @@ def ins_bank_run(
     propagation is recorded as it starts: P before it, Φ and the diagonal of Q, the sample,
     and (``rec_du``) the sum of the corrections fed back into the nominal right after it, in
     the error convention; ``rec_n[0]`` counts them.
+
+    ``lines`` (:func:`line_records`; arrays with no rows: none) serves the RBPF's smoother:
+    the RBPF records each resampling's sample, ancestors and every copy's heading jitter
+    (``res_k``, ``res_anc``, ``res_dpsi``; ``res_n[0]`` counts them); a one-navigator replay
+    of an ancestral line gets the jitters its line met (``jit_k``, ``jit_dpsi``) and applies
+    them where the RBPF did, recording each as a correction the nominal took.
     """
+    jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n = lines
+    jn = 0
     record = rec_p.shape[0] > 0 and q.shape[0] == 1
     n_p = q.shape[0]
     n = p.shape[1]
@@ -438,18 +447,38 @@ def ins_bank_run(
                     aux[:] = aux[anc].copy()
                     p[:] = p[anc].copy()
                     rejected[:] = rejected[anc].copy()
+                    # and what each navigator has summed of its own corrected IMU since the
+                    # last covariance propagation and standstill update: a copy's sums are
+                    # its parent's, not the slot's previous occupant's
+                    w_sum[:] = w_sum[anc].copy()
+                    w_acc[:] = w_acc[anc].copy()
+                    f_acc[:] = f_acc[anc].copy()
                     logw[:] = -math.log(n_p)
+                    keep = res_n[0] < res_anc.shape[0]
+                    if keep:
+                        res_k[res_n[0]] = k
+                        res_anc[res_n[0]] = anc
+                        res_dpsi[res_n[0]] = 0.0
                     if sig > 0.0:
                         for i in range(n_p):
                             dpsi = sig * rng.standard_normal()
-                            q[i] = q_mul(q_from_rotvec(0.0, 0.0, dpsi), q[i])
-                            # the velocity turns with the heading, as each hypothesis drives
-                            # along its own nose from the start: a copy left moving along its
-                            # parent's nose would be "corrected" back by the constraint
-                            c_, s_ = math.cos(dpsi), math.sin(dpsi)
-                            vn, ve = vel[i, 0], vel[i, 1]
-                            vel[i, 0] = c_ * vn - s_ * ve
-                            vel[i, 1] = s_ * vn + c_ * ve
+                            _turn_heading(q[i], vel[i], dpsi)
+                            if keep:
+                                res_dpsi[res_n[0], i] = dpsi
+                    if keep:
+                        res_n[0] += 1
+            # --- a replayed line: the heading jitters its particle met, where it met them
+            while jn < jit_k.size and jit_k[jn] == k:
+                v0, v1 = vel[0, 0], vel[0, 1]
+                _turn_heading(q[0], vel[0], jit_dpsi[jn])
+                if record and rec_n[0] > 0:
+                    # the nominal moved, the error estimate did not: in the error convention
+                    # (truth = estimate − error) a correction of ψ_D = dψ and δv = v − v'
+                    r = rec_n[0] - 1
+                    rec_du[r, ATT + 2] += jit_dpsi[jn]
+                    rec_du[r, V_] += v0 - vel[0, 0]
+                    rec_du[r, V_ + 1] += v1 - vel[0, 1]
+                jn += 1
         if (k - k_start) % out_every == 0:
             _output(
                 o,
@@ -493,6 +522,18 @@ def ins_bank_run(
         counts,
         o_tau[:o],
     )
+
+
+@njit(cache=True)
+def _turn_heading(q: np.ndarray, vel: np.ndarray, dpsi: float) -> None:
+    """Turn a navigator's heading by ``dpsi`` [rad] about the local down axis, its velocity
+    (NED) with it: each heading hypothesis drives along its own nose from the start — a copy
+    left moving along its parent's nose would be "corrected" back by the constraint."""
+    q[:] = q_mul(q_from_rotvec(0.0, 0.0, dpsi), q)
+    c_, s_ = math.cos(dpsi), math.sin(dpsi)
+    vn, ve = vel[0], vel[1]
+    vel[0] = c_ * vn - s_ * ve
+    vel[1] = s_ * vn + c_ * ve
 
 
 @njit(cache=True)
@@ -560,6 +601,25 @@ def _output(
     o_rpy[o, 2] = yaw
     for a in range(N_OUT_STD):
         o_std[o, a] = math.sqrt(max(var[a], 0.0))
+
+
+def line_records(
+    resamplings: int = 0,
+    particles: int = 1,
+    jitter_k: np.ndarray | None = None,
+    jitter_dpsi: np.ndarray | None = None,
+) -> tuple:
+    """The ``lines`` argument of :func:`ins_bank_run`: room for ``resamplings`` resamplings
+    of ``particles`` navigators (the RBPF's smoother; 0: none kept), and the heading jitters
+    [rad] a replayed line meets at IMU samples ``jitter_k`` (none: no replay)."""
+    return (
+        np.zeros(0, np.int64) if jitter_k is None else np.ascontiguousarray(jitter_k, np.int64),
+        np.zeros(0) if jitter_dpsi is None else np.ascontiguousarray(jitter_dpsi, float),
+        np.empty(resamplings, np.int64),
+        np.empty((resamplings, particles), np.int64),
+        np.empty((resamplings, particles)),
+        np.zeros(1, np.int64),
+    )
 
 
 def smoother_records(capacity: int, n: int) -> tuple:

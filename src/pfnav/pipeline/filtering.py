@@ -18,6 +18,7 @@ from pfnav.filters.ins import (
     OPT_NHC_EVERY,
     OPT_ZUPT_EVERY,
     ins_bank_run,
+    line_records,
     smoother_records,
 )
 from pfnav.filters.kalman import KalmanFilter
@@ -176,18 +177,11 @@ def _propagations(s: InsStart) -> int:
     return int(due.sum())
 
 
-def filter_ins(s: InsStart, smooth: bool = False) -> InsSolution:
-    """The 3-D kernel from its start; a navigator whose state turns non-finite stops the run
-    with the time (:class:`pfnav.filters.particle.FilterDegeneracyError`). ``smooth`` (the
-    EKF): ``InsSolution.smoothed``, the RTS-smoothed solution at the same times."""
-    n_p = s.q.shape[0]
+def _kernel(s: InsStart, rec: tuple, lines: tuple) -> tuple:
+    """One call of the 3-D kernel from a start (its state arrays are advanced in place)."""
     fx = s.fixes
-    n = s.p0.shape[1]
-    cap = _propagations(s) + 1 if smooth else 0
-    if smooth and n_p > 1:
-        raise InputError("--smooth: the strapdown RBPF has no smoother yet; the EKF has")
-    rec = smoother_records(cap, n)
-    res = ins_bank_run(
+    n_p = s.q.shape[0]
+    return ins_bank_run(
         np.ascontiguousarray(s.t, float),
         np.ascontiguousarray(s.w_frd, float),
         np.ascontiguousarray(s.f_frd, float),
@@ -213,7 +207,26 @@ def filter_ins(s: InsStart, smooth: bool = False) -> InsSolution:
         s.k0,
         s.rng,
         *rec,
+        lines,
     )
+
+
+def filter_ins(
+    s: InsStart, smooth: bool = False, jitters: tuple[np.ndarray, np.ndarray] | None = None
+) -> InsSolution:
+    """The 3-D kernel from its start; a navigator whose state turns non-finite stops the run
+    with the time (:class:`pfnav.filters.particle.FilterDegeneracyError`). ``smooth``:
+    ``InsSolution.smoothed``, the smoothed solution at the same times — the EKF's RTS, the
+    RBPF's the RTS along its heaviest ancestral lines (:func:`_smoothed_rbpf`). ``jitters``
+    (IMU samples, heading jitters [rad]): a one-navigator replay of such a line."""
+    n_p = s.q.shape[0]
+    n = s.p0.shape[1]
+    start = _copy_start(s) if smooth and n_p > 1 else None
+    cap = _propagations(s) + 1 if smooth and n_p == 1 else 0
+    rec = smoother_records(cap, n)
+    jk, jd = jitters if jitters is not None else (None, None)
+    lines = line_records(s.fixes.t.size if start is not None else 0, n_p, jk, jd)
+    res = _kernel(s, rec, lines)
     idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau = res
     if counts[COUNT_NONFINITE] >= 0:
         k_bad = int(counts[COUNT_NONFINITE])
@@ -234,11 +247,121 @@ def filter_ins(s: InsStart, smooth: bool = False) -> InsSolution:
     sol = InsSolution(
         s.t[idx], llh, vel, rpy, ba, bg, sd_out, ess, kernel_counts, s.k0, info, offset
     )
-    if smooth:
+    if smooth and n_p == 1:
         m = int(rec[5][0])
         # the kernel advanced the start's covariance in place: it ends as the last P
         sol.smoothed = _smoothed_ins(sol, idx, [r[:m] for r in rec[:5]], s.p0[0])
+    elif smooth:
+        sol.smoothed = _smoothed_rbpf(sol, start, s.log_w, lines)
     return sol
+
+
+def _copy_start(s: InsStart) -> InsStart:
+    """A copy of a start's navigator states (the kernel advances them in place)."""
+    return replace(
+        s, q=s.q.copy(), vel_ned=s.vel_ned.copy(), llh=s.llh.copy(),
+        bias_gyro=s.bias_gyro.copy(), p0=s.p0.copy(), log_w=s.log_w.copy(),
+    )  # fmt: skip
+
+
+def line_start(start: InsStart, lines: tuple, final: int) -> tuple:
+    """The one-navigator start of the ancestral line that ends in particle ``final``, and the
+    heading jitters it met: traced back through the resamplings ``lines`` recorded."""
+    n_res = int(lines[5][0])
+    res_k, anc, dpsi = lines[2][:n_res], lines[3][:n_res], lines[4][:n_res]
+    jit = np.empty(n_res)
+    cur = final
+    for r in range(n_res - 1, -1, -1):  # per resampling, not per sample
+        jit[r] = dpsi[r, cur]
+        cur = int(anc[r, cur])
+    one = replace(
+        start,
+        q=start.q[cur : cur + 1].copy(),
+        vel_ned=start.vel_ned[cur : cur + 1].copy(),
+        llh=start.llh[cur : cur + 1].copy(),
+        bias_gyro=start.bias_gyro[cur : cur + 1].copy(),
+        p0=start.p0[cur : cur + 1].copy(),
+        log_w=np.zeros(1),
+        rng=np.random.default_rng(0),  # unused: one navigator never resamples
+    )
+    return one, (res_k.copy(), jit)
+
+
+def _smoothed_rbpf(
+    fwd: InsSolution,
+    start: InsStart,
+    log_w: np.ndarray,
+    lines: tuple,
+    max_lines: int = 16,
+    weight_share: float = 0.999,
+) -> InsSolution:
+    """The 3-D RBPF's smoother: the RTS smoother run along its heaviest surviving ancestral
+    lines, mixed by their final weights. A navigator's only randomness is its initial heading
+    and the heading jitters of the resamplings it came through; given those its error-state
+    filter is deterministic, so each line is replayed as one navigator (the jitters applied
+    where it met them, each recorded as a correction its nominal took) and smoothed as the
+    EKF is. The lines holding ``weight_share`` of the final weight are used, at most
+    ``max_lines`` (their weights renormalised)."""
+    w = np.exp(log_w - log_w.max())
+    w /= w.sum()
+    order = np.argsort(-w, kind="stable")
+    m = int(min(max_lines, np.searchsorted(np.cumsum(w[order]), weight_share) + 1))
+    w_line = w[order[:m]] / w[order[:m]].sum()
+    sols = []
+    for final in order[:m]:
+        one, jitters = line_start(start, lines, int(final))
+        sols.append(filter_ins(one, smooth=True, jitters=jitters).smoothed)
+    return _mixture(fwd, sols, w_line)
+
+
+def _mixture(fwd: InsSolution, sols: list[InsSolution], w: np.ndarray) -> InsSolution:
+    """The weighted mixture of solutions at the same times: means, and the 15 core standard
+    deviations as each solution's own plus the spread of their means (position in NED
+    metres about the first, attitude as rotation vectors about the mixture's mean)."""
+    from scipy.spatial.transform import Rotation
+
+    from pfnav.nav.earth import radii_array
+
+    ref = sols[0]
+    r_n, r_e = radii_array(ref.llh[:, 0])
+    h0 = ref.llh[:, 2]
+
+    def ned(llh):  # metres from the first solution's position
+        return np.column_stack([
+            (llh[:, 0] - ref.llh[:, 0]) * (r_n + h0),
+            (llh[:, 1] - ref.llh[:, 1]) * (r_e + h0) * np.cos(ref.llh[:, 0]),
+            -(llh[:, 2] - h0),
+        ])  # fmt: skip
+
+    r0 = Rotation.from_euler("ZYX", ref.rpy[:, ::-1])
+    parts = []
+    for sol in sols:
+        rv = (Rotation.from_euler("ZYX", sol.rpy[:, ::-1]) * r0.inv()).as_rotvec()
+        parts.append(np.hstack([ned(sol.llh), sol.vel_ned, rv, sol.bias_acc, sol.bias_gyro]))
+    mean = sum(wi * x for wi, x in zip(w, parts, strict=True))
+    var = sum(
+        wi * (sol.std[:, :15] ** 2 + (x - mean) ** 2)
+        for wi, x, sol in zip(w, parts, sols, strict=True)
+    )
+    std = np.sqrt(sum(wi * sol.std**2 for wi, sol in zip(w, sols, strict=True)))
+    std[:, :15] = np.sqrt(var)
+    llh = np.column_stack([
+        ref.llh[:, 0] + mean[:, 0] / (r_n + h0),
+        ref.llh[:, 1] + mean[:, 1] / ((r_e + h0) * np.cos(ref.llh[:, 0])),
+        h0 - mean[:, 2],
+    ])  # fmt: skip
+    att = Rotation.from_rotvec(mean[:, 6:9]) * r0
+    return replace(
+        fwd,
+        llh=llh,
+        vel_ned=mean[:, 3:6],
+        rpy=att.as_euler("ZYX")[:, ::-1],
+        bias_acc=mean[:, 9:12],
+        bias_gyro=mean[:, 12:15],
+        std=std,
+        ess=np.ones(fwd.t.size),
+        smoothed=None,
+    )
 
 
 def _smoothed_ins(fwd: InsSolution, idx: np.ndarray, rec: list, p_end: np.ndarray) -> InsSolution:
