@@ -1,6 +1,7 @@
 """Smoothers beside their forward filters: accuracy inside GNSS outages, speed, memory.
 
     python benchmarks/smoothers.py [--seeds 20] [--skip-drive] [--skip-hour]
+        [--drive-filter ekf|rbpf]
 
 1. The simulated ``paper`` scenario (20 s outage at 60 s), seeds 1..S: per filter with a
    smoother, the median over seeds of the smoothed largest error inside the window over the
@@ -75,18 +76,20 @@ def paper(seeds: int) -> None:
               f"{np.mean(rmse[inside] / bound_s[inside]):.2f}")  # fmt: skip
 
 
-def drive() -> None:
+def drive(method: str) -> None:
     pos = DATA / "gnss_1934_sf.pos"
     windows = (60, 90, 230, 290, 460)
     print(
-        "\n## drive0708 3-D EKF + NHC, five 20 s windows (m): drift / max forward -> max smoothed"
+        f"\n## drive0708 3-D {method.upper()} + NHC, five 20 s windows (m): drift / max forward "
+        "-> max smoothed"
     )
     for extra in ([], ["--gnss-degrade", "2"]):
         with tempfile.TemporaryDirectory() as tmp:
             args = [sys.executable, "-m", "pfnav.cli", "run", "--config",
                     str(ROOT / "examples" / "drive0708.toml"), "--model", "strapdown",
                     "--imu", str(DATA / "imu_1934.csv"), "--gnss", str(pos), "--truth", str(pos),
-                    "--smooth", "--no-figures", "--out", tmp, *extra]  # fmt: skip
+                    "--filter", method, "--smooth", "--no-figures", "--out", tmp,
+                    *extra]  # fmt: skip
             for w in windows:
                 args += ["--outage", f"{w}:20"]
             subprocess.run(args, check=True, capture_output=True)
@@ -173,6 +176,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--skip-drive", action="store_true")
     ap.add_argument("--skip-hour", action="store_true")
+    ap.add_argument("--drive-filter", default="ekf", choices=["ekf", "rbpf"])
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -180,7 +184,7 @@ def main() -> None:
         return
     paper(args.seeds)
     if not args.skip_drive:
-        drive()
+        drive(args.drive_filter)
     speed(not args.skip_hour)
 
 
