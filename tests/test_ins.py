@@ -102,7 +102,7 @@ def test_measurement_rows_match_finite_differences(n):
     lag = 0.013
     aux = np.array([0.4, -0.7, 1.1, -0.1])  # GNSS error estimate (NED m), time offset (s)
     assert model.n_states == n
-    h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, lag, n, theta, aux)
+    h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, lag, n, theta, aux, np.zeros(3))
     hn0, dzn0, _ = nhc_rows(q, vel, w_b, n, theta)
     # steps large enough that latitude in radians keeps its digits, small enough to be linear
     steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3)
@@ -116,7 +116,9 @@ def test_measurement_rows_match_finite_differences(n):
         if j >= 15:
             aux_e[3 if j == n - 1 else j - 15] += eps
         # the rate the estimate sees: ω − δb_g
-        h1, dz1 = gnss_rows(qe, ve, pe, w_b - x[12:15], fix_llh, fix_vel, lag, n, theta, aux_e)
+        h1, dz1 = gnss_rows(
+            qe, ve, pe, w_b - x[12:15], fix_llh, fix_vel, lag, n, theta, aux_e, np.zeros(3)
+        )
         np.testing.assert_allclose((dz1 - dz0) / eps, h0[:, j], atol=2e-4, err_msg=f"GNSS col {j}")
         hn1, dzn1, _ = nhc_rows(qe, ve, w_b - x[12:15], n, theta)
         np.testing.assert_allclose(
@@ -333,7 +335,7 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
         mechanize_step(q, vel, llh, w_raw[1] * dt, f_raw[1] * dt, 0 * w_raw[0], 0 * f_raw[0], dt)
         propagate_covariance(pp, q, vel, llh, w_raw[1], f_raw[1], dt, theta)
         hm, dz = gnss_rows(
-            q, vel, llh, w_raw[1], fix_llh[0], fix_vel[0], 0.0, n, theta, np.zeros(4)
+            q, vel, llh, w_raw[1], fix_llh[0], fix_vel[0], 0.0, n, theta, np.zeros(4), np.zeros(3)
         )
         s = hm @ pp @ hm.T + np.diag(np.concatenate([std[0] ** 2, vstd[0] ** 2]))
         expected.append(multivariate_normal(np.zeros(6), s).logpdf(dz))

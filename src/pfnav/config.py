@@ -474,6 +474,13 @@ class GnssConfig(_Section):
     max_quality: int = Field(
         5, ge=1, description="keep fixes with RTKLIB Q <= this (1 fix, 2 float, 5 single)"
     )
+    velocity_lag_s: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="how late the fixes' reported velocities are against their positions "
+        "[s]; unset: estimated from the fixes (0 when they carry none)",
+    )
     use_reported_std: bool = Field(
         True, description="use the fixes' own sigmas for the white part of the GNSS error"
     )

@@ -36,6 +36,7 @@ from pfnav.models.strapdown import (
     TH_GNSS_GATE,
     TH_GNSS_GM_TAU,
     TH_GNSS_SIGMA,
+    TH_GNSS_VEL_LAG,
     TH_GNSS_VEL_SIGMA,
     TH_ZARU_SIGMA,
     TH_ZUPT_SIGMA,
@@ -215,6 +216,11 @@ def ins_bank_run(
     """
     jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n = lines
     jn = 0
+    # each navigator's velocity increments of its last samples, for the fixes' velocities,
+    # which are the vehicle's of a moment before (TH_GNSS_VEL_LAG and the fix's own lag)
+    dt_typ = float(np.median(np.diff(t[k_start:]))) if t.size - k_start > 1 else 0.01
+    n_buf = int((theta[TH_GNSS_VEL_LAG] + 0.25) / max(dt_typ, 1e-4)) + 4
+    dv_buf = np.zeros((q.shape[0], n_buf, 3))
     record = rec_p.shape[0] > 0 and q.shape[0] == 1
     n_p = q.shape[0]
     n = p.shape[1]
@@ -264,9 +270,11 @@ def ins_bank_run(
             for i in range(n_p):
                 wc, fc = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
                 wp, fp = corrected_imu(w_raw[k - 1], f_raw[k - 1], bg[i], ba[i], sg[i], sa[i], n)
+                v_before = vel[i].copy()
                 mechanize_step(
                     q[i], vel[i], llh[i], wc * dt, fc * dt, wp * dt_prev, fp * dt_prev, dt
                 )
+                dv_buf[i, k % n_buf] = vel[i] - v_before
                 if not _finite_state(q[i], vel[i], llh[i]):
                     counts[COUNT_NONFINITE] = k
                 for a in range(3):
@@ -373,6 +381,9 @@ def ins_bank_run(
                     released = False
                     for i in range(n_p):
                         wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
+                        dv_back = _velocity_change(
+                            dv_buf[i], t, k, k_start, lag + theta[TH_GNSS_VEL_LAG]
+                        )
                         hg, dzg = gnss_rows(
                             q[i],
                             vel[i],
@@ -384,6 +395,7 @@ def ins_bank_run(
                             n,
                             theta,
                             aux[i],
+                            dv_back,
                         )
                         nis, _ = _nis(p[i], hg, dzg, r6, (0, 1, 2))
                         if nis > theta[TH_GNSS_GATE] and rejected[i] < opts[OPT_GATE_RELEASE]:
@@ -451,6 +463,7 @@ def ins_bank_run(
                     # last covariance propagation and standstill update: a copy's sums are
                     # its parent's, not the slot's previous occupant's
                     w_sum[:] = w_sum[anc].copy()
+                    dv_buf[:] = dv_buf[anc].copy()
                     w_acc[:] = w_acc[anc].copy()
                     f_acc[:] = f_acc[anc].copy()
                     logw[:] = -math.log(n_p)
@@ -522,6 +535,29 @@ def ins_bank_run(
         counts,
         o_tau[:o],
     )
+
+
+@njit(cache=True)
+def _velocity_change(
+    dv_buf: np.ndarray, t: np.ndarray, k: int, k_start: int, span: float
+) -> np.ndarray:
+    """How much a navigator's velocity changed (NED m/s) over the ``span`` seconds up to
+    sample ``k``: its mechanization's increments of those samples (``dv_buf``, a ring over
+    sample indices; the one straddling the span's start in part). The corrections fed back
+    meanwhile are not in it: the velocity then is the corrected one now less the motion."""
+    out = np.zeros(3)
+    t_from = t[k] - span
+    n_buf = dv_buf.shape[0]
+    s = k
+    while s > k_start and k - s < n_buf - 1 and span > 0.0:
+        t_lo = t[s - 1]
+        if t_lo >= t_from:
+            out += dv_buf[s % n_buf]
+        else:
+            out += dv_buf[s % n_buf] * ((t[s] - t_from) / (t[s] - t_lo))
+            break
+        s -= 1
+    return out
 
 
 @njit(cache=True)

@@ -96,7 +96,8 @@ TH_TAU_RW = 24  # s/√s: random walk of the IMU time offset
 TH_GNSS_GM_SIGMA = 25  # m, per horizontal axis (vertical × TH_GNSS_GM_VFACTOR)
 TH_GNSS_GM_TAU = 26  # s
 TH_GNSS_GM_VFACTOR = 27
-N_THETA = 28
+TH_GNSS_VEL_LAG = 28  # s: how late the fixes' velocities are against their positions
+N_THETA = 29
 AUX_E = 0  # per-navigator extras: the GNSS error estimate (NED, 0:3) and the time offset (3)
 AUX_TAU = 3
 N_AUX = 4
@@ -132,6 +133,7 @@ class StrapdownModel:
     gnss_gm_sigma_m: float = 0.0
     gnss_gm_tau_s: float = 30.0
     gnss_gm_vertical_factor: float = 1.5
+    gnss_vel_lag_s: float = 0.0  # the fixes' velocities' lag (the read stage estimates it)
 
     @classmethod
     def from_config(cls, c: StrapdownConfig) -> StrapdownModel:
@@ -207,6 +209,7 @@ class StrapdownModel:
         th[TH_GNSS_GM_SIGMA] = self.gnss_gm_sigma_m
         th[TH_GNSS_GM_TAU] = self.gnss_gm_tau_s
         th[TH_GNSS_GM_VFACTOR] = self.gnss_gm_vertical_factor
+        th[TH_GNSS_VEL_LAG] = self.gnss_vel_lag_s
         return th
 
 
@@ -435,11 +438,16 @@ def gnss_rows(
     n: int,
     theta: np.ndarray,
     aux: np.ndarray,
+    dv_back: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rows H (6, n) and ``δz`` (6,) of a GNSS fix taken ``lag`` seconds before the nominal's
     time, with the navigator's extras ``aux`` (GNSS error estimate, IMU time offset [s]):
-    antenna position (NED m) then antenna velocity (NED m/s). ``fix_vel`` NaN: the velocity
-    rows are left zero and ``δz`` NaN there."""
+    antenna position (NED m) then antenna velocity (NED m/s). The fix's velocity is the
+    vehicle's ``lag`` + ``theta[TH_GNSS_VEL_LAG]`` seconds before the nominal's time (a
+    receiver reports the velocity of the epoch before): ``dv_back`` is how much the nominal's
+    velocity has changed since then (NED m/s; the kernel keeps its recent increments), and
+    the error is taken as the same then as now (it moves slowly). ``fix_vel`` NaN: the
+    velocity rows are left zero and ``δz`` NaN there."""
     c = q_to_dcm(q)
     lever = theta[TH_LEVER : TH_LEVER + 3]
     cl = c @ lever
@@ -467,7 +475,7 @@ def gnss_rows(
         if ie >= 0:
             dz[i] += aux[AUX_E + i]
             hmat[i, ie + i] = 1.0
-        dz[3 + i] = vel[i] + cwl[i] - fix_vel[i]
+        dz[3 + i] = vel[i] - dv_back[i] + cwl[i] - fix_vel[i]
         hmat[3 + i, V_ + i] = 1.0
     # δ(C l) = [(C l)×] ψ
     _skew_into(hmat, 0, ATT, cl)

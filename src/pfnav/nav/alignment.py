@@ -352,3 +352,59 @@ def align_imu_clock(
         return info
     imu.t = imu.t + tau
     return info
+
+
+def velocity_lag(
+    t: np.ndarray,
+    enu_m: np.ndarray,
+    vel_enu: np.ndarray,
+    use: np.ndarray | None = None,
+    search_s: float = 0.5,
+    min_speed_mps: float = 1.0,
+) -> tuple[float, dict]:
+    """How late [s] a receiver's reported velocities are against its own positions: the lag
+    L at which the reported horizontal velocity at t best matches the positions' slope at
+    t − L (least squares over ±``search_s``, refined by a parabola through the three best
+    lags). Receivers report a velocity averaged over the epoch before (drive0708's RTKLIB
+    solution and walk0827's u-blox NAV-PVT alike: 0.13 s at 4 Hz); read as current, it
+    bends every turn and misaligns the gyro with the course. A log that does not move, or
+    whose velocities do not fit the positions better for it, gets 0 and says why. ``use``:
+    the fixes that may be used (outside the outage windows)."""
+    use = np.ones(t.size, bool) if use is None else use
+    ok = use & np.all(np.isfinite(vel_enu[:, :2]), axis=1)
+    # only the fixes that may be used, and the slope only where their neighbours are close:
+    # nothing across a window's edge
+    t, enu_m, vel_enu = t[ok], enu_m[ok], vel_enu[ok]
+    if t.size < 3:
+        return 0.0, {"estimated": False, "why": "too few fixes with velocities"}
+    gap = np.diff(t) > 2.5 * float(np.median(np.diff(t)))
+    near = ~(np.concatenate([[True], gap]) | np.concatenate([gap, [True]]))
+    speed = np.hypot(vel_enu[:, 0], vel_enu[:, 1])
+    m = near & (speed > min_speed_mps) & (t > t[0] + search_s) & (t < t[-1] - search_s)
+    if m.sum() < 50:
+        return 0.0, {"estimated": False, "why": "too few moving fixes with velocities"}
+    slope = np.stack([np.gradient(enu_m[:, j], t) for j in (0, 1)], axis=1)
+    lags = np.arange(-search_s, search_s + 1e-9, 0.005)
+    rms = np.empty(lags.size)
+    for i, lag in enumerate(lags):  # a couple of hundred lags, not samples
+        se = np.interp(t[m] - lag, t, slope[:, 0])
+        sn = np.interp(t[m] - lag, t, slope[:, 1])
+        rms[i] = math.sqrt(float(np.mean((se - vel_enu[m, 0]) ** 2 + (sn - vel_enu[m, 1]) ** 2)))
+    k = int(np.argmin(rms))
+    at0 = float(rms[np.argmin(np.abs(lags))])
+    if k in (0, lags.size - 1):
+        return 0.0, {"estimated": False, "why": "the best lag is beyond the search"}
+    if rms[k] > 0.8 * at0:
+        why = "the velocities fit the positions no better for a lag"
+        return 0.0, {"estimated": False, "why": why, "rms_mps_at_0": at0}
+    c0, c1, c2 = rms[k - 1], rms[k], rms[k + 1]
+    den = c0 - 2 * c1 + c2
+    frac = 0.5 * (c0 - c2) / den if den > 0 else 0.0
+    lag = float(lags[k] + frac * (lags[1] - lags[0]))
+    return lag, {
+        "estimated": True,
+        "lag_s": lag,
+        "rms_mps": float(c1),
+        "rms_mps_at_0": at0,
+        "fixes": int(m.sum()),
+    }

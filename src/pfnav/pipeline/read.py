@@ -28,7 +28,7 @@ from pfnav.io.tables import (
     read_truth,
 )
 from pfnav.io.validate import check_overlap, validate_fixes, validate_imu
-from pfnav.nav.alignment import align_imu_clock, resolve_platform
+from pfnav.nav.alignment import align_imu_clock, resolve_platform, velocity_lag
 from pfnav.nav.reduction import along_track
 from pfnav.pipeline.types import AlongTrackSeries, Log, RunRequest
 
@@ -160,13 +160,37 @@ def read_inputs(
     vel_ned = track.vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
     t0 = float(imu.t[0])
     use = apply_outages(fixes.t - t0, outages or [], float(imu.t[-1] - t0))
+    vel_lag, time_info["gnss_velocity_lag"] = fixes_velocity_lag(fixes, use, cfg.gnss)
     platform, platform_how = resolve_platform(cfg.strapdown.platform, vel_ned[use])
+    # the gyro lines up with the course the velocities turn, at the time they describe
     time_info["residual_offset"] = align_imu_clock(
-        imu, fixes.t[use], vel_ned[use], cfg.imu.estimate_time_offset, platform
+        imu, fixes.t[use] - vel_lag, vel_ned[use], cfg.imu.estimate_time_offset, platform
     )
     counts = {"imu": _record_counts(imu), "gnss": _record_counts(fixes)}
     counts["gnss"]["read"] = fixes_all.rows_read
     return Log(
         counts, imu, fixes, track, vel_ned, use, platform, platform_how, time_info,
         float(imu.t[0]),  # the run's origin: the first IMU sample on the aligned clock
+        vel_lag,
     )  # fmt: skip
+
+
+def fixes_velocity_lag(fixes, use: np.ndarray, c) -> tuple[float, dict]:
+    """How late [s] the fixes' reported velocities are against their positions
+    (:func:`pfnav.nav.alignment.velocity_lag`, from the fixes outside the windows), or the
+    ``[gnss] velocity_lag_s`` given; 0 for fixes without velocities (a track's slope has
+    no lag). Returns the lag and what was found."""
+    if c.velocity_lag_s is not None:
+        return float(c.velocity_lag_s), {"estimated": False, "given_s": c.velocity_lag_s}
+    if fixes.vel_enu_mps is None:
+        return 0.0, {"estimated": False, "why": "the fixes carry no velocities"}
+    import pymap3d
+
+    enu = np.stack(
+        pymap3d.geodetic2enu(
+            fixes.lat_deg, fixes.lon_deg, fixes.h_m,
+            fixes.lat_deg[0], fixes.lon_deg[0], fixes.h_m[0],
+        ),
+        axis=1,
+    )  # fmt: skip
+    return velocity_lag(fixes.t, enu, fixes.vel_enu_mps, use)

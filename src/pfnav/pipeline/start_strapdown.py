@@ -21,7 +21,7 @@ kernel takes (:class:`InsStart`); :mod:`pfnav.pipeline.filtering` runs it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -74,9 +74,11 @@ def sensor_frames(
     f, w = imu.f_m_s2 @ m.T, imu.w_rad_s @ m.T
     yaw_cfg = cfg.imu.mount_yaw_deg if mount_yaw_deg is None else mount_yaw_deg
     try:
+        # the velocities at the time they describe
         (roll, pitch, yaw), yaw_info = mount_rotation(
-            imu.t, f, fx.t, vel_ned, cfg.imu.mount_roll_deg, cfg.imu.mount_pitch_deg, yaw_cfg, use
-        )
+            imu.t, f, fx.t - log.vel_lag_s, vel_ned, cfg.imu.mount_roll_deg,
+            cfg.imu.mount_pitch_deg, yaw_cfg, use,
+        )  # fmt: skip
     except ValueError as e:
         # name the file the trouble is in: the sensor's, or the fixes'
         where = (imu.source if "IMU's" in str(e) else fx.source) or "the log"
@@ -88,7 +90,7 @@ def sensor_frames(
         "time_origin_gpst_s": t0,
         "imu_time_base": log.time_info,
     }
-    return imu.t - t0, w @ r.T, f @ r.T, fixes_ned(fx, t0), info
+    return imu.t - t0, w @ r.T, f @ r.T, replace(fixes_ned(fx, t0), vel_lag_s=log.vel_lag_s), info
 
 
 def fixes_ned(fx, t0: float) -> Fixes3D:
@@ -174,7 +176,7 @@ def start_ins(
     keep = apply_outages(fixes.t, outages or [], float(t[-1]))
     speed, vel_sd, course_vel = fix_velocities(cfg, fixes)
     c, platform_info = platform_settings(c, speed)
-    model = StrapdownModel.from_config(c)
+    model = replace(StrapdownModel.from_config(c), gnss_vel_lag_s=fixes.vel_lag_s)
     j0, k0, course_sd_deg, heading_sd_deg = choose_start(c, t, fixes, static, keep, speed, vel_sd)
     f_mean, w_mean, static_info = standstill_before(
         c, t, w_frd, f_frd, fixes, static, keep, speed, k0
@@ -617,7 +619,8 @@ def degrade_fixes(fixes: Fixes3D, spec: GnssDegrade) -> Fixes3D:
     llh[:, 2] -= e[:, 2]
     vel_sigma = DEGRADE_VEL_PER_POS * sigma
     vel = fixes.vel_ned + vel_sigma * rng.standard_normal((k, 3))
-    return Fixes3D(fixes.t, llh, vel, np.tile(scale, (k, 1)), np.full((k, 3), vel_sigma))
+    sd = (np.tile(scale, (k, 1)), np.full((k, 3), vel_sigma))
+    return Fixes3D(fixes.t, llh, vel, *sd, fixes.vel_lag_s)
 
 
 def degraded_config(cfg: PfnavConfig, spec: GnssDegrade) -> PfnavConfig:

@@ -106,6 +106,7 @@ class Log:
     platform_how: str = ""
     time_info: dict = field(default_factory=dict)
     t0: float = 0.0
+    vel_lag_s: float = 0.0  # how late the fixes' reported velocities are [s]
     truth_fixes: GnssFixes | None = None
     along: AlongTrackSeries | None = None
 
@@ -138,6 +139,7 @@ class Fixes3D:
     vel_ned: np.ndarray
     std_ned: np.ndarray
     vel_std_ned: np.ndarray
+    vel_lag_s: float = 0.0  # the velocities are the vehicle's this long before their time
 
 
 @dataclass
