@@ -2,12 +2,19 @@
 
     python benchmarks/drive0708_3d.py [--filter ekf|rbpf] [--particles N] [--degrade SIGMA]
         [--mount-yaw DEG]
+    python benchmarks/drive0708_3d.py --sweep [--velocity-lag S]
 
 Prints the horizontal ``drift_m`` per window with and without the non-holonomic constraint.
 The mount is estimated from the data (tilt where the car stands, yaw from the motion outside
 the windows; upstream's figures: 0, -6.8, +5.35 deg). ``--degrade 2`` adds seeded
 white noise of 2 m per horizontal axis (3 m vertical) and 0.1 m/s to the fixes, reported as
 their sigmas, and scores against the untouched RTK track.
+
+``--sweep``: the EKF (with its smoother) over two staggered sets of fourteen 20 s windows
+(every 35 s from 40 s, and 17.5 s later), for a steadier view than five windows give of the
+forward drift, the forward largest error and the smoothed largest error (median, mean, 90th
+percentile). ``--velocity-lag 0`` reads the fixes' velocities as current (the treatment
+before the lag was estimated), for the comparison.
 """
 
 from __future__ import annotations
@@ -38,8 +45,17 @@ def main() -> None:
     ap.add_argument("--degrade", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mount-yaw", type=float, default=None, help="default: estimated")
+    ap.add_argument("--sweep", action="store_true", help="28 windows, EKF and its smoother")
+    ap.add_argument("--velocity-lag", type=float, default=None, help="[gnss] velocity_lag_s")
     args = ap.parse_args()
     cfg = load_config(ROOT / "examples" / "drive0708.toml")
+    if args.velocity_lag is not None:
+        cfg = cfg.model_copy(
+            update={"gnss": cfg.gnss.model_copy(update={"velocity_lag_s": args.velocity_lag})}
+        )
+    if args.sweep:
+        sweep(cfg)
+        return
     outages = [Outage(float(s), 20.0) for s in WINDOWS]
     t, w, f, fixes, info = read_logs_3d(
         cfg, DATA / "imu_1934.csv", DATA / "gnss_1934_sf.pos", args.mount_yaw, outages
@@ -63,6 +79,35 @@ def main() -> None:
             + " ".join(f"{d:6.1f}" for d in drifts)
             + f"  median {np.median(drifts):5.1f}  max {max(drifts):5.1f}"
             + f"  ({wall:.1f} s for {t[-1] - t[0]:.0f} s of log; {sol.counts})"
+        )
+
+
+def sweep(cfg) -> None:
+    from pfnav.pipeline.filtering import filter_ins
+    from pfnav.pipeline.score import window_max
+    from pfnav.pipeline.start_strapdown import start_ins
+
+    def stats(x):
+        x = np.asarray(x, dtype=float)
+        return f"{np.nanmedian(x):5.2f} {np.nanmean(x):5.2f} {np.nanpercentile(x, 90):5.2f}"
+
+    print("window set   n  lag [s]  | drift med/mean/p90 | fwd max med/mean/p90 | smoothed max")
+    for shift in (0.0, 17.5):
+        outages = [Outage(s + shift, 20.0) for s in range(40, 531, 35) if s + shift + 20 < 545]
+        t, w, f, fixes, _ = read_logs_3d(
+            cfg, DATA / "imu_1934.csv", DATA / "gnss_1934_sf.pos", None, outages
+        )
+        sol = filter_ins(start_ins(cfg, t, w, f, fixes, "ekf", outages), smooth=True)
+        t0 = float(fixes.t[0])
+        err = horizontal_error(sol, fixes.t, fixes.llh)
+        err_s = horizontal_error(sol.smoothed, fixes.t, fixes.llh)
+        m = score_outages(sol, err, outages, t0)
+        drift = [o["drift_m"] for o in m]
+        fwd = [o["max_error_m"] for o in m]
+        sm = [window_max(sol.t, err_s, o, t0) for o in outages]
+        print(
+            f"  +{shift:4.1f} s  {len(outages):3d}  {fixes.vel_lag_s:6.3f}  | {stats(drift)}"
+            f"  | {stats(fwd)}  | {stats(sm)}"
         )
 
 

@@ -49,7 +49,7 @@ def test_drive0708_end_to_end(tmp_path):
     assert [o["start_s"] for o in s["outages"]] == [60, 90, 230, 290, 460]
     assert s["samples"]["imu"]["read"] == 54860
     # Q <= 2 keeps the 8 float epochs; the log starts 3.4 s after the first fix
-    assert s["samples"]["gnss"]["skipped"] == {"before_first_imu_sample": 14}
+    assert s["samples"]["gnss"]["skipped"] == {"before_first_imu_sample": 13}
     assert abs(s["imu_time_base"]["counter_fit_residual_s"] - 0.0046) < 0.0005
     # the mount, axes and all, near upstream's: 4.9 deg off, as the 1-D model takes the
     # forward axis that explains d|v|/dt, fitted outside the windows (1.1 deg of yaw from the
@@ -107,8 +107,13 @@ def test_drive0708_strapdown_ekf_bridges_the_outages():
     cfg = load_config(EXAMPLE)
     t, w, f, fixes, info = read_logs_3d(cfg, imu, pos)
     assert drive0708_mount_error_deg(info["mount_rpy_deg"]) < 2.0
-    # the tags' clock against the course rate: upstream's README found -0.11 s
-    assert abs(info["imu_time_base"]["residual_offset"]["offset_s"] + 0.12) < 0.03
+    # the fixes report their velocities 0.128 s after their positions (from the fixes alone)
+    lag = info["imu_time_base"]["gnss_velocity_lag"]
+    assert lag["estimated"] and abs(lag["lag_s"] - 0.128) < 0.01, lag
+    # the tags' clock against the course rate at the time the velocities describe: -0.259 s
+    # (upstream's README found -0.11 s against the velocities as reported; so did pfnav
+    # before it read the lag: -0.131 s, and -0.131 - 0.128 = -0.259)
+    assert abs(info["imu_time_base"]["residual_offset"]["offset_s"] + 0.26) < 0.03
     outages = [Outage(float(s.split(":")[0]), 20.0) for s in WINDOWS]
     drifts = {}
     for nhc in (True, False):
@@ -116,10 +121,13 @@ def test_drive0708_strapdown_ekf_bridges_the_outages():
         sol = run_ins(c, t, w, f, fixes, "ekf", outages)
         err = horizontal_error(sol, fixes.t, fixes.llh)
         drifts[nhc] = [m["drift_m"] for m in score_outages(sol, err, outages, float(fixes.t[0]))]
-    # README: 2.2, 0.5, 1.0, 2.0, 1.4 m (median 1.4, worst 2.2; peer EKF with its constraint:
-    # 11.7 m median, 58.9 m worst); the constraint is what makes it (median 19.4 m without)
-    assert np.median(drifts[True]) < 2.0, drifts
-    assert max(drifts[True]) < 3.0, drifts
+    # README: 3.2, 1.1, 1.1, 3.0, 2.6 m (median 2.6, worst 3.2; peer EKF with its constraint:
+    # 11.7 m median, 58.9 m worst); the constraint is what makes it (median 19.4 m without).
+    # (Before the fixes' velocity lag was read, 2.2, 0.5, 1.0, 2.0, 1.4 m on these five
+    # windows; over 28 windows the lag leaves the median and lowers the mean and the 90th
+    # percentile: benchmarks/drive0708_3d.py --sweep)
+    assert np.median(drifts[True]) < 3.0, drifts
+    assert max(drifts[True]) < 3.6, drifts
     assert np.median(drifts[True]) < 0.3 * np.median(drifts[False]), drifts
 
 

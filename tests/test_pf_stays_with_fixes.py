@@ -50,9 +50,9 @@ def test_every_1d_filter_on_drive0708(drive, degrade):
         # every window is back within 3 m of the truth at most 2 s after its first fix
         rec = [o["recovery_s"] for o in s["outages"]]
         assert all(r is not None and r <= 2.0 for r in rec), (label, rec)
-        # README, seeds 0-9: the PF 1.23-1.38x the RBPF's RMSE with RTK fixes, 0.64-0.84x
-        # degraded; the EKF and UKF 1.13x and 1.10x
-        bar = 1.5 if method == "pf" else 1.2
+        # README, seeds 0-9: the PF (N = 200) up to 1.44x the RBPF's RMSE with RTK fixes
+        # (N = 100: up to 1.60x, seed 0), 0.69-0.88x degraded; the EKF and UKF 1.13x, 1.11x
+        bar = (1.7 if n == 100 else 1.5) if method == "pf" else 1.2
         assert s["rmse_position_m"] < bar * ref, (label, s["rmse_position_m"], ref)
 
 
