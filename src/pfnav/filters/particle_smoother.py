@@ -46,6 +46,19 @@ from numba import njit
 from pfnav.models.along_track import CV_D, CV_V, A, B, D, S, V, linear_part_matrices
 
 
+def heaviest_lines(
+    log_w: np.ndarray, max_lines: int = 16, weight_share: float = 0.999
+) -> tuple[np.ndarray, np.ndarray]:
+    """The final particles whose ancestral lines the RBPFs' smoothers follow: the heaviest,
+    as many as hold ``weight_share`` of the final weight (log-domain ``log_w``), at most
+    ``max_lines``; returns their indices and their weights renormalised."""
+    w = np.exp(log_w - log_w.max())
+    w /= w.sum()
+    order = np.argsort(-w, kind="stable")
+    m = int(min(max_lines, np.searchsorted(np.cumsum(w[order]), weight_share) + 1))
+    return order[:m], w[order[:m]] / w[order[:m]].sum()
+
+
 def new_records(steps: int, fixes: int, particles: int) -> tuple:
     """The record arrays :func:`pfnav.filters.particle.pf_steps` fills for :func:`pf_backward`
     over a block of ``steps`` IMU samples and ``fixes`` fixes: per fix the shared covariance

@@ -25,6 +25,7 @@ from pfnav.filters.particle import (
     ParticleFilterSettings,
     normalise_log_weights,
 )
+from pfnav.filters.particle_smoother import heaviest_lines
 from pfnav.filters.resampling import RESAMPLER_CODES, draw_ancestors
 from pfnav.filters.sequential import FilterResult, SequentialFilter, StepPlan
 from pfnav.models.along_track import (
@@ -325,12 +326,8 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
         k = sum(pl.t.size for pl in plans)
         if k == 0:
             return np.empty((0, N_STATES)), np.empty((0, N_STATES))
-        w_end = np.exp(self.logw - self.logw.max())
-        w_end /= w_end.sum()
-        order = np.argsort(-w_end, kind="stable")
-        m = int(min(lines, np.searchsorted(np.cumsum(w_end[order]), weight_share) + 1))
-        chosen = order[:m]
-        w_line = w_end[chosen] / w_end[chosen].sum()
+        chosen, w_line = heaviest_lines(self.logw, lines, weight_share)
+        m = chosen.size
         # each line's particle at every output (a step's output comes before its resampling)
         res_step = np.concatenate(
             [

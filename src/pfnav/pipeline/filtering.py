@@ -29,6 +29,7 @@ from pfnav.filters.particle import (
     run_filter,
     warm_up,
 )
+from pfnav.filters.particle_smoother import heaviest_lines
 from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
 from pfnav.filters.sequential import FilterResult, SequentialFilter, initial_guess
 from pfnav.io.tables import InputError
@@ -302,13 +303,9 @@ def _smoothed_rbpf(
     where it met them, each recorded as a correction its nominal took) and smoothed as the
     EKF is. The lines holding ``weight_share`` of the final weight are used, at most
     ``max_lines`` (their weights renormalised)."""
-    w = np.exp(log_w - log_w.max())
-    w /= w.sum()
-    order = np.argsort(-w, kind="stable")
-    m = int(min(max_lines, np.searchsorted(np.cumsum(w[order]), weight_share) + 1))
-    w_line = w[order[:m]] / w[order[:m]].sum()
+    finals, w_line = heaviest_lines(log_w, max_lines, weight_share)
     sols = []
-    for final in order[:m]:
+    for final in finals:
         one, jitters = line_start(start, lines, int(final))
         sols.append(filter_ins(one, smooth=True, jitters=jitters).smoothed)
     return _mixture(fwd, sols, w_line)
