@@ -175,6 +175,9 @@ def test_strapdown_rbpf_smooth_end_to_end(tmp_path_factory):
 
     s = json.loads((out / "summary.json").read_text())
     assert "smoothed" in s and np.isfinite(s["outages"][0]["smoothed_max_error_m"])
+    # the horizontal error inside each solution's own 95 % circle, forward and smoothed
+    assert 0.5 < s["coverage_95_horizontal"] <= 1.0
+    assert 0.5 < s["smoothed"]["coverage_95_horizontal"] <= 1.0
 
 
 def test_strapdown_rbpf_line_replay_is_its_particle():

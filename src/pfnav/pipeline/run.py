@@ -165,7 +165,9 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
         summary.update(scores)
         if ins.smoothed is not None:
             err_s, sm = score_strapdown(ins.smoothed, log.truth_fixes, log.t0, req.outages, t_first)
-            summary["smoothed"] = {"rms_horizontal_error_m": sm["rms_horizontal_error_m"]}
+            summary["smoothed"] = {
+                k: sm[k] for k in ("rms_horizontal_error_m", "coverage_95_horizontal")
+            }
             for o, m in zip(req.outages, summary["outages"], strict=True):
                 if not m.get("not_scored"):
                     m["smoothed_max_error_m"] = window_max(ins.t, err_s, o, t_first)

@@ -12,6 +12,8 @@ from pfnav.io.records import GnssFixes
 from pfnav.nav.earth import radii_array
 from pfnav.pipeline.types import FusionRun, InsSolution
 
+R95_PER_SIGMA = float(np.sqrt(-2.0 * np.log(0.05)))  # √χ²₂(0.95) = 2.448
+
 
 def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np.ndarray | None:
     """Score an along-track run against ``truth`` (``t`` [s], ``d`` [m], optionally ``v``
@@ -109,7 +111,12 @@ def score_strapdown(
     truth_llh = np.stack([np.radians(truth.lat_deg), np.radians(truth.lon_deg), truth.h_m], 1)
     err_h = horizontal_error(sol, truth.t - t0, truth_llh)
     ok = (sol.t >= sol.info["start_s"]) & np.isfinite(err_h)
+    # the horizontal error inside the solution's own 95 % circle: for a Gaussian of σ per
+    # axis the circle's radius is √χ²₂(0.95)·σ = 2.448σ (σ² the mean of the north and east
+    # variances), so a consistent solution covers 0.95 of its samples
+    sigma_h = np.sqrt(0.5 * (sol.std[:, 0] ** 2 + sol.std[:, 1] ** 2))
     return err_h, {
         "rms_horizontal_error_m": float(np.sqrt(np.mean(err_h[ok] ** 2))),
+        "coverage_95_horizontal": float(np.mean(err_h[ok] <= R95_PER_SIGMA * sigma_h[ok])),
         "outages": score_outages(sol, err_h, outages, t_first),
     }
