@@ -226,3 +226,19 @@ def test_every_filter_writes_the_same_outputs(short_drive_files, short_drive, tm
     base = extrapolation_drift(short_drive.truth, short_drive.gnss_t[0] + 20.0, 10.0)
     assert s["filter"] == method and s["outages"][0]["drift_m"] < 0.75 * base, base
     assert all((out / "figures" / f).stat().st_size > 10_000 for f in FIGURES)
+
+
+def test_version_and_the_units_that_rich_used_to_eat(short_drive_files, tmp_path):
+    from importlib.metadata import version
+
+    r = runner.invoke(app, ["--version"])
+    assert r.exit_code == 0 and r.output.strip() == f"pfnav {version('pfnav')}", r.output
+    # "[s]", "[m]" are units, not markup: they must reach the reader, in help and tables
+    r = runner.invoke(app, ["run", "--help"])
+    assert "START:LENGTH [s] from the first fix" in " ".join(r.output.split()), r.output
+    assert "RTKLIB" in r.output and "acc_x" in r.output  # every input kind, not one CSV
+    d = short_drive_files
+    args = ["run", "--imu", d / "imu.csv", "--gnss", d / "gnss.csv", "--truth", d / "truth.csv"]
+    r = runner.invoke(app, [str(a) for a in args + ["--no-figures", "--out", tmp_path / "o"]])
+    assert r.exit_code == 0, r.output
+    assert "RMSE position [m]" in r.output and "RMSE velocity [m/s]" in r.output, r.output

@@ -79,9 +79,31 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    help="Particle-filter fusion of a MEMS accelerometer with GNSS (Bistrovs & Kluga 2011).",
+    # help strings carry units in brackets ("[m]", "[s]"): plain text, not rich markup
+    rich_markup_mode=None,
+    help="Particle-filter fusion of MEMS inertial sensors with GNSS (Bistrovs & Kluga 2011): "
+    "along the track (the paper's model) and in 3-D (strapdown).",
 )
-console = Console()
+console = Console(markup=False)  # "[m]", "[s]" are units here, not markup
+
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib.metadata import version
+
+        sys.stdout.write(f"pfnav {version('pfnav')}\n")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_version, is_eager=True, help="print the version"),
+    ] = False,
+) -> None:
+    """Particle-filter fusion of MEMS inertial sensors with GNSS (Bistrovs & Kluga 2011),
+    along the track (the paper's model) and in 3-D (strapdown)."""
 
 
 def _fail(msg: str) -> None:
@@ -193,11 +215,29 @@ def _summary_table(summary: dict) -> RichTable:
 
 @app.command()
 def run(
-    imu: Annotated[Path, typer.Option(help="IMU CSV: t, acc_x")],
-    gnss: Annotated[Path, typer.Option(help="GNSS CSV: t, d [, d_std]")],
+    imu: Annotated[
+        Path,
+        typer.Option(
+            help="IMU log: any --imu-format (time-tagged or generic CSV, Xsens, u-blox ESF), or "
+            "pfnav's along-track CSV (t, acc_x)"
+        ),
+    ],
+    gnss: Annotated[
+        Path,
+        typer.Option(
+            help="GNSS fixes: RTKLIB .pos, NMEA, u-blox .ubx, Xsens, or pfnav's along-track "
+            "CSV (t, d [, d_std])"
+        ),
+    ],
     out: Annotated[Path, typer.Option(help="output folder")],
-    truth: Annotated[Path | None, typer.Option(help="truth CSV: t, d [, v, a, b, S]")] = None,
-    particles: Annotated[int | None, typer.Option(help="number of particles N")] = None,
+    truth: Annotated[
+        Path | None,
+        typer.Option(
+            help="reference to score against: fixes in any --gnss-format (an RTK track), or "
+            "pfnav's truth CSV (t, d [, v, a, b, S])"
+        ),
+    ] = None,
+    particles: Annotated[int | None, typer.Option(help="number of particles N (pf, rbpf)")] = None,
     outage: Annotated[
         list[str] | None, typer.Option(help="START:LENGTH [s] from the first fix; repeatable")
     ] = None,
@@ -208,7 +248,9 @@ def run(
         str | None, typer.Option(help="apply a simulation scenario's model and filter settings")
     ] = None,
     config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
-    figures: Annotated[bool, typer.Option(help="draw the four figures")] = True,
+    figures: Annotated[
+        bool, typer.Option(help="draw the figures (the paper's four for the 1-D model)")
+    ] = True,
     imu_format: Annotated[
         str | None,
         typer.Option(help="auto | pfnav-csv | csv-timetag | generic-csv | xsens | ubx-esf"),
@@ -243,7 +285,8 @@ def run(
         ),
     ] = False,
 ) -> None:
-    """Fuse an IMU log with GNSS fixes; write solution, summary and figures."""
+    """Fuse an IMU log with GNSS fixes, along the track (the paper's model) or in 3-D
+    (--model strapdown); write the solution, the summary, the track and the figures."""
     from pfnav.pipeline.run import run as run_pipeline
     from pfnav.pipeline.types import GnssDegrade, RunRequest
     from pfnav.report.figures import draw_solution
