@@ -448,6 +448,126 @@ def compare(
     console.print(f"wrote {out}/compare.csv, compare.md, bound.csv, figures/, results/")
 
 
+@app.command("allan")
+def allan_cmd(
+    imu: Annotated[Path, typer.Option(help="IMU log, any --imu-format, recorded at rest")],
+    out: Annotated[Path, typer.Option(help="output folder")],
+    config: Annotated[Path | None, typer.Option(help="TOML configuration ([imu])")] = None,
+    imu_format: Annotated[
+        str | None, typer.Option(help="auto | csv-timetag | generic-csv | xsens | ubx-esf")
+    ] = None,
+    from_s: Annotated[
+        float | None, typer.Option("--from", help="start, s after the first sample")
+    ] = None,
+    to_s: Annotated[
+        float | None, typer.Option("--to", help="end, s after the first sample")
+    ] = None,
+    min_standstill: Annotated[
+        float, typer.Option(help="the least standstill to fit [s] (without --from/--to)")
+    ] = 10.0,
+) -> None:
+    """Allan deviation of each accelerometer and gyro axis at rest (the longest standstill,
+    or --from/--to), its white noise, bias instability and rate random walk, a figure and a
+    snippet for [model] and [strapdown]."""
+    import json
+    import math
+
+    import numpy as np
+
+    from pfnav.io.imu_logs import read_imu_log
+    from pfnav.io.validate import validate_imu
+    from pfnav.io.writers import prepare_output_dir
+    from pfnav.nav.frames import static_mask
+    from pfnav.report.figures import allan_figure
+    from pfnav.sensors.allan import allan_deviation, config_snippet, fit_allan, longest_standstill
+
+    cfg = _load(config, {"imu.format": imu_format})
+    prepare_output_dir(out, (imu,))
+    samples, _ = read_imu_log(imu, cfg.imu)
+    samples = validate_imu(samples, cfg.imu.max_gap_s)
+    t, f, w = samples.t, samples.f_m_s2, samples.w_rad_s
+    if from_s is not None or to_s is not None:
+        rel = t - t[0]
+        sel = (rel >= (from_s or 0.0)) & (rel <= (to_s if to_s is not None else np.inf))
+        lo, hi = (
+            (int(np.argmax(sel)), int(sel.size - np.argmax(sel[::-1]))) if sel.any() else (0, 0)
+        )
+        how = "the span given (--from/--to)"
+    else:
+        c = cfg.strapdown
+        static = static_mask(
+            t, f, w, c.static_window_s, c.static_acc_std, math.radians(c.static_gyro_std_dps)
+        )
+        lo, hi = longest_standstill(static)
+        span = float(t[hi - 1] - t[lo]) if hi > lo else 0.0
+        if span < min_standstill:
+            _fail(
+                f"{imu}: no standstill of {min_standstill:g} s or more (the longest is "
+                f"{span:.1f} s): record the sensor at rest, or give --from/--to"
+            )
+        how = "the longest standstill the IMU shows"
+    if hi - lo < 100:
+        _fail(f"{imu}: {hi - lo} samples in the span: too few for an Allan deviation")
+    seg_t = t[lo:hi]
+    rate = 1.0 / float(np.median(np.diff(seg_t)))
+    duration = float(seg_t[-1] - seg_t[0])
+    sensors = {"accelerometer": f[lo:hi]} | ({"gyro": w[lo:hi]} if w is not None else {})
+    fits = {}
+    for name, x in sensors.items():
+        fits[name] = [fit_allan(*allan_deviation(x[:, j], rate), duration) for j in range(3)]
+    units = {"accelerometer": ("m/s^2/sqrt(Hz)", "m/s^2", "m/s^3/sqrt(Hz)"),
+             "gyro": ("rad/s/sqrt(Hz)", "rad/s", "rad/s^2/sqrt(Hz)")}  # fmt: skip
+    report = {
+        "imu": str(imu),
+        "segment": {
+            "from_s": float(seg_t[0] - t[0]),
+            "to_s": float(seg_t[-1] - t[0]),
+            "duration_s": duration,
+            "rate_hz": rate,
+            "how": how,
+        },  # fmt: skip
+        "sensors": {
+            name: [
+                {
+                    "axis": "xyz"[j],
+                    "white_noise": fit.white,
+                    "bias_instability": fit.bias_instability,
+                    "rate_random_walk": fit.rate_random_walk,
+                    "units": units[name],
+                    "resolved": fit.resolved,
+                }
+                for j, fit in enumerate(per)
+            ]
+            for name, per in fits.items()
+        },
+    }
+    (out / "allan.json").write_text(json.dumps(report, indent=2) + "\n")
+    snippet = config_snippet(fits["accelerometer"], fits.get("gyro"))
+    (out / "allan.toml").write_text(snippet)
+    (out / "figures").mkdir(exist_ok=True)
+    title = f"{Path(imu).name}: {duration:.0f} s at rest ({how}), {rate:.0f} Hz"
+    allan_figure(fits, out / "figures" / "allan.png", title)
+    tab = RichTable(title=f"Allan deviation, {duration:.0f} s at rest ({how})")
+    for col in ("sensor", "axis", "white noise", "bias instability", "rate random walk"):
+        tab.add_column(col, justify="right" if col not in ("sensor", "axis") else "left")
+    for name, per in fits.items():
+        k, u = (math.degrees(1.0), "deg/s") if name == "gyro" else (1.0, "m/s^2")
+        for j, fit in enumerate(per):
+            r = fit.resolved
+
+            def cell(v, ok, unit, k=k):
+                return f"{k * v:.3g} {unit}" if ok else "not resolved"
+
+            tab.add_row(
+                name, "xyz"[j], cell(fit.white, r["white"], f"{u}/sqrt(Hz)"),
+                cell(fit.bias_instability, r["bias_instability"], u),
+                cell(fit.rate_random_walk, r["rate_random_walk"], f"{u}/s/sqrt(Hz)"),
+            )  # fmt: skip
+    console.print(tab)
+    sys.stdout.write(snippet)
+    console.print(f"wrote {out}/allan.json, allan.toml, figures/allan.png")
+
+
 @app.command("config")
 def config_cmd(
     file: Annotated[Path | None, typer.Argument(help="a TOML file to validate")] = None,

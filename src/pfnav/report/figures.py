@@ -250,3 +250,37 @@ def drift_distribution(cols: dict, path: Path, scenario: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def allan_figure(fits: dict[str, list], path: Path, title: str) -> None:
+    """Log–log Allan deviation of each axis (``fits``: sensor name → per-axis
+    :class:`pfnav.sensors.allan.AllanFit`, the gyro's in rad/s shown in °/s), the fitted
+    three-term model, and the white-noise (slope −½), floor and random-walk (+½) lines."""
+    fig, axes = plt.subplots(1, len(fits), figsize=(6.0 * len(fits), 4.8), squeeze=False)
+    for ax, (name, per_axis) in zip(axes[0], fits.items(), strict=True):
+        k = np.degrees(1.0) if name == "gyro" else 1.0
+        unit = "°/s" if name == "gyro" else "m/s²"
+        for label, f in zip("xyz", per_axis, strict=False):
+            (line,) = ax.loglog(f.tau_s, k * f.adev, ".", ms=4, label=f"{label} measured")
+            tt = np.logspace(np.log10(f.tau_s[0]), np.log10(f.tau_s[-1]), 100)
+            ax.loglog(tt, k * f.model(tt), "-", color=line.get_color(), lw=1, label=f"{label} fit")
+            ax.loglog(tt, k * f.white / np.sqrt(tt), ":", color=line.get_color(), lw=0.8)
+            if f.rate_random_walk > 0:
+                ax.loglog(
+                    tt,
+                    k * f.rate_random_walk * np.sqrt(tt / 3),
+                    "--",
+                    color=line.get_color(),
+                    lw=0.8,
+                )
+            if f.bias_instability > 0:
+                ax.axhline(k * 0.664 * f.bias_instability, color=line.get_color(), lw=0.6, ls="-.")
+        ax.set_xlabel("cluster time τ [s]")
+        ax.set_ylabel(f"Allan deviation [{unit}]")
+        ax.set_title(f"{name}: slope −½ white noise, flat floor, +½ rate random walk", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
