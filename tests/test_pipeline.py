@@ -55,3 +55,23 @@ def test_a_run_through_the_files_is_the_run_on_the_arrays(csv_drive, tmp_path):
     )
     assert (tmp_path / "solution.csv").exists() and (tmp_path / "summary.json").exists()
     assert not (tmp_path / "solution.pos").exists()  # nothing on the map to write
+
+
+def test_gnss_alone_is_scored_on_the_fixes_the_fusion_is_scored_at():
+    from pfnav.evaluate.outages import Outage
+    from pfnav.montecarlo.scenarios import get_scenario
+    from pfnav.pipeline.run import fuse_simulated
+
+    sc = get_scenario("paper")
+    run = fuse_simulated(sc.config(), 2, [Outage(60.0, 20.0)])
+    s = run.summary
+    t, d = run.gnss_t, run.gnss_d
+    inside = (t >= run.result.t[0]) & (t <= run.result.t[-1])
+    used = run.gnss_kept & inside
+    truth = np.interp(t, run.truth["t"], run.truth["d"])
+    # the fixes the filter was given, not those the outage took away
+    assert used.sum() < inside.sum()
+    assert s["rmse_gnss_only_m"] == pytest.approx(np.sqrt(np.mean((d - truth)[used] ** 2)))
+    err = run.result.mean[:, 0] - np.interp(run.result.t, run.truth["t"], run.truth["d"])
+    fused = np.interp(t[used], run.result.t, err)
+    assert s["rmse_position_at_fixes_m"] == pytest.approx(np.sqrt(np.mean(fused**2)), rel=1e-9)

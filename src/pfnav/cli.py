@@ -191,7 +191,8 @@ def _summary_table(summary: dict) -> RichTable:
     for key, label in (
         ("rmse_position_m", "RMSE position [m]"),
         ("rmse_velocity_mps", "RMSE velocity [m/s]"),
-        ("rmse_gnss_only_m", "RMSE GNSS alone [m]"),
+        ("rmse_position_at_fixes_m", "RMSE position at the fixes used [m]"),
+        ("rmse_gnss_only_m", "RMSE GNSS alone, the same fixes [m]"),
         ("coverage_2sigma_position", "2σ coverage of position"),
     ):
         if key in summary:

@@ -35,7 +35,14 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
     summary["outages"] = [outage_metrics(res.t[ok], err[ok], o, t_first) for o in run.outages]
     run.truth_gnss_d = truth_at(run.gnss_t, truth["t"], truth["d"])
     gnss_err = run.gnss_d - run.truth_gnss_d
-    summary["rmse_gnss_only_m"] = rmse(gnss_err[np.isfinite(gnss_err)])
+    # the fixes alone against the fusion on the same samples: the fixes the filter was given
+    # (outside the outages, inside the IMU's span), the fusion's error at their times
+    same = (
+        run.gnss_kept & np.isfinite(gnss_err) & (run.gnss_t >= res.t[0]) & (run.gnss_t <= res.t[-1])
+    )
+    fused_at_fixes = np.interp(run.gnss_t[same], res.t[ok], err[ok])
+    summary["rmse_gnss_only_m"] = rmse(gnss_err[same])
+    summary["rmse_position_at_fixes_m"] = rmse(fused_at_fixes)
     if run.smoothed is not None:
         sm = run.smoothed
         err_s = sm.mean[:, 0] - d_true
