@@ -316,3 +316,41 @@ def test_linear_part_matrices_are_what_the_particle_kernels_do_to_the_covariance
     gain = pm @ h / (h @ pm @ h + r)
     np.testing.assert_allclose(rec[2][0], gain, rtol=1e-12)
     np.testing.assert_allclose(cov, pm - np.outer(gain, h @ pm), rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["pf", "rbpf", "ekf"])
+def test_smoothing_a_run_fed_in_blocks_is_smoothing_it_whole(linear_case, method):
+    """The filters take a log in blocks (online use, progress); their smoothers keep records
+    per block: fed in four blocks, the smoothed solution must be the whole run's, bit for bit
+    up to the summation order."""
+    from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings
+    from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
+    from pfnav.models.along_track import AlongTrackModel
+
+    sim, gt, gd = linear_case
+    var = np.full(gt.size, 0.5**2)
+
+    def make():
+        # resampling at every step: the records' resampling slots cross the blocks' edges
+        n = 200 if method == "pf" else 20
+        st = ParticleFilterSettings(particles=n, seed=5, resample="always")
+        model = AlongTrackModel()
+        if method == "pf":
+            return ParticleFilter(model, st, 0.0, 0.0, smooth=True)
+        if method == "rbpf":
+            return RaoBlackwellisedParticleFilter(model, st, 0.0, 0.0, smooth=True)
+        return KalmanFilter(model, "ekf", d0=0.0, v0=0.0, smooth=True)
+
+    whole = make()
+    whole.process(sim.imu_t, sim.acc_x, gt, gd, var)
+    m_whole, s_whole = whole.smoothed()
+    parts = make()
+    edges = np.linspace(0, sim.imu_t.size, 5).astype(int)
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        t_hi = sim.imu_t[b - 1]
+        t_lo = -np.inf if a == 0 else sim.imu_t[a - 1]
+        sel = (gt > t_lo) & (gt <= t_hi) if b < sim.imu_t.size else gt > t_lo
+        parts.process(sim.imu_t[a:b], sim.acc_x[a:b], gt[sel], gd[sel], var[sel])
+    m_parts, s_parts = parts.smoothed()
+    np.testing.assert_allclose(m_parts, m_whole, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(s_parts, s_whole, rtol=1e-9, atol=1e-12)
