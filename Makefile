@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean clean-cache
+.PHONY: demo test lint bench clean clean-cache browser
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,7 +15,22 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/pfnav demo --out out/demo
 
-test: $(STAMP)
+# The report's browser test runs Debian's chromium through its chromedriver. Installed here
+# when missing (apt-get, as root); when that cannot be done the test says so in one line
+# (and fails under CI=true).
+BROWSER_BINS := /usr/bin/chromium /usr/bin/chromedriver
+browser:
+	@for b in $(BROWSER_BINS); do test -x $$b || missing=1; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian's chromium and chromium-driver for the report's browser test"; \
+	  (DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium chromium-driver >/dev/null 2>&1 || \
+	   (apt-get update -q >/dev/null 2>&1 && \
+	    DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium chromium-driver \
+	      >/dev/null 2>&1)) || \
+	  echo "could not install chromium and chromium-driver: the browser test will say so"; \
+	fi
+
+test: $(STAMP) browser
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(PY) -m pytest -q

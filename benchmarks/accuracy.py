@@ -5,7 +5,7 @@
 
 For each particle count it simulates the default drive for seeds 1..S, removes the GNSS fixes
 of a 20 s outage at 60 s, runs the filter (seed = drive seed) and prints the median and maximum
-``drift_m``, the median ``coverage_2sigma_position`` and the median RMSE, as ``pfnav run`` would
+``drift_m``, the median ``coverage_95_position`` and the median RMSE, as ``pfnav run`` would
 report them in ``summary.json``, and the divergence monitor's re-seeds summed over the seeds.
 """
 
@@ -31,7 +31,7 @@ def one(job: tuple[int, int, str, dict]) -> tuple[float, ...]:
     s = fuse_simulated(cfg, seed, [Outage(60.0, 20.0)]).summary
     return (
         s["outages"][0]["drift_m"],
-        s["coverage_2sigma_position"],
+        s["coverage_95_position"],
         s["rmse_position_m"],
         s["runtime_s"],
         s["resampling_steps"],

@@ -78,11 +78,11 @@ def main() -> None:
                 rec = [np.inf if o["recovery_s"] is None else o["recovery_s"] for o in s["outages"]]
                 ratio = s["rmse_position_m"] / ref["rmse_position_m"]
                 rows.setdefault(spec, []).append(
-                    (s["rmse_position_m"], ratio, s["coverage_2sigma_position"], *drift, max(rec))
+                    (s["rmse_position_m"], ratio, s["coverage_95_position"], *drift, max(rec))
                 )
                 print(
                     f"{spec:>8} {seed:>4} {s['rmse_position_m']:>7.2f} {ratio:>6.2f} "
-                    f"{s['coverage_2sigma_position']:>6.3f} "
+                    f"{s['coverage_95_position']:>6.3f} "
                     + " ".join(f"{d:>6.1f}" for d in drift)
                     + f" {max(rec):>7.1f} {len(s.get('reseeds', [])):>7}",
                     flush=True,

@@ -62,7 +62,7 @@ def paper(seeds: int) -> None:
             ratio.append(m["smoothed_max_error_m"] / m["drift_m"])
             sm.append(m["smoothed_max_error_m"])
             dr.append(m["drift_m"])
-            cov.append(run.summary["smoothed"]["coverage_2sigma_position"])
+            cov.append(run.summary["smoothed"]["coverage_95_position"])
             d = np.interp(run.result.t, run.truth["t"], run.truth["d"])
             err.append(run.smoothed.mean[:, 0] - d)
         label = f"{method}{n}" if n > 1 else method

@@ -61,7 +61,11 @@ def assert_runs(args, out: Path, skipped_at_least: int = 0) -> dict:
     assert r.exit_code == 0, lines
     s = json.loads((out / "summary.json").read_text())
     sol = np.genfromtxt(out / "solution.csv", delimiter=",", names=True)
-    assert all(np.isfinite(sol[n]).all() for n in sol.dtype.names)
+    # the error against the truth is NaN only where the truth has no sample (never clamped)
+    states = [n for n in sol.dtype.names if n != "error_position_m"]
+    assert all(np.isfinite(sol[n]).all() for n in states)
+    if "error_position_m" in sol.dtype.names:
+        assert np.isfinite(sol["error_position_m"]).mean() > 0.9
     if (out / "track.geojson").exists():
         json.loads((out / "track.geojson").read_text())
     assert "NaN" not in json.dumps(s) and "Infinity" not in json.dumps(s)
@@ -248,15 +252,16 @@ def test_a_10_km_jump_in_one_fix_is_skipped_in_both_models(tmp_path):
     t[2] = f"{float(t[2]) + 0.09:.9f}"
     jumped = tmp_path / "gnss.pos"
     jumped.write_text("\n".join(lines[:k] + [" ".join(t)] + lines[k + 1 :]) + "\n")
-    ref = None
-    for name, g in (("clean", pos), ("jump", jumped)):
-        out = tmp_path / name
-        args = ["run", "--config", cfg, "--filter", "ekf", "--imu", imu, "--gnss", g]
-        s = assert_runs(args + ["--truth", pos, "--out", out, "--no-figures"], out)
-        if ref is None:
-            ref = s
-    assert s["samples"]["gnss"]["skipped"]["position_jump"] == 1
-    assert s["rmse_position_m"] < 1.05 * ref["rmse_position_m"]
+    for model in ("along-track", "strapdown"):
+        ref = None
+        for name, g in (("clean", pos), ("jump", jumped)):
+            out = tmp_path / f"{model}-{name}"
+            args = ["run", "--config", cfg, "--model", model, "--filter", "ekf", "--imu", imu]
+            s = assert_runs(args + ["--gnss", g, "--truth", pos, "--out", out, "--no-figures"], out)
+            if ref is None:
+                ref = s
+        assert s["samples"]["gnss"]["skipped"]["position_jump"] == 1, model
+        assert s["rmse_position_m"] < 1.05 * ref["rmse_position_m"], model
 
 
 def test_nmea_a_stale_sentence_and_a_cut_last_line_are_counted(tmp_path, drive3d):

@@ -52,11 +52,11 @@ def test_simulate_run_end_to_end(tmp_path):
     )
     assert r.returncode == 0, r.stderr
     header = (out / "solution.csv").read_text().splitlines()[0]
-    assert header == "t,d,d_std,v,v_std,a,a_std,b,b_std,S,S_std,ess"
+    assert header == "t,d,d_std,v,v_std,a,a_std,b,b_std,S,S_std,ess,error_position_m"
     sol = np.loadtxt(out / "solution.csv", delimiter=",", skiprows=1)
     assert sol.shape[0] == 4501 and np.all(np.isfinite(sol))
     s = json.loads((out / "summary.json").read_text())
-    for key in ("rmse_position_m", "rmse_velocity_mps", "coverage_2sigma_position", "runtime_s"):
+    for key in ("rmse_position_m", "rmse_velocity_mps", "coverage_95_position", "runtime_s"):
         assert key in s
     assert [o["start_s"] for o in s["outages"]] == [20.0, 32.0]
     assert set(s["outages"][0]) >= {"start_s", "length_s", "drift_m", "max_error_m", "recovery_s"}
@@ -219,7 +219,7 @@ def test_every_filter_writes_the_same_outputs(short_drive_files, short_drive, tm
     )
     assert r.exit_code == 0, r.output
     header = (out / "solution.csv").read_text().splitlines()[0]
-    assert header == "t,d,d_std,v,v_std,a,a_std,b,b_std,S,S_std,ess"
+    assert header == "t,d,d_std,v,v_std,a,a_std,b,b_std,S,S_std,ess,error_position_m"
     s = json.loads((out / "summary.json").read_text())
     # the drift against the one of going on at the true speed of the window's start (13.8 m
     # here; measured: RBPF 8.3, EKF 8.7, UKF 8.8 m)
@@ -241,4 +241,5 @@ def test_version_and_the_units_that_rich_used_to_eat(short_drive_files, tmp_path
     args = ["run", "--imu", d / "imu.csv", "--gnss", d / "gnss.csv", "--truth", d / "truth.csv"]
     r = runner.invoke(app, [str(a) for a in args + ["--no-figures", "--out", tmp_path / "o"]])
     assert r.exit_code == 0, r.output
-    assert "RMSE position [m]" in r.output and "RMSE velocity [m/s]" in r.output, r.output
+    assert "RMSE position, along-track [m]" in r.output, r.output
+    assert "RMSE velocity, along-track [m/s]" in r.output, r.output

@@ -61,7 +61,7 @@ def test_simulated_3d_drive_through_the_command_line(sim3d, tmp_path):
     (o,) = summary["outages"]
     # measured 3.3 m and 2.1 m RMS (the simulated starts' median drift: 2.9 m, README)
     assert o["drift_m"] < 6.0
-    assert summary["rms_horizontal_error_m"] < 3.0
+    assert summary["rmse_position_m"] < 3.0
     sol = read_csv(out / "solution.csv")
     for col in ("lat", "lon", "h", "e", "n", "u", "n_std", "vel_n", "vel_n_std", "roll", "yaw"):
         assert col in sol

@@ -63,7 +63,7 @@ def test_outage_drift_bounded_on_a_few_seeds():
         sim = simulate(cfg.simulation, seed)
         base = extrapolation_drift(sim.truth, float(sim.gnss_t[0]) + 60.0, 20.0)
         assert s["outages"][0]["drift_m"] < min(20.0, 0.25 * base), (seed, s["outages"], base)
-        assert s["coverage_2sigma_position"] > 0.8, (seed, s["coverage_2sigma_position"])
+        assert s["coverage_95_position"] > 0.8, (seed, s["coverage_95_position"])
         # velocity, which GNSS positions only give by differencing metres of wandering error,
         # is known to a few tenths of a m/s through the outage
         assert s["rmse_velocity_mps"] < 0.5, (seed, s["rmse_velocity_mps"])

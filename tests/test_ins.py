@@ -326,7 +326,7 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
     ins_bank_run(
         t, w_raw, f_raw, np.zeros(2, np.bool_), t[1:], fix_llh, fix_vel, std, vstd,
         np.ones(1, np.bool_), *state, logw, theta, opts, 0, np.random.default_rng(0),
-        *smoother_records(0, n), line_records(),
+        *smoother_records(0, n), line_records(), np.zeros(1, np.int64),
     )  # fmt: skip
     expected = []
     for i in range(n_p):

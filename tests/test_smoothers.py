@@ -150,7 +150,7 @@ def test_run_smooth_end_to_end(short_drive_files, tmp_path, method):
     # forward pass drifts (seed 3: 1.56 m against an 11.6 m drift)
     assert o["smoothed_max_error_m"] < 0.5 * o["max_error_m"]
     assert s["smoothed"]["rmse_position_m"] < s["rmse_position_m"]
-    assert 0.5 < s["smoothed"]["coverage_2sigma_position"] <= 1.0
+    assert 0.5 < s["smoothed"]["coverage_95_position"] <= 1.0
 
 
 def test_strapdown_rbpf_smooth_end_to_end(tmp_path_factory):
@@ -176,8 +176,8 @@ def test_strapdown_rbpf_smooth_end_to_end(tmp_path_factory):
     s = json.loads((out / "summary.json").read_text())
     assert "smoothed" in s and np.isfinite(s["outages"][0]["smoothed_max_error_m"])
     # the horizontal error inside each solution's own 95 % circle, forward and smoothed
-    assert 0.5 < s["coverage_95_horizontal"] <= 1.0
-    assert 0.5 < s["smoothed"]["coverage_95_horizontal"] <= 1.0
+    assert 0.5 < s["coverage_95_position"] <= 1.0
+    assert 0.5 < s["smoothed"]["coverage_95_position"] <= 1.0
 
 
 def test_strapdown_rbpf_line_replay_is_its_particle():

@@ -238,7 +238,10 @@ def test_walk0827_along_track_runs_with_its_example_config(tmp_path):
     # forward axis levelled against the slowly varying gravity (a hand tilts the sensor: with
     # one fixed mount the windows ended 28.8 and 33.7 m off). README: RMSE 2.29 m, windows
     # 11.5 and 3.8 m (noise and bias from the log, the mount from clear of the windows)
-    s = _pfnav("--config", str(WALK), *_walk_inputs("gnss_1730_sf.pos"), out=tmp_path)
+    s = _pfnav(
+        "--config", str(WALK), "--model", "along-track", *_walk_inputs("gnss_1730_sf.pos"),
+        out=tmp_path,
+    )  # fmt: skip
     assert s["samples"]["imu"]["skipped"] == {"truncated_line": 2}
     assert s["mount_estimated"]["forward_axis_levelled_over_s"] == 2.0
     assert s["rmse_position_m"] < 2.7

@@ -105,7 +105,7 @@ def test_serial_and_dask_give_the_same_numbers(tmp_path):
     b = study.read_results(tmp_path / "dask").to_pydict()
     ia = sorted(range(len(a["run"])), key=lambda i: (a["run"][i], a["filter"][i]))
     ib = sorted(range(len(b["run"])), key=lambda i: (b["run"][i], b["filter"][i]))
-    for k in ("rmse_position_m", "drift_m", "coverage_2sigma_position"):
+    for k in ("rmse_position_m", "drift_m", "coverage_95_position"):
         assert [a[k][i] for i in ia] == [b[k][i] for i in ib]
 
 
@@ -213,4 +213,4 @@ def test_compare_smooth_reports_each_smoother_beside_the_smoothing_bound(tmp_pat
         # Monte Carlo error of it (measured: 8 % better to 1.2 % worse; 5 % allowed)
         slack = 1.0 if row["filter"] in ("ekf", "ukf") else 1.05
         assert 0.8 * b_s < rmse < slack * fwd, row
-        assert 0.5 < float(row["smoothed_coverage_2sigma_position"]) <= 1.0
+        assert 0.5 < float(row["smoothed_coverage_95_position"]) <= 1.0

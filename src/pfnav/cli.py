@@ -18,6 +18,7 @@ from rich.table import Table as RichTable
 from typer.core import TyperGroup
 from typer.exceptions import TyperException
 
+from pfnav import progress
 from pfnav.config import ConfigError, PfnavConfig, dump_config, load_config
 from pfnav.evaluate.outages import Outage
 from pfnav.filters.particle import FilterDegeneracyError
@@ -178,39 +179,15 @@ def simulate(
 
 
 def _summary_table(summary: dict) -> RichTable:
-    tab = RichTable(title="pfnav run")
+    """The run's summary for the console: the rows the HTML report shows too."""
+    from pfnav.report.summary import summary_rows
+
+    model = summary.get("model", "along-track")
+    tab = RichTable(title=f"pfnav run: {model} model", caption=summary.get("model_reason"))
     tab.add_column("quantity")
     tab.add_column("value", justify="right")
-    s = summary["settings"]["filter"]
-    if s["method"] in ("pf", "rbpf"):
-        tab.add_row(f"{s['method']}: particles / proposal", f"{s['particles']} / {s['proposal']}")
-    else:
-        tab.add_row("filter", s["method"])
-    tab.add_row("run time", f"{summary['runtime_s']:.3f} s")
-    tab.add_row("real-time factor", f"{summary['real_time_factor']:.0f}×")
-    for key, label in (
-        ("rmse_position_m", "RMSE position [m]"),
-        ("rmse_velocity_mps", "RMSE velocity [m/s]"),
-        ("rmse_position_at_fixes_m", "RMSE position at the fixes used [m]"),
-        ("rmse_gnss_only_m", "RMSE GNSS alone, the same fixes [m]"),
-        ("coverage_2sigma_position", "2σ coverage of position"),
-    ):
-        if key in summary:
-            tab.add_row(label, f"{summary[key]:.3f}")
-    for key, label in (
-        ("rmse_position_m", "RMSE position, smoothed [m]"),
-        ("coverage_2sigma_position", "2σ coverage, smoothed"),
-    ):
-        if key in summary.get("smoothed", {}):
-            tab.add_row(label, f"{summary['smoothed'][key]:.3f}")
-    for o in summary.get("outages", []):
-        rec = "never" if o["recovery_s"] is None else f"{o['recovery_s']:.2f} s"
-        sm = o.get("smoothed_max_error_m")
-        tab.add_row(
-            f"outage {o['start_s']:g}+{o['length_s']:g} s",
-            f"drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m, recovery {rec}"
-            + ("" if sm is None else f"; smoothed max {sm:.2f} m"),
-        )
+    for label, value in summary_rows(summary):
+        tab.add_row(label, value)
     return tab
 
 
@@ -276,14 +253,28 @@ def run(
         typer.Option("--to", help="cut the logs: end this many s after the first fix"),
     ] = None,
     model: Annotated[
-        str, typer.Option(help="along-track (the paper's 1-D model) | strapdown (3-D INS)")
-    ] = "along-track",
+        str,
+        typer.Option(
+            help="auto (a 6-axis IMU log runs strapdown, a one-axis log along-track) | "
+            "along-track (the paper's 1-D model) | strapdown (3-D INS)"
+        ),
+    ] = "auto",
     smooth: Annotated[
         bool,
         typer.Option(
             help="also the smoothed solution (each instant given all the data): "
             "solution_smoothed.*, a track layer, summary 'smoothed'"
         ),
+    ] = False,
+    report: Annotated[
+        bool,
+        typer.Option(
+            help="also write report.html: one self-contained page (works offline) with the "
+            "settings, the summary, the track, the errors and the sensor estimates"
+        ),
+    ] = False,
+    quiet: Annotated[
+        bool, typer.Option(help="no progress bar (none is drawn off a terminal either)")
     ] = False,
 ) -> None:
     """Fuse an IMU log with GNSS fixes, along the track (the paper's model) or in 3-D
@@ -293,8 +284,8 @@ def run(
     from pfnav.report.figures import draw_solution
 
     try:
-        if model not in ("along-track", "strapdown"):
-            raise InputError(f"--model {model!r}: along-track or strapdown")
+        if model not in ("auto", "along-track", "strapdown"):
+            raise InputError(f"--model {model!r}: auto, along-track or strapdown")
         if particles is not None and particles < 1:
             raise InputError(f"--particles {particles}: the particle count must be at least 1")
         overrides = {
@@ -302,64 +293,70 @@ def run(
             "filter.seed": seed,
             "imu.format": imu_format,
             "gnss.format": gnss_format,
+            "filter.proposal": proposal,
         }
-        if model == "along-track":
-            overrides.update({"filter.proposal": proposal, "filter.method": filter_})
-        elif proposal is not None or scenario is not None:
+        only_1d = tuple(
+            name
+            for name, v in (("--proposal", proposal), ("--scenario", scenario))
+            if v is not None
+        )
+        if model == "strapdown" and only_1d:
             raise InputError(
-                f"--{'proposal' if proposal is not None else 'scenario'} sets the along-track "
-                "particle filter; the strapdown model has no such setting"
+                f"{only_1d[0]} sets the along-track particle filter; the strapdown model has "
+                "no such setting"
             )
-        cfg = _load(config, overrides, scenario if model == "along-track" else None)
+        cfg = _load(config, overrides, scenario)
         req = RunRequest(
             imu,
             gnss,
             truth,
             model,
-            filter_ if model == "strapdown" else None,
+            filter_,
             [Outage.parse(o) for o in (outage or [])],
             (from_s, to_s),
             GnssDegrade.parse(gnss_degrade, cfg.filter.seed),
             smooth,
+            only_1d,
         )
-        sol = run_pipeline(cfg, req, out, draw_solution if figures else None)
+        with progress.showing(not quiet):
+            sol = run_pipeline(cfg, req, out, draw_solution if figures else None)
     except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:
         _fail(str(e))
-    if sol.model == "strapdown":
-        console.print(_strapdown_table(sol.summary))
-        console.print(f"wrote {out}/solution.csv, solution.pos, track.geojson, summary.json")
-        return
     console.print(_summary_table(sol.summary))
-    console.print(f"wrote {out}/solution.csv, summary.json" + (", figures/" if figures else ""))
+    written = "solution.csv, summary.json"
+    if sol.track is not None:
+        written += ", solution.pos, track.geojson"
+    console.print(f"wrote {out}/{written}" + (", figures/" if figures else ""))
+    if report:
+        _write_report(out)
 
 
-def _strapdown_table(summary: dict) -> RichTable:
-    tab = RichTable(title="pfnav run --model strapdown")
-    tab.add_column("quantity")
-    tab.add_column("value", justify="right")
-    tab.add_row("filter", f"{summary['filter']} ({summary['particles']} navigator(s))")
-    tab.add_row("run time", f"{summary['runtime_s']:.2f} s")
-    tab.add_row("real-time factor", f"{summary['real_time_factor']:.0f}×")
-    tab.add_row(
-        "mount roll/pitch/yaw [deg]", " ".join(f"{x:.2f}" for x in summary["mount_rpy_deg"])
-    )
-    if "rms_horizontal_error_m" in summary:
-        tab.add_row("RMS horizontal error [m]", f"{summary['rms_horizontal_error_m']:.3f}")
-    for o in summary.get("outages", []):
-        tab.add_row(
-            f"outage {o['start_s']:g}+{o['length_s']:g} s",
-            o["not_scored"]
-            if o.get("not_scored")
-            else f"horizontal drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m",
-        )
-    return tab
+def _write_report(run_dir: Path) -> None:
+    from pfnav.report.html import write_report
+
+    try:
+        path = write_report(run_dir)
+    except InputError as e:
+        _fail(str(e))
+    console.print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, opens offline)")
+
+
+@app.command("report")
+def report_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="the --out folder of a finished pfnav run")],
+) -> None:
+    """Write RUN_DIR/report.html for a finished run: one self-contained page (no network) with
+    its settings and inputs, what was skipped, the summary, the track with the fixes and the
+    outages, each outage's error with the filter's own bound, and the sensor-error estimates."""
+    _write_report(run_dir)
 
 
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option(help="output folder")] = Path("out/demo"),
 ) -> None:
-    """Simulate seed 1, fuse with N = 100 and a 20 s outage at 60 s, print a summary."""
+    """Simulate seed 1, fuse with N = 100 and a 20 s outage at 60 s, print a summary and
+    write its report.html."""
     from pfnav.io.writers import prepare_output_dir
     from pfnav.pipeline.run import run as run_pipeline
     from pfnav.pipeline.types import RunRequest
@@ -376,6 +373,7 @@ def demo(
     sol = run_pipeline(cfg, req, out, draw_solution)
     console.print(_summary_table(sol.summary))
     console.print(f"figures in {out}/figures/, solution in {out}/solution.csv")
+    _write_report(out)
 
 
 @app.command()
@@ -403,6 +401,9 @@ def compare(
     smooth: Annotated[
         bool, typer.Option(help="each filter's smoother too, beside the smoothing PCRLB")
     ] = False,
+    quiet: Annotated[
+        bool, typer.Option(help="no progress bar (none is drawn off a terminal either)")
+    ] = False,
 ) -> None:
     """Every filter on R seeded simulations of a scenario, beside the PCRLB, on Dask."""
     from pfnav.io.writers import prepare_output_dir
@@ -428,18 +429,8 @@ def compare(
         smooth,
     )
     res_dir = out / "results"
-    if serial:
-        if not resume:
-            for p in res_dir.glob("*.parquet"):
-                p.unlink()
-        done = study.finished_keys(res_dir) if resume else set()
-        wall = study.run_serial([j for j in jobs if j.key not in done], res_dir)
-        info = {"jobs": len(jobs), "ran": len(jobs) - len(done), "wall_s": wall}
-    else:
-        try:
-            info = study.run_study(jobs, res_dir, scheduler, workers, resume)
-        except OSError as e:
-            _fail(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})")
+    with progress.showing(not quiet):
+        info = _run_jobs(study, jobs, res_dir, serial, resume, scheduler, workers)
     console.print(
         f"{info['ran']} filter runs in {info['wall_s']:.1f} s"
         + (f" ({info['jobs'] - info['ran']} kept from before)" if resume else "")
@@ -447,6 +438,21 @@ def compare(
     _, md = study.write_study_outputs(out, scenario, runs, o, smooth=smooth)
     sys.stdout.write(md)
     console.print(f"wrote {out}/compare.csv, compare.md, bound.csv, figures/, results/")
+
+
+def _run_jobs(study, jobs, res_dir: Path, serial, resume, scheduler, workers) -> dict:
+    """The study's jobs in this process (``serial``) or on Dask; timing and counts."""
+    if serial:
+        if not resume:
+            for p in res_dir.glob("*.parquet"):
+                p.unlink()
+        done = study.finished_keys(res_dir) if resume else set()
+        wall = study.run_serial([j for j in jobs if j.key not in done], res_dir)
+        return {"jobs": len(jobs), "ran": len(jobs) - len(done), "wall_s": wall}
+    try:
+        return study.run_study(jobs, res_dir, scheduler, workers, resume)
+    except OSError as e:
+        _fail(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})")
 
 
 @app.command("allan")

@@ -158,7 +158,7 @@ def _floor_variances(p: np.ndarray) -> int:
     return bad
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ins_bank_run(
     t: np.ndarray,
     w_raw: np.ndarray,
@@ -191,6 +191,7 @@ def ins_bank_run(
     rec_k: np.ndarray,
     rec_n: np.ndarray,
     lines: tuple,
+    progress: np.ndarray,
 ):
     """Run N navigators with an error-state Kalman filter each over the IMU samples
     ``k_start+1 …`` (see the module notes). All state arrays have N rows and are advanced in
@@ -213,6 +214,9 @@ def ins_bank_run(
     (``res_k``, ``res_anc``, ``res_dpsi``; ``res_n[0]`` counts them); a one-navigator replay
     of an ancestral line gets the jitters its line met (``jit_k``, ``jit_dpsi``) and applies
     them where the RBPF did, recording each as a correction the nominal took.
+
+    ``progress[0]`` is set to the samples done as the run goes (read by a progress bar from
+    another thread: the kernel releases the GIL).
     """
     jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n = lines
     jn = 0
@@ -263,6 +267,7 @@ def ins_bank_run(
     f_acc = np.zeros((n_p, 3))
     dt_acc = 0.0
     for k in range(k_start, k_n):
+        progress[0] = k - k_start
         if k > k_start:
             dt = t[k] - t[k - 1]
             dt_prev = t[k - 1] - t[k - 2] if k - 1 > k_start else 0.0

@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 from scipy.stats import chi2
 
+from pfnav import progress
 from pfnav.config import FilterConfig
 from pfnav.filters.particle_smoother import (
     new_records,
@@ -650,20 +651,55 @@ def run_filter(
     gnss_d: np.ndarray,
     gnss_var: np.ndarray | None = None,
     snapshot_times: tuple[float, ...] = (),
+    label: str = "along-track filter",
 ) -> FilterResult:
     """Batch run of any along-track filter over whole arrays (IMU times s, forward specific
-    force m/s², GNSS times s, along-track positions m, optional white variances m²)."""
+    force m/s², GNSS times s, along-track positions m, optional white variances m²). Where a
+    progress bar is showing (:mod:`pfnav.progress`) the log goes in blocks, each fix and
+    snapshot with the block whose samples use it, so the result is the whole run's."""
+    imu_t = np.asarray(imu_t, dtype=float)
+    acc = np.asarray(acc, dtype=float)
     gnss_t = np.asarray(gnss_t, dtype=float)
+    gnss_d = np.asarray(gnss_d, dtype=float)
     if gnss_var is None:
         gnss_var = np.full(gnss_t.size, filt.model.gnss_sigma_m**2)
-    return filt.process(
-        np.asarray(imu_t, dtype=float),
-        np.asarray(acc, dtype=float),
-        gnss_t,
-        np.asarray(gnss_d, dtype=float),
-        np.asarray(gnss_var, dtype=float),
-        snapshot_times,
+    gnss_var = np.asarray(gnss_var, dtype=float)
+    n = imu_t.size
+    if not progress.active() or n <= 2 * PROGRESS_BLOCK:
+        return filt.process(imu_t, acc, gnss_t, gnss_d, gnss_var, snapshot_times)
+    snaps = np.asarray(sorted(snapshot_times), dtype=float)
+    snap_at = np.searchsorted(imu_t, snaps, side="left")  # the sample that takes each
+    edges = np.unique(np.r_[np.arange(0, n, PROGRESS_BLOCK), n])
+    parts = []
+    with progress.task(label, n) as done:
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            t_lo = -np.inf if a == 0 else imu_t[a - 1]
+            # a fix is used at the first sample at or after it: after the block before's last
+            # sample and up to this block's last (the last block: every later fix, to wait)
+            sel = (gnss_t > t_lo) & ((gnss_t <= imu_t[b - 1]) | (b == n))
+            snap = tuple(snaps[(snap_at >= a) & (snap_at < b)])
+            parts.append(
+                filt.process(imu_t[a:b], acc[a:b], gnss_t[sel], gnss_d[sel], gnss_var[sel], snap)
+            )
+            done(b)
+    return _joined(parts)
+
+
+PROGRESS_BLOCK = 20_000  # IMU samples per block when a progress bar is showing
+
+
+def _joined(parts: list[FilterResult]) -> FilterResult:
+    """Consecutive blocks' results as one run's."""
+    res = FilterResult(
+        *(np.concatenate([getattr(r, f) for r in parts]) for f in FilterResult.PER_SAMPLE)
     )
+    for r in parts:
+        res.snapshots.update(r.snapshots)
+        res.snapshot_mixtures.update(r.snapshot_mixtures)
+    res.runtime_s = sum(r.runtime_s for r in parts)
+    res.gated = sum(r.gated for r in parts)  # per block
+    res.negative_pivots = parts[-1].negative_pivots  # counted over the run so far
+    return res
 
 
 def warm_up(make_filter) -> None:

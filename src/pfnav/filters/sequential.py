@@ -57,6 +57,8 @@ class FilterResult:
     gated: int = 0
     negative_pivots: int = 0
 
+    PER_SAMPLE = ("t", "mean", "std", "ess", "resampled")  # the fields with a row per sample
+
 
 @dataclass
 class StepPlan:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pfnav import progress as bar
 from pfnav.evaluate.outages import Outage
 from pfnav.montecarlo.scenarios import get_scenario
 from pfnav.report.figures import filter_label
@@ -31,13 +32,13 @@ ROW_KEYS = (
     "rmse_velocity_mps",
     "drift_m",
     "max_error_m",
-    "coverage_2sigma_position",
+    "coverage_95_position",
     "nees",
     "runtime_s",
     # with --smooth (NaN without): the smoother's scores
     "smoothed_rmse_position_m",
     "smoothed_max_error_m",
-    "smoothed_coverage_2sigma_position",
+    "smoothed_coverage_95_position",
     "smoother_runtime_s",
 )
 
@@ -116,7 +117,7 @@ def run_job(job: Job) -> dict:
         "rmse_velocity_mps": s["rmse_velocity_mps"],
         "drift_m": o["drift_m"],
         "max_error_m": o["max_error_m"],
-        "coverage_2sigma_position": s["coverage_2sigma_position"],
+        "coverage_95_position": s["coverage_95_position"],
         "nees": float(nees),
         "runtime_s": s["runtime_s"],
         "t": res.t[::stride].tolist(),
@@ -124,7 +125,7 @@ def run_job(job: Job) -> dict:
         "err_velocity_mps": e_v[::stride].tolist(),
         "smoothed_rmse_position_m": sm.get("rmse_position_m", nan),
         "smoothed_max_error_m": o.get("smoothed_max_error_m", nan),
-        "smoothed_coverage_2sigma_position": sm.get("coverage_2sigma_position", nan),
+        "smoothed_coverage_95_position": sm.get("coverage_95_position", nan),
         "smoother_runtime_s": s.get("smoother_runtime_s", nan),
         "err_smoothed_position_m": e_s[::stride].tolist(),
     }
@@ -190,21 +191,12 @@ def run_study(
         client = Client(scheduler, timeout=30)
     try:
         futures = {client.submit(run_job, j, key=j.key, pure=False): j for j in todo}
-        bar = None
-        if progress:
-            from rich.progress import Progress
-
-            bar = Progress(transient=False)
-            bar.start()
-            task = bar.add_task("filter runs", total=len(todo))
-        for fut in as_completed(list(futures)):
-            job = futures[fut]
-            row = fut.result()
-            write_result(results_dir, job, row)
-            if bar is not None:
-                bar.advance(task)
-        if bar is not None:
-            bar.stop()
+        # the bar shows inside pfnav.progress.showing (the command line's, unless --quiet)
+        with bar.task("filter runs", len(todo) if progress else 0, "runs") as done:
+            for i, fut in enumerate(as_completed(list(futures)), start=1):
+                job = futures[fut]
+                write_result(results_dir, job, fut.result())
+                done(i)
     finally:
         client.close()
         if cluster is not None:
@@ -220,8 +212,10 @@ def run_study(
 def run_serial(jobs: list[Job], results_dir: Path) -> float:
     """The same jobs in this process, one after another (for the timing comparison)."""
     t0 = time.perf_counter()
-    for j in jobs:
-        write_result(results_dir, j, run_job(j))
+    with bar.task("filter runs", len(jobs), "runs") as done:
+        for i, j in enumerate(jobs, start=1):
+            write_result(results_dir, j, run_job(j))
+            done(i)
     return time.perf_counter() - t0
 
 
@@ -270,7 +264,7 @@ def summarise(table, bound: dict[str, np.ndarray], scenario: str) -> tuple[list[
         lines.append(
             f"| {filter_label(f, n)} | {fmt(row['rmse_position_m'], 3)} | {rms_all / b_pos:.3f} "
             f"| {fmt(row['rmse_velocity_mps'], 3)} | {fmt(row['drift_m'])} "
-            f"| {fmt(row['max_error_m'])} | {fmt(row['coverage_2sigma_position'], 3)} "
+            f"| {fmt(row['max_error_m'])} | {fmt(row['coverage_95_position'], 3)} "
             f"| {fmt(row['nees'])} | {fmt(row['runtime_s'], 3)} |"
         )
     lines += [
@@ -321,8 +315,8 @@ def _smoothed_table(cols: dict, groups: dict, bound: dict, stats: list[dict]) ->
             f"| {row['filter']} | {row['smoothed_rmse_position_m'][0]:.3f} "
             f"({row['smoothed_rmse_position_m'][1]:.3f}) | {rms / b_s:.3f} "
             f"| {sm_max[0]:.2f} ({sm_max[1]:.2f}) | {sm_max[0] / drift:.2f} "
-            f"| {row['smoothed_coverage_2sigma_position'][0]:.3f} "
-            f"({row['smoothed_coverage_2sigma_position'][1]:.3f}) "
+            f"| {row['smoothed_coverage_95_position'][0]:.3f} "
+            f"({row['smoothed_coverage_95_position'][1]:.3f}) "
             f"| {row['smoother_runtime_s'][0]:.3f} ({row['smoother_runtime_s'][1]:.3f}) |"
         )
     return lines + [""]

@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from pfnav import progress
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage, apply_outages
 from pfnav.filters.ins import (
@@ -125,8 +126,11 @@ def filter_along_track(
     warm_up(lambda: build_filter(cfg, model, d0, v0, particles=4))
     wall0 = time.perf_counter()
     filt = build_filter(cfg, model, d0, v0, smooth=smooth)
+    label = f"along-track {cfg.filter.method.upper()}"
+    if cfg.filter.method in ("pf", "rbpf"):
+        label += f", {cfg.filter.particles} particles"
     res = run_filter(
-        filt, imu_t, acc_x, gnss_t[keep], gnss_d[keep], var, tuple(cfg.filter.snapshots_s)
+        filt, imu_t, acc_x, gnss_t[keep], gnss_d[keep], var, tuple(cfg.filter.snapshots_s), label
     )
     wall = time.perf_counter() - wall0
     smoothed, wall_s = None, 0.0
@@ -178,8 +182,16 @@ def _propagations(s: InsStart) -> int:
     return int(due.sum())
 
 
-def _kernel(s: InsStart, rec: tuple, lines: tuple) -> tuple:
-    """One call of the 3-D kernel from a start (its state arrays are advanced in place)."""
+def _kernel(s: InsStart, rec: tuple, lines: tuple, label: str = "3-D filter") -> tuple:
+    """One call of the 3-D kernel from a start (its state arrays are advanced in place), with
+    a progress bar over its samples where one is showing (:mod:`pfnav.progress`)."""
+    counter = np.zeros(1, np.int64)
+    return progress.watch(
+        lambda: _kernel_call(s, rec, lines, counter), counter, s.t.size - 1 - s.k0, label
+    )
+
+
+def _kernel_call(s: InsStart, rec: tuple, lines: tuple, counter: np.ndarray) -> tuple:
     fx = s.fixes
     n_p = s.q.shape[0]
     return ins_bank_run(
@@ -209,6 +221,7 @@ def _kernel(s: InsStart, rec: tuple, lines: tuple) -> tuple:
         s.rng,
         *rec,
         lines,
+        counter,
     )
 
 
@@ -227,7 +240,8 @@ def filter_ins(
     rec = smoother_records(cap, n)
     jk, jd = jitters if jitters is not None else (None, None)
     lines = line_records(s.fixes.t.size if start is not None else 0, n_p, jk, jd)
-    res = _kernel(s, rec, lines)
+    label = "3-D EKF" if n_p == 1 else f"3-D RBPF, {n_p} navigators"
+    res = _kernel(s, rec, lines, label)
     idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau = res
     if counts[COUNT_NONFINITE] >= 0:
         k_bad = int(counts[COUNT_NONFINITE])
@@ -305,9 +319,12 @@ def _smoothed_rbpf(
     ``max_lines`` (their weights renormalised)."""
     finals, w_line = heaviest_lines(log_w, max_lines, weight_share)
     sols = []
-    for final in finals:
-        one, jitters = line_start(start, lines, int(final))
-        sols.append(filter_ins(one, smooth=True, jitters=jitters).smoothed)
+    with progress.task("smoothing the heaviest lines", len(finals), "lines") as done:
+        for i, final in enumerate(finals):
+            one, jitters = line_start(start, lines, int(final))
+            with progress.showing(False):  # one bar for the lines, not one per replay
+                sols.append(filter_ins(one, smooth=True, jitters=jitters).smoothed)
+            done(i + 1)
     return _mixture(fwd, sols, w_line)
 
 

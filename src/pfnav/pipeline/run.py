@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -161,12 +162,14 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     err_h = None
     err_s = None
     if log.truth_fixes is not None:
-        err_h, scores = score_strapdown(ins, log.truth_fixes, log.t0, req.outages, t_first)
+        err_h, scores = score_strapdown(ins, log.truth_fixes, log.t0, req.outages, t_first, fed)
         summary.update(scores)
         if ins.smoothed is not None:
             err_s, sm = score_strapdown(ins.smoothed, log.truth_fixes, log.t0, req.outages, t_first)
             summary["smoothed"] = {
-                k: sm[k] for k in ("rms_horizontal_error_m", "coverage_95_horizontal")
+                k: sm[k]
+                for k in ("rmse_position_m", "rmse_velocity_mps", "coverage_95_position")
+                if k in sm
             }
             for o, m in zip(req.outages, summary["outages"], strict=True):
                 if not m.get("not_scored"):
@@ -183,6 +186,34 @@ MODEL_RUNS: dict[str, Callable[[PfnavConfig, Log, RunRequest], Solution]] = {
     "along-track": run_along_track,
     "strapdown": run_strapdown,
 }
+ALONG_TRACK_FILTERS = ("pf", "ukf")  # filters only the along-track model has
+
+
+def choose_model(req: RunRequest, log: Log) -> tuple[str, str]:
+    """The model a run takes and why, in words for the summary. ``--model`` decides when it
+    is given; otherwise a 6-axis IMU log with fixes runs the 3-D strapdown model, and a
+    one-axis log (pfnav's along-track CSV, t and acc_x) the paper's along-track model — as
+    does ``--filter pf`` or ``ukf``, which only the along-track model has.
+
+    Raises
+    ------
+    InputError
+        Options only the along-track model takes, on a log that runs the 3-D model."""
+    if req.model != "auto":
+        return req.model, f"--model {req.model}"
+    if log.along is not None:
+        return "along-track", "a one-axis IMU log (t, acc_x): the paper's along-track model"
+    if req.method in ALONG_TRACK_FILTERS:
+        return "along-track", f"--filter {req.method} runs the along-track model only"
+    if req.along_track_options:
+        raise InputError(
+            f"{req.along_track_options[0]} sets the along-track model; this 6-axis IMU log "
+            "runs the 3-D model unless --model along-track is given"
+        )
+    return "strapdown", (
+        "a 6-axis IMU log with fixes: the 3-D strapdown model (--model along-track for the "
+        "paper's 1-D model)"
+    )
 
 
 def run(
@@ -194,13 +225,16 @@ def run(
     """One run: read the request's files, start the model, filter, score against the truth,
     and write the solution into ``out_dir``; ``draw`` (e.g.
     :func:`pfnav.report.figures.draw_solution`) draws its figures into ``out_dir/figures``."""
-    if req.model not in MODEL_RUNS:
-        raise InputError(f"--model {req.model!r}: along-track or strapdown")
+    if req.model != "auto" and req.model not in MODEL_RUNS:
+        raise InputError(f"--model {req.model!r}: auto, along-track or strapdown")
     # the files first, then the output folder — both before any work is done
     check_inputs(req)
     prepare_output_dir(out_dir, (req.imu, req.gnss, req.truth))
     log = read_run(cfg, req)
-    sol = MODEL_RUNS[req.model](cfg, log, req)
+    model, why = choose_model(req, log)
+    req = replace(req, model=model)
+    sol = MODEL_RUNS[model](cfg, log, req)
+    sol.summary["model"], sol.summary["model_reason"] = model, why
     out = write_solution(sol, out_dir)
     if draw is not None:
         draw(sol, out / "figures")

@@ -1,5 +1,8 @@
-"""The score stage: a run against its truth, for both models — the error over time (along
-the track, or horizontal), its RMS, the filter's 2σ coverage of it, and each outage's drift,
+"""The score stage: a run against its truth, for both models, in one vocabulary — the error
+over time (``position_error`` says which: "along-track" for the 1-D model, "horizontal" for
+the 3-D one), its RMS (``rmse_position_m``, ``rmse_velocity_mps``), the share of samples inside
+the filter's own 95 % region (``coverage_95_position``), the fixes alone against the fusion on
+the same fixes (``rmse_gnss_only_m``, ``rmse_position_at_fixes_m``), and each outage's drift,
 largest error and recovery (:func:`pfnav.evaluate.outages.outage_metrics`)."""
 
 from __future__ import annotations
@@ -10,9 +13,10 @@ from pfnav.evaluate.metrics import coverage, rmse, truth_at
 from pfnav.evaluate.outages import Outage, outage_metrics
 from pfnav.io.records import GnssFixes
 from pfnav.nav.earth import radii_array
-from pfnav.pipeline.types import FusionRun, InsSolution
+from pfnav.pipeline.types import Fixes3D, FusionRun, InsSolution
 
-R95_PER_SIGMA = float(np.sqrt(-2.0 * np.log(0.05)))  # √χ²₂(0.95) = 2.448
+R95_PER_SIGMA = float(np.sqrt(-2.0 * np.log(0.05)))  # √χ²₂(0.95) = 2.448: the 95 % circle
+Z95 = 1.959964  # the 95 % interval of a normal variable: ±1.96σ
 
 
 def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np.ndarray | None:
@@ -26,11 +30,12 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
     d_true = truth_at(res.t, truth["t"], truth["d"])
     ok = np.isfinite(d_true)
     err = res.mean[:, 0] - d_true
+    summary["position_error"] = "along-track"
     summary["rmse_position_m"] = rmse(err[ok])
     if "v" in truth:
         v_err = res.mean[:, 1] - truth_at(res.t, truth["t"], truth["v"])
         summary["rmse_velocity_mps"] = rmse(v_err[ok])
-    summary["coverage_2sigma_position"] = coverage(err[ok], res.std[ok, 0])
+    summary["coverage_95_position"] = coverage(err[ok], res.std[ok, 0], Z95)
     t_first = float(run.gnss_t[0])
     summary["outages"] = [outage_metrics(res.t[ok], err[ok], o, t_first) for o in run.outages]
     run.truth_gnss_d = truth_at(run.gnss_t, truth["t"], truth["d"])
@@ -48,7 +53,7 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
         err_s = sm.mean[:, 0] - d_true
         scores = {
             "rmse_position_m": rmse(err_s[ok]),
-            "coverage_2sigma_position": coverage(err_s[ok], sm.std[ok, 0]),
+            "coverage_95_position": coverage(err_s[ok], sm.std[ok, 0], Z95),
         }
         if "v" in truth:
             v_err = sm.mean[:, 1] - truth_at(sm.t, truth["t"], truth["v"])
@@ -74,6 +79,14 @@ def smoothed_error(run: FusionRun) -> np.ndarray | None:
     return run.smoothed.mean[:, 0] - truth_at(run.smoothed.t, run.truth["t"], run.truth["d"])
 
 
+def _distance_h(llh: np.ndarray, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+    """Horizontal distance [m] of positions ``llh`` (rad, rad, m) from ``lat``, ``lon`` [rad]."""
+    r_n, r_e = radii_array(np.nan_to_num(lat))
+    dn = (llh[:, 0] - lat) * r_n
+    de = (llh[:, 1] - lon) * r_e * np.cos(lat)
+    return np.hypot(dn, de)
+
+
 def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarray) -> np.ndarray:
     """Horizontal distance [m] of the solution from a truth track (run clock [s]; llh in rad,
     rad, m) interpolated to its times — the times the states describe: with an estimated IMU
@@ -83,10 +96,7 @@ def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarra
     t_state = sol.t if sol.time_offset is None else sol.t + sol.time_offset
     lat = truth_at(t_state, truth_t, truth_llh[:, 0])  # NaN where the truth has no sample
     lon = truth_at(t_state, truth_t, truth_llh[:, 1])
-    r_n, r_e = radii_array(np.nan_to_num(lat))
-    dn = (sol.llh[:, 0] - lat) * r_n
-    de = (sol.llh[:, 1] - lon) * r_e * np.cos(lat)
-    return np.hypot(dn, de)
+    return _distance_h(sol.llh, lat, lon)
 
 
 def score_outages(
@@ -110,20 +120,53 @@ def score_outages(
 
 
 def score_strapdown(
-    sol: InsSolution, truth: GnssFixes, t0: float, outages: list[Outage], t_first: float
+    sol: InsSolution,
+    truth: GnssFixes,
+    t0: float,
+    outages: list[Outage],
+    t_first: float,
+    fed: Fixes3D | None = None,
 ) -> tuple[np.ndarray, dict]:
     """The horizontal error [m] of a 3-D solution against the truth's fixes (GPST; ``t0``
-    the run's origin, ``t_first`` the first fix on the run clock [s]) and the scores: RMS
-    after the start and per outage."""
+    the run's origin, ``t_first`` the first fix on the run clock [s]) and the scores in the
+    vocabulary of both models: RMS position (and horizontal velocity, where the truth has
+    velocities) after the start, the 95 % coverage, per outage; with ``fed`` (the fixes the
+    filter was offered) the fixes alone against the fusion at the fixes it was given."""
     truth_llh = np.stack([np.radians(truth.lat_deg), np.radians(truth.lon_deg), truth.h_m], 1)
-    err_h = horizontal_error(sol, truth.t - t0, truth_llh)
+    t_truth = truth.t - t0
+    err_h = horizontal_error(sol, t_truth, truth_llh)
     ok = (sol.t >= sol.info["start_s"]) & np.isfinite(err_h)
     # the horizontal error inside the solution's own 95 % circle: for a Gaussian of σ per
     # axis the circle's radius is √χ²₂(0.95)·σ = 2.448σ (σ² the mean of the north and east
     # variances), so a consistent solution covers 0.95 of its samples
     sigma_h = np.sqrt(0.5 * (sol.std[:, 0] ** 2 + sol.std[:, 1] ** 2))
-    return err_h, {
-        "rms_horizontal_error_m": float(np.sqrt(np.mean(err_h[ok] ** 2))),
-        "coverage_95_horizontal": float(np.mean(err_h[ok] <= R95_PER_SIGMA * sigma_h[ok])),
-        "outages": score_outages(sol, err_h, outages, t_first),
+    scores = {
+        "position_error": "horizontal",
+        "rmse_position_m": rmse(err_h[ok]),
+        "coverage_95_position": float(np.mean(err_h[ok] <= R95_PER_SIGMA * sigma_h[ok])),
     }
+    if truth.vel_enu_mps is not None:
+        t_state = sol.t if sol.time_offset is None else sol.t + sol.time_offset
+        v_n = truth_at(t_state, t_truth, truth.vel_enu_mps[:, 1])
+        v_e = truth_at(t_state, t_truth, truth.vel_enu_mps[:, 0])
+        dv = np.hypot(sol.vel_ned[:, 0] - v_n, sol.vel_ned[:, 1] - v_e)
+        good = ok & np.isfinite(dv)
+        if good.any():
+            scores["rmse_velocity_mps"] = rmse(dv[good])
+    scores["outages"] = score_outages(sol, err_h, outages, t_first)
+    if fed is not None:
+        # the same fixes for both figures: those the filter was given (outside the windows,
+        # after its start), the fusion's error interpolated to their times
+        inside = np.zeros(fed.t.size, bool)
+        for o in outages:
+            a, b = o.window(t_first)
+            inside |= (fed.t >= a) & (fed.t < b)
+        lat = truth_at(fed.t, t_truth, truth_llh[:, 0])
+        lon = truth_at(fed.t, t_truth, truth_llh[:, 1])
+        gnss_err = _distance_h(fed.llh, lat, lon)
+        alive = (fed.t >= sol.info["start_s"]) & (fed.t <= sol.t[-1])
+        same = ~inside & np.isfinite(gnss_err) & alive
+        if same.any():
+            scores["rmse_gnss_only_m"] = rmse(gnss_err[same])
+            scores["rmse_position_at_fixes_m"] = rmse(np.interp(fed.t[same], sol.t[ok], err_h[ok]))
+    return err_h, scores

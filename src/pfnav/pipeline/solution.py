@@ -53,6 +53,10 @@ def solution_along_track(
             mode=f"along-track {run.summary['filter']} fused with GNSS",
         )
     sol = Solution("along-track", cols, run.summary, t0, track, windows, error, run)
+    fixes = {"t": run.gnss_t, "d": run.gnss_d, "used": run.gnss_kept.astype(np.int8)}
+    if track is not None and alog.fixes.lat_deg.size == run.gnss_t.size:
+        fixes["lat"], fixes["lon"] = alog.fixes.lat_deg, alog.fixes.lon_deg
+    sol.extra["fixes"] = fixes
     if smoothed and run.smoothed is not None:
         as_run = replace(run, result=run.smoothed, smoothed=None)
         sol.smoothed = solution_along_track(as_run, alog, smoothed_error(run), smoothed=False)
@@ -127,4 +131,16 @@ def solution_strapdown(
     )
     out = Solution("strapdown", cols, summary, t0, track, windows, error, sol)
     out.extra["fed_fix_enu"] = np.stack([fe, fn], axis=1)
+    inside = np.zeros(fed.t.size, bool)
+    for a, b in windows:
+        inside |= (fed.t >= a) & (fed.t < b)
+    out.extra["fixes"] = {
+        "t": fed.t,
+        "lat": np.degrees(fed.llh[:, 0]),
+        "lon": np.degrees(fed.llh[:, 1]),
+        "h": fed.llh[:, 2],
+        "e": fe,
+        "n": fn,
+        "used": (~inside & (fed.t >= sol.info["start_s"])).astype(np.int8),
+    }
     return out

@@ -54,12 +54,15 @@ class RunRequest:
     imu: Path
     gnss: Path
     truth: Path | None = None
-    model: str = "along-track"
+    model: str = "auto"  # or one of MODELS; auto: chosen from the log (pipeline.run.choose_model)
     method: str | None = None  # None: the model's default (cfg.filter.method; 3-D: ekf)
     outages: list[Outage] = field(default_factory=list)
     span: tuple[float | None, float | None] | None = None
     degrade: GnssDegrade | None = None
     smooth: bool = False  # also the smoothed solution: every instant given all the data
+    # options given that only the along-track model takes (e.g. "--proposal"): under "auto"
+    # they are an error on a log that runs the 3-D model, never silently ignored
+    along_track_options: tuple[str, ...] = ()
 
     def paths(self) -> dict:
         return {

@@ -1,8 +1,9 @@
 """The write stage, the same for both models: ``solution.csv`` and ``solution.parquet``
-(the solution's columns), and where the solution is on the map ``solution.pos`` (RTKLIB),
-``track.geojson`` and ``track.kml`` (the fixes, the solution, the outages), and
-``summary.json``. The figures are the report's (:mod:`pfnav.report`); a run hands them its
-solution."""
+(the solution's columns, with its error against the truth when there is one), ``fixes.csv``
+(the fixes offered, and which were used), and where the solution is on the map
+``solution.pos`` (RTKLIB), ``track.geojson`` and ``track.kml`` (the fixes, the solution,
+the outages), and ``summary.json``. The figures are the report's (:mod:`pfnav.report`); a
+run hands them its solution."""
 
 from __future__ import annotations
 
@@ -22,8 +23,13 @@ from pfnav.pipeline.types import Solution
 
 
 def _write_table(sol: Solution, out: Path, stem: str) -> None:
-    write_csv(out / f"{stem}.csv", sol.columns)
-    write_parquet(out / f"{stem}.parquet", sol.columns)
+    cols = dict(sol.columns)
+    if sol.error is not None:
+        # against the truth: along the track [m, signed] or horizontal [m], as the summary's
+        # position_error says
+        cols["error_position_m"] = sol.error
+    write_csv(out / f"{stem}.csv", cols)
+    write_parquet(out / f"{stem}.parquet", cols)
     g = sol.track
     if g is not None:
         write_rtklib_pos(
@@ -64,5 +70,8 @@ def write_solution(sol: Solution, out_dir: str | Path) -> Path:
             )
         write_geojson(out / "track.geojson", layers)
         write_kml(out / "track.kml", layers)
+    if "fixes" in sol.extra:
+        # the fixes the filter was offered, on the run clock, and which it was given
+        write_csv(out / "fixes.csv", sol.extra["fixes"])
     write_json(out / "summary.json", sol.summary)
     return out

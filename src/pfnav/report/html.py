@@ -1,0 +1,527 @@
+"""``report.html``: one self-contained page of a finished run, for either model, read back from
+the run's own files (``summary.json``, ``solution.parquet``, ``solution_smoothed.parquet``,
+``fixes.csv``, ``figures/*.png``) — so ``pfnav report RUN_DIR`` and ``pfnav run --report``
+write the same page.
+
+The page works offline: plotly's JavaScript is written into it once (plotly.py's own copy),
+the static figures are inlined as PNG data, and nothing is fetched. Interactive where it helps
+(zoom on the track and on the time series, plotly), static where it does not (the paper's
+figures, drawn by matplotlib for the run). Long series are thinned to a few thousand points
+per trace for the browser; the outage close-ups keep every sample inside their windows."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import time
+from importlib.metadata import version
+from pathlib import Path
+
+import numpy as np
+
+from pfnav.io.tables import InputError
+from pfnav.pipeline.score import R95_PER_SIGMA, Z95
+from pfnav.report.summary import summary_rows
+
+MAX_POINTS = 4000  # per trace in the whole-run plots: enough to see, light for the browser
+CLOSE_UP_PAD_S = 5.0  # seconds shown either side of an outage window
+
+COLORS = {
+    "fixes": "#7f7f7f",
+    "withheld": "#d62728",
+    "fused": "#1f77b4",
+    "smoothed": "#2ca02c",
+    "outage": "#ff7f0e",
+    "sigma": "rgba(31, 119, 180, 0.18)",
+}
+
+
+def _thin(n: int, limit: int = MAX_POINTS) -> slice:
+    return slice(None, None, max(1, int(np.ceil(n / limit))))
+
+
+def _read_table(path: Path) -> dict[str, np.ndarray] | None:
+    """A solution table written by the run (Parquet, else CSV); None when the run has none."""
+    pq = path.with_suffix(".parquet")
+    if pq.exists():
+        import pyarrow.parquet as pa_pq
+
+        t = pa_pq.read_table(pq)
+        return {c: t.column(c).to_numpy() for c in t.column_names}
+    csv = path.with_suffix(".csv")
+    if csv.exists():
+        with csv.open() as fh:
+            names = fh.readline().strip().split(",")
+        data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
+        return {n: data[:, j] for j, n in enumerate(names)}
+    return None
+
+
+def _plane(cols: dict, origin: tuple[float, float, float] | None) -> tuple[np.ndarray, ...] | None:
+    """East and north [m] of a table's samples: its own ``e``/``n`` (3-D), or its lat/lon put
+    about ``origin`` (the 1-D solution on the fixes' track); None without a map position."""
+    if "e" in cols and "n" in cols:
+        return cols["e"], cols["n"]
+    if "lat" in cols and origin is not None:
+        import pymap3d
+
+        h = cols.get("h", np.full(cols["lat"].shape, origin[2]))
+        e, n, _ = pymap3d.geodetic2enu(cols["lat"], cols["lon"], h, *origin)
+        return np.asarray(e), np.asarray(n)
+    return None
+
+
+class _Run:
+    """A finished run's files, read once."""
+
+    def __init__(self, run_dir: Path):
+        self.dir = run_dir
+        p = run_dir / "summary.json"
+        if not p.is_file():
+            raise InputError(f"{run_dir}: no summary.json here (not the --out folder of a run)")
+        try:
+            self.summary = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise InputError(f"{p}: not a summary written by pfnav ({e})") from None
+        self.sol = _read_table(run_dir / "solution")
+        if self.sol is None:
+            raise InputError(f"{run_dir}: no solution.parquet or solution.csv here")
+        self.smoothed = _read_table(run_dir / "solution_smoothed")
+        self.fixes = _read_table(run_dir / "fixes")
+        self.model = self.summary.get("model", "along-track")
+        self.kind = self.summary.get("position_error", "along-track")
+        self.windows = self._windows()
+        origin = None
+        if self.fixes is not None and "lat" in self.fixes:
+            f = self.fixes
+            origin = (float(f["lat"][0]), float(f["lon"][0]), float(f.get("h", [0.0])[0]))
+        elif "lat" in self.sol:
+            origin = (float(self.sol["lat"][0]), float(self.sol["lon"][0]), 0.0)
+        self.origin = origin
+
+    def _windows(self) -> list[tuple[float, float]]:
+        """The outage windows on the run clock [s]: a window opens ``start_s`` after the
+        first fix (the fixes' first time, or the summary's own record of it)."""
+        outs = self.summary.get("outages") or self.summary.get("settings", {}).get("outages")
+        if not outs:
+            return []
+        t_first = float(self.fixes["t"][0]) if self.fixes is not None else 0.0
+        return [(t_first + o["start_s"], t_first + o["start_s"] + o["length_s"]) for o in outs]
+
+
+# ---------------------------------------------------------------------------------- figures
+
+
+def _shade(fig, windows, **where) -> None:
+    for i, (a, b) in enumerate(windows):
+        fig.add_vrect(
+            x0=a, x1=b, fillcolor=COLORS["outage"], opacity=0.15, line_width=0,
+            annotation_text=f"outage {i + 1}" if not where else None,
+            annotation_position="top left", **where,
+        )  # fmt: skip
+
+
+def _track_figure(r: _Run):
+    """The track: the fixes given and withheld, the fused and smoothed solutions, the fused
+    solution inside each outage; east/north [m] about the first fix. For a 1-D run without a
+    map, its along-track position over time."""
+    import plotly.graph_objects as go
+
+    fig = go.Figure()
+    sol_en = _plane(r.sol, r.origin)
+    if sol_en is None:  # a simulated along-track log: no map, the distance over time
+        t, sl = r.sol["t"], _thin(r.sol["t"].size)
+        if r.fixes is not None:
+            used = r.fixes["used"] > 0
+            fig.add_scatter(
+                x=r.fixes["t"][used], y=r.fixes["d"][used], mode="markers", name="GNSS fixes",
+                marker={"size": 4, "color": COLORS["fixes"]},
+            )  # fmt: skip
+        fig.add_scatter(
+            x=t[sl], y=r.sol["d"][sl], mode="lines", name="fused", line={"color": COLORS["fused"]}
+        )
+        if r.smoothed is not None:
+            fig.add_scatter(
+                x=r.smoothed["t"][sl], y=r.smoothed["d"][sl], mode="lines", name="smoothed",
+                line={"color": COLORS["smoothed"], "dash": "dot"},
+            )  # fmt: skip
+        _shade(fig, r.windows)
+        fig.update_layout(
+            title="Along-track position (no map: a simulated along-track log)",
+            xaxis_title="time [s]",
+            yaxis_title="distance along the track [m]",
+        )
+        return fig
+    e, n = sol_en
+    if r.fixes is not None:
+        f_en = _plane(r.fixes, r.origin)
+        if f_en is not None:
+            used = r.fixes["used"] > 0
+            for mask, name, color, symbol in (
+                (used, "GNSS fixes given", COLORS["fixes"], "circle"),
+                (~used, "GNSS fixes withheld", COLORS["withheld"], "x"),
+            ):
+                if mask.any():
+                    fig.add_scatter(
+                        x=f_en[0][mask], y=f_en[1][mask], mode="markers", name=name,
+                        marker={"size": 4, "color": color, "symbol": symbol},
+                    )  # fmt: skip
+    sl = _thin(e.size)
+    fig.add_scatter(x=e[sl], y=n[sl], mode="lines", name="fused", line={"color": COLORS["fused"]})
+    if r.smoothed is not None:
+        s_en = _plane(r.smoothed, r.origin)
+        if s_en is not None:
+            fig.add_scatter(
+                x=s_en[0][sl], y=s_en[1][sl], mode="lines", name="smoothed",
+                line={"color": COLORS["smoothed"], "dash": "dot"},
+            )  # fmt: skip
+    t = r.sol["t"]
+    for i, (a, b) in enumerate(r.windows):
+        inside = (t >= a) & (t < b)
+        if inside.any():
+            fig.add_scatter(
+                x=e[inside], y=n[inside], mode="lines", name=f"fused in outage {i + 1}",
+                line={"color": COLORS["outage"], "width": 4},
+            )  # fmt: skip
+    fig.update_layout(
+        title="Track: fixes, fused and smoothed solutions, the outages (east/north about the "
+        "first fix)",
+        xaxis_title="east [m]",
+        yaxis_title="north [m]",
+        yaxis={"scaleanchor": "x", "scaleratio": 1},
+        height=620,
+    )
+    return fig
+
+
+def _sigma95(r: _Run, cols: dict) -> np.ndarray:
+    """The 95 % bound [m] of the error this solution claims: 1.96σ along the track, or the
+    radius 2.448σ of the 95 % circle (σ² the mean of the north and east variances)."""
+    if r.kind == "horizontal":
+        return R95_PER_SIGMA * np.sqrt(0.5 * (cols["e_std"] ** 2 + cols["n_std"] ** 2))
+    return Z95 * cols["d_std"]
+
+
+def _error_figure(r: _Run):
+    """The position error against the truth over the whole run, with the filter's own 95 %
+    bound, the smoothed error, the outages shaded; None without a truth."""
+    import plotly.graph_objects as go
+
+    if "error_position_m" not in r.sol:
+        return None
+    t, sl = r.sol["t"], _thin(r.sol["t"].size)
+    err = r.sol["error_position_m"]
+    bound = _sigma95(r, r.sol)
+    fig = go.Figure()
+    fig.add_scatter(
+        x=t[sl], y=bound[sl], mode="lines", name="95 % bound (filter's σ)",
+        line={"color": COLORS["fused"], "width": 1, "dash": "dash"},
+    )  # fmt: skip
+    if r.kind != "horizontal":
+        fig.add_scatter(
+            x=t[sl], y=-bound[sl], mode="lines", showlegend=False,
+            line={"color": COLORS["fused"], "width": 1, "dash": "dash"},
+        )  # fmt: skip
+    fig.add_scatter(
+        x=t[sl], y=err[sl], mode="lines", name="fused error",
+        line={"color": COLORS["fused"], "width": 1.2},
+    )  # fmt: skip
+    if r.smoothed is not None and "error_position_m" in r.smoothed:
+        fig.add_scatter(
+            x=r.smoothed["t"][sl], y=r.smoothed["error_position_m"][sl], mode="lines",
+            name="smoothed error", line={"color": COLORS["smoothed"], "width": 1.2},
+        )  # fmt: skip
+    _shade(fig, r.windows)
+    fig.update_layout(
+        title=f"Position error against the truth ({r.kind})",
+        xaxis_title="time [s]",
+        yaxis_title=f"{r.kind} error [m]",
+        xaxis={"rangeslider": {"visible": True}},
+        height=460,
+    )
+    return fig
+
+
+def _outage_figure(r: _Run):
+    """Each outage close up: |error| forward and smoothed against the filter's own 95 % bound,
+    every sample from a little before the window to a little after; None without truth or
+    outages."""
+    from plotly.subplots import make_subplots
+
+    if "error_position_m" not in r.sol or not r.windows:
+        return None
+    k = len(r.windows)
+    ncol = min(k, 3)
+    nrow = int(np.ceil(k / ncol))
+    scored = r.summary.get("outages", [])
+    titles = []
+    for i, (a, b) in enumerate(r.windows):
+        o = scored[i] if i < len(scored) else {}
+        drift = o.get("drift_m")
+        titles.append(
+            f"outage {i + 1}: {b - a:g} s" + ("" if drift is None else f", drift {drift:.2f} m")
+        )
+    fig = make_subplots(rows=nrow, cols=ncol, subplot_titles=titles)
+    t = r.sol["t"]
+    err = np.abs(r.sol["error_position_m"])
+    bound = _sigma95(r, r.sol)
+    for i, (a, b) in enumerate(r.windows):
+        row, col = i // ncol + 1, i % ncol + 1
+        sel = (t >= a - CLOSE_UP_PAD_S) & (t <= b + CLOSE_UP_PAD_S)
+        first = i == 0
+        fig.add_scatter(
+            x=t[sel], y=err[sel], mode="lines", name="|fused error|", row=row, col=col,
+            line={"color": COLORS["fused"]}, legendgroup="f", showlegend=first,
+        )  # fmt: skip
+        fig.add_scatter(
+            x=t[sel], y=bound[sel], mode="lines", name="95 % bound", row=row, col=col,
+            line={"color": COLORS["fused"], "dash": "dash", "width": 1}, legendgroup="b",
+            showlegend=first,
+        )  # fmt: skip
+        if r.smoothed is not None and "error_position_m" in r.smoothed:
+            ts = r.smoothed["t"]
+            ss = (ts >= a - CLOSE_UP_PAD_S) & (ts <= b + CLOSE_UP_PAD_S)
+            fig.add_scatter(
+                x=ts[ss], y=np.abs(r.smoothed["error_position_m"][ss]), mode="lines",
+                name="|smoothed error|", row=row, col=col, legendgroup="s", showlegend=first,
+                line={"color": COLORS["smoothed"]},
+            )  # fmt: skip
+            fig.add_scatter(
+                x=ts[ss], y=_sigma95(r, r.smoothed)[ss], mode="lines", row=row, col=col,
+                name="95 % bound, smoothed", legendgroup="sb", showlegend=first,
+                line={"color": COLORS["smoothed"], "dash": "dash", "width": 1},
+            )  # fmt: skip
+        fig.add_vrect(
+            x0=a, x1=b, fillcolor=COLORS["outage"], opacity=0.15, line_width=0, row=row, col=col
+        )
+        fig.update_xaxes(title_text="time [s]", row=row, col=col)
+        fig.update_yaxes(title_text="error [m]", row=row, col=col)
+    fig.update_layout(
+        title=f"Each outage: the {r.kind} error and the filter's own 95 % bound",
+        height=340 * nrow + 80,
+    )
+    return fig
+
+
+def _sensor_figure(r: _Run):
+    """The sensor errors the filter estimated, each with its ±σ band: the accelerometer and
+    gyro biases (3-D), or the accelerometer bias and scale factor (1-D)."""
+    from plotly.subplots import make_subplots
+
+    c = r.sol
+    if r.model == "strapdown":
+        panels = [
+            ("accelerometer bias [m/s²]", [(f"ba_{a}", f"ba_{a}_std", a) for a in "xyz"]),
+            ("gyro bias [deg/s]", [(f"bg_{a}_dps", f"bg_{a}_std_dps", a) for a in "xyz"]),
+        ]
+    else:
+        panels = [
+            ("accelerometer bias b [m/s²]", [("b", "b_std", "b")]),
+            ("scale factor S", [("S", "S_std", "S")]),
+        ]
+    panels = [(title, [q for q in qs if q[0] in c]) for title, qs in panels]
+    panels = [p for p in panels if p[1]]
+    if not panels:
+        return None
+    fig = make_subplots(
+        rows=len(panels), cols=1, shared_xaxes=True, subplot_titles=[p[0] for p in panels]
+    )
+    t, sl = c["t"], _thin(c["t"].size)
+    palette = ("#1f77b4", "#d62728", "#2ca02c")
+    for row, (_, qs) in enumerate(panels, start=1):
+        for j, (key, std, label) in enumerate(qs):
+            m, s = c[key][sl], c[std][sl]
+            color = palette[j % 3]
+            fig.add_scatter(
+                x=np.concatenate([t[sl], t[sl][::-1]]), y=np.concatenate([m + s, (m - s)[::-1]]),
+                fill="toself", fillcolor=COLORS["sigma"], line={"width": 0}, hoverinfo="skip",
+                showlegend=False, row=row, col=1,
+            )  # fmt: skip
+            fig.add_scatter(
+                x=t[sl], y=m, mode="lines", name=label, line={"color": color}, row=row, col=1
+            )
+    _shade(fig, r.windows, row="all", col=1)
+    fig.update_xaxes(title_text="time [s]", row=len(panels), col=1)
+    fig.update_layout(
+        title="Sensor errors the filter estimated (band: ±σ)", height=300 * len(panels) + 100
+    )
+    return fig
+
+
+# ------------------------------------------------------------------------------------- page
+
+
+def _table(rows: list[tuple[str, str]], head: tuple[str, str] = ("quantity", "value")) -> str:
+    body = "".join(
+        f"<tr><td>{html.escape(str(a))}</td><td>{html.escape(str(b))}</td></tr>" for a, b in rows
+    )
+    return f"<table><thead><tr><th>{head[0]}</th><th>{head[1]}</th></tr></thead>{body}</table>"
+
+
+def _words(v) -> str:
+    """A summary value for a table cell: a dict as ``key: value`` pairs, numbers rounded."""
+    if isinstance(v, dict):
+        return "; ".join(
+            f"{k}: ({_words(x)})" if isinstance(x, dict) else f"{k}: {_words(x)}"
+            for k, x in v.items()
+        )
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, list):
+        return " ".join(_words(x) for x in v)
+    return str(v)
+
+
+def _settings_rows(r: _Run) -> list[tuple[str, str]]:
+    s = r.summary
+    rows = [("model", f"{r.model} ({s.get('model_reason', 'as asked')})")]
+    for k, v in (s.get("inputs") or {}).items():
+        if v is not None and k != "time_origin_gpst_s":
+            rows.append((f"input: {k}", v))
+    for key, label in (
+        ("filter", "filter"),
+        ("particles", "navigators"),
+        ("states", "error states"),
+        ("gnss_degrade", "fixes degraded (--gnss-degrade)"),
+        ("aiding", "aiding"),
+    ):
+        if s.get(key) is not None:
+            rows.append((label, _words(s[key])))
+    if "mount_rpy_deg" in s:
+        how = s.get("mount_estimate") or {}
+        how = how.get("method", "") if isinstance(how, dict) else ""
+        if s.get("mount_estimated") is not None:
+            how = "estimated" if s["mount_estimated"] else "configured"
+        rpy = " ".join(f"{x:.2f}" for x in s["mount_rpy_deg"])
+        rows.append(("mount roll/pitch/yaw [deg]", f"{rpy} ({how})" if how else rpy))
+    base = s.get("imu_time_base") or {}
+    if isinstance(base, dict) and base:
+        rows.append(("IMU time base", _words(base)))
+    f = s.get("settings", {}).get("filter")
+    if f:
+        rows.append(("filter settings", _words(f)))
+    for i, (a, b) in enumerate(r.windows):
+        rows.append((f"outage {i + 1} [s, run clock]", f"{a:.2f} to {b:.2f}"))
+    rows.append(("smoothed", "yes" if r.smoothed is not None else "no (pfnav run --smooth)"))
+    return rows
+
+
+def _sample_rows(r: _Run) -> list[tuple[str, str]]:
+    """What each reader read, used and skipped (with why), and the fixes the outages took."""
+    rows = []
+    for source, c in (r.summary.get("samples") or {}).items():
+        if not isinstance(c, dict):
+            continue
+        parts = [f"read {c.get('read', '?')}"]
+        if "used" in c:
+            parts.append(f"used {c['used']}")
+        skipped = c.get("skipped") or {}
+        n_skip = sum(v for v in skipped.values() if isinstance(v, int | float))
+        parts.append(
+            f"skipped {n_skip}"
+            + (" (" + ", ".join(f"{k}: {v}" for k, v in skipped.items()) + ")" if skipped else "")
+        )
+        if c.get("removed_by_outage"):
+            parts.append(f"withheld by the outages {c['removed_by_outage']}")
+        rows.append((source, "; ".join(parts)))
+    return rows
+
+
+def _image(path: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    name = html.escape(path.stem.replace("_", " "))
+    return (
+        f'<figure class="static"><img alt="{name}" src="data:image/png;base64,{data}">'
+        f"<figcaption>{name}</figcaption></figure>"
+    )
+
+
+CSS = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
+h1 { font-size: 1.6em; } h2 { margin-top: 1.6em; border-bottom: 1px solid #ddd; }
+table { border-collapse: collapse; margin: 0.5em 0; }
+td, th { border: 1px solid #ddd; padding: 0.25em 0.6em; text-align: left; vertical-align: top; }
+td:last-child { font-variant-numeric: tabular-nums; }
+th { background: #f4f4f4; }
+.plot { margin: 1em 0; }
+figure.static img { max-width: 100%; border: 1px solid #eee; }
+.note { color: #666; font-size: 0.9em; }
+"""
+
+
+def render_report(run_dir: str | Path) -> str:
+    """The page of the run in ``run_dir`` as one HTML string (see the module notes)."""
+    import plotly.io as pio
+    import plotly.offline
+
+    r = _Run(Path(run_dir))
+    figs = [
+        ("track", _track_figure(r)),
+        ("error", _error_figure(r)),
+        ("outages", _outage_figure(r)),
+        ("sensor-errors", _sensor_figure(r)),
+    ]
+    config = {"displaylogo": False, "responsive": True}
+    plots = []
+    for name, fig in figs:
+        if fig is None:
+            continue
+        fig.update_layout(template="plotly_white", margin={"t": 60, "l": 60, "r": 20, "b": 50})
+        plots.append(
+            f'<section class="plot" id="{name}">'
+            + pio.to_html(
+                fig, full_html=False, include_plotlyjs=False, config=config, div_id=f"fig-{name}"
+            )
+            + "</section>"
+        )
+    s = r.summary
+    title = f"pfnav run — {r.model} model, {s.get('filter', '')}"
+    missing = []
+    if "error_position_m" not in r.sol:
+        missing.append("no truth was given (--truth): no errors to show")
+    if r.fixes is None:
+        missing.append("no fixes.csv (a run of an older pfnav): the track shows no fixes")
+    images = sorted((r.dir / "figures").glob("*.png")) if (r.dir / "figures").is_dir() else []
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{html.escape(title)}</title>",
+        f"<style>{CSS}</style>",
+        # plotly.js, written in once: the page fetches nothing
+        f'<script type="text/javascript">{plotly.offline.get_plotlyjs()}</script>',
+        "</head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+        f'<p class="note">{html.escape(str(r.dir))} — written by pfnav {version("pfnav")} on '
+        f"{time.strftime('%Y-%m-%d %H:%M:%S')}</p>",
+        *(f'<p class="note">{html.escape(m)}</p>' for m in missing),
+        "<h2>Summary</h2>",
+        _table(summary_rows(s)),
+        "<h2>Settings and inputs</h2>",
+        _table(_settings_rows(r), ("setting", "value")),
+        "<h2>What was read, used and skipped</h2>",
+        _table(_sample_rows(r), ("source", "samples")),
+        "<h2>Figures</h2>",
+        '<p class="note">Drag to zoom, double-click to reset; click a legend entry to hide it. '
+        "Long series are thinned for the page; the outage close-ups show every sample.</p>",
+        *plots,
+    ]
+    if images:
+        parts.append("<h2>Static figures</h2>")
+        if r.model == "along-track":
+            parts.append('<p class="note">The paper\'s figures, drawn for this run.</p>')
+        parts.extend(_image(p) for p in images)
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def write_report(run_dir: str | Path) -> Path:
+    """Write ``report.html`` into the finished run's folder ``run_dir``; returns its path.
+
+    Raises
+    ------
+    InputError
+        One line when ``run_dir`` holds no run."""
+    out = Path(run_dir) / "report.html"
+    out.write_text(render_report(run_dir), encoding="utf-8")
+    return out

@@ -1,0 +1,58 @@
+"""A run's summary as rows of words and numbers with their units, the same for both models:
+the console's table (``pfnav run``) and the HTML report's (:mod:`pfnav.report.html`)."""
+
+from __future__ import annotations
+
+# key, label, unit: the scores of both models (``position_error`` names the kind)
+SCORE_ROWS = (
+    ("rmse_position_m", "RMSE position, {kind}", " [m]"),
+    ("rmse_velocity_mps", "RMSE velocity, {kind}", " [m/s]"),
+    ("rmse_position_at_fixes_m", "RMSE position at the fixes used", " [m]"),
+    ("rmse_gnss_only_m", "RMSE GNSS alone, the same fixes", " [m]"),
+    ("coverage_95_position", "95 % coverage of position", ""),
+)
+
+
+def _filter_row(summary: dict) -> tuple[str, str]:
+    if summary.get("model") == "strapdown":
+        return "filter", f"{summary['filter']} ({summary['particles']} navigator(s))"
+    s = summary["settings"]["filter"]
+    if s["method"] in ("pf", "rbpf"):
+        return f"{s['method']}: particles / proposal", f"{s['particles']} / {s['proposal']}"
+    return "filter", s["method"]
+
+
+def outage_text(o: dict) -> str:
+    """One outage's figures in words: drift, largest error, recovery, the smoother's largest."""
+    if o.get("not_scored"):
+        return o["not_scored"]
+    rec = "never" if o["recovery_s"] is None else f"{o['recovery_s']:.2f} s"
+    sm = o.get("smoothed_max_error_m")
+    return f"drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m, recovery {rec}" + (
+        "" if sm is None else f"; smoothed max {sm:.2f} m"
+    )
+
+
+def summary_rows(summary: dict) -> list[tuple[str, str]]:
+    """The summary's rows (label with its unit in brackets, value) for either model: the
+    filter, run time, real-time factor, mount, the errors and coverage, the smoother's, and
+    each outage's."""
+    rows = [
+        _filter_row(summary),
+        ("run time", f"{summary['runtime_s']:.3f} s"),
+        ("real-time factor", f"{summary['real_time_factor']:.0f}×"),
+    ]
+    if "mount_rpy_deg" in summary:
+        rpy = " ".join(f"{x:.2f}" for x in summary["mount_rpy_deg"])
+        rows.append(("mount roll/pitch/yaw [deg]", rpy))
+    kind = summary.get("position_error", "along-track")
+    for key, label, unit in SCORE_ROWS:
+        if key in summary:
+            rows.append((label.format(kind=kind) + unit, f"{summary[key]:.3f}"))
+    for key, label, unit in SCORE_ROWS:
+        if key in summary.get("smoothed", {}):
+            value = f"{summary['smoothed'][key]:.3f}"
+            rows.append((f"{label.format(kind=kind)}, smoothed{unit}", value))
+    for o in summary.get("outages", []):
+        rows.append((f"outage {o['start_s']:g}+{o['length_s']:g} s", outage_text(o)))
+    return rows

@@ -1,0 +1,166 @@
+"""``report.html`` (``pfnav run --report``, ``pfnav report RUN_DIR``) in a real headless browser:
+Debian's chromium driven through its chromedriver (selenium). The page loads from the file
+with no console errors and fetches nothing; every figure is drawn with the run's own data in
+it; the static figures decode; a screenshot of the whole page is kept (``out/test-report/``,
+or ``$PFNAV_ARTIFACTS``)."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from pfnav.cli import app
+
+runner = CliRunner()
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM, DRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
+ARTIFACTS = Path(os.environ.get("PFNAV_ARTIFACTS", ROOT / "out" / "test-report"))
+
+
+def _browser():
+    """A headless chromium, or one line on what is missing: a failure under CI=true (make
+    test installs Debian's chromium and chromium-driver), a skip elsewhere."""
+    missing = [p for p in (CHROMIUM, DRIVER) if shutil.which(p) is None]
+    try:
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
+    except ImportError:
+        missing.append("the selenium package (pip install -e '.[test]')")
+    if missing:
+        msg = (
+            "the report's browser test needs "
+            + ", ".join(missing)
+            + (" (Debian: apt-get install chromium chromium-driver; make test does this)")
+        )
+        if os.environ.get("CI") == "true":
+            pytest.fail(msg)
+        pytest.skip(msg)
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    # no network at all: the page must not need it, and chromium's own calls home would
+    # only be refused on a closed machine
+    for a in (
+        "--headless=new --no-sandbox --disable-gpu --disable-quic --no-first-run "
+        "--disable-background-networking --disable-component-update --disable-sync "
+        "--disable-extensions --window-size=1300,1000"
+    ).split():
+        opts.add_argument(a)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    return webdriver.Chrome(service=Service(DRIVER), options=opts)
+
+
+# for each plotly figure: its traces' names and point counts, and the SVG paths it drew
+FIGURES_JS = """
+return [...document.querySelectorAll('.js-plotly-plot')].map(g => ({
+  id: g.id,
+  traces: g._fullData.map(t => ({name: t.name, n: t.x ? t.x.length : 0,
+                                 x: Array.from(t.x || []).slice(0, 50),
+                                 y: Array.from(t.y || []).slice(0, 50)})),
+  drawn: [...g.querySelectorAll('.scatterlayer .trace path')]
+           .filter(p => (p.getAttribute('d') || '').length > 20).length,
+}));
+"""
+
+
+def _check_page(page: Path, shot: Path) -> dict:
+    """Load ``page`` in chromium; assert what every report must; keep a screenshot."""
+    driver = _browser()
+    try:
+        driver.get(page.resolve().as_uri())
+        # plotly draws synchronously on load; the images are inline data
+        errors = [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+        assert not errors, errors
+        fetched = driver.execute_script(
+            "return performance.getEntriesByType('resource').map(e => e.name)"
+        )
+        assert not [u for u in fetched if not u.startswith(("data:", "blob:"))], fetched
+        figs = driver.execute_script(FIGURES_JS)
+        images = driver.execute_script(
+            "return [...document.images].map(i => [i.alt, i.complete && i.naturalWidth > 0])"
+        )
+        assert images and all(ok for _, ok in images), images
+        height = driver.execute_script("return document.body.scrollHeight")
+        driver.set_window_size(1300, min(int(height), 16000))
+        shot.parent.mkdir(parents=True, exist_ok=True)
+        driver.save_screenshot(str(shot))
+    finally:
+        driver.quit()
+    assert shot.stat().st_size > 50_000  # a page, not a blank
+    by_id = {f["id"]: f for f in figs}
+    for f in figs:
+        assert f["drawn"] > 0 and sum(t["n"] for t in f["traces"]) > 0, f["id"]
+    return by_id
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    a = np.genfromtxt(path, delimiter=",", names=True)
+    return {n: a[n] for n in a.dtype.names}
+
+
+def _trace(fig: dict, name: str) -> dict:
+    return next(t for t in fig["traces"] if t["name"] == name)
+
+
+def test_strapdown_report_in_a_browser(tmp_path):
+    sim = tmp_path / "sim3d"
+    r = runner.invoke(app, ["simulate", "--model", "strapdown", "--seed", "3", "--out", str(sim)])
+    assert r.exit_code == 0, r.output
+    out = tmp_path / "run"
+    args = ["run", "--imu", sim / "imu.csv", "--gnss", sim / "gnss.pos", "--truth"]
+    args += [sim / "truth.pos", "--outage", "100:20", "--outage", "200:15", "--smooth"]
+    r = runner.invoke(app, [str(a) for a in args + ["--report", "--out", out]])
+    assert r.exit_code == 0, r.output
+    # a 6-axis log runs the 3-D model by default, and the summary says why
+    assert "strapdown model" in r.output and "6-axis" in r.output, r.output
+    page = out / "report.html"
+    text = page.read_text()
+    # offline: no script, style or image comes from anywhere but the page itself
+    assert not re.search(r"<(script|link|img)[^>]+(src|href)=[\"']https?:", text)
+    figs = _check_page(page, ARTIFACTS / "report-strapdown.png")
+    assert {"fig-track", "fig-error", "fig-outages", "fig-sensor-errors"} <= set(figs)
+    # the figures carry the run's own numbers: the fused track is solution.csv's e/n, thinned
+    sol = read_csv(out / "solution.csv")
+    fused = _trace(figs["fig-track"], "fused")
+    step = int(np.ceil(sol["e"].size / 4000))
+    np.testing.assert_allclose(fused["x"], sol["e"][::step][:50], atol=1e-6)
+    np.testing.assert_allclose(fused["y"], sol["n"][::step][:50], atol=1e-6)
+    # the outage close-up shows every sample of its window, and two windows: two panels' worth
+    err = _trace(figs["fig-outages"], "|fused error|")
+    t = sol["t"]
+    fixes = read_csv(out / "fixes.csv")
+    a = fixes["t"][0] + 100.0
+    assert err["n"] == int(np.sum((t >= a - 5.0) & (t <= a + 25.0)))
+    names = {t["name"] for t in figs["fig-track"]["traces"]}
+    assert {"GNSS fixes given", "GNSS fixes withheld", "smoothed", "fused in outage 1"} <= names
+    # pfnav report RUN_DIR writes the same page for the finished run (but for its time stamp)
+    again = runner.invoke(app, ["report", str(out)])
+    assert again.exit_code == 0, again.output
+    stamp = re.compile(r"written by pfnav [^<]*")
+    assert stamp.sub("", page.read_text()) == stamp.sub("", text)
+
+
+def test_along_track_report_shows_the_papers_figures(tmp_path):
+    out = tmp_path / "demo"
+    r = runner.invoke(app, ["demo", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    page = out / "report.html"
+    text = page.read_text()
+    assert text.count("<img alt=") == 4  # the paper's four figures, inline
+    assert "RMSE position, along-track [m]" in text and "95 % coverage" in text
+    figs = _check_page(page, ARTIFACTS / "report-along-track.png")
+    # no map for a simulated along-track log: the distance over time, the errors, the sensor
+    assert {"fig-track", "fig-error", "fig-outages", "fig-sensor-errors"} <= set(figs)
+    sensor = {t["name"] for t in figs["fig-sensor-errors"]["traces"]}
+    assert {"b", "S"} <= sensor
+
+
+def test_report_of_a_folder_that_holds_no_run(tmp_path):
+    r = runner.invoke(app, ["report", str(tmp_path)])
+    assert r.exit_code == 2
+    assert "no summary.json" in r.output and len(r.output.strip().splitlines()) == 1
