@@ -277,8 +277,9 @@ def run(
         bool, typer.Option(help="no progress bar (none is drawn off a terminal either)")
     ] = False,
 ) -> None:
-    """Fuse an IMU log with GNSS fixes, along the track (the paper's model) or in 3-D
-    (--model strapdown); write the solution, the summary, the track and the figures."""
+    """Fuse an IMU log with GNSS fixes: in 3-D for a 6-axis log, along the track (the paper's
+    model) for a one-axis log or with --model along-track; write the solution, the summary,
+    the track, the figures and, with --report, report.html."""
     from pfnav.pipeline.run import run as run_pipeline
     from pfnav.pipeline.types import GnssDegrade, RunRequest
     from pfnav.report.figures import draw_solution
