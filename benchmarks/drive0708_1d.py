@@ -8,7 +8,7 @@ The same reduction, config and scoring as ``pfnav run --config examples/drive070
 --outage 60:20 --outage 90:20 --outage 230:20 --outage 290:20 --outage 460:20
 [--gnss-degrade 2] --seed S`` (the seed is the filter's and the degradation's). ``pf:100`` is
 the particle filter with N = 100; ``pf`` alone takes the config's N. Prints, per run, the
-position RMSE, its ratio to the RBPF's on the same fixes and seed, the 2σ coverage, the drift
+position RMSE, its ratio to the RBPF's on the same fixes and seed, the 95 % coverage, the drift
 at the end of each window, the longest ``recovery_s`` and the divergence monitor's re-seeds;
 then the medians over seeds.
 """

@@ -5,7 +5,7 @@
 
 1. The simulated ``paper`` scenario (20 s outage at 60 s), seeds 1..S: per filter with a
    smoother, the median over seeds of the smoothed largest error inside the window over the
-   forward drift, and the smoothed 2σ coverage.
+   forward drift, and the smoothed 95 % coverage.
 2. drive0708, RTK fixes and fixes degraded to 2 m, the five 20 s windows, 3-D with the
    non-holonomic constraint: forward drift and largest error, smoothed largest error.
 3. Throughput: the forward pass and the smoother's backward pass, and the peak memory of a
@@ -39,7 +39,7 @@ def paper(seeds: int) -> None:
     o = sc.outage
     print(f"## paper scenario, outage {o.start_s:g}:{o.length_s:g}, seeds 1..{seeds}")
     print("  filter  median smoothed max / median forward drift   per seed: median (worst)")
-    print("          mean smoothed 2σ coverage (worst seed)")
+    print("          mean smoothed 95 % coverage (worst seed)")
     from pfnav.evaluate.bound import pcrlb
     from pfnav.evaluate.outages import apply_outages
 

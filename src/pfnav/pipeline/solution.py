@@ -53,7 +53,9 @@ def solution_along_track(
             mode=f"along-track {run.summary['filter']} fused with GNSS",
         )
     sol = Solution("along-track", cols, run.summary, t0, track, windows, error, run)
-    fixes = {"t": run.gnss_t, "d": run.gnss_d, "used": run.gnss_kept.astype(np.int8)}
+    # used: given to the filter (outside the windows, not before its first IMU sample)
+    used = run.gnss_kept & (run.gnss_t >= res.t[0])
+    fixes = {"t": run.gnss_t, "d": run.gnss_d, "used": used.astype(np.int8)}
     if track is not None and alog.fixes.lat_deg.size == run.gnss_t.size:
         fixes["lat"], fixes["lon"] = alog.fixes.lat_deg, alog.fixes.lon_deg
     sol.extra["fixes"] = fixes
