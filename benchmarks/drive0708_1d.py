@@ -59,7 +59,7 @@ def main() -> None:
     for fixes in args.fixes:
         print(f"\n## {fixes} fixes, seeds 0..{args.seeds - 1}")
         print(
-            f"{'filter':>8} {'seed':>4} {'rmse':>7} {'/rbpf':>6} {'cov2σ':>6} "
+            f"{'filter':>8} {'seed':>4} {'rmse':>7} {'/rbpf':>6} {'cov95':>6} "
             + " ".join(f"{w:>6}" for w in WINDOWS)
             + f" {'rec max':>7} {'reseeds':>7}"
         )

@@ -6,6 +6,7 @@ or ``$PFNAV_ARTIFACTS``)."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -137,7 +138,12 @@ def test_strapdown_report_in_a_browser(tmp_path):
     a = fixes["t"][0] + 100.0
     assert err["n"] == int(np.sum((t >= a - 5.0) & (t <= a + 25.0)))
     names = {t["name"] for t in figs["fig-track"]["traces"]}
-    assert {"GNSS fixes given", "GNSS fixes withheld", "smoothed", "fused in outage 1"} <= names
+    given, withheld = "GNSS fixes given", "GNSS fixes withheld (outages)"
+    assert {given, withheld, "smoothed", "fused in outage 1"} <= names
+    # fixes.csv's status is the rule the summary counts by
+    summary = json.loads((out / "summary.json").read_text())
+    assert (fixes["status"] == 1).sum() == summary["samples"]["gnss"]["used"]
+    assert (fixes["status"] == 0).sum() == summary["samples"]["gnss"]["removed_by_outage"]
     # pfnav report RUN_DIR writes the same page for the finished run (but for its time stamp)
     again = runner.invoke(app, ["report", str(out)])
     assert again.exit_code == 0, again.output
@@ -164,3 +170,35 @@ def test_report_of_a_folder_that_holds_no_run(tmp_path):
     r = runner.invoke(app, ["report", str(tmp_path)])
     assert r.exit_code == 2
     assert "no summary.json" in r.output and len(r.output.strip().splitlines()) == 1
+
+
+def test_a_report_without_truth_with_missing_figures_and_stale_files(tmp_path):
+    """No truth: no error figures, but the windows are still shown; a value the summary holds
+    as null is "n/a", not a crash; a run into a folder an earlier run used leaves none of
+    that run's files (its smoothed solution, its figures, its report) to pass for its own."""
+    sim = tmp_path / "sim"
+    r = runner.invoke(app, ["simulate", "--seed", "4", "--duration", "60", "--out", str(sim)])
+    assert r.exit_code == 0, r.output
+    out = tmp_path / "run"
+    base = ["run", "--imu", str(sim / "imu.csv"), "--gnss", str(sim / "gnss.csv")]
+    base += ["--outage", "20:10", "--filter", "ekf", "--out", str(out)]
+    r = runner.invoke(app, [*base, "--truth", str(sim / "truth.csv"), "--smooth", "--report"])
+    assert r.exit_code == 0, r.output
+    assert (out / "solution_smoothed.csv").exists() and (out / "figures").is_dir()
+    r = runner.invoke(app, [*base, "--no-figures"])
+    assert r.exit_code == 0, r.output
+    left = [p.name for p in out.rglob("*") if p.is_file()]
+    assert sorted(left) == ["fixes.csv", "solution.csv", "solution.parquet", "summary.json"]
+    r = runner.invoke(app, ["report", str(out)])
+    assert r.exit_code == 0, r.output
+    text = (out / "report.html").read_text()
+    assert 'id="fig-track"' in text and 'id="fig-error"' not in text
+    assert "no truth was given" in text and "<img alt=" not in text
+    assert "outage 1 [s, run clock]" in text  # the window, though nothing scored it
+    summary = json.loads((out / "summary.json").read_text())
+    summary["real_time_factor"] = None  # as write_json stores a NaN
+    summary["outages"] = [{"start_s": 20, "length_s": 10, "drift_m": None, "recovery_s": None}]
+    (out / "summary.json").write_text(json.dumps(summary))
+    r = runner.invoke(app, ["report", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "drift n/a" in (out / "report.html").read_text()

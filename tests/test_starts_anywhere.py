@@ -238,10 +238,14 @@ def test_walk0827_along_track_runs_with_its_example_config(tmp_path):
     # forward axis levelled against the slowly varying gravity (a hand tilts the sensor: with
     # one fixed mount the windows ended 28.8 and 33.7 m off). README: RMSE 2.29 m, windows
     # 11.5 and 3.8 m (noise and bias from the log, the mount from clear of the windows)
+    # and a window of the first second, which ends before the IMU's first sample: nothing
+    # to score there, and the 1-D summary says so as the 3-D one does
     s = _pfnav(
         "--config", str(WALK), "--model", "along-track", *_walk_inputs("gnss_1730_sf.pos"),
-        out=tmp_path,
+        "--outage", "0:1", out=tmp_path,
     )  # fmt: skip
+    early = s["outages"].pop()
+    assert early["drift_m"] is None and "before the filter starts" in early["not_scored"]
     assert s["samples"]["imu"]["skipped"] == {"truncated_line": 2}
     assert s["mount_estimated"]["forward_axis_levelled_over_s"] == 2.0
     assert s["rmse_position_m"] < 2.7

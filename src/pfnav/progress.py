@@ -102,6 +102,6 @@ def watch(fn: Callable[[], Any], counter: np.ndarray, total: int, label: str) ->
         while th.is_alive():
             th.join(0.1)
             done(int(counter[0]))
-    if "error" in out:
-        raise out["error"]
+        if "error" in out:  # inside the bar: it stops where the work did, not at its end
+            raise out["error"]
     return out["value"]

@@ -1,4 +1,5 @@
-"""GNSS outage windows: parse them, cut the fixes inside them, and score the filter there."""
+"""GNSS outage windows: parse them, cut the fixes inside them, score the filter there, and
+say of each fix whether the filter had it (:func:`fix_status`)."""
 
 from __future__ import annotations
 
@@ -98,3 +99,14 @@ def outage_metrics(
         "max_error_m": float(abs_err[inside].max()) if inside.any() else float("nan"),
         "recovery_s": recovery,
     }
+
+
+FIX_USED, FIX_WITHHELD, FIX_OUTSIDE = 1, 0, -1  # fixes.csv's status codes
+
+
+def fix_status(keep: np.ndarray, gnss_t: np.ndarray, imu_t: np.ndarray) -> np.ndarray:
+    """Each fix's status, the rule ``samples.gnss`` counts by: ``FIX_USED`` (outside the
+    outages and inside the IMU's time span), ``FIX_WITHHELD`` (inside an outage) or
+    ``FIX_OUTSIDE`` (before the first IMU sample or after the last). Times on one clock [s]."""
+    inside = (gnss_t >= imu_t[0]) & (gnss_t <= imu_t[-1])
+    return np.where(~keep, FIX_WITHHELD, np.where(inside, FIX_USED, FIX_OUTSIDE)).astype(np.int8)

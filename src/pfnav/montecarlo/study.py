@@ -214,7 +214,8 @@ def run_serial(jobs: list[Job], results_dir: Path) -> float:
     t0 = time.perf_counter()
     with bar.task("filter runs", len(jobs), "runs") as done:
         for i, j in enumerate(jobs, start=1):
-            write_result(results_dir, j, run_job(j))
+            with bar.showing(False):  # one bar for the runs, none inside each
+                write_result(results_dir, j, run_job(j))
             done(i)
     return time.perf_counter() - t0
 
@@ -237,7 +238,7 @@ def summarise(table, bound: dict[str, np.ndarray], scenario: str) -> tuple[list[
         "Median (90th percentile) over runs.",
         "",
         "| filter | RMSE position [m] | ÷ bound | RMSE velocity [m/s] | drift [m] | max error [m] "
-        "| coverage 2σ | NEES | run time [s] |",
+        "| coverage 95 % | NEES | run time [s] |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for (f, n), idx in sorted(groups.items(), key=lambda kv: (order.get(kv[0][0], 9), kv[0][1])):
@@ -289,7 +290,7 @@ def _smoothed_table(cols: dict, groups: dict, bound: dict, stats: list[dict]) ->
         f"Smoothing PCRLB, RMS over time: position {b_s:.3f} m. Median (90th percentile).",
         "",
         "| filter | RMSE position [m] | ÷ smoothing bound | max error in outage [m] "
-        "| ÷ forward drift (medians) | coverage 2σ | smoother time [s] |",
+        "| ÷ forward drift (medians) | coverage 95 % | smoother time [s] |",
         "|---|---|---|---|---|---|---|",
     ]
     by_label = {row["filter"]: row for row in stats}

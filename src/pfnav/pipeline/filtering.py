@@ -11,7 +11,7 @@ import numpy as np
 
 from pfnav import progress
 from pfnav.config import PfnavConfig
-from pfnav.evaluate.outages import Outage, apply_outages
+from pfnav.evaluate.outages import FIX_USED, Outage, apply_outages, fix_status
 from pfnav.filters.ins import (
     COUNT_FLOORED,
     COUNT_NONFINITE,
@@ -83,8 +83,7 @@ def sample_counts(counts: dict | None, keep, gnss_t, imu_t) -> dict:
         samples["gnss"]["skipped"]["before_first_imu_sample"] = before
     if after:
         samples["gnss"]["skipped"]["after_last_imu_sample"] = after
-    used = keep & (gnss_t >= imu_t[0]) & (gnss_t <= imu_t[-1])
-    samples["gnss"]["used"] = int(used.sum())
+    samples["gnss"]["used"] = int((fix_status(keep, gnss_t, imu_t) == FIX_USED).sum())
     return samples
 
 
@@ -166,6 +165,8 @@ def filter_along_track(
     }
     if smooth:
         summary["smoother_runtime_s"] = wall_s
+    # the windows on the run clock [s], scored or not (a run without truth has them too)
+    summary["outage_windows_s"] = [list(o.window(float(gnss_t[0]))) for o in outages]
     return FusionRun(res, gnss_t, gnss_d, keep, outages, summary, smoothed=smoothed)
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from pfnav.config import PfnavConfig
-from pfnav.evaluate.outages import Outage
+from pfnav.evaluate.outages import Outage, fix_status
 from pfnav.io.tables import InputError
 from pfnav.io.writers import prepare_output_dir
 from pfnav.models.strapdown import StrapdownModel
@@ -175,9 +175,13 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
                 if not m.get("not_scored"):
                     m["smoothed_max_error_m"] = window_max(ins.t, err_s, o, t_first)
     windows = [o.window(t_first) for o in req.outages]
-    sol = solution_strapdown(ins, fixes, fed, log.t0, windows, summary, err_h)
+    summary["outage_windows_s"] = [list(w) for w in windows]
+    status = fix_status(start.keep, fed.t, t)
+    sol = solution_strapdown(ins, fixes, fed, log.t0, windows, summary, err_h, status)
     if ins.smoothed is not None:
-        sol.smoothed = solution_strapdown(ins.smoothed, fixes, fed, log.t0, windows, summary, err_s)
+        sol.smoothed = solution_strapdown(
+            ins.smoothed, fixes, fed, log.t0, windows, summary, err_s, status
+        )
         sol.smoothed.track.mode = f"strapdown INS/GNSS, {summary['filter']}, RTS-smoothed"
     return sol
 
@@ -235,7 +239,7 @@ def run(
     req = replace(req, model=model)
     sol = MODEL_RUNS[model](cfg, log, req)
     sol.summary["model"], sol.summary["model_reason"] = model, why
-    out = write_solution(sol, out_dir)
+    out = write_solution(sol, out_dir, (req.imu, req.gnss, req.truth))
     if draw is not None:
         draw(sol, out / "figures")
     return sol

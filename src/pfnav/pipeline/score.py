@@ -37,7 +37,7 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
         summary["rmse_velocity_mps"] = rmse(v_err[ok])
     summary["coverage_95_position"] = coverage(err[ok], res.std[ok, 0], Z95)
     t_first = float(run.gnss_t[0])
-    summary["outages"] = [outage_metrics(res.t[ok], err[ok], o, t_first) for o in run.outages]
+    summary["outages"] = scored_outages(res.t[ok], err[ok], run.outages, t_first, res.t[0])
     run.truth_gnss_d = truth_at(run.gnss_t, truth["t"], truth["d"])
     gnss_err = run.gnss_d - run.truth_gnss_d
     # the fixes alone against the fusion on the same samples: the fixes the filter was given
@@ -60,7 +60,8 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
             scores["rmse_velocity_mps"] = rmse(v_err[ok])
         summary["smoothed"] = scores
         for o, m in zip(run.outages, summary["outages"], strict=True):
-            m["smoothed_max_error_m"] = window_max(res.t[ok], err_s[ok], o, t_first)
+            if not m.get("not_scored"):
+                m["smoothed_max_error_m"] = window_max(res.t[ok], err_s[ok], o, t_first)
     return err
 
 
@@ -99,24 +100,32 @@ def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarra
     return _distance_h(sol.llh, lat, lon)
 
 
-def score_outages(
-    sol: InsSolution, err_h: np.ndarray, outages: list[Outage], t_first_fix: float
+def scored_outages(
+    t: np.ndarray, err: np.ndarray, outages: list[Outage], t_first_fix: float, start_s: float
 ) -> list[dict]:
-    """``drift_m`` and friends per outage (:func:`pfnav.evaluate.outages.outage_metrics`) on the
-    horizontal error. A window that opens before the filter has started tests nothing: its
-    figures are None and ``not_scored`` says why."""
+    """``drift_m`` and friends per outage (:func:`pfnav.evaluate.outages.outage_metrics`) on
+    the error ``err`` [m] at the filter's times ``t`` [s], for either model. A window that
+    opens before the filter has started (``start_s``) tests nothing: its figures are None and
+    ``not_scored`` says why."""
     out = []
+    ok = np.isfinite(err)
     for o in outages:
-        if o.window(t_first_fix)[0] < sol.info["start_s"]:
+        if o.window(t_first_fix)[0] < start_s:
             keys = ("drift_m", "error_at_start_m", "error_after_first_fix_m", "max_error_m")
             m = {"start_s": o.start_s, "length_s": o.length_s, **dict.fromkeys(keys)}
             m["recovery_s"] = None
-            m["not_scored"] = f"opens before the filter starts ({sol.info['start_s']:.1f} s)"
+            m["not_scored"] = f"opens before the filter starts ({start_s:.1f} s)"
             out.append(m)
         else:
-            ok = np.isfinite(err_h)
-            out.append(outage_metrics(sol.t[ok], err_h[ok], o, t_first_fix))
+            out.append(outage_metrics(t[ok], err[ok], o, t_first_fix))
     return out
+
+
+def score_outages(
+    sol: InsSolution, err_h: np.ndarray, outages: list[Outage], t_first_fix: float
+) -> list[dict]:
+    """The 3-D solution's :func:`scored_outages` on its horizontal error."""
+    return scored_outages(sol.t, err_h, outages, t_first_fix, sol.info["start_s"])
 
 
 def score_strapdown(

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pymap3d
 
+from pfnav.evaluate.outages import fix_status
 from pfnav.models.along_track import STATE_NAMES
 from pfnav.pipeline.score import smoothed_error
 from pfnav.pipeline.types import Fixes3D, FusionRun, GeoTrack, InsSolution, Solution
@@ -53,11 +54,17 @@ def solution_along_track(
             mode=f"along-track {run.summary['filter']} fused with GNSS",
         )
     sol = Solution("along-track", cols, run.summary, t0, track, windows, error, run)
-    # used: given to the filter (outside the windows, not before its first IMU sample)
-    used = run.gnss_kept & (run.gnss_t >= res.t[0])
-    fixes = {"t": run.gnss_t, "d": run.gnss_d, "used": used.astype(np.int8)}
-    if track is not None and alog.fixes.lat_deg.size == run.gnss_t.size:
-        fixes["lat"], fixes["lon"] = alog.fixes.lat_deg, alog.fixes.lon_deg
+    fixes = {
+        "t": run.gnss_t,
+        "d": run.gnss_d,
+        "status": fix_status(run.gnss_kept, run.gnss_t, res.t),
+    }
+    if track is not None:
+        # the distances the filter was fed (degraded, with --gnss-degrade) on the map, on
+        # the track the solution is put on
+        enu = [np.interp(run.gnss_d, path.d, path.enu[:, j]) for j in range(3)]
+        f_lat, f_lon, _ = pymap3d.enu2geodetic(*enu, *path.origin)
+        fixes["lat"], fixes["lon"] = np.asarray(f_lat), np.asarray(f_lon)
     sol.extra["fixes"] = fixes
     if smoothed and run.smoothed is not None:
         as_run = replace(run, result=run.smoothed, smoothed=None)
@@ -75,11 +82,13 @@ def solution_strapdown(
     windows: list[tuple[float, float]],
     summary: dict,
     error: np.ndarray | None = None,
+    status: np.ndarray | None = None,
 ) -> Solution:
     """The 3-D solution: run time and GPST [s], geodetic and ENU position about the first fix
     (lat, lon [deg], h [m]) with sigmas, NED velocity, attitude [deg], biases, ESS; the track
     with the fixes ``fixes`` (the log's) and ``fed`` (what the filter was given, for the
-    figures); ``windows`` on the run clock [s]."""
+    figures); ``windows`` on the run clock [s]; ``status`` each fed fix's
+    (:func:`pfnav.evaluate.outages.fix_status`, for ``fixes.csv``)."""
     origin = tuple(float(v) for v in (*np.degrees(fixes.llh[0, :2]), fixes.llh[0, 2]))
     lat_deg, lon_deg = np.degrees(sol.llh[:, 0]), np.degrees(sol.llh[:, 1])
     e, n_, u = pymap3d.geodetic2enu(lat_deg, lon_deg, sol.llh[:, 2], *origin)
@@ -133,9 +142,6 @@ def solution_strapdown(
     )
     out = Solution("strapdown", cols, summary, t0, track, windows, error, sol)
     out.extra["fed_fix_enu"] = np.stack([fe, fn], axis=1)
-    inside = np.zeros(fed.t.size, bool)
-    for a, b in windows:
-        inside |= (fed.t >= a) & (fed.t < b)
     out.extra["fixes"] = {
         "t": fed.t,
         "lat": np.degrees(fed.llh[:, 0]),
@@ -143,6 +149,6 @@ def solution_strapdown(
         "h": fed.llh[:, 2],
         "e": fe,
         "n": fn,
-        "used": (~inside & (fed.t >= sol.info["start_s"])).astype(np.int8),
+        "status": np.ones(fed.t.size, np.int8) if status is None else status,
     }
     return out

@@ -45,12 +45,35 @@ def _write_table(sol: Solution, out: Path, stem: str) -> None:
         )
 
 
-def write_solution(sol: Solution, out_dir: str | Path) -> Path:
-    """Write the solution's files into ``out_dir`` (made if missing); returns it. A smoothed
+# what a run may write: removed before it writes, so that nothing an earlier run left in the
+# same folder (its smoothed solution, its figures, its report) passes for this run's
+RUN_FILES = (
+    "solution_smoothed.csv", "solution_smoothed.parquet", "solution_smoothed.pos",
+    "solution.pos", "track.geojson", "track.kml", "fixes.csv", "report.html",
+)  # fmt: skip
+
+
+def _remove_stale(out: Path, inputs: tuple) -> None:
+    """pfnav's own files in ``out``, but never one of the run's ``inputs``."""
+    from pfnav.report.figures import FIGURES
+    from pfnav.report.figures3d import FIGURES_3D
+
+    keep = {Path(f).resolve() for f in inputs if f is not None}
+    paths = [out / n for n in RUN_FILES] + [out / "figures" / n for n in FIGURES + FIGURES_3D]
+    for path in paths:
+        if path.resolve() not in keep:
+            path.unlink(missing_ok=True)
+
+
+def write_solution(sol: Solution, out_dir: str | Path, inputs: tuple = ()) -> Path:
+    """Write the solution's files into ``out_dir`` (made if missing; what an earlier run left
+    there of pfnav's own files is removed first, never one of the run's ``inputs``); returns
+    it. A smoothed
     solution goes beside the forward one (``solution_smoothed.*``, the same columns) and into
     the track files as a layer of its own."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    _remove_stale(out, inputs)
     _write_table(sol, out, "solution")
     if sol.smoothed is not None:
         _write_table(sol.smoothed, out, "solution_smoothed")

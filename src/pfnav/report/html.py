@@ -20,9 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from pfnav.evaluate.outages import FIX_OUTSIDE, FIX_USED, FIX_WITHHELD
 from pfnav.io.tables import InputError
 from pfnav.pipeline.score import R95_PER_SIGMA, Z95
-from pfnav.report.summary import summary_rows
+from pfnav.report.summary import num, summary_rows
 
 MAX_POINTS = 4000  # per trace in the whole-run plots: enough to see, light for the browser
 CLOSE_UP_PAD_S = 5.0  # seconds shown either side of an outage window
@@ -30,6 +31,7 @@ CLOSE_UP_PAD_S = 5.0  # seconds shown either side of an outage window
 COLORS = {
     "fixes": "#7f7f7f",
     "withheld": "#d62728",
+    "outside": "#bcbcbc",
     "fused": "#1f77b4",
     "smoothed": "#2ca02c",
     "outage": "#ff7f0e",
@@ -56,6 +58,13 @@ def _read_table(path: Path) -> dict[str, np.ndarray] | None:
         data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
         return {n: data[:, j] for j, n in enumerate(names)}
     return None
+
+
+def _status(fixes: dict) -> np.ndarray:
+    """fixes.csv's status per fix (:func:`pfnav.evaluate.outages.fix_status`)."""
+    if "status" in fixes:
+        return fixes["status"].astype(int)
+    return np.where(fixes["used"] > 0, FIX_USED, FIX_WITHHELD)  # a run before the codes
 
 
 def _plane(cols: dict, origin: tuple[float, float, float] | None) -> tuple[np.ndarray, ...] | None:
@@ -101,11 +110,12 @@ class _Run:
         self.origin = origin
 
     def _windows(self) -> list[tuple[float, float]]:
-        """The outage windows on the run clock [s]: a window opens ``start_s`` after the
-        first fix (the fixes' first time, or the summary's own record of it)."""
-        outs = self.summary.get("outages") or self.summary.get("settings", {}).get("outages")
-        if not outs:
-            return []
+        """The outage windows on the run clock [s], as the run recorded them; a run written
+        before that record existed has them from its scores, placed from the first fix in
+        fixes.csv (or t = 0 without it)."""
+        if "outage_windows_s" in self.summary:
+            return [(float(a), float(b)) for a, b in self.summary["outage_windows_s"]]
+        outs = self.summary.get("outages") or []
         t_first = float(self.fixes["t"][0]) if self.fixes is not None else 0.0
         return [(t_first + o["start_s"], t_first + o["start_s"] + o["length_s"]) for o in outs]
 
@@ -133,7 +143,7 @@ def _track_figure(r: _Run):
     if sol_en is None:  # a simulated along-track log: no map, the distance over time
         t, sl = r.sol["t"], _thin(r.sol["t"].size)
         if r.fixes is not None:
-            used = r.fixes["used"] > 0
+            used = _status(r.fixes) == FIX_USED
             fig.add_scatter(
                 x=r.fixes["t"][used], y=r.fixes["d"][used], mode="markers", name="GNSS fixes",
                 marker={"size": 4, "color": COLORS["fixes"]},
@@ -157,11 +167,18 @@ def _track_figure(r: _Run):
     if r.fixes is not None:
         f_en = _plane(r.fixes, r.origin)
         if f_en is not None:
-            used = r.fixes["used"] > 0
-            for mask, name, color, symbol in (
-                (used, "GNSS fixes given", COLORS["fixes"], "circle"),
-                (~used, "GNSS fixes withheld", COLORS["withheld"], "x"),
+            status = _status(r.fixes)
+            for code, name, color, symbol in (
+                (FIX_USED, "GNSS fixes given", COLORS["fixes"], "circle"),
+                (FIX_WITHHELD, "GNSS fixes withheld (outages)", COLORS["withheld"], "x"),
+                (
+                    FIX_OUTSIDE,
+                    "GNSS fixes outside the IMU's span",
+                    COLORS["outside"],
+                    "circle-open",
+                ),
             ):
+                mask = status == code
                 if mask.any():
                     fig.add_scatter(
                         x=f_en[0][mask], y=f_en[1][mask], mode="markers", name=name,
@@ -258,9 +275,9 @@ def _outage_figure(r: _Run):
     titles = []
     for i, (a, b) in enumerate(r.windows):
         o = scored[i] if i < len(scored) else {}
-        drift = o.get("drift_m")
+        drift = num(o.get("drift_m"), ".2f", " m")
         titles.append(
-            f"outage {i + 1}: {b - a:g} s" + ("" if drift is None else f", drift {drift:.2f} m")
+            f"outage {i + 1}: {b - a:g} s" + ("" if drift == "n/a" else f", drift {drift}")
         )
     fig = make_subplots(rows=nrow, cols=ncol, subplot_titles=titles)
     t = r.sol["t"]

@@ -3,6 +3,8 @@ the console's table (``pfnav run``) and the HTML report's (:mod:`pfnav.report.ht
 
 from __future__ import annotations
 
+import math
+
 # key, label, unit: the scores of both models (``position_error`` names the kind)
 SCORE_ROWS = (
     ("rmse_position_m", "RMSE position, {kind}", " [m]"),
@@ -11,6 +13,14 @@ SCORE_ROWS = (
     ("rmse_gnss_only_m", "RMSE GNSS alone, the same fixes", " [m]"),
     ("coverage_95_position", "95 % coverage of position", ""),
 )
+
+
+def num(v, spec: str = ".3f", unit: str = "") -> str:
+    """A summary number for reading: ``n/a`` for one that is missing, null or not finite (the
+    summary writes NaN as null)."""
+    if v is None or not isinstance(v, int | float) or not math.isfinite(v):
+        return "n/a"
+    return f"{v:{spec}}{unit}"
 
 
 def _filter_row(summary: dict) -> tuple[str, str]:
@@ -26,11 +36,14 @@ def outage_text(o: dict) -> str:
     """One outage's figures in words: drift, largest error, recovery, the smoother's largest."""
     if o.get("not_scored"):
         return o["not_scored"]
-    rec = "never" if o["recovery_s"] is None else f"{o['recovery_s']:.2f} s"
-    sm = o.get("smoothed_max_error_m")
-    return f"drift {o['drift_m']:.2f} m, max {o['max_error_m']:.2f} m, recovery {rec}" + (
-        "" if sm is None else f"; smoothed max {sm:.2f} m"
+    rec = "never" if o.get("recovery_s") is None else num(o["recovery_s"], ".2f", " s")
+    text = (
+        f"drift {num(o.get('drift_m'), '.2f', ' m')}, max {num(o.get('max_error_m'), '.2f', ' m')}"
     )
+    text += f", recovery {rec}"
+    if "smoothed_max_error_m" in o:
+        text += f"; smoothed max {num(o['smoothed_max_error_m'], '.2f', ' m')}"
+    return text
 
 
 def summary_rows(summary: dict) -> list[tuple[str, str]]:
@@ -39,19 +52,19 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
     each outage's."""
     rows = [
         _filter_row(summary),
-        ("run time", f"{summary['runtime_s']:.3f} s"),
-        ("real-time factor", f"{summary['real_time_factor']:.0f}×"),
+        ("run time", num(summary.get("runtime_s"), ".3f", " s")),
+        ("real-time factor", num(summary.get("real_time_factor"), ".0f", "×")),
     ]
     if "mount_rpy_deg" in summary:
-        rpy = " ".join(f"{x:.2f}" for x in summary["mount_rpy_deg"])
+        rpy = " ".join(num(x, ".2f") for x in summary["mount_rpy_deg"])
         rows.append(("mount roll/pitch/yaw [deg]", rpy))
     kind = summary.get("position_error", "along-track")
     for key, label, unit in SCORE_ROWS:
         if key in summary:
-            rows.append((label.format(kind=kind) + unit, f"{summary[key]:.3f}"))
+            rows.append((label.format(kind=kind) + unit, num(summary[key])))
     for key, label, unit in SCORE_ROWS:
         if key in summary.get("smoothed", {}):
-            value = f"{summary['smoothed'][key]:.3f}"
+            value = num(summary["smoothed"][key])
             rows.append((f"{label.format(kind=kind)}, smoothed{unit}", value))
     for o in summary.get("outages", []):
         rows.append((f"outage {o['start_s']:g}+{o['length_s']:g} s", outage_text(o)))
