@@ -170,6 +170,12 @@ def test_report_of_a_folder_that_holds_no_run(tmp_path):
     r = runner.invoke(app, ["report", str(tmp_path)])
     assert r.exit_code == 2
     assert "no summary.json" in r.output and len(r.output.strip().splitlines()) == 1
+    # a run folder whose solution table is damaged: one line naming the file
+    (tmp_path / "summary.json").write_text('{"model": "strapdown"}')
+    (tmp_path / "solution.parquet").write_bytes(b"PAR1 not really")
+    r = runner.invoke(app, ["report", str(tmp_path)])
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1, r.output
+    assert "solution.parquet: not a table pfnav wrote" in r.output
 
 
 def test_a_report_without_truth_with_missing_figures_and_stale_files(tmp_path):

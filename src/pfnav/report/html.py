@@ -45,18 +45,22 @@ def _thin(n: int, limit: int = MAX_POINTS) -> slice:
 
 def _read_table(path: Path) -> dict[str, np.ndarray] | None:
     """A solution table written by the run (Parquet, else CSV); None when the run has none."""
-    pq = path.with_suffix(".parquet")
-    if pq.exists():
-        import pyarrow.parquet as pa_pq
+    import pyarrow as pa
+    import pyarrow.parquet as pa_pq
 
-        t = pa_pq.read_table(pq)
-        return {c: t.column(c).to_numpy() for c in t.column_names}
-    csv = path.with_suffix(".csv")
-    if csv.exists():
-        with csv.open() as fh:
-            names = fh.readline().strip().split(",")
-        data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
-        return {n: data[:, j] for j, n in enumerate(names)}
+    pq, csv = path.with_suffix(".parquet"), path.with_suffix(".csv")
+    try:
+        if pq.exists():
+            t = pa_pq.read_table(pq)
+            return {c: t.column(c).to_numpy() for c in t.column_names}
+        if csv.exists():
+            with csv.open() as fh:
+                names = fh.readline().strip().split(",")
+            data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
+            return {n: data[:, j] for j, n in enumerate(names)}
+    except (pa.ArrowException, OSError, ValueError, UnicodeDecodeError) as e:
+        where = pq if pq.exists() else csv
+        raise InputError(f"{where}: not a table pfnav wrote ({str(e).splitlines()[0]})") from None
     return None
 
 
