@@ -397,7 +397,13 @@ def compare(
         str | None, typer.Option(help="tcp://HOST:PORT of a running Dask scheduler")
     ] = None,
     workers: Annotated[int | None, typer.Option(help="local cluster: worker processes")] = None,
-    resume: Annotated[bool, typer.Option(help="keep finished runs in OUT/results")] = False,
+    resume: Annotated[
+        bool, typer.Option(help="reuse this study's finished runs in OUT/results")
+    ] = False,
+    replace: Annotated[
+        bool,
+        typer.Option(help="delete the runs in OUT/results that are not reused (another study's)"),
+    ] = False,
     serial: Annotated[bool, typer.Option(help="run in this process, no Dask")] = False,
     smooth: Annotated[
         bool, typer.Option(help="each filter's smoother too, beside the smoothing PCRLB")
@@ -421,37 +427,38 @@ def compare(
         raise InputError("particle counts must be at least 1")
     o = Outage.parse(outage) if outage else sc.outage
     prepare_output_dir(out)
-    jobs = study.plan_jobs(
-        scenario,
-        runs,
-        particles or [100, 1000],
-        rbpf_particles or [50],
-        (o.start_s, o.length_s),
-        smooth,
-    )
+    pf_n, rbpf_n = particles or [100, 1000], rbpf_particles or [50]
+    jobs = study.plan_jobs(scenario, runs, pf_n, rbpf_n, (o.start_s, o.length_s), smooth)
     res_dir = out / "results"
-    with progress.showing(not quiet):
-        info = _run_jobs(study, jobs, res_dir, serial, resume, scheduler, workers)
-    console.print(
-        f"{info['ran']} filter runs in {info['wall_s']:.1f} s"
-        + (f" ({info['jobs'] - info['ran']} kept from before)" if resume else "")
-    )
-    _, md = study.write_study_outputs(out, scenario, runs, o, smooth=smooth)
-    sys.stdout.write(md)
-    console.print(f"wrote {out}/compare.csv, compare.md, bound.csv, figures/, results/")
-
-
-def _run_jobs(study, jobs, res_dir: Path, serial, resume, scheduler, workers) -> dict:
-    """The study's jobs in this process (``serial``) or on Dask; timing and counts."""
-    if serial:
-        if not resume:
-            for p in res_dir.glob("*.parquet"):
-                p.unlink()
-        done = study.finished_keys(res_dir) if resume else set()
-        wall = study.run_serial([j for j in jobs if j.key not in done], res_dir)
-        return {"jobs": len(jobs), "ran": len(jobs) - len(done), "wall_s": wall}
+    # every check on the folder before any work, and nothing deleted without --replace
     try:
-        return study.run_study(jobs, res_dir, scheduler, workers, resume)
+        plan = study.plan_results(res_dir, jobs, resume, replace)
+    except study.StudyClash as e:
+        raise InputError(str(e)) from None
+    study.apply_plan(plan)
+    identity = study.study_identity(
+        scenario, runs, pf_n, rbpf_n, (o.start_s, o.length_s), smooth, jobs
+    )
+    study.write_study_json(out, identity)
+    if resume:
+        console.print(f"reused {len(plan.reuse)} of {len(jobs)} runs from {res_dir}")
+    if plan.delete:
+        console.print(f"deleted {len(plan.delete)} earlier runs from {res_dir} (--replace)")
+    with progress.showing(not quiet):
+        info = _run_jobs(study, plan.todo, res_dir, serial, scheduler, workers)
+    console.print(f"{info['ran']} filter runs in {info['wall_s']:.1f} s")
+    _, md = study.write_study_outputs(out, scenario, runs, o, smooth=smooth, jobs=jobs)
+    sys.stdout.write(md)
+    console.print(f"wrote {out}/compare.csv, compare.md, bound.csv, study.json, figures/, results/")
+
+
+def _run_jobs(study, todo, res_dir: Path, serial, scheduler, workers) -> dict:
+    """The study's jobs still to run (``todo``), in this process (``serial``) or on Dask;
+    timing and counts. Neither path deletes a result: ``compare`` has sorted the folder."""
+    if serial:
+        return study.run_serial(todo, res_dir)
+    try:
+        return study.run_study(todo, res_dir, scheduler, workers, progress=True)
     except OSError as e:
         _fail(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})")
 
