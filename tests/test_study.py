@@ -454,6 +454,8 @@ def test_a_jobs_key_changes_with_every_setting_that_changes_its_result(monkeypat
     monkeypatch.undo()
     monkeypatch.setattr(study, "_pfnav_version", lambda: "9.9.9")
     assert replace(base).key != base.key
-    # and the plan's jobs are all distinct
+    # and the plan's jobs are all distinct, each hashing the configuration it runs with
     jobs = study.plan_jobs("paper", 3, [50, 100], [5], smooth=True)
     assert len({j.key for j in jobs}) == len(jobs) == 15
+    for j in jobs + study.plan_jobs("heavy-tail-gps", 1, [50], [5]):
+        assert j.material["config"] == j.config().model_dump(mode="json"), j.key

@@ -95,6 +95,20 @@ def scenario_config_sha256(config: dict) -> str:
     return _sha256(c)
 
 
+_BASE_CACHE: dict[str, tuple[dict, str]] = {}
+
+
+def _scenario_base(name: str) -> tuple[dict, str]:
+    """A scenario's resolved configuration (JSON types) and its hash, once per definition:
+    validating a configuration takes milliseconds, and a study has thousands of jobs."""
+    sc = get_scenario(name)
+    memo = _canonical([name, sc.overrides])  # a changed definition is another entry
+    if memo not in _BASE_CACHE:
+        cfg = sc.config().model_dump(mode="json")
+        _BASE_CACHE[memo] = (cfg, scenario_config_sha256(cfg))
+    return _BASE_CACHE[memo]
+
+
 @dataclass(frozen=True)
 class Job:
     """One filter on one seeded drive of a scenario.
@@ -119,14 +133,17 @@ class Job:
     @cached_property
     def material(self) -> dict:
         """Everything that changes this job's result — the key is a hash of it, and each
-        result file stores it (JSON types only, so that it reads back equal)."""
-        cfg = self.config().model_dump(mode="json")
+        result file stores it (JSON types only, so that it reads back equal). ``config`` is
+        the resolved configuration :meth:`config` gives (``run_job`` checks it is)."""
+        base, base_sha = _scenario_base(self.scenario)
+        cfg = {sec: dict(v) for sec, v in base.items()}
+        cfg["filter"].update(method=self.filter, particles=self.particles, seed=self.run)
         o = job_outage(self)
         return {
             "results_format": RESULTS_FORMAT,
             "pfnav": _pfnav_version(),
             "scenario": self.scenario,
-            "scenario_config_sha256": scenario_config_sha256(cfg),
+            "scenario_config_sha256": base_sha,
             "run": self.run,
             "simulation_seed": self.run,
             "filter_seed": self.run,
@@ -209,6 +226,8 @@ def run_job(job: Job) -> dict:
     from pfnav.pipeline.run import fuse_simulated
 
     cfg = job.config()
+    if cfg.model_dump(mode="json") != job.material["config"]:  # the key would not hold it
+        raise RuntimeError(f"{job.key}: its key's configuration is not the one it runs with")
     outage = job_outage(job)
     run = fuse_simulated(cfg, job.run, [outage], job.smooth)
     s = run.summary
