@@ -436,9 +436,7 @@ def compare(
     except study.StudyClash as e:
         raise InputError(str(e)) from None
     study.apply_plan(plan)
-    identity = study.study_identity(
-        scenario, runs, pf_n, rbpf_n, (o.start_s, o.length_s), smooth, jobs
-    )
+    identity = study.study_identity(scenario, runs, pf_n, rbpf_n, smooth, jobs)
     study.write_study_json(out, identity)
     if resume:
         console.print(f"reused {len(plan.reuse)} of {len(jobs)} runs from {res_dir}")

@@ -186,11 +186,11 @@ def study_identity(
     runs: int,
     particles: list[int],
     rbpf_particles: list[int],
-    outage: tuple[float, float] | None,
     smooth: bool,
     jobs: list[Job],
 ) -> dict:
-    """A study's settings and its jobs' keys, as written to ``OUT/study.json``."""
+    """A study's settings and its jobs' keys, as written to ``OUT/study.json`` (the outage,
+    the scenario's configuration and pfnav's version as its jobs hold them)."""
     ref = jobs[0].material
     return {
         "results_format": RESULTS_FORMAT,
