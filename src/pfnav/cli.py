@@ -50,6 +50,9 @@ class OneErrorPath(TyperGroup):
     never a traceback (``PFNAV_TRACEBACK=1`` shows a bug's)."""
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        from pfnav.io.outdir import set_command_line
+
+        set_command_line(sys.argv[1:] if args is None else args)
         try:
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except typer.Abort:
@@ -126,12 +129,23 @@ def _load(config: Path | None, overrides: dict, scenario: str | None = None) -> 
     return load_config(config, base)
 
 
-def write_simulation(sim, out: Path) -> None:
-    """Write ``imu.csv``, ``gnss.csv`` and ``truth.csv`` of a simulated drive."""
-    out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "imu.csv", {"t": sim.imu_t, "acc_x": sim.acc_x}, fmt="%.10g")
-    write_csv(out / "gnss.csv", {"t": sim.gnss_t, "d": sim.gnss_d}, fmt="%.10g")
-    write_csv(out / "truth.csv", sim.truth, fmt="%.10g")
+def write_simulation(sim, out) -> None:
+    """Write ``imu.csv``, ``gnss.csv`` and ``truth.csv`` of a simulated drive into ``out``: a
+    folder (checked first: pfnav replaces only its own files, :mod:`pfnav.io.outdir`) or an
+    :class:`~pfnav.io.outdir.OutputDir` planned for them."""
+    from pfnav.io.outdir import OutputDir, plan_output
+    from pfnav.sim import DRIVE_1D_FILES, SIMULATE_FAMILY
+
+    od = out
+    if not isinstance(od, OutputDir):
+        od = plan_output(out, "simulate", DRIVE_1D_FILES, family=SIMULATE_FAMILY)
+    cols = {"t": sim.imu_t, "acc_x": sim.acc_x}
+    od.write_with("imu.csv", lambda p: write_csv(p, cols, fmt="%.10g"))
+    cols = {"t": sim.gnss_t, "d": sim.gnss_d}
+    od.write_with("gnss.csv", lambda p: write_csv(p, cols, fmt="%.10g"))
+    od.write_with("truth.csv", lambda p: write_csv(p, sim.truth, fmt="%.10g"))
+    if od is not out:
+        od.remove_stale()
 
 
 @app.command()
@@ -148,7 +162,8 @@ def simulate(
     ] = "along-track",
 ) -> None:
     """Simulate a drive with an MTi-G-like IMU and GPS (1-D, or 3-D with the gyro)."""
-    from pfnav.io.writers import prepare_output_dir
+    from pfnav.io.outdir import plan_output
+    from pfnav.sim import DRIVE_1D_FILES, DRIVE_3D_FILES, SIMULATE_FAMILY
     from pfnav.sim.drive1d import simulate as simulate_drive
 
     if model not in ("along-track", "strapdown"):
@@ -161,17 +176,19 @@ def simulate(
                 "--scenario names an along-track simulation; not with --model strapdown"
             )
         cfg = _load(config, {"simulation3d.duration_s": duration})
-        prepare_output_dir(out, (config,))
-        n = write_drive_3d(simulate_drive_3d(cfg.simulation3d, seed), out)
+        od = plan_output(out, "simulate", DRIVE_3D_FILES, (config,), SIMULATE_FAMILY)
+        n = write_drive_3d(simulate_drive_3d(cfg.simulation3d, seed), od)
+        od.remove_stale()
         console.print(
             f"wrote {out}/imu.csv ({n['imu_samples']} samples), gnss.pos ({n['fixes']} fixes), "
             f"truth.pos — {cfg.simulation3d.duration_s:g} s, seed {seed}"
         )
         return
     cfg = _load(config, {"simulation.duration_s": duration}, scenario)
-    prepare_output_dir(out, (config,))
+    od = plan_output(out, "simulate", DRIVE_1D_FILES, (config,), SIMULATE_FAMILY)
     sim = simulate_drive(cfg.simulation, seed=seed)
-    write_simulation(sim, out)
+    write_simulation(sim, od)
+    od.remove_stale()
     console.print(
         f"wrote {out}/imu.csv ({sim.imu_t.size} samples), gnss.csv ({sim.gnss_t.size} fixes), "
         f"truth.csv — {cfg.simulation.duration_s:g} s, seed {seed}"
@@ -320,7 +337,7 @@ def run(
             only_1d,
         )
         with progress.showing(not quiet):
-            sol = run_pipeline(cfg, req, out, draw_solution if figures else None)
+            sol = run_pipeline(cfg, req, out, draw_solution if figures else None, report)
     except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:
         _fail(str(e))
     console.print(_summary_table(sol.summary))
@@ -329,7 +346,7 @@ def run(
         written += ", solution.pos, track.geojson"
     console.print(f"wrote {out}/{written}" + (", figures/" if figures else ""))
     if report:
-        _write_report(out)
+        _report_written(out / "report.html")
 
 
 def _write_report(run_dir: Path) -> None:
@@ -339,6 +356,10 @@ def _write_report(run_dir: Path) -> None:
         path = write_report(run_dir)
     except InputError as e:
         _fail(str(e))
+    _report_written(path)
+
+
+def _report_written(path: Path) -> None:
     console.print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, opens offline)")
 
 
@@ -358,23 +379,26 @@ def demo(
 ) -> None:
     """Simulate seed 1, fuse with N = 100 and a 20 s outage at 60 s, print a summary and
     write its report.html."""
-    from pfnav.io.writers import prepare_output_dir
+    from pfnav.io.outdir import plan_output
     from pfnav.pipeline.run import run as run_pipeline
     from pfnav.pipeline.types import RunRequest
+    from pfnav.pipeline.write import run_outputs
     from pfnav.report.figures import draw_solution
+    from pfnav.sim import DRIVE_1D_FILES, SIMULATE_FAMILY
     from pfnav.sim.drive1d import simulate as simulate_drive
 
     cfg = PfnavConfig()
-    prepare_output_dir(out)
-    data = out / "data"
+    # both folders checked before any work: the run's, and data/ for the simulated logs
+    od = plan_output(out, "demo", run_outputs(smooth=False), family=run_outputs())
+    data = plan_output(out / "data", "demo", DRIVE_1D_FILES, family=SIMULATE_FAMILY)
     write_simulation(simulate_drive(cfg.simulation, seed=1), data)
-    req = RunRequest(
-        data / "imu.csv", data / "gnss.csv", data / "truth.csv", outages=[Outage(60.0, 20.0)]
-    )
-    sol = run_pipeline(cfg, req, out, draw_solution)
+    data.remove_stale()
+    d = data.root
+    req = RunRequest(d / "imu.csv", d / "gnss.csv", d / "truth.csv", outages=[Outage(60.0, 20.0)])
+    sol = run_pipeline(cfg, req, od, draw_solution, report=True)
     console.print(_summary_table(sol.summary))
     console.print(f"figures in {out}/figures/, solution in {out}/solution.csv")
-    _write_report(out)
+    _report_written(out / "report.html")
 
 
 @app.command()
@@ -407,7 +431,7 @@ def compare(
     ] = False,
 ) -> None:
     """Every filter on R seeded simulations of a scenario, beside the PCRLB, on Dask."""
-    from pfnav.io.writers import prepare_output_dir
+    from pfnav.io.outdir import plan_output
     from pfnav.montecarlo import study
     from pfnav.montecarlo.scenarios import get_scenario
 
@@ -420,7 +444,7 @@ def compare(
     if any(n < 1 for n in (particles or []) + (rbpf_particles or [])):
         raise InputError("particle counts must be at least 1")
     o = Outage.parse(outage) if outage else sc.outage
-    prepare_output_dir(out)
+    od = plan_output(out, "compare", study.STUDY_OUTPUTS)
     jobs = study.plan_jobs(
         scenario,
         runs,
@@ -436,7 +460,7 @@ def compare(
         f"{info['ran']} filter runs in {info['wall_s']:.1f} s"
         + (f" ({info['jobs'] - info['ran']} kept from before)" if resume else "")
     )
-    _, md = study.write_study_outputs(out, scenario, runs, o, smooth=smooth)
+    _, md = study.write_study_outputs(out, scenario, runs, o, smooth=smooth, outdir=od)
     sys.stdout.write(md)
     console.print(f"wrote {out}/compare.csv, compare.md, bound.csv, figures/, results/")
 
@@ -483,14 +507,14 @@ def allan_cmd(
     import numpy as np
 
     from pfnav.io.imu_logs import read_imu_log
+    from pfnav.io.outdir import plan_output
     from pfnav.io.validate import validate_imu
-    from pfnav.io.writers import prepare_output_dir
     from pfnav.nav.frames import static_mask
     from pfnav.report.figures import allan_figure
     from pfnav.sensors.allan import allan_deviation, config_snippet, fit_allan, longest_standstill
 
     cfg = _load(config, {"imu.format": imu_format})
-    prepare_output_dir(out, (imu,))
+    od = plan_output(out, "allan", ("allan.json", "allan.toml", "figures/allan.png"), (imu, config))
     samples, _ = read_imu_log(imu, cfg.imu)
     samples = validate_imu(samples, cfg.imu.max_gap_s)
     t, f, w = samples.t, samples.f_m_s2, samples.w_rad_s
@@ -549,12 +573,11 @@ def allan_cmd(
             for name, per in fits.items()
         },
     }
-    (out / "allan.json").write_text(json.dumps(report, indent=2) + "\n")
+    od.write_text("allan.json", json.dumps(report, indent=2) + "\n")
     snippet = config_snippet(fits["accelerometer"], fits.get("gyro"))
-    (out / "allan.toml").write_text(snippet)
-    (out / "figures").mkdir(exist_ok=True)
+    od.write_text("allan.toml", snippet)
     title = f"{Path(imu).name}: {duration:.0f} s at rest ({how}), {rate:.0f} Hz"
-    allan_figure(fits, out / "figures" / "allan.png", title)
+    od.write_with("figures/allan.png", lambda p: allan_figure(fits, p, title))
     tab = RichTable(title=f"Allan deviation, {duration:.0f} s at rest ({how})")
     for col in ("sensor", "axis", "white noise", "bias instability", "rate random walk"):
         tab.add_column(col, justify="right" if col not in ("sensor", "axis") else "left")

@@ -323,6 +323,12 @@ def _smoothed_table(cols: dict, groups: dict, bound: dict, stats: list[dict]) ->
     return lines + [""]
 
 
+# the files write_study_outputs writes beside results/ (pfnav.io.outdir checks them before a
+# study starts: pfnav replaces only its own)
+STUDY_OUTPUTS = ("bound.csv", "compare.csv", "compare.md", "figures/rmse_over_time.png",
+                 "figures/drift_distribution.png")  # fmt: skip
+
+
 def write_study_outputs(
     out: Path,
     scenario: str,
@@ -330,13 +336,18 @@ def write_study_outputs(
     outage: Outage,
     bound_runs: int | None = None,
     smooth: bool = False,
+    outdir=None,
 ) -> tuple[list[dict], str]:
     """From the results on disk: ``bound.csv``, ``compare.csv``, ``compare.md``, figures;
-    ``smooth``: the smoothing bound and the smoothers' table too."""
+    ``smooth``: the smoothing bound and the smoothers' table too. ``outdir``: the
+    :class:`~pfnav.io.outdir.OutputDir` planned for :data:`STUDY_OUTPUTS` before the study ran
+    (planned here when not given)."""
     from pfnav.evaluate.bound import pcrlb
+    from pfnav.io.outdir import plan_output
     from pfnav.io.tables import write_csv
     from pfnav.report.figures import drift_distribution, rmse_over_time
 
+    od = outdir if outdir is not None else plan_output(out, "compare", STUDY_OUTPUTS)
     table = read_results(out / "results")
     cols = table.to_pydict()
     cfg = get_scenario(scenario).config()
@@ -346,19 +357,17 @@ def write_study_outputs(
         return ~((gnss_t >= a) & (gnss_t < b))
 
     bound = pcrlb(cfg, bound_runs or runs, keep, smoothing=smooth)
-    write_csv(out / "bound.csv", bound)
+    od.write_with("bound.csv", lambda p: write_csv(p, bound))
     order = sorted(
         range(len(cols["run"])),
         key=lambda i: (cols["run"][i], cols["filter"][i], cols["particles"][i]),
     )
-    with (out / "compare.csv").open("w") as fh:
+    with od.writing("compare.csv") as path, path.open("w") as fh:
         fh.write(",".join(ROW_KEYS) + "\n")
         for i in order:
             fh.write(",".join(str(cols[k][i]) for k in ROW_KEYS) + "\n")
     stats, md = summarise(table, bound, scenario)
-    (out / "compare.md").write_text(md)
-    fig_dir = out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    rmse_over_time(cols, bound, fig_dir / "rmse_over_time.png", scenario)
-    drift_distribution(cols, fig_dir / "drift_distribution.png", scenario)
+    od.write_text("compare.md", md)
+    od.write_with("figures/rmse_over_time.png", lambda p: rmse_over_time(cols, bound, p, scenario))
+    od.write_with("figures/drift_distribution.png", lambda p: drift_distribution(cols, p, scenario))
     return stats, md

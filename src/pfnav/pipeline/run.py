@@ -15,8 +15,8 @@ import numpy as np
 
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage, fix_status
+from pfnav.io.outdir import OutputDir, plan_output
 from pfnav.io.tables import InputError
-from pfnav.io.writers import prepare_output_dir
 from pfnav.models.strapdown import StrapdownModel
 from pfnav.pipeline.filtering import filter_along_track, filter_ins, sample_counts
 from pfnav.pipeline.read import check_inputs, read_run
@@ -30,7 +30,7 @@ from pfnav.pipeline.start_strapdown import (
     start_ins,
 )
 from pfnav.pipeline.types import FusionRun, Log, RunRequest, Solution
-from pfnav.pipeline.write import write_solution
+from pfnav.pipeline.write import run_outputs, write_solution
 
 
 def fuse(
@@ -223,23 +223,40 @@ def choose_model(req: RunRequest, log: Log) -> tuple[str, str]:
 def run(
     cfg: PfnavConfig,
     req: RunRequest,
-    out_dir: str | Path,
+    out_dir: str | Path | OutputDir,
     draw: Callable[[Solution, Path], object] | None = None,
+    report: bool = False,
 ) -> Solution:
     """One run: read the request's files, start the model, filter, score against the truth,
     and write the solution into ``out_dir``; ``draw`` (e.g.
-    :func:`pfnav.report.figures.draw_solution`) draws its figures into ``out_dir/figures``."""
+    :func:`pfnav.report.figures.draw_solution`) draws its figures into ``out_dir/figures``,
+    and ``report`` writes ``report.html``. The folder is checked before any work
+    (:func:`pfnav.io.outdir.plan_output`): a file there that pfnav did not write, or changed
+    since, is never replaced, and an input never written over; what an earlier run left there
+    and this one does not write is removed. An :class:`~pfnav.io.outdir.OutputDir` the caller
+    planned (``pfnav demo``'s) is written through as it is."""
     if req.model != "auto" and req.model not in MODEL_RUNS:
         raise InputError(f"--model {req.model!r}: auto, along-track or strapdown")
     # the files first, then the output folder — both before any work is done
     check_inputs(req)
-    prepare_output_dir(out_dir, (req.imu, req.gnss, req.truth))
+    inputs = (req.imu, req.gnss, req.truth)
+    out = out_dir
+    if not isinstance(out, OutputDir):
+        files = run_outputs(req.smooth, draw is not None, report)
+        out = plan_output(out_dir, "run", files, inputs, family=run_outputs())
     log = read_run(cfg, req)
     model, why = choose_model(req, log)
     req = replace(req, model=model)
     sol = MODEL_RUNS[model](cfg, log, req)
     sol.summary["model"], sol.summary["model_reason"] = model, why
-    out = write_solution(sol, out_dir, (req.imu, req.gnss, req.truth))
+    write_solution(sol, out)
     if draw is not None:
-        draw(sol, out / "figures")
+        with out.staging("figures") as tmp:
+            draw(sol, tmp)
+    # before the report, which shows the figures it finds: none of an earlier run's
+    out.remove_stale()
+    if report:
+        from pfnav.report.html import write_report
+
+        write_report(out)
     return sol

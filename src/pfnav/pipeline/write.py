@@ -3,7 +3,8 @@
 (the fixes offered, and which were used), and where the solution is on the map
 ``solution.pos`` (RTKLIB), ``track.geojson`` and ``track.kml`` (the fixes, the solution,
 the outages), and ``summary.json``. The figures are the report's (:mod:`pfnav.report`); a
-run hands them its solution."""
+run hands them its solution. Every file goes through the run's
+:class:`~pfnav.io.outdir.OutputDir`, so that pfnav replaces or removes only its own files."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pfnav.io.outdir import OutputDir
 from pfnav.io.tables import write_csv, write_json
 from pfnav.io.writers import (
     track_layers,
@@ -22,58 +24,60 @@ from pfnav.io.writers import (
 from pfnav.pipeline.types import Solution
 
 
-def _write_table(sol: Solution, out: Path, stem: str) -> None:
+def _write_table(sol: Solution, out: OutputDir, stem: str) -> None:
     cols = dict(sol.columns)
     if sol.error is not None:
         # against the truth: along the track [m, signed] or horizontal [m], as the summary's
         # position_error says
         cols["error_position_m"] = sol.error
-    write_csv(out / f"{stem}.csv", cols)
-    write_parquet(out / f"{stem}.parquet", cols)
+    out.write_with(f"{stem}.csv", lambda p: write_csv(p, cols))
+    out.write_with(f"{stem}.parquet", lambda p: write_parquet(p, cols))
     g = sol.track
     if g is not None:
-        write_rtklib_pos(
-            out / f"{stem}.pos",
-            g.t_gpst,
-            g.lat_deg,
-            g.lon_deg,
-            g.h_m,
-            g.std_enu_m,
-            vel_enu_mps=g.vel_enu_mps,
-            vel_std_enu_mps=g.vel_std_enu_mps,
-            **({"mode": g.mode} if g.mode else {}),
+        out.write_with(
+            f"{stem}.pos",
+            lambda p: write_rtklib_pos(
+                p,
+                g.t_gpst,
+                g.lat_deg,
+                g.lon_deg,
+                g.h_m,
+                g.std_enu_m,
+                vel_enu_mps=g.vel_enu_mps,
+                vel_std_enu_mps=g.vel_std_enu_mps,
+                **({"mode": g.mode} if g.mode else {}),
+            ),
         )
 
 
-# what a run may write: removed before it writes, so that nothing an earlier run left in the
-# same folder (its smoothed solution, its figures, its report) passes for this run's
-RUN_FILES = (
-    "solution_smoothed.csv", "solution_smoothed.parquet", "solution_smoothed.pos",
-    "solution.pos", "track.geojson", "track.kml", "fixes.csv", "report.html",
-)  # fmt: skip
-
-
-def _remove_stale(out: Path, inputs: tuple) -> None:
-    """pfnav's own files in ``out``, but never one of the run's ``inputs``."""
+def _figure_names() -> tuple[str, ...]:
     from pfnav.report.figures import FIGURES
     from pfnav.report.figures3d import FIGURES_3D
 
-    keep = {Path(f).resolve() for f in inputs if f is not None}
-    paths = [out / n for n in RUN_FILES] + [out / "figures" / n for n in FIGURES + FIGURES_3D]
-    for path in paths:
-        if path.resolve() not in keep:
-            path.unlink(missing_ok=True)
+    return tuple(f"figures/{n}" for n in FIGURES + FIGURES_3D)
 
 
-def write_solution(sol: Solution, out_dir: str | Path, inputs: tuple = ()) -> Path:
-    """Write the solution's files into ``out_dir`` (made if missing; what an earlier run left
-    there of pfnav's own files is removed first, never one of the run's ``inputs``); returns
-    it. A smoothed
-    solution goes beside the forward one (``solution_smoothed.*``, the same columns) and into
-    the track files as a layer of its own."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    _remove_stale(out, inputs)
+def run_outputs(smooth: bool = True, figures: bool = True, report: bool = True) -> list[str]:
+    """The files a run may write (relative to its folder), with these options: the model is
+    chosen only once the log is read, so both models' track files and figures are in. With
+    every option on, the run's whole family: what a later run removes if it does not write it
+    (so that an earlier run's smoothed solution, figures or report never pass for its own)."""
+    names = ["solution.csv", "solution.parquet", "solution.pos", "summary.json", "fixes.csv",
+             "track.geojson", "track.kml"]  # fmt: skip
+    if smooth:
+        names += ["solution_smoothed.csv", "solution_smoothed.parquet", "solution_smoothed.pos"]
+    if figures:
+        names += list(_figure_names())
+    if report:
+        names.append("report.html")
+    return names
+
+
+def write_solution(sol: Solution, out: OutputDir) -> Path:
+    """Write the solution's files through ``out`` (planned before the run with
+    :func:`run_outputs`); returns the folder. A smoothed solution goes beside the forward one
+    (``solution_smoothed.*``, the same columns) and into the track files as a layer of its
+    own."""
     _write_table(sol, out, "solution")
     if sol.smoothed is not None:
         _write_table(sol.smoothed, out, "solution_smoothed")
@@ -91,10 +95,10 @@ def write_solution(sol: Solution, out_dir: str | Path, inputs: tuple = ()) -> Pa
                     "coords": np.stack([s.lon_deg[::10], s.lat_deg[::10]], axis=1),
                 }
             )
-        write_geojson(out / "track.geojson", layers)
-        write_kml(out / "track.kml", layers)
+        out.write_with("track.geojson", lambda p: write_geojson(p, layers))
+        out.write_with("track.kml", lambda p: write_kml(p, layers))
     if "fixes" in sol.extra:
         # the fixes the filter was offered, on the run clock, and which it was given
-        write_csv(out / "fixes.csv", sol.extra["fixes"])
-    write_json(out / "summary.json", sol.summary)
-    return out
+        out.write_with("fixes.csv", lambda p: write_csv(p, sol.extra["fixes"]))
+    out.write_with("summary.json", lambda p: write_json(p, sol.summary))
+    return out.root

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from pfnav.evaluate.outages import FIX_OUTSIDE, FIX_USED, FIX_WITHHELD
+from pfnav.io.outdir import OutputDir, plan_output
 from pfnav.io.tables import InputError
 from pfnav.pipeline.score import R95_PER_SIGMA, Z95
 from pfnav.report.summary import num, summary_rows
@@ -536,13 +537,20 @@ def render_report(run_dir: str | Path) -> str:
     return "\n".join(parts)
 
 
-def write_report(run_dir: str | Path) -> Path:
-    """Write ``report.html`` into the finished run's folder ``run_dir``; returns its path.
+def write_report(run_dir: str | Path | OutputDir) -> Path:
+    """Write ``report.html`` into the finished run's folder ``run_dir``; returns its path. A
+    ``report.html`` there that pfnav did not write (or that was changed since) is left alone:
+    the report is refused before it is drawn (:mod:`pfnav.io.outdir`). Given the run's own
+    :class:`~pfnav.io.outdir.OutputDir` (``pfnav run --report``), it writes through it.
 
     Raises
     ------
     InputError
-        One line when ``run_dir`` holds no run."""
-    out = Path(run_dir) / "report.html"
-    out.write_text(render_report(run_dir), encoding="utf-8")
-    return out
+        One line when ``run_dir`` holds no run, or its ``report.html`` is not pfnav's."""
+    od = run_dir
+    if not isinstance(od, OutputDir):
+        p = Path(run_dir)
+        if not (p / "summary.json").is_file():
+            raise InputError(f"{p}: no summary.json here (not the --out folder of a run)")
+        od = plan_output(p, "report", ["report.html"])
+    return od.write_text("report.html", render_report(od.root))

@@ -417,56 +417,61 @@ def write_drive_3d(d: Drive3D, out, velocities: bool = True) -> dict:
     """Write a simulated 3-D drive as a user's logs: ``imu.csv`` (the generic IMU CSV: t in
     GPS seconds, SI units, the IMU's axes), ``gnss.pos`` (RTKLIB, the antenna fixes with
     velocities and their sigmas, or positions alone) and ``truth.pos`` (the IMU's error-free
-    track at 10 Hz)."""
-    from pathlib import Path
-
+    track at 10 Hz). ``out``: a folder (checked first: pfnav replaces only its own files,
+    :mod:`pfnav.io.outdir`) or an :class:`~pfnav.io.outdir.OutputDir` planned for them."""
+    from pfnav.io.outdir import OutputDir, plan_output
     from pfnav.io.tables import write_csv
     from pfnav.io.writers import write_rtklib_pos
+    from pfnav.sim import DRIVE_3D_FILES, SIMULATE_FAMILY
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    od = out
+    if not isinstance(od, OutputDir):
+        od = plan_output(out, "simulate", DRIVE_3D_FILES, family=SIMULATE_FAMILY)
     t0 = d.config.start_gpst_s
-    write_csv(
-        out / "imu.csv",
-        {
-            "t": d.imu_t + t0,
-            "acc_x": d.f_imu[:, 0],
-            "acc_y": d.f_imu[:, 1],
-            "acc_z": d.f_imu[:, 2],
-            "gyro_x": d.w_imu[:, 0],
-            "gyro_y": d.w_imu[:, 1],
-            "gyro_z": d.w_imu[:, 2],
-        },
-        fmt="%.12g",
-    )
+    imu = {
+        "t": d.imu_t + t0,
+        "acc_x": d.f_imu[:, 0],
+        "acc_y": d.f_imu[:, 1],
+        "acc_z": d.f_imu[:, 2],
+        "gyro_x": d.w_imu[:, 0],
+        "gyro_y": d.w_imu[:, 1],
+        "gyro_z": d.w_imu[:, 2],
+    }
+    od.write_with("imu.csv", lambda p: write_csv(p, imu, fmt="%.12g"))
     enu = np.stack([d.gnss_std_ned[:, 1], d.gnss_std_ned[:, 0], d.gnss_std_ned[:, 2]], axis=1)
     vel_enu = np.stack([d.gnss_vel_ned[:, 1], d.gnss_vel_ned[:, 0], -d.gnss_vel_ned[:, 2]], 1)
-    write_rtklib_pos(
-        out / "gnss.pos",
-        d.gnss_t + t0,
-        np.degrees(d.gnss_llh[:, 0]),
-        np.degrees(d.gnss_llh[:, 1]),
-        d.gnss_llh[:, 2],
-        enu,
-        quality=5,
-        program="pfnav simulate --model strapdown",
-        mode="simulated GPS fixes (antenna)",
-        vel_enu_mps=vel_enu if velocities else None,
-        vel_std_enu_mps=np.full_like(vel_enu, d.config.gnss_vel_sigma_mps) if velocities else None,
-    )
+    with od.writing("gnss.pos") as p:
+        write_rtklib_pos(
+            p,
+            d.gnss_t + t0,
+            np.degrees(d.gnss_llh[:, 0]),
+            np.degrees(d.gnss_llh[:, 1]),
+            d.gnss_llh[:, 2],
+            enu,
+            quality=5,
+            program="pfnav simulate --model strapdown",
+            mode="simulated GPS fixes (antenna)",
+            vel_enu_mps=vel_enu if velocities else None,
+            vel_std_enu_mps=(
+                np.full_like(vel_enu, d.config.gnss_vel_sigma_mps) if velocities else None
+            ),
+        )
     tr = d.truth
     step = max(1, int(round(d.config.imu_rate_hz / 10.0)))
-    write_rtklib_pos(
-        out / "truth.pos",
-        tr["t"][::step] + t0,
-        np.degrees(tr["llh"][::step, 0]),
-        np.degrees(tr["llh"][::step, 1]),
-        tr["llh"][::step, 2],
-        np.zeros((tr["t"][::step].size, 3)),
-        quality=1,
-        program="pfnav simulate --model strapdown (truth)",
-        mode="simulated truth (IMU)",
-    )
+    with od.writing("truth.pos") as p:
+        write_rtklib_pos(
+            p,
+            tr["t"][::step] + t0,
+            np.degrees(tr["llh"][::step, 0]),
+            np.degrees(tr["llh"][::step, 1]),
+            tr["llh"][::step, 2],
+            np.zeros((tr["t"][::step].size, 3)),
+            quality=1,
+            program="pfnav simulate --model strapdown (truth)",
+            mode="simulated truth (IMU)",
+        )
+    if od is not out:
+        od.remove_stale()
     return {"imu_samples": int(d.imu_t.size), "fixes": int(d.gnss_t.size)}
 
 
