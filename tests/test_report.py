@@ -194,7 +194,9 @@ def test_a_report_without_truth_with_missing_figures_and_stale_files(tmp_path):
     r = runner.invoke(app, [*base, "--no-figures"])
     assert r.exit_code == 0, r.output
     left = [p.name for p in out.rglob("*") if p.is_file()]
-    assert sorted(left) == ["fixes.csv", "solution.csv", "solution.parquet", "summary.json"]
+    assert sorted(left) == [
+        "fixes.csv", "pfnav-manifest.json", "solution.csv", "solution.parquet", "summary.json"
+    ]  # fmt: skip
     r = runner.invoke(app, ["report", str(out)])
     assert r.exit_code == 0, r.output
     text = (out / "report.html").read_text()
