@@ -92,9 +92,14 @@ def manifest_matches_the_folder(out: Path) -> dict:
 def test_a_planned_file_is_replaced_only_while_it_is_pfnav_s_unchanged(tmp_path):
     od = plan_output(tmp_path, "run", ["a.txt", "figures/b.png"])
     od.write_text("a.txt", "first\n")
-    od.write_with("figures/b.png", lambda p: p.write_bytes(b"png"))
+    with od.staging("figures") as tmp:  # a writer that picks its own names in a folder
+        (tmp / "b.png").write_bytes(b"png")
     assert sorted(read_manifest(tmp_path)) == ["a.txt", "figures/b.png"]
-    assert not list(tmp_path.rglob(".*tmp*"))  # temporaries moved into place, none left
+    with pytest.raises(RuntimeError, match="not planned"), od.staging("figures") as tmp:
+        (tmp / "unplanned.png").write_bytes(b"png")
+    assert not (tmp_path / "figures" / "unplanned.png").exists()
+    # temporaries moved into place or removed, none left
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["a.txt", "b.png", "figures", MANIFEST]
     od = plan_output(tmp_path, "run", ["a.txt"])  # pfnav's and unchanged: free
     od.write_text("a.txt", "second\n")
     assert (tmp_path / "a.txt").read_text() == "second\n"
@@ -142,7 +147,6 @@ def test_a_manifest_that_is_not_pfnav_s_a_folder_in_the_way_and_an_input(tmp_pat
     # even pfnav's own file is not written over while it is one of the inputs
     with pytest.raises(OutputClash, match=r"y.csv: an input of this run"):
         plan_output(tmp_path, "run", ["y.csv"], inputs=[tmp_path / "sub" / ".." / "y.csv"])
-    assert not list(tmp_path.glob(".pfnav-staging*"))
 
 
 # --- run -------------------------------------------------------------------------------

@@ -196,14 +196,14 @@ class OutputDir:
         """Yield an empty temporary folder for a writer that writes several files into a
         folder of its choosing (the figures); each file it leaves there then goes into
         ``folder`` (relative) as :meth:`writing` would put it."""
-        tmp = self.root / f".pfnav-staging-{os.getpid()}-{secrets.token_hex(4)}"
-        tmp.mkdir()
+        # inside the target folder, so that each move is a rename on one file system
+        tmp = self.root / folder / f".pfnav-staging-{os.getpid()}-{secrets.token_hex(4)}"
+        tmp.mkdir(parents=True)
         try:
             yield tmp
             for f in sorted(tmp.iterdir()):
                 if f.is_file():
                     rel = self._check_planned(f"{folder}/{f.name}" if folder else f.name)
-                    (self.root / rel).parent.mkdir(parents=True, exist_ok=True)
                     self._install(f, rel)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
