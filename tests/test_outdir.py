@@ -114,6 +114,12 @@ def test_a_planned_file_is_replaced_only_while_it_is_pfnav_s_unchanged(tmp_path)
         od.write_text("c.txt", "x")
     assert (tmp_path / "c.txt").read_text() == "mine\n"
     assert (tmp_path / "a.txt").read_text() == "edited by hand\n"
+    # a file that turns up at a planned path while the work runs is not written over either
+    od = plan_output(tmp_path, "run", ["d.txt"])
+    (tmp_path / "d.txt").write_text("saved meanwhile\n")
+    with pytest.raises(OutputClash, match=r"d.txt: appeared during the run"):
+        od.write_text("d.txt", "pfnav's\n")
+    assert (tmp_path / "d.txt").read_text() == "saved meanwhile\n"
 
 
 def test_stale_files_go_only_if_pfnav_s_unchanged_and_not_an_input(tmp_path):

@@ -115,8 +115,8 @@ class OutputDir:
     planned : frozenset of str
         Paths (relative, POSIX) this command may write; checked free before any work.
     family : frozenset of str
-        Every path this command ever writes; :meth:`remove_stale` removes those of them an earlier
-        run left that this one did not write.
+        Every path this command ever writes; :meth:`remove_stale` removes those of them an
+        earlier run left that this one did not write.
     written : list of str
         Paths written so far, in order.
     """
@@ -167,8 +167,16 @@ class OutputDir:
             tmp.unlink(missing_ok=True)
 
     def _install(self, tmp: Path, rel: str) -> None:
+        final = self.root / rel
+        if (
+            rel not in self.written
+            and (final.exists() or final.is_symlink())
+            and not self.owns(rel)
+        ):
+            # checked free before the work, but something put a file there since: never lost
+            raise OutputClash(_clash_line(self.root, [(rel, "appeared during the run")]))
         digest, size = sha256_of(tmp), tmp.stat().st_size
-        os.replace(tmp, self.root / rel)
+        os.replace(tmp, final)
         self.manifest[rel] = {
             "sha256": digest,
             "bytes": size,
