@@ -165,7 +165,8 @@ def test_run_into_a_folder_of_the_user_s_files_refuses_before_any_work(
     mine = user_files(tmp_path, "report.html", "track.kml", "figures/track.png")
     r = invoke(*run_args(short_drive_files, Path("."), "--report"))
     line = one_error_line(r)
-    assert "exists and was not written by pfnav" in line and "choose another --out" in line
+    assert "exists and was not written by pfnav (no pfnav-manifest.json here)" in line
+    assert "choose another --out" in line
     assert "figures/track.png" in line and "report.html" in line and "track.kml" in line
     assert snapshot(tmp_path) == mine  # byte for byte, and nothing written beside them
 

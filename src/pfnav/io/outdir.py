@@ -326,7 +326,9 @@ def plan_output(
         if p.is_dir() and not p.is_symlink():
             clashes.append((rel, "is a folder, where pfnav writes a file"))
         elif rel not in manifest:
-            clashes.append((rel, "exists and was not written by pfnav"))
+            # a folder without one may be an older pfnav's: say so, the fix is the same
+            bare = "" if (root / MANIFEST).exists() else f" (no {MANIFEST} here)"
+            clashes.append((rel, "exists and was not written by pfnav" + bare))
         elif not od.owns(rel):
             clashes.append((rel, "pfnav wrote it, but it was changed since"))
     if clashes:

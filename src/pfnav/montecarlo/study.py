@@ -19,6 +19,7 @@ import numpy as np
 
 from pfnav import progress as bar
 from pfnav.evaluate.outages import Outage
+from pfnav.io.outdir import OutputDir, plan_output
 from pfnav.montecarlo.scenarios import get_scenario
 from pfnav.report.figures import filter_label
 
@@ -336,14 +337,13 @@ def write_study_outputs(
     outage: Outage,
     bound_runs: int | None = None,
     smooth: bool = False,
-    outdir=None,
+    outdir: OutputDir | None = None,
 ) -> tuple[list[dict], str]:
     """From the results on disk: ``bound.csv``, ``compare.csv``, ``compare.md``, figures;
     ``smooth``: the smoothing bound and the smoothers' table too. ``outdir``: the
     :class:`~pfnav.io.outdir.OutputDir` planned for :data:`STUDY_OUTPUTS` before the study ran
     (planned here when not given)."""
     from pfnav.evaluate.bound import pcrlb
-    from pfnav.io.outdir import plan_output
     from pfnav.io.tables import write_csv
     from pfnav.report.figures import drift_distribution, rmse_over_time
 
