@@ -1,24 +1,45 @@
-"""The posterior Cramér–Rao lower bound (Tichavský, Muravchik & Nehorai 1998) of a scenario.
+"""The posterior Cramér–Rao lower bound (Tichavský, Muravchik & Nehorai 1998) of a scenario's
+sensors, for a stated reference process.
 
-The bound is computed for the error structure the scenario's data really have — the
-simulator's: turn-on bias and scale factor as constants and their in-run parts as separate
-Gauss–Markov states, the GNSS error as a Gauss–Markov state plus white (or outlier-mixture)
-noise — so that it is a floor under the mean-square error of any filter on that data, whatever
-model the filter assumes. State::
+What it bounds. A PCRLB needs a motion model with a density: the gradient of the log of the
+transition density enters the recursion. The simulator's motion (:mod:`pfnav.sim.drive1d`) has
+none — a standing start at d = v = a = 0 exactly, then a handful of sin² acceleration pulses
+with uniform parameters, the acceleration exactly zero between them — so no PCRLB exists for it
+(its paths lie on a low-dimensional set; uniform parameters carry no Fisher information), and
+its true minimum mean-square error lies *below* this bound: an estimator that knew the pulse form
+could read the bias off every cruise. The bound is instead that of the **reference process**
+:func:`simulate_reference` draws from, with the scenario's sensors:
+
+- motion: the acceleration a random walk with the filters' jerk density ``[model]
+  jerk_noise_density`` (in true units, no velocity noise), from d, v, a ~ N(0, the ``[model]``
+  prior σ²) — the filters' own motion model;
+- the simulator's true sensor errors (``[simulation]``): a turn-on bias and scale factor as
+  constants — drawn from Gaussians of the simulator's uniform variance (a uniform density has
+  no Fisher information) — plus their in-run Gauss–Markov parts; the accelerometer's white
+  noise; the GNSS error a Gauss–Markov state plus white (or outlier-mixture) noise.
+
+The accelerometer's information ``E[Hᵀ R⁻¹ H]``, ``H = [0, 0, 1 + s, 1, 1, a, a, 0]``, depends
+on the true acceleration and scale factor; it is averaged over ``runs`` trajectories of
+``process``: the reference process's own (``"reference"``: the PCRLB of that process exactly,
+up to the Monte Carlo average — a floor under the mean-square error of any estimator on its
+data, which ``benchmarks/bound_floor.py`` and ``tests/test_bound.py`` check), or the scenario's
+(``"scenario"``, the default and what ``pfnav compare`` divides by: the reference process's
+bound with the accelerometer read along the scenario's own trajectories, so that the scale
+factor is as observable as on the scenario's data). On the scenario's data the latter is a
+yardstick, not a floor: the simulated drive has less process noise than the random walk, and
+less process noise lowers the floor, so a filter may come out under it (the smoothers on
+``paper``: 0.95–0.99 of the smoothing bound; the forward filters 1.03–1.09 of the forward one).
+
+State::
 
     z = [d, v, a, b0, b_gm, s0, s_gm, e]
 
-The dynamics are linear and Gaussian (the acceleration a random walk with the filters' jerk
-density, which only loosens the bound: the simulated drive is smoother), so the recursion is
+The dynamics are linear and Gaussian, so the recursion is
 
     J_k = (F J_{k−1}⁻¹ Fᵀ + Q)⁻¹ + E[H_kᵀ R⁻¹ H_k],
 
-the expectation of the accelerometer's information, whose Jacobian ``[0, 0, 1 + s, 1, 1, a,
-a, 0]`` depends on the true acceleration and scale factor, taken by Monte Carlo over simulated
-trajectories; the GNSS rows are the same on every trajectory. Uniform turn-on priors enter as
-Gaussians of the same variance (a uniform density has no Fisher information; this is the usual
-regularisation). A heavy-tailed GNSS error enters through the Fisher information of its
-mixture density, which is below 1/σ².
+the GNSS rows the same on every trajectory. A heavy-tailed GNSS error enters through the Fisher
+information of its mixture density, which is below 1/σ².
 """
 
 from __future__ import annotations
@@ -29,7 +50,8 @@ import numpy as np
 from numba import njit
 
 from pfnav.config import PfnavConfig
-from pfnav.sim.drive1d import simulate
+from pfnav.sensors.gauss_markov import simulate_gauss_markov
+from pfnav.sim.drive1d import SimulatedDrive, simulate
 
 N_BOUND = 8
 
@@ -145,11 +167,70 @@ def _bound_recursion(
             if record:
                 _record_bound(p, f, q, k, rec_p, rec_f, rec_q, rec_step, rec_n)
             p = f @ np.ascontiguousarray(p) @ np.ascontiguousarray(f.T) + q
+        # every accelerometer sample informs, the first too (the filters use it only to
+        # start the clock; a floor must not leave out information an estimator could use)
+        if acc_info[k, 3, 3] > 0.0:
             info = np.linalg.inv(p) + acc_info[k]
             p = np.linalg.inv(0.5 * (info + info.T))
         out_var[k, 0] = p[0, 0]
         out_var[k, 1] = p[1, 1]
     p_end[:, :] = p
+
+
+def simulate_reference(cfg: PfnavConfig, seed: int = 1) -> SimulatedDrive:
+    """A drive of the bound's reference process (see the module notes): the scenario's
+    sensors, time grid and GNSS error, on a random-walk acceleration from the ``[model]``
+    prior. The acceleration is held over each IMU step (the value sampled at its start), as
+    the bound's transition has it, so positions at the fix times are exact. Deterministic for
+    a given configuration and seed.
+
+    Parameters
+    ----------
+    cfg : PfnavConfig
+        ``simulation`` gives the sensors and the time grid, ``model`` the motion's jerk density
+        (m/s³/√Hz) and the prior σ of d (m), v (m/s) and a (m/s²).
+    seed : int
+
+    Returns
+    -------
+    SimulatedDrive
+        As :func:`pfnav.sim.drive1d.simulate` returns it (truth ``t, d, v, a, b, S``).
+    """
+    sc, md = cfg.simulation, cfg.model
+    r_traj, r_imu, r_gnss = (
+        np.random.default_rng(c) for c in np.random.SeedSequence(seed).spawn(3)
+    )
+    n = int(math.floor(sc.duration_s * sc.imu_rate_hz)) + 1
+    t = np.arange(n) / sc.imu_rate_hz
+    dt = 1.0 / sc.imu_rate_hz
+    a = md.prior_a_sigma * r_traj.standard_normal() + np.concatenate(
+        [[0.0], np.cumsum(md.jerk_noise_density * math.sqrt(dt) * r_traj.standard_normal(n - 1))]
+    )
+    v0 = md.prior_v_sigma * r_traj.standard_normal()
+    d0 = md.prior_d_sigma * r_traj.standard_normal()
+    v = v0 + np.concatenate([[0.0], np.cumsum(a[:-1] * dt)])
+    d = d0 + np.concatenate([[0.0], np.cumsum(v[:-1] * dt + 0.5 * a[:-1] * dt * dt)])
+    # turn-on values from Gaussians of the simulator's uniform variance (see the notes)
+    b = r_imu.standard_normal() * sc.bias_turn_on / math.sqrt(3.0) + simulate_gauss_markov(
+        t, sc.bias_sigma, sc.bias_tau_s, r_imu
+    )
+    s = r_imu.standard_normal() * sc.scale_turn_on / math.sqrt(3.0) + simulate_gauss_markov(
+        t, sc.scale_sigma, sc.scale_tau_s, r_imu
+    )
+    sigma_acc = sc.acc_noise_density * math.sqrt(sc.imu_rate_hz)
+    acc_x = (1.0 + s) * a + b + sigma_acc * r_imu.standard_normal(n)
+    gnss_t = np.arange(sc.gnss_offset_s, sc.duration_s, 1.0 / sc.gnss_rate_hz)
+    gnss_t = gnss_t[(gnss_t > t[0]) & (gnss_t <= t[-1])]
+    k = np.searchsorted(t, gnss_t, side="left") - 1  # t[k] < t_g <= t[k + 1]
+    tau = gnss_t - t[k]
+    g_d = d[k] + v[k] * tau + 0.5 * a[k] * tau * tau
+    err = simulate_gauss_markov(gnss_t, sc.gnss_gm_sigma_m, sc.gnss_gm_tau_s, r_gnss)
+    err += sc.gnss_white_sigma_m * r_gnss.standard_normal(gnss_t.size)
+    if sc.gnss_outlier_prob > 0.0:
+        outlier = r_gnss.random(gnss_t.size) < sc.gnss_outlier_prob
+        err += outlier * sc.gnss_outlier_sigma_m * r_gnss.standard_normal(gnss_t.size)
+    truth = {"t": t, "d": d, "v": v, "a": a, "b": b, "S": s}
+    return SimulatedDrive(t, acc_x, gnss_t, g_d + err, g_d, truth, sc, seed)
 
 
 def pcrlb(
@@ -158,33 +239,47 @@ def pcrlb(
     gnss_keep=None,
     seed0: int = 1,
     smoothing: bool = False,
+    process: str = "scenario",
 ) -> dict[str, np.ndarray]:
-    """The bound over time for the drive of ``cfg.simulation``, the expectation over
-    ``runs`` simulated trajectories (seeds ``seed0``…).
+    """The bound over time of the reference process on the sensors of ``cfg.simulation``
+    (see the module notes: what it bounds), the accelerometer's information averaged over
+    ``runs`` trajectories (seeds ``seed0``…).
 
     Parameters
     ----------
     cfg : PfnavConfig
-        The scenario's configuration (its ``simulation`` section defines the data).
+        The scenario's configuration (``simulation``: the sensors; ``model``: the reference
+        motion's jerk density and prior).
     runs : int
         Trajectories in the Monte Carlo expectation.
     gnss_keep : callable, optional
         ``gnss_keep(gnss_t) -> bool mask`` of the fixes the filters get (an outage's cut).
-
+    seed0 : int
+        The first trajectory's seed.
     smoothing : bool
         Also the bound on estimates that use the data after each instant too (a smoother's):
         ``pcrlb_smoothed_position_m``, ``pcrlb_smoothed_velocity_mps``.
+    process : {"scenario", "reference"}
+        Whose trajectories the accelerometer's information is averaged over: the scenario
+        simulator's (a yardstick on its data, not a floor), or the reference process's
+        (:func:`simulate_reference`: its PCRLB, a floor on its data).
 
     Returns
     -------
     dict with ``t`` (s), ``pcrlb_position_m`` and ``pcrlb_velocity_mps`` (√ of the bound).
     """
+    if process not in ("scenario", "reference"):
+        raise ValueError(f"process must be 'scenario' or 'reference', not {process!r}")
     sc = cfg.simulation
     md = cfg.model
-    sims = [simulate(sc, seed0 + r) for r in range(runs)]
+    if process == "scenario":
+        sims = [simulate(sc, seed0 + r) for r in range(runs)]
+    else:
+        sims = [simulate_reference(cfg, seed0 + r) for r in range(runs)]
     t = sims[0].imu_t
     dt = np.diff(t, prepend=t[0])
-    r_acc = np.where(dt > 0, md.acc_noise_density**2 / np.where(dt > 0, dt, 1.0), np.inf)
+    # the simulator's own accelerometer noise, per sample at its rate
+    r_acc = max(sc.acc_noise_density, 1e-9) ** 2 * sc.imu_rate_hz
     # E[Hᵀ R⁻¹ H] over trajectories, H = [0, 0, 1 + s, 1, 1, a, a, 0]
     acc_info = np.zeros((t.size, N_BOUND, N_BOUND))
     for sim in sims:
@@ -194,9 +289,8 @@ def pcrlb(
         h[:, 4] = 1.0
         h[:, 5] = sim.truth["a"]
         h[:, 6] = sim.truth["a"]
-        acc_info += np.einsum("ki,kj->kij", h, h) / r_acc[:, None, None]
+        acc_info += np.einsum("ki,kj->kij", h, h) / r_acc
     acc_info /= runs
-    acc_info[0] = 0.0  # the first sample starts the clock, as in the filters
 
     gnss_t = sims[0].gnss_t
     if gnss_keep is not None:
