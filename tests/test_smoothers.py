@@ -271,12 +271,15 @@ def test_the_smoothing_bound_and_the_ekf_smoother_on_it():
         )
         d = np.interp(run.result.t, run.truth["t"], run.truth["d"])
         err.append(run.smoothed.mean[:, 0] - d)
-    rmse = np.sqrt(np.mean(np.square(err), axis=0))
-    # the RTS-smoothed EKF sits on the bound inside the window (20 seeds: 0.99); the bound
-    # carries the acceleration as the filters' random walk, not the simulator's smoother
-    # profile, so a ratio a little under 1 is the bound's approximation, not a violation
-    ratio = float(np.mean(rmse[inside] / sm[inside]))
-    assert 0.85 < ratio < 1.25, ratio
+    # each run's mean over the window of e²/bound²: their mean over the runs, with its standard
+    # error from the runs themselves. On the scenario's drives the bound is the reference
+    # process's (pfnav.evaluate.bound: a yardstick, not a floor; the floor is held on that
+    # process's own data in tests/test_bound.py); the RTS-smoothed EKF sits on it (20 seeds:
+    # 0.99 in RMSE), so the ratio must be 1 within 3 standard errors and a 10 % allowance for
+    # the difference between the processes
+    per_run = np.mean(np.square(err)[:, inside] / sm[inside] ** 2, axis=1)
+    ratio, se = float(per_run.mean()), float(per_run.std(ddof=1) / np.sqrt(per_run.size))
+    assert abs(ratio - 1.0) < 3.0 * se + 0.1, (ratio, se)
 
 
 def test_linear_part_matrices_are_what_the_particle_kernels_do_to_the_covariance():

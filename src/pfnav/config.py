@@ -204,6 +204,12 @@ class ModelConfig(_Section):
         2.0, ge=0, description="GPS Gauss-Markov (slowly wandering) error sigma [m]; 0: white"
     )
     gnss_gm_tau_s: float = Field(30.0, gt=0, description="GPS error correlation time [s]")
+    gnss_rw_density: float = Field(
+        0.0,
+        ge=0,
+        description="> 0: the GPS error state is a random walk of this density, its sigma at "
+        "the first fix gnss_gm_sigma_m (a distance integrated from speeds) [m/sqrt(s)]",
+    )
     gnss_outlier_prob: float = Field(
         0.0, ge=0, lt=1, description="probability of a GPS outlier (mixture likelihood) [1]"
     )

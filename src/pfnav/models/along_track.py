@@ -36,6 +36,14 @@ variance, the same for every particle, is carried once (Rao-Blackwellisation in 
 Kalman filters carry ``e`` as a sixth state (:meth:`AlongTrackModel.gnss_error_coefficients`).
 With ``σ_e = 0`` the error is white.
 
+A distance integrated from the receiver's speeds (:func:`pfnav.nav.reduction.along_track`, the
+real-log reduction) has another error: the integral of the speeds' white error, a random walk
+that starts at zero at the first fix. ``gnss_rw_density`` q > 0 makes ``e`` that random walk,
+``e_g = e_{g−1} + q·√(t_g − t_{g−1})·w``, from N(0, σ_e²) at the first fix (σ_e then the first
+fix's share). Fixes with such an error are the same data as the distance increments weighed as
+speed measurements with white errors (differencing z_g − z_{g−1} = d_g − d_{g−1} + Δe_g), so the
+filters need no second measurement kind.
+
 A GNSS epoch ``t_g`` falls between IMU samples ``t_{k-1} < t_g ≤ t_k``; within the model the
 acceleration is constant over the step, so ``d(t_g) = d + v·τ + a·τ²/2`` with ``τ = t_g − t_{k−1}``
 evaluated on the state at ``t_{k−1}``: exact, no interpolation error.
@@ -95,7 +103,8 @@ TH_OUTLIER_SIGMA = 12  # m, σ of an outlier's extra error
 TH_S_MIN = 13  # the scale factor's support: the prior's interval widened by 4 σ of its
 TH_S_MAX = 14  # Gauss–Markov part (Kalman filters project S back into it)
 TH_PRIOR_V_SIGMA = 15  # m/s, the prior's velocity σ (a re-seeded cloud's velocity spread)
-N_THETA = 16
+TH_GNSS_RW = 16  # m/√s, > 0: the GNSS error is a random walk of this density (see the notes)
+N_THETA = 17
 
 # Layout of the GNSS bookkeeping every along-track filter carries between calls
 # (``SequentialFilter.gnss_state``).
@@ -213,6 +222,9 @@ class AlongTrackModel:
         White part of the GNSS along-track error σ (m) when a fix has none of its own.
     gnss_gm_sigma_m, gnss_gm_tau_s : float
         Gauss–Markov part of the GNSS error: σ (m) and correlation time (s); σ = 0: white only.
+    gnss_rw_density : float
+        > 0: the GNSS error is a random walk of this density (m/√s) instead of Gauss–Markov,
+        σ ``gnss_gm_sigma_m`` at the first fix (a distance integrated from speeds).
     gnss_outlier_prob, gnss_outlier_sigma_m : float
         Heavy tail of the GNSS error: with probability ε a fix carries an extra N(0, σ_o²)
         error (a two-component mixture likelihood); ε = 0: Gaussian.
@@ -233,6 +245,7 @@ class AlongTrackModel:
     gnss_outlier_prob: float = 0.0
     gnss_outlier_sigma_m: float = 30.0
     prior: AlongTrackPrior = AlongTrackPrior()
+    gnss_rw_density: float = 0.0
 
     @classmethod
     def from_config(cls, c: ModelConfig) -> AlongTrackModel:
@@ -265,6 +278,7 @@ class AlongTrackModel:
             gnss_outlier_prob=c.gnss_outlier_prob,
             gnss_outlier_sigma_m=c.gnss_outlier_sigma_m,
             prior=prior,
+            gnss_rw_density=c.gnss_rw_density,
         )
 
     @property
@@ -287,6 +301,7 @@ class AlongTrackModel:
         th[TH_S_MIN] = self.prior.scale_low - 4.0 * self.scale_sigma
         th[TH_S_MAX] = self.prior.scale_high + 4.0 * self.scale_sigma
         th[TH_PRIOR_V_SIGMA] = self.prior.v_sigma
+        th[TH_GNSS_RW] = self.gnss_rw_density
         return th
 
     def prior_mean_cov(self, d_mean: float, v_mean: float) -> tuple[np.ndarray, np.ndarray]:
@@ -440,7 +455,10 @@ def gnss_jacobian_row(tau: float, out: np.ndarray) -> None:
 
 @njit(cache=True)
 def gnss_error_step(dt: float, theta: np.ndarray) -> tuple[float, float]:
-    """(β_e, driving σ_e) of the GNSS Gauss–Markov error between fixes ``dt`` apart."""
+    """(β_e, driving σ_e) of the GNSS error between fixes ``dt`` apart: Gauss–Markov, or a
+    random walk (β 1) when ``theta[TH_GNSS_RW]`` > 0."""
+    if theta[TH_GNSS_RW] > 0.0:
+        return 1.0, theta[TH_GNSS_RW] * math.sqrt(max(dt, 0.0))
     return gm_coefficients(dt, theta[TH_GNSS_GM_SIGMA], theta[TH_GNSS_GM_TAU])
 
 

@@ -237,8 +237,8 @@ def summarise(table, bound: dict[str, np.ndarray], scenario: str) -> tuple[list[
         f"position {b_pos:.3f} m, velocity {b_vel:.4f} m/s. "
         "Median (90th percentile) over runs.",
         "",
-        "| filter | RMSE position [m] | ÷ bound | RMSE velocity [m/s] | drift [m] | max error [m] "
-        "| coverage 95 % | NEES | run time [s] |",
+        "| filter | RMSE position [m] | ÷ reference bound | RMSE velocity [m/s] | drift [m] "
+        "| max error [m] | coverage 95 % | NEES | run time [s] |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for (f, n), idx in sorted(groups.items(), key=lambda kv: (order.get(kv[0][0], 9), kv[0][1])):
@@ -271,7 +271,10 @@ def summarise(table, bound: dict[str, np.ndarray], scenario: str) -> tuple[list[
     lines += [
         "",
         "`÷ bound`: the position RMSE over all runs and times divided by the PCRLB's RMS over "
-        "time (1 is the best any filter can do on this scenario). NEES: the mean over time of "
+        "time. The PCRLB is that of a reference process (the filters' random-walk acceleration "
+        "on this scenario's sensors, pfnav.evaluate.bound): a yardstick on the scenario's own "
+        "drives, not a floor (their pulse profile has no density; a filter may come out under "
+        "1). NEES: the mean over time of "
         "(e_d²/σ_d² + e_v²/σ_v²)/2, 1 for a consistent filter.",
         "",
     ]
@@ -289,7 +292,7 @@ def _smoothed_table(cols: dict, groups: dict, bound: dict, stats: list[dict]) ->
         "",
         f"Smoothing PCRLB, RMS over time: position {b_s:.3f} m. Median (90th percentile).",
         "",
-        "| filter | RMSE position [m] | ÷ smoothing bound | max error in outage [m] "
+        "| filter | RMSE position [m] | ÷ reference smoothing bound | max error in outage [m] "
         "| ÷ forward drift (medians) | coverage 95 % | smoother time [s] |",
         "|---|---|---|---|---|---|---|",
     ]

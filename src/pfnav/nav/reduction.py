@@ -40,8 +40,24 @@ class AlongTrack:
     vel_enu: np.ndarray
 
 
-def along_track(fixes: GnssFixes, cfg: GnssConfig, origin=None) -> AlongTrack:
-    """Along-track distance of ``fixes`` (see the module notes)."""
+def _speed_integral(tau: np.ndarray, speed: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The integral [m] from ``tau[0]`` to each ``x`` of the speed [m/s] known at ``tau``
+    (linear between samples, the end segments extended), exact for a piecewise-linear speed."""
+    d = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(tau))])
+    j = np.clip(np.searchsorted(tau, x, side="right") - 1, 0, tau.size - 2)
+    h = x - tau[j]
+    slope = (speed[j + 1] - speed[j]) / (tau[j + 1] - tau[j])
+    return d[j] + speed[j] * h + 0.5 * slope * h * h
+
+
+def along_track(
+    fixes: GnssFixes, cfg: GnssConfig, origin=None, velocity_lag_s: float = 0.0
+) -> AlongTrack:
+    """Along-track distance of ``fixes`` (see the module notes). ``velocity_lag_s`` [s]: how
+    late the reported velocities are (:func:`pfnav.nav.alignment.velocity_lag`): a speed
+    reported at t is the speed at t − L, so the distance is integrated on those times and read
+    at the fixes' own (without it the distance lags the vehicle by L: 1.5 m at 12 m/s for
+    drive0708's 0.13 s). Counted from the first fix (0 there); the track's slope has no lag."""
     if len(fixes) < 2:
         raise InputError(f"{fixes.source}: fewer than two usable GNSS fixes")
     origin = origin or (
@@ -60,9 +76,10 @@ def along_track(fixes: GnssFixes, cfg: GnssConfig, origin=None) -> AlongTrack:
             win = (t.size - 1) | 1 if t.size > 5 else 0
         smooth = savgol_filter(enu, win, 2, axis=0) if win >= 5 else enu
         vel = np.gradient(smooth, t, axis=0)
+        velocity_lag_s = 0.0
     speed = np.linalg.norm(vel, axis=1)
-    d = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))])
-    return AlongTrack(t, d, speed, enu, origin, vel)
+    d = _speed_integral(t - velocity_lag_s, speed, t)
+    return AlongTrack(t, d - d[0], speed, enu, origin, vel)
 
 
 def degrade(d: np.ndarray, t: np.ndarray, sigma: float, tau: float, seed: int) -> np.ndarray:
@@ -110,21 +127,24 @@ def forward_specific_force(
     cfg: ImuConfig,
     use: np.ndarray | None = None,
     platform: str = "vehicle",
+    velocity_lag_s: float = 0.0,
 ) -> ForwardForce:
     """Map the IMU to FRD, remove the mount (given, or estimated in motion:
     :func:`pfnav.nav.alignment.estimate_mount`) and return the forward specific force (m/s²);
     for a pedestrian the forward axis is levelled against the slowly varying gravity
     (:func:`level_forward_axis`). ``use`` marks the fixes the estimate may see (not those
-    inside a test outage)."""
+    inside a test outage); ``velocity_lag_s`` [s]: how late the track's reported velocities
+    are, so that they are set against the specific force of the moment they describe."""
     from pfnav.nav.alignment import forward_axis_yaw, mount_rotation
 
     f = imu.f_m_s2 @ axis_map(cfg.axes).T
     vel_ned = track.vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
+    t_vel = track.t - velocity_lag_s
     try:
         rpy, estimated = mount_rotation(
             imu.t,
             f,
-            track.t,
+            t_vel,
             vel_ned,
             cfg.mount_roll_deg,
             cfg.mount_pitch_deg,
@@ -137,7 +157,7 @@ def forward_specific_force(
         # the along-track model reads the forward axis only: the yaw that explains the forward
         # acceleration on the levelled axes, not the one that also fits the turns
         f_level = f @ rotation_rpy(rpy[0], rpy[1], 0.0).T
-        yaw = forward_axis_yaw(imu.t, f_level, track.t, vel_ned, use=use)
+        yaw = forward_axis_yaw(imu.t, f_level, t_vel, vel_ned, use=use)
         rpy = (rpy[0], rpy[1], yaw)
         estimated["forward_axis_yaw_deg"] = rpy[2]
     f_vehicle = f @ rotation_rpy(*rpy).T

@@ -44,7 +44,7 @@ class AlongTrackLog:
     gnss_d: np.ndarray | None = None  # their along-track distances [m]
 
 
-def _without_windows(track, fixes, use: np.ndarray, cfg: PfnavConfig):
+def _without_windows(track, fixes, use: np.ndarray, cfg: PfnavConfig, lag: float):
     """The along-track distance of the fixes the filter is fed, with nothing from inside the
     outage windows: across each window it grows by the trapezoid of the speeds at the fixes
     on either side (the fixes inside never reach it). That is not the path's true length, so
@@ -52,7 +52,11 @@ def _without_windows(track, fixes, use: np.ndarray, cfg: PfnavConfig):
     returned ``shift(t)`` [m] (that difference, held from the last fed fix at or before t)
     puts the truth into the fed frame — where the fed fixes are, on the map, is where the
     truth is. Entries inside the windows (never fed) are interpolated, for the plots."""
-    fed = along_track(fixes.select(use), cfg.gnss, origin=track.origin) if not use.all() else track
+    fed = (
+        along_track(fixes.select(use), cfg.gnss, origin=track.origin, velocity_lag_s=lag)
+        if not use.all()
+        else track
+    )
     d_fed = np.interp(track.t, fed.t, fed.d)
     gap_shift = track.d[use] - fed.d
 
@@ -66,8 +70,15 @@ def _without_windows(track, fixes, use: np.ndarray, cfg: PfnavConfig):
 
 
 def _truth_along(cfg: PfnavConfig, tfix, track, shift, t0: float) -> dict[str, np.ndarray]:
-    """The truth's fixes reduced the fixes' way, on their origin, in the fed frame."""
-    ttrack = along_track(tfix, cfg.gnss, origin=track.origin)
+    """The truth's fixes reduced the fixes' way, on their origin, in the fed frame: their
+    distance integrated from their own velocities at the time those describe (the truth's
+    own velocity lag, estimated from it: a reference from another receiver has its own)."""
+    from pfnav.pipeline.read import fixes_velocity_lag
+
+    lag, _ = fixes_velocity_lag(
+        tfix, np.ones(len(tfix), bool), cfg.gnss.model_copy(update={"velocity_lag_s": None})
+    )
+    ttrack = along_track(tfix, cfg.gnss, origin=track.origin, velocity_lag_s=lag)
     # the truth's distance counted from the fixes' first epoch, not its own (a truth file may
     # begin before the fixes do: a log cut with --from, a reference that runs longer), in the
     # frame the fed fixes define (see _without_windows)
@@ -90,9 +101,14 @@ def reduce_log(cfg: PfnavConfig, log: Log) -> AlongTrackLog:
             gnss_t=a.gnss_t, gnss_d=a.gnss_d,
         )  # fmt: skip
     imu, fixes, track = log.imu, log.fixes, log.track
-    force = forward_specific_force(imu, track, cfg.imu, use=log.use, platform=log.platform)
+    lag = log.vel_lag_s
+    force = forward_specific_force(
+        imu, track, cfg.imu, use=log.use, platform=log.platform, velocity_lag_s=lag
+    )
     t0 = log.t0  # a run's own origin keeps float64 time steps exact
-    track, shift = _without_windows(track, fixes, log.use, cfg)
+    # the distance from the speeds at the times they describe (the fixes' velocity lag)
+    track = along_track(fixes, cfg.gnss, origin=track.origin, velocity_lag_s=lag)
+    track, shift = _without_windows(track, fixes, log.use, cfg, lag)
     truth = None
     if log.truth_fixes is not None:
         truth = _truth_along(cfg, log.truth_fixes, track, shift, t0)
@@ -145,13 +161,37 @@ REDUCTION_BIAS = {
 REDUCTION_GNSS_FLOOR_M = 0.05
 
 
+# A receiver's speed error when it reports none: the fit of its velocities to its positions'
+# slope (drive0708, walk0827: 0.04 m/s, the RTKLIB sigmas 0.04–0.05 m/s)
+DEFAULT_SPEED_SIGMA_MPS = 0.05
+
+
+def _speed_integral_density(log: AlongTrackLog) -> float | None:
+    """The random-walk density [m/√s] of a distance integrated from the fixes' reported speeds
+    (None when the distance is a smoothed track's arc length): the speeds' error, white from
+    fix to fix with σ_s (the median reported horizontal velocity σ, else
+    :data:`DEFAULT_SPEED_SIGMA_MPS`), integrated over fixes Δt apart, grows as σ_s·√(Δt·T)."""
+    fixes = log.fixes
+    if fixes is None or fixes.vel_enu_mps is None or not np.isfinite(fixes.vel_enu_mps).all():
+        return None
+    sigma = DEFAULT_SPEED_SIGMA_MPS
+    vs = fixes.vel_std_enu_mps
+    if vs is not None and np.isfinite(vs[:, :2]).any():
+        sigma = float(np.nanmedian(np.sqrt(np.mean(vs[:, :2] ** 2, axis=1))))
+    dt = float(np.median(np.diff(fixes.t)))
+    return max(sigma, 1e-3) * math.sqrt(dt)
+
+
 def log_model_settings(cfg: PfnavConfig, log: AlongTrackLog) -> tuple[PfnavConfig, dict]:
     """The along-track model the filter assumes on a sensor log, wherever ``[model]`` leaves
     a value unset: the accelerometer noise the log shows, the reduction's bias
     (:data:`REDUCTION_BIAS`), and a slow GNSS error no larger than the fixes' own reported
     sigma (a receiver that says 1 cm has no metre-level wander to carry; but at least
-    :data:`REDUCTION_GNSS_FLOOR_M`). Returns the configuration and, per value, where it came
-    from. A simulated log keeps the configuration as it is."""
+    :data:`REDUCTION_GNSS_FLOOR_M`) — a random walk from there when the distance is integrated
+    from the fixes' speeds (:func:`_speed_integral_density`: the speeds' error integrated; a
+    position's white-plus-Gauss–Markov error would weigh it as a position). Returns the
+    configuration and, per value, where it came from. A simulated log keeps the
+    configuration as it is."""
     if log.track is None:
         return cfg, {}
     m = cfg.model
@@ -169,10 +209,23 @@ def log_model_settings(cfg: PfnavConfig, log: AlongTrackLog) -> tuple[PfnavConfi
         if reported < m.gnss_gm_sigma_m:
             upd["gnss_gm_sigma_m"] = reported
             info["gnss_gm_sigma_m"] = "capped at the fixes' reported sigma (5 cm at least)"
+    q = _speed_integral_density(log)
+    if q is not None and "gnss_rw_density" not in given:
+        upd["gnss_rw_density"] = q
+        info["gnss_rw_density"] = (
+            "the distance is integrated from the fixes' speeds: its error a random walk of "
+            "their speed sigma times sqrt(the fix interval)"
+        )
     cfg = cfg.model_copy(update={"model": m.model_copy(update=upd)})
     out = {
         k: {"value": getattr(cfg.model, k), "source": info.get(k, "config or default")}
-        for k in ("acc_noise_density", *REDUCTION_BIAS, "gnss_sigma_m", "gnss_gm_sigma_m")
+        for k in (
+            "acc_noise_density",
+            *REDUCTION_BIAS,
+            "gnss_sigma_m",
+            "gnss_gm_sigma_m",
+            "gnss_rw_density",
+        )
     }
     return cfg, out
 
@@ -198,6 +251,9 @@ def degraded_inputs(
             "gnss_sigma_m": min(0.1 * sigma, cfg.model.gnss_sigma_m),
             "gnss_gm_sigma_m": sigma,
             "gnss_gm_tau_s": tau,
+            # the degradation's Gauss–Markov error outweighs the speeds' random walk, and the
+            # one state cannot be both
+            "gnss_rw_density": 0.0,
         }
     )
     return cfg.model_copy(update={"model": cfg.model.model_copy(update=upd)}), d_in, None
