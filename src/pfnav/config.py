@@ -397,10 +397,22 @@ class FilterConfig(_Section):
     )
     ess_threshold: float = Field(0.5, gt=0, le=1, description="ESS threshold, fraction of N")
     roughening: float = Field(
-        0.2, ge=0, description="roughening K: jitter sigma = K * range * N^(-1/5) [1]"
+        0.2,
+        ge=0,
+        description="Gordon's roughening K: jitter sigma = K * range * N^(-1/d), d the sampled"
+        " columns (pf 3, or 5 with position = sampled; rbpf 1); 0: no roughening [1]",
     )
     roughening_preserve_variance: bool = Field(
-        True, description="shrink copies to their mean so roughening keeps the variance"
+        True,
+        description="Liu-West kernel shrinkage instead of Gordon's jitter: keeps the cloud's"
+        " weighted mean and covariance (roughening > 0 switches it on)",
+    )
+    roughening_discount: float = Field(
+        0.96,
+        gt=1 / 3,
+        le=1,
+        description="Liu-West discount delta: shrinkage a = (3 delta - 1)/(2 delta), jitter"
+        " h^2 = 1 - a^2 [1]",
     )
     monitor_fixes: int = Field(
         5, ge=0, description="pf: fixes whose NIS the divergence monitor sums; 0: off"

@@ -299,6 +299,7 @@ def kalman_steps(
     rec_step: np.ndarray,
     rec_n: np.ndarray,
     s_path: np.ndarray,
+    fix_take: np.ndarray,
 ) -> int:
     """Run an EKF (or UKF) over K prepared steps; returns the number of gated fixes.
 
@@ -313,7 +314,10 @@ def kalman_steps(
 
     ``s_path`` (K values, or none): the scale factor is not estimated but given, step by step
     — the Kalman filter an RBPF particle carries along its ancestral line (S known from
-    each motion on, :mod:`pfnav.filters.rbpf`), which the RBPF's smoother re-runs."""
+    each motion on, :mod:`pfnav.filters.rbpf`), which the RBPF's smoother re-runs.
+    ``fix_take`` (a flag per fix of the block, or none: every fix): with it, a fix flagged
+    False moves the GNSS error to its time but updates nothing — the line's particle read
+    it as an outlier under the mixture likelihood and left its Kalman filter alone."""
     dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
     record = rec_x.shape[0] > 0
 
@@ -329,6 +333,8 @@ def kalman_steps(
                     _record(x, p, 0.0, be, qe, k, rec_x, rec_p, rec_par, rec_step, rec_n)
                 gnss_error_predict(x, p, be, qe)
             gnss_state[0] = fix_t[j]
+            if fix_take.size > 0 and not fix_take[j]:
+                continue
             gnss_jacobian_row(fix_tau[j], h)
             h[E] = 1.0
             nu = fix_z[j]
@@ -412,8 +418,11 @@ class KalmanFilter(SequentialFilter):
         self.smooth = bool(smooth)
         self._records: list[tuple] = []  # per block: x⁺, P⁺, what, step (global)
         self._n_out = 0
-        # the scale factor per IMU sample when it is given, not estimated (see kalman_steps)
+        # the scale factor per IMU sample when it is given, not estimated, and which fixes
+        # update the filter (None: all) — an RBPF line's filter (see kalman_steps)
         self.s_path: np.ndarray | None = None
+        self.fix_take: np.ndarray | None = None
+        self._n_fix = 0
 
     def _run(self, plan: StepPlan) -> FilterResult:
         k = plan.t.size
@@ -444,7 +453,11 @@ class KalmanFilter(SequentialFilter):
             np.empty(0)
             if self.s_path is None
             else np.ascontiguousarray(self.s_path[self._n_out : self._n_out + k]),
+            np.empty(0, dtype=np.bool_)
+            if self.fix_take is None
+            else np.ascontiguousarray(self.fix_take[self._n_fix : self._n_fix + plan.fix_t.size]),
         )
+        self._n_fix += plan.fix_t.size
         if self.smooth:
             n = int(rec[4][0])
             self._records.append((rec[0][:n], rec[1][:n], rec[2][:n], rec[3][:n] + self._n_out))

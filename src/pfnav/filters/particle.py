@@ -28,7 +28,14 @@ from pfnav.filters.particle_smoother import (
     pf_backward,
     smoothed_step,
 )
-from pfnav.filters.resampling import RESAMPLER_CODES, draw_ancestors
+from pfnav.filters.resampling import (
+    RESAMPLER_CODES,
+    ROUGHEN_GORDON,
+    ROUGHEN_LIU_WEST,
+    ROUGHEN_OFF,
+    liu_west_coefficients,
+    resample_and_roughen,
+)
 from pfnav.filters.sequential import (
     FilterResult,
     SequentialFilter,
@@ -88,11 +95,20 @@ class ParticleFilterSettings:
     ess_threshold : float
         Fraction of N, in (0, 1].
     roughening : float
-        Gordon's K: after resampling each dimension j is jittered with σ_j = K·E_j·N^(−1/5),
-        E_j the range (max − min) of the resampled particles in that dimension. 0 disables.
+        Gordon's K: after resampling each sampled column j is jittered with
+        σ_j = K·E_j·N^(−1/d), E_j the range (max − min) of the resampled particles in that
+        column and d the number of sampled columns (3 with ``position = "marginalised"``, 5
+        with ``"sampled"``; see :func:`~pfnav.filters.resampling.resample_and_roughen`).
+        0 disables roughening (either kernel).
     roughening_preserve_variance : bool
-        Shrink the copies towards their mean so roughening leaves each dimension's variance
-        unchanged (see :func:`resample_and_roughen`); False is Gordon's original.
+        True: Liu & West's (2001) kernel shrinkage instead of Gordon's jitter — each copy
+        pulled towards the weighted mean and jittered with h² times the weighted covariance
+        (full: correlations kept), so the cloud's mean and covariance are preserved in
+        expectation; its size is set by ``roughening_discount``, and K only switches it on.
+        False: Gordon's roughening, which adds σ_j² at every resampling.
+    roughening_discount : float
+        Liu & West's discount δ in (1/3, 1]: shrinkage a = (3δ − 1)/(2δ), jitter h² = 1 − a²
+        (δ = 0.96: a = 0.979, h = 0.20).
     monitor_fixes : int
         Divergence monitor: the run of fixes whose normalised innovations² under the cloud's
         predictive distribution it sums (a χ² variable with this many degrees of freedom while
@@ -115,6 +131,7 @@ class ParticleFilterSettings:
     ess_threshold: float = 0.5
     roughening: float = 0.2
     roughening_preserve_variance: bool = True
+    roughening_discount: float = 0.96
     monitor_fixes: int = 5
     monitor_false_alarm: float = 1e-6
     seed: int = 0
@@ -133,6 +150,7 @@ class ParticleFilterSettings:
             ess_threshold=c.ess_threshold,
             roughening=c.roughening,
             roughening_preserve_variance=c.roughening_preserve_variance,
+            roughening_discount=c.roughening_discount,
             monitor_false_alarm=c.monitor_false_alarm,
             monitor_fixes=c.monitor_fixes,
             seed=c.seed,
@@ -157,6 +175,17 @@ class ParticleFilterSettings:
             raise ValueError("ess_threshold must lie in (0, 1]")
         if self.roughening < 0.0:
             raise ValueError("roughening must be non-negative")
+        if not 1.0 / 3.0 < self.roughening_discount <= 1.0:
+            raise ValueError("roughening_discount must lie in (1/3, 1]")
+
+    def roughening_kernel(self) -> tuple[int, float]:
+        """The kernel code and Liu–West shrinkage ``a`` that
+        :func:`~pfnav.filters.resampling.resample_and_roughen` takes for these settings."""
+        if self.roughening <= 0.0:
+            return ROUGHEN_OFF, 1.0
+        if self.roughening_preserve_variance:
+            return ROUGHEN_LIU_WEST, liu_west_coefficients(self.roughening_discount)[0]
+        return ROUGHEN_GORDON, 1.0
 
 
 # --- compiled pieces ------------------------------------------------------------------------
@@ -209,94 +238,6 @@ def weighted_moments(x: np.ndarray, w: np.ndarray, mean: np.ndarray, std: np.nda
 
 
 @njit(cache=True)
-def resample_and_roughen(
-    x: np.ndarray,
-    rough_cols: np.ndarray,
-    logw: np.ndarray,
-    scheme: int,
-    rough_k: float,
-    preserve_variance: bool,
-    couple_src: int,
-    couple_dst: int,
-    couple_gain: float,
-    rng: np.random.Generator,
-) -> None:
-    """Resample the rows of ``x`` in place by their normalised log-weights, reset the weights
-    to 1/N, and roughen the columns ``rough_cols`` (the sampled states; the other columns are
-    sufficient statistics that travel with their particle) as Gordon et al. (1993):
-    σ_j = K·E_j·N^(−1/d), E_j the range of column j, d the number of such columns. The
-    jitter of column ``couple_src`` is also added, times ``couple_gain``, to column
-    ``couple_dst`` (the model's ``ROUGHEN_COUPLING``: a state and the sufficient statistic
-    that must move with it).
-
-    Plain roughening adds (K·E_j·N^(−1/d))² of variance at every resampling; in a dimension the
-    data do not constrain the range then grows geometrically when resampling is frequent. With
-    ``preserve_variance`` the copies are first pulled towards their mean so that, jittered, they
-    have the weighted variance of the cloud before resampling (the kernel shrinkage of Liu &
-    West 2001): no growth, but on this model a lower coverage (see the README's measurements).
-
-    Returns the ancestors: row i is now a copy of old row ``idx[i]``."""
-    n = x.shape[0]
-    m = rough_cols.size
-    w = np.empty(n)
-    for i in range(n):
-        w[i] = math.exp(logw[i])
-    w /= w.sum()
-    # the posterior's variance per state before resampling: what roughening may restore
-    var_pre = np.zeros(m)
-    for c in range(m):
-        j = rough_cols[c]
-        mu_j = 0.0
-        for i in range(n):
-            mu_j += w[i] * x[i, j]
-        for i in range(n):
-            var_pre[c] += w[i] * (x[i, j] - mu_j) ** 2
-    idx = draw_ancestors(scheme, w, rng)
-    xs = x[idx].copy()
-    x[:, :] = xs
-    logw[:] = -math.log(n)
-    if rough_k > 0.0 and n > 1:
-        scale = rough_k * n ** (-1.0 / m)
-        for c in range(m):
-            j = rough_cols[c]
-            lo = x[0, j]
-            hi = x[0, j]
-            mu = 0.0
-            for i in range(n):
-                xij = x[i, j]
-                mu += xij
-                if xij < lo:
-                    lo = xij
-                elif xij > hi:
-                    hi = xij
-            mu /= n
-            sig = scale * (hi - lo)
-            if sig <= 0.0:
-                continue
-            shrink = 1.0
-            if preserve_variance:
-                var = 0.0
-                for i in range(n):
-                    var += (x[i, j] - mu) ** 2
-                var /= n
-                # pull the copies towards their mean just enough that, jittered, they have the
-                # weighted variance the cloud had before resampling: a² var + σ² = var_pre
-                # (the kernel shrinkage of Liu & West 2001, against the pre-resampling moments)
-                target = var_pre[c]
-                if sig * sig >= target or var <= 0.0:
-                    sig = math.sqrt(target)
-                    shrink = 0.0
-                else:
-                    shrink = math.sqrt((target - sig * sig) / var)
-            for i in range(n):
-                new = mu + shrink * (x[i, j] - mu) + sig * rng.standard_normal()
-                if j == couple_src:
-                    x[i, couple_dst] += couple_gain * (new - x[i, j])
-                x[i, j] = new
-    return idx
-
-
-@njit(cache=True)
 def pf_steps(
     x: np.ndarray,
     logw: np.ndarray,
@@ -325,7 +266,8 @@ def pf_steps(
     every weight vanished (the particles are then left as they were after that step).
 
     ``options`` = (optimal, common_draw, outlier_release, monitor_limit, always, ess_min,
-    scheme, rough_k, preserve_variance), as :class:`ParticleFilterSettings` says; ``nis_hist``
+    scheme, rough_k, kernel, shrink_a), as :class:`ParticleFilterSettings` says (the last two
+    from :meth:`ParticleFilterSettings.roughening_kernel`); ``nis_hist``
     the divergence monitor's last NIS values.
 
     ``rec`` — what the smoother's backward pass needs (:func:`pfnav.filters.particle_smoother.
@@ -345,7 +287,8 @@ def pf_steps(
         ess_min,
         scheme,
         rough_k,
-        preserve_variance,
+        kernel,
+        shrink_a,
     ) = options
 
     fx_p, fx_par, fx_g, fx_nu, fx_break, mo_p, res_slot, res_idx, res_n = rec
@@ -408,18 +351,25 @@ def pf_steps(
             snap_cov[s] = cov
             s += 1
         if always or ess < ess_min:
+            # the weights from the normalised log-weights, as this filter has always resampled
+            # them (so a run without roughening is the same run, bit for bit, as before #22)
+            for i in range(w.size):
+                w[i] = math.exp(logw[i])
+            w /= w.sum()
             idx = resample_and_roughen(
                 x,
+                w,
                 rough_cols,
-                logw,
                 scheme,
+                kernel,
                 rough_k,
-                preserve_variance,
+                shrink_a,
                 coupling[0],
                 coupling[1],
                 coupling[2],
                 rng,
             )
+            logw[:] = -math.log(w.size)
             if record:
                 res_slot[k] = res_n[0]
                 res_idx[res_n[0]] = idx
@@ -507,7 +457,7 @@ class ParticleFilter(SequentialFilter):
             s.ess_threshold * s.particles,
             RESAMPLER_CODES[s.resampler],
             s.roughening,
-            s.roughening_preserve_variance,
+            *s.roughening_kernel(),
         )
 
     def _run(self, plan: StepPlan) -> FilterResult:

@@ -9,7 +9,14 @@ accelerometer sample and the fixes under its own Kalman filter.
 Every equation comes from the model (through the Kalman filters' compiled steps in
 :mod:`pfnav.filters.kalman`); each particle's Kalman state is the six-state ``X`` of those
 filters with its ``S`` pinned to the particle's value (zero variance). Resampling, roughening of
-``S`` and the ESS trigger are those of the particle filter.
+``S`` (:func:`pfnav.filters.resampling.resample_and_roughen`, d = 1, with the settings' kernel)
+and the ESS trigger are those of the particle filter.
+
+Heavy-tailed GNSS (``gnss_outlier_prob > 0``): a particle weighs each fix by the model's
+two-component mixture, and its Kalman filter, whose posterior would be a two-component
+mixture too, is collapsed onto the likelier component: a fix the particle reads as an outlier
+(inlier probability < 1/2) leaves its Kalman filter alone. The smoother replays each line's
+filter with the same decisions (recorded on the replay), so it smooths the filter that ran.
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ from pfnav.filters.particle import (
     normalise_log_weights,
 )
 from pfnav.filters.particle_smoother import heaviest_lines
-from pfnav.filters.resampling import RESAMPLER_CODES, draw_ancestors
+from pfnav.filters.resampling import RESAMPLER_CODES, resample_and_roughen
 from pfnav.filters.sequential import FilterResult, SequentialFilter, StepPlan
 from pfnav.models.along_track import (
     N_STATES,
@@ -70,6 +77,8 @@ def rbpf_steps(
     ess_min: float,
     scheme: int,
     rough_k: float,
+    kernel: int,
+    shrink_a: float,
     out_mean: np.ndarray,
     out_std: np.ndarray,
     out_ess: np.ndarray,
@@ -84,6 +93,7 @@ def rbpf_steps(
     res_n: np.ndarray,
     watch_idx: np.ndarray,
     watch_s: np.ndarray,
+    watch_take: np.ndarray,
 ) -> int:
     """Run the RBPF over K prepared steps (particles: ``x`` (N, 6) Kalman means with column
     ``S`` the particle's scale factor, ``p`` (N, 6, 6) covariances). Returns −1 or the step
@@ -92,7 +102,10 @@ def rbpf_steps(
     For the smoother: ``res_slot`` (K, or none) gets each step's resampling slot (−1: none)
     and ``res_idx[slot]`` its ancestors (``res_n[0]`` counts them); on the replay,
     ``watch_s[k, m]`` (or none) gets the scale factor of particle ``watch_idx[k, m]`` after
-    step k — the S path of an ancestral line."""
+    step k — the S path of an ancestral line — and ``watch_take[j, m]`` whether that
+    particle's Kalman filter took fix j (False: read as an outlier). ``kernel`` and
+    ``shrink_a``: the roughening of ``S``
+    (:meth:`~pfnav.filters.particle.ParticleFilterSettings.roughening_kernel`)."""
     dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
 
     n = x.shape[0]
@@ -101,6 +114,8 @@ def rbpf_steps(
     h = np.zeros(N_KF)
     w = np.empty(n)
     n_snap = snap_steps.size
+    n_watch = watch_s.shape[1] if watch_s.shape[0] > 0 else 0
+    rough_cols = np.array([S], dtype=np.int64)
     s_i = 0
     for k in range(dt.size):
         lo = fix_lo[k]
@@ -136,6 +151,9 @@ def rbpf_steps(
                 inc += ll
                 if p_in >= 0.5:  # read as an outlier, the fix leaves the particle's filter alone
                     kf_scalar_update(xi, pi, h, fix_var[lo + j], nu)
+                for mm in range(n_watch):
+                    if watch_idx[k, mm] == i:
+                        watch_take[lo + j, mm] = p_in >= 0.5
             if use_acc[k]:
                 s_new = beta_s * xi[S] + sd_s * rng.standard_normal()
                 kalman_transition(dt[k], theta, s_new, var_a_extra[k], f, q)
@@ -165,7 +183,7 @@ def rbpf_steps(
             out_mean[k, j] = mu
             out_std[k, j] = math.sqrt(max(var, 0.0))
         out_ess[k] = ess
-        for m in range(watch_s.shape[1] if watch_s.shape[0] > 0 else 0):
+        for m in range(n_watch):
             watch_s[k, m] = x[watch_idx[k, m], S]
         if res_slot.size > 0:
             res_slot[k] = -1
@@ -176,25 +194,18 @@ def rbpf_steps(
                 snap_sd[s_i, i] = math.sqrt(max(p[i, 0, 0], 0.0))
             s_i += 1
         if always or ess < ess_min:
-            idx = draw_ancestors(scheme, w, rng)
+            # S alone is sampled (d = 1); the Kalman parts travel with their particle, and
+            # with S known to them (no variance) a jittered S is as consistent as the copy's
+            idx = resample_and_roughen(
+                x, w, rough_cols, scheme, kernel, rough_k, shrink_a, -1, -1, 0.0, rng
+            )
             if res_slot.size > 0:
                 res_slot[k] = res_n[0]
                 res_idx[res_n[0]] = idx
                 res_n[0] += 1
-            x[:, :] = x[idx].copy()
             p[:, :, :] = p[idx].copy()
             logw[:] = -math.log(n)
             out_resampled[k] = True
-            if rough_k > 0.0 and n > 1:
-                lo_s = x[0, S]
-                hi_s = x[0, S]
-                for i in range(n):
-                    lo_s = min(lo_s, x[i, S])
-                    hi_s = max(hi_s, x[i, S])
-                sig = rough_k * (hi_s - lo_s) / n  # Gordon's K·E·N^(−1/d), d = 1
-                if sig > 0.0:
-                    for i in range(n):
-                        x[i, S] += sig * rng.standard_normal()
         else:
             out_resampled[k] = False
     return -1
@@ -207,7 +218,8 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
     ----------
     model : AlongTrackModel
     settings : ParticleFilterSettings
-        Particle count, resampling, roughening (of ``S``) and seed; the proposal settings do
+        Particle count, resampling, roughening (of ``S``, d = 1: Gordon's or Liu–West's as
+        the settings say) and seed; the proposal settings do
         not apply (``S`` is drawn from its transition, the rest is exact).
     smooth : bool
         Keep what :meth:`smoothed` needs (the ancestors of every resampling, the start).
@@ -263,6 +275,7 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             s.ess_threshold * n,
             RESAMPLER_CODES[s.resampler],
             s.roughening,
+            *s.roughening_kernel(),
             *out,
             plan.snap_steps,
             *snaps,
@@ -290,7 +303,7 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             (snap_w, snap_mu, snap_sd),
             self.rng,
             rec,
-            (np.empty((0, 1), np.int64), np.empty((0, 1))),
+            (np.empty((0, 1), np.int64), np.empty((0, 1)), np.empty((0, 1), np.bool_)),
         )
         if self.smooth:
             self._blocks.append((plan, rec[0], rec[1][: int(rec[2][0])].copy()))
@@ -310,22 +323,31 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
 
         Given its line's S path a particle's Kalman filter is exact and linear, so its
         conditional smoother is the Rauch–Tung–Striebel pass of that filter: each line is
-        traced back through the recorded resamplings, its S path read off a replay of the
-        filter (same random stream, the same particles), and the Kalman filter with that S
-        given (:func:`pfnav.filters.kalman.kalman_steps`, ``s_path``) re-run with its
-        smoother. Backward simulation would instead redraw each S path from the transition
-        density, but S moves by ~10⁻⁵ a sample: the lines the filter already carries are the
-        posterior's paths, and their Kalman parts are what smoothing changes. The heaviest
-        lines holding ``weight_share`` of the final weight are used, at most ``lines`` of
-        them (their weights renormalised): the cost is that many Kalman smoothers."""
-        from pfnav.filters.kalman import KalmanFilter  # its smoother, re-run per line
-
+        traced back through the recorded resamplings, its S path and its fix decisions (which
+        fixes its filter took, which it read as outliers) read off a replay of the filter
+        (same random stream, the same particles), and the Kalman filter with that S given and
+        those fixes taken (:func:`pfnav.filters.kalman.kalman_steps`, ``s_path`` and
+        ``fix_take``) re-run with its smoother: the line's filter is the particle's, bit for
+        bit up to rounding, so the smoother smooths the filter that ran, outlier model
+        included. (The decisions stay the forward filter's: a fix read as an outlier on the
+        way forward is not reconsidered in the light of later data.) Backward simulation would
+        instead redraw each S path from the transition density, but S moves by ~10⁻⁵ a
+        sample: the lines the filter already carries are the posterior's paths, and their
+        Kalman parts are what smoothing changes. The heaviest lines holding ``weight_share``
+        of the final weight are used, at most ``lines`` of them (their weights
+        renormalised): the cost is that many Kalman smoothers."""
         if not self.smooth:
             raise ValueError("the filter was not built with smooth=True")
+        if sum(b[0].t.size for b in self._blocks) == 0:
+            return np.empty((0, N_STATES)), np.empty((0, N_STATES))
+        s_path, take, w_line = self._lines(lines, weight_share)
+        return self._mixed_line_smoothers(s_path, take, w_line)
+
+    def _lines(self, lines: int, weight_share: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The heaviest final particles' lines: their S paths (K, m), which fixes their Kalman
+        filters took (F, m) and their renormalised final weights (m,)."""
         plans = [b[0] for b in self._blocks]
         k = sum(pl.t.size for pl in plans)
-        if k == 0:
-            return np.empty((0, N_STATES)), np.empty((0, N_STATES))
         chosen, w_line = heaviest_lines(self.logw, lines, weight_share)
         m = chosen.size
         # each line's particle at every output (a step's output comes before its resampling)
@@ -344,19 +366,21 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             watch[r] = cur
             hi = r
         watch[:hi] = cur
-        # the replay, reading the lines' S paths
+        # the replay, reading the lines' S paths and fix decisions
         x, p, logw, gnss_state, rng_state = (
             c.copy() if isinstance(c, np.ndarray) else c for c in self._start
         )
         rng = np.random.default_rng()
         rng.bit_generator.state = rng_state
         s_path = np.empty((k, m))
+        take = np.ones((sum(pl.fix_t.size for pl in plans), m), dtype=np.bool_)
         none = (np.empty(0, np.int64), np.empty((0, 1), np.int64), np.zeros(1, np.int64))
+        f0 = 0
         for pl, k0 in zip(plans, self._offsets(), strict=True):
-            kb = pl.t.size
+            kb, nf = pl.t.size, pl.fix_t.size
             out = (np.empty((kb, N_STATES)), np.empty((kb, N_STATES)), np.empty(kb),
                    np.zeros(kb, dtype=np.bool_))  # fmt: skip
-            watch_b = (watch[k0 : k0 + kb], s_path[k0 : k0 + kb])
+            watch_b = (watch[k0 : k0 + kb], s_path[k0 : k0 + kb], take[f0 : f0 + nf])
             ns = pl.snap_steps.size
             snaps = (
                 np.empty((ns, self.settings.particles)),
@@ -364,15 +388,31 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
                 np.empty((ns, self.settings.particles)),
             )
             self._kernel((x, p, logw, gnss_state), pl, out, snaps, rng, none, watch_b)
-        # each line's Kalman smoother, and their mixture
+            f0 += nf
+        return s_path, take, w_line
+
+    def _line_filter(self, s_path: np.ndarray, take: np.ndarray | None):
+        """One line's Kalman filter (with its smoother's records) run forward over every
+        block: S given as ``s_path`` (K,), the fixes flagged in ``take`` (F,) taken (None:
+        every fix)."""
+        from pfnav.filters.kalman import KalmanFilter  # its smoother, re-run per line
+
+        kf = KalmanFilter(self.model, "ekf", d0=self.d_mean, v0=self.v_mean, smooth=True)
+        kf.s_path = s_path
+        kf.fix_take = take
+        for b in self._blocks:
+            kf._run(b[0])
+        return kf
+
+    def _mixed_line_smoothers(
+        self, s_path: np.ndarray, take: np.ndarray | None, w_line: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Each line's Kalman smoother, and their mixture by ``w_line``."""
         # the mixture's moments accumulated line by line about the first line's mean (no
         # cancellation, and no line's moments kept: an hour's would be ~30 MB a line)
         mean = var = ref = None
-        for j in range(m):
-            kf = KalmanFilter(self.model, "ekf", d0=self.d_mean, v0=self.v_mean, smooth=True)
-            kf.s_path = s_path[:, j]
-            for pl in plans:
-                kf._run(pl)
+        for j in range(w_line.size):
+            kf = self._line_filter(s_path[:, j], None if take is None else take[:, j])
             mu, sd = kf.smoothed()
             del kf  # its records go before the next line's
             if ref is None:
