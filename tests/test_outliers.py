@@ -158,9 +158,10 @@ def test_rbpf_line_replay_is_its_particle_under_the_outlier_mixture(heavy_tail_r
 def test_rbpf_smoother_on_heavy_tails_sits_with_the_pf_smoother(heavy_tail_run):
     """On the heavy-tail scenario the RBPF's smoother, with the outlier model, is as close to
     the truth as the PF's and well inside the forward error (seed 3: RMSE 0.92 m smoothed,
-    the PF's 0.86 m, forward 1.63 m). Replaying every fix moves it by little here — the
-    Kalman filter's GNSS-error state soaks up most of an outlier taken as a fix — but it is
-    then not the smoother of the filter that ran (the test above)."""
+    the PF's 0.86 m, forward 1.63 m). Replaying every fix, as before #22, moves it by little
+    on this short run (the Kalman filter's GNSS-error state soaks up most of an outlier taken
+    as a fix) but is not the smoother of the filter that ran (the test above); over 20 seeds
+    of the full scenario it cost 11 % (RMSE 1.90 m against 1.71 m, the PF's 1.71 m)."""
     sim, rb, res, pf, res_pf = heavy_tail_run
     d = sim.truth["d"]
     mean, std = rb.smoothed()
