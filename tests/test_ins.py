@@ -5,6 +5,7 @@ and the EKF / RBPF on simulated 3-D drives with outages, ZUPT and the non-holono
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ import pytest
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage
 from pfnav.models.strapdown import (
+    ATT,
     StrapdownModel,
     apply_correction,
     corrected_imu,
@@ -19,7 +21,10 @@ from pfnav.models.strapdown import (
     gnss_rows,
     ned_difference,
     nhc_rows,
+    propagate_with,
+    repair_covariance,
     scalar_update,
+    variance_floor,
 )
 from pfnav.nav.mechanization import mechanize_step, q_from_euler, q_mul
 from pfnav.pipeline.filtering import run_ins
@@ -151,24 +156,132 @@ def test_sequential_scalar_updates_equal_the_batch_kalman_update():
     assert abs(ll - ll_joint) < 1e-9
 
 
-def test_scalar_update_is_exactly_symmetric_and_equals_the_joseph_form():
-    # the update an error-state filter makes thousands of times an hour: against the Joseph
-    # form (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ, written out here, on an ill-conditioned P
+def _exact(m) -> list:
+    return [[Fraction(float(v)) for v in row] for row in np.atleast_2d(m)]
+
+
+def _exact_update(p: np.ndarray, h: np.ndarray, r: float) -> np.ndarray:
+    """P − P h hᵀ P / (hᵀPh + r) in exact rational arithmetic from the float64 inputs (every
+    form of the update is this one in exact arithmetic), rounded once at the end."""
+    n = h.size
+    pe, he, re = _exact(p), [Fraction(float(v)) for v in h], Fraction(float(r))
+    ph = [sum(pe[i][j] * he[j] for j in range(n)) for i in range(n)]
+    s = re + sum(he[i] * ph[i] for i in range(n))
+    return np.array([[float(pe[i][j] - ph[i] * ph[j] / s) for j in range(n)] for i in range(n)])
+
+
+def _exactly_positive_definite(p: np.ndarray) -> bool:
+    """Gaussian elimination in rationals: every pivot of the float64 matrix as stored > 0."""
+    a = _exact(p)
+    n = len(a)
+    for k in range(n):
+        if a[k][k] <= 0:
+            return False
+        for i in range(k + 1, n):
+            f = a[i][k] / a[k][k]
+            for j in range(k + 1, n):
+                a[i][j] -= f * a[k][j]
+    return True
+
+
+def _ill_conditioned(rng, n=21) -> np.ndarray:
+    # eigenvalues 1e-12 ... 1e4: a fresh filter's metres beside a settled attitude's µrad²
+    u, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    p = u @ np.diag(np.logspace(-12, 4, n)) @ u.T
+    return 0.5 * (p + p.T)
+
+
+def test_scalar_update_equals_the_exact_update_on_an_ill_conditioned_p():
+    # against the update in exact rational arithmetic, to a few rounding units of ‖P‖
+    # (eps·‖P‖ = 2e-12 here: below every eigenvalue but the smallest, so a wrong gain, a
+    # dropped term or a half-done mirror fails it), for r from 1 down to 1e-12
     rng = np.random.default_rng(11)
-    u, _ = np.linalg.qr(rng.normal(size=(21, 21)))
-    p = u @ np.diag(np.logspace(-10, 4, 21)) @ u.T
-    p = 0.5 * (p + p.T)
-    pp = p.copy()
-    for _ in range(50):
+    p = _ill_conditioned(rng)
+    assert _exactly_positive_definite(p)
+    tol = 4.0 * np.finfo(float).eps * np.abs(p).max()
+    for r in (1.0, 1e-4, 1e-8, 1e-10, 1e-12):
         h = rng.normal(size=21)
-        r = float(rng.uniform(1e-4, 1.0))
-        joseph_p = pp.copy()
-        scalar_update(pp, np.zeros(21), h, float(rng.normal()), r)
-        k = joseph_p @ h / (h @ joseph_p @ h + r)
-        a = np.eye(21) - np.outer(k, h)
-        joseph = a @ joseph_p @ a.T + r * np.outer(k, k)
+        h[rng.uniform(size=21) < 0.5] = 0.0  # rows are sparse, and the kernel skips zeros
+        x = np.zeros(21)
+        pp = p.copy()
+        nu, s = scalar_update(pp, x, h, 0.7, r)
         assert np.array_equal(pp, pp.T)
-        np.testing.assert_allclose(pp, joseph, rtol=1e-6, atol=1e-9 * np.abs(joseph).max())
+        ref = _exact_update(p, h, r)
+        np.testing.assert_array_less(np.abs(pp - ref), tol, err_msg=f"r = {r}")
+        assert s == pytest.approx(h @ p @ h + r, rel=1e-12)
+        np.testing.assert_allclose(x, p @ h / s * 0.7, rtol=0, atol=1e-12 * np.abs(x).max())
+        assert _exactly_positive_definite(pp), r
+    # the same check catches a plausible slip: the gain's denominator without r
+    pp = p.copy()
+    h = rng.normal(size=21)
+    ph = p @ h
+    slip = p - np.outer(ph, ph) / (h @ ph)
+    assert np.abs(slip - _exact_update(pp, h, 1e-8)).max() > tol
+
+
+def test_covariance_stays_symmetric_positive_definite_over_thousands_of_tiny_r_updates():
+    # 3000 updates with r of 1e-14 ... 1e-8 (far below hᵀPh ~ 1e4) between propagations, on
+    # an ill-conditioned P: exactly symmetric after every one, positive definite (float
+    # Cholesky after every one; exact rational pivots every 300)
+    rng = np.random.default_rng(2)
+    n = 21
+    p = _ill_conditioned(rng, n)
+    phi = np.eye(n) + 0.01 * rng.normal(size=(n, n)) * (rng.uniform(size=(n, n)) < 0.1)
+    x = np.zeros(n)
+    for it in range(3000):
+        h = np.zeros(n)
+        if it % 3 == 0:
+            h[rng.integers(n)] = 1.0
+        else:
+            mask = rng.uniform(size=n) < 0.3
+            h[mask] = rng.normal(size=int(mask.sum()))
+        if not h.any():
+            continue
+        scalar_update(p, x, h, 0.0, 10.0 ** rng.uniform(-14, -8))
+        if it % 10 == 9:
+            propagate_with(p, phi, np.full(n, 1e-14))
+        assert np.array_equal(p, p.T), it
+        np.linalg.cholesky(p)
+        if it % 300 == 299:
+            assert _exactly_positive_definite(p), it
+
+
+def test_a_covariance_made_indefinite_is_raised_to_its_floor_never_zeroed():
+    # the repair the kernel applies after each propagation: a P that is fine is left alone;
+    # one rounding has made indefinite (a negative variance, or a combination below zero) is
+    # rebuilt with every direction at least its floor — no state becomes "perfectly known"
+    model = StrapdownModel(gnss_gm_sigma_m=2.0, time_offset=True)
+    n, theta = model.n_states, model.theta()
+    floor = variance_floor(n, theta)
+    assert np.all(floor > 0)
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(n, n))
+    good = a @ a.T * 1e-2 + np.diag(floor * 10)
+    p = good.copy()
+    assert repair_covariance(p, floor, np.zeros((n, n))) == 0
+    assert np.array_equal(p, good)
+    # a negative variance (rounding's, of a nearly decoupled state): raised to its floor's
+    # level, and the rest of P left as it was
+    bad = good.copy()
+    bad[ATT + 2, :] *= 1e-9
+    bad[:, ATT + 2] *= 1e-9
+    bad[ATT + 2, ATT + 2] = -1e-12
+    p = bad.copy()
+    assert repair_covariance(p, floor, np.zeros((n, n))) == 1
+    assert floor[ATT + 2] <= p[ATT + 2, ATT + 2] < 3.0 * floor[ATT + 2]
+    keep = [i for i in range(n) if i != ATT + 2]
+    np.testing.assert_allclose(p[np.ix_(keep, keep)], bad[np.ix_(keep, keep)], rtol=1e-9)
+    # a pair whose correlation passed 1 (a combination with negative variance): every
+    # direction of the rebuilt P at least twice the floor, and it passes the test again
+    bad = good.copy()
+    bad[0, 1] = bad[1, 0] = 1.01 * math.sqrt(bad[0, 0] * bad[1, 1])
+    p = bad.copy()
+    assert repair_covariance(p, floor, np.zeros((n, n))) == 1
+    assert np.array_equal(p, p.T)
+    lam = np.linalg.eigvalsh(p / np.sqrt(np.outer(floor, floor)))
+    assert lam.min() > 1.99
+    assert repair_covariance(p.copy(), floor, np.zeros((n, n))) == 0
+    assert np.all(np.diag(p) >= floor)
 
 
 def test_joint_innovation_likelihood_is_the_gaussians():

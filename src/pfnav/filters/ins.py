@@ -50,7 +50,9 @@ from pfnav.models.strapdown import (
     nhc_rows,
     propagate_covariance,
     propagate_with,
+    repair_covariance,
     scalar_update,
+    variance_floor,
 )
 from pfnav.nav.earth import earth_rate_ned, radii
 from pfnav.nav.mechanization import euler_from_q, mechanize_step, q_from_rotvec, q_mul, q_to_dcm
@@ -71,7 +73,7 @@ OPT_ZUPT_MAX_SPEED = 11  # m/s: a standstill the IMU reports is believed only be
 OPT_JITTER_MIN = 12  # rad: the heading jitter's floor (a collapsed cloud keeps exploring)
 OPT_COV_EVERY = 13  # propagate the covariances every this many samples (and before updates)
 N_COUNTS = 6
-COUNT_FLOORED = 4  # variances floored (rounding drove them below zero)
+COUNT_FLOORED = 4  # covariances repaired (rounding made them indefinite: repair_covariance)
 COUNT_NONFINITE = 5  # the IMU sample at which a navigator's state turned non-finite
 N_OPT = 14
 
@@ -140,22 +142,6 @@ def _finite_state(q: np.ndarray, vel: np.ndarray, llh: np.ndarray) -> bool:
         if not (math.isfinite(vel[a]) and math.isfinite(llh[a]) and math.isfinite(q[a])):
             return False
     return math.isfinite(q[3])
-
-
-@njit(cache=True)
-def _floor_variances(p: np.ndarray) -> int:
-    """Variances rounding has driven below zero: each such state is decoupled (its row and
-    column zeroed) and its variance set to zero, which keeps P positive semi-definite. Returns
-    how many; the run reports the total (``covariance_floors``), which should stay 0."""
-    n = p.shape[0]
-    bad = 0
-    for i in range(n):
-        if p[i, i] < 0.0:
-            bad += 1
-            for j in range(n):
-                p[i, j] = 0.0
-                p[j, i] = 0.0
-    return bad
 
 
 @njit(cache=True, nogil=True)
@@ -245,6 +231,8 @@ def ins_bank_run(
     counts = np.zeros(N_COUNTS, np.int64)
     counts[COUNT_NONFINITE] = -1
     x = np.zeros(n)
+    p_floor = variance_floor(n, theta)
+    p_work = np.zeros((n, n))
     rejected = np.zeros(n_p, np.int64)
     wbuf = np.empty(n_p)
     w_sum = np.zeros((n_p, 3))
@@ -324,7 +312,7 @@ def ins_bank_run(
                             dt_acc,
                             theta,
                         )
-                    counts[COUNT_FLOORED] += _floor_variances(p[i])
+                    counts[COUNT_FLOORED] += repair_covariance(p[i], p_floor, p_work)
                 w_acc[:, :] = 0.0
                 f_acc[:, :] = 0.0
                 dt_acc = 0.0

@@ -23,8 +23,11 @@ filters read road grade and turns into S and, once there, amplify it: on drive07
 GNSS updates are linear; with ``gate > 0`` a fix whose normalised innovation squared exceeds
 ``gate`` is rejected and counted (the Kalman filters' answer to GNSS outliers, where the
 particle filter uses a heavy-tailed likelihood).
-Covariance updates use the Joseph form, which stays symmetric and positive semi-definite with
-the accelerometer's tiny noise at 100 Hz.
+The EKF's covariance updates (GNSS fixes, and the accelerometer's linearised row) use the
+Joseph form ``(I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ`` (:func:`kf_scalar_update`), which stays
+symmetric and positive semi-definite with the accelerometer's tiny noise at 100 Hz. The UKF's
+accelerometer update is the unscented form ``P − k P_yy kᵀ`` (its fixes are linear and take
+the Joseph form); its sigma points' factorisation counts any negative pivot it meets.
 """
 
 from __future__ import annotations

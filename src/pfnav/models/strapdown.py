@@ -387,11 +387,17 @@ def scalar_update(
     p: np.ndarray, x: np.ndarray, h: np.ndarray, dz: float, r: float
 ) -> tuple[float, float]:
     """Sequential scalar Kalman update of the error state ``x`` and ``p`` in place with the
-    row ``h``, the measured-minus-… ``dz`` = z_predicted − z_measured and noise variance
-    ``r``. Returns the innovation ``ν = dz − h·x`` and its variance ``s`` (for the weights and
-    the gate). ``P ← P − (P h)(P h)ᵀ/s``, each pair computed once and mirrored, so P stays
-    exactly symmetric (rounding cannot split P[i, j] from P[j, i]); a variance rounding takes
-    below zero is caught and counted where the covariance is next propagated."""
+    row ``h``, ``dz`` = z_predicted − z_measured and noise variance ``r`` (> 0). Returns the
+    innovation ``ν = dz − h·x`` and its variance ``s = hᵀPh + r`` (for the weights and the
+    gate).
+
+    P is updated in the Joseph form ``P ← (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ`` with
+    ``k = P h / s``, evaluated as products in O(n²): ``M = P − k (P h)ᵀ``, ``m = M h``,
+    ``P ← M − m kᵀ + r k kᵀ``, then mirrored (each pair averaged), so P stays exactly
+    symmetric. Unlike ``P − (P h)(P h)ᵀ/s`` — equal in exact arithmetic — the rounding of
+    ``M`` enters the measured direction only multiplied by ``r/s``: a precise measurement of a
+    poorly known state (r ≪ hᵀPh, RTK fixes on a fresh filter) cannot drive a variance
+    negative."""
     n = x.size
     ph = np.zeros(n)
     for i in range(n):
@@ -404,14 +410,115 @@ def scalar_update(
     for i in range(n):
         s += h[i] * ph[i]
         nu -= h[i] * x[i]
+    k = ph / s
     for i in range(n):
-        k = ph[i] / s
-        x[i] += k * nu
+        x[i] += k[i] * nu
+    # M = (I − k hᵀ) P, then m = M h: both kept as computed (not simplified to k r), which is
+    # what makes the product form robust
+    mm = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            mm[i, j] = p[i, j] - k[i] * ph[j]
+    m = np.zeros(n)
+    for j in range(n):
+        hj = h[j]
+        if hj != 0.0:
+            for i in range(n):
+                m[i] += mm[i, j] * hj
+    for i in range(n):
         for j in range(i + 1):
-            v = p[i, j] - k * ph[j]
+            a = mm[i, j] - m[i] * k[j] + r * k[i] * k[j]
+            b = mm[j, i] - m[j] * k[i] + r * k[j] * k[i]
+            v = 0.5 * (a + b)
             p[i, j] = v
             p[j, i] = v
     return nu, s
+
+
+@njit(cache=True)
+def variance_floor(n: int, theta: np.ndarray) -> np.ndarray:
+    """The smallest variance the filter may claim for each of the ``n`` error states, tied
+    to the state's scale: 10⁻⁴ m, m/s for position and velocity, 10⁻⁶ rad for attitude, 10⁻⁴ of
+    the prior σ for the sensor errors and the GNSS error, 10⁻⁶ s for the time offset (each
+    squared). Far below what any fix or constraint can teach (RTK fixes say 1 cm); used only
+    to repair a covariance rounding has made indefinite (:func:`repair_covariance`)."""
+    f = np.empty(n)
+    for i in range(3):
+        f[P_ + i] = 1e-4**2
+        f[V_ + i] = 1e-4**2
+        f[ATT + i] = 1e-6**2
+        f[BA + i] = (1e-4 * theta[TH_BA_SIGMA]) ** 2
+        f[BG + i] = (1e-4 * theta[TH_BG_SIGMA]) ** 2
+        if has_scale_factors(n):
+            f[SA + i] = (1e-4 * theta[TH_SA_SIGMA]) ** 2
+            f[SG + i] = (1e-4 * theta[TH_SG_SIGMA]) ** 2
+    ie = gnss_error_index(n)
+    if ie >= 0:
+        for i in range(3):
+            sig = theta[TH_GNSS_GM_SIGMA] * (theta[TH_GNSS_GM_VFACTOR] if i == 2 else 1.0)
+            f[ie + i] = (1e-4 * sig) ** 2
+    it = time_offset_index(n)
+    if it >= 0:
+        f[it] = 1e-6**2
+    for i in range(n):
+        if not f[i] > 0.0:
+            f[i] = 1e-30  # a state whose prior σ is zero still gets no zero variance
+    return f
+
+
+@njit(cache=True)
+def repair_covariance(p: np.ndarray, floor: np.ndarray, work: np.ndarray) -> int:
+    """Make P (n, n) symmetric and at least ``floor`` in every direction, in place; returns
+    1 if it had to be changed beyond symmetrising, else 0.
+
+    With ``D = diag(floor)`` the test is whether ``D^{-1/2} P D^{-1/2} − I`` is positive
+    semi-definite (a Cholesky factorisation in ``work``, n × n, which fails otherwise): that
+    is ``xᵀPx ≥ xᵀDx`` for every x. If it fails, the scaled matrix's eigenvalues below 2 are
+    raised to 2 and P rebuilt (twice the floor, so that the rebuilt P, rounded, passes the
+    test again): no variance, and no combination of states, is ever claimed better known
+    than its floor (:func:`variance_floor`) — a repaired state is never counted as perfectly
+    known."""
+    n = p.shape[0]
+    for i in range(n):
+        for j in range(i):
+            v = 0.5 * (p[i, j] + p[j, i])
+            p[i, j] = v
+            p[j, i] = v
+    ok = True
+    for i in range(n):
+        if not math.isfinite(p[i, i]):
+            return 0  # a non-finite state is caught and reported by the run, not here
+    for j in range(n):
+        sj = math.sqrt(floor[j])
+        v = p[j, j] / floor[j] - 1.0
+        for m in range(j):
+            v -= work[j, m] * work[j, m]
+        if v <= 0.0:
+            ok = False
+            break
+        d = math.sqrt(v)
+        work[j, j] = d
+        for i in range(j + 1, n):
+            w = p[i, j] / (math.sqrt(floor[i]) * sj)
+            for m in range(j):
+                w -= work[i, m] * work[j, m]
+            work[i, j] = w / d
+    if ok:
+        return 0
+    sc = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            sc[i, j] = p[i, j] / math.sqrt(floor[i] * floor[j])
+    lam, vec = np.linalg.eigh(sc)
+    for a in range(n):
+        lam[a] = max(lam[a], 2.0)
+    rebuilt = (vec * lam) @ vec.T
+    for i in range(n):
+        for j in range(i + 1):
+            v = 0.5 * (rebuilt[i, j] + rebuilt[j, i]) * math.sqrt(floor[i] * floor[j])
+            p[i, j] = v
+            p[j, i] = v
+    return 1
 
 
 @njit(cache=True)
