@@ -188,7 +188,8 @@ def ins_bank_run(
 
     Returns the output times' indices, the weighted mean position (llh), velocity (NED),
     roll-pitch-yaw, biases, the standard deviations of the 15 core error states (including
-    the spread between particles), the ESS, and counts (GNSS used, rejected, resamplings).
+    the spread between particles), the ESS, counts (GNSS used, rejected, resamplings, …),
+    the time offset's mean and the north–east position covariance [m²] (likewise).
 
     For the smoother (the EKF, N = 1; ``rec_p`` with rows, else none is kept) each covariance
     propagation is recorded as it starts: P before it, Φ and the diagonal of Q, the sample,
@@ -224,6 +225,7 @@ def ins_bank_run(
     o_ba = np.empty((n_out, 3))
     o_bg = np.empty((n_out, 3))
     o_std = np.empty((n_out, N_OUT_STD))
+    o_cne = np.empty(n_out)
     o_ess = np.empty(n_out)
     o_tau = np.empty(n_out)
     # gnss used, gnss rejected, resamplings, gate releases, variances floored, the sample at
@@ -504,6 +506,7 @@ def ins_bank_run(
                 o_ba,
                 o_bg,
                 o_std,
+                o_cne,
             )
             # the ESS of the weights now: the constraints and standstill updates move them
             # between fixes too (the resampling decision is taken at fixes)
@@ -527,6 +530,7 @@ def ins_bank_run(
         o_ess[:o],
         counts,
         o_tau[:o],
+        o_cne[:o],
     )
 
 
@@ -567,9 +571,10 @@ def _turn_heading(q: np.ndarray, vel: np.ndarray, dpsi: float) -> None:
 
 @njit(cache=True)
 def _output(
-    o, k, q, vel, llh, ba, bg, p, logw, wbuf, o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std
+    o, k, q, vel, llh, ba, bg, p, logw, wbuf, o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std, o_cne
 ):
-    """Weighted means and standard deviations (within-filter plus between-particle)."""
+    """Weighted means and standard deviations (within-filter plus between-particle), and
+    the north–east position covariance [m²] the same way (for the 2-D 95 % region)."""
     n_p = q.shape[0]
     if n_p == 1:
         wbuf[0] = 1.0
@@ -590,6 +595,7 @@ def _output(
     rp = np.zeros(2)
     cy, sy = 0.0, 0.0
     var = np.zeros(N_OUT_STD)
+    cne = 0.0
     for i in range(n_p):
         wi = wbuf[i]
         d = ned_difference(llh[i], ref)
@@ -605,6 +611,7 @@ def _output(
         sy += wi * math.sin(y)
         for a in range(N_OUT_STD):
             var[a] += wi * p[i, a, a]
+        cne += wi * p[i, 0, 1]
     yaw = math.atan2(sy, cy)
     # between-particle spread
     for i in range(n_p):
@@ -615,6 +622,7 @@ def _output(
             var[3 + a] += wi * (vel[i, a] - mean_v[a]) ** 2
             var[9 + a] += wi * (ba[i, a] - mean_ba[a]) ** 2
             var[12 + a] += wi * (bg[i, a] - mean_bg[a]) ** 2
+        cne += wi * (d[0] - mean_ned[0]) * (d[1] - mean_ned[1])
         var[ATT + 2] += wi * wrap_pi(euler_from_q(q[i])[2] - yaw) ** 2
     # back to geodetic about the reference navigator
     rn, re = radii(ref[0])
@@ -630,6 +638,7 @@ def _output(
     o_rpy[o, 2] = yaw
     for a in range(N_OUT_STD):
         o_std[o, a] = math.sqrt(max(var[a], 0.0))
+    o_cne[o] = cne
 
 
 def line_records(
@@ -675,6 +684,7 @@ def ins_rts_backward(
     sm_before: np.ndarray,
     var_before: np.ndarray,
     sm_pre: np.ndarray,
+    cne_before: np.ndarray,
 ) -> None:
     """The Rauch–Tung–Striebel pass of the closed-loop error-state EKF over its recorded
     covariance propagations, last to first.
@@ -685,7 +695,8 @@ def ins_rts_backward(
     there), and the smoothed error at the node before the propagation is C (eˢ + δuᵢ),
     C = P⁺ Φᵀ (P⁻)⁺, with Pˢ = P⁺ + C (Pˢ − P⁻) Cᵀ, P⁻ = Φ P⁺ Φᵀ + Q. Fills, per record,
     ``sm_before`` and ``var_before`` (the smoothed error and its variances at the node before
-    it) and ``sm_pre`` (the smoothed error about the nominal just before the updates)."""
+    it), ``sm_pre`` (the smoothed error about the nominal just before the updates) and
+    ``cne_before`` (the smoothed north–east position covariance at the node before it)."""
     n_rec, n = rec_qd.shape
     e = np.zeros(n)
     ps = p_end.copy()
@@ -704,3 +715,4 @@ def ins_rts_backward(
         sm_before[i] = e
         for a in range(n):
             var_before[i, a] = max(ps[a, a], 0.0)
+        cne_before[i] = ps[0, 1]

@@ -243,7 +243,7 @@ def filter_ins(
     lines = line_records(s.fixes.t.size if start is not None else 0, n_p, jk, jd)
     label = "3-D EKF" if n_p == 1 else f"3-D RBPF, {n_p} navigators"
     res = _kernel(s, rec, lines, label)
-    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau = res
+    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau, cov_ne = res
     if counts[COUNT_NONFINITE] >= 0:
         k_bad = int(counts[COUNT_NONFINITE])
         raise FilterDegeneracyError(
@@ -261,7 +261,19 @@ def filter_ins(
     info = {**s.info, "time_offset_s": float(tau[-1]) if s.time_offset_state else None}
     offset = tau if s.time_offset_state else None
     sol = InsSolution(
-        s.t[idx], llh, vel, rpy, ba, bg, sd_out, ess, kernel_counts, s.k0, info, offset
+        s.t[idx],
+        llh,
+        vel,
+        rpy,
+        ba,
+        bg,
+        sd_out,
+        ess,
+        kernel_counts,
+        s.k0,
+        info,
+        offset,
+        cov_ne=cov_ne,
     )
     if smooth and n_p == 1:
         m = int(rec[5][0])
@@ -360,6 +372,10 @@ def _mixture(fwd: InsSolution, sols: list[InsSolution], w: np.ndarray) -> InsSol
     )
     std = np.sqrt(sum(wi * sol.std**2 for wi, sol in zip(w, sols, strict=True)))
     std[:, :15] = np.sqrt(var)
+    cov_ne = sum(
+        wi * (sol.cov_ne + (x[:, 0] - mean[:, 0]) * (x[:, 1] - mean[:, 1]))
+        for wi, x, sol in zip(w, parts, sols, strict=True)
+    )
     llh = np.column_stack([
         ref.llh[:, 0] + mean[:, 0] / (r_n + h0),
         ref.llh[:, 1] + mean[:, 1] / ((r_e + h0) * np.cos(ref.llh[:, 0])),
@@ -375,6 +391,7 @@ def _mixture(fwd: InsSolution, sols: list[InsSolution], w: np.ndarray) -> InsSol
         bias_gyro=mean[:, 12:15],
         std=std,
         ess=np.ones(fwd.t.size),
+        cov_ne=cov_ne,
         smoothed=None,
     )
 
@@ -394,21 +411,26 @@ def _smoothed_ins(fwd: InsSolution, idx: np.ndarray, rec: list, p_end: np.ndarra
     rec_p, rec_phi, rec_qd, rec_du, rec_k = rec
     n_rec, n = rec_qd.shape
     before, var_before, pre = (np.empty((n_rec, n)) for _ in range(3))
-    ins_rts_backward(rec_p, rec_phi, rec_qd, rec_du, p_end, before, var_before, pre)
+    cne_before = np.empty(n_rec)
+    ins_rts_backward(rec_p, rec_phi, rec_qd, rec_du, p_end, before, var_before, pre, cne_before)
     # after propagation i's updates: the node before propagation i + 1 (the last: the end)
     post = np.vstack([before[1:], np.zeros((1, n))])
     var_post = np.vstack([var_before[1:], np.diag(p_end)[None, :]])
+    cne_post = np.append(cne_before[1:], p_end[0, 1])
     i = np.searchsorted(rec_k, idx, side="right") - 1
     e = np.empty((idx.size, n))
     var = np.empty((idx.size, n))
     first = i < 0  # the start, before any propagation
-    e[first], var[first] = before[0], var_before[0]
+    cne = np.empty(idx.size)
+    e[first], var[first], cne[first] = before[0], var_before[0], cne_before[0]
     j = np.clip(i, 0, n_rec - 1)
     nxt = np.minimum(j + 1, n_rec - 1)
     span = np.maximum(rec_k[nxt] - rec_k[j], 1)
     w = np.where(nxt > j, (idx - rec_k[j]) / span, 0.0)[:, None]
     e[~first] = (post[j] + w * (pre[nxt] - post[j]))[~first]
     var[~first] = (var_post[j] + w * (var_post[nxt] - var_post[j]))[~first]
+    w1 = w[:, 0]
+    cne[~first] = (cne_post[j] + w1 * (cne_post[nxt] - cne_post[j]))[~first]
     # truth = estimate − error, as the filter feeds its own estimates back
     llh = fwd.llh.copy()
     r_n, r_e = radii_array(llh[:, 0])
@@ -427,6 +449,7 @@ def _smoothed_ins(fwd: InsSolution, idx: np.ndarray, rec: list, p_end: np.ndarra
         bias_gyro=fwd.bias_gyro - e[:, 12:15],
         std=std,
         ess=np.ones(idx.size),
+        cov_ne=cne,
     )
 
 

@@ -1,11 +1,14 @@
 """The score stage: a run against its truth, for both models, in one vocabulary — the error
 over time (``position_error`` says which: "along-track" for the 1-D model, "horizontal" for
 the 3-D one), its RMS (``rmse_position_m``, ``rmse_velocity_mps``), the share of samples inside
-the filter's own 95 % region (``coverage_95_position``), the fixes alone against the fusion on
-the same fixes (``rmse_gnss_only_m``, ``rmse_position_at_fixes_m``), and each outage's drift,
-largest error and recovery (:func:`pfnav.evaluate.outages.outage_metrics`)."""
+the filter's own 95 % region (``coverage_95_position``: ±1.96σ along the track; in 3-D the
+χ²₂ ellipse of the north–east covariance, :func:`inside_95_h`), the fixes alone against the
+fusion on the same fixes (``rmse_gnss_only_m``, ``rmse_position_at_fixes_m``), and each
+outage's drift, largest error and recovery (:func:`pfnav.evaluate.outages.outage_metrics`)."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -16,7 +19,59 @@ from pfnav.nav.earth import radii_array
 from pfnav.pipeline.types import Fixes3D, FusionRun, InsSolution
 
 R95_PER_SIGMA = float(np.sqrt(-2.0 * np.log(0.05)))  # √χ²₂(0.95) = 2.448: the 95 % circle
+CHI2_2_95 = -2.0 * math.log(0.05)  # χ²₂(0.95) = 5.991: the 2-D Gaussian's 95 % ellipse
 Z95 = 1.959964  # the 95 % interval of a normal variable: ±1.96σ
+
+
+def inside_95_h(
+    e_n: np.ndarray, e_e: np.ndarray, var_n: np.ndarray, var_e: np.ndarray, cov_ne: np.ndarray
+) -> np.ndarray:
+    """Whether each horizontal error (north, east [m]) lies in the filter's own 95 % region:
+    the ellipse ``eᵀ P⁻¹ e ≤ χ²₂(0.95) = 5.991`` of its 2 × 2 north–east covariance P
+    (variances and covariance [m²]). A singular P holds only a zero error."""
+    det = var_n * var_e - cov_ne**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = (var_e * e_n**2 - 2.0 * cov_ne * e_n * e_e + var_n * e_e**2) / det
+    return np.where(det > 0.0, q <= CHI2_2_95, (e_n == 0.0) & (e_e == 0.0))
+
+
+def radius_95_h(var_n: np.ndarray, var_e: np.ndarray, cov_ne: np.ndarray) -> np.ndarray:
+    """The radius [m] of the circle about the estimate that holds 95 % of its 2-D Gaussian
+    (north–east variances and covariance [m²]): the scalar bound on the horizontal error
+    |e| that the report draws. It lies between 1.96 √λ_max (all the spread along one axis)
+    and 2.448 √λ (a round Gaussian of variance λ per axis). With eigenvalues λ₁ ≥ λ₂ of P,
+    ``P(|e| ≤ ρ) = 1/(2π √(λ₁λ₂)) ∫₀^{2π} (1 − exp(−ρ² a(θ)/2)) / a(θ) dθ``, with
+    ``a(θ) = cos²θ/λ₁ + sin²θ/λ₂``, by the trapezoid rule (periodic: exponentially accurate)
+    and bisection on ρ."""
+    var_n, var_e, cov_ne = np.broadcast_arrays(
+        *(np.asarray(v, float) for v in (var_n, var_e, cov_ne))
+    )
+    mid = 0.5 * (var_n + var_e)
+    half = np.sqrt((0.5 * (var_n - var_e)) ** 2 + cov_ne**2)
+    l1 = np.maximum(mid + half, 0.0)
+    l2 = np.maximum(mid - half, 0.0)
+    out = np.full(l1.shape, np.nan)
+    ok = np.isfinite(l1) & np.isfinite(l2)
+    out[ok & (l1 == 0.0)] = 0.0
+    flat = ok & (l1 > 0.0) & (l2 <= 1e-12 * l1)
+    out[flat] = Z95 * np.sqrt(l1[flat])  # all the spread on one axis: the 1-D interval
+    two = ok & (l1 > 0.0) & ~flat
+    if two.any():
+        a1, a2 = l1[two][:, None], l2[two][:, None]
+        th = np.linspace(0.0, 2.0 * np.pi, 128, endpoint=False)[None, :]
+        a = np.cos(th) ** 2 / a1 + np.sin(th) ** 2 / a2
+        lo = Z95 * np.sqrt(a1[:, 0]) * 0.999
+        hi = R95_PER_SIGMA * np.sqrt(a1[:, 0]) * 1.001
+        for _ in range(50):
+            rho = 0.5 * (lo + hi)
+            prob = np.mean((1.0 - np.exp(-0.5 * rho[:, None] ** 2 * a)) / a, axis=1) / np.sqrt(
+                a1[:, 0] * a2[:, 0]
+            )
+            below = prob < 0.95
+            lo = np.where(below, rho, lo)
+            hi = np.where(below, hi, rho)
+        out[two] = 0.5 * (lo + hi)
+    return out
 
 
 def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np.ndarray | None:
@@ -80,12 +135,36 @@ def smoothed_error(run: FusionRun) -> np.ndarray | None:
     return run.smoothed.mean[:, 0] - truth_at(run.smoothed.t, run.truth["t"], run.truth["d"])
 
 
-def _distance_h(llh: np.ndarray, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
-    """Horizontal distance [m] of positions ``llh`` (rad, rad, m) from ``lat``, ``lon`` [rad]."""
+def _error_ne(llh: np.ndarray, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+    """North and east offsets (K, 2) [m] of positions ``llh`` (rad, rad, m) from ``lat``,
+    ``lon`` [rad]."""
     r_n, r_e = radii_array(np.nan_to_num(lat))
     dn = (llh[:, 0] - lat) * r_n
     de = (llh[:, 1] - lon) * r_e * np.cos(lat)
-    return np.hypot(dn, de)
+    return np.column_stack([dn, de])
+
+
+def _distance_h(llh: np.ndarray, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+    """Horizontal distance [m] of positions ``llh`` (rad, rad, m) from ``lat``, ``lon`` [rad]."""
+    ne = _error_ne(llh, lat, lon)
+    return np.hypot(ne[:, 0], ne[:, 1])
+
+
+def horizontal_error_ne(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarray) -> np.ndarray:
+    """The north and east components (K, 2) [m] of :func:`horizontal_error`."""
+    t_state = sol.t if sol.time_offset is None else sol.t + sol.time_offset
+    lat = truth_at(t_state, truth_t, truth_llh[:, 0])
+    lon = truth_at(t_state, truth_t, truth_llh[:, 1])
+    return _error_ne(sol.llh, lat, lon)
+
+
+def coverage_95_h(sol: InsSolution, err_ne: np.ndarray, ok: np.ndarray) -> float:
+    """The share of the samples ``ok`` whose horizontal error ``err_ne`` (K, 2) [m] lies in
+    the solution's own 95 % ellipse (:func:`inside_95_h`); a solution without the
+    north–east covariance is taken as uncorrelated."""
+    cov = sol.cov_ne if sol.cov_ne is not None else np.zeros(sol.t.size)
+    inside = inside_95_h(err_ne[:, 0], err_ne[:, 1], sol.std[:, 0] ** 2, sol.std[:, 1] ** 2, cov)
+    return float(np.mean(inside[ok]))
 
 
 def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarray) -> np.ndarray:
@@ -94,10 +173,8 @@ def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarra
     time offset τ, the state the filter holds at its time t is the vehicle's at t + τ
     (``drift_m`` still picks its samples by the filter's own time: before the first fix after
     an outage was used). NaN outside the truth's time span: never scored by clamping."""
-    t_state = sol.t if sol.time_offset is None else sol.t + sol.time_offset
-    lat = truth_at(t_state, truth_t, truth_llh[:, 0])  # NaN where the truth has no sample
-    lon = truth_at(t_state, truth_t, truth_llh[:, 1])
-    return _distance_h(sol.llh, lat, lon)
+    ne = horizontal_error_ne(sol, truth_t, truth_llh)
+    return np.hypot(ne[:, 0], ne[:, 1])
 
 
 def scored_outages(
@@ -143,16 +220,16 @@ def score_strapdown(
     filter was offered) the fixes alone against the fusion at the fixes it was given."""
     truth_llh = np.stack([np.radians(truth.lat_deg), np.radians(truth.lon_deg), truth.h_m], 1)
     t_truth = truth.t - t0
-    err_h = horizontal_error(sol, t_truth, truth_llh)
+    err_ne = horizontal_error_ne(sol, t_truth, truth_llh)
+    err_h = np.hypot(err_ne[:, 0], err_ne[:, 1])
     ok = (sol.t >= sol.info["start_s"]) & np.isfinite(err_h)
-    # the horizontal error inside the solution's own 95 % circle: for a Gaussian of σ per
-    # axis the circle's radius is √χ²₂(0.95)·σ = 2.448σ (σ² the mean of the north and east
-    # variances), so a consistent solution covers 0.95 of its samples
-    sigma_h = np.sqrt(0.5 * (sol.std[:, 0] ** 2 + sol.std[:, 1] ** 2))
+    # the horizontal error inside the solution's own 95 % region: the χ²₂ ellipse of its
+    # north–east covariance, so a consistent solution covers 0.95 of its samples whatever
+    # the ellipse's shape (the circle of 2.448 × the mean σ did so only for a round one)
     scores = {
         "position_error": "horizontal",
         "rmse_position_m": rmse(err_h[ok]),
-        "coverage_95_position": float(np.mean(err_h[ok] <= R95_PER_SIGMA * sigma_h[ok])),
+        "coverage_95_position": coverage_95_h(sol, err_ne, ok),
     }
     if truth.vel_enu_mps is not None:
         t_state = sol.t if sol.time_offset is None else sol.t + sol.time_offset

@@ -85,7 +85,8 @@ def solution_strapdown(
     status: np.ndarray | None = None,
 ) -> Solution:
     """The 3-D solution: run time and GPST [s], geodetic and ENU position about the first fix
-    (lat, lon [deg], h [m]) with sigmas, NED velocity, attitude [deg], biases, ESS; the track
+    (lat, lon [deg], h [m]) with sigmas and the north–east covariance ``cov_ne`` [m²], NED
+    velocity, attitude [deg], biases, ESS; the track
     with the fixes ``fixes`` (the log's) and ``fed`` (what the filter was given, for the
     figures); ``windows`` on the run clock [s]; ``status`` each fed fix's
     (:func:`pfnav.evaluate.outages.fix_status`, for ``fixes.csv``)."""
@@ -105,6 +106,8 @@ def solution_strapdown(
         "e_std": sd[:, 1],
         "n_std": sd[:, 0],
         "u_std": sd[:, 2],
+        # the north–east covariance [m²]: with n_std and e_std, the 2-D 95 % region
+        "cov_ne": sol.cov_ne if sol.cov_ne is not None else np.zeros(sol.t.size),
     }
     for j, a in enumerate("ned"):
         cols[f"vel_{a}"] = sol.vel_ned[:, j]

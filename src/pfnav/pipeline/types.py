@@ -150,8 +150,9 @@ class InsSolution:
     """What a 3-D filter run produced, at the output times ``t`` [s, run clock]: position llh
     (rad, rad, m), NED velocity [m/s], roll/pitch/yaw [rad], the accelerometer [m/s²] and gyro
     [rad/s] biases (FRD), the error states' standard deviations, the ESS, the kernel's counts,
-    the IMU sample it started at, how it started, and the estimated residual IMU time offset
-    [s] where that was a state."""
+    the IMU sample it started at, how it started, the estimated residual IMU time offset
+    [s] where that was a state, and the north–east position covariance [m²] (with the
+    north and east σ, the 2-D 95 % region of :func:`pfnav.pipeline.score.inside_95_h`)."""
 
     t: np.ndarray
     llh: np.ndarray
@@ -166,6 +167,7 @@ class InsSolution:
     info: dict = field(default_factory=dict)
     time_offset: np.ndarray | None = None
     smoothed: InsSolution | None = None  # the EKF's RTS-smoothed solution, same times
+    cov_ne: np.ndarray | None = None  # (K,): the north–east position covariance [m²]
 
 
 @dataclass

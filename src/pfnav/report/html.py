@@ -22,7 +22,7 @@ import numpy as np
 
 from pfnav.evaluate.outages import FIX_OUTSIDE, FIX_USED, FIX_WITHHELD
 from pfnav.io.tables import InputError
-from pfnav.pipeline.score import R95_PER_SIGMA, Z95
+from pfnav.pipeline.score import Z95, radius_95_h
 from pfnav.report.summary import num, summary_rows
 
 MAX_POINTS = 4000  # per trace in the whole-run plots: enough to see, light for the browser
@@ -217,11 +217,21 @@ def _track_figure(r: _Run):
 
 
 def _sigma95(r: _Run, cols: dict) -> np.ndarray:
-    """The 95 % bound [m] of the error this solution claims: 1.96σ along the track, or the
-    radius 2.448σ of the 95 % circle (σ² the mean of the north and east variances)."""
+    """The 95 % bound [m] of the error this solution claims: 1.96σ along the track; in 3-D
+    the radius of the circle about the estimate that holds 95 % of its 2-D Gaussian (from
+    ``n_std``, ``e_std`` and the north–east covariance ``cov_ne``; a solution written before
+    that column was, as uncorrelated) — :func:`pfnav.pipeline.score.radius_95_h`."""
     if r.kind == "horizontal":
-        return R95_PER_SIGMA * np.sqrt(0.5 * (cols["e_std"] ** 2 + cols["n_std"] ** 2))
+        cov = cols["cov_ne"] if "cov_ne" in cols else np.zeros_like(cols["n_std"])
+        return radius_95_h(cols["n_std"] ** 2, cols["e_std"] ** 2, cov)
     return Z95 * cols["d_std"]
+
+
+def _bound_label(r: _Run) -> str:
+    """What the 95 % bound line is, for the legend."""
+    if r.kind == "horizontal":
+        return "95 % bound: radius of the circle holding 95 % of the filter's 2-D Gaussian"
+    return "95 % bound: ±1.96σ (filter's σ)"
 
 
 def _error_figure(r: _Run):
@@ -236,7 +246,7 @@ def _error_figure(r: _Run):
     bound = _sigma95(r, r.sol)
     fig = go.Figure()
     fig.add_scatter(
-        x=t[sl], y=bound[sl], mode="lines", name="95 % bound (filter's σ)",
+        x=t[sl], y=bound[sl], mode="lines", name=_bound_label(r),
         line={"color": COLORS["fused"], "width": 1, "dash": "dash"},
     )  # fmt: skip
     if r.kind != "horizontal":
