@@ -88,6 +88,58 @@ def test_error_dynamics_match_finite_differences_of_the_mechanization(n):
     np.testing.assert_array_less(rel, 0.05)
 
 
+@pytest.mark.parametrize("which", ["velocity", "position"])
+def test_transport_rate_couplings_match_the_mechanization(which):
+    # the couplings through the frame rates (~v/R, 3e-6 rad/s at 20 m/s), too small for the
+    # test above to see beside the large terms: an error in velocity (1 m/s per axis) or in
+    # position (100 m per axis) alone, stepped 10 ms by the mechanization. The attitude
+    # error it makes (δω_in: the estimate's frame turns at the estimate's rate) and the
+    # velocity and position errors' own couplings must be Φ's, each to 2 %
+    theta = StrapdownModel().theta()
+    q = q_from_euler(0.05, -0.04, 1.1)
+    vel = np.array([15.0, -12.0, 0.8])
+    llh = LLH0.copy()
+    w_raw = np.array([0.02, -0.03, 0.25])
+    f_raw = np.array([1.2, 2.0, -9.7])
+    dt = 0.01
+    x0 = np.zeros(15)
+    if which == "velocity":
+        x0[3:6] = [1.0, -1.0, 0.5]
+    else:
+        x0[0:3] = [100.0, -100.0, 50.0]
+    z3 = np.zeros(3)
+    truth = (q, vel, llh, z3, z3, z3, z3)
+    est = [a.copy() for a in truth]
+    apply_correction(-x0.copy(), *est, np.zeros(4))
+
+    def step(state):
+        qq, vv, pp = (a.copy() for a in state[:3])
+        mechanize_step(qq, vv, pp, w_raw * dt, f_raw * dt, z3, z3, dt)
+        return qq, vv, pp
+
+    def error(e, t):
+        (qe, ve, pe), (qt, vt, pt) = e, t
+        dq = q_mul(qt, np.array([qe[0], -qe[1], -qe[2], -qe[3]]))
+        return np.concatenate([ned_difference(pe, pt), ve - vt, 2.0 * dq[1:] * np.sign(dq[0])])
+
+    # the error as the metric measures it at the start (the east metres of a longitude
+    # differ by tan L·δL between the two latitudes), then after the step
+    x0[:9] = error(est[:3], truth[:3])
+    x1 = error(step(est), step(truth))
+    phi, _ = error_transition(15, q, vel, llh, w_raw, f_raw, dt, theta)
+    model = (phi @ x0)[:9]
+    # the reduced Φ (no frame-rate couplings) is what the test must tell apart: its
+    # attitude change is zero here, and the true one is not
+    rows = slice(6, 9)
+    assert np.abs(x1[rows]).max() > 1e-12
+    np.testing.assert_allclose(model[rows], x1[rows], rtol=0.02, atol=0.02 * np.abs(x1[rows]).max())
+    # the north and east position rows and the velocity rows (the down position's change here
+    # is the trapezoid's dt² share of the gravity gradient, which Φ = I + F dt leaves out)
+    r = [0, 1, 3, 4, 5]
+    change, want = (model - x0[:9])[r], (x1 - x0[:9])[r]
+    np.testing.assert_allclose(change, want, rtol=0.02, atol=1e-3 * np.abs(want).max())
+
+
 @pytest.mark.parametrize("n", [15, 16, 19])
 def test_measurement_rows_match_finite_differences(n):
     # 16: with the IMU time offset; 19: with the GNSS Gauss-Markov error and the offset
@@ -458,17 +510,24 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
     assert abs(expected[2] - expected[0]) > 1.0  # the test distinguishes the hypotheses
 
 
-def test_rbpf_with_one_particle_is_the_ekf_and_with_many_tracks_too(drives):
+def test_the_ekf_bank_with_one_navigator_is_the_ekf_and_with_40_within_a_centimetre(drives):
     d = drives[1]
     out = [Outage(120.0, 20.0)]
     cfg = _cfg()
     ekf, err_e, m_e = _drift(cfg, d, "ekf", out)
     one, err_1, m_1 = _drift(cfg, d, "rbpf", out, particles=1)
     np.testing.assert_array_equal(one.llh, ekf.llh)
+    # once the fixes' velocities pin the heading the bank's navigators collapse onto the
+    # EKF's answer (one resampling here): the README's "within 0.01 m" of RMSE and drift.
+    # Measured on drives 1, 2, 4 with seeds 3, 4: RMSE and drift within 1.4 mm of the EKF's,
+    # the error at any instant within 3.2 mm
     many, err_m, m_m = _drift(cfg, d, "rbpf", out, particles=40, seed=3)
+    assert many.counts["resamplings"] >= 1  # the bank did resample (and jitter)
     ok = many.t > many.info["start_s"] + 10
-    assert np.sqrt(np.mean(err_m[ok] ** 2)) < 1.5 * np.sqrt(np.mean(err_e[ok] ** 2)) + 0.5
-    assert m_m[0]["drift_m"] < 2.0 * m_e[0]["drift_m"] + 5.0
+    rms_m, rms_e = (np.sqrt(np.mean(e[ok] ** 2)) for e in (err_m, err_e))
+    assert abs(rms_m - rms_e) < 0.01, (rms_m, rms_e)
+    assert abs(m_m[0]["drift_m"] - m_e[0]["drift_m"]) < 0.01, (m_m, m_e)
+    assert np.abs(err_m[ok] - err_e[ok]).max() < 0.05
 
 
 def test_rbpf_finds_a_heading_the_ekf_cannot_linearise(drives):
@@ -502,3 +561,23 @@ def test_rbpf_finds_a_heading_the_ekf_cannot_linearise(drives):
     # linearises about a course ~50 deg uncertain and is lost on two of six (68, 93 m)
     assert max(rms["rbpf"]) < 5.0, rms
     assert sum(r > 10.0 for r in rms["ekf"]) >= 2, rms
+
+
+def test_covariance_propagated_at_20_hz_gives_the_every_sample_solution(drives):
+    # the kernel propagates P over 50 ms stretches with their mean rate and force (the
+    # nominal is mechanized at every 10 ms sample): on a simulated drive the solution moves
+    # by millimetres against P propagated at every sample (measured: 17 and 8 mm at most,
+    # 4 and 3 mm RMS, on drives 1 and 2) and the horizontal σ by 0.21 % at most (1e-5 in the
+    # median)
+    d = drives[1]
+    out = [Outage(120.0, 20.0)]
+    every = _drift(_cfg(covariance_rate_hz=100.0), d, "ekf", out)[0]
+    at_20 = _drift(_cfg(), d, "ekf", out)[0]
+    assert 1.0 / np.median(np.diff(d.imu_t)) == pytest.approx(100.0)
+    r_n = 6.37e6  # metres per radian, near enough for millimetres
+    dn = (at_20.llh[:, 0] - every.llh[:, 0]) * r_n
+    de = (at_20.llh[:, 1] - every.llh[:, 1]) * r_n * np.cos(every.llh[:, 0])
+    gap = np.hypot(dn, de)
+    assert gap.max() < 0.05, gap.max()
+    assert np.sqrt(np.mean(gap**2)) < 0.01
+    np.testing.assert_allclose(at_20.std[:, :2], every.std[:, :2], rtol=5e-3)

@@ -27,19 +27,34 @@ only the white rest. The time
 offset τ is how far the IMU's clock (after the configured offset) runs behind the fixes': the
 filter's state at its time t is the vehicle's at t + τ. A fix at GNSS time t_g, processed at
 the IMU sample t_k ≥ t_g, is therefore predicted at p − v·(t_k − t_g + τ); its row for δτ is
-−v. τ is a random walk (the time tags already remove the clock's rate).
+−v. τ is a random walk (the time tags already remove the clock's rate). *Approximation:* the
+fix's velocity rows do not take τ (the velocity is predicted ``lag`` + the fixes' velocity lag
+back, not τ further): they are off by a·τ, 0.15 m/s at 3 m/s² and τ = 0.05 s, and carry no
+δτ column. The τ state is opt-in (``estimate_time_offset``, off by default).
 
-Its dynamics, linearised about the nominal (Groves 2013, §14.2.4, with this sign convention)::
+Its dynamics, linearised about the nominal (Groves 2013, §14.2.4, with this sign convention;
+ω_co = 2ω_ie + ω_en, and the frame rates' own errors δω = J_v δv + J_p δp from the
+estimate's velocity and position)::
 
-    δṗ  = δv
-    δv̇  = [fⁿ×] ψ − C δb_a − C diag(f) δs_a − [(2ω_ie + ω_en)×] δv + (2g/R) δp_D ê_D
-    ψ̇   = −[ω_in×] ψ + C δb_g + C diag(ω) δs_g
+    δṗ  = δv + (curvature terms, ~v/R: δṗ_N gains (v_N δp_D − v_D δp_N)/(R_N + h), …)
+    δv̇  = [fⁿ×] ψ − C δb_a − C diag(f) δs_a − [ω_co×] δv + [v×] δω_co
+          + (2g/R) δp_D ê_D + (∂g_N/∂h) δh ê_N
+    ψ̇   = −[ω_in×] ψ + δω_in + C δb_g + C diag(ω) δs_g
     δḃ  = −δb/τ + w   (first-order Gauss–Markov biases and scale factors)
 
-discretised as Φ = I + F·Δt and Q = diag(q)·Δt at every IMU sample. The measurements, each
-predicted from the nominal and linearised as rows H of ``δz = z_predicted − z_measured``:
+(the transport-rate and curvature couplings are ~v/R ≈ 3·10⁻⁶ s⁻¹ at 20 m/s; they are in
+F, each tested against the mechanization; the radii's change with latitude is not.)
+Discretised as Φ = I + F·Δt and Q = diag(q)·Δt — *not* at every IMU sample: the kernel
+(:func:`pfnav.filters.ins.ins_bank_run`) propagates P over stretches of
+``1/covariance_rate_hz`` (20 Hz by default, and up to every update) with the stretch's mean
+corrected rate and force, while the nominal is mechanized at every sample; a 100 Hz drive
+propagated at 20 Hz ends within millimetres of the same drive propagated every sample
+(``tests/test_ins.py``). The measurements, each predicted from the nominal and linearised as
+rows H of ``δz = z_predicted − z_measured``:
 
-- GNSS position of the antenna at lever arm l (FRD): p + C l, so H = [I, 0, [(C l)×], …];
+- GNSS position of the antenna at lever arm l (FRD): p + C l, so H = [I, 0, [(C l)×], …]
+  (the χ² gate tests these three rows only: a fix that passes it gives its velocity rows
+  too, ungated; one that fails gives neither);
 - GNSS velocity of the antenna: v + C (ω × l), H = [0, I, [(C(ω×l))×], 0, C[l×], …];
 - the non-holonomic constraint: no sideways or vertical body velocity, ``(Cᵀ v)_{y,z} = 0``,
   H = Cᵀ[δv] − Cᵀ[v×]ψ rows;
@@ -48,9 +63,9 @@ predicted from the nominal and linearised as rows H of ``δz = z_predicted − z
 
 After an update the error is fed back into the nominal (closed loop) and reset to zero.
 
-Every filter — the error-state EKF, and the Rao-Blackwellised particle filter whose particles
-carry the nominal attitude with one such Kalman filter each — uses these kernels and nothing
-else of the model.
+Every filter — the error-state EKF, and the bank of such closed-loop EKFs resampled on their
+likelihoods (``--filter rbpf``: a Gaussian-sum particle filter, not Rao-Blackwellised — see
+:mod:`pfnav.filters.ins`) — uses these kernels and nothing else of the model.
 """
 
 from __future__ import annotations
@@ -268,7 +283,8 @@ def error_transition(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Φ (n, n) and the diagonal of Q (n,) over ``dt`` [s] about the nominal (``q``, ``vel``,
     ``llh``) with the corrected body rate ``w_b`` [rad/s] and specific force ``f_b`` [m/s²]
-    (see the module notes for F); n = 15 or 21."""
+    (see the module notes for F; the kernel passes a stretch's mean rate and force); n is
+    any of the layouts (15 + scale factors, GNSS error, time offset)."""
     c = q_to_dcm(q)
     lat, h = llh[0], llh[2]
     wie = earth_rate_ned(lat)
@@ -297,6 +313,49 @@ def error_transition(
     phi[V_ + 2, V_ + 0] += wco[1] * dt
     phi[V_ + 2, V_ + 1] += -wco[0] * dt
     phi[V_ + 2, P_ + 2] += 2.0 * g_d / r_geo * dt
+    # the plumb line's north component with height, g_N = −8.08e-9 h sin 2L (δh = −δp_D)
+    phi[V_ + 0, P_ + 2] += 8.08e-9 * math.sin(2.0 * lat) * dt
+    # the frame rates depend on the (erroneous) velocity and position too (Groves §14.2.4):
+    # δω_en = J_v δv + J_p δp and δω_ie = (∂ω_ie/∂L) δp_N/(R_N + h); they enter ψ̇ as +δω_in
+    # and δv̇ as [v×] δω_co (ω_co = 2ω_ie + ω_en). All are ~ v/R ≈ 3e-6 rad/s at 20 m/s.
+    rn_h, re_h = r_n + h, r_e + h
+    tl = math.tan(lat)
+    jv = np.zeros((3, 3))  # ∂ω_en/∂v (columns v_N, v_E, v_D)
+    jv[1, 0] = -1.0 / rn_h
+    jv[0, 1] = 1.0 / re_h
+    jv[2, 1] = -tl / re_h
+    om = math.sqrt(wie[0] ** 2 + wie[2] ** 2)
+    sl, cl = math.sin(lat), math.cos(lat)
+    jp_in = np.zeros((3, 3))  # ∂ω_in/∂p (columns δp_N, δp_E, δp_D; δL = δp_N/(R_N+h), δh = −δp_D)
+    jp_co = np.zeros((3, 3))  # ∂ω_co/∂p
+    den_l = -vel[1] / (re_h * cl * cl)  # ∂ω_en,D/∂L
+    jp_in[0, 0] = -om * sl / rn_h
+    jp_in[2, 0] = (-om * cl + den_l) / rn_h
+    jp_co[0, 0] = -2.0 * om * sl / rn_h
+    jp_co[2, 0] = (-2.0 * om * cl + den_l) / rn_h
+    dh = np.array([-vel[1] / re_h**2, vel[0] / rn_h**2, vel[1] * tl / re_h**2])  # ∂ω_en/∂h
+    for i in range(3):
+        jp_in[i, 2] = -dh[i]
+        jp_co[i, 2] = -dh[i]
+    for i in range(3):
+        for j in range(3):
+            phi[ATT + i, V_ + j] += jv[i, j] * dt
+            phi[ATT + i, P_ + j] += jp_in[i, j] * dt
+            acc_v = 0.0
+            acc_p = 0.0
+            for m in range(3):
+                acc_v += _skew(vel, i, m) * jv[m, j]
+                acc_p += _skew(vel, i, m) * jp_co[m, j]
+            phi[V_ + i, V_ + j] += acc_v * dt
+            phi[V_ + i, P_ + j] += acc_p * dt
+    # δṗ in NED metres over the curved Earth: δṗ_N = δv_N + (v_N δp_D − v_D δp_N)/(R_N + h),
+    # δṗ_E = δv_E + (v_E δp_D − v_D δp_E)/(R_E + h) + tan L (v_E δp_N − v_N δp_E)/(R_N + h)
+    phi[P_ + 0, P_ + 2] += vel[0] / rn_h * dt
+    phi[P_ + 0, P_ + 0] += -vel[2] / rn_h * dt
+    phi[P_ + 1, P_ + 2] += vel[1] / re_h * dt
+    phi[P_ + 1, P_ + 1] += -vel[2] / re_h * dt
+    phi[P_ + 1, P_ + 0] += tl * vel[1] / rn_h * dt
+    phi[P_ + 1, P_ + 1] += -tl * vel[0] / rn_h * dt
     # ψ̇ = −[ω_in×]ψ + C δb_g + C diag(ω) δs_g
     phi[ATT + 0, ATT + 1] += win[2] * dt
     phi[ATT + 0, ATT + 2] += -win[1] * dt
