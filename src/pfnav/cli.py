@@ -215,13 +215,23 @@ def run(
             "pfnav's truth CSV (t, d [, v, a, b, S])"
         ),
     ] = None,
-    particles: Annotated[int | None, typer.Option(help="number of particles N (pf, rbpf)")] = None,
+    particles: Annotated[
+        int | None, typer.Option(help="number of particles N (pf, rbpf; 3-D: navigators)")
+    ] = None,
     outage: Annotated[
         list[str] | None, typer.Option(help="START:LENGTH [s] from the first fix; repeatable")
     ] = None,
     seed: Annotated[int | None, typer.Option(help="seed of the filter")] = None,
     proposal: Annotated[str | None, typer.Option(help="optimal | prior")] = None,
-    filter_: Annotated[str | None, typer.Option("--filter", help="pf | rbpf | ekf | ukf")] = None,
+    filter_: Annotated[
+        str | None,
+        typer.Option(
+            "--filter",
+            help="pf | rbpf | ekf | ukf; with --model strapdown, ekf | rbpf, where rbpf is a "
+            "bank of closed-loop EKFs resampled on their likelihoods (a Gaussian-sum "
+            "particle filter, not Rao-Blackwellised)",
+        ),
+    ] = None,
     scenario: Annotated[
         str | None, typer.Option(help="apply a simulation scenario's model and filter settings")
     ] = None,

@@ -1,21 +1,38 @@
-"""Strapdown INS/GNSS filters: the error-state EKF and the Rao-Blackwellised particle filter.
+"""Strapdown INS/GNSS filters: the error-state EKF and a bank of them (``--filter rbpf``).
 
-Both run one compiled kernel, :func:`ins_bank_run`, over N navigators. Each navigator is a
-particle: its own nominal strapdown solution (attitude, velocity, position — the nonlinear part,
-sampled) and its own error-state Kalman filter over the conditionally linear rest (position,
-velocity and attitude *errors* about that nominal, biases, scale factors), with the model's
-kernels of :mod:`pfnav.models.strapdown`. The particles' weights are the Kalman filters'
-innovation likelihoods (log domain); after a GNSS epoch whose ESS falls below the threshold
-they are resampled (:func:`pfnav.filters.resampling.draw_ancestors`) and roughened in
-heading, the state the particles exist for: a heading hypothesis cannot be linearised away
-before the vehicle has moved, and after a long outage it is the error that grows fastest.
+Both run one compiled kernel, :func:`ins_bank_run`, over N navigators. Each navigator is its
+own closed-loop error-state EKF: a nominal strapdown solution (attitude, velocity, position)
+and a Kalman filter over the errors about it (position, velocity and attitude errors,
+biases, scale factors), with the model's kernels of :mod:`pfnav.models.strapdown`. The
+navigators' weights are their filters' innovation likelihoods (log domain); after a GNSS
+epoch whose ESS falls below the threshold they are resampled
+(:func:`pfnav.filters.resampling.draw_ancestors`) and jittered in heading, the state the
+bank exists for: a heading hypothesis cannot be linearised away before the vehicle has
+moved, and after a long outage it is the error that grows fastest.
+
+**What N > 1 is** — a bank of closed-loop EKFs resampled on their likelihoods, i.e. a
+Gaussian-sum particle filter; *not* a Rao-Blackwellised particle filter, though the
+command line still calls it ``rbpf`` (kept for compatibility). In a Rao-Blackwellised
+filter the sampled part (here the heading) would be fixed per particle and only the
+conditionally linear rest filtered; here every Kalman correction is fed back into its own
+navigator's nominal, heading included, so each particle is a full EKF and the bank is a
+mixture of Gaussians whose components move. Each heading hypothesis is therefore only as
+good as its EKF's linearisation about it; the resampling discards the hypotheses the fixes
+do not support.
+
+The jitter after a resampling is Gordon's, σ = K·E/N (``[filter] roughening`` K, E the range
+of the headings *after* resampling, at least ``rbpf_heading_jitter_deg``); each copy's
+heading is turned by a draw of N(0, σ²) with its velocity, and σ² is added to its own filter's
+heading variance (the copy's estimate is now its parent's plus that draw, so its error
+covariance grows by it).
 
 With N = 1 the kernel *is* the error-state EKF: the same prediction, the same updates, no
 weights — which is how the EKF is implemented, so the two cannot drift apart.
 
 Aiding, each switchable in the configuration: GNSS position and velocity (antenna lever arm,
-reported sigmas when present, a χ² gate with release after ``gate_release`` rejected epochs in a
-row), zero velocity and zero angular rate while the IMU says the vehicle stands, and the
+reported sigmas when present, a χ² gate on the position rows with release after
+``gate_release`` rejected epochs in a row; a fix that passes it gives its velocity rows
+ungated), zero velocity and zero angular rate while the IMU says the vehicle stands, and the
 non-holonomic constraint while it moves.
 """
 
@@ -79,6 +96,18 @@ N_OPT = 14
 
 # output columns of the error-state spread
 N_OUT_STD = 15
+
+
+def describe_filter(method: str, navigators: int) -> str:
+    """What a 3-D run's filter is, in words, for its summary and report (``method`` as the
+    command line names it: ``ekf`` or ``rbpf``)."""
+    if method == "ekf" or navigators == 1:
+        return "closed-loop error-state EKF"
+    return (
+        f"a bank of {navigators} closed-loop error-state EKFs resampled on their innovation "
+        "likelihoods, jittered in heading (a Gaussian-sum particle filter; not "
+        "Rao-Blackwellised: each Kalman correction moves its own navigator's heading)"
+    )
 
 
 @njit(cache=True)
@@ -196,16 +225,18 @@ def ins_bank_run(
     and (``rec_du``) the sum of the corrections fed back into the nominal right after it, in
     the error convention; ``rec_n[0]`` counts them.
 
-    ``lines`` (:func:`line_records`; arrays with no rows: none) serves the RBPF's smoother:
-    the RBPF records each resampling's sample, ancestors and every copy's heading jitter
-    (``res_k``, ``res_anc``, ``res_dpsi``; ``res_n[0]`` counts them); a one-navigator replay
-    of an ancestral line gets the jitters its line met (``jit_k``, ``jit_dpsi``) and applies
-    them where the RBPF did, recording each as a correction the nominal took.
+    ``lines`` (:func:`line_records`; arrays with no rows: none) serves the EKF bank's
+    smoother: the bank records each resampling's sample, ancestors, every copy's heading
+    jitter and the jitter's variance (``res_k``, ``res_anc``, ``res_dpsi``, ``res_var``;
+    ``res_n[0]`` counts them); a one-navigator replay of an ancestral line gets the jitters
+    its line met (``jit_k``, ``jit_dpsi``, ``jit_var``) and applies them where the bank did
+    (the heading turned, the variance added), recording each as a correction the nominal
+    took.
 
     ``progress[0]`` is set to the samples done as the run goes (read by a progress bar from
     another thread: the kernel releases the GIL).
     """
-    jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n = lines
+    jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n, jit_var, res_var = lines
     jn = 0
     # each navigator's velocity increments of its last samples, for the fixes' velocities,
     # which are the vehicle's of a moment before (TH_GNSS_VEL_LAG and the fix's own lag)
@@ -432,17 +463,6 @@ def ins_bank_run(
                     raise ValueError("all particle weights vanished")
                 if ess < opts[OPT_ESS] * n_p:
                     counts[2] += 1
-                    # Gordon's jitter: K·E·N^(−1/d), d = 1 (heading), E its range
-                    ymin, ymax = 1e9, -1e9
-                    yaws = np.empty(n_p)
-                    for i in range(n_p):
-                        yaws[i] = euler_from_q(q[i])[2]
-                    ref = yaws[0]
-                    for i in range(n_p):
-                        dy = wrap_pi(yaws[i] - ref)
-                        ymin = min(ymin, dy)
-                        ymax = max(ymax, dy)
-                    sig = max(opts[OPT_ROUGHEN] * (ymax - ymin) / n_p, opts[OPT_JITTER_MIN])
                     anc = draw_ancestors(int(opts[OPT_RESAMPLER]), wbuf, rng)
                     q[:] = q[anc].copy()
                     vel[:] = vel[anc].copy()
@@ -462,15 +482,24 @@ def ins_bank_run(
                     w_acc[:] = w_acc[anc].copy()
                     f_acc[:] = f_acc[anc].copy()
                     logw[:] = -math.log(n_p)
+                    # Gordon's jitter, K·E·N^(−1/d) with d = 1 (heading) and E the range of
+                    # the headings *after* resampling (the copies it diversifies), at least
+                    # the configured floor
+                    sig = max(opts[OPT_ROUGHEN] * _heading_range(q) / n_p, opts[OPT_JITTER_MIN])
                     keep = res_n[0] < res_anc.shape[0]
                     if keep:
                         res_k[res_n[0]] = k
                         res_anc[res_n[0]] = anc
                         res_dpsi[res_n[0]] = 0.0
+                        res_var[res_n[0]] = sig * sig
                     if sig > 0.0:
                         for i in range(n_p):
                             dpsi = sig * rng.standard_normal()
                             _turn_heading(q[i], vel[i], dpsi)
+                            # the copy's heading now differs from its parent's estimate by
+                            # a draw of variance σ²: its own filter's heading variance
+                            # grows by that much (P stays its error's covariance)
+                            p[i, ATT + 2, ATT + 2] += sig * sig
                             if keep:
                                 res_dpsi[res_n[0], i] = dpsi
                     if keep:
@@ -479,6 +508,7 @@ def ins_bank_run(
             while jn < jit_k.size and jit_k[jn] == k:
                 v0, v1 = vel[0, 0], vel[0, 1]
                 _turn_heading(q[0], vel[0], jit_dpsi[jn])
+                p[0, ATT + 2, ATT + 2] += jit_var[jn]
                 if record and rec_n[0] > 0:
                     # the nominal moved, the error estimate did not: in the error convention
                     # (truth = estimate − error) a correction of ψ_D = dψ and δv = v − v'
@@ -555,6 +585,18 @@ def _velocity_change(
             break
         s -= 1
     return out
+
+
+@njit(cache=True)
+def _heading_range(q: np.ndarray) -> float:
+    """The range [rad] of the navigators' headings (about the first's, wrapped)."""
+    ref = euler_from_q(q[0])[2]
+    lo, hi = 0.0, 0.0
+    for i in range(1, q.shape[0]):
+        dy = wrap_pi(euler_from_q(q[i])[2] - ref)
+        lo = min(lo, dy)
+        hi = max(hi, dy)
+    return hi - lo
 
 
 @njit(cache=True)
@@ -646,17 +688,23 @@ def line_records(
     particles: int = 1,
     jitter_k: np.ndarray | None = None,
     jitter_dpsi: np.ndarray | None = None,
+    jitter_var: np.ndarray | None = None,
 ) -> tuple:
     """The ``lines`` argument of :func:`ins_bank_run`: room for ``resamplings`` resamplings
-    of ``particles`` navigators (the RBPF's smoother; 0: none kept), and the heading jitters
-    [rad] a replayed line meets at IMU samples ``jitter_k`` (none: no replay)."""
+    of ``particles`` navigators (the EKF bank's smoother; 0: none kept), and the heading
+    jitters [rad] a replayed line meets at IMU samples ``jitter_k`` with the variance each
+    added to its heading's [rad²] (none: no replay; no variances: zero)."""
+    jk = np.zeros(0, np.int64) if jitter_k is None else np.ascontiguousarray(jitter_k, np.int64)
+    jv = np.zeros(jk.size) if jitter_var is None else np.ascontiguousarray(jitter_var, float)
     return (
-        np.zeros(0, np.int64) if jitter_k is None else np.ascontiguousarray(jitter_k, np.int64),
+        jk,
         np.zeros(0) if jitter_dpsi is None else np.ascontiguousarray(jitter_dpsi, float),
         np.empty(resamplings, np.int64),
         np.empty((resamplings, particles), np.int64),
         np.empty((resamplings, particles)),
         np.zeros(1, np.int64),
+        jv,
+        np.empty(resamplings),
     )
 
 

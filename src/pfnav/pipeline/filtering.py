@@ -227,21 +227,24 @@ def _kernel_call(s: InsStart, rec: tuple, lines: tuple, counter: np.ndarray) -> 
 
 
 def filter_ins(
-    s: InsStart, smooth: bool = False, jitters: tuple[np.ndarray, np.ndarray] | None = None
+    s: InsStart,
+    smooth: bool = False,
+    jitters: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> InsSolution:
     """The 3-D kernel from its start; a navigator whose state turns non-finite stops the run
     with the time (:class:`pfnav.filters.particle.FilterDegeneracyError`). ``smooth``:
     ``InsSolution.smoothed``, the smoothed solution at the same times — the EKF's RTS, the
-    RBPF's the RTS along its heaviest ancestral lines (:func:`_smoothed_rbpf`). ``jitters``
-    (IMU samples, heading jitters [rad]): a one-navigator replay of such a line."""
+    EKF bank's (``rbpf``) the RTS along its heaviest ancestral lines
+    (:func:`_smoothed_rbpf`). ``jitters`` (IMU samples, heading jitters [rad], the variances
+    they added [rad²]): a one-navigator replay of such a line."""
     n_p = s.q.shape[0]
     n = s.p0.shape[1]
     start = _copy_start(s) if smooth and n_p > 1 else None
     cap = _propagations(s) + 1 if smooth and n_p == 1 else 0
     rec = smoother_records(cap, n)
-    jk, jd = jitters if jitters is not None else (None, None)
-    lines = line_records(s.fixes.t.size if start is not None else 0, n_p, jk, jd)
-    label = "3-D EKF" if n_p == 1 else f"3-D RBPF, {n_p} navigators"
+    jk, jd, jv = jitters if jitters is not None else (None, None, None)
+    lines = line_records(s.fixes.t.size if start is not None else 0, n_p, jk, jd, jv)
+    label = "3-D EKF" if n_p == 1 else f"3-D EKF bank (rbpf), {n_p} navigators"
     res = _kernel(s, rec, lines, label)
     idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau, cov_ne = res
     if counts[COUNT_NONFINITE] >= 0:
@@ -297,6 +300,7 @@ def line_start(start: InsStart, lines: tuple, final: int) -> tuple:
     heading jitters it met: traced back through the resamplings ``lines`` recorded."""
     n_res = int(lines[5][0])
     res_k, anc, dpsi = lines[2][:n_res], lines[3][:n_res], lines[4][:n_res]
+    var = lines[7][:n_res]
     jit = np.empty(n_res)
     cur = final
     for r in range(n_res - 1, -1, -1):  # per resampling, not per sample
@@ -312,7 +316,7 @@ def line_start(start: InsStart, lines: tuple, final: int) -> tuple:
         log_w=np.zeros(1),
         rng=np.random.default_rng(0),  # unused: one navigator never resamples
     )
-    return one, (res_k.copy(), jit)
+    return one, (res_k.copy(), jit, var.copy())
 
 
 def _smoothed_rbpf(
@@ -323,13 +327,15 @@ def _smoothed_rbpf(
     max_lines: int = 16,
     weight_share: float = 0.999,
 ) -> InsSolution:
-    """The 3-D RBPF's smoother: the RTS smoother run along its heaviest surviving ancestral
-    lines, mixed by their final weights. A navigator's only randomness is its initial heading
-    and the heading jitters of the resamplings it came through; given those its error-state
-    filter is deterministic, so each line is replayed as one navigator (the jitters applied
-    where it met them, each recorded as a correction its nominal took) and smoothed as the
-    EKF is. The lines holding ``weight_share`` of the final weight are used, at most
-    ``max_lines`` (their weights renormalised)."""
+    """The 3-D EKF bank's (``rbpf``) smoother: the RTS smoother run along its heaviest
+    surviving ancestral lines, mixed by their final weights. A navigator's only randomness is
+    its initial heading and the heading jitters of the resamplings it came through; given
+    those its error-state filter is deterministic, so each line is replayed as one navigator
+    (the jitters applied where it met them, each recorded as a correction its nominal took,
+    its variance added to the heading's as the bank did; the RTS pass takes that addition as
+    part of the filtered covariance at the next node) and smoothed as the EKF is. The lines
+    holding ``weight_share`` of the final weight are used, at most ``max_lines`` (their
+    weights renormalised)."""
     finals, w_line = heaviest_lines(log_w, max_lines, weight_share)
     sols = []
     with progress.task("smoothing the heaviest lines", len(finals), "lines") as done:

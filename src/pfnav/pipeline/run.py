@@ -15,6 +15,7 @@ import numpy as np
 
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage, fix_status
+from pfnav.filters.ins import describe_filter
 from pfnav.io.tables import InputError
 from pfnav.io.writers import prepare_output_dir
 from pfnav.models.strapdown import StrapdownModel
@@ -116,6 +117,7 @@ def _strapdown_summary(
     return {
         "model": "strapdown",
         "filter": req.method or "ekf",
+        "filter_description": describe_filter(req.method or "ekf", ins.info["particles"]),
         "states": StrapdownModel.from_config(cfg.strapdown).n_states,
         "imu_time_offset_s": {
             "configured": cfg.imu.time_offset_s,

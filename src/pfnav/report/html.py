@@ -412,6 +412,7 @@ def _settings_rows(r: _Run) -> list[tuple[str, str]]:
             rows.append((f"input: {k}", v))
     for key, label in (
         ("filter", "filter"),
+        ("filter_description", "filter, what it is"),
         ("particles", "navigators"),
         ("states", "error states"),
         ("gnss_degrade", "fixes degraded (--gnss-degrade)"),

@@ -25,7 +25,9 @@ def num(v, spec: str = ".3f", unit: str = "") -> str:
 
 def _filter_row(summary: dict) -> tuple[str, str]:
     if summary.get("model") == "strapdown":
-        return "filter", f"{summary['filter']} ({summary['particles']} navigator(s))"
+        what = summary.get("filter_description")  # what the name means (rbpf: an EKF bank)
+        head = f"{summary['filter']} ({summary['particles']} navigator(s))"
+        return "filter", f"{head}: {what}" if what else head
     s = summary["settings"]["filter"]
     if s["method"] in ("pf", "rbpf"):
         return f"{s['method']}: particles / proposal", f"{s['particles']} / {s['proposal']}"
