@@ -462,7 +462,6 @@ class ImuConfig(_Section):
     csv_time_origin_gpst_s: float = Field(
         0.0, description="generic CSV: GPST of its time zero [s since 1980-01-06]"
     )
-    static_window_s: float = Field(2.0, gt=0, description="static detection window [s]")
 
 
 class GnssConfig(_Section):

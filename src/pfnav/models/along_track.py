@@ -33,7 +33,7 @@ as independent would average the Gauss–Markov part away and claim a position f
 has. ``e`` is linear and Gaussian given the vehicle's path, so the particle filter does not sample
 it: each particle carries the Kalman mean of ``e`` given its own path (column ``E_MEAN``), and the
 variance, the same for every particle, is carried once (Rao-Blackwellisation in the small). The
-Kalman filters carry ``e`` as a sixth state (:meth:`AlongTrackModel.gnss_error_coefficients`).
+Kalman filters carry ``e`` as a sixth state (:func:`gnss_error_step`).
 With ``σ_e = 0`` the error is white.
 
 A GNSS epoch ``t_g`` falls between IMU samples ``t_{k-1} < t_g ≤ t_k``; within the model the
@@ -48,8 +48,11 @@ likeliest under the assumed jerk density — information that is not there (we w
 ``S`` to the edge of its prior while the vehicle stood still).
 
 Given ``b`` and ``S`` the accelerometer is linear in ``a``, which is what the locally optimal
-proposal of :func:`propagate_particles` uses. Everything else here (transition matrix, process
-noise, Jacobians) is exposed for the Kalman-family filters so that no filter restates the model.
+proposal of :func:`transition_particles` uses. The particle filter's step is
+:func:`gnss_update_particles` (the fixes inside the step) then :func:`transition_particles`
+(the motion and the accelerometer); the Kalman-family filters take the same equations through
+the compiled :func:`kalman_transition`, :func:`acc_jacobian_row`, :func:`gnss_jacobian_row` and
+:func:`gnss_error_step`, so that no filter restates the model.
 """
 
 from __future__ import annotations
@@ -172,7 +175,7 @@ class AlongTrackPrior:
     ) -> np.ndarray:
         """Draw ``n`` particles, shape (n, 6) (column ``E_MEAN`` starts at 0). ``a`` is left at
         its prior mean: its prior spread enters the first prediction
-        (see :func:`propagate_particles`)."""
+        (see :func:`transition_particles`)."""
         x = np.zeros((n, N_COLUMNS))
         x[:, D] = d_mean + self.d_sigma * rng.standard_normal(n)
         x[:, V] = v_mean + self.v_sigma * rng.standard_normal(n)
@@ -320,49 +323,6 @@ class AlongTrackModel:
         # a random walk has no stationary spread: its prior is the turn-on interval alone
         return self.scale_sigma if self.scale_model == "gauss-markov" else 0.0
 
-    def gnss_error_coefficients(self, dt: float) -> tuple[float, float]:
-        """(β_e, driving σ_e) of the GNSS Gauss–Markov error over ``dt`` seconds."""
-        return gnss_error_step(dt, self.theta)
-
-    # --- the linear(ised) view, for the Kalman-family filters -----------------------------
-    def transition_matrix(self, dt: float) -> np.ndarray:
-        """F(dt), shape (5, 5): x_k = F x_{k-1} + noise (the transition is linear)."""
-        f = np.empty((N_STATES, N_STATES))
-        q = np.empty((N_STATES, N_STATES))
-        kalman_transition(dt, self.theta, 0.0, 0.0, f, q)
-        return f
-
-    def process_noise(self, dt: float, x: np.ndarray) -> np.ndarray:
-        """Q(dt, x), shape (5, 5): covariance of the transition noise over ``dt`` from state
-        ``x`` (the acceleration's share depends on the scale factor, see the module notes)."""
-        f = np.empty((N_STATES, N_STATES))
-        q = np.empty((N_STATES, N_STATES))
-        kalman_transition(dt, self.theta, float(x[S]), 0.0, f, q)
-        return q
-
-    def acc_noise_var(self, dt: float) -> float:
-        """Variance of one accelerometer sample, (m/s²)², for a sample interval ``dt``."""
-        return self.acc_noise_density**2 / dt
-
-    @staticmethod
-    def acc_measurement(x: np.ndarray) -> np.ndarray:
-        """h_acc(x) = (1 + S)·a + b, vectorised over leading axes of ``x`` (..., 5)."""
-        return acc_mean(x[..., A], x[..., B], x[..., S])
-
-    @staticmethod
-    def acc_jacobian(x: np.ndarray) -> np.ndarray:
-        """∂h_acc/∂x at ``x`` (5,), shape (5,)."""
-        out = np.empty(N_STATES)
-        acc_jacobian_row(x, out)
-        return out
-
-    @staticmethod
-    def gnss_row(tau: float) -> np.ndarray:
-        """∂d(t_{k-1} + τ)/∂x_{k-1}: the GNSS measurement row for a fix τ s after a sample."""
-        out = np.empty(N_STATES)
-        gnss_jacobian_row(tau, out)
-        return out
-
 
 # --- compiled kernels: the same equations, per particle ------------------------------------
 @njit(cache=True)
@@ -401,7 +361,7 @@ def kalman_transition(
 ) -> None:
     """Fill F and Q (the top-left 5×5 of ``f``/``q``; the rest is left alone) for a step
     ``dt`` from a state whose scale factor is ``s``: the Kalman filters' view of the same
-    transition :func:`propagate_particles` samples."""
+    transition :func:`transition_particles` samples."""
     sd_v, var_a, beta_b, sd_b, beta_s, sd_s = step_coefficients(dt, theta)
     for i in range(N_STATES):
         for j in range(N_STATES):
@@ -799,98 +759,3 @@ def transition_particles(
             x[i, A] = a_new
             r = gamma - acc_mean(a_new, b, s)
             logw[i] -= r * r * half_inv_acc
-
-
-@njit(cache=True)
-def propagate_particles(
-    x: np.ndarray,
-    logw: np.ndarray,
-    cov: np.ndarray,
-    dt: float,
-    var_a_extra: float,
-    gamma: float,
-    var_acc: float,
-    use_acc: bool,
-    gnss_t: np.ndarray,
-    gnss_tau: np.ndarray,
-    gnss_z: np.ndarray,
-    gnss_var: np.ndarray,
-    gnss_state: np.ndarray,
-    theta: np.ndarray,
-    optimal: bool,
-    common_draw: bool,
-    outlier_release: int,
-    monitor_limit: float,
-    nis_hist: np.ndarray,
-    rng: np.random.Generator,
-) -> float:
-    """One step of the model for every particle, in place: the fixes inside the step
-    (:func:`gnss_update_particles`), then the transition and the accelerometer
-    (:func:`transition_particles`).
-
-    Parameters
-    ----------
-    x : ndarray, shape (N, 6)
-        Particles at t_{k−1} (the five states and ``E_MEAN``; ``D``, ``V`` and ``E_MEAN`` are
-        Kalman means when ``cov``'s position block is non-zero); on return at t_k.
-    logw : ndarray, shape (N,)
-        Log-weights; the step's log-likelihood increments are added.
-    cov : ndarray, shape (3, 3)
-        The shared covariance of (d, v, e) (layout ``CV_*``), updated in place.
-    dt : float
-        t_k − t_{k−1}, s.
-    var_a_extra : float
-        Extra prior variance of ``a`` for this step ((m/s²)², in sensor units like the jerk
-        noise): the prior's spread at the first step, 0 afterwards.
-    gamma, var_acc : float
-        Accelerometer sample (m/s²) and its noise variance.
-    use_acc : bool
-        False when the sample carries no accelerometer information (the first sample, which
-        only starts the clock).
-    gnss_t, gnss_tau, gnss_z, gnss_var : ndarray
-        GNSS fixes inside (t_{k−1}, t_k]: times (s), offsets τ from t_{k−1} (s), positions (m),
-        white-noise variances (m²).
-    gnss_state : ndarray, shape (N_GNSS_STATE,)
-        The bookkeeping between fixes (layout ``GS_*``), updated in place.
-    optimal, common_draw : bool
-        The proposal for the acceleration (see :func:`transition_particles`).
-    outlier_release : int
-        With the outlier mixture: fixes in a row the cloud may read as outliers before the
-        next is forced in.
-    monitor_limit : float
-        The divergence monitor's limit on the sum of the last M fixes' NIS.
-    nis_hist : ndarray, shape (3, M)
-        Those fixes, updated in place (see :func:`gnss_update_particles`); M = 0: no monitor.
-
-    Returns
-    -------
-    float
-        The NIS sum on which the monitor re-seeded the cloud in this step, else NaN.
-
-    Notes
-    -----
-    The paper's two weight sets: the accelerometer set ``w_acc ∝ w_{k−1}·p(γ_k | ·)`` and, when
-    fixes are present, the GNSS set ``w ∝ w_acc·Π_g p(z_g | ·)``. Measurements are independent
-    given the state, so combining them is a product (a sum of log-likelihoods); with no fix the
-    accelerometer set alone is the weight.
-    """
-    nis = gnss_update_particles(
-        x,
-        logw,
-        cov,
-        gnss_t,
-        gnss_tau,
-        gnss_z,
-        gnss_var,
-        gnss_state,
-        theta,
-        outlier_release,
-        monitor_limit,
-        nis_hist,
-        rng,
-        no_record(x.shape[0]),
-    )
-    transition_particles(
-        x, logw, cov, dt, var_a_extra, gamma, var_acc, use_acc, theta, optimal, common_draw, rng
-    )
-    return nis
