@@ -28,7 +28,12 @@ from pfnav.models.strapdown import (
 )
 from pfnav.nav.mechanization import mechanize_step, q_from_euler, q_mul
 from pfnav.pipeline.filtering import run_ins
-from pfnav.pipeline.score import horizontal_error, score_outages
+from pfnav.pipeline.score import (
+    horizontal_error,
+    horizontal_error_ne,
+    inside_95_h,
+    score_outages,
+)
 from pfnav.pipeline.types import Fixes3D
 from pfnav.sim.drive3d import simulate_drive_3d
 
@@ -408,21 +413,23 @@ def test_ekf_tracks_the_simulated_drive_and_its_sigmas_are_honest(drives):
         # with GNSS: metre-level (the fixes carry 2 m of Gauss-Markov error)
         assert np.sqrt(np.mean(err[ok] ** 2)) < 4.0, s
     # consistency where the model is right: the simulated fixes' error is white plus a
-    # Gauss-Markov part, which the default model carries as a state. The horizontal error's
-    # 3σ circle (a Rayleigh variable: 98.9 % inside) must hold ≥ 90 % of the time; the same
-    # filter taking the fixes as white is over-confident (well under half)
+    # Gauss-Markov part, which the default model carries as a state. The share of samples
+    # inside the filter's own 95 % ellipse (eᵀP⁻¹e ≤ 5.991 of the north-east covariance) must
+    # be ≥ 0.9 in the median over drives (measured 1.0, 0.95, 0.89, 1.0: an error that
+    # wanders for tens of seconds makes one drive's share lumpy); the same filter taking the
+    # fixes as white is over-confident (measured 0.06-0.22)
     inside, inside_white = [], []
     white = _cfg(gnss_gm_sigma_m=0.0)
     for s in SEEDS[:4]:
         d = drives[s]
-        sol, err, _ = _drift(white, d, "ekf", out)
-        ok = sol.t > sol.info["start_s"] + 10
-        sigma_h = np.sqrt(0.5 * (sol.std[:, 0] ** 2 + sol.std[:, 1] ** 2))
-        inside_white.append(np.mean(err[ok] < 3.0 * sigma_h[ok]))
-        sol, err, _ = _drift(cfg, d, "ekf", out)
-        ok = sol.t > sol.info["start_s"] + 10
-        sigma_h = np.sqrt(0.5 * (sol.std[:, 0] ** 2 + sol.std[:, 1] ** 2))
-        inside.append(np.mean(err[ok] < 3.0 * sigma_h[ok]))
+        for c, store in ((white, inside_white), (cfg, inside)):
+            sol, _, _ = _drift(c, d, "ekf", out)
+            ok = sol.t > sol.info["start_s"] + 10
+            ne = horizontal_error_ne(sol, d.truth["t"], d.truth["llh"])
+            var_n, var_e = sol.std[:, 0] ** 2, sol.std[:, 1] ** 2
+            store.append(np.mean(inside_95_h(ne[:, 0], ne[:, 1], var_n, var_e, sol.cov_ne)[ok]))
+            # the covariance is a covariance: |ρ_NE| ≤ 1
+            assert np.all(sol.cov_ne**2 <= var_n * var_e * (1 + 1e-9))
     assert np.median(inside) > 0.9, inside
     assert np.median(inside_white) < 0.5, inside_white
 

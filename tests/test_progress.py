@@ -80,7 +80,7 @@ def test_the_3d_kernel_in_its_thread_is_the_same_run():
     con, buf = _terminal()
     with progress.showing(True, con):
         shown = run_ins(*args)
-    assert "3-D RBPF, 8 navigators" in buf.getvalue()
+    assert "3-D EKF bank (rbpf), 8 navigators" in buf.getvalue()
     n = d.imu_t.size - 1 - shown.start_index
     assert f"{n}/{n}" in buf.getvalue()
     np.testing.assert_array_equal(shown.llh, quiet.llh)

@@ -30,14 +30,16 @@ def write_figures_3d(
     fix_enu: np.ndarray,
     windows: list[tuple[float, float]],
     err_h: np.ndarray | None,
-    sigma_h: np.ndarray,
+    bound95_h: np.ndarray,
     bias_acc: np.ndarray,
     bias_acc_std: np.ndarray,
     bias_gyro_dps: np.ndarray,
     bias_gyro_std_dps: np.ndarray,
 ) -> list[Path]:
     """Draw the three figures into ``out_dir``; times in s of the run clock, ENU in m about
-    the first fix, biases in m/s² and deg/s (vehicle FRD)."""
+    the first fix, biases in m/s² and deg/s (vehicle FRD); ``bound95_h`` [m] the radius of
+    the circle that holds 95 % of the filter's horizontal Gaussian
+    (:func:`pfnav.pipeline.score.radius_95_h`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -61,12 +63,18 @@ def write_figures_3d(
     _shade(ax, windows)
     if err_h is not None:
         ax.plot(t, err_h, lw=0.8, color="C0", label="horizontal error")
-    ax.plot(t, 3.0 * sigma_h, lw=0.8, color="C1", label="3σ (filter)")
+    ax.plot(
+        t,
+        bound95_h,
+        lw=0.8,
+        color="C1",
+        label="95 % bound (circle holding 95 % of the filter's 2-D Gaussian)",
+    )
     ax.set_yscale("log")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("[m]")
     ax.legend()
-    ax.set_title("Horizontal position error and the filter's own 3σ")
+    ax.set_title("Horizontal position error and the filter's own 95 % bound")
     paths.append(out / FIGURES_3D[1])
     fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -95,7 +103,10 @@ def write_figures_3d(
 def draw_strapdown(sol: Solution, out_dir: str | Path) -> list[Path]:
     """The three figures of a 3-D run's solution (:func:`write_figures_3d`)."""
     cols, ins = sol.columns, sol.result
+    from pfnav.pipeline.score import radius_95_h
+
     sd = ins.std
+    cov_ne = ins.cov_ne if ins.cov_ne is not None else np.zeros(ins.t.size)
     return write_figures_3d(
         out_dir,
         ins.t,
@@ -103,7 +114,7 @@ def draw_strapdown(sol: Solution, out_dir: str | Path) -> list[Path]:
         sol.extra["fed_fix_enu"],
         sol.windows,
         sol.error,
-        np.hypot(sd[:, 0], sd[:, 1]),
+        radius_95_h(sd[:, 0] ** 2, sd[:, 1] ** 2, cov_ne),
         ins.bias_acc,
         sd[:, 9:12],
         np.degrees(ins.bias_gyro),
