@@ -164,7 +164,8 @@ def test_measurement_rows_match_finite_differences(n):
     lag = 0.013
     aux = np.array([0.4, -0.7, 1.1, -0.1])  # GNSS error estimate (NED m), time offset (s)
     assert model.n_states == n
-    h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, lag, n, theta, aux, np.zeros(3))
+    acc = np.array([0.8, -1.5, 0.1])  # the nominal's acceleration a lag ago, NED m/s²
+    h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, lag, n, theta, aux, np.zeros(3), acc)
     hn0, dzn0, _ = nhc_rows(q, vel, w_b, n, theta)
     # steps large enough that latitude in radians keeps its digits, small enough to be linear
     steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3)
@@ -179,7 +180,7 @@ def test_measurement_rows_match_finite_differences(n):
             aux_e[3 if j == n - 1 else j - 15] += eps
         # the rate the estimate sees: ω − δb_g
         h1, dz1 = gnss_rows(
-            qe, ve, pe, w_b - x[12:15], fix_llh, fix_vel, lag, n, theta, aux_e, np.zeros(3)
+            qe, ve, pe, w_b - x[12:15], fix_llh, fix_vel, lag, n, theta, aux_e, np.zeros(3), acc
         )
         np.testing.assert_allclose((dz1 - dz0) / eps, h0[:, j], atol=2e-4, err_msg=f"GNSS col {j}")
         hn1, dzn1, _ = nhc_rows(qe, ve, w_b - x[12:15], n, theta)
@@ -507,8 +508,9 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
         mechanize_step(q, vel, llh, w_raw[1] * dt, f_raw[1] * dt, 0 * w_raw[0], 0 * f_raw[0], dt)
         propagate_covariance(pp, q, vel, llh, w_raw[1], f_raw[1], dt, theta)
         hm, dz = gnss_rows(
-            q, vel, llh, w_raw[1], fix_llh[0], fix_vel[0], 0.0, n, theta, np.zeros(4), np.zeros(3)
-        )
+            q, vel, llh, w_raw[1], fix_llh[0], fix_vel[0], 0.0, n, theta, np.zeros(4),
+            np.zeros(3), np.zeros(3),
+        )  # fmt: skip
         s = hm @ pp @ hm.T + np.diag(np.concatenate([std[0] ** 2, vstd[0] ** 2]))
         expected.append(multivariate_normal(np.zeros(6), s).logpdf(dz))
     expected = np.array(expected)
@@ -588,3 +590,17 @@ def test_covariance_propagated_at_20_hz_gives_the_every_sample_solution(drives):
     assert gap.max() < 0.05, gap.max()
     assert np.sqrt(np.mean(gap**2)) < 0.01
     np.testing.assert_allclose(at_20.std[:, :2], every.std[:, :2], rtol=5e-3)
+
+
+def test_the_time_offset_state_finds_the_imu_clock_with_velocity_fixes(drives):
+    # the IMU's clock set 80 ms behind the fixes' (and not): the state at the filter's time t
+    # is the vehicle's at t + τ, for the fixes' positions and their velocities alike.
+    # Measured at the end of drives 1 and 2: 0.074 and 0.080 s for 0.08, −0.005 and 0.001 for
+    # 0; while the velocity rows left τ out (a·τ off) it found −0.026 and 0.034 for 0.08 and
+    # −0.039 for 0
+    cfg = _cfg(estimate_time_offset=True)
+    for s in (1, 2):
+        d = drives[s]
+        for offset in (0.0, 0.08):
+            sol = run_ins(cfg, d.imu_t - offset, d.w_imu, d.f_imu, _fixes(d), "ekf", [])
+            assert abs(sol.time_offset[-1] - offset) < 0.01, (s, offset, sol.time_offset[-1])

@@ -407,9 +407,14 @@ def ins_bank_run(
                     released = False
                     for i in range(n_p):
                         wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
-                        dv_back = _velocity_change(
-                            dv_buf[i], t, k, k_start, lag + theta[TH_GNSS_VEL_LAG]
-                        )
+                        span = lag + theta[TH_GNSS_VEL_LAG]
+                        dv_back = _velocity_change(dv_buf[i], t, k, k_start, span)
+                        # the acceleration then, for the time offset's share: the span's mean
+                        # (the last sample's when the span is empty)
+                        if span > 0.0:
+                            acc_back = dv_back / span
+                        else:
+                            acc_back = dv_buf[i, k % n_buf] / max(t[k] - t[k - 1], 1e-6)
                         hg, dzg = gnss_rows(
                             q[i],
                             vel[i],
@@ -422,6 +427,7 @@ def ins_bank_run(
                             theta,
                             aux[i],
                             dv_back,
+                            acc_back,
                         )
                         nis, _ = _nis(p[i], hg, dzg, r6, (0, 1, 2))
                         if nis > theta[TH_GNSS_GATE] and rejected[i] < opts[OPT_GATE_RELEASE]:

@@ -27,10 +27,9 @@ only the white rest. The time
 offset τ is how far the IMU's clock (after the configured offset) runs behind the fixes': the
 filter's state at its time t is the vehicle's at t + τ. A fix at GNSS time t_g, processed at
 the IMU sample t_k ≥ t_g, is therefore predicted at p − v·(t_k − t_g + τ); its row for δτ is
-−v. τ is a random walk (the time tags already remove the clock's rate). *Approximation:* the
-fix's velocity rows do not take τ (the velocity is predicted ``lag`` + the fixes' velocity lag
-back, not τ further): they are off by a·τ, 0.15 m/s at 3 m/s² and τ = 0.05 s, and carry no
-δτ column. The τ state is opt-in (``estimate_time_offset``, off by default).
+−v. Its velocity likewise, taken back a further τ with the nominal's acceleration a: v − a τ
+(after the fix's own lag), row −a. τ is a random walk (the time tags already remove the
+clock's rate); the state is opt-in (``estimate_time_offset``, off by default).
 
 Its dynamics, linearised about the nominal (Groves 2013, §14.2.4, with this sign convention;
 ω_co = 2ω_ie + ω_en, and the frame rates' own errors δω = J_v δv + J_p δp from the
@@ -605,6 +604,7 @@ def gnss_rows(
     theta: np.ndarray,
     aux: np.ndarray,
     dv_back: np.ndarray,
+    acc_back: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rows H (6, n) and ``δz`` (6,) of a GNSS fix taken ``lag`` seconds before the nominal's
     time, with the navigator's extras ``aux`` (GNSS error estimate, IMU time offset [s]):
@@ -612,8 +612,10 @@ def gnss_rows(
     vehicle's ``lag`` + ``theta[TH_GNSS_VEL_LAG]`` seconds before the nominal's time (a
     receiver reports the velocity of the epoch before): ``dv_back`` is how much the nominal's
     velocity has changed since then (NED m/s; the kernel keeps its recent increments), and
-    the error is taken as the same then as now (it moves slowly). ``fix_vel`` NaN: the
-    velocity rows are left zero and ``δz`` NaN there."""
+    the error is taken as the same then as now (it moves slowly). With the IMU time offset τ
+    the state is the vehicle's τ later still, so the velocity is taken back a further τ with
+    the nominal's acceleration ``acc_back`` then (NED m/s²): ``− a τ``, and its δτ row −a.
+    ``fix_vel`` NaN: the velocity rows are left zero and ``δz`` NaN there."""
     c = q_to_dcm(q)
     lever = theta[TH_LEVER : TH_LEVER + 3]
     cl = c @ lever
@@ -641,8 +643,10 @@ def gnss_rows(
         if ie >= 0:
             dz[i] += aux[AUX_E + i]
             hmat[i, ie + i] = 1.0
-        dz[3 + i] = vel[i] - dv_back[i] + cwl[i] - fix_vel[i]
+        dz[3 + i] = vel[i] - dv_back[i] - acc_back[i] * tau + cwl[i] - fix_vel[i]
         hmat[3 + i, V_ + i] = 1.0
+        if it >= 0:
+            hmat[3 + i, it] = -acc_back[i]
     # δ(C l) = [(C l)×] ψ
     _skew_into(hmat, 0, ATT, cl)
     _skew_into(hmat, 3, ATT, cwl)
