@@ -1,7 +1,8 @@
 """Sequential importance resampling over the along-track model, batch and online.
 
 The algorithm (Gordon et al. 1993; Arulampalam et al. 2002) knows nothing of navigation: the
-model's :func:`~pfnav.models.along_track.propagate_particles` moves and weighs the particles;
+model's compiled steps (:func:`~pfnav.models.along_track.gnss_update_particles` weighs the
+particles on a fix, :func:`~pfnav.models.along_track.transition_particles` moves them);
 this module keeps log-domain weights, normalises them with log-sum-exp, measures the effective
 sample size, resamples and roughens, and summarises the cloud. The whole per-sample loop runs in
 one compiled kernel; the Python around it validates, prepares arrays and allocates outputs.
@@ -83,12 +84,12 @@ class ParticleFilterSettings:
         bootstrap filter (eq. 12).
     acceleration_draws : {"common", "independent"}
         With the optimal proposal: one acceleration innovation shared by all particles per
-        sample (common random numbers, see :func:`~pfnav.models.along_track.propagate_particles`)
+        sample (common random numbers, see :func:`~pfnav.models.along_track.transition_particles`)
         or one per particle.
     outlier_release : int
         With a heavy-tailed GNSS likelihood: after this many fixes in a row that the cloud
         reads as outliers, the next is forced in (see
-        :func:`~pfnav.models.along_track.propagate_particles`).
+        :func:`~pfnav.models.along_track.gnss_update_particles`).
     resampler : {"systematic", "stratified", "multinomial", "residual"}
     resample : {"always", "ess"}
         Resample at every step (the paper) or when ESS < ``ess_threshold``·N.
@@ -300,7 +301,8 @@ def pf_steps(
     for k in range(k_steps):
         lo = fix_lo[k]
         hi = fix_hi[k]
-        # propagate_particles, with the smoother's records between its two halves
+        # one step of the model: the fix's weighing, then the motion, with the smoother's
+        # records between the two
         out_reseed_nis[k] = gnss_update_particles(
             x,
             logw,
