@@ -36,8 +36,11 @@ def test_mixture_information_is_below_the_gaussian_inlier():
     assert 0.9 * 4.0 < j < 4.0
 
 
-def test_bound_lies_below_every_filter(tmp_path):
-    """Each filter's RMSE over runs and time is above the bound's RMS. The bound is an
+def test_every_filter_sits_on_the_reference_bound_on_the_paper_scenario(tmp_path):
+    """Each filter's RMSE over runs and time is at or a little above the reference bound's RMS
+    (pfnav.evaluate.bound: the floor of the reference process, tested as one in
+    tests/test_bound.py; on the scenario's own pulse drives it is a yardstick, not a floor).
+    The bound is an
     expectation over drives, and a drive's error is dominated by its GNSS error, which wanders
     over 30 s — a 150 s drive holds only ~5 independent samples of it. On seeds 1–12 every
     filter happens to come out 8–15 % *below* the bound; on seeds 1–100 they are 5–13 % above
@@ -286,7 +289,8 @@ def test_another_outage_is_refused_and_replacing_it_gives_the_fresh_table(tmp_pa
     assert (st / "bound.csv").read_text() == (fresh / "bound.csv").read_text()
     assert _timeless_md(st) == _timeless_md(fresh)
     assert _timeless_csv(st) == _timeless_csv(fresh)
-    assert "÷ bound" in (st / "compare.md").read_text() and len(_timeless_csv(st)) == 9
+    assert "| ÷ reference bound |" in (st / "compare.md").read_text()
+    assert len(_timeless_csv(st)) == 9
     assert sorted(p.name for p in (st / "results").iterdir()) == sorted(
         p.name for p in (fresh / "results").iterdir()
     )
@@ -341,6 +345,18 @@ def test_replace_deletes_only_pfnav_results_and_runs_again(tmp_path):
     after = _files(res)
     assert {k: after[k] for k in theirs} == theirs  # never deleted, read or counted
     assert len(_timeless_csv(st)) == 9
+    # one of the results, edited by the user (read, a column added, saved: pfnav's metadata
+    # is gone), lies where this study writes that job: refused with or without the options,
+    # before any work, and never written over
+    edited = next(res.glob("paper_r0001_ekf_*.parquet"))
+    t = pq.read_table(edited)
+    pq.write_table(
+        t.replace_schema_metadata(None).append_column("my_note", pa.array(["x"])), edited
+    )
+    before = _files(st)
+    for opts in ((), ("--resume",), ("--replace",), ("--resume", "--replace")):
+        assert _error(_compare(st, *opts)).startswith(f"pfnav: error: {edited}: is not a result")
+    assert _files(st) == before
 
 
 def _fake_results(folder: Path, jobs: list[study.Job]) -> None:

@@ -274,6 +274,12 @@ def write_result(results_dir: Path, job: Job, row: dict) -> Path:
     table = pa.Table.from_pylist([row])
     table = table.replace_schema_metadata({META_KEY: _canonical(job.material)})
     final = results_dir / f"{job.key}.parquet"
+    if final.exists() or final.is_symlink():
+        # only this job's own result may be replaced (a job that ran twice rewrites it); the
+        # study checked this before it ran, and a file put there since is not pfnav's to lose
+        ours, m = _is_pfnav_result(final)
+        if not (ours and m is not None and _canonical(m) == _canonical(job.material)):
+            raise StudyClash(f"{final}: appeared during the study and is not its result")
     tmp = results_dir / f".{job.key}.{os.getpid()}.tmp"
     pq.write_table(table, tmp)
     os.replace(tmp, final)
@@ -370,8 +376,9 @@ def plan_results(
     key, or no key material: an earlier pfnav's) is refused unless ``replace``, which deletes
     it; without ``resume``, ``replace`` deletes this study's earlier results too, and without
     either a folder that holds them is refused (the user asked for fresh runs without saying
-    what to do with the ones there). Files that are not pfnav results are left alone. Nothing
-    is deleted here: :func:`apply_plan` does it.
+    what to do with the ones there). Files that are not pfnav results are left alone, and one
+    that lies where a job of this study would write its result is refused. Nothing is deleted
+    here: :func:`apply_plan` does it.
 
     Raises
     ------
@@ -380,6 +387,17 @@ def plan_results(
     if results_dir.exists() and not results_dir.is_dir():
         raise StudyClash(f"{results_dir}: exists and is not a folder (it holds a study's runs)")
     mine, foreign = _sort_results(results_dir, jobs)
+    # a file at one of this study's result paths that is not pfnav's result (an edited copy,
+    # a user's file of the same name): the run would replace it, and --replace deletes only
+    # pfnav's results, so it is refused whatever the options
+    judged = set(mine) | {p for p, _ in foreign}
+    for j in jobs:
+        p = results_dir / f"{j.key}.parquet"
+        if (p.exists() or p.is_symlink()) and p not in judged:
+            raise StudyClash(
+                f"{p}: is not a result pfnav wrote (edited, or another program's), and this "
+                "study would write there; move it, or use another --out"
+            )
     if foreign and not replace:
         raise StudyClash(
             f"{results_dir}: holds runs of another study ({_difference(foreign, jobs)}); "
@@ -608,11 +626,11 @@ def summarise(table, bound: dict[str, np.ndarray], scenario: str) -> tuple[list[
         )
     lines += [
         "",
-        "`÷ bound`: the position RMSE over all runs and times divided by the PCRLB's RMS over "
-        "time. The PCRLB is that of a reference process (the filters' random-walk acceleration "
-        "on this scenario's sensors, pfnav.evaluate.bound): a yardstick on the scenario's own "
-        "drives, not a floor (their pulse profile has no density; a filter may come out under "
-        "1). NEES: the mean over time of "
+        "`÷ reference bound`: the position RMSE over all runs and times divided by the "
+        "PCRLB's RMS over time. The PCRLB is that of a reference process (the filters' "
+        "random-walk acceleration on this scenario's sensors, pfnav.evaluate.bound): a "
+        "yardstick on the scenario's own drives, not a floor (their pulse profile has no "
+        "density; a filter may come out under 1). NEES: the mean over time of "
         "(e_d²/σ_d² + e_v²/σ_v²)/2, 1 for a consistent filter.",
         "",
     ]
