@@ -59,3 +59,20 @@ def test_the_radius_has_the_closed_forms_it_must():
     b = radius_95_h(np.array([1.0]), np.array([5.0]), np.array([-1.5]))
     assert a[0] == pytest.approx(b[0], rel=1e-9)
     assert radius_95_h(np.zeros(1), np.zeros(1), np.zeros(1))[0] == 0.0
+
+
+def test_the_radius_is_right_for_nearly_flat_ellipses():
+    """Between a round and a flat Gaussian the radius grows with λ₂/λ₁ and never leaves
+    [1.96, 2.448]·√λ₁; at λ₂/λ₁ = 10⁻³ and 10⁻² it is the 95 % quantile of |e| (the
+    quantile of 4·10⁶ draws: σ ≈ 0.001, so 0.004 is 4σ). A review found 1.9580 for every
+    ratio from 10⁻¹¹ to 10⁻³ (the old quadrature could not resolve so thin an integrand),
+    below the 1.96 no 95 % circle can be under."""
+    ratios = np.array([1.0, 0.3, 0.1, 1e-2, 1e-3, 1e-4, 1e-6, 1e-8, 1e-11, 0.0])
+    rho = radius_95_h(np.ones(ratios.size), ratios, np.zeros(ratios.size))
+    assert np.all(np.diff(rho) <= 1e-12)
+    assert np.all(rho >= 1.959964 - 1e-9) and np.all(rho <= R95_PER_SIGMA + 1e-9)
+    rng = np.random.default_rng(7)
+    for r in (1e-2, 1e-3):
+        e = rng.standard_normal((4_000_000, 2)) * np.sqrt([1.0, r])
+        q = np.quantile(np.hypot(e[:, 0], e[:, 1]), 0.95)
+        assert abs(radius_95_h(1.0, r, 0.0) - q) < 0.004, (r, q)

@@ -178,8 +178,9 @@ def resample_and_roughen(
       covariance V in expectation, so the roughened cloud has mean a·μ + (1 − a)·μ = μ and
       covariance a²·V + h²·V = V: roughening adds no variance, however often it runs.
 
-    With either kernel the jitter of column ``couple_src`` is also added, times
-    ``couple_gain``, to column ``couple_dst`` (the model's ``ROUGHEN_COUPLING``: a state and
+    With either kernel the whole move of column ``couple_src`` (Gordon: its jitter; Liu–West:
+    its shrinkage toward μ and its jitter) is also added, times ``couple_gain``, to column
+    ``couple_dst`` (the model's ``ROUGHEN_COUPLING``: a state and
     the sufficient statistic that must move with it)."""
     n = x.shape[0]
     m = rough_cols.size

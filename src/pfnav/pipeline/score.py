@@ -9,6 +9,7 @@ outage's drift, largest error and recovery (:func:`pfnav.evaluate.outages.outage
 from __future__ import annotations
 
 import math
+from functools import cache
 
 import numpy as np
 
@@ -35,14 +36,36 @@ def inside_95_h(
     return np.where(det > 0.0, q <= CHI2_2_95, (e_n == 0.0) & (e_e == 0.0))
 
 
+@cache
+def _radius_table() -> tuple[np.ndarray, np.ndarray]:
+    """g(s) = ρ₉₅/√λ₁ on s = √(λ₂/λ₁) ∈ [0, 1] (1001 nodes). With x = ρ sin(u)/√λ₁ along the
+    major axis, ``P(|e| ≤ ρ) = ∫_{−π/2}^{π/2} φ(ρ sin u/√λ₁) (2Φ(ρ cos u/√λ₂) − 1) ρ cos u/√λ₁
+    du``: a smooth integrand for any ratio (the substitution removes the square-root ends),
+    taken by the midpoint rule on 256 nodes, then bisection on ρ."""
+    from scipy.special import ndtr
+
+    s2 = np.linspace(0.0, 1.0, 1001)[:, None]
+    u = ((np.arange(256) + 0.5) / 256 * np.pi - 0.5 * np.pi)[None, :]
+    su, cu = np.sin(u), np.cos(u)
+    lo, hi = np.full(s2.shape[0], Z95), np.full(s2.shape[0], R95_PER_SIGMA * 1.001)
+    for _ in range(50):
+        rho = (0.5 * (lo + hi))[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inner = np.where(s2 > 0.0, 2.0 * ndtr(rho * cu / s2) - 1.0, 1.0)
+        dens = np.exp(-0.5 * (rho * su) ** 2) / np.sqrt(2.0 * np.pi) * rho * cu
+        below = np.sum(dens * inner, axis=1) * (np.pi / 256) < 0.95
+        lo = np.where(below, rho[:, 0], lo)
+        hi = np.where(below, hi, rho[:, 0])
+    return s2[:, 0], 0.5 * (lo + hi)
+
+
 def radius_95_h(var_n: np.ndarray, var_e: np.ndarray, cov_ne: np.ndarray) -> np.ndarray:
     """The radius [m] of the circle about the estimate that holds 95 % of its 2-D Gaussian
     (north–east variances and covariance [m²]): the scalar bound on the horizontal error
-    |e| that the report draws. It lies between 1.96 √λ_max (all the spread along one axis)
-    and 2.448 √λ (a round Gaussian of variance λ per axis). With eigenvalues λ₁ ≥ λ₂ of P,
-    ``P(|e| ≤ ρ) = 1/(2π √(λ₁λ₂)) ∫₀^{2π} (1 − exp(−ρ² a(θ)/2)) / a(θ) dθ``, with
-    ``a(θ) = cos²θ/λ₁ + sin²θ/λ₂``, by the trapezoid rule (periodic: exponentially accurate)
-    and bisection on ρ."""
+    |e| that the report draws. It lies between 1.96 √λ₁ (all the spread along one axis)
+    and 2.448 √λ₁ (a round Gaussian), λ₁ ≥ λ₂ the eigenvalues of P, and is √λ₁ times a
+    function of √(λ₂/λ₁) alone, tabulated once (:func:`_radius_table`) and interpolated
+    (linear on 1001 nodes: within 1e-6 of the quadrature)."""
     var_n, var_e, cov_ne = np.broadcast_arrays(
         *(np.asarray(v, float) for v in (var_n, var_e, cov_ne))
     )
@@ -53,24 +76,9 @@ def radius_95_h(var_n: np.ndarray, var_e: np.ndarray, cov_ne: np.ndarray) -> np.
     out = np.full(l1.shape, np.nan)
     ok = np.isfinite(l1) & np.isfinite(l2)
     out[ok & (l1 == 0.0)] = 0.0
-    flat = ok & (l1 > 0.0) & (l2 <= 1e-12 * l1)
-    out[flat] = Z95 * np.sqrt(l1[flat])  # all the spread on one axis: the 1-D interval
-    two = ok & (l1 > 0.0) & ~flat
-    if two.any():
-        a1, a2 = l1[two][:, None], l2[two][:, None]
-        th = np.linspace(0.0, 2.0 * np.pi, 128, endpoint=False)[None, :]
-        a = np.cos(th) ** 2 / a1 + np.sin(th) ** 2 / a2
-        lo = Z95 * np.sqrt(a1[:, 0]) * 0.999
-        hi = R95_PER_SIGMA * np.sqrt(a1[:, 0]) * 1.001
-        for _ in range(50):
-            rho = 0.5 * (lo + hi)
-            prob = np.mean((1.0 - np.exp(-0.5 * rho[:, None] ** 2 * a)) / a, axis=1) / np.sqrt(
-                a1[:, 0] * a2[:, 0]
-            )
-            below = prob < 0.95
-            lo = np.where(below, rho, lo)
-            hi = np.where(below, hi, rho)
-        out[two] = 0.5 * (lo + hi)
+    two = ok & (l1 > 0.0)
+    grid, g = _radius_table()
+    out[two] = np.sqrt(l1[two]) * np.interp(np.sqrt(np.minimum(l2[two] / l1[two], 1.0)), grid, g)
     return out
 
 
