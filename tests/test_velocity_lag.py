@@ -30,19 +30,36 @@ def _track(lag: float, seed: int = 0):
     return t, enu, v
 
 
-@pytest.mark.parametrize("lag", [0.05, 0.13, 0.25])
+@pytest.mark.parametrize("lag", [0.0, 0.05, 0.13, 0.25])
 def test_the_lag_is_read_from_the_fixes(lag):
     t, enu, v = _track(lag)
     got, info = velocity_lag(t, enu, v)
-    # measured: 0.060, 0.130, 0.266 s: the fit's curve is not quite a parabola about its
-    # minimum; 20 ms of lag is 0.02 m/s at 1 m/s² of acceleration
-    assert info["estimated"] and abs(got - lag) < 0.02, info
+    # measured: 0.0002, 0.0502, 0.1301, 0.2500 s with σ 1.1 ms (the interpolated-slope fit
+    # this replaced read 0.060, 0.130, 0.266); 5 ms of lag is 5 mm/s at 1 m/s²
+    assert info["estimated"] and abs(got - lag) < max(0.005, 4 * info["sigma_s"]), info
 
 
-def test_no_lag_is_none_and_says_why():
-    t, enu, v = _track(0.0)
-    got, info = velocity_lag(t, enu, v)
-    assert got == 0.0 and not info["estimated"] and "no better" in info["why"], info
+@pytest.mark.parametrize("damage", ["every other fix", "random fixes", "a gap"])
+def test_the_lag_holds_on_irregular_fixes(damage):
+    t, enu, v = _track(0.13)
+    rng = np.random.default_rng(1)
+    keep = np.ones(t.size, bool)
+    if damage == "every other fix":
+        keep[::2] = False
+    elif damage == "random fixes":
+        keep[rng.choice(t.size, t.size // 5, replace=False)] = False
+    else:
+        keep[(t > 100) & (t < 103)] = False
+    ref, _ = velocity_lag(t, enu, v)
+    got, info = velocity_lag(t[keep], enu[keep], v[keep])
+    assert abs(got - ref) < 0.003, (damage, got, ref, info)
+
+
+def test_a_still_log_tells_no_lag_and_says_so():
+    t, enu, v = _track(0.13)
+    still = np.zeros_like(v) + 0.01 * np.random.default_rng(0).standard_normal(v.shape)
+    got, info = velocity_lag(t, enu[:1] + 0 * enu, still)
+    assert got == 0.0 and not info["estimated"] and "moving" in info["why"], info
 
 
 def _run(d, tmp, extra=()):

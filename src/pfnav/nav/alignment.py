@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from scipy.ndimage import uniform_filter1d
 from scipy.spatial.transform import Rotation
 
@@ -275,51 +276,92 @@ def estimate_time_offset(
     vel_ned: np.ndarray,
     search_s: float = 0.5,
     min_speed_mps: float = 0.5,
+    lever_arm_frd_m: np.ndarray | None = None,
 ) -> tuple[float, dict]:
-    """The offset τ [s] to add to the IMU's time stamps so that its yaw rate lines up with the
-    GNSS course rate (their cross-correlation's peak over ±``search_s``, refined by a parabola
-    through the three best lags), and how well they agree.
+    """The offset τ [s] to add to the IMU's time stamps so that its heading turns as the GNSS
+    course does, and how well they agree.
 
-    The yaw rate is the gyro's component along the mean specific force (up, whatever the
-    mount: no mount needed yet); the course rate is the fixes' velocity's, at the moving
-    epochs. Turns carry it; a log without them (or without a gyro) gets τ = 0 and says why.
-    An offset of 0.1 s at 20°/s turns is 2° of heading, and on drive0708 the 3-D windows
-    end 1.5–3× further off without it."""
+    The course χ of each moving fix against the gyro's integrated yaw ψ (the rate about the
+    mean specific force, up whatever the mount: no mount needed yet; integrated as the
+    mechanization does, each sample the mean rate over the interval ending at its stamp),
+    read at the fix's time less τ: χ_j − ψ(t_j − τ) is a constant (the mount's yaw), a
+    trend (the gyro's bias) and the course's noise only at the true τ. Both series are
+    band-passed alike on the fixes' own time stamps (:func:`band_pass`: offsets and trends
+    cancel on any spacing, nothing bridges a gap) and τ is found by Gauss–Newton over the
+    residuals with a Huber loss, each fix weighted by its speed² (the course's noise is the
+    velocity's over the speed). No grid and no difference of consecutive fixes: a missing,
+    late or extra fix moves τ by its share of the information only. Turns carry it; a log
+    without them (or without a gyro) gets τ = 0 and says why. An offset of 0.1 s at 20°/s
+    turns is 2° of heading, and on drive0708 the 3-D windows end 1.5–3× further off
+    without it. The antenna's course leads the body's in a turn by its lever arm
+    (``lever_arm_frd_m``, [m], the filter's): a forward arm l turns the velocity by
+    atan(l·r / v), which read as time is l/v (30 ms for 0.3 m at 10 m/s); the course is
+    taken back to the body's first. The σ of τ is folded in as a shrinkage towards 0 with a
+    prior σ of ``OFFSET_PRIOR_S`` (τ·σ0²/(σ0² + σ²)): a log that tells τ poorly gets less of
+    it, smoothly, with no threshold that one fix more or less could cross."""
     if w_imu is None:
         return 0.0, {"estimated": False, "why": "no gyro"}
     up = f_imu.mean(axis=0)
     up /= np.linalg.norm(up)
     yaw_rate = -(w_imu @ up)  # about the down axis, as the course turns
+    psi = np.concatenate([[0.0], np.cumsum(yaw_rate[1:] * np.diff(t_imu))])
     speed = np.hypot(vel_ned[:, 0], vel_ned[:, 1])
-    course = np.unwrap(np.arctan2(vel_ned[:, 1], vel_ned[:, 0]))
-    rate = np.gradient(course, t_gnss)
-    dt_g = float(np.median(np.diff(t_gnss)))
-    m = (speed > min_speed_mps) & (t_gnss > t_imu[0] + search_s) & (t_gnss < t_imu[-1] - search_s)
-    if m.sum() < 20 or np.std(rate[m]) < math.radians(1.0):
+    m = np.isfinite(speed) & (speed > min_speed_mps)
+    m &= (t_gnss > t_imu[0] + search_s) & (t_gnss < t_imu[-1] - search_s)
+    if m.sum() < 20:
+        return 0.0, {"estimated": False, "why": "too few moving fixes to line the gyro up with"}
+    t, v = t_gnss[m], vel_ned[m]
+    course = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
+    seg = time_segments(t, 2.5 * float(np.median(np.diff(t))))
+    w = speed[m] ** 2
+    half_rate = 0.05  # the Jacobian's rate: ψ's slope over 0.1 s, the vibration averaged
+
+    lever = np.zeros(3) if lever_arm_frd_m is None else np.asarray(lever_arm_frd_m, float)
+
+    def at(tau: float) -> tuple[np.ndarray, np.ndarray]:
+        x = t - tau
+        rate = (np.interp(x + half_rate, t_imu, psi) - np.interp(x - half_rate, t_imu, psi)) / (
+            2 * half_rate
+        )
+        # the antenna moves sideways at r·l_x in the body's frame, at its speed |v|: its
+        # course is the heading plus asin(r·l_x / |v|)
+        slip = np.arcsin(np.clip(rate * lever[0] / speed[m], -1.0, 1.0))
+        return np.interp(x, t_imu, psi) + slip, rate
+
+    _, rate0 = at(0.0)
+    if np.std(rate0) < math.radians(1.0):
         return 0.0, {"estimated": False, "why": "too few turns to line the gyro up with"}
-    n_imu = max(1, int(round(dt_g / float(np.median(np.diff(t_imu))))))
-    yr = uniform_filter1d(yaw_rate, n_imu)  # the same bandwidth as a difference of fixes
-    lags = np.arange(-search_s, search_s + 1e-9, 0.005)
-    ref = rate[m] - rate[m].mean()
-    corr = np.empty(lags.size)
-    for i, lag in enumerate(lags):  # a hundred-odd lags, not samples
-        x = np.interp(t_gnss[m] - lag, t_imu, yr)
-        x = x - x.mean()
-        corr[i] = float(np.sum(x * ref) / math.sqrt(np.sum(x * x) * np.sum(ref * ref) + 1e-30))
-    k = int(np.argmax(corr))
-    if corr[k] < 0.5 or k in (0, lags.size - 1):
-        why = f"gyro and course rate agree poorly (correlation {corr[k]:.2f}) or beyond the search"
+    tau, fit = 0.0, None
+    for _ in range(40):
+        psi_at, rate = at(tau)
+        # χ − ψ(t − τ) ≈ c + (τ − τ*)·r: the slope on the rate is how far τ is off (steps
+        # of at most 0.1 s: the line is only first order in τ − τ*)
+        fit = robust_slope(t, seg, rate, course - psi_at, w, OFFSET_BAND_S)
+        if fit is None:
+            return 0.0, {"estimated": False, "why": "too few moving fixes to line the gyro up with"}
+        step = float(np.clip(fit["slope"], -0.1, 0.1))
+        tau = float(np.clip(tau - step, -search_s, search_s))
+        if abs(step) < 1e-6:
+            break
+    if abs(abs(tau) - search_s) < 1e-9 or abs(step) >= 1e-6:
+        why = f"the gyro lines up with the course beyond ±{search_s} s (or not at all)"
         return 0.0, {"estimated": False, "why": why}
-    c0, c1, c2 = corr[k - 1], corr[k], corr[k + 1]
-    den = c0 - 2 * c1 + c2
-    frac = 0.5 * (c0 - c2) / den if den < 0 else 0.0
-    tau = float(lags[k] + frac * (lags[1] - lags[0]))
-    return tau, {
+    psi_at, _ = at(tau)
+    corr = band_correlation(t, seg, course, psi_at, w, OFFSET_BAND_S)
+    info = {
         "estimated": True,
         "offset_s": tau,
-        "correlation": float(c1),
-        "epochs": int(m.sum()),
+        "sigma_s": fit["sigma"],
+        "correlation": corr,
+        "epochs": fit["samples"],
+        "method": "course against the integrated gyro, band-passed on the fixes' times (Huber)",
     }
+    if corr < 0.5:
+        why = f"gyro and course agree poorly (correlation {corr:.2f})"
+        return 0.0, {"estimated": False, "why": why, "found_s": tau, "correlation": corr}
+    shrink = OFFSET_PRIOR_S**2 / (OFFSET_PRIOR_S**2 + fit["sigma"] ** 2)
+    info.update(found_s=tau, offset_s=tau * shrink, shrink=shrink)
+    return tau * shrink, info
 
 
 def resolve_platform(setting: str, vel_ned: np.ndarray) -> tuple[str, str]:
@@ -331,18 +373,29 @@ def resolve_platform(setting: str, vel_ned: np.ndarray) -> tuple[str, str]:
 
 
 def align_imu_clock(
-    imu, fixes_t: np.ndarray, vel_ned: np.ndarray, estimate: bool, platform: str
+    imu,
+    fixes_t: np.ndarray,
+    vel_ned: np.ndarray,
+    estimate: bool,
+    platform: str,
+    lever_arm_frd_m: np.ndarray | None = None,
 ) -> dict:
     """Shift ``imu.t`` in place by the offset :func:`estimate_time_offset` finds, when
     ``estimate`` and the platform is a vehicle; returns what was found.
 
     Only a rigid vehicle turns its body exactly as its path turns. A walker turns the hand (and
-    the torso) before the path: on walk0827 the sensor's yaw rate leads the course rate by
-    0.32 s (correlation 0.90), behaviour and not clock, and shifting the IMU by it tripled the
-    outage drift. The lag is reported and not applied."""
+    the torso) before the path: on walk0827 the sensor's heading leads the course by 0.6 s
+    (correlation 0.97; its yaw rate the course rate by 0.32 s), behaviour and not clock, and
+    shifting the IMU by it tripled the outage drift. The lag is reported and not applied.
+    ``lever_arm_frd_m``: the antenna's arm [m] (:func:`estimate_time_offset`)."""
     if not estimate:
         return {"estimated": False, "why": "[imu] estimate_time_offset = false"}
-    tau, info = estimate_time_offset(imu.t, imu.f_m_s2, imu.w_rad_s, fixes_t, vel_ned)
+    # a walker's lead is reported, never applied: read it over a wider search (walk0827's
+    # heading leads its course by 0.6 s at the band's scales of seconds)
+    tau, info = estimate_time_offset(
+        imu.t, imu.f_m_s2, imu.w_rad_s, fixes_t, vel_ned,
+        search_s=0.5 if platform == "vehicle" else 1.0, lever_arm_frd_m=lever_arm_frd_m,
+    )  # fmt: skip
     if platform != "vehicle" and info.get("estimated"):
         info = {
             "estimated": False,
@@ -361,50 +414,212 @@ def velocity_lag(
     use: np.ndarray | None = None,
     search_s: float = 0.5,
     min_speed_mps: float = 1.0,
+    std_m: np.ndarray | None = None,
 ) -> tuple[float, dict]:
-    """How late [s] a receiver's reported velocities are against its own positions: the lag
-    L at which the reported horizontal velocity at t best matches the positions' slope at
-    t − L (least squares over ±``search_s``, refined by a parabola through the three best
-    lags). Receivers report a velocity averaged over the epoch before (drive0708's RTKLIB
-    solution and walk0827's u-blox NAV-PVT alike: 0.13 s at 4 Hz); read as current, it
-    bends every turn and misaligns the gyro with the course. A log that does not move, or
-    whose velocities do not fit the positions better for it, gets 0 and says why. ``use``:
-    the fixes that may be used (outside the outage windows)."""
-    use = np.ones(t.size, bool) if use is None else use
+    """How late [s] a receiver's reported velocities are against its own positions.
+
+    Velocities reported L late describe the track at t − L, so the positions less the
+    integral P of the reported velocities (trapezoids on the fixes' own time stamps, inside
+    each stretch without a gap) are, to first order in L, a constant and L times the reported
+    velocity: p(t) − P(t) = c + L·v(t) + noise. Both sides are band-passed alike
+    (:func:`band_pass`: offsets, the slow GNSS error and the integrated velocity noise's
+    trend cancel, on any spacing of the fixes) and L is their regression slope, with a Huber
+    loss, both horizontal axes together, each fix weighted by its reported position σ
+    (``std_m``, (M, ≥2) [m]) where there is one. No position is differentiated and nothing
+    is interpolated onto a grid: a missing or extra fix moves L by its share of the
+    information only (read as a least-squares fit of the positions' slope against
+    interpolated velocities, a lag of half a fix interval smoothed the noise best, and one
+    deleted fix moved it). Receivers report a velocity averaged over the epoch before
+    (drive0708's RTKLIB solution and walk0827's u-blox NAV-PVT alike: 0.13 s at 4 Hz); read
+    as current, it bends every turn and misaligns the gyro with the course. The fit's σ
+    is folded in as a shrinkage towards 0 with a prior σ of ``LAG_PRIOR_S``
+    (L·σ0²/(σ0² + σ²)): RTK fixes tell L to a millisecond and keep it whole; fixes with
+    0.5 m of white noise tell it to ±0.04 s and keep 86 % of it; a log that hardly moves
+    gets next to nothing — smoothly, with no threshold one fix could cross. ``use``: the
+    fixes that may be used (outside the outage windows; nothing is bridged across one)."""
+    use = np.ones(t.size, bool) if use is None else np.asarray(use, bool)
     ok = use & np.all(np.isfinite(vel_enu[:, :2]), axis=1)
-    # only the fixes that may be used, and the slope only where their neighbours are close:
-    # nothing across a window's edge
-    t, enu_m, vel_enu = t[ok], enu_m[ok], vel_enu[ok]
-    if t.size < 3:
+    ok &= np.all(np.isfinite(enu_m[:, :2]), axis=1)
+    idx = np.flatnonzero(ok)
+    if idx.size < 50:
         return 0.0, {"estimated": False, "why": "too few fixes with velocities"}
-    gap = np.diff(t) > 2.5 * float(np.median(np.diff(t)))
-    near = ~(np.concatenate([[True], gap]) | np.concatenate([gap, [True]]))
-    speed = np.hypot(vel_enu[:, 0], vel_enu[:, 1])
-    m = near & (speed > min_speed_mps) & (t > t[0] + search_s) & (t < t[-1] - search_s)
-    if m.sum() < 50:
+    tt, e, v = t[idx], enu_m[idx, :2], vel_enu[idx, :2]
+    dt = np.diff(tt)
+    unused_before = np.cumsum(~use)
+    # a new stretch after a gap, or wherever a fix that may not be used lies between
+    brk = (dt > 2.5 * float(np.median(dt))) | (np.diff(unused_before[idx]) > 0)
+    seg = np.concatenate([[0], np.cumsum(brk)])
+    step = 0.5 * (v[1:] + v[:-1]) * dt[:, None]
+    step[brk] = 0.0  # each stretch's integral starts afresh (its constant cancels)
+    y = e - np.concatenate([np.zeros((1, 2)), np.cumsum(step, axis=0)])
+    w = np.ones(tt.size)
+    if std_m is not None:
+        sd = np.hypot(std_m[idx, 0], std_m[idx, 1]) / math.sqrt(2.0)
+        w = np.where(np.isfinite(sd) & (sd > 0), 1.0 / np.maximum(sd, 0.005) ** 2, np.nan)
+        w = np.where(np.isfinite(w), w, np.nanmedian(w) if np.isfinite(w).any() else 1.0)
+    speed = np.hypot(v[:, 0], v[:, 1])
+    moving = speed > min_speed_mps
+    if moving.sum() < 50:
         return 0.0, {"estimated": False, "why": "too few moving fixes with velocities"}
-    slope = np.stack([np.gradient(enu_m[:, j], t) for j in (0, 1)], axis=1)
-    lags = np.arange(-search_s, search_s + 1e-9, 0.005)
-    rms = np.empty(lags.size)
-    for i, lag in enumerate(lags):  # a couple of hundred lags, not samples
-        se = np.interp(t[m] - lag, t, slope[:, 0])
-        sn = np.interp(t[m] - lag, t, slope[:, 1])
-        rms[i] = math.sqrt(float(np.mean((se - vel_enu[m, 0]) ** 2 + (sn - vel_enu[m, 1]) ** 2)))
-    k = int(np.argmin(rms))
-    at0 = float(rms[np.argmin(np.abs(lags))])
-    if k in (0, lags.size - 1):
-        return 0.0, {"estimated": False, "why": "the best lag is beyond the search"}
-    if rms[k] > 0.8 * at0:
-        why = "the velocities fit the positions no better for a lag"
-        return 0.0, {"estimated": False, "why": why, "rms_mps_at_0": at0}
-    c0, c1, c2 = rms[k - 1], rms[k], rms[k + 1]
-    den = c0 - 2 * c1 + c2
-    frac = 0.5 * (c0 - c2) / den if den > 0 else 0.0
-    lag = float(lags[k] + frac * (lags[1] - lags[0]))
-    return lag, {
+    fit = robust_slope(tt, seg, v, y, w, LAG_BAND_S, moving)
+    if fit is None:
+        return 0.0, {"estimated": False, "why": "too few moving fixes with velocities"}
+    lag = float(fit["slope"])
+    info = {
         "estimated": True,
         "lag_s": lag,
-        "rms_mps": float(c1),
-        "rms_mps_at_0": at0,
-        "fixes": int(m.sum()),
+        "sigma_s": fit["sigma"],
+        "rms_mps": fit["rms"],
+        "fixes": fit["samples"],
+        "method": "positions less the integrated velocities, band-passed (Huber)",
     }
+    if abs(lag) > search_s:
+        return 0.0, {"estimated": False, "why": "the best lag is beyond the search", "found_s": lag}
+    shrink = LAG_PRIOR_S**2 / (LAG_PRIOR_S**2 + fit["sigma"] ** 2)
+    info.update(found_s=lag, lag_s=lag * shrink, shrink=shrink)
+    return lag * shrink, info
+
+
+OFFSET_BAND_S = (0.25, 3.0)  # the clock: half-widths [s] of the band-pass's two lines
+LAG_BAND_S = (1.0, 4.0)  # the velocity lag: shorter, the slow GNSS error leaks in beyond
+# the priors the estimates shrink towards 0 with [s]: receivers lag their velocities by up to
+# an epoch (0.1-0.25 s), IMU clocks are off by up to a few tenths of a second
+LAG_PRIOR_S = 0.1
+FULL_FRACTION = 1.0
+OFFSET_PRIOR_S = 0.2
+
+
+def time_segments(t: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """A stretch number per sample: a new stretch wherever the time stamps [s] step by more
+    than ``max_gap_s`` — nothing measured bridges such a gap."""
+    return np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])
+
+
+@njit(cache=True)
+def _local_lines(
+    t: np.ndarray, y: np.ndarray, w: np.ndarray, seg: np.ndarray, half: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each sample's weighted least-squares line through the samples of its stretch within
+    ±``half`` [s], evaluated at the sample (sums centred on it: no cancellation on long
+    logs), for every column of ``y``; and each window's total weight."""
+    k, c = y.shape
+    out = np.empty((k, c))
+    s0_out = np.empty(k)
+    lo = 0
+    hi = 0
+    for j in range(k):
+        while t[lo] < t[j] - half or seg[lo] != seg[j]:
+            lo += 1
+        if hi < j + 1:
+            hi = j + 1
+        while hi < k and seg[hi] == seg[j] and t[hi] <= t[j] + half:
+            hi += 1
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for i in range(lo, hi):
+            u = t[i] - t[j]
+            s0 += w[i]
+            s1 += w[i] * u
+            s2 += w[i] * u * u
+        det = s0 * s2 - s1 * s1
+        s0_out[j] = s0
+        for m in range(c):
+            sy = 0.0
+            suy = 0.0
+            for i in range(lo, hi):
+                u = t[i] - t[j]
+                sy += w[i] * y[i, m]
+                suy += w[i] * u * y[i, m]
+            if det > 1e-12 * s0 * s0 * max(s2 / s0, 1e-12):
+                out[j, m] = (s2 * sy - s1 * suy) / det
+            else:
+                out[j, m] = sy / s0
+    return out, s0_out
+
+
+def band_pass(
+    t: np.ndarray, seg: np.ndarray, y: np.ndarray, w: np.ndarray, band_s: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The short local line less the long one (half-widths ``band_s`` [s]) of each column of
+    ``y`` (K, C) on the time stamps ``t`` [s], weights ``w``, inside each stretch ``seg``.
+    A local line reproduces a line exactly whatever the spacing, so offsets and trends
+    cancel on any time stamps; the same filter on both sides of a linear relation keeps it.
+    Returns the band-passed series, where the long window lies wholly inside its stretch,
+    and the short window's total weight (the output's information)."""
+    y2 = np.ascontiguousarray(y.reshape(t.size, -1), dtype=float)
+    w = np.ascontiguousarray(w, dtype=float)
+    seg = np.ascontiguousarray(seg, dtype=np.int64)
+    t = np.ascontiguousarray(t, dtype=float)
+    short, info = _local_lines(t, y2, w, seg, band_s[0])
+    long_, _ = _local_lines(t, y2, w, seg, band_s[1])
+    first = np.searchsorted(seg, seg, side="left")
+    last = np.searchsorted(seg, seg, side="right") - 1
+    # at a stretch's ends the long line leans on one side: still exact for offsets and
+    # trends, noisier; kept while half its window lies inside (a gap costs little data)
+    inside = np.minimum(t + band_s[1], t[last]) - np.maximum(t - band_s[1], t[first])
+    full = inside >= band_s[1] * FULL_FRACTION
+    return (short - long_).reshape(y.shape), full, info
+
+
+def robust_slope(
+    t: np.ndarray,
+    seg: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    w: np.ndarray,
+    band_s: tuple[float, float],
+    select: np.ndarray | None = None,
+) -> dict | None:
+    """The slope b of ``y ≈ c + b·x`` (columns pooled) after both are band-passed alike
+    (:func:`band_pass`), by iteratively reweighted least squares with Huber's loss (the
+    scale from the median absolute residual), and its σ from the residuals summed over
+    blocks one long window wide (the band-passed residuals of neighbours are correlated).
+    ``select``: the samples that may enter the fit. None when fewer than 20 samples remain."""
+    bx, full, info = band_pass(t, seg, x, w, band_s)
+    by, _, _ = band_pass(t, seg, y, w, band_s)
+    keep = full if select is None else full & select
+    if keep.sum() < 20:
+        return None
+    bx = bx.reshape(t.size, -1)[keep]
+    by = by.reshape(t.size, -1)[keep]
+    wk = np.repeat(info[keep], bx.shape[1]).reshape(bx.shape)
+    block = np.floor((t[keep] - t[0]) / (2 * band_s[1])).astype(np.int64)
+    h = np.ones_like(bx)
+    b = 0.0
+    for _ in range(20):
+        ww = wk * h
+        den = float(np.sum(ww * bx * bx))
+        if not den > 0:
+            return None
+        b_new = float(np.sum(ww * bx * by)) / den
+        z = (by - b_new * bx) * np.sqrt(wk)
+        scale = 1.4826 * float(np.median(np.abs(z))) + 1e-300
+        h = np.minimum(1.0, 1.345 * scale / np.maximum(np.abs(z), 1e-300))
+        done = abs(b_new - b) <= 1e-9 * max(1.0, abs(b_new))
+        b = b_new
+        if done:
+            break
+    ww = wk * h
+    r = by - b * bx
+    g = np.bincount(block, weights=np.sum(ww * bx * r, axis=1))
+    sigma = math.sqrt(float(np.sum(g * g))) / float(np.sum(ww * bx * bx))
+    rms = math.sqrt(float(np.mean(r * r)))
+    return {"slope": b, "sigma": sigma, "rms": rms, "samples": int(keep.sum())}
+
+
+def band_correlation(
+    t: np.ndarray,
+    seg: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    w: np.ndarray,
+    band_s: tuple[float, float],
+) -> float:
+    """The weighted correlation of two series band-passed alike (:func:`band_pass`)."""
+    ba, full, info = band_pass(t, seg, a, w, band_s)
+    bb, _, _ = band_pass(t, seg, b, w, band_s)
+    ww = info[full]
+    ba, bb = ba[full], bb[full]
+    num = float(np.sum(ww * ba * bb))
+    return num / math.sqrt(float(np.sum(ww * ba * ba) * np.sum(ww * bb * bb)) + 1e-300)

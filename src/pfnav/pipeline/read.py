@@ -164,8 +164,9 @@ def read_inputs(
     platform, platform_how = resolve_platform(cfg.strapdown.platform, vel_ned[use])
     # the gyro lines up with the course the velocities turn, at the time they describe
     time_info["residual_offset"] = align_imu_clock(
-        imu, fixes.t[use] - vel_lag, vel_ned[use], cfg.imu.estimate_time_offset, platform
-    )
+        imu, fixes.t[use] - vel_lag, vel_ned[use], cfg.imu.estimate_time_offset, platform,
+        cfg.strapdown.lever_arm_frd_m,
+    )  # fmt: skip
     counts = {"imu": _record_counts(imu), "gnss": _record_counts(fixes)}
     counts["gnss"]["read"] = fixes_all.rows_read
     return Log(
@@ -193,4 +194,4 @@ def fixes_velocity_lag(fixes, use: np.ndarray, c) -> tuple[float, dict]:
         ),
         axis=1,
     )  # fmt: skip
-    return velocity_lag(fixes.t, enu, fixes.vel_enu_mps, use)
+    return velocity_lag(fixes.t, enu, fixes.vel_enu_mps, use, std_m=fixes.std_enu_m)

@@ -498,3 +498,18 @@ def walking_config(**overrides) -> Simulation3DConfig:
     }
     base.update(overrides)
     return Simulation3DConfig(**base)
+
+
+def with_clock_errors(d: Drive3D, imu_offset_s: float = 0.0, vel_lag_s: float = 0.0) -> Drive3D:
+    """A copy of a drive whose IMU stamps its samples ``imu_offset_s`` early (the offset to
+    add to its stamps is ``imu_offset_s`` [s]) and whose receiver reports each velocity
+    ``vel_lag_s`` [s] late (the antenna's velocity at t − lag, with the same noise): the
+    clock and the lag the read stage must find (:mod:`pfnav.nav.alignment`). The IMU's own
+    velocity (the truth's, 100 Hz) carries the lag; the lever arm's share changes by its
+    turn rate's change over the lag, second order."""
+    from dataclasses import replace
+
+    tv, v = d.truth["t"], d.truth["vel_ned"]
+    late = np.column_stack([np.interp(d.gnss_t - vel_lag_s, tv, v[:, a]) for a in range(3)])
+    now = np.column_stack([np.interp(d.gnss_t, tv, v[:, a]) for a in range(3)])
+    return replace(d, imu_t=d.imu_t - imu_offset_s, gnss_vel_ned=d.gnss_vel_ned + late - now)

@@ -1,0 +1,109 @@
+"""The IMU's clock and the fixes' velocity lag, read from a log whose fixes are missing,
+gappy or irregular: one simulated drive with a known clock offset and velocity lag, written
+through the files, then damaged as users' logs are (one row deleted, several at random, a 2 s
+gap, half the log at 1 Hz, a latitude that is not a number). The estimates may move by no
+more than the information lost moves them (σ below), and the filter's figures with them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pfnav.config import Simulation3DConfig, load_config
+from pfnav.evaluate.outages import Outage
+from pfnav.pipeline.read import read_inputs
+from pfnav.pipeline.run import run
+from pfnav.pipeline.types import RunRequest
+from pfnav.sim.drive3d import simulate_drive_3d, with_clock_errors, write_drive_3d
+
+OFFSET, LAG = 0.08, 0.13  # s: the IMU stamps its samples 80 ms early; velocities 130 ms late
+AT = 600  # the row the damage starts at (150 s: moving, clear of the outage at 100 s)
+
+
+def _damaged(rows: list[str], how: str, rng: np.random.Generator) -> list[str]:
+    if how == "intact":
+        return rows
+    if how == "one row deleted":
+        return rows[:AT] + rows[AT + 1 :]
+    if how == "ten rows deleted at random":
+        gone = set(rng.choice(len(rows), 10, replace=False).tolist())
+        return [r for i, r in enumerate(rows) if i not in gone]
+    if how == "a 2 s gap":
+        return rows[:AT] + rows[AT + 8 :]
+    if how == "half at 1 Hz":  # a receiver that drops to 1 Hz halfway
+        return rows[: len(rows) // 2] + rows[len(rows) // 2 :][::4]
+    if how == "a NaN latitude":  # skipped and counted by the reader
+        f = rows[AT].split()
+        return rows[:AT] + [" ".join([f[0], f[1], "nan", *f[3:]])] + rows[AT + 1 :]
+    raise ValueError(how)
+
+
+DAMAGE = (
+    "one row deleted",
+    "ten rows deleted at random",
+    "a 2 s gap",
+    "half at 1 Hz",
+    "a NaN latitude",
+)
+
+
+def _logs(tmp: Path, sim: Simulation3DConfig, seed: int, kinds) -> dict[str, Path]:
+    d = with_clock_errors(simulate_drive_3d(sim, seed), OFFSET, LAG)
+    write_drive_3d(d, tmp)
+    lines = (tmp / "gnss.pos").read_text().splitlines()
+    head = [ln for ln in lines if ln.startswith("%")]
+    rows = [ln for ln in lines if not ln.startswith("%")]
+    out = {}
+    for how in kinds:
+        p = tmp / f"{how.replace(' ', '_')}.pos"
+        p.write_text("\n".join(head + _damaged(rows, how, np.random.default_rng(seed))) + "\n")
+        out[how] = p
+    return out
+
+
+RTK_LIKE = Simulation3DConfig(
+    gnss_white_sigma_m=0.02, gnss_gm_sigma_m=0.02, gnss_vel_sigma_mps=0.03
+)
+
+
+def test_the_clock_and_the_lag_hold_on_gappy_irregular_fixes(tmp_path):
+    logs = _logs(tmp_path, RTK_LIKE, 1, ("intact", *DAMAGE))
+    cfg = load_config(None, {})
+    got = {}
+    for how, pos in logs.items():
+        ti = read_inputs(cfg, tmp_path / "imu.csv", pos).time_info
+        off, lag = ti["residual_offset"], ti["gnss_velocity_lag"]
+        assert off["estimated"] and lag["estimated"], (how, off, lag)
+        got[how] = (off["offset_s"], lag["lag_s"], off["sigma_s"], lag["sigma_s"])
+    tau, lag, sd_tau, sd_lag = got["intact"]
+    # against the truth, within the estimators' own σ (seeds 0-5: lag 0.128-0.132 s,
+    # σ 1.5 ms; offset 0.076-0.095 s, σ 3-7 ms)
+    assert abs(lag - LAG) < max(3 * sd_lag, 0.005), got["intact"]
+    assert abs(tau - OFFSET) < max(3 * sd_tau, 0.02), got["intact"]
+    for how in DAMAGE:
+        # each damage moves them by less than 5 ms (measured over seeds 0-5, worst: one row
+        # 0.6 ms, ten rows 2.1, the gap 0.7, half the log at 1 Hz 4.3, the NaN 0.6). Before,
+        # ten rows deleted moved the offset by 25-40 ms (seeds 0 and 3), and the lag was read
+        # at half a fix interval whatever it was (0.125 s on a lag-free drive: the slope
+        # interpolated there averaged its noise best)
+        d_tau, d_lag = abs(got[how][0] - tau), abs(got[how][1] - lag)
+        assert d_tau < 0.005 and d_lag < 0.005, (how, got[how], got["intact"])
+
+
+@pytest.mark.parametrize("how", ["one row deleted", "a 2 s gap"])
+def test_the_run_does_not_move_with_one_fix(tmp_path, how):
+    # the default simulated drive (0.5 m white, 2 m Gauss-Markov GNSS), the default 3-D EKF
+    # (the issue: one missing row moved an RMSE from 1.60 to 1.91 m); seed 1 reads 1.583 m
+    # intact, 1.590 without a row, 1.597 with the gap (the lag is told to ±0.045 s here)
+    logs = _logs(tmp_path, Simulation3DConfig(), 1, ("intact", how))
+    cfg = load_config(None, {})
+    rmse = {}
+    for k, pos in logs.items():
+        req = RunRequest(
+            tmp_path / "imu.csv", pos, tmp_path / "truth.pos", "strapdown", "ekf",
+            [Outage(100.0, 20.0)], None,
+        )  # fmt: skip
+        rmse[k] = run(cfg, req, tmp_path / f"out_{k[:5]}").summary["rmse_position_m"]
+    assert abs(rmse[how] - rmse["intact"]) < 0.03 * rmse["intact"], rmse
