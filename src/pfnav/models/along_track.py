@@ -104,7 +104,18 @@ GS_MONITOR_RUN = 1  # particle filter: fixes the divergence monitor has seen sin
 GS_OUTLIER_RUN = 2  # fixes in a row the cloud read as outliers (heavy-tailed likelihood)
 GS_RELEASES = 3  # outlier-lockout releases
 GS_RESEEDS = 4  # particle filter: re-seeds by the divergence monitor
-N_GNSS_STATE = 5
+GS_REJECTED = 5  # fixes rejected as gross (or read as outliers under the mixture)
+# the run of rejected fixes in a row: its first fix's time and the 1/σ²-weighted sums of a
+# straight line through its mean innovations over time (Σw, Σwt, Σwt², Σwν, Σwtν, Σwν²),
+# and the plain sum of the squared innovations (m²)
+GS_RUN_T0 = 6
+GS_RUN_SUMS = 7  # 6 slots
+GS_RUN_NU2 = 13
+N_GNSS_STATE = 14
+# a run of rejected fixes is one track (the cloud lost, not the fixes wrong) when a line
+# through its innovations leaves residuals of at most this mean square (in the fixes' σ²):
+# χ²₆/6 exceeds 9 once in 10⁹ runs, and outliers of tens of σ miss it by orders of magnitude
+RUN_CONSISTENT_MS = 9.0
 
 # The particle filter's shared covariance ``cov`` (3, 3) is over these, at the particles' time:
 # position and velocity (zero when they are sampled) and the GNSS Gauss–Markov error.
@@ -509,6 +520,54 @@ def _reseed(
 
 
 @njit(cache=True)
+def _rejected_run_add(
+    gnss_state: np.ndarray, t: float, nu: float, var: float, outlier_release: int
+) -> bool:
+    """Add a rejected fix (time [s], the cloud's mean innovation [m], the fix's variance
+    [m²]) to the run of rejected fixes in ``gnss_state``; True when the run is longer than
+    ``outlier_release`` and one track (a line through its innovations leaves a mean square
+    residual of at most :data:`RUN_CONSISTENT_MS` σ²). A longer run that is not one track
+    restarts from this fix."""
+    for attempt in range(2):
+        if gnss_state[GS_OUTLIER_RUN] == 0.0:
+            gnss_state[GS_RUN_T0] = t
+            for m in range(6):
+                gnss_state[GS_RUN_SUMS + m] = 0.0
+            gnss_state[GS_RUN_NU2] = 0.0
+        u = t - gnss_state[GS_RUN_T0]
+        w = 1.0 / max(var, 1e-12)
+        gnss_state[GS_RUN_SUMS] += w
+        gnss_state[GS_RUN_SUMS + 1] += w * u
+        gnss_state[GS_RUN_SUMS + 2] += w * u * u
+        gnss_state[GS_RUN_SUMS + 3] += w * nu
+        gnss_state[GS_RUN_SUMS + 4] += w * u * nu
+        gnss_state[GS_RUN_SUMS + 5] += w * nu * nu
+        gnss_state[GS_RUN_NU2] += nu * nu
+        gnss_state[GS_OUTLIER_RUN] += 1.0
+        count = gnss_state[GS_OUTLIER_RUN]
+        if count <= outlier_release:
+            return False
+        s0 = gnss_state[GS_RUN_SUMS]
+        st = gnss_state[GS_RUN_SUMS + 1]
+        stt = gnss_state[GS_RUN_SUMS + 2]
+        sn = gnss_state[GS_RUN_SUMS + 3]
+        stn = gnss_state[GS_RUN_SUMS + 4]
+        snn = gnss_state[GS_RUN_SUMS + 5]
+        det = s0 * stt - st * st
+        if det > 1e-12 * s0 * stt:
+            b = (s0 * stn - st * sn) / det
+            a = (sn - b * st) / s0
+            ss = snn - a * sn - b * stn  # the weighted residual sum of squares of the line
+        else:
+            ss = snn - sn * sn / s0
+        if ss / max(count - 2.0, 1.0) <= RUN_CONSISTENT_MS:
+            return True
+        if attempt == 0:
+            gnss_state[GS_OUTLIER_RUN] = 0.0  # not one track: the run restarts from this fix
+    return False
+
+
+@njit(cache=True)
 def gnss_update_particles(
     x: np.ndarray,
     logw: np.ndarray,
@@ -613,10 +672,16 @@ def gnss_update_particles(
             nu_sq /= w_sum
             e_bar /= w_sum
             p_cloud /= w_sum
-            # a fix the cloud reads as an outlier is the mixture's to handle (and the lockout
-            # release's, should the cloud read every fix so): it does not enter the run
-            if monitor_fixes > 0 and (not heavy or p_cloud >= 0.5):
-                nis = nu_bar * nu_bar / (s_nu + max(nu_sq - nu_bar * nu_bar, 0.0))
+            nis = nu_bar * nu_bar / (s_nu + max(nu_sq - nu_bar * nu_bar, 0.0))
+            # A gross fix — one that alone would trip the monitor — is rejected: it moves
+            # neither the weights nor the means, and does not enter the monitor's run (a
+            # single 10 km outlier re-seeded the cloud onto itself). Under the mixture, a fix
+            # the cloud reads as an outlier is the mixture's to handle, and is counted so.
+            if heavy:
+                rejected = p_cloud < 0.5
+            else:
+                rejected = monitor_fixes > 0 and nis > monitor_limit
+            if monitor_fixes > 0 and not rejected:
                 seen = int(gnss_state[GS_MONITOR_RUN])
                 slot = seen % monitor_fixes
                 nis_hist[0, slot] = nis
@@ -636,28 +701,45 @@ def gnss_update_particles(
                     p_cloud = 1.0
                     if record:
                         rec_break[j] = True
-            # Outlier lockout: a cloud that has drifted away reads every fix as an outlier, and
-            # the mixture then gives it no pull back. After ``outlier_release`` fixes in a row
-            # that the cloud (its weighted inlier probability) read as outliers, the next one is
-            # taken as an inlier, the cloud first moved onto it by its mean innovation.
-            if heavy:
-                run = gnss_state[GS_OUTLIER_RUN]
-                gnss_state[GS_OUTLIER_RUN] = run + 1.0 if p_cloud < 0.5 else 0.0
-                if gnss_state[GS_OUTLIER_RUN] > outlier_release:
+            # Outlier lockout: a cloud that has drifted away reads every fix as an outlier (or
+            # as gross), and is then given no pull back. When more than ``outlier_release``
+            # fixes in a row were rejected and they agree among themselves (one track: a line
+            # through their innovations, :data:`RUN_CONSISTENT_MS`), the cloud is lost, not the
+            # fixes wrong: the fix is taken, the cloud first moved onto it — by its mean
+            # innovation under the mixture, re-seeded as wide as the run's misses without it.
+            # Fixes that disagree (outliers, not a lost cloud) keep the lockout: the run
+            # restarts from the latest.
+            if rejected:
+                gnss_state[GS_REJECTED] += 1.0
+                if _rejected_run_add(gnss_state, gnss_t[j], nu_bar, gnss_var[j], outlier_release):
                     release = True
-                    gnss_state[GS_OUTLIER_RUN] = 0.0
+                    rejected = False
                     gnss_state[GS_RELEASES] += 1.0
                     if record:
                         rec_break[j] = True
-                    for i in range(n):
-                        x[i, D] += nu_bar
+                    if heavy:
+                        for i in range(n):
+                            x[i, D] += nu_bar
+                    else:
+                        gnss_state[GS_RESEEDS] += 1.0
+                        var_v = theta[TH_PRIOR_V_SIGMA] ** 2
+                        miss = gnss_state[GS_RUN_NU2] / gnss_state[GS_OUTLIER_RUN]
+                        _reseed(x, cov, nu_bar + be * e_bar, miss, var_v, rng)
+                        cov[CV_E, CV_E] = theta[TH_GNSS_GM_SIGMA] ** 2
+                        s_nu = _fix_innovation(cov, tau, gnss_var[j], ph)
+                        gnss_state[GS_MONITOR_RUN] = 0.0
+                    gnss_state[GS_OUTLIER_RUN] = 0.0
+            else:
+                gnss_state[GS_OUTLIER_RUN] = 0.0
         # The shared Kalman step of (d, v, e). With the outlier mixture each particle's
         # posterior is a two-component mixture; it is collapsed onto one component, and since
         # the covariance is shared the choice is the cloud's (its weighted inlier
         # probability): a fix the cloud reads as an outlier moves neither the means nor the
         # covariance. (Shrinking the covariance for a fix whose information was thrown away
         # left the cloud overconfident: NEES 17 on the heavy-tail scenario.)
-        inlier = not heavy or release or p_cloud >= 0.5
+        # a gross fix moves nothing: no gain, no weight (the GNSS error still steps to it)
+        gross = rejected and not heavy
+        inlier = (not heavy or release or p_cloud >= 0.5) and not gross
         k_c = 1.0 if inlier else 0.0
         for m in range(3):
             gain[m] = k_c * ph[m] / s_nu
@@ -672,7 +754,9 @@ def gnss_update_particles(
             nu = gnss_z[j] - gnss_position(x[i, D], x[i, V], x[i, A], tau) - e_pred
             if record:
                 rec_nu[j, i] = nu
-            if heavy and not release:
+            if gross:
+                pass
+            elif heavy and not release:
                 logw[i] += gnss_mixture(nu, s_nu, theta)[0]
             else:
                 logw[i] -= nu * nu * half_inv_s

@@ -34,7 +34,7 @@ from pfnav.filters.particle_smoother import heaviest_lines
 from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
 from pfnav.filters.sequential import FilterResult, SequentialFilter, initial_guess
 from pfnav.io.tables import InputError
-from pfnav.models.along_track import GS_RELEASES, AlongTrackModel
+from pfnav.models.along_track import GS_REJECTED, GS_RELEASES, AlongTrackModel
 from pfnav.pipeline.resources import check_particle_memory
 from pfnav.pipeline.start_strapdown import InsStart, start_ins
 from pfnav.pipeline.types import Fixes3D, FusionRun, InsSolution
@@ -152,6 +152,9 @@ def filter_along_track(
         "gnss_gated": int(res.gated),
         "ukf_negative_pivots": int(res.negative_pivots),
         "gnss_outlier_releases": int(filt.gnss_state[GS_RELEASES]),
+        # fixes rejected against the filter's prediction: gated (EKF/UKF), gross or read as
+        # outliers (PF); none of them moved the estimate
+        "gnss_rejected": int(res.gated + filt.gnss_state[GS_REJECTED]),
         "reseeds": list(getattr(filt, "reseeds", [])),
         # no standstill needed: the prior is centred on the first fixes, moving or not
         "start": {

@@ -66,6 +66,11 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
         if key in summary.get("smoothed", {}):
             value = num(summary["smoothed"][key])
             rows.append((f"{label.format(kind=kind)}, smoothed{unit}", value))
+    if summary.get("gnss_rejected"):
+        text = f"{summary['gnss_rejected']}"
+        if summary.get("gnss_outlier_releases"):
+            text += f" (lockout released {summary['gnss_outlier_releases']}×)"
+        rows.append(("GNSS fixes rejected against the prediction", text))
     for o in summary.get("outages", []):
         rows.append((f"outage {o['start_s']:g}+{o['length_s']:g} s", outage_text(o)))
     return rows
