@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from pfnav.config import load_config
+from pfnav.models.along_track import GROSS_CONFIRM
 from pfnav.pipeline.run import fuse
 from pfnav.sim.drive1d import simulate
 
@@ -56,17 +57,19 @@ def _shifted_truth(sim, t_jump: float, jump: float) -> dict:
 def test_a_consistent_run_of_rejected_fixes_releases_the_lockout(sim, prob):
     # every fix from 80 s on lies 60 m further along (the track the fixes describe jumps, as
     # when the cloud is lost): the first are rejected, then the run agrees with itself and
-    # the lockout is released onto it — once, after `gnss_gate_release` + 1 fixes
+    # the lockout is released onto it, once
     t_jump, jump = 80.0, 60.0
     d = sim.gnss_d + np.where(sim.gnss_t >= t_jump, jump, 0.0)
     truth = _shifted_truth(sim, t_jump, jump)
     run = _fuse(d, sim, truth, **{"model.gnss_outlier_prob": prob})
     got = run.summary
-    release = load_config(None, {}).filter.gnss_gate_release
+    # a run of GROSS_CONFIRM gross fixes (Gaussian), of gnss_gate_release + 1 read as
+    # outliers (mixture), the last of them taken
+    run_len = GROSS_CONFIRM if prob == 0 else load_config(None, {}).filter.gnss_gate_release + 1
     assert got["gnss_outlier_releases"] == 1, got
-    assert got["gnss_rejected"] == release + 1, got["gnss_rejected"]
+    assert got["gnss_rejected"] == run_len, got["gnss_rejected"]
     # scored against the track the fixes describe, from 5 s after the jump (the run takes
-    # 2.25 s at 4 Hz): as close to it as the clean run is to the truth (clean RMSE 2.61 m)
+    # at most 2.25 s at 4 Hz): as close to it as the clean run is to the truth (2.61 m)
     clean = _run(sim.gnss_d, sim, **{"model.gnss_outlier_prob": prob})
     t, d_est = run.result.t, run.result.mean[:, 0]
     after = t >= t_jump + 5.0

@@ -5,6 +5,7 @@ the upstream EKF's published figures for the walk, and the same filter on the wh
 
 from __future__ import annotations
 
+import functools
 import json
 import subprocess
 import sys
@@ -185,16 +186,29 @@ def test_no_usable_start_is_one_clear_line(tmp_path, drive_full, model):
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
+@functools.cache
+def _start(case: str, seed: int) -> dict:
+    from starts_3d import run_case
+
+    return run_case(case, "ekf", seed)
+
+
+# benchmarks/starts_3d.py, EKF, seeds 0-9: the median drift at the end of the window (the
+# README's table); the seeds whose median the test takes, and how far above the median of
+# ten a median of three of seeds 0-9 lies at most (over all 120 triples)
+README_DRIFT_M = {"moving": 4.10, "positions-only": 5.89, "walking": 1.67}
+SEEDS = (1, 2, 3)
+TRIPLE_SPREAD = {"moving": 2.0, "positions-only": 1.4}
+
+
 @pytest.mark.parametrize("case", ["moving", "positions-only", "yaw-90", "upside-down", "walking"])
 def test_simulated_starts(case):
     """Seeded simulations through the whole read path (files written and read, mount
     estimated, aligned): a log cut while driving, positions alone, the IMU turned 90° or
     upside down, a walker with a handheld IMU — against the truth, beside a standing start
     (benchmarks/starts_3d.py measures ten seeds of each)."""
-    from starts_3d import run_case
-
-    ref = run_case("standing", "ekf", 1)
-    got = run_case(case, "ekf", 1)
+    ref = _start("standing", 1)
+    got = _start(case, 1)
     assert got["platform"] == ("pedestrian" if case == "walking" else "vehicle")
     # aligned within seconds of the log's start; measured over seeds 0-9 (worst): 3.0-6.8 s
     assert 0.0 < got["start_after_s"] < 10.0, got
@@ -204,12 +218,16 @@ def test_simulated_starts(case):
         # the mount is found and undone: the same run as the standing start's
         assert got["drift_m"] == pytest.approx(ref["drift_m"], abs=0.05), (got, ref)
     elif case != "walking":
-        # the drift is mostly the 2 m Gauss-Markov GNSS error the filter has had less time
-        # to separate (seed 1: standing 2.3, moving 7.0, positions alone 8.0 m; medians over
-        # seeds 0-9: 6.5, 6.8, 8.7 m)
-        assert got["drift_m"] < 12.0, (got, ref)
-    else:  # 15 s at walking pace, the carried-sensor constraint (seeds 0-9: 5.6, worst 9.5)
-        assert got["drift_m"] < 10.0, got
+        # one seed's drift is mostly its 2 m Gauss-Markov GNSS error (seeds 0-9: 0.7-11.4 m
+        # cut while moving, 2.1-13.3 positions alone; the bar was 12 m), so the median of
+        # three seeds is held to the README's median of ten, within the spread of a median
+        # of three (8.2 m for both; seeds 1-3: 4.38 and 2.18 m)
+        med = float(np.median([_start(case, s)["drift_m"] for s in SEEDS]))
+        assert med < TRIPLE_SPREAD[case] * README_DRIFT_M[case], (case, med)
+    else:
+        # 15 s at walking pace, the carried-sensor constraint: seeds 0-9 end 0.3-8.5 m off,
+        # seven of them under 2x the median (1.67 m); seed 1 0.72 m
+        assert got["drift_m"] < 2.0 * README_DRIFT_M[case], got
 
 
 @pytest.mark.parametrize("model", ["along-track", "strapdown"])

@@ -116,6 +116,9 @@ N_GNSS_STATE = 14
 # through its innovations leaves residuals of at most this mean square (in the fixes' σ²):
 # χ²₆/6 exceeds 9 once in 10⁹ runs, and outliers of tens of σ miss it by orders of magnitude
 RUN_CONSISTENT_MS = 9.0
+# gross fixes in a row that, lying on one track, say the cloud is lost (the fewest a line can
+# be tested on; an isolated outlier never makes a run: the next good fix ends it)
+GROSS_CONFIRM = 3
 
 # The particle filter's shared covariance ``cov`` (3, 3) is over these, at the particles' time:
 # position and velocity (zero when they are sampled) and the GNSS Gauss–Markov error.
@@ -703,15 +706,20 @@ def gnss_update_particles(
                         rec_break[j] = True
             # Outlier lockout: a cloud that has drifted away reads every fix as an outlier (or
             # as gross), and is then given no pull back. When more than ``outlier_release``
-            # fixes in a row were rejected and they agree among themselves (one track: a line
-            # through their innovations, :data:`RUN_CONSISTENT_MS`), the cloud is lost, not the
-            # fixes wrong: the fix is taken, the cloud first moved onto it — by its mean
+            # fixes in a row were read as outliers (under the mixture), or GROSS_CONFIRM
+            # were gross, and they agree among themselves (one track: a line through their
+            # innovations, :data:`RUN_CONSISTENT_MS`), the cloud is lost, not the fixes
+            # wrong: the fix is taken, the cloud first moved onto it — by its mean
             # innovation under the mixture, re-seeded as wide as the run's misses without it.
             # Fixes that disagree (outliers, not a lost cloud) keep the lockout: the run
             # restarts from the latest.
             if rejected:
                 gnss_state[GS_REJECTED] += 1.0
-                if _rejected_run_add(gnss_state, gnss_t[j], nu_bar, gnss_var[j], outlier_release):
+                # the run's spread is judged against each fix's predicted innovation variance
+                # (the fix's own and the cloud's); a gross run is confirmed by GROSS_CONFIRM
+                confirm = outlier_release if heavy else GROSS_CONFIRM - 1
+                var_pred = s_nu + max(nu_sq - nu_bar * nu_bar, 0.0)
+                if _rejected_run_add(gnss_state, gnss_t[j], nu_bar, var_pred, confirm):
                     release = True
                     rejected = False
                     gnss_state[GS_RELEASES] += 1.0
