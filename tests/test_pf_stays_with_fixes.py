@@ -75,10 +75,11 @@ def test_cloud_started_2km_away_returns_and_is_reported():
     assert far[np.searchsorted(t, 5.0)] < 3.0
     assert far[t >= 5.0].max() <= near[t >= 5.0].max() + 0.5
     reseeds = summaries["2 km off"]["reseeds"]
-    # the first five fixes are implausible as a run: the monitor re-seeds and says so, then is
-    # quiet once the cloud is back; the run that started on the fixes never needs it
+    # the first fixes are gross, and three in a row lie on one track: the cloud is lost, it is
+    # re-seeded and the summary says so, then is quiet once the cloud is back; the run that
+    # started on the fixes never needs it
     assert reseeds[0]["t_s"] < 1.5 and reseeds[0]["nis_sum"] > 1e4, reseeds
-    assert reseeds[0]["reason"].startswith("5 fixes implausible")
+    assert reseeds[0]["reason"].startswith("3 gross fixes in a row")
     assert all(r["t_s"] < 5.0 for r in reseeds), reseeds
     assert summaries["on the fixes"]["reseeds"] == []
 

@@ -38,6 +38,7 @@ from pfnav.filters.sequential import (
 from pfnav.models.along_track import (
     CV_D,
     CV_V,
+    GROSS_CONFIRM,
     N_COLUMNS,
     N_STATES,
     ROUGHEN_COUPLING,
@@ -557,11 +558,15 @@ class ParticleFilter(SequentialFilter):
             used = int(rec[8][0])  # release the resampling rows never touched
             self._blocks.append((plan, (*rec[:7], rec[7][:used].copy())))
         hit = np.flatnonzero(np.isfinite(reseed_nis))
+        # a negative sum: a run of gross fixes on one track re-seeded the cloud
+        gross = f"{GROSS_CONFIRM} gross fixes in a row on one track"
         new = [
             {
                 "t_s": float(plan.t[i]),
-                "reason": f"{s.monitor_fixes} fixes implausible under the cloud",
-                "nis_sum": float(reseed_nis[i]),
+                "reason": f"{s.monitor_fixes} fixes implausible under the cloud"
+                if reseed_nis[i] >= 0
+                else gross,
+                "nis_sum": float(abs(reseed_nis[i])),
             }
             for i in hit
         ]

@@ -620,7 +620,8 @@ def gnss_update_particles(
     (n_fix, N), whether the fix re-seeded or released the cloud (n_fix,)) — the linear part's
     prediction and update, which given the particles' paths is all a smoother needs of a fix.
 
-    Returns the NIS of the fix that triggered a re-seed in this step, else NaN.
+    Returns the NIS sum that triggered a re-seed in this step (negated when a run of gross
+    fixes triggered it, not the monitor), else NaN.
     """
     n = x.shape[0]
     n_fix = gnss_tau.size
@@ -730,6 +731,8 @@ def gnss_update_particles(
                             x[i, D] += nu_bar
                     else:
                         gnss_state[GS_RESEEDS] += 1.0
+                        # reported as the monitor's re-seeds are, the run's NIS sum negated
+                        reseed_nis = -gnss_state[GS_RUN_SUMS + 5]
                         var_v = theta[TH_PRIOR_V_SIGMA] ** 2
                         miss = gnss_state[GS_RUN_NU2] / gnss_state[GS_OUTLIER_RUN]
                         _reseed(x, cov, nu_bar + be * e_bar, miss, var_v, rng)
