@@ -116,8 +116,10 @@ N_GNSS_STATE = 14
 # through its innovations leaves residuals of at most this mean square (in the fixes' σ²):
 # χ²₆/6 exceeds 9 once in 10⁹ runs, and outliers of tens of σ miss it by orders of magnitude
 RUN_CONSISTENT_MS = 9.0
-# gross fixes in a row that, lying on one track, say the cloud is lost (the fewest a line can
-# be tested on; an isolated outlier never makes a run: the next good fix ends it)
+# gross fixes in a row that, on one track, say the cloud is lost (the fewest a line can be
+# tested on; an isolated outlier never makes a run: the next good fix ends it). The real
+# logs' 1-D model meets gross RTK fixes; PF RMSE over seeds 1-4, drive0708 / walk0827 seeds
+# 0-3: 5.96 / 2.61 m with three, 7.94 / 2.54 with two, 7.27 / 2.30 before any were rejected
 GROSS_CONFIRM = 3
 
 # The particle filter's shared covariance ``cov`` (3, 3) is over these, at the particles' time:
@@ -528,9 +530,9 @@ def _rejected_run_add(
 ) -> bool:
     """Add a rejected fix (time [s], the cloud's mean innovation [m], the fix's variance
     [m²]) to the run of rejected fixes in ``gnss_state``; True when the run is longer than
-    ``outlier_release`` and one track (a line through its innovations leaves a mean square
-    residual of at most :data:`RUN_CONSISTENT_MS` σ²). A longer run that is not one track
-    restarts from this fix."""
+    ``outlier_release`` and one track (a line through its innovations — an offset through
+    two — leaves a mean square residual of at most :data:`RUN_CONSISTENT_MS` σ²). A longer
+    run that is not one track restarts from this fix."""
     for attempt in range(2):
         if gnss_state[GS_OUTLIER_RUN] == 0.0:
             gnss_state[GS_RUN_T0] = t
@@ -557,13 +559,15 @@ def _rejected_run_add(
         stn = gnss_state[GS_RUN_SUMS + 4]
         snn = gnss_state[GS_RUN_SUMS + 5]
         det = s0 * stt - st * st
-        if det > 1e-12 * s0 * stt:
+        if count >= 3.0 and det > 1e-12 * s0 * stt:
             b = (s0 * stn - st * sn) / det
             a = (sn - b * st) / s0
             ss = snn - a * sn - b * stn  # the weighted residual sum of squares of the line
-        else:
+            dof = count - 2.0
+        else:  # two fixes: one offset (a line through two says nothing)
             ss = snn - sn * sn / s0
-        if ss / max(count - 2.0, 1.0) <= RUN_CONSISTENT_MS:
+            dof = count - 1.0
+        if ss / dof <= RUN_CONSISTENT_MS:
             return True
         if attempt == 0:
             gnss_state[GS_OUTLIER_RUN] = 0.0  # not one track: the run restarts from this fix
