@@ -266,8 +266,8 @@ def test_walk0827_along_track_runs_with_its_example_config(tmp_path):
     assert early["drift_m"] is None and "before the filter starts" in early["not_scored"]
     assert s["samples"]["imu"]["skipped"] == {"truncated_line": 2}
     assert s["mount_estimated"]["forward_axis_levelled_over_s"] == 2.0
-    # (a PF on one seed: 2.04 m before gross fixes were rejected, 2.79 after; seeds 0-3
-    # 1.89-2.95 before, 2.20-3.09 after: the 1-D model meets gross RTK fixes on this walk)
+    # (a PF on one seed: 2.29 m before gross fixes were rejected, 2.79 after; seeds 0-3
+    # 2.22-3.11 before, 2.20-3.09 after: the 1-D model meets gross RTK fixes on this walk)
     assert s["rmse_position_m"] < 2.9
     assert max(o["drift_m"] for o in s["outages"]) < 14.0
 

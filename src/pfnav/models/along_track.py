@@ -118,8 +118,8 @@ N_GNSS_STATE = 14
 RUN_CONSISTENT_MS = 9.0
 # gross fixes in a row that, on one track, say the cloud is lost (the fewest a line can be
 # tested on; an isolated outlier never makes a run: the next good fix ends it). The real
-# logs' 1-D model meets gross RTK fixes; PF RMSE over seeds 1-4, drive0708 / walk0827 seeds
-# 0-3: 5.96 / 2.61 m with three, 7.94 / 2.54 with two, 7.27 / 2.30 before any were rejected
+# logs' 1-D model meets gross RTK fixes; mean PF RMSE over drive0708's seeds 1-4: 5.96 m with
+# three, 7.94 with two, 6.49 before any were rejected (walk0827 seeds 0-3: 2.61 m, 2.67 before)
 GROSS_CONFIRM = 3
 
 # The particle filter's shared covariance ``cov`` (3, 3) is over these, at the particles' time:
