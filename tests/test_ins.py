@@ -342,6 +342,27 @@ def test_a_covariance_made_indefinite_is_raised_to_its_floor_never_zeroed():
     assert np.all(np.diag(p) >= floor)
 
 
+def test_the_prior_covariance_is_positive_definite_whatever_sigma_the_first_fix_reports():
+    # an RTK fix reports 2 cm, under the GNSS Gauss–Markov error's 5 cm vertically (1.5 × the
+    # capped sigma): the position block [[σ², −e²], [−e², e²]] had been indefinite there, so
+    # the repair fired on the prior of every real run (a review found it); the first fix's
+    # error is e plus a white rest, never less than e
+    from pfnav.config import StrapdownConfig
+    from pfnav.pipeline.start_strapdown import initial_covariance
+
+    for time_offset, scale in ((False, False), (True, True)):
+        c = StrapdownConfig()
+        model = StrapdownModel(
+            gnss_gm_sigma_m=c.gnss_gm_sigma_m, time_offset=time_offset, scale_factors=scale
+        )
+        floor = variance_floor(model.n_states, model.theta())
+        for sd in ([0.01, 0.01, 0.02], [2.0, 2.0, 3.0], [0.002, 0.002, 0.004]):
+            p0, gm = initial_covariance(c, model, np.array(sd), np.zeros(3), 5.0, 0.5)
+            np.linalg.cholesky(p0)
+            assert repair_covariance(p0.copy(), floor, np.zeros_like(p0)) == 0, sd
+            assert np.all(np.diag(p0)[:3] >= gm**2)
+
+
 def test_joint_innovation_likelihood_is_the_gaussians():
     # the RBPF weighs a gated fix by this and an accepted one by the sequential updates' sum:
     # both must be log N(dz; 0, H P Hᵀ + R), checked against scipy

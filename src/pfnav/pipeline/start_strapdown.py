@@ -405,9 +405,19 @@ def initial_covariance(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The error state's prior covariance and the GNSS Gauss–Markov sigmas per NED axis [m]."""
     n = model.n_states
+    gm = np.array([1.0, 1.0, c.gnss_gm_vertical_factor]) * c.gnss_gm_sigma_m
+    # the first fix's error is e + white, with the white part as fix_sigmas takes it (what
+    # the reported sigma leaves above e's, at least the floor): a reported sigma below e's (an
+    # RTK fix, 2 cm, under e's 5 cm vertical) had made the block [[σ², −e²], [−e², e²]]
+    # indefinite, and the covariance repair fired on the prior itself
+    if c.gnss_gm_sigma_m > 0:
+        white = np.maximum(np.sqrt(np.clip(pos_sd**2 - gm**2, 0.0, None)), c.gnss_sigma_floor_m)
+        pos_var = gm**2 + white**2
+    else:
+        pos_var = pos_sd**2
     diag = np.concatenate(
         [
-            pos_sd**2 + np.sum(lever_ned**2) * 0.01,
+            pos_var + np.sum(lever_ned**2) * 0.01,
             np.full(3, c.init_vel_sigma_mps**2),
             np.radians([c.init_tilt_sigma_deg, c.init_tilt_sigma_deg, heading_sd_deg]) ** 2,
             np.full(3, c.acc_bias_sigma**2),
@@ -418,7 +428,6 @@ def initial_covariance(
         diag = np.concatenate(
             [diag, np.full(3, c.acc_scale_sigma**2), np.full(3, c.gyro_scale_sigma**2)]
         )
-    gm = np.array([1.0, 1.0, c.gnss_gm_vertical_factor]) * c.gnss_gm_sigma_m
     if c.gnss_gm_sigma_m > 0:
         diag = np.concatenate([diag, gm**2])
     if model.time_offset:
