@@ -38,10 +38,20 @@ def _run_drive(cfg, log, method, degrade, seed=0, particles=None):
     return fuse(c, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, WINDOWS, log.truth)
 
 
+def _independent_score(s: dict, degrade: bool) -> float:
+    """What the truth can score independently of the fixes fed: with the RTK fixes fed and
+    taken as the truth, only the windows, where they were withheld (the mean of each window's
+    largest error); with 2 m noise added to them, the whole run's RMSE against the clean
+    track."""
+    if degrade:
+        return s["rmse_position_m"]
+    return float(np.mean([o["max_error_m"] for o in s["outages"]]))
+
+
 @pytest.mark.parametrize("degrade", [False, True], ids=["rtk", "degraded-2m"])
 def test_every_1d_filter_on_drive0708(drive, degrade):
     cfg, log = drive
-    ref = _run_drive(cfg, log, "rbpf", degrade).summary["rmse_position_m"]
+    ref = _independent_score(_run_drive(cfg, log, "rbpf", degrade).summary, degrade)
     for method, n in (("pf", None), ("pf", 100), ("ekf", None), ("ukf", None)):
         run = _run_drive(cfg, log, method, degrade, particles=n)
         s = run.summary
@@ -50,10 +60,13 @@ def test_every_1d_filter_on_drive0708(drive, degrade):
         # every window is back within 3 m of the truth at most 2 s after its first fix
         rec = [o["recovery_s"] for o in s["outages"]]
         assert all(r is not None and r <= 2.0 for r in rec), (label, rec)
-        # README, seeds 0-9: the PF (N = 200) up to 1.44x the RBPF's RMSE with RTK fixes
-        # (N = 100: up to 1.60x, seed 0), 0.69-0.88x degraded; the EKF and UKF 1.13x, 1.11x
+        # against the RBPF on the same run, scored where the truth is independent (seed 0:
+        # RTK windows PF 1.23x, N = 100 0.89x, EKF/UKF 1.11x; degraded RMSE PF 0.58x, N = 100
+        # 0.66x, EKF/UKF 1.11x); the bars are the README's over seeds 0-9 (the PF up to 1.44x,
+        # N = 100 1.60x, the EKF and UKF 1.13x)
         bar = (1.7 if n == 100 else 1.5) if method == "pf" else 1.2
-        assert s["rmse_position_m"] < bar * ref, (label, s["rmse_position_m"], ref)
+        score = _independent_score(s, degrade)
+        assert score < bar * ref, (label, score, ref)
 
 
 def test_cloud_started_2km_away_returns_and_is_reported():
