@@ -6,7 +6,7 @@ and a Kalman filter over the errors about it (position, velocity and attitude er
 biases, scale factors), with the model's kernels of :mod:`pfnav.models.strapdown`. The
 navigators' weights are their filters' innovation likelihoods (log domain); after a GNSS
 epoch whose ESS falls below the threshold they are resampled
-(:func:`pfnav.filters.resampling.draw_ancestors`) and jittered in heading, the state the
+and roughened in heading (below), the state the
 bank exists for: a heading hypothesis cannot be linearised away before the vehicle has
 moved, and after a long outage it is the error that grows fastest.
 
@@ -20,11 +20,16 @@ mixture of Gaussians whose components move. Each heading hypothesis is therefore
 good as its EKF's linearisation about it; the resampling discards the hypotheses the fixes
 do not support.
 
-The jitter after a resampling is Gordon's, σ = K·E/N (``[filter] roughening`` K, E the range
-of the headings *after* resampling, at least ``rbpf_heading_jitter_deg``); each copy's
-heading is turned by a draw of N(0, σ²) with its velocity, and σ² is added to its own filter's
+The resampling and the heading roughening are the 1-D filters' step,
+:func:`pfnav.filters.resampling.resample_and_roughen`, on one column, the headings (d = 1),
+under the same ``[filter]`` settings (:func:`roughen_headings`): none with ``roughening = 0``;
+Gordon's jitter N(0, σ²), σ = K·E·N^(−1/1) with K = ``roughening`` and E the headings' range
+after resampling; or, by default, Liu–West's shrinkage towards the weighted mean with a
+jitter of h² times the weighted variance, which keeps the headings' mean and variance. The
+random part's variance σ² is at least ``rbpf_heading_jitter_deg``² (default 0). Each copy's
+heading is turned by its change with its velocity, and σ² is added to its own filter's
 heading variance (the copy's estimate is now its parent's plus that draw, so its error
-covariance grows by it).
+covariance grows by it; what this does to the mixture's covariance: :func:`_output`).
 
 With N = 1 the kernel *is* the error-state EKF: the same prediction, the same updates, no
 weights — which is how the EKF is implemented, so the two cannot drift apart.
@@ -44,7 +49,7 @@ import numpy as np
 from numba import njit
 
 from pfnav.filters.particle import normalise_log_weights
-from pfnav.filters.resampling import draw_ancestors
+from pfnav.filters.resampling import ROUGHEN_GORDON, ROUGHEN_LIU_WEST, resample_and_roughen
 from pfnav.models.strapdown import (
     ATT,
     AUX_E,
@@ -82,17 +87,19 @@ OPT_ZUPT = 3  # 1: ZUPT + ZARU while static
 OPT_ZUPT_EVERY = 4  # samples
 OPT_GNSS_VEL = 5  # 1: use the fixes' velocities
 OPT_ESS = 6  # resample below this fraction of N (0: never)
-OPT_ROUGHEN = 7  # Gordon's K for the heading jitter
+OPT_ROUGHEN = 7  # Gordon's K for the heading jitter ([filter] roughening)
 OPT_RESAMPLER = 8  # code of pfnav.filters.resampling.resample
 OPT_OUT_EVERY = 9  # output every this many IMU samples
 OPT_GATE_RELEASE = 10  # accept a fix after this many rejected in a row
 OPT_ZUPT_MAX_SPEED = 11  # m/s: a standstill the IMU reports is believed only below this speed
 OPT_JITTER_MIN = 12  # rad: the heading jitter's floor (a collapsed cloud keeps exploring)
 OPT_COV_EVERY = 13  # propagate the covariances every this many samples (and before updates)
+OPT_ROUGH_KERNEL = 14  # resampling.ROUGHEN_*: off, Gordon, Liu–West (the [filter] settings)
+OPT_ROUGH_SHRINK = 15  # Liu–West's shrinkage a (1: none)
 N_COUNTS = 6
 COUNT_FLOORED = 4  # covariances repaired (rounding made them indefinite: repair_covariance)
 COUNT_NONFINITE = 5  # the IMU sample at which a navigator's state turned non-finite
-N_OPT = 14
+N_OPT = 16
 
 # output columns of the error-state spread
 N_OUT_STD = 15
@@ -469,7 +476,7 @@ def ins_bank_run(
                     raise ValueError("all particle weights vanished")
                 if ess < opts[OPT_ESS] * n_p:
                     counts[2] += 1
-                    anc = draw_ancestors(int(opts[OPT_RESAMPLER]), wbuf, rng)
+                    anc, dpsi, sig2 = roughen_headings(q, wbuf, opts, rng)
                     q[:] = q[anc].copy()
                     vel[:] = vel[anc].copy()
                     llh[:] = llh[anc].copy()
@@ -488,26 +495,22 @@ def ins_bank_run(
                     w_acc[:] = w_acc[anc].copy()
                     f_acc[:] = f_acc[anc].copy()
                     logw[:] = -math.log(n_p)
-                    # Gordon's jitter, K·E·N^(−1/d) with d = 1 (heading) and E the range of
-                    # the headings *after* resampling (the copies it diversifies), at least
-                    # the configured floor
-                    sig = max(opts[OPT_ROUGHEN] * _heading_range(q) / n_p, opts[OPT_JITTER_MIN])
                     keep = res_n[0] < res_anc.shape[0]
                     if keep:
                         res_k[res_n[0]] = k
                         res_anc[res_n[0]] = anc
                         res_dpsi[res_n[0]] = 0.0
-                        res_var[res_n[0]] = sig * sig
-                    if sig > 0.0:
-                        for i in range(n_p):
-                            dpsi = sig * rng.standard_normal()
-                            _turn_heading(q[i], vel[i], dpsi)
-                            # the copy's heading now differs from its parent's estimate by
-                            # a draw of variance σ²: its own filter's heading variance
-                            # grows by that much (P stays its error's covariance)
-                            p[i, ATT + 2, ATT + 2] += sig * sig
-                            if keep:
-                                res_dpsi[res_n[0], i] = dpsi
+                        res_var[res_n[0]] = sig2
+                    for i in range(n_p):
+                        # turned as a replayed line is (by its recorded change, 0 too), so
+                        # the replay ends bit for bit where this copy does
+                        _turn_heading(q[i], vel[i], dpsi[i])
+                        # the copy's heading now differs from its parent's estimate by a
+                        # draw of variance σ²: its own filter's heading variance grows by
+                        # that much (P stays its error's covariance; see _output)
+                        p[i, ATT + 2, ATT + 2] += sig2
+                        if keep:
+                            res_dpsi[res_n[0], i] = dpsi[i]
                     if keep:
                         res_n[0] += 1
             # --- a replayed line: the heading jitters its particle met, where it met them
@@ -594,15 +597,75 @@ def _velocity_change(
 
 
 @njit(cache=True)
-def _heading_range(q: np.ndarray) -> float:
-    """The range [rad] of the navigators' headings (about the first's, wrapped)."""
-    ref = euler_from_q(q[0])[2]
-    lo, hi = 0.0, 0.0
-    for i in range(1, q.shape[0]):
-        dy = wrap_pi(euler_from_q(q[i])[2] - ref)
-        lo = min(lo, dy)
-        hi = max(hi, dy)
-    return hi - lo
+def roughen_headings(
+    q: np.ndarray, w: np.ndarray, opts: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The bank's resampling and heading roughening: the ancestors, each copy's heading change
+    [rad] and the variance [rad²] of its random part, σ², for navigators of attitudes ``q``
+    (N, 4) and normalised weights ``w``. Touches no state: the caller copies each array by
+    the ancestors, turns copy i by ``dpsi[i]`` about the down axis and adds σ² to its heading
+    variance.
+
+    The headings, as one column relative to the weighted circular mean (wrapped into
+    [−π, π)), go through :func:`pfnav.filters.resampling.resample_and_roughen` with d = 1,
+    under the ``[filter]`` settings (``OPT_ROUGH_KERNEL``, ``OPT_ROUGHEN``,
+    ``OPT_ROUGH_SHRINK``):
+
+    - off (``roughening = 0``): no change; the copies' headings are their ancestors'.
+    - Gordon: every copy turned by N(0, σ²), σ = K·E·N^(−1/1), E the range of the headings
+      after resampling (before the jitter).
+    - Liu–West: ψ ← a·ψ + (1 − a)·μ + h·√V·z with μ, V the weighted mean and variance of the
+      headings before resampling, h² = 1 − a²; the random part's variance σ² = h²·V. The
+      headings' mean and variance are kept in expectation.
+
+    ``OPT_JITTER_MIN`` (``rbpf_heading_jitter_deg``, default 0) floors the random part: when
+    σ is below it each copy gets an extra independent N(0, floor² − σ²), so its jitter's
+    variance is max(σ², floor²) under any kernel (off too)."""
+    n = q.shape[0]
+    cy, sy = 0.0, 0.0
+    yaw = np.empty(n)
+    for i in range(n):
+        yaw[i] = euler_from_q(q[i])[2]
+        cy += w[i] * math.cos(yaw[i])
+        sy += w[i] * math.sin(yaw[i])
+    ref = math.atan2(sy, cy)
+    x = np.empty((n, 1))
+    for i in range(n):
+        x[i, 0] = wrap_pi(yaw[i] - ref)
+    x_before = x[:, 0].copy()
+    kernel = int(opts[OPT_ROUGH_KERNEL])
+    rough_k = opts[OPT_ROUGHEN]
+    shrink_a = opts[OPT_ROUGH_SHRINK]
+    # the random part's variance, as the routine sizes it (it does not return it)
+    sig2 = 0.0
+    if kernel == ROUGHEN_LIU_WEST and n > 1 and shrink_a < 1.0:
+        mu = 0.0
+        for i in range(n):
+            mu += w[i] * x_before[i]
+        v = 0.0
+        for i in range(n):
+            v += w[i] * (x_before[i] - mu) ** 2
+        sig2 = max(1.0 - shrink_a * shrink_a, 0.0) * v
+    anc = resample_and_roughen(
+        x, w, np.zeros(1, np.int64), int(opts[OPT_RESAMPLER]), kernel, rough_k, shrink_a,
+        -1, -1, 0.0, rng,
+    )  # fmt: skip
+    if kernel == ROUGHEN_GORDON and rough_k > 0.0 and n > 1:
+        lo, hi = x_before[anc[0]], x_before[anc[0]]
+        for i in range(n):
+            lo = min(lo, x_before[anc[i]])
+            hi = max(hi, x_before[anc[i]])
+        sig2 = (rough_k * n ** (-1.0) * (hi - lo)) ** 2  # as the routine forms σ
+    dpsi = np.empty(n)
+    for i in range(n):
+        dpsi[i] = x[i, 0] - x_before[anc[i]]
+    floor2 = opts[OPT_JITTER_MIN] ** 2
+    if floor2 > sig2:
+        top = math.sqrt(floor2 - sig2)
+        for i in range(n):
+            dpsi[i] += top * rng.standard_normal()
+        sig2 = floor2
+    return anc, dpsi, sig2
 
 
 @njit(cache=True)
@@ -622,7 +685,20 @@ def _output(
     o, k, q, vel, llh, ba, bg, p, logw, wbuf, o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std, o_cne
 ):
     """Weighted means and standard deviations (within-filter plus between-particle), and
-    the north–east position covariance [m²] the same way (for the 2-D 95 % region)."""
+    the north–east position covariance [m²] the same way (for the 2-D 95 % region).
+
+    The covariance is the law of total variance over the bank as it stands, Σ wᵢ Pᵢ plus the
+    weighted spread of the means: the moments of the Gaussian mixture the bank carries,
+    whose components the next fixes weigh. Right after a roughening it does exceed the
+    mixture before it, on purpose: the jitter's σ² is in each copy's P (each EKF's P must
+    describe its moved nominal, or the next fix would judge a copy by a heading confidence
+    it no longer has) *and*, under Gordon's kernel, in the spread between the copies too
+    (σ² twice; σ = K·E/N is small: 0.2·E/N); under Liu–West's, which keeps the spread,
+    once: h²·V, 4 % of the headings' spread at δ = 0.96 (tested:
+    ``test_bank_liu_west_keeps_the_heading_moments``). Removing it would take a second
+    covariance per navigator (its share reaches the positions through Φ); the fixes shrink
+    it as they shrink P. An over-statement, never an under-statement of the heading's
+    uncertainty."""
     n_p = q.shape[0]
     if n_p == 1:
         wbuf[0] = 1.0

@@ -40,11 +40,14 @@ from pfnav.filters.ins import (
     OPT_NHC_MIN_SPEED,
     OPT_OUT_EVERY,
     OPT_RESAMPLER,
+    OPT_ROUGH_KERNEL,
+    OPT_ROUGH_SHRINK,
     OPT_ROUGHEN,
     OPT_ZUPT,
     OPT_ZUPT_EVERY,
     OPT_ZUPT_MAX_SPEED,
 )
+from pfnav.filters.particle import ParticleFilterSettings
 from pfnav.filters.resampling import RESAMPLER_CODES
 from pfnav.io.tables import InputError
 from pfnav.models.strapdown import StrapdownModel
@@ -530,6 +533,11 @@ def kernel_options(cfg: PfnavConfig, c: StrapdownConfig, t: np.ndarray) -> np.nd
     opts[OPT_GNSS_VEL] = 1.0 if c.gnss_velocity else 0.0
     opts[OPT_ESS] = cfg.filter.ess_threshold if cfg.filter.resample == "ess" else 1.01
     opts[OPT_ROUGHEN] = cfg.filter.roughening
+    # the heading roughening honours [filter] as the 1-D filters do: the same kernel code and
+    # Liu–West shrinkage (roughening 0: none; roughening_preserve_variance: Liu–West)
+    kernel, shrink_a = ParticleFilterSettings.from_config(cfg.filter).roughening_kernel()
+    opts[OPT_ROUGH_KERNEL] = kernel
+    opts[OPT_ROUGH_SHRINK] = shrink_a
     opts[OPT_RESAMPLER] = RESAMPLER_CODES[cfg.filter.resampler]
     opts[OPT_OUT_EVERY] = 1 if c.output_rate_hz <= 0 else max(1, round(imu_rate / c.output_rate_hz))
     opts[OPT_GATE_RELEASE] = c.gnss_gate_release
