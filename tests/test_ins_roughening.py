@@ -171,3 +171,35 @@ def _mixture_psi(q: np.ndarray, w: np.ndarray, p_psi: np.ndarray, n_st: int) -> 
         np.empty((1, 3)), o_std, np.empty(1),
     )  # fmt: skip
     return float(o_std[0, ATT + 2] ** 2)
+
+
+@pytest.mark.parametrize("kernel", [ROUGHEN_OFF, ROUGHEN_LIU_WEST])
+def test_the_bank_run_honours_the_roughening_setting(kernel):
+    """Through the kernel: with roughening off every resampling's recorded heading changes
+    and variances are zero (the copies keep their ancestors' headings); with Liu–West they
+    are not."""
+    from pfnav.config import Simulation3DConfig, load_config
+    from pfnav.filters.ins import OPT_ESS, line_records, smoother_records
+    from pfnav.pipeline.filtering import _kernel
+    from pfnav.pipeline.start_strapdown import start_ins
+    from pfnav.pipeline.types import Fixes3D
+    from pfnav.sim.drive3d import simulate_drive_3d
+
+    d = simulate_drive_3d(Simulation3DConfig(duration_s=60.0), 3)
+    cfg = load_config(None)
+    vel_sd = np.full_like(d.gnss_vel_ned, cfg.simulation3d.gnss_vel_sigma_mps)
+    fixes = Fixes3D(d.gnss_t, d.gnss_llh, d.gnss_vel_ned, d.gnss_std_ned, vel_sd)
+    st = start_ins(cfg, d.imu_t, d.w_imu, d.f_imu, fixes, "rbpf", [], particles=12, seed=4)
+    st.opts[OPT_ESS] = 1.01  # resample at every fix
+    st.opts[OPT_ROUGH_KERNEL] = kernel
+    st.opts[OPT_JITTER_MIN] = 0.0
+    lines = line_records(fixes.t.size, 12)
+    _kernel(st, smoother_records(0, st.p0.shape[1]), lines)
+    n_res = int(lines[5][0])
+    assert n_res > 20
+    dpsi, var = lines[4][:n_res], lines[7][:n_res]
+    if kernel == ROUGHEN_OFF:
+        assert np.all(dpsi == 0.0) and np.all(var == 0.0)
+    else:
+        assert np.count_nonzero(dpsi) > 0.9 * dpsi.size and np.all(var >= 0.0)
+        assert np.count_nonzero(var) > 0.9 * n_res
