@@ -6,9 +6,9 @@ expected number of copies of particle ``i`` is ``N·w_i``; they differ in varian
 (systematic ≤ stratified ≤ residual ≤ multinomial, in practice). Passing the uniforms in, rather
 than drawing them inside, keeps the random stream of a run independent of the scheme's needs.
 
-:func:`resample_and_roughen` is the one resample-and-roughen step of every particle filter on
-the along-track model (the PF's sampled columns, the RBPF's scale factor): Gordon's roughening
-or Liu & West's kernel shrinkage, as its docstring says.
+:func:`resample_and_roughen` is the one resample-and-roughen step of every particle filter in
+pfnav (the 1-D PF's sampled columns, the 1-D RBPF's scale factor, the 3-D EKF bank's heading):
+Gordon's roughening or Liu & West's kernel shrinkage, as its docstring says.
 """
 
 from __future__ import annotations
