@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pfnav.models.along_track import N_GNSS_STATE, AlongTrackModel
+from pfnav.models.along_track import N_GNSS_STATE, N_STATES, AlongTrackModel
 
 
 @dataclass
@@ -136,7 +136,8 @@ class SequentialFilter:
         self.v_mean = prior.v_mean if prior.v_mean is not None else (v0 or 0.0)
         self.t_prev = math.nan
         self.n_steps = 0
-        self._pending: list[tuple[float, float, float]] = []
+        self._pending: list[tuple[float, float, float]] = []  # fixes after the last sample
+        self._snap_pending: set[float] = set()  # snapshot times after the last sample
         self.skipped_gnss_before_start = 0
         # between fixes: the time of the last fix used, the monitor's and the outlier
         # mixture's runs, releases and re-seeds (layout ``GS_*`` of the model)
@@ -153,12 +154,10 @@ class SequentialFilter:
 
     def step(self, t: float, gamma: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Process one accelerometer sample; returns (mean (5,), std (5,), ess)."""
-        fixes, self._pending = self._pending, []
-        if fixes:
-            ft, fz, fv = (np.array(c, dtype=float) for c in zip(*fixes, strict=True))
-        else:
-            ft = fz = fv = np.empty(0)
-        res = self.process(np.array([t], dtype=float), np.array([gamma], dtype=float), ft, fz, fv)
+        none = np.empty(0)  # the fixes queued by add_gnss are the process's own
+        res = self.process(
+            np.array([t], dtype=float), np.array([gamma], dtype=float), none, none, none
+        )
         return res.mean[0], res.std[0], float(res.ess[0])
 
     # block interface ---------------------------------------------------------------------
@@ -171,12 +170,35 @@ class SequentialFilter:
         gnss_var: np.ndarray,
         snapshot_times: tuple[float, ...] = (),
     ) -> FilterResult:
-        """Process a block of IMU samples and the GNSS fixes that fall in it.
+        """Process a block of IMU samples (times s, forward specific force m/s²) and GNSS
+        fixes (times s, along-track positions m, white variances m²).
 
-        ``t`` must be strictly increasing and later than every sample already processed.
-        Fixes before the first sample of the run are counted in
-        ``skipped_gnss_before_start``; fixes after the block's last sample wait for the next.
+        ``t`` must be strictly increasing and later than every sample already processed; it
+        may be empty (the block's fixes then only wait). A fix is used at the first IMU
+        sample at or after it, whichever block that sample comes in: fixes after the block's
+        last sample wait for the next block (with those :meth:`add_gnss` queued), so a log
+        fed in blocks split anywhere — fixes with the block of their time or any earlier
+        one — gives the whole run's estimates. Fixes before the run's first sample, or given
+        after the sample they belong to was processed, cannot be used and are counted in
+        ``skipped_gnss_before_start``.
         """
+        t = np.asarray(t, dtype=float)
+        gamma = np.asarray(gamma, dtype=float)
+        gnss_t, gnss_d, gnss_var = (np.asarray(c, dtype=float) for c in (gnss_t, gnss_d, gnss_var))
+        if self._pending:
+            # the fixes an earlier block (or add_gnss) left waiting come first: a stable sort
+            # then keeps fixes of one time in the order they were given
+            pt, pd, pv = (np.array(c, dtype=float) for c in zip(*self._pending, strict=True))
+            self._pending = []
+            gnss_t, gnss_d, gnss_var = np.r_[pt, gnss_t], np.r_[pd, gnss_d], np.r_[pv, gnss_var]
+        if t.size == 0:
+            self._snap_pending |= {float(v) for v in snapshot_times}
+            self._pending.extend(
+                (float(a), float(b), float(c))
+                for a, b, c in zip(gnss_t, gnss_d, gnss_var, strict=True)
+            )
+            empty = np.empty((0, N_STATES))
+            return FilterResult(t, empty, empty.copy(), np.empty(0), np.zeros(0, dtype=bool))
         plan = self._plan(t, gamma, gnss_t, gnss_d, gnss_var, snapshot_times)
         t0 = time.perf_counter()
         res = self._run(plan)
@@ -212,9 +234,15 @@ class SequentialFilter:
         gnss_t, gnss_d, gnss_var = gnss_t[inside], gnss_d[inside], gnss_var[inside]
         step_of_fix = step_of_fix[inside]
         steps = np.arange(k)
-        snap_t = np.asarray(sorted(snapshot_times), dtype=float)
+        # a snapshot too is taken at the first sample at or after its time: one after this
+        # block waits for the next, one at or before the last block's end was taken (or is
+        # too late to take)
+        snap_t = np.asarray(sorted(set(snapshot_times) | self._snap_pending), dtype=float)
+        if not first:
+            snap_t = snap_t[snap_t > self.t_prev]
         snap_steps = np.searchsorted(t, snap_t, side="left")
         keep = snap_steps < k
+        self._snap_pending = {float(v) for v in snap_t[~keep]}
         return StepPlan(
             t=t,
             dt=dt,
