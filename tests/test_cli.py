@@ -209,8 +209,7 @@ def test_every_filter_writes_the_same_outputs(short_drive_files, short_drive, tm
             str(d / "truth.csv"),
             "--filter",
             method,
-            "--particles",
-            "20",
+            *(["--particles", "20"] if method == "rbpf" else []),  # a Kalman filter has none
             "--outage",
             "20:10",
             "--out",
@@ -243,3 +242,118 @@ def test_version_and_the_units_that_rich_used_to_eat(short_drive_files, tmp_path
     assert r.exit_code == 0, r.output
     assert "RMSE position, along-track [m]" in r.output, r.output
     assert "RMSE velocity, along-track [m/s]" in r.output, r.output
+
+
+def _req(d, **kw):
+    from pfnav.pipeline.types import RunRequest
+
+    return RunRequest(d / "imu.csv", d / "gnss.csv", d / "truth.csv", **kw)
+
+
+def test_smoothing_at_a_large_n_is_refused_before_the_log_is_read(
+    short_drive_files, tmp_path, monkeypatch
+):
+    """The memory check before any work counts the smoother's records: on a 40 s log and a
+    machine of 4 GiB, 200 000 particles fit (0.1 GiB) but their smoother's records do not
+    (9 GiB: 8·N bytes a sample of ancestors, 40·N a fix)."""
+    from pfnav.config import PfnavConfig
+    from pfnav.pipeline import resources, run
+
+    monkeypatch.setattr(resources, "machine_memory_bytes", lambda: 4.0 * 2**30)
+
+    def no_read(*a, **k):
+        raise AssertionError("the log was read before the check")
+
+    monkeypatch.setattr(run, "read_run", no_read)
+    d, out = short_drive_files, tmp_path / "o"
+    args = ["run", "--imu", d / "imu.csv", "--gnss", d / "gnss.csv", "--out", out]
+    r = runner.invoke(app, [str(a) for a in args + ["--particles", "200000", "--smooth"]])
+    err = r.stderr if r.stderr_bytes is not None else r.output
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1, lines
+    assert "memory" in lines[0] and "smoother" in lines[0] and "GiB" in lines[0], lines[0]
+    assert not out.exists()  # before any work: not even the output folder
+    cfg = PfnavConfig().model_copy(
+        update={"filter": PfnavConfig().filter.model_copy(update={"particles": 200_000})}
+    )
+    resources.check_run_resources(cfg, _req(d))  # without --smooth the same N passes
+    with pytest.raises(resources.InputError, match="smoother"):
+        resources.check_run_resources(cfg, _req(d, smooth=True))
+
+
+@pytest.mark.parametrize("method", ["pf", "rbpf", "ekf"])
+def test_the_memory_figure_is_what_the_filter_and_smoother_allocate(short_drive, method):
+    """The figure the check uses against the peak of numpy's allocations (tracemalloc counts
+    what is asked of the allocator, touched or not, which is what a MemoryError is about)
+    over a run and its smoother: within 0.8–2 of it (measured 0.9–1.5 at N = 500 and
+    5000), with and without smoothing."""
+    import tracemalloc
+
+    from pfnav.config import PfnavConfig
+    from pfnav.models.along_track import AlongTrackModel
+    from pfnav.pipeline.filtering import build_filter
+    from pfnav.pipeline.resources import along_track_bytes
+
+    sim, n = short_drive, 1000
+    cfg = PfnavConfig()
+    cfg = cfg.model_copy(update={"filter": cfg.filter.model_copy(update={"method": method})})
+
+    def go(smooth: bool) -> None:
+        model = AlongTrackModel.from_config(cfg.model)
+        filt = build_filter(cfg, model, 0.0, 10.0, n, smooth=smooth)
+        var = np.full(sim.gnss_t.size, 1.0)
+        filt.process(sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d, var, (10.0, 20.0, 30.0))
+        if smooth:
+            filt.smoothed()
+
+    go(True)  # compiled before the count
+    for smooth in (False, True):
+        tracemalloc.start()
+        go(smooth)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        f, s = along_track_bytes(method, n, 3, sim.imu_t.size, sim.gnss_t.size, smooth)
+        assert 0.8 * peak <= f + s <= 2.0 * peak, (smooth, peak, f + s)
+
+
+@pytest.mark.parametrize(
+    "extra, names",
+    [
+        (["--filter", "ekf", "--particles", "50"], "--particles"),
+        (["--filter", "ukf", "--particles", "50"], "--particles"),
+        (["--filter", "ekf", "--seed", "3"], "--seed"),
+        (["--filter", "ukf", "--seed", "3"], "--seed"),
+        (["--filter", "rbpf", "--proposal", "prior"], "--proposal"),
+        (["--filter", "ekf", "--proposal", "prior"], "--proposal"),
+        (["--filter", "kalman"], "pf, rbpf, ekf or ukf"),
+    ],
+)
+def test_options_the_filter_does_not_use_are_one_line(short_drive_files, tmp_path, extra, names):
+    d, out = short_drive_files, tmp_path / "o"
+    args = ["run", "--imu", d / "imu.csv", "--gnss", d / "gnss.csv", "--out", out, *extra]
+    r = runner.invoke(app, [str(a) for a in args])
+    err = r.stderr if r.stderr_bytes is not None else r.output
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1 and names in lines[0], lines
+    assert "kind must be" not in lines[0] and not out.exists()
+
+
+def test_seed_goes_with_a_kalman_filter_only_to_seed_the_degradation(short_drive_files):
+    from pfnav.config import PfnavConfig
+    from pfnav.pipeline.run import check_filter_options
+    from pfnav.pipeline.types import GnssDegrade
+
+    cfg, d = PfnavConfig(), short_drive_files
+    for model in ("along-track", "strapdown"):
+        for method in ("ekf", "ukf") if model == "along-track" else ("ekf",):
+            opts = {"method": method, "filter_options": ("--seed",)}
+            check_filter_options(cfg, _req(d, degrade=GnssDegrade(2.0), **opts), model)
+            with pytest.raises(Exception, match="--gnss-degrade"):
+                check_filter_options(cfg, _req(d, **opts), model)
+        # the particle filters take both
+        for method in ("pf", "rbpf") if model == "along-track" else ("rbpf",):
+            opts = {"method": method, "filter_options": ("--seed", "--particles")}
+            check_filter_options(cfg, _req(d, **opts), model)
+    check_filter_options(cfg, _req(d, method="pf", filter_options=("--proposal",)), "along-track")
+    with pytest.raises(Exception, match="--proposal"):
+        check_filter_options(cfg, _req(d, filter_options=("--proposal",)), "strapdown")

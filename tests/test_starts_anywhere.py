@@ -90,8 +90,23 @@ def drive_full():
     return imu, pos
 
 
+@pytest.fixture(scope="module")
+def fix_lead(drive_full) -> float:
+    """The first usable fix's time less the first IMU sample's [s] (−3.2 s on drive0708):
+    ``--from`` counts from the IMU's first sample, these tests' cuts from the first fix, as
+    the README's table of cut runs was measured."""
+    from pfnav.io.imu_logs import read_imu_log
+    from pfnav.io.validate import validate_fixes, validate_imu
+
+    cfg = load_config(DRIVE)
+    imu = validate_imu(read_imu_log(drive_full[0], cfg.imu)[0], cfg.imu.max_gap_s)
+    fx = validate_fixes(read_fixes(drive_full[1], "auto", float(imu.t[0])))
+    good = (fx.quality >= 1) & (fx.quality <= cfg.gnss.max_quality)
+    return float(fx.t[good][0] - imu.t[0])
+
+
 @pytest.mark.parametrize("cut", [45.0, 100.0])
-def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, cut):
+def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, fix_lead, cut):
     imu, pos = drive_full
     common = ["--config", str(DRIVE), "--model", "strapdown", "--imu", str(imu)]
     common += ["--gnss", str(pos), "--truth", str(pos)]
@@ -102,7 +117,7 @@ def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, cut):
     s = _pfnav(
         *common,
         "--from",
-        str(cut),
+        str(cut + fix_lead),
         *sum((["--outage", f"{w - cut:g}:20"] for w in later), []),
         out=tmp_path / "c",
     )
@@ -134,12 +149,19 @@ def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, cut):
             )
         )
         common[1] = str(cfg)
-        o = _pfnav(*common, "--from", str(cut), "--outage", f"{460 - cut:g}:20", out=tmp_path / "o")
+        o = _pfnav(
+            *common,
+            "--from",
+            str(cut + fix_lead),
+            "--outage",
+            f"{460 - cut:g}:20",
+            out=tmp_path / "o",
+        )
         assert o["outages"][0]["drift_m"] < 1.5 * ref[460] + 1.0, (o["outages"], ref)
 
 
 @pytest.mark.parametrize("method", ["pf", "rbpf", "ekf"])
-def test_drive0708_cut_while_moving_1d(drive_full, method):
+def test_drive0708_cut_while_moving_1d(drive_full, fix_lead, method):
     imu, pos = drive_full
     cfg = load_config(DRIVE)
     c = cfg.model_copy(update={"filter": cfg.filter.model_copy(update={"method": method})})
@@ -147,7 +169,7 @@ def test_drive0708_cut_while_moving_1d(drive_full, method):
     for cut in (0.0, 45.0, 100.0):
         later = [w for w in DRIVE_WINDOWS if w - cut >= 30]
         outs = [Outage(w - cut, 20.0) for w in later]
-        log = read_log(c, imu, pos, pos, span=(cut, None) if cut else None, outages=outs)
+        log = read_log(c, imu, pos, pos, span=(cut + fix_lead, None) if cut else None, outages=outs)
         c2, d_in, d_std = degraded_inputs(c, log, None)
         run = fuse(c2, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, outs, log.truth)
         assert np.isfinite(run.result.mean).all()

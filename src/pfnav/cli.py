@@ -219,8 +219,14 @@ def run(
     outage: Annotated[
         list[str] | None, typer.Option(help="START:LENGTH [s] from the first fix; repeatable")
     ] = None,
-    seed: Annotated[int | None, typer.Option(help="seed of the filter")] = None,
-    proposal: Annotated[str | None, typer.Option(help="optimal | prior")] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(
+            help="seed of the particle filters (pf, rbpf) and of --gnss-degrade's noise; "
+            "with ekf/ukf only together with --gnss-degrade"
+        ),
+    ] = None,
+    proposal: Annotated[str | None, typer.Option(help="the pf's proposal: optimal | prior")] = None,
     filter_: Annotated[str | None, typer.Option("--filter", help="pf | rbpf | ekf | ukf")] = None,
     scenario: Annotated[
         str | None, typer.Option(help="apply a simulation scenario's model and filter settings")
@@ -246,11 +252,15 @@ def run(
     ] = None,
     from_s: Annotated[
         float | None,
-        typer.Option("--from", help="cut the logs: start this many s after the first fix"),
+        typer.Option(
+            "--from",
+            help="cut the logs: start this many s after the first IMU sample (as in pfnav "
+            "allan; --outage counts from the first fix)",
+        ),
     ] = None,
     to_s: Annotated[
         float | None,
-        typer.Option("--to", help="cut the logs: end this many s after the first fix"),
+        typer.Option("--to", help="cut the logs: end this many s after the first IMU sample"),
     ] = None,
     model: Annotated[
         str,
@@ -318,6 +328,15 @@ def run(
             GnssDegrade.parse(gnss_degrade, cfg.filter.seed),
             smooth,
             only_1d,
+            tuple(
+                name
+                for name, v in (
+                    ("--particles", particles),
+                    ("--seed", seed),
+                    ("--proposal", proposal),
+                )
+                if v is not None
+            ),
         )
         with progress.showing(not quiet):
             sol = run_pipeline(cfg, req, out, draw_solution if figures else None)
@@ -465,10 +484,12 @@ def allan_cmd(
         str | None, typer.Option(help="auto | csv-timetag | generic-csv | xsens | ubx-esf")
     ] = None,
     from_s: Annotated[
-        float | None, typer.Option("--from", help="start, s after the first sample")
+        float | None,
+        typer.Option("--from", help="start this many s after the first IMU sample (as in run)"),
     ] = None,
     to_s: Annotated[
-        float | None, typer.Option("--to", help="end, s after the first sample")
+        float | None,
+        typer.Option("--to", help="end this many s after the first IMU sample (as in run)"),
     ] = None,
     min_standstill: Annotated[
         float, typer.Option(help="the least standstill to fit [s] (without --from/--to)")

@@ -379,6 +379,12 @@ class FilterConfig(_Section):
         description="take a fix anyway after this many rejections (EKF/UKF gate; PF outliers)",
     )
     particles: int = Field(100, ge=1, description="number of particles N")
+    max_runtime_h: float = Field(
+        0.5,
+        gt=0,
+        description="refuse an along-track pf/rbpf whose particles would take longer than this "
+        "on one core [h] (estimated from the log's size before any work)",
+    )
     position: Literal["marginalised", "sampled"] = Field(
         "marginalised",
         description="pf: position/velocity as Kalman means per particle, or sampled (the paper)",

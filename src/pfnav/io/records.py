@@ -135,13 +135,15 @@ SPAN_REASON = "outside_span"
 def cut_to_span(
     imu: ImuSamples, fixes: GnssFixes, span: tuple[float | None, float | None] | None
 ) -> tuple[ImuSamples, GnssFixes]:
-    """The samples and fixes inside ``span`` = (from, to) [s from the first fix; None: open],
-    as if the logs had been cut there; what is left out is counted under ``outside_span``.
+    """The samples and fixes inside ``span`` = (from, to) [s from the first IMU sample; None:
+    open], as if the logs had been cut there; what is left out is counted under
+    ``outside_span``. The first IMU sample is the origin ``pfnav allan`` counts from too (it
+    reads no fixes), and the run clock's zero.
 
     The time base is fitted on the whole log first (a cut log's tags would say the same)."""
     if span is None or span == (None, None):
         return imu, fixes
-    t_ref = float(fixes.t[0])
+    t_ref = float(imu.t[0])
     lo = -np.inf if span[0] is None else t_ref + span[0]
     hi = np.inf if span[1] is None else t_ref + span[1]
     k_imu = (imu.t >= lo) & (imu.t <= hi)

@@ -35,7 +35,7 @@ from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
 from pfnav.filters.sequential import FilterResult, SequentialFilter, initial_guess
 from pfnav.io.tables import InputError
 from pfnav.models.along_track import GS_RELEASES, AlongTrackModel
-from pfnav.pipeline.resources import check_particle_memory
+from pfnav.pipeline.resources import check_along_track, check_strapdown
 from pfnav.pipeline.start_strapdown import InsStart, start_ins
 from pfnav.pipeline.types import Fixes3D, FusionRun, InsSolution
 
@@ -113,11 +113,11 @@ def filter_along_track(
         raise InputError("the IMU data has fewer than two usable samples")
     if gnss_t.size == 0:
         raise InputError("the GNSS data has no usable fixes")
-    if cfg.filter.method in ("pf", "rbpf"):
-        # a particle's state, its copy in resampling, weights, and the snapshots' clouds;
-        # an RBPF particle carries its Kalman filter's mean and covariance besides
-        each = 64.0 * (5 + len(cfg.filter.snapshots_s)) * (3 if cfg.filter.method == "rbpf" else 1)
-        check_particle_memory(cfg.filter.particles, each, f"along-track {cfg.filter.method}")
+    # the particles' and the smoother's memory, and the particles' time, on the log's size
+    check_along_track(
+        cfg.filter.method, cfg.filter.particles, len(cfg.filter.snapshots_s), imu_t.size,
+        gnss_t.size, smooth, cfg.filter.max_runtime_h,
+    )  # fmt: skip
     keep = apply_outages(gnss_t, outages, float(imu_t[-1]))
     model = AlongTrackModel.from_config(cfg.model)
     var = None if gnss_std is None else gnss_std[keep] ** 2
@@ -236,6 +236,8 @@ def filter_ins(
     (IMU samples, heading jitters [rad]): a one-navigator replay of such a line."""
     n_p = s.q.shape[0]
     n = s.p0.shape[1]
+    if smooth and jitters is None:  # the smoother's records, on the log's own size
+        check_strapdown("rbpf" if n_p > 1 else "ekf", n_p, n, s.t.size, s.fixes.t.size, True)
     start = _copy_start(s) if smooth and n_p > 1 else None
     cap = _propagations(s) + 1 if smooth and n_p == 1 else 0
     rec = smoother_records(cap, n)

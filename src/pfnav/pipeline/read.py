@@ -41,6 +41,22 @@ def check_inputs(req: RunRequest) -> None:
             check_input_file(p)
 
 
+def planned_model(cfg: PfnavConfig, req: RunRequest) -> str | None:
+    """The model a run will take, known before its log is read, as
+    :func:`pfnav.pipeline.run.choose_model` will choose it: ``--model``; pfnav's one-axis
+    along-track CSV or ``--filter pf``/``ukf``: the along-track model; any other log the 3-D
+    model. None when the IMU file's format cannot be told (the read says why)."""
+    if req.model != "auto":
+        return req.model
+    try:
+        fmt = cfg.imu.format if cfg.imu.format != "auto" else detect_imu_format(req.imu)
+    except InputError:
+        return None
+    if fmt == "pfnav-csv" or req.method in ("pf", "ukf"):
+        return "along-track"
+    return "strapdown"
+
+
 def read_run(cfg: PfnavConfig, req: RunRequest) -> Log:
     """The log a run reads: pfnav's along-track CSVs or a sensor log with its fixes (and the
     truth's), whichever ``[imu] format`` names or the IMU file's first line shows."""

@@ -19,7 +19,8 @@ from pfnav.io.tables import InputError
 from pfnav.io.writers import prepare_output_dir
 from pfnav.models.strapdown import StrapdownModel
 from pfnav.pipeline.filtering import filter_along_track, filter_ins, sample_counts
-from pfnav.pipeline.read import check_inputs, read_run
+from pfnav.pipeline.read import check_inputs, planned_model, read_run
+from pfnav.pipeline.resources import check_run_resources
 from pfnav.pipeline.score import score_along_track, score_strapdown, window_max
 from pfnav.pipeline.solution import solution_along_track, solution_strapdown
 from pfnav.pipeline.start_along_track import degraded_inputs, log_model_settings, reduce_log
@@ -220,6 +221,38 @@ def choose_model(req: RunRequest, log: Log) -> tuple[str, str]:
     )
 
 
+FILTERS = ("pf", "rbpf", "ekf", "ukf")
+
+
+def check_filter_options(cfg: PfnavConfig, req: RunRequest, model: str) -> None:
+    """Options given on the command line that the run's filter does not use are an error,
+    not ignored: ``--particles`` with a Kalman filter (EKF, UKF: no particles), ``--seed``
+    with one unless ``--gnss-degrade`` is given (the seed also draws its noise; a Kalman
+    filter draws no random numbers), ``--proposal`` with any filter but the along-track PF.
+
+    Raises
+    ------
+    InputError"""
+    method = req.method or (cfg.filter.method if model == "along-track" else "ekf")
+    given = set(req.filter_options)
+    what = f"the {model} {method.upper()}"
+    if method in ("ekf", "ukf"):
+        if "--particles" in given:
+            raise InputError(
+                f"--particles sets the particle filters' N; {what} has no particles "
+                "(--filter pf or rbpf)"
+            )
+        if "--seed" in given and req.degrade is None:
+            raise InputError(
+                f"--seed seeds the particle filters and --gnss-degrade's noise; {what} draws "
+                "no random numbers and no --gnss-degrade is given"
+            )
+    if "--proposal" in given and not (model == "along-track" and method == "pf"):
+        raise InputError(
+            f"--proposal sets the along-track PF's proposal; {what} has none (--filter pf)"
+        )
+
+
 def run(
     cfg: PfnavConfig,
     req: RunRequest,
@@ -231,11 +264,20 @@ def run(
     :func:`pfnav.report.figures.draw_solution`) draws its figures into ``out_dir/figures``."""
     if req.model != "auto" and req.model not in MODEL_RUNS:
         raise InputError(f"--model {req.model!r}: auto, along-track or strapdown")
-    # the files first, then the output folder — both before any work is done
+    if req.method is not None and req.method not in FILTERS:
+        raise InputError(f"--filter {req.method!r}: pf, rbpf, ekf or ukf")
+    # the files first, then the options and what they ask of the machine, then the output
+    # folder — all before any work is done
     check_inputs(req)
+    planned = planned_model(cfg, req)
+    if planned is not None:
+        check_filter_options(cfg, req, planned)
+    check_run_resources(cfg, req)  # the particles' and the smoother's memory, from the files
     prepare_output_dir(out_dir, (req.imu, req.gnss, req.truth))
     log = read_run(cfg, req)
     model, why = choose_model(req, log)
+    if planned is None:
+        check_filter_options(cfg, req, model)
     req = replace(req, model=model)
     sol = MODEL_RUNS[model](cfg, log, req)
     sol.summary["model"], sol.summary["model_reason"] = model, why

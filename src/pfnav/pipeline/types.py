@@ -39,17 +39,31 @@ class GnssDegrade:
             sigma = tau = None
         if sigma is None or not (0 < sigma < math.inf and 0 <= tau < math.inf):
             raise InputError(f"--gnss-degrade {text!r}: expected SIGMA[:TAU], e.g. 2 or 2:30")
+        if sigma > MAX_DEGRADE_SIGMA_M or tau > MAX_DEGRADE_TAU_S:
+            raise InputError(
+                f"--gnss-degrade {text!r}: SIGMA at most {MAX_DEGRADE_SIGMA_M:g} m and TAU at "
+                f"most {MAX_DEGRADE_TAU_S:g} s (a standalone fix errs by metres, a receiver "
+                "that has lost its solution by tens; beyond that the fixes no longer say where "
+                "the vehicle is)"
+            )
         return cls(sigma, tau, seed)
 
     def summary(self) -> dict:
         return {"sigma_m": self.sigma_m, "tau_s": self.tau_s, "seed": self.seed}
 
 
+# the largest degradation --gnss-degrade takes: σ [m] per horizontal axis (a standalone fix
+# errs by metres, one that has lost its solution by tens: 100 m is beyond any receiver still
+# reporting a fix) and the Gauss–Markov τ [s] (a day: longer is a constant offset)
+MAX_DEGRADE_SIGMA_M = 100.0
+MAX_DEGRADE_TAU_S = 86400.0
+
+
 @dataclass
 class RunRequest:
     """One run as the user asked for it: the input files, the model and its filter, the
     outage windows (s from the first fix), a cut of the logs (``span``: from, to [s from the
-    first fix]) and a degradation of the fixes."""
+    first IMU sample]) and a degradation of the fixes."""
 
     imu: Path
     gnss: Path
@@ -63,6 +77,9 @@ class RunRequest:
     # options given that only the along-track model takes (e.g. "--proposal"): under "auto"
     # they are an error on a log that runs the 3-D model, never silently ignored
     along_track_options: tuple[str, ...] = ()
+    # the filter's options given on the command line ("--particles", "--seed", "--proposal"):
+    # one the chosen filter does not use is an error (pipeline.run.check_filter_options)
+    filter_options: tuple[str, ...] = ()
 
     def paths(self) -> dict:
         return {
