@@ -17,7 +17,7 @@ demo: $(STAMP)
 
 # The report's browser test runs Debian's chromium through its chromedriver. Installed here
 # when missing (apt-get, as root); when that cannot be done the test says so in one line
-# (and fails under CI=true).
+# (and fails under any truthy CI: true, 1, yes).
 BROWSER_BINS := /usr/bin/chromium /usr/bin/chromedriver
 browser:
 	@for b in $(BROWSER_BINS); do test -x $$b || missing=1; done; \

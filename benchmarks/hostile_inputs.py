@@ -303,6 +303,8 @@ def csv_mutations(header_rows: int = 1) -> dict:
         "arabic-digits": (lambda L: at(L, mid, last_field(lambda v: "١٢٣")), "error", 0),
         "word-in-field": (lambda L: at(L, mid, last_field(lambda v: "abc")), "error", 0),
         "huge-field": (lambda L: at(L, mid, last_field(lambda v: "1" * 200_000)), "error", 0),
+        # finite but beyond any sensor or track: skipped and counted, not filtered
+        "value-1e250": (lambda L: at(L, mid, last_field(lambda v: "1e250")), "run", 1),
         "extra-field": (lambda L: at(L, mid, lambda ln: ln + ",1"), "error", 0),
         "missing-field": (
             lambda L: at(L, mid, lambda ln: ",".join(ln.split(",")[:-1])),
@@ -362,6 +364,11 @@ def add_csv_class(b: Builder) -> None:
             src
         )
         b.add("csv", f"{slot}@{base}:utf-16", base, model, {slot: make16}, "error",
+              names=(lambda s: lambda d: d / s.name)(src))  # fmt: skip
+        make16le = (
+            lambda s: lambda d: write_lines(d, s, s.read_text().splitlines(), enc="utf-16-le")
+        )(src)
+        b.add("csv", f"{slot}@{base}:utf-16-le", base, model, {slot: make16le}, "error",
               names=(lambda s: lambda d: d / s.name)(src))  # fmt: skip
 
 
@@ -443,6 +450,10 @@ def pos_mutations() -> dict:
         "all-quality-5": (quality_all(5), "error", 0),
         "jump-10km": (jump, "run", 0),
         "crlf": (None, "run", 0),
+        # a reported σ below zero: a damaged fix, not a precise one
+        "negative-sigma": (at_data(50, tok(7, "-0.0300")), "run", 1),
+        # a velocity that is not finite: the fix is lost to the clock and the mount, counted
+        "nan-velocity": (at_data(50, tok(15, "nan")), "run", 1),
     }
 
 
@@ -474,6 +485,11 @@ def add_pos_class(b: Builder) -> None:
         )
         b.add("pos", f"{slot}@{base}/{model}:utf-16", base, model, {slot: make16}, "error",
               names=(lambda s: lambda d: d / s.name)(src))  # fmt: skip
+        make16le = (
+            lambda s: lambda d: write_lines(d, s, s.read_text().splitlines(), enc="utf-16-le")
+        )(src)
+        b.add("pos", f"{slot}@{base}/{model}:utf-16-le", base, model, {slot: make16le},
+              "error", names=(lambda s: lambda d: d / s.name)(src))  # fmt: skip
 
 
 def add_nmea_class(b: Builder) -> None:
@@ -500,6 +516,7 @@ def add_nmea_class(b: Builder) -> None:
         "truncated-last": (lambda L: L[:-1] + [L[-1][: len(L[-1]) // 2]], "run", 1),
         "garbage-lines": (garbage, "run", 1),
         "no-rmc": (lambda L: [ln for ln in L if "RMC" not in ln], "run", 0),
+        "every-checksum-bad": (lambda L: [ln[:-2] + "00" for ln in L], "error", 0),
         "empty": (lambda L: [], "error", 0),
     }
     for model in ("along-track", "strapdown"):
@@ -547,6 +564,16 @@ def add_ubx_class(b: Builder) -> None:
             ck_b = (ck_b + ck_a) & 0xFF
         return data[:o] + frame + bytes([ck_a, ck_b]) + data[o:]
 
+    def long_len(data):
+        data = bytearray(data)
+        o = [o for o, n in ubx_frames(bytes(data)) if data[o + 2 : o + 4] == b"\x01\x07"][20]
+        data[o + 4 : o + 6] = (3000).to_bytes(2, "little")
+        return bytes(data)
+
+    def cut_bytes(data):
+        pvt = [o for o, n in ubx_frames(data) if data[o + 2 : o + 4] == b"\x01\x07"]
+        return data[: pvt[40] + 3] + data[pvt[52] + 10 :]
+
     muts = {
         "clean": (lambda x: x, "run", 0),
         "bad-checksum-3": (corrupt(3), "run", 3),
@@ -559,6 +586,10 @@ def add_ubx_class(b: Builder) -> None:
             0,
         ),  # fmt: skip
         "empty": (lambda x: b"", "error", 0),
+        # a length field that swallows the frames after it, and bytes cut out of the stream:
+        # every NAV-PVT epoch lost is counted (2 and 13), not the one framing error
+        "length-field-3000": (long_len, "run", 2),
+        "bytes-cut": (cut_bytes, "run", 13),
     }
     for model in ("along-track", "strapdown"):
         for name, (fn, expect, skipped) in muts.items():
@@ -768,6 +799,28 @@ def add_option_class(b: Builder) -> None:
         ("filter-bogus-1d", "sim1d", "along-track", ["--filter", "kalman"]),
         ("filter-bogus-3d", "sim3d", "strapdown", ["--filter", "pf"]),
         ("seed-negative", "sim1d", "along-track", ["--seed", "-1", "--filter", "pf"]),
+        # values accepted that cannot be right, and options the filter does not use
+        ("degrade-1e6", "drive", "along-track", ["--gnss-degrade", "1e6"]),
+        ("degrade-tau-1e9", "drive", "strapdown", ["--gnss-degrade", "2:1e9"]),
+        ("particles-1e7-pf", "sim1d", "along-track", ["--particles", "10000000", "--filter", "pf"]),
+        (
+            "particles-1e7-rbpf",
+            "sim1d",
+            "along-track",
+            ["--particles", "10000000", "--filter", "rbpf"],
+        ),
+        (
+            "smooth-particles-2e6",
+            "sim1d",
+            "along-track",
+            ["--particles", "2000000", "--filter", "pf", "--smooth"],
+        ),
+        ("particles-with-ekf", "sim1d", "along-track", ["--particles", "50"]),
+        ("particles-with-3d-ekf", "sim3d", "strapdown", ["--particles", "50"]),
+        ("seed-with-ekf", "sim1d", "along-track", ["--seed", "3"]),
+        ("seed-with-3d-ekf", "sim3d", "strapdown", ["--seed", "3"]),
+        ("proposal-with-rbpf", "sim1d", "along-track", ["--proposal", "prior", "--filter", "rbpf"]),
+        ("proposal-with-ekf", "sim1d", "along-track", ["--proposal", "prior"]),
     ]
     for name, base, model, extra in opt:
         b.add("option", name, base, model, {}, "error", names=None, extra=extra)

@@ -520,3 +520,127 @@ def test_property_timetag_imu_csv(tmp_path_factory, ops, data):
     imu = _promise(lambda q: validate_imu(read_imu_log(q, cfg)[0], cfg.max_gap_s), p)
     if imu is not None:
         assert np.all(np.isfinite(imu.f_m_s2)) and np.all(np.isfinite(imu.w_rad_s))
+
+
+# ---------------------------------------------------------------- the second campaign (#22)
+
+
+def _pos_edit(src: Path, dst: Path, row: int, col: int, value: str) -> Path:
+    def fn(L):
+        L = list(L)
+        k = data_rows(L)[row]
+        t = L[k].split()
+        t[col] = value
+        L[k] = " ".join(t)
+        return L
+
+    return edit(src, dst, fn)
+
+
+@pytest.mark.parametrize("model", ["along-track", "strapdown"])
+def test_a_negative_sigma_and_a_nan_velocity_are_skipped_and_counted(tmp_path, drive3d, model):
+    """A σ below zero is a damaged fix (it had passed squared, as 3 cm), and a velocity that
+    is not finite loses the fix to the clock and the mount: both skipped and counted."""
+    src = drive3d / "gnss.pos"
+    for name, col, value, reason in (
+        ("negsig", 7, "-0.0300", "negative_sigma"),
+        ("nanvel", 15, "nan", "nonfinite_velocity"),
+    ):
+        bad = _pos_edit(src, tmp_path / f"{name}.pos", 50, col, value)
+        out = tmp_path / f"o_{name}"
+        s = assert_runs(run3d(drive3d, out, gnss=bad) + ["--model", model], out, 1)
+        assert s["samples"]["gnss"]["skipped"] == {reason: 1}, s["samples"]
+
+
+def test_values_no_degradation_or_particle_count_could_mean(tmp_path, short_drive_files, drive3d):
+    out = tmp_path / "o"
+    for v in ("1e6", "101", "2:1e9"):
+        assert_one_line(run3d(drive3d, out) + ["--gnss-degrade", v], "--gnss-degrade", "at most")
+    # 10⁷ particles on a 40 s log: hours on one core (the 3-D model refuses them on memory)
+    base = run1d(short_drive_files, out)[3:]  # no --filter ekf
+    for method in ("pf", "rbpf"):
+        args = ["run", "--filter", method, *base, "--particles", "10000000"]
+        assert_one_line(args, "--particles 10000000", "h on one core", "max_runtime_h")
+    assert not out.exists()
+
+
+def test_a_ubx_stream_that_loses_frames_counts_every_lost_epoch(tmp_path):
+    from hostile_inputs import ubx_frames
+
+    src = require_data("walk0827/gnss_1730.ubx").read_bytes()
+    pvt = [o for o, _ in ubx_frames(src) if src[o + 2 : o + 4] == b"\x01\x07"]
+    long_len = bytearray(src)
+    long_len[pvt[20] + 4 : pvt[20] + 6] = (3000).to_bytes(2, "little")  # swallows the next
+    cut = src[: pvt[40] + 3] + src[pvt[52] + 10 :]  # bytes lost mid-frame: 13 epochs
+    for name, data in (("long", bytes(long_len)), ("cut", cut)):
+        p = tmp_path / f"{name}.ubx"
+        p.write_bytes(data)
+        fx = validate_fixes(read_fixes(p, "auto"))
+        lost = len(pvt) - len(fx)
+        assert lost > 1 and fx.skipped["lost_epoch"] == lost, (name, lost, fx.skipped)
+
+
+def test_messages_name_the_true_cause(tmp_path, drive3d, short_drive_files):
+    from hostile_inputs import pos_to_nmea
+
+    out = tmp_path / "o"
+    pos = drive3d / "gnss.pos"
+    # UTF-16 with and without its byte-order mark, where the format is told from the content
+    for enc in ("utf-16", "utf-16-le"):
+        g = tmp_path / f"{enc}.pos"
+        g.write_bytes(pos.read_text().encode(enc))
+        assert_one_line(run3d(drive3d, out, gnss=g), g, "UTF-16")
+        imu = tmp_path / f"{enc}.csv"
+        imu.write_bytes((drive3d / "imu.csv").read_text().encode(enc))
+        assert_one_line(run3d(drive3d, out, imu=imu), imu, "UTF-16")
+        g1 = tmp_path / f"{enc}-gnss.csv"
+        g1.write_bytes((short_drive_files / "gnss.csv").read_text().encode(enc))
+        assert_one_line(run1d(short_drive_files, out, gnss=g1), g1, "UTF-16")
+    # one fix: too few, not a clock
+    one = edit(
+        pos,
+        tmp_path / "one.pos",
+        lambda L: [ln for ln in L if ln.startswith("%")] + [L[data_rows(L)[50]]],
+    )  # noqa: E501
+    line = assert_one_line(run3d(drive3d, out, gnss=one), one, "at least two")
+    assert "clock" not in line
+    g1 = edit(short_drive_files / "gnss.csv", tmp_path / "one.csv", lambda L: L[:2])
+    assert_one_line(run1d(short_drive_files, out, gnss=g1), g1, "at least two")
+    # an unknown --filter: the options', not an internal name
+    line = assert_one_line(run1d(short_drive_files, out) + ["--filter", "kalman"], "--filter")
+    assert "kind must be" not in line and "pf, rbpf, ekf or ukf" in line
+    # every NMEA checksum bad: said so, not "no GGA fixes"
+    nm = tmp_path / "clean.nmea"
+    pos_to_nmea(pos, nm)
+    bad = edit(
+        nm,
+        tmp_path / "bad.nmea",
+        lambda L: [ln[:-2] + ("11" if ln.endswith("00") else "00") for ln in L],
+    )  # noqa: E501
+    assert_one_line(run3d(drive3d, out, gnss=bad), bad, "bad_checksum")
+
+
+def test_huge_values_are_skipped_and_a_lost_cloud_names_the_files(
+    tmp_path, short_drive_files, monkeypatch
+):
+    """A finite value no sensor or track can hold (1e250) is skipped and counted (it had
+    ended in "every particle weight vanished", naming no file, after numpy's warnings)."""
+    d = short_drive_files
+    for slot, col in (("gnss", "d"), ("imu", "acc_x")):
+        bad = edit(d / f"{slot}.csv", tmp_path / f"{slot}.csv",
+                   lambda L: L[:50] + [L[50].split(",")[0] + ",1e250"] + L[51:])  # fmt: skip
+        out = tmp_path / f"o_{slot}"
+        args = ["run", "--filter", "pf", *run1d(d, out, **{slot: bad})[3:]]
+        s = assert_runs(args, out, 1)
+        assert s["samples"][slot]["skipped"] == {"out_of_range": 1}, (col, s["samples"])
+    # whatever the filter cannot follow comes from the inputs: the line names them, and no
+    # numpy warning comes before it
+    from pfnav.filters.particle import FilterDegeneracyError
+    from pfnav.pipeline import run as run_mod
+
+    def lost(cfg, log, req):
+        np.float64(1e300) * np.float64(1e300)  # an overflow warning on the way
+        raise FilterDegeneracyError("every particle weight vanished at t = 12.270 s")
+
+    monkeypatch.setitem(run_mod.MODEL_RUNS, "along-track", lost)
+    assert_one_line(run1d(d, tmp_path / "o"), d / "gnss.csv", str(d / "imu.csv"), "vanished")

@@ -74,7 +74,21 @@ def test_demo_prints_a_summary(tmp_path):
     assert r.exit_code == 0, r.output
     assert "outage 60+20 s" in r.output and "drift" in r.output
     s = json.loads((tmp_path / "demo" / "summary.json").read_text())
-    assert s["outages"][0]["drift_m"] < 20.0
+    drift = s["outages"][0]["drift_m"]
+    # the README's figure for this filter (N = 100, the 20 s outage at 60 s) is a median of
+    # 3.15 m and a worst of 7.38 m over drives 1-20: one drive is held to that worst (the
+    # demo's, drive 1 with the filter's seed 0, measured 1.64 m; over drives 1-20 with seed 0
+    # the median is 3.31 m and the worst 7.68 m, so 7.38 m plus half a metre of seed-to-seed
+    # spread at the tail)
+    assert drift < 7.9, drift
+    # and it is the library's run of the same drive: the command adds nothing but the files
+    # (written with 10 significant digits and read back: 1e-8 m here)
+    from pfnav.config import PfnavConfig
+    from pfnav.evaluate.outages import Outage
+    from pfnav.pipeline.run import fuse_simulated
+
+    ref = fuse_simulated(PfnavConfig(), 1, [Outage(60.0, 20.0)]).summary["outages"][0]
+    assert drift == pytest.approx(ref["drift_m"], abs=1e-6)
 
 
 def test_config_prints_every_parameter_with_unit_and_round_trips(tmp_path):

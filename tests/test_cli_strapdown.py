@@ -112,3 +112,59 @@ def test_strapdown_needs_an_imu_with_gyros(tmp_path):
     assert r.exit_code == 2
     err = r.stderr if r.stderr_bytes is not None else r.output
     assert str(imu) in err and len(err.strip().splitlines()) == 1
+
+
+def _one_line(args) -> str:
+    r = runner.invoke(app, [str(a) for a in args])
+    err = r.stderr if r.stderr_bytes is not None else r.output
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1, (r.exit_code, lines)
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    "extra, names",
+    [
+        ([], "--particles"),  # the 3-D default, the EKF
+        (["--filter", "ekf"], "--particles"),
+        (["--filter", "ekf", "--seed", "1"], "--seed"),
+        (["--seed", "1"], "--seed"),
+        (["--filter", "rbpf", "--proposal", "prior"], "--proposal"),
+    ],
+)
+def test_strapdown_options_the_filter_does_not_use(sim3d, tmp_path, extra, names):
+    out = tmp_path / "o"
+    args = ["run", "--imu", sim3d / "imu.csv", "--gnss", sim3d / "gnss.pos", "--out", out]
+    if names == "--particles":
+        extra = [*extra, "--particles", "20"]
+    assert names in _one_line(args + extra)
+    assert not out.exists()  # before any work
+
+
+def test_from_and_to_count_from_the_first_imu_sample_in_run_and_allan(sim3d, tmp_path):
+    """One origin for --from/--to in both commands: the first IMU sample. The fixes here
+    start 8 s after it (their first 8 s removed), so an origin at the first fix would cut
+    elsewhere."""
+    lines = (sim3d / "gnss.pos").read_text().splitlines()
+    rows = [i for i, ln in enumerate(lines) if ln.strip() and not ln.startswith("%")]
+    gnss = tmp_path / "late.pos"
+    gnss.write_text("\n".join([ln for i, ln in enumerate(lines) if i not in rows[:40]]) + "\n")
+    imu = read_csv(sim3d / "imu.csv")
+    rel = imu["t"] - imu["t"][0]
+    inside = (rel >= 30.0) & (rel <= 110.0)
+    run_out, allan_out = tmp_path / "run", tmp_path / "allan"
+    args = ["run", "--model", "along-track", "--filter", "ekf", "--imu", sim3d / "imu.csv"]
+    args += ["--gnss", gnss, "--from", "30", "--to", "110", "--out", run_out, "--no-figures"]
+    r = runner.invoke(app, [str(a) for a in args])
+    assert r.exit_code == 0, r.output
+    s = json.loads((run_out / "summary.json").read_text())
+    assert s["samples"]["imu"]["skipped"]["outside_span"] == int((~inside).sum())
+    args = ["allan", "--imu", sim3d / "imu.csv", "--from", "30", "--to", "110", "--out", allan_out]
+    r = runner.invoke(app, [str(a) for a in args])
+    assert r.exit_code == 0, r.output
+    seg = json.loads((allan_out / "allan.json").read_text())["segment"]
+    assert seg["from_s"] == pytest.approx(rel[inside][0], abs=1e-9)
+    assert seg["to_s"] == pytest.approx(rel[inside][-1], abs=1e-9)
+    for cmd in ("run", "allan"):
+        h = " ".join(runner.invoke(app, [cmd, "--help"]).output.split())
+        assert "after the first IMU sample" in h, cmd

@@ -181,7 +181,7 @@ def test_nmea_gga_rmc_gst_with_bad_lines_and_midnight(tmp_path):
     assert looks_like_nmea(f)
     fx = read_nmea(f)
     assert len(fx) == 3
-    assert fx.skipped == {"malformed_sentence": 1, "no_fix": 1}
+    assert fx.skipped == {"bad_checksum": 1, "no_fix": 1}
     # across midnight: one second apart, GPST = UTC + 18 s on 2024-12-31/2025-01-01
     np.testing.assert_allclose(np.diff(fx.t), [1.0, 1.0], atol=1e-6)
     t0 = datetime_to_gpst(np.array(["2024-12-31T23:59:59"], "datetime64[ns]"), "UTC")[0]

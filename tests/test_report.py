@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ci_run
 from typer.testing import CliRunner
 
 from pfnav.cli import app
@@ -25,8 +26,9 @@ ARTIFACTS = Path(os.environ.get("PFNAV_ARTIFACTS", ROOT / "out" / "test-report")
 
 
 def _browser():
-    """A headless chromium, or one line on what is missing: a failure under CI=true (make
-    test installs Debian's chromium and chromium-driver), a skip elsewhere."""
+    """A headless chromium, or one line on what is missing: a failure under any truthy CI
+    (``true``, ``1``, ``yes``: :func:`conftest.ci_run`; make test installs Debian's chromium
+    and chromium-driver), a skip elsewhere."""
     missing = [p for p in (CHROMIUM, DRIVER) if shutil.which(p) is None]
     try:
         from selenium import webdriver
@@ -39,7 +41,7 @@ def _browser():
             + ", ".join(missing)
             + (" (Debian: apt-get install chromium chromium-driver; make test does this)")
         )
-        if os.environ.get("CI") == "true":
+        if ci_run():
             pytest.fail(msg)
         pytest.skip(msg)
     opts = webdriver.ChromeOptions()
@@ -208,3 +210,18 @@ def test_a_report_without_truth_with_missing_figures_and_stale_files(tmp_path):
     r = runner.invoke(app, ["report", str(out)])
     assert r.exit_code == 0, r.output
     assert "drift n/a" in (out / "report.html").read_text()
+
+
+@pytest.mark.parametrize("ci", ["true", "1", "True", "yes"])
+def test_a_missing_browser_fails_under_any_truthy_ci(monkeypatch, ci):
+    """The browser tests run, not skip, under CI set to any truthy value (they had skipped
+    under CI=1); off CI a missing browser is a skip."""
+    import test_report
+
+    monkeypatch.setattr(test_report, "CHROMIUM", "/nonexistent/chromium")
+    monkeypatch.setenv("CI", ci)
+    with pytest.raises(pytest.fail.Exception, match="chromium"):
+        test_report._browser()
+    monkeypatch.setenv("CI", "0")
+    with pytest.raises(pytest.skip.Exception):
+        test_report._browser()

@@ -50,6 +50,22 @@ class OneErrorPath(TyperGroup):
     never a traceback (``PFNAV_TRACEBACK=1`` shows a bug's)."""
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        import warnings
+
+        # numpy's warnings (an overflow on the way to a refusal) are held back: an error is
+        # its one line alone; a run that ends well shows them after its work
+        with warnings.catch_warnings(record=True) as held:
+            warnings.simplefilter("always")
+            rv = self._main_once(args, prog_name, complete_var, **extra)
+        if rv == 0 or os.environ.get("PFNAV_TRACEBACK"):
+            for w in held:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        code = rv if isinstance(rv, int) else 0
+        if standalone_mode:
+            sys.exit(code)
+        return code
+
+    def _main_once(self, args, prog_name, complete_var, **extra) -> int:
         try:
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except typer.Abort:
@@ -69,10 +85,7 @@ class OneErrorPath(TyperGroup):
                 f"internal error, not your input's fault ({type(e).__name__}: {e}); "
                 "PFNAV_TRACEBACK=1 shows where"
             )
-        code = rv if isinstance(rv, int) else 0
-        if standalone_mode:
-            sys.exit(code)
-        return code
+        return rv if isinstance(rv, int) else 0
 
 
 app = typer.Typer(

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from pfnav.io.records import GnssFixes
 from pfnav.io.tables import InputError
+from pfnav.io.text import refuse_utf16
 
 
 def read_fixes(path: str | Path, fmt: str, date_hint_gpst: float | None = None) -> GnssFixes:
@@ -40,6 +41,7 @@ def read_fixes(path: str | Path, fmt: str, date_hint_gpst: float | None = None) 
             elif [c.strip() for c in first.split(",")][:2] == ["t", "d"]:
                 fmt = "pfnav-csv"
             else:
+                refuse_utf16(p)
                 raise InputError(
                     f"{p}: cannot tell the GNSS format: not an RTKLIB .pos (a '%  GPST' "
                     "header line), NMEA ('$' sentences), UBX or an Xsens export; name it "

@@ -11,7 +11,7 @@ import numpy as np
 from pfnav.config import ImuConfig
 from pfnav.io.records import ImuSamples, note_skip
 from pfnav.io.tables import InputError
-from pfnav.io.text import read_text_lines, strict_float
+from pfnav.io.text import read_text_lines, refuse_utf16, strict_float
 from pfnav.io.timetag import counter_time_base, line_end_offsets, read_timetag
 from pfnav.units import G0
 
@@ -42,6 +42,7 @@ def detect_imu_format(path: Path) -> str:
         return "ubx-esf"
     if timetag_path(path).exists():
         return "csv-timetag"
+    refuse_utf16(path)
     raise InputError(
         f"{path}: cannot tell the IMU format (no 't,acc_x' header and no {timetag_path(path).name}"
         " beside it); name it with --imu-format"

@@ -70,6 +70,9 @@ def read_nmea(path: str | Path, date_hint_gpst: float | None = None) -> GnssFixe
         fixes.rows_read += 1
         try:
             msg = pynmea2.parse(ln, check=True)
+        except pynmea2.ChecksumError:
+            note_skip(fixes, "bad_checksum", f"line {i + 1}")
+            continue
         except (pynmea2.ParseError, ValueError, AttributeError):
             note_skip(fixes, "malformed_sentence", f"line {i + 1}")
             continue
@@ -122,7 +125,12 @@ def read_nmea(path: str | Path, date_hint_gpst: float | None = None) -> GnssFixe
             note_skip(fixes, "malformed_sentence", f"line {i + 1}")
     order = [tod for tod in order if "lat" in epochs[tod]]
     if not order:
-        raise InputError(f"{p}: no GGA fixes")
+        # what was skipped is the cause (every checksum bad, every fix invalid), not "no GGA"
+        why = ", ".join(f"{n} {r}" for r, n in fixes.skipped.items())
+        raise InputError(
+            f"{p}: no usable GGA fixes in {fixes.rows_read} sentences"
+            + (f"; skipped: {why}" if why else "")
+        )
     date = None
     if not dates:
         if date_hint_gpst is None:

@@ -48,6 +48,7 @@ def read_table(
     optional: tuple[str, ...] = (),
     skip_nonfinite: bool = True,
     allow_empty: bool = False,
+    limits: dict[str, float] | None = None,
 ) -> Table:
     """Read a CSV with a header row into float columns.
 
@@ -60,6 +61,9 @@ def read_table(
         Skip (and count) rows with NaN/inf in a read column; otherwise such a row is an error.
     allow_empty : bool
         Accept a file with a header and no rows.
+    limits : dict
+        Column → the largest magnitude a value can have and be right: a row beyond it is
+        skipped and counted as ``out_of_range`` (finite, but no sensor or track reads it).
 
     Raises
     ------
@@ -129,6 +133,15 @@ def read_table(
             skipped["nonfinite_value"] = n_bad
             cols = {k: v[finite] for k, v in cols.items()}
             lines = lines[finite]
+        inside = np.ones(lines.size, dtype=bool)
+        for name, lim in (limits or {}).items():
+            if name in cols:
+                inside &= np.abs(cols[name]) <= lim
+        if not inside.all():
+            skipped["out_of_range"] = int((~inside).sum())
+            cols = {k: v[inside] for k, v in cols.items()}
+            lines = lines[inside]
+            n_bad += skipped["out_of_range"]
         if "t" in cols and cols["t"].size and (np.abs(cols["t"]) >= 4.0e9).any():
             k = int(np.argmax(np.abs(cols["t"]) >= 4.0e9))
             raise InputError(
@@ -147,18 +160,30 @@ def read_table(
                 )
                 raise InputError(f"{p}, line {lines[k + 1]}: time t = {t_now:g} s {how}")
         if lines.size == 0 and not allow_empty:
-            raise InputError(f"{p}: no usable rows (all {n_bad} have a NaN or infinite value)")
+            raise InputError(
+                f"{p}: no usable rows (all {n_bad} have a NaN, infinite or out-of-range value)"
+            )
     return Table(p, cols, rows_read=len(numbered), skipped=skipped, line_numbers=lines)
 
 
+# the largest magnitudes an along-track log can hold and be right: a specific force of
+# 100 g [m/s²] (MEMS accelerometers read ±16 g, crash sensors ±200 g) and an along-track
+# distance [m] of 1e8 (2.5 times round the Earth)
+MAX_ACC_M_S2 = 1000.0
+MAX_DISTANCE_M = 1.0e8
+
+
 def read_imu(path: str | Path) -> Table:
-    """``imu.csv``: ``t`` (s), ``acc_x`` (m/s², forward specific force)."""
-    return read_table(path, ("t", "acc_x"))
+    """``imu.csv``: ``t`` (s), ``acc_x`` (m/s², forward specific force); a value beyond
+    ``MAX_ACC_M_S2`` is skipped and counted (``out_of_range``)."""
+    return read_table(path, ("t", "acc_x"), limits={"acc_x": MAX_ACC_M_S2})
 
 
 def read_gnss(path: str | Path) -> Table:
     """``gnss.csv``: ``t`` (s), ``d`` (m), optional ``d_std`` (m)."""
-    tab = read_table(path, ("t", "d"), optional=("d_std",))
+    tab = read_table(
+        path, ("t", "d"), optional=("d_std",), limits={"d": MAX_DISTANCE_M, "d_std": 1.0e4}
+    )
     if "d_std" in tab.columns and (tab["d_std"] <= 0).any():
         k = int(np.argmax(tab["d_std"] <= 0))
         raise InputError(f"{path}, line {tab.line_numbers[k]}: d_std must be positive")
@@ -167,7 +192,12 @@ def read_gnss(path: str | Path) -> Table:
 
 def read_truth(path: str | Path) -> Table:
     """``truth.csv``: ``t``, ``d`` required; ``v, a, b, S`` read when present."""
-    return read_table(path, ("t", "d"), optional=("v", "a", "b", "S"))
+    return read_table(
+        path,
+        ("t", "d"),
+        optional=("v", "a", "b", "S"),
+        limits={"d": MAX_DISTANCE_M, "v": 1.0e4, "a": MAX_ACC_M_S2},
+    )
 
 
 def write_csv(path: str | Path, columns: dict[str, np.ndarray], fmt: str = "%.15g") -> None:

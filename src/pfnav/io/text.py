@@ -52,6 +52,32 @@ def strict_float(text: str) -> float:
     return float(s)
 
 
+def is_utf16(head: bytes) -> bool:
+    """Whether the first bytes of a file are UTF-16 text: its byte-order mark, or ASCII
+    characters every other byte (a NUL in most of one parity's bytes, almost none in the
+    other's)."""
+    if head[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return True
+    even, odd = head[0::2], head[1::2]
+    if len(odd) < 8:
+        return False
+    for a, b in ((even, odd), (odd, even)):
+        if b.count(0) > 0.4 * len(b) and a.count(0) < 0.05 * len(a):
+            return True
+    return False
+
+
+def refuse_utf16(path: str | Path) -> None:
+    """One line for a UTF-16 file where a format is being told from the content, before a
+    "cannot tell the format" that would name the wrong cause."""
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    if is_utf16(head):
+        raise InputError(
+            f"{path}: UTF-16 text: pfnav reads UTF-8 (or ASCII) text; save it as UTF-8"
+        )
+
+
 def read_text_lines(path: str | Path, binary_ok: bool = False) -> list[str]:
     """The lines of a text file (see the module notes). ``binary_ok``: a log that mixes
     text with binary frames (a receiver's NMEA among UBX), whose bytes that are not text
@@ -61,7 +87,7 @@ def read_text_lines(path: str | Path, binary_ok: bool = False) -> list[str]:
         data = p.read_bytes()
     except OSError as e:
         raise InputError(f"{p}: cannot read: {e.strerror or e}") from None
-    if data[:2] in (b"\xff\xfe", b"\xfe\xff") or (
+    if is_utf16(data[:4096]) or (
         not binary_ok and data[:4096].count(b"\x00") > len(data[:4096]) // 10
     ):
         raise InputError(f"{p}: UTF-16 or binary, not text: pfnav reads UTF-8 (or ASCII) text")

@@ -6,7 +6,8 @@ valid, converted to GPST with leap seconds; the position is WGS-84 latitude, lon
 ellipsoidal height; velocity north-east-down becomes east-north-up; hAcc/vAcc are the reported
 standard deviations. Quality (RTKLIB's Q): carrier solution fixed → 1, float → 2, a 3-D fix
 → 5, anything without ``gnssFixOk`` → 0. Epochs without a valid time, and bytes pyubx2 cannot
-frame, are skipped and counted.
+frame, are skipped and counted; so are the epochs a damaged stream lost with them, found as
+the gaps in the epochs' regular ``iTOW`` (``lost_epoch``).
 
 The IMU (:func:`read_ubx_imu`): ESF-RAW when the log has any, else ESF-MEAS; data types 14, 13,
 5 are the gyro x, y, z (deg/s · 2⁻¹², becoming rad/s), 16, 17, 18 the accelerometer x, y, z
@@ -96,11 +97,12 @@ def read_ubx(path: str | Path) -> GnssFixes:
     fixes = GnssFixes(
         np.empty(0), np.empty(0), np.empty(0), np.empty(0), np.empty(0, int), source=p
     )
-    rows, numbers = [], []
+    rows, numbers, itow, counted = [], [], [], []
     for n, msg in _ubx_messages(p, fixes):
         if msg is None or getattr(msg, "identity", "") != "NAV-PVT":
             continue
         fixes.rows_read += 1
+        counted.append(n)  # until it is kept below: a NAV-PVT skipped and counted
         if not hasattr(msg, "carrSoln"):  # a frame shorter than a NAV-PVT's 92 bytes
             note_skip(fixes, "short_frame", f"message {n}")
             continue
@@ -121,6 +123,8 @@ def read_ubx(path: str | Path) -> GnssFixes:
             note_skip(fixes, "bad_time", f"message {n}")
             continue
         numbers.append(n)
+        counted.pop()
+        itow.append(int(msg.iTOW))
         rows.append(
             (
                 stamp,
@@ -138,6 +142,7 @@ def read_ubx(path: str | Path) -> GnssFixes:
         )
     if not rows:
         raise InputError(f"{p}: no NAV-PVT epochs with a valid time")
+    _count_lost_epochs(fixes, np.array(itow), np.array(numbers), np.array(counted))
     t = datetime_to_gpst(np.array([r[0] for r in rows]), "UTC")
     a = np.array([r[1:] for r in rows], dtype=float)
     fixes.t = t
@@ -150,6 +155,29 @@ def read_ubx(path: str | Path) -> GnssFixes:
     # in the log's order: repeats and time going back are the validation layer's
     fixes.lines, fixes.row_unit = np.array(numbers, dtype=np.int64), "message"
     return fixes
+
+
+def _count_lost_epochs(
+    fixes: GnssFixes, itow_ms: np.ndarray, numbers: np.ndarray, counted: np.ndarray
+) -> None:
+    """Count under ``lost_epoch`` the NAV-PVT epochs missing from the log's sequence: a frame
+    whose bytes were damaged takes the frames after it with it until pyubx2 finds the next
+    sync characters, and only the one error is reported. The receiver's epochs are regular
+    (their ``iTOW`` [ms] on a grid of the median step), so a gap of m steps between two kept
+    epochs lost m − 1 of them, less the NAV-PVT frames in it already counted (``counted``:
+    their message numbers; ``numbers`` those of the kept epochs, in log order)."""
+    d = np.diff(itow_ms)
+    step = np.median(d[d > 0]) if (d > 0).any() else 0.0
+    if step <= 0:
+        return
+    lost = 0
+    for k in np.flatnonzero(d > 1.5 * step):
+        missing = int(round(d[k] / step)) - 1
+        inside = int(((counted > numbers[k]) & (counted < numbers[k + 1])).sum())
+        lost += max(missing - inside, 0)
+    if lost:
+        fixes.skipped["lost_epoch"] = fixes.skipped.get("lost_epoch", 0) + lost
+        fixes.first_skipped.setdefault("lost_epoch", f"a gap of epochs in {fixes.source}")
 
 
 def _uint(v: bytes | int) -> int:

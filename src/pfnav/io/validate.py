@@ -3,7 +3,9 @@ reader returns (:class:`~pfnav.io.records.ImuSamples`, :class:`~pfnav.io.records
 is checked here, so that a new reader inherits the checks.
 
 - A sample or fix with a value that is not finite, or out of range (a latitude past the
-  pole, a height beyond the atmosphere), is skipped and counted.
+  pole, a height beyond the atmosphere, a negative reported σ, an IMU reading beyond 100 g or
+  70 rad/s), is skipped and counted; so
+  is a fix whose velocity is not finite in a log that reports velocities.
 - A fix repeating the time of the one before is skipped and counted; time that goes
   backwards, or is not a GPS time at all, stops the run with the file and line.
 - A fix that only a jump faster than ``[gnss] max_speed_mps`` reaches from both of its
@@ -21,6 +23,10 @@ from pfnav.io.records import GnssFixes, ImuSamples
 from pfnav.io.tables import InputError
 
 GPST_MAX_S = 4.0e9  # 2106: a later "GPS time" is a broken value, not a date
+# beyond any MEMS IMU's range (accelerometers ±16 g, crash sensors ±200 g; gyros ±4000 °/s):
+# 100 g [m/s²] and 70 rad/s
+MAX_ACC_M_S2 = 1000.0
+MAX_GYRO_RAD_S = 70.0
 EARTH_RADIUS_M = 6.371e6
 
 
@@ -70,6 +76,17 @@ def validate_fixes(fixes: GnssFixes, max_speed_mps: float = np.inf) -> GnssFixes
     inside = (np.abs(fixes.lat_deg) <= 90.0) & (np.abs(fixes.lon_deg) <= 360.0)
     inside &= (fixes.h_m > -1.0e4) & (fixes.h_m < 1.0e5)
     fixes = _drop(fixes, inside, "out_of_range")
+    # a reported σ below zero is no σ at all: the fix is damaged, not more precise (squared
+    # or clipped it would pass for centimetres); NaN is "not reported" and stays
+    for name in ("std_enu_m", "vel_std_enu_mps"):
+        if getattr(fixes, name) is not None:
+            fixes = _drop(fixes, ~np.any(getattr(fixes, name) < 0, axis=1), "negative_sigma")
+    # in a log that reports velocities, a fix whose velocity is not finite is lost to the
+    # clock, the mount and the 3-D velocity update alike: skipped and counted, as a fix
+    # without its velocity sentence is in NMEA
+    if fixes.vel_enu_mps is not None:
+        ok = np.all(np.isfinite(fixes.vel_enu_mps), axis=1)
+        fixes = _drop(fixes, ok, "nonfinite_velocity")
     fixes = _drop(fixes, _check_time(fixes, fixes.t, "fix"), "repeated_epoch")
     if np.isfinite(max_speed_mps) and len(fixes) >= 3:
         fixes = _drop(fixes, ~_jumps(fixes, max_speed_mps), "position_jump")
@@ -89,6 +106,13 @@ def _jumps(fixes: GnssFixes, max_speed_mps: float) -> np.ndarray:
     return spike
 
 
+def _skipped_words(obj) -> str:
+    """ "; skipped: 3 nonfinite_value, …" for a message, or "" when nothing was skipped."""
+    if not obj.skipped:
+        return ""
+    return "; skipped: " + ", ".join(f"{n} {why}" for why, n in obj.skipped.items())
+
+
 def validate_imu(imu: ImuSamples, max_gap_s: float = np.inf, gravity: bool = True) -> ImuSamples:
     """The IMU samples a run can use (see the module notes); ``gravity`` False for a sensor
     whose gravity was taken out (an along-track specific force)."""
@@ -96,6 +120,11 @@ def validate_imu(imu: ImuSamples, max_gap_s: float = np.inf, gravity: bool = Tru
     if imu.w_rad_s is not None:
         ok &= np.all(np.isfinite(imu.w_rad_s), axis=1)
     imu = _drop(imu, ok, "nonfinite_value")
+    # finite but beyond any MEMS sensor's range: a corrupted sample, not a reading
+    ok = np.all(np.abs(imu.f_m_s2) <= MAX_ACC_M_S2, axis=1)
+    if imu.w_rad_s is not None:
+        ok &= np.all(np.abs(imu.w_rad_s) <= MAX_GYRO_RAD_S, axis=1)
+    imu = _drop(imu, ok, "out_of_range")
     if len(imu) < 2:
         raise InputError(f"{imu.source}: fewer than two usable IMU samples")
     imu = _drop(imu, _check_time(imu, imu.t, "IMU sample"), "repeated_time")
@@ -152,6 +181,11 @@ def check_overlap(imu: ImuSamples, fixes: GnssFixes, role: str = "GNSS") -> None
     inside = (fixes.t >= imu.t[0]) & (fixes.t <= imu.t[-1])
     if inside.sum() >= 2:
         return
+    if len(fixes) < 2:  # too few to fuse, wherever they lie: not a matter of clocks
+        raise InputError(
+            f"{fixes.source}: {len(fixes)} usable {role} fix{'es' if len(fixes) != 1 else ''}"
+            f" in the file (a run needs at least two){_skipped_words(fixes)}"
+        )
     off = float(np.median(fixes.t) - np.median(imu.t))
     days = round(off / 86400.0)
     hint = (

@@ -107,6 +107,11 @@ def read_along_track_csvs(
     samples = ImuSamples(imu["t"], acc, source=Path(imu_path), lines=imu.line_numbers)
     validate_imu(samples, cfg_imu.max_gap_s, gravity=False)
     inside = (gnss["t"] >= imu["t"][0]) & (gnss["t"] <= imu["t"][-1])
+    if gnss.rows_used < 2:  # too few to fuse wherever they lie: not a matter of clocks
+        raise InputError(
+            f"{gnss_path}: {gnss.rows_used} usable fix{'es' if gnss.rows_used != 1 else ''} "
+            "in the file (a run needs at least two)"
+        )
     if inside.sum() < 2:
         raise InputError(
             f"{gnss_path}: {int(inside.sum())} of its fixes (t {gnss['t'][0]:g}–"

@@ -23,13 +23,24 @@ SMOOTHER_TIME_FACTOR = {"pf": 4.5, "rbpf": 5.2}
 
 
 def machine_memory_bytes() -> float:
-    """The machine's physical memory [bytes] (inf where the system does not say)."""
+    """The memory this process may have [bytes]: the machine's physical memory, or the
+    address-space limit set on the process (``ulimit -v``) where that is smaller (inf where
+    the system says neither)."""
     import os
 
     try:
-        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        have = float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
     except (ValueError, OSError, AttributeError):
-        return float("inf")
+        have = float("inf")
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft != resource.RLIM_INFINITY and soft > 0:
+            have = min(have, float(soft))
+    except (ImportError, OSError, ValueError):
+        pass
+    return have
 
 
 def check_memory(need: float, what: str, detail: str = "") -> None:
@@ -39,8 +50,8 @@ def check_memory(need: float, what: str, detail: str = "") -> None:
     have = machine_memory_bytes()
     if need > 0.8 * have:
         raise InputError(
-            f"{what} would need about {need / GIB:.1f} GiB of memory{detail}, and this machine "
-            f"has {have / GIB:.1f} GiB: fewer particles, or a shorter log (--from/--to)"
+            f"{what} would need about {need / GIB:.1f} GiB of memory{detail}, and this process "
+            f"may have {have / GIB:.1f} GiB: fewer particles, or a shorter log (--from/--to)"
         )
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage, fix_status
+from pfnav.filters.particle import FilterDegeneracyError
 from pfnav.io.tables import InputError
 from pfnav.io.writers import prepare_output_dir
 from pfnav.models.strapdown import StrapdownModel
@@ -279,7 +280,11 @@ def run(
     if planned is None:
         check_filter_options(cfg, req, model)
     req = replace(req, model=model)
-    sol = MODEL_RUNS[model](cfg, log, req)
+    try:
+        sol = MODEL_RUNS[model](cfg, log, req)
+    except FilterDegeneracyError as e:
+        # what the filter could not follow came from the inputs: name them
+        raise FilterDegeneracyError(f"{req.gnss} with {req.imu}: {e}") from None
     sol.summary["model"], sol.summary["model_reason"] = model, why
     out = write_solution(sol, out_dir, (req.imu, req.gnss, req.truth))
     if draw is not None:
