@@ -241,7 +241,7 @@ def check_filter_options(cfg: PfnavConfig, req: RunRequest, model: str) -> None:
         if "--particles" in given:
             raise InputError(
                 f"--particles sets the particle filters' N; {what} has no particles "
-                "(--filter pf or rbpf)"
+                f"(--filter {'pf or rbpf' if model == 'along-track' else 'rbpf'})"
             )
         if "--seed" in given and req.degrade is None:
             raise InputError(
