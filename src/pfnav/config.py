@@ -204,6 +204,12 @@ class ModelConfig(_Section):
         2.0, ge=0, description="GPS Gauss-Markov (slowly wandering) error sigma [m]; 0: white"
     )
     gnss_gm_tau_s: float = Field(30.0, gt=0, description="GPS error correlation time [s]")
+    gnss_rw_density: float = Field(
+        0.0,
+        ge=0,
+        description="> 0: the GPS error state is a random walk of this density, its sigma at "
+        "the first fix gnss_gm_sigma_m (a distance integrated from speeds) [m/sqrt(s)]",
+    )
     gnss_outlier_prob: float = Field(
         0.0, ge=0, lt=1, description="probability of a GPS outlier (mixture likelihood) [1]"
     )
@@ -403,10 +409,22 @@ class FilterConfig(_Section):
     )
     ess_threshold: float = Field(0.5, gt=0, le=1, description="ESS threshold, fraction of N")
     roughening: float = Field(
-        0.2, ge=0, description="roughening K: jitter sigma = K * range * N^(-1/5) [1]"
+        0.2,
+        ge=0,
+        description="Gordon's roughening K: jitter sigma = K * range * N^(-1/d), d the sampled"
+        " columns (pf 3, or 5 with position = sampled; rbpf 1); 0: no roughening [1]",
     )
     roughening_preserve_variance: bool = Field(
-        True, description="shrink copies to their mean so roughening keeps the variance"
+        True,
+        description="Liu-West kernel shrinkage instead of Gordon's jitter: keeps the cloud's"
+        " weighted mean and covariance (roughening > 0 switches it on)",
+    )
+    roughening_discount: float = Field(
+        0.96,
+        gt=1 / 3,
+        le=1,
+        description="Liu-West discount delta: shrinkage a = (3 delta - 1)/(2 delta), jitter"
+        " h^2 = 1 - a^2 [1]",
     )
     monitor_fixes: int = Field(
         5, ge=0, description="pf: fixes whose NIS the divergence monitor sums; 0: off"
@@ -468,7 +486,6 @@ class ImuConfig(_Section):
     csv_time_origin_gpst_s: float = Field(
         0.0, description="generic CSV: GPST of its time zero [s since 1980-01-06]"
     )
-    static_window_s: float = Field(2.0, gt=0, description="static detection window [s]")
 
 
 class GnssConfig(_Section):

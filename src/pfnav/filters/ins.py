@@ -1,21 +1,38 @@
-"""Strapdown INS/GNSS filters: the error-state EKF and the Rao-Blackwellised particle filter.
+"""Strapdown INS/GNSS filters: the error-state EKF and a bank of them (``--filter rbpf``).
 
-Both run one compiled kernel, :func:`ins_bank_run`, over N navigators. Each navigator is a
-particle: its own nominal strapdown solution (attitude, velocity, position — the nonlinear part,
-sampled) and its own error-state Kalman filter over the conditionally linear rest (position,
-velocity and attitude *errors* about that nominal, biases, scale factors), with the model's
-kernels of :mod:`pfnav.models.strapdown`. The particles' weights are the Kalman filters'
-innovation likelihoods (log domain); after a GNSS epoch whose ESS falls below the threshold
-they are resampled (:func:`pfnav.filters.resampling.draw_ancestors`) and roughened in
-heading, the state the particles exist for: a heading hypothesis cannot be linearised away
-before the vehicle has moved, and after a long outage it is the error that grows fastest.
+Both run one compiled kernel, :func:`ins_bank_run`, over N navigators. Each navigator is its
+own closed-loop error-state EKF: a nominal strapdown solution (attitude, velocity, position)
+and a Kalman filter over the errors about it (position, velocity and attitude errors,
+biases, scale factors), with the model's kernels of :mod:`pfnav.models.strapdown`. The
+navigators' weights are their filters' innovation likelihoods (log domain); after a GNSS
+epoch whose ESS falls below the threshold they are resampled
+(:func:`pfnav.filters.resampling.draw_ancestors`) and jittered in heading, the state the
+bank exists for: a heading hypothesis cannot be linearised away before the vehicle has
+moved, and after a long outage it is the error that grows fastest.
+
+**What N > 1 is** — a bank of closed-loop EKFs resampled on their likelihoods, i.e. a
+Gaussian-sum particle filter; *not* a Rao-Blackwellised particle filter, though the
+command line still calls it ``rbpf`` (kept for compatibility). In a Rao-Blackwellised
+filter the sampled part (here the heading) would be fixed per particle and only the
+conditionally linear rest filtered; here every Kalman correction is fed back into its own
+navigator's nominal, heading included, so each particle is a full EKF and the bank is a
+mixture of Gaussians whose components move. Each heading hypothesis is therefore only as
+good as its EKF's linearisation about it; the resampling discards the hypotheses the fixes
+do not support.
+
+The jitter after a resampling is Gordon's, σ = K·E/N (``[filter] roughening`` K, E the range
+of the headings *after* resampling, at least ``rbpf_heading_jitter_deg``); each copy's
+heading is turned by a draw of N(0, σ²) with its velocity, and σ² is added to its own filter's
+heading variance (the copy's estimate is now its parent's plus that draw, so its error
+covariance grows by it).
 
 With N = 1 the kernel *is* the error-state EKF: the same prediction, the same updates, no
 weights — which is how the EKF is implemented, so the two cannot drift apart.
 
 Aiding, each switchable in the configuration: GNSS position and velocity (antenna lever arm,
-reported sigmas when present, a χ² gate with release after ``gate_release`` rejected epochs in a
-row), zero velocity and zero angular rate while the IMU says the vehicle stands, and the
+reported sigmas when present, a χ² gate on the position rows with release after
+``gate_release`` rejected epochs in a row; a fix that passes it gives its velocity rows
+ungated), zero velocity and zero angular rate while the IMU says the vehicle stands, and the
 non-holonomic constraint while it moves.
 """
 
@@ -50,7 +67,9 @@ from pfnav.models.strapdown import (
     nhc_rows,
     propagate_covariance,
     propagate_with,
+    repair_covariance,
     scalar_update,
+    variance_floor,
 )
 from pfnav.nav.earth import earth_rate_ned, radii
 from pfnav.nav.mechanization import euler_from_q, mechanize_step, q_from_rotvec, q_mul, q_to_dcm
@@ -71,12 +90,24 @@ OPT_ZUPT_MAX_SPEED = 11  # m/s: a standstill the IMU reports is believed only be
 OPT_JITTER_MIN = 12  # rad: the heading jitter's floor (a collapsed cloud keeps exploring)
 OPT_COV_EVERY = 13  # propagate the covariances every this many samples (and before updates)
 N_COUNTS = 6
-COUNT_FLOORED = 4  # variances floored (rounding drove them below zero)
+COUNT_FLOORED = 4  # covariances repaired (rounding made them indefinite: repair_covariance)
 COUNT_NONFINITE = 5  # the IMU sample at which a navigator's state turned non-finite
 N_OPT = 14
 
 # output columns of the error-state spread
 N_OUT_STD = 15
+
+
+def describe_filter(method: str, navigators: int) -> str:
+    """What a 3-D run's filter is, in words, for its summary and report (``method`` as the
+    command line names it: ``ekf`` or ``rbpf``)."""
+    if method == "ekf" or navigators == 1:
+        return "closed-loop error-state EKF"
+    return (
+        f"a bank of {navigators} closed-loop error-state EKFs resampled on their innovation "
+        "likelihoods, jittered in heading (a Gaussian-sum particle filter; not "
+        "Rao-Blackwellised: each Kalman correction moves its own navigator's heading)"
+    )
 
 
 @njit(cache=True)
@@ -142,22 +173,6 @@ def _finite_state(q: np.ndarray, vel: np.ndarray, llh: np.ndarray) -> bool:
     return math.isfinite(q[3])
 
 
-@njit(cache=True)
-def _floor_variances(p: np.ndarray) -> int:
-    """Variances rounding has driven below zero: each such state is decoupled (its row and
-    column zeroed) and its variance set to zero, which keeps P positive semi-definite. Returns
-    how many; the run reports the total (``covariance_floors``), which should stay 0."""
-    n = p.shape[0]
-    bad = 0
-    for i in range(n):
-        if p[i, i] < 0.0:
-            bad += 1
-            for j in range(n):
-                p[i, j] = 0.0
-                p[j, i] = 0.0
-    return bad
-
-
 @njit(cache=True, nogil=True)
 def ins_bank_run(
     t: np.ndarray,
@@ -202,23 +217,26 @@ def ins_bank_run(
 
     Returns the output times' indices, the weighted mean position (llh), velocity (NED),
     roll-pitch-yaw, biases, the standard deviations of the 15 core error states (including
-    the spread between particles), the ESS, and counts (GNSS used, rejected, resamplings).
+    the spread between particles), the ESS, counts (GNSS used, rejected, resamplings, …),
+    the time offset's mean and the north–east position covariance [m²] (likewise).
 
     For the smoother (the EKF, N = 1; ``rec_p`` with rows, else none is kept) each covariance
     propagation is recorded as it starts: P before it, Φ and the diagonal of Q, the sample,
     and (``rec_du``) the sum of the corrections fed back into the nominal right after it, in
     the error convention; ``rec_n[0]`` counts them.
 
-    ``lines`` (:func:`line_records`; arrays with no rows: none) serves the RBPF's smoother:
-    the RBPF records each resampling's sample, ancestors and every copy's heading jitter
-    (``res_k``, ``res_anc``, ``res_dpsi``; ``res_n[0]`` counts them); a one-navigator replay
-    of an ancestral line gets the jitters its line met (``jit_k``, ``jit_dpsi``) and applies
-    them where the RBPF did, recording each as a correction the nominal took.
+    ``lines`` (:func:`line_records`; arrays with no rows: none) serves the EKF bank's
+    smoother: the bank records each resampling's sample, ancestors, every copy's heading
+    jitter and the jitter's variance (``res_k``, ``res_anc``, ``res_dpsi``, ``res_var``;
+    ``res_n[0]`` counts them); a one-navigator replay of an ancestral line gets the jitters
+    its line met (``jit_k``, ``jit_dpsi``, ``jit_var``) and applies them where the bank did
+    (the heading turned, the variance added), recording each as a correction the nominal
+    took.
 
     ``progress[0]`` is set to the samples done as the run goes (read by a progress bar from
     another thread: the kernel releases the GIL).
     """
-    jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n = lines
+    jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n, jit_var, res_var = lines
     jn = 0
     # each navigator's velocity increments of its last samples, for the fixes' velocities,
     # which are the vehicle's of a moment before (TH_GNSS_VEL_LAG and the fix's own lag)
@@ -238,6 +256,7 @@ def ins_bank_run(
     o_ba = np.empty((n_out, 3))
     o_bg = np.empty((n_out, 3))
     o_std = np.empty((n_out, N_OUT_STD))
+    o_cne = np.empty(n_out)
     o_ess = np.empty(n_out)
     o_tau = np.empty(n_out)
     # gnss used, gnss rejected, resamplings, gate releases, variances floored, the sample at
@@ -245,6 +264,8 @@ def ins_bank_run(
     counts = np.zeros(N_COUNTS, np.int64)
     counts[COUNT_NONFINITE] = -1
     x = np.zeros(n)
+    p_floor = variance_floor(n, theta)
+    p_work = np.zeros((n, n))
     rejected = np.zeros(n_p, np.int64)
     wbuf = np.empty(n_p)
     w_sum = np.zeros((n_p, 3))
@@ -324,7 +345,7 @@ def ins_bank_run(
                             dt_acc,
                             theta,
                         )
-                    counts[COUNT_FLOORED] += _floor_variances(p[i])
+                    counts[COUNT_FLOORED] += repair_covariance(p[i], p_floor, p_work)
                 w_acc[:, :] = 0.0
                 f_acc[:, :] = 0.0
                 dt_acc = 0.0
@@ -386,9 +407,14 @@ def ins_bank_run(
                     released = False
                     for i in range(n_p):
                         wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
-                        dv_back = _velocity_change(
-                            dv_buf[i], t, k, k_start, lag + theta[TH_GNSS_VEL_LAG]
-                        )
+                        span = lag + theta[TH_GNSS_VEL_LAG]
+                        dv_back = _velocity_change(dv_buf[i], t, k, k_start, span)
+                        # the acceleration then, for the time offset's share: the span's mean
+                        # (the last sample's when the span is empty)
+                        if span > 0.0:
+                            acc_back = dv_back / span
+                        else:
+                            acc_back = dv_buf[i, k % n_buf] / max(t[k] - t[k - 1], 1e-6)
                         hg, dzg = gnss_rows(
                             q[i],
                             vel[i],
@@ -401,6 +427,7 @@ def ins_bank_run(
                             theta,
                             aux[i],
                             dv_back,
+                            acc_back,
                         )
                         nis, _ = _nis(p[i], hg, dzg, r6, (0, 1, 2))
                         if nis > theta[TH_GNSS_GATE] and rejected[i] < opts[OPT_GATE_RELEASE]:
@@ -442,17 +469,6 @@ def ins_bank_run(
                     raise ValueError("all particle weights vanished")
                 if ess < opts[OPT_ESS] * n_p:
                     counts[2] += 1
-                    # Gordon's jitter: K·E·N^(−1/d), d = 1 (heading), E its range
-                    ymin, ymax = 1e9, -1e9
-                    yaws = np.empty(n_p)
-                    for i in range(n_p):
-                        yaws[i] = euler_from_q(q[i])[2]
-                    ref = yaws[0]
-                    for i in range(n_p):
-                        dy = wrap_pi(yaws[i] - ref)
-                        ymin = min(ymin, dy)
-                        ymax = max(ymax, dy)
-                    sig = max(opts[OPT_ROUGHEN] * (ymax - ymin) / n_p, opts[OPT_JITTER_MIN])
                     anc = draw_ancestors(int(opts[OPT_RESAMPLER]), wbuf, rng)
                     q[:] = q[anc].copy()
                     vel[:] = vel[anc].copy()
@@ -472,15 +488,24 @@ def ins_bank_run(
                     w_acc[:] = w_acc[anc].copy()
                     f_acc[:] = f_acc[anc].copy()
                     logw[:] = -math.log(n_p)
+                    # Gordon's jitter, K·E·N^(−1/d) with d = 1 (heading) and E the range of
+                    # the headings *after* resampling (the copies it diversifies), at least
+                    # the configured floor
+                    sig = max(opts[OPT_ROUGHEN] * _heading_range(q) / n_p, opts[OPT_JITTER_MIN])
                     keep = res_n[0] < res_anc.shape[0]
                     if keep:
                         res_k[res_n[0]] = k
                         res_anc[res_n[0]] = anc
                         res_dpsi[res_n[0]] = 0.0
+                        res_var[res_n[0]] = sig * sig
                     if sig > 0.0:
                         for i in range(n_p):
                             dpsi = sig * rng.standard_normal()
                             _turn_heading(q[i], vel[i], dpsi)
+                            # the copy's heading now differs from its parent's estimate by
+                            # a draw of variance σ²: its own filter's heading variance
+                            # grows by that much (P stays its error's covariance)
+                            p[i, ATT + 2, ATT + 2] += sig * sig
                             if keep:
                                 res_dpsi[res_n[0], i] = dpsi
                     if keep:
@@ -489,6 +514,7 @@ def ins_bank_run(
             while jn < jit_k.size and jit_k[jn] == k:
                 v0, v1 = vel[0, 0], vel[0, 1]
                 _turn_heading(q[0], vel[0], jit_dpsi[jn])
+                p[0, ATT + 2, ATT + 2] += jit_var[jn]
                 if record and rec_n[0] > 0:
                     # the nominal moved, the error estimate did not: in the error convention
                     # (truth = estimate − error) a correction of ψ_D = dψ and δv = v − v'
@@ -516,6 +542,7 @@ def ins_bank_run(
                 o_ba,
                 o_bg,
                 o_std,
+                o_cne,
             )
             # the ESS of the weights now: the constraints and standstill updates move them
             # between fixes too (the resampling decision is taken at fixes)
@@ -539,6 +566,7 @@ def ins_bank_run(
         o_ess[:o],
         counts,
         o_tau[:o],
+        o_cne[:o],
     )
 
 
@@ -566,6 +594,18 @@ def _velocity_change(
 
 
 @njit(cache=True)
+def _heading_range(q: np.ndarray) -> float:
+    """The range [rad] of the navigators' headings (about the first's, wrapped)."""
+    ref = euler_from_q(q[0])[2]
+    lo, hi = 0.0, 0.0
+    for i in range(1, q.shape[0]):
+        dy = wrap_pi(euler_from_q(q[i])[2] - ref)
+        lo = min(lo, dy)
+        hi = max(hi, dy)
+    return hi - lo
+
+
+@njit(cache=True)
 def _turn_heading(q: np.ndarray, vel: np.ndarray, dpsi: float) -> None:
     """Turn a navigator's heading by ``dpsi`` [rad] about the local down axis, its velocity
     (NED) with it: each heading hypothesis drives along its own nose from the start — a copy
@@ -579,9 +619,10 @@ def _turn_heading(q: np.ndarray, vel: np.ndarray, dpsi: float) -> None:
 
 @njit(cache=True)
 def _output(
-    o, k, q, vel, llh, ba, bg, p, logw, wbuf, o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std
+    o, k, q, vel, llh, ba, bg, p, logw, wbuf, o_idx, o_llh, o_vel, o_rpy, o_ba, o_bg, o_std, o_cne
 ):
-    """Weighted means and standard deviations (within-filter plus between-particle)."""
+    """Weighted means and standard deviations (within-filter plus between-particle), and
+    the north–east position covariance [m²] the same way (for the 2-D 95 % region)."""
     n_p = q.shape[0]
     if n_p == 1:
         wbuf[0] = 1.0
@@ -602,6 +643,7 @@ def _output(
     rp = np.zeros(2)
     cy, sy = 0.0, 0.0
     var = np.zeros(N_OUT_STD)
+    cne = 0.0
     for i in range(n_p):
         wi = wbuf[i]
         d = ned_difference(llh[i], ref)
@@ -617,6 +659,7 @@ def _output(
         sy += wi * math.sin(y)
         for a in range(N_OUT_STD):
             var[a] += wi * p[i, a, a]
+        cne += wi * p[i, 0, 1]
     yaw = math.atan2(sy, cy)
     # between-particle spread
     for i in range(n_p):
@@ -627,6 +670,7 @@ def _output(
             var[3 + a] += wi * (vel[i, a] - mean_v[a]) ** 2
             var[9 + a] += wi * (ba[i, a] - mean_ba[a]) ** 2
             var[12 + a] += wi * (bg[i, a] - mean_bg[a]) ** 2
+        cne += wi * (d[0] - mean_ned[0]) * (d[1] - mean_ned[1])
         var[ATT + 2] += wi * wrap_pi(euler_from_q(q[i])[2] - yaw) ** 2
     # back to geodetic about the reference navigator
     rn, re = radii(ref[0])
@@ -642,6 +686,7 @@ def _output(
     o_rpy[o, 2] = yaw
     for a in range(N_OUT_STD):
         o_std[o, a] = math.sqrt(max(var[a], 0.0))
+    o_cne[o] = cne
 
 
 def line_records(
@@ -649,17 +694,23 @@ def line_records(
     particles: int = 1,
     jitter_k: np.ndarray | None = None,
     jitter_dpsi: np.ndarray | None = None,
+    jitter_var: np.ndarray | None = None,
 ) -> tuple:
     """The ``lines`` argument of :func:`ins_bank_run`: room for ``resamplings`` resamplings
-    of ``particles`` navigators (the RBPF's smoother; 0: none kept), and the heading jitters
-    [rad] a replayed line meets at IMU samples ``jitter_k`` (none: no replay)."""
+    of ``particles`` navigators (the EKF bank's smoother; 0: none kept), and the heading
+    jitters [rad] a replayed line meets at IMU samples ``jitter_k`` with the variance each
+    added to its heading's [rad²] (none: no replay; no variances: zero)."""
+    jk = np.zeros(0, np.int64) if jitter_k is None else np.ascontiguousarray(jitter_k, np.int64)
+    jv = np.zeros(jk.size) if jitter_var is None else np.ascontiguousarray(jitter_var, float)
     return (
-        np.zeros(0, np.int64) if jitter_k is None else np.ascontiguousarray(jitter_k, np.int64),
+        jk,
         np.zeros(0) if jitter_dpsi is None else np.ascontiguousarray(jitter_dpsi, float),
         np.empty(resamplings, np.int64),
         np.empty((resamplings, particles), np.int64),
         np.empty((resamplings, particles)),
         np.zeros(1, np.int64),
+        jv,
+        np.empty(resamplings),
     )
 
 
@@ -687,6 +738,7 @@ def ins_rts_backward(
     sm_before: np.ndarray,
     var_before: np.ndarray,
     sm_pre: np.ndarray,
+    cne_before: np.ndarray,
 ) -> None:
     """The Rauch–Tung–Striebel pass of the closed-loop error-state EKF over its recorded
     covariance propagations, last to first.
@@ -697,7 +749,8 @@ def ins_rts_backward(
     there), and the smoothed error at the node before the propagation is C (eˢ + δuᵢ),
     C = P⁺ Φᵀ (P⁻)⁺, with Pˢ = P⁺ + C (Pˢ − P⁻) Cᵀ, P⁻ = Φ P⁺ Φᵀ + Q. Fills, per record,
     ``sm_before`` and ``var_before`` (the smoothed error and its variances at the node before
-    it) and ``sm_pre`` (the smoothed error about the nominal just before the updates)."""
+    it), ``sm_pre`` (the smoothed error about the nominal just before the updates) and
+    ``cne_before`` (the smoothed north–east position covariance at the node before it)."""
     n_rec, n = rec_qd.shape
     e = np.zeros(n)
     ps = p_end.copy()
@@ -716,3 +769,4 @@ def ins_rts_backward(
         sm_before[i] = e
         for a in range(n):
             var_before[i, a] = max(ps[a, a], 0.0)
+        cne_before[i] = ps[0, 1]

@@ -1,7 +1,8 @@
 """Sequential importance resampling over the along-track model, batch and online.
 
 The algorithm (Gordon et al. 1993; Arulampalam et al. 2002) knows nothing of navigation: the
-model's :func:`~pfnav.models.along_track.propagate_particles` moves and weighs the particles;
+model's compiled steps (:func:`~pfnav.models.along_track.gnss_update_particles` weighs the
+particles on a fix, :func:`~pfnav.models.along_track.transition_particles` moves them);
 this module keeps log-domain weights, normalises them with log-sum-exp, measures the effective
 sample size, resamples and roughens, and summarises the cloud. The whole per-sample loop runs in
 one compiled kernel; the Python around it validates, prepares arrays and allocates outputs.
@@ -28,7 +29,14 @@ from pfnav.filters.particle_smoother import (
     pf_backward,
     smoothed_step,
 )
-from pfnav.filters.resampling import RESAMPLER_CODES, draw_ancestors
+from pfnav.filters.resampling import (
+    RESAMPLER_CODES,
+    ROUGHEN_GORDON,
+    ROUGHEN_LIU_WEST,
+    ROUGHEN_OFF,
+    liu_west_coefficients,
+    resample_and_roughen,
+)
 from pfnav.filters.sequential import (
     FilterResult,
     SequentialFilter,
@@ -38,6 +46,7 @@ from pfnav.filters.sequential import (
 from pfnav.models.along_track import (
     CV_D,
     CV_V,
+    GROSS_CONFIRM,
     N_COLUMNS,
     N_STATES,
     ROUGHEN_COUPLING,
@@ -76,23 +85,32 @@ class ParticleFilterSettings:
         bootstrap filter (eq. 12).
     acceleration_draws : {"common", "independent"}
         With the optimal proposal: one acceleration innovation shared by all particles per
-        sample (common random numbers, see :func:`~pfnav.models.along_track.propagate_particles`)
+        sample (common random numbers, see :func:`~pfnav.models.along_track.transition_particles`)
         or one per particle.
     outlier_release : int
         With a heavy-tailed GNSS likelihood: after this many fixes in a row that the cloud
         reads as outliers, the next is forced in (see
-        :func:`~pfnav.models.along_track.propagate_particles`).
+        :func:`~pfnav.models.along_track.gnss_update_particles`).
     resampler : {"systematic", "stratified", "multinomial", "residual"}
     resample : {"always", "ess"}
         Resample at every step (the paper) or when ESS < ``ess_threshold``·N.
     ess_threshold : float
         Fraction of N, in (0, 1].
     roughening : float
-        Gordon's K: after resampling each dimension j is jittered with σ_j = K·E_j·N^(−1/5),
-        E_j the range (max − min) of the resampled particles in that dimension. 0 disables.
+        Gordon's K: after resampling each sampled column j is jittered with
+        σ_j = K·E_j·N^(−1/d), E_j the range (max − min) of the resampled particles in that
+        column and d the number of sampled columns (3 with ``position = "marginalised"``, 5
+        with ``"sampled"``; see :func:`~pfnav.filters.resampling.resample_and_roughen`).
+        0 disables roughening (either kernel).
     roughening_preserve_variance : bool
-        Shrink the copies towards their mean so roughening leaves each dimension's variance
-        unchanged (see :func:`resample_and_roughen`); False is Gordon's original.
+        True: Liu & West's (2001) kernel shrinkage instead of Gordon's jitter — each copy
+        pulled towards the weighted mean and jittered with h² times the weighted covariance
+        (full: correlations kept), so the cloud's mean and covariance are preserved in
+        expectation; its size is set by ``roughening_discount``, and K only switches it on.
+        False: Gordon's roughening, which adds σ_j² at every resampling.
+    roughening_discount : float
+        Liu & West's discount δ in (1/3, 1]: shrinkage a = (3δ − 1)/(2δ), jitter h² = 1 − a²
+        (δ = 0.96: a = 0.979, h = 0.20).
     monitor_fixes : int
         Divergence monitor: the run of fixes whose normalised innovations² under the cloud's
         predictive distribution it sums (a χ² variable with this many degrees of freedom while
@@ -115,6 +133,7 @@ class ParticleFilterSettings:
     ess_threshold: float = 0.5
     roughening: float = 0.2
     roughening_preserve_variance: bool = True
+    roughening_discount: float = 0.96
     monitor_fixes: int = 5
     monitor_false_alarm: float = 1e-6
     seed: int = 0
@@ -133,6 +152,7 @@ class ParticleFilterSettings:
             ess_threshold=c.ess_threshold,
             roughening=c.roughening,
             roughening_preserve_variance=c.roughening_preserve_variance,
+            roughening_discount=c.roughening_discount,
             monitor_false_alarm=c.monitor_false_alarm,
             monitor_fixes=c.monitor_fixes,
             seed=c.seed,
@@ -157,6 +177,17 @@ class ParticleFilterSettings:
             raise ValueError("ess_threshold must lie in (0, 1]")
         if self.roughening < 0.0:
             raise ValueError("roughening must be non-negative")
+        if not 1.0 / 3.0 < self.roughening_discount <= 1.0:
+            raise ValueError("roughening_discount must lie in (1/3, 1]")
+
+    def roughening_kernel(self) -> tuple[int, float]:
+        """The kernel code and Liu–West shrinkage ``a`` that
+        :func:`~pfnav.filters.resampling.resample_and_roughen` takes for these settings."""
+        if self.roughening <= 0.0:
+            return ROUGHEN_OFF, 1.0
+        if self.roughening_preserve_variance:
+            return ROUGHEN_LIU_WEST, liu_west_coefficients(self.roughening_discount)[0]
+        return ROUGHEN_GORDON, 1.0
 
 
 # --- compiled pieces ------------------------------------------------------------------------
@@ -209,94 +240,6 @@ def weighted_moments(x: np.ndarray, w: np.ndarray, mean: np.ndarray, std: np.nda
 
 
 @njit(cache=True)
-def resample_and_roughen(
-    x: np.ndarray,
-    rough_cols: np.ndarray,
-    logw: np.ndarray,
-    scheme: int,
-    rough_k: float,
-    preserve_variance: bool,
-    couple_src: int,
-    couple_dst: int,
-    couple_gain: float,
-    rng: np.random.Generator,
-) -> None:
-    """Resample the rows of ``x`` in place by their normalised log-weights, reset the weights
-    to 1/N, and roughen the columns ``rough_cols`` (the sampled states; the other columns are
-    sufficient statistics that travel with their particle) as Gordon et al. (1993):
-    σ_j = K·E_j·N^(−1/d), E_j the range of column j, d the number of such columns. The
-    jitter of column ``couple_src`` is also added, times ``couple_gain``, to column
-    ``couple_dst`` (the model's ``ROUGHEN_COUPLING``: a state and the sufficient statistic
-    that must move with it).
-
-    Plain roughening adds (K·E_j·N^(−1/d))² of variance at every resampling; in a dimension the
-    data do not constrain the range then grows geometrically when resampling is frequent. With
-    ``preserve_variance`` the copies are first pulled towards their mean so that, jittered, they
-    have the weighted variance of the cloud before resampling (the kernel shrinkage of Liu &
-    West 2001): no growth, but on this model a lower coverage (see the README's measurements).
-
-    Returns the ancestors: row i is now a copy of old row ``idx[i]``."""
-    n = x.shape[0]
-    m = rough_cols.size
-    w = np.empty(n)
-    for i in range(n):
-        w[i] = math.exp(logw[i])
-    w /= w.sum()
-    # the posterior's variance per state before resampling: what roughening may restore
-    var_pre = np.zeros(m)
-    for c in range(m):
-        j = rough_cols[c]
-        mu_j = 0.0
-        for i in range(n):
-            mu_j += w[i] * x[i, j]
-        for i in range(n):
-            var_pre[c] += w[i] * (x[i, j] - mu_j) ** 2
-    idx = draw_ancestors(scheme, w, rng)
-    xs = x[idx].copy()
-    x[:, :] = xs
-    logw[:] = -math.log(n)
-    if rough_k > 0.0 and n > 1:
-        scale = rough_k * n ** (-1.0 / m)
-        for c in range(m):
-            j = rough_cols[c]
-            lo = x[0, j]
-            hi = x[0, j]
-            mu = 0.0
-            for i in range(n):
-                xij = x[i, j]
-                mu += xij
-                if xij < lo:
-                    lo = xij
-                elif xij > hi:
-                    hi = xij
-            mu /= n
-            sig = scale * (hi - lo)
-            if sig <= 0.0:
-                continue
-            shrink = 1.0
-            if preserve_variance:
-                var = 0.0
-                for i in range(n):
-                    var += (x[i, j] - mu) ** 2
-                var /= n
-                # pull the copies towards their mean just enough that, jittered, they have the
-                # weighted variance the cloud had before resampling: a² var + σ² = var_pre
-                # (the kernel shrinkage of Liu & West 2001, against the pre-resampling moments)
-                target = var_pre[c]
-                if sig * sig >= target or var <= 0.0:
-                    sig = math.sqrt(target)
-                    shrink = 0.0
-                else:
-                    shrink = math.sqrt((target - sig * sig) / var)
-            for i in range(n):
-                new = mu + shrink * (x[i, j] - mu) + sig * rng.standard_normal()
-                if j == couple_src:
-                    x[i, couple_dst] += couple_gain * (new - x[i, j])
-                x[i, j] = new
-    return idx
-
-
-@njit(cache=True)
 def pf_steps(
     x: np.ndarray,
     logw: np.ndarray,
@@ -325,7 +268,8 @@ def pf_steps(
     every weight vanished (the particles are then left as they were after that step).
 
     ``options`` = (optimal, common_draw, outlier_release, monitor_limit, always, ess_min,
-    scheme, rough_k, preserve_variance), as :class:`ParticleFilterSettings` says; ``nis_hist``
+    scheme, rough_k, kernel, shrink_a), as :class:`ParticleFilterSettings` says (the last two
+    from :meth:`ParticleFilterSettings.roughening_kernel`); ``nis_hist``
     the divergence monitor's last NIS values.
 
     ``rec`` — what the smoother's backward pass needs (:func:`pfnav.filters.particle_smoother.
@@ -345,7 +289,8 @@ def pf_steps(
         ess_min,
         scheme,
         rough_k,
-        preserve_variance,
+        kernel,
+        shrink_a,
     ) = options
 
     fx_p, fx_par, fx_g, fx_nu, fx_break, mo_p, res_slot, res_idx, res_n = rec
@@ -357,7 +302,8 @@ def pf_steps(
     for k in range(k_steps):
         lo = fix_lo[k]
         hi = fix_hi[k]
-        # propagate_particles, with the smoother's records between its two halves
+        # one step of the model: the fix's weighing, then the motion, with the smoother's
+        # records between the two
         out_reseed_nis[k] = gnss_update_particles(
             x,
             logw,
@@ -408,18 +354,25 @@ def pf_steps(
             snap_cov[s] = cov
             s += 1
         if always or ess < ess_min:
+            # the weights from the normalised log-weights, as this filter has always resampled
+            # them (so a run without roughening is the same run, bit for bit, as before #22)
+            for i in range(w.size):
+                w[i] = math.exp(logw[i])
+            w /= w.sum()
             idx = resample_and_roughen(
                 x,
+                w,
                 rough_cols,
-                logw,
                 scheme,
+                kernel,
                 rough_k,
-                preserve_variance,
+                shrink_a,
                 coupling[0],
                 coupling[1],
                 coupling[2],
                 rng,
             )
+            logw[:] = -math.log(w.size)
             if record:
                 res_slot[k] = res_n[0]
                 res_idx[res_n[0]] = idx
@@ -507,7 +460,7 @@ class ParticleFilter(SequentialFilter):
             s.ess_threshold * s.particles,
             RESAMPLER_CODES[s.resampler],
             s.roughening,
-            s.roughening_preserve_variance,
+            *s.roughening_kernel(),
         )
 
     def _run(self, plan: StepPlan) -> FilterResult:
@@ -557,11 +510,15 @@ class ParticleFilter(SequentialFilter):
             used = int(rec[8][0])  # release the resampling rows never touched
             self._blocks.append((plan, (*rec[:7], rec[7][:used].copy())))
         hit = np.flatnonzero(np.isfinite(reseed_nis))
+        # a negative sum: a run of gross fixes on one track re-seeded the cloud
+        gross = f"{GROSS_CONFIRM} gross fixes in a row on one track"
         new = [
             {
                 "t_s": float(plan.t[i]),
-                "reason": f"{s.monitor_fixes} fixes implausible under the cloud",
-                "nis_sum": float(reseed_nis[i]),
+                "reason": f"{s.monitor_fixes} fixes implausible under the cloud"
+                if reseed_nis[i] >= 0
+                else gross,
+                "nis_sum": float(abs(reseed_nis[i])),
             }
             for i in hit
         ]

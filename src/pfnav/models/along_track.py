@@ -33,8 +33,16 @@ as independent would average the Gauss–Markov part away and claim a position f
 has. ``e`` is linear and Gaussian given the vehicle's path, so the particle filter does not sample
 it: each particle carries the Kalman mean of ``e`` given its own path (column ``E_MEAN``), and the
 variance, the same for every particle, is carried once (Rao-Blackwellisation in the small). The
-Kalman filters carry ``e`` as a sixth state (:meth:`AlongTrackModel.gnss_error_coefficients`).
+Kalman filters carry ``e`` as a sixth state (:func:`gnss_error_step`).
 With ``σ_e = 0`` the error is white.
+
+A distance integrated from the receiver's speeds (:func:`pfnav.nav.reduction.along_track`, the
+real-log reduction) has another error: the integral of the speeds' white error, a random walk
+that starts at zero at the first fix. ``gnss_rw_density`` q > 0 makes ``e`` that random walk,
+``e_g = e_{g−1} + q·√(t_g − t_{g−1})·w``, from N(0, σ_e²) at the first fix (σ_e then the first
+fix's share). Fixes with such an error are the same data as the distance increments weighed as
+speed measurements with white errors (differencing z_g − z_{g−1} = d_g − d_{g−1} + Δe_g), so the
+filters need no second measurement kind.
 
 A GNSS epoch ``t_g`` falls between IMU samples ``t_{k-1} < t_g ≤ t_k``; within the model the
 acceleration is constant over the step, so ``d(t_g) = d + v·τ + a·τ²/2`` with ``τ = t_g − t_{k−1}``
@@ -48,8 +56,11 @@ likeliest under the assumed jerk density — information that is not there (we w
 ``S`` to the edge of its prior while the vehicle stood still).
 
 Given ``b`` and ``S`` the accelerometer is linear in ``a``, which is what the locally optimal
-proposal of :func:`propagate_particles` uses. Everything else here (transition matrix, process
-noise, Jacobians) is exposed for the Kalman-family filters so that no filter restates the model.
+proposal of :func:`transition_particles` uses. The particle filter's step is
+:func:`gnss_update_particles` (the fixes inside the step) then :func:`transition_particles`
+(the motion and the accelerometer); the Kalman-family filters take the same equations through
+the compiled :func:`kalman_transition`, :func:`acc_jacobian_row`, :func:`gnss_jacobian_row` and
+:func:`gnss_error_step`, so that no filter restates the model.
 """
 
 from __future__ import annotations
@@ -95,7 +106,8 @@ TH_OUTLIER_SIGMA = 12  # m, σ of an outlier's extra error
 TH_S_MIN = 13  # the scale factor's support: the prior's interval widened by 4 σ of its
 TH_S_MAX = 14  # Gauss–Markov part (Kalman filters project S back into it)
 TH_PRIOR_V_SIGMA = 15  # m/s, the prior's velocity σ (a re-seeded cloud's velocity spread)
-N_THETA = 16
+TH_GNSS_RW = 16  # m/√s, > 0: the GNSS error is a random walk of this density (see the notes)
+N_THETA = 17
 
 # Layout of the GNSS bookkeeping every along-track filter carries between calls
 # (``SequentialFilter.gnss_state``).
@@ -104,7 +116,23 @@ GS_MONITOR_RUN = 1  # particle filter: fixes the divergence monitor has seen sin
 GS_OUTLIER_RUN = 2  # fixes in a row the cloud read as outliers (heavy-tailed likelihood)
 GS_RELEASES = 3  # outlier-lockout releases
 GS_RESEEDS = 4  # particle filter: re-seeds by the divergence monitor
-N_GNSS_STATE = 5
+GS_REJECTED = 5  # fixes rejected as gross (or read as outliers under the mixture)
+# the run of rejected fixes in a row: its first fix's time and the 1/σ²-weighted sums of a
+# straight line through its mean innovations over time (Σw, Σwt, Σwt², Σwν, Σwtν, Σwν²),
+# and the plain sum of the squared innovations (m²)
+GS_RUN_T0 = 6
+GS_RUN_SUMS = 7  # 6 slots
+GS_RUN_NU2 = 13
+N_GNSS_STATE = 14
+# a run of rejected fixes is one track (the cloud lost, not the fixes wrong) when a line
+# through its innovations leaves residuals of at most this mean square (in the fixes' σ²):
+# χ²₆/6 exceeds 9 once in 10⁹ runs, and outliers of tens of σ miss it by orders of magnitude
+RUN_CONSISTENT_MS = 9.0
+# gross fixes in a row that, on one track, say the cloud is lost (the fewest a line can be
+# tested on; an isolated outlier never makes a run: the next good fix ends it). The real
+# logs' 1-D model meets gross RTK fixes; mean PF RMSE over drive0708's seeds 1-4: 5.96 m with
+# three, 7.94 with two, 6.49 before any were rejected (walk0827 seeds 0-3: 2.61 m, 2.67 before)
+GROSS_CONFIRM = 3
 
 # The particle filter's shared covariance ``cov`` (3, 3) is over these, at the particles' time:
 # position and velocity (zero when they are sampled) and the GNSS Gauss–Markov error.
@@ -172,7 +200,7 @@ class AlongTrackPrior:
     ) -> np.ndarray:
         """Draw ``n`` particles, shape (n, 6) (column ``E_MEAN`` starts at 0). ``a`` is left at
         its prior mean: its prior spread enters the first prediction
-        (see :func:`propagate_particles`)."""
+        (see :func:`transition_particles`)."""
         x = np.zeros((n, N_COLUMNS))
         x[:, D] = d_mean + self.d_sigma * rng.standard_normal(n)
         x[:, V] = v_mean + self.v_sigma * rng.standard_normal(n)
@@ -213,6 +241,9 @@ class AlongTrackModel:
         White part of the GNSS along-track error σ (m) when a fix has none of its own.
     gnss_gm_sigma_m, gnss_gm_tau_s : float
         Gauss–Markov part of the GNSS error: σ (m) and correlation time (s); σ = 0: white only.
+    gnss_rw_density : float
+        > 0: the GNSS error is a random walk of this density (m/√s) instead of Gauss–Markov,
+        σ ``gnss_gm_sigma_m`` at the first fix (a distance integrated from speeds).
     gnss_outlier_prob, gnss_outlier_sigma_m : float
         Heavy tail of the GNSS error: with probability ε a fix carries an extra N(0, σ_o²)
         error (a two-component mixture likelihood); ε = 0: Gaussian.
@@ -233,6 +264,7 @@ class AlongTrackModel:
     gnss_outlier_prob: float = 0.0
     gnss_outlier_sigma_m: float = 30.0
     prior: AlongTrackPrior = AlongTrackPrior()
+    gnss_rw_density: float = 0.0
 
     @classmethod
     def from_config(cls, c: ModelConfig) -> AlongTrackModel:
@@ -265,6 +297,7 @@ class AlongTrackModel:
             gnss_outlier_prob=c.gnss_outlier_prob,
             gnss_outlier_sigma_m=c.gnss_outlier_sigma_m,
             prior=prior,
+            gnss_rw_density=c.gnss_rw_density,
         )
 
     @property
@@ -287,6 +320,7 @@ class AlongTrackModel:
         th[TH_S_MIN] = self.prior.scale_low - 4.0 * self.scale_sigma
         th[TH_S_MAX] = self.prior.scale_high + 4.0 * self.scale_sigma
         th[TH_PRIOR_V_SIGMA] = self.prior.v_sigma
+        th[TH_GNSS_RW] = self.gnss_rw_density
         return th
 
     def prior_mean_cov(self, d_mean: float, v_mean: float) -> tuple[np.ndarray, np.ndarray]:
@@ -319,49 +353,6 @@ class AlongTrackModel:
     def _scale_stationary(self) -> float:
         # a random walk has no stationary spread: its prior is the turn-on interval alone
         return self.scale_sigma if self.scale_model == "gauss-markov" else 0.0
-
-    def gnss_error_coefficients(self, dt: float) -> tuple[float, float]:
-        """(β_e, driving σ_e) of the GNSS Gauss–Markov error over ``dt`` seconds."""
-        return gnss_error_step(dt, self.theta)
-
-    # --- the linear(ised) view, for the Kalman-family filters -----------------------------
-    def transition_matrix(self, dt: float) -> np.ndarray:
-        """F(dt), shape (5, 5): x_k = F x_{k-1} + noise (the transition is linear)."""
-        f = np.empty((N_STATES, N_STATES))
-        q = np.empty((N_STATES, N_STATES))
-        kalman_transition(dt, self.theta, 0.0, 0.0, f, q)
-        return f
-
-    def process_noise(self, dt: float, x: np.ndarray) -> np.ndarray:
-        """Q(dt, x), shape (5, 5): covariance of the transition noise over ``dt`` from state
-        ``x`` (the acceleration's share depends on the scale factor, see the module notes)."""
-        f = np.empty((N_STATES, N_STATES))
-        q = np.empty((N_STATES, N_STATES))
-        kalman_transition(dt, self.theta, float(x[S]), 0.0, f, q)
-        return q
-
-    def acc_noise_var(self, dt: float) -> float:
-        """Variance of one accelerometer sample, (m/s²)², for a sample interval ``dt``."""
-        return self.acc_noise_density**2 / dt
-
-    @staticmethod
-    def acc_measurement(x: np.ndarray) -> np.ndarray:
-        """h_acc(x) = (1 + S)·a + b, vectorised over leading axes of ``x`` (..., 5)."""
-        return acc_mean(x[..., A], x[..., B], x[..., S])
-
-    @staticmethod
-    def acc_jacobian(x: np.ndarray) -> np.ndarray:
-        """∂h_acc/∂x at ``x`` (5,), shape (5,)."""
-        out = np.empty(N_STATES)
-        acc_jacobian_row(x, out)
-        return out
-
-    @staticmethod
-    def gnss_row(tau: float) -> np.ndarray:
-        """∂d(t_{k-1} + τ)/∂x_{k-1}: the GNSS measurement row for a fix τ s after a sample."""
-        out = np.empty(N_STATES)
-        gnss_jacobian_row(tau, out)
-        return out
 
 
 # --- compiled kernels: the same equations, per particle ------------------------------------
@@ -401,7 +392,7 @@ def kalman_transition(
 ) -> None:
     """Fill F and Q (the top-left 5×5 of ``f``/``q``; the rest is left alone) for a step
     ``dt`` from a state whose scale factor is ``s``: the Kalman filters' view of the same
-    transition :func:`propagate_particles` samples."""
+    transition :func:`transition_particles` samples."""
     sd_v, var_a, beta_b, sd_b, beta_s, sd_s = step_coefficients(dt, theta)
     for i in range(N_STATES):
         for j in range(N_STATES):
@@ -440,7 +431,10 @@ def gnss_jacobian_row(tau: float, out: np.ndarray) -> None:
 
 @njit(cache=True)
 def gnss_error_step(dt: float, theta: np.ndarray) -> tuple[float, float]:
-    """(β_e, driving σ_e) of the GNSS Gauss–Markov error between fixes ``dt`` apart."""
+    """(β_e, driving σ_e) of the GNSS error between fixes ``dt`` apart: Gauss–Markov, or a
+    random walk (β 1) when ``theta[TH_GNSS_RW]`` > 0."""
+    if theta[TH_GNSS_RW] > 0.0:
+        return 1.0, theta[TH_GNSS_RW] * math.sqrt(max(dt, 0.0))
     return gm_coefficients(dt, theta[TH_GNSS_GM_SIGMA], theta[TH_GNSS_GM_TAU])
 
 
@@ -509,6 +503,56 @@ def _reseed(
 
 
 @njit(cache=True)
+def _rejected_run_add(
+    gnss_state: np.ndarray, t: float, nu: float, var: float, outlier_release: int
+) -> bool:
+    """Add a rejected fix (time [s], the cloud's mean innovation [m], the fix's variance
+    [m²]) to the run of rejected fixes in ``gnss_state``; True when the run is longer than
+    ``outlier_release`` and one track (a line through its innovations — an offset through
+    two — leaves a mean square residual of at most :data:`RUN_CONSISTENT_MS` σ²). A longer
+    run that is not one track restarts from this fix."""
+    for attempt in range(2):
+        if gnss_state[GS_OUTLIER_RUN] == 0.0:
+            gnss_state[GS_RUN_T0] = t
+            for m in range(6):
+                gnss_state[GS_RUN_SUMS + m] = 0.0
+            gnss_state[GS_RUN_NU2] = 0.0
+        u = t - gnss_state[GS_RUN_T0]
+        w = 1.0 / max(var, 1e-12)
+        gnss_state[GS_RUN_SUMS] += w
+        gnss_state[GS_RUN_SUMS + 1] += w * u
+        gnss_state[GS_RUN_SUMS + 2] += w * u * u
+        gnss_state[GS_RUN_SUMS + 3] += w * nu
+        gnss_state[GS_RUN_SUMS + 4] += w * u * nu
+        gnss_state[GS_RUN_SUMS + 5] += w * nu * nu
+        gnss_state[GS_RUN_NU2] += nu * nu
+        gnss_state[GS_OUTLIER_RUN] += 1.0
+        count = gnss_state[GS_OUTLIER_RUN]
+        if count <= outlier_release:
+            return False
+        s0 = gnss_state[GS_RUN_SUMS]
+        st = gnss_state[GS_RUN_SUMS + 1]
+        stt = gnss_state[GS_RUN_SUMS + 2]
+        sn = gnss_state[GS_RUN_SUMS + 3]
+        stn = gnss_state[GS_RUN_SUMS + 4]
+        snn = gnss_state[GS_RUN_SUMS + 5]
+        det = s0 * stt - st * st
+        if count >= 3.0 and det > 1e-12 * s0 * stt:
+            b = (s0 * stn - st * sn) / det
+            a = (sn - b * st) / s0
+            ss = snn - a * sn - b * stn  # the weighted residual sum of squares of the line
+            dof = count - 2.0
+        else:  # two fixes: one offset (a line through two says nothing)
+            ss = snn - sn * sn / s0
+            dof = count - 1.0
+        if ss / dof <= RUN_CONSISTENT_MS:
+            return True
+        if attempt == 0:
+            gnss_state[GS_OUTLIER_RUN] = 0.0  # not one track: the run restarts from this fix
+    return False
+
+
+@njit(cache=True)
 def gnss_update_particles(
     x: np.ndarray,
     logw: np.ndarray,
@@ -558,7 +602,8 @@ def gnss_update_particles(
     (n_fix, N), whether the fix re-seeded or released the cloud (n_fix,)) — the linear part's
     prediction and update, which given the particles' paths is all a smoother needs of a fix.
 
-    Returns the NIS of the fix that triggered a re-seed in this step, else NaN.
+    Returns the NIS sum that triggered a re-seed in this step (negated when a run of gross
+    fixes triggered it, not the monitor), else NaN.
     """
     n = x.shape[0]
     n_fix = gnss_tau.size
@@ -613,10 +658,16 @@ def gnss_update_particles(
             nu_sq /= w_sum
             e_bar /= w_sum
             p_cloud /= w_sum
-            # a fix the cloud reads as an outlier is the mixture's to handle (and the lockout
-            # release's, should the cloud read every fix so): it does not enter the run
-            if monitor_fixes > 0 and (not heavy or p_cloud >= 0.5):
-                nis = nu_bar * nu_bar / (s_nu + max(nu_sq - nu_bar * nu_bar, 0.0))
+            nis = nu_bar * nu_bar / (s_nu + max(nu_sq - nu_bar * nu_bar, 0.0))
+            # A gross fix — one that alone would trip the monitor — is rejected: it moves
+            # neither the weights nor the means, and does not enter the monitor's run (a
+            # single 10 km outlier re-seeded the cloud onto itself). Under the mixture, a fix
+            # the cloud reads as an outlier is the mixture's to handle, and is counted so.
+            if heavy:
+                rejected = p_cloud < 0.5
+            else:
+                rejected = monitor_fixes > 0 and nis > monitor_limit
+            if monitor_fixes > 0 and not rejected:
                 seen = int(gnss_state[GS_MONITOR_RUN])
                 slot = seen % monitor_fixes
                 nis_hist[0, slot] = nis
@@ -636,28 +687,52 @@ def gnss_update_particles(
                     p_cloud = 1.0
                     if record:
                         rec_break[j] = True
-            # Outlier lockout: a cloud that has drifted away reads every fix as an outlier, and
-            # the mixture then gives it no pull back. After ``outlier_release`` fixes in a row
-            # that the cloud (its weighted inlier probability) read as outliers, the next one is
-            # taken as an inlier, the cloud first moved onto it by its mean innovation.
-            if heavy:
-                run = gnss_state[GS_OUTLIER_RUN]
-                gnss_state[GS_OUTLIER_RUN] = run + 1.0 if p_cloud < 0.5 else 0.0
-                if gnss_state[GS_OUTLIER_RUN] > outlier_release:
+            # Outlier lockout: a cloud that has drifted away reads every fix as an outlier (or
+            # as gross), and is then given no pull back. When more than ``outlier_release``
+            # fixes in a row were read as outliers (under the mixture), or GROSS_CONFIRM
+            # were gross, and they agree among themselves (one track: a line through their
+            # innovations, :data:`RUN_CONSISTENT_MS`), the cloud is lost, not the fixes
+            # wrong: the fix is taken, the cloud first moved onto it — by its mean
+            # innovation under the mixture, re-seeded as wide as the run's misses without it.
+            # Fixes that disagree (outliers, not a lost cloud) keep the lockout: the run
+            # restarts from the latest.
+            if rejected:
+                gnss_state[GS_REJECTED] += 1.0
+                # the run's spread is judged against each fix's predicted innovation variance
+                # (the fix's own and the cloud's); a gross run is confirmed by GROSS_CONFIRM
+                confirm = outlier_release if heavy else GROSS_CONFIRM - 1
+                var_pred = s_nu + max(nu_sq - nu_bar * nu_bar, 0.0)
+                if _rejected_run_add(gnss_state, gnss_t[j], nu_bar, var_pred, confirm):
                     release = True
-                    gnss_state[GS_OUTLIER_RUN] = 0.0
+                    rejected = False
                     gnss_state[GS_RELEASES] += 1.0
                     if record:
                         rec_break[j] = True
-                    for i in range(n):
-                        x[i, D] += nu_bar
+                    if heavy:
+                        for i in range(n):
+                            x[i, D] += nu_bar
+                    else:
+                        gnss_state[GS_RESEEDS] += 1.0
+                        # reported as the monitor's re-seeds are, the run's NIS sum negated
+                        reseed_nis = -gnss_state[GS_RUN_SUMS + 5]
+                        var_v = theta[TH_PRIOR_V_SIGMA] ** 2
+                        miss = gnss_state[GS_RUN_NU2] / gnss_state[GS_OUTLIER_RUN]
+                        _reseed(x, cov, nu_bar + be * e_bar, miss, var_v, rng)
+                        cov[CV_E, CV_E] = theta[TH_GNSS_GM_SIGMA] ** 2
+                        s_nu = _fix_innovation(cov, tau, gnss_var[j], ph)
+                        gnss_state[GS_MONITOR_RUN] = 0.0
+                    gnss_state[GS_OUTLIER_RUN] = 0.0
+            else:
+                gnss_state[GS_OUTLIER_RUN] = 0.0
         # The shared Kalman step of (d, v, e). With the outlier mixture each particle's
         # posterior is a two-component mixture; it is collapsed onto one component, and since
         # the covariance is shared the choice is the cloud's (its weighted inlier
         # probability): a fix the cloud reads as an outlier moves neither the means nor the
         # covariance. (Shrinking the covariance for a fix whose information was thrown away
         # left the cloud overconfident: NEES 17 on the heavy-tail scenario.)
-        inlier = not heavy or release or p_cloud >= 0.5
+        # a gross fix moves nothing: no gain, no weight (the GNSS error still steps to it)
+        gross = rejected and not heavy
+        inlier = (not heavy or release or p_cloud >= 0.5) and not gross
         k_c = 1.0 if inlier else 0.0
         for m in range(3):
             gain[m] = k_c * ph[m] / s_nu
@@ -672,7 +747,9 @@ def gnss_update_particles(
             nu = gnss_z[j] - gnss_position(x[i, D], x[i, V], x[i, A], tau) - e_pred
             if record:
                 rec_nu[j, i] = nu
-            if heavy and not release:
+            if gross:
+                pass
+            elif heavy and not release:
                 logw[i] += gnss_mixture(nu, s_nu, theta)[0]
             else:
                 logw[i] -= nu * nu * half_inv_s
@@ -799,98 +876,3 @@ def transition_particles(
             x[i, A] = a_new
             r = gamma - acc_mean(a_new, b, s)
             logw[i] -= r * r * half_inv_acc
-
-
-@njit(cache=True)
-def propagate_particles(
-    x: np.ndarray,
-    logw: np.ndarray,
-    cov: np.ndarray,
-    dt: float,
-    var_a_extra: float,
-    gamma: float,
-    var_acc: float,
-    use_acc: bool,
-    gnss_t: np.ndarray,
-    gnss_tau: np.ndarray,
-    gnss_z: np.ndarray,
-    gnss_var: np.ndarray,
-    gnss_state: np.ndarray,
-    theta: np.ndarray,
-    optimal: bool,
-    common_draw: bool,
-    outlier_release: int,
-    monitor_limit: float,
-    nis_hist: np.ndarray,
-    rng: np.random.Generator,
-) -> float:
-    """One step of the model for every particle, in place: the fixes inside the step
-    (:func:`gnss_update_particles`), then the transition and the accelerometer
-    (:func:`transition_particles`).
-
-    Parameters
-    ----------
-    x : ndarray, shape (N, 6)
-        Particles at t_{k−1} (the five states and ``E_MEAN``; ``D``, ``V`` and ``E_MEAN`` are
-        Kalman means when ``cov``'s position block is non-zero); on return at t_k.
-    logw : ndarray, shape (N,)
-        Log-weights; the step's log-likelihood increments are added.
-    cov : ndarray, shape (3, 3)
-        The shared covariance of (d, v, e) (layout ``CV_*``), updated in place.
-    dt : float
-        t_k − t_{k−1}, s.
-    var_a_extra : float
-        Extra prior variance of ``a`` for this step ((m/s²)², in sensor units like the jerk
-        noise): the prior's spread at the first step, 0 afterwards.
-    gamma, var_acc : float
-        Accelerometer sample (m/s²) and its noise variance.
-    use_acc : bool
-        False when the sample carries no accelerometer information (the first sample, which
-        only starts the clock).
-    gnss_t, gnss_tau, gnss_z, gnss_var : ndarray
-        GNSS fixes inside (t_{k−1}, t_k]: times (s), offsets τ from t_{k−1} (s), positions (m),
-        white-noise variances (m²).
-    gnss_state : ndarray, shape (N_GNSS_STATE,)
-        The bookkeeping between fixes (layout ``GS_*``), updated in place.
-    optimal, common_draw : bool
-        The proposal for the acceleration (see :func:`transition_particles`).
-    outlier_release : int
-        With the outlier mixture: fixes in a row the cloud may read as outliers before the
-        next is forced in.
-    monitor_limit : float
-        The divergence monitor's limit on the sum of the last M fixes' NIS.
-    nis_hist : ndarray, shape (3, M)
-        Those fixes, updated in place (see :func:`gnss_update_particles`); M = 0: no monitor.
-
-    Returns
-    -------
-    float
-        The NIS sum on which the monitor re-seeded the cloud in this step, else NaN.
-
-    Notes
-    -----
-    The paper's two weight sets: the accelerometer set ``w_acc ∝ w_{k−1}·p(γ_k | ·)`` and, when
-    fixes are present, the GNSS set ``w ∝ w_acc·Π_g p(z_g | ·)``. Measurements are independent
-    given the state, so combining them is a product (a sum of log-likelihoods); with no fix the
-    accelerometer set alone is the weight.
-    """
-    nis = gnss_update_particles(
-        x,
-        logw,
-        cov,
-        gnss_t,
-        gnss_tau,
-        gnss_z,
-        gnss_var,
-        gnss_state,
-        theta,
-        outlier_release,
-        monitor_limit,
-        nis_hist,
-        rng,
-        no_record(x.shape[0]),
-    )
-    transition_particles(
-        x, logw, cov, dt, var_a_extra, gamma, var_acc, use_acc, theta, optimal, common_draw, rng
-    )
-    return nis

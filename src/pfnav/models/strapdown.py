@@ -27,19 +27,33 @@ only the white rest. The time
 offset τ is how far the IMU's clock (after the configured offset) runs behind the fixes': the
 filter's state at its time t is the vehicle's at t + τ. A fix at GNSS time t_g, processed at
 the IMU sample t_k ≥ t_g, is therefore predicted at p − v·(t_k − t_g + τ); its row for δτ is
-−v. τ is a random walk (the time tags already remove the clock's rate).
+−v. Its velocity likewise, taken back a further τ with the nominal's acceleration a: v − a τ
+(after the fix's own lag), row −a. τ is a random walk (the time tags already remove the
+clock's rate); the state is opt-in (``estimate_time_offset``, off by default).
 
-Its dynamics, linearised about the nominal (Groves 2013, §14.2.4, with this sign convention)::
+Its dynamics, linearised about the nominal (Groves 2013, §14.2.4, with this sign convention;
+ω_co = 2ω_ie + ω_en, and the frame rates' own errors δω = J_v δv + J_p δp from the
+estimate's velocity and position)::
 
-    δṗ  = δv
-    δv̇  = [fⁿ×] ψ − C δb_a − C diag(f) δs_a − [(2ω_ie + ω_en)×] δv + (2g/R) δp_D ê_D
-    ψ̇   = −[ω_in×] ψ + C δb_g + C diag(ω) δs_g
+    δṗ  = δv + (curvature terms, ~v/R: δṗ_N gains (v_N δp_D − v_D δp_N)/(R_N + h), …)
+    δv̇  = [fⁿ×] ψ − C δb_a − C diag(f) δs_a − [ω_co×] δv + [v×] δω_co
+          + (2g/R) δp_D ê_D + (∂g_N/∂h) δh ê_N
+    ψ̇   = −[ω_in×] ψ + δω_in + C δb_g + C diag(ω) δs_g
     δḃ  = −δb/τ + w   (first-order Gauss–Markov biases and scale factors)
 
-discretised as Φ = I + F·Δt and Q = diag(q)·Δt at every IMU sample. The measurements, each
-predicted from the nominal and linearised as rows H of ``δz = z_predicted − z_measured``:
+(the transport-rate and curvature couplings are ~v/R ≈ 3·10⁻⁶ s⁻¹ at 20 m/s; they are in
+F, each tested against the mechanization; the radii's change with latitude is not.)
+Discretised as Φ = I + F·Δt and Q = diag(q)·Δt — *not* at every IMU sample: the kernel
+(:func:`pfnav.filters.ins.ins_bank_run`) propagates P over stretches of
+``1/covariance_rate_hz`` (20 Hz by default, and up to every update) with the stretch's mean
+corrected rate and force, while the nominal is mechanized at every sample; a 100 Hz drive
+propagated at 20 Hz ends within millimetres of the same drive propagated every sample
+(``tests/test_ins.py``). The measurements, each predicted from the nominal and linearised as
+rows H of ``δz = z_predicted − z_measured``:
 
-- GNSS position of the antenna at lever arm l (FRD): p + C l, so H = [I, 0, [(C l)×], …];
+- GNSS position of the antenna at lever arm l (FRD): p + C l, so H = [I, 0, [(C l)×], …]
+  (the χ² gate tests these three rows only: a fix that passes it gives its velocity rows
+  too, ungated; one that fails gives neither);
 - GNSS velocity of the antenna: v + C (ω × l), H = [0, I, [(C(ω×l))×], 0, C[l×], …];
 - the non-holonomic constraint: no sideways or vertical body velocity, ``(Cᵀ v)_{y,z} = 0``,
   H = Cᵀ[δv] − Cᵀ[v×]ψ rows;
@@ -48,9 +62,9 @@ predicted from the nominal and linearised as rows H of ``δz = z_predicted − z
 
 After an update the error is fed back into the nominal (closed loop) and reset to zero.
 
-Every filter — the error-state EKF, and the Rao-Blackwellised particle filter whose particles
-carry the nominal attitude with one such Kalman filter each — uses these kernels and nothing
-else of the model.
+Every filter — the error-state EKF, and the bank of such closed-loop EKFs resampled on their
+likelihoods (``--filter rbpf``: a Gaussian-sum particle filter, not Rao-Blackwellised — see
+:mod:`pfnav.filters.ins`) — uses these kernels and nothing else of the model.
 """
 
 from __future__ import annotations
@@ -268,7 +282,8 @@ def error_transition(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Φ (n, n) and the diagonal of Q (n,) over ``dt`` [s] about the nominal (``q``, ``vel``,
     ``llh``) with the corrected body rate ``w_b`` [rad/s] and specific force ``f_b`` [m/s²]
-    (see the module notes for F); n = 15 or 21."""
+    (see the module notes for F; the kernel passes a stretch's mean rate and force); n is
+    any of the layouts (15 + scale factors, GNSS error, time offset)."""
     c = q_to_dcm(q)
     lat, h = llh[0], llh[2]
     wie = earth_rate_ned(lat)
@@ -297,6 +312,49 @@ def error_transition(
     phi[V_ + 2, V_ + 0] += wco[1] * dt
     phi[V_ + 2, V_ + 1] += -wco[0] * dt
     phi[V_ + 2, P_ + 2] += 2.0 * g_d / r_geo * dt
+    # the plumb line's north component with height, g_N = −8.08e-9 h sin 2L (δh = −δp_D)
+    phi[V_ + 0, P_ + 2] += 8.08e-9 * math.sin(2.0 * lat) * dt
+    # the frame rates depend on the (erroneous) velocity and position too (Groves §14.2.4):
+    # δω_en = J_v δv + J_p δp and δω_ie = (∂ω_ie/∂L) δp_N/(R_N + h); they enter ψ̇ as +δω_in
+    # and δv̇ as [v×] δω_co (ω_co = 2ω_ie + ω_en). All are ~ v/R ≈ 3e-6 rad/s at 20 m/s.
+    rn_h, re_h = r_n + h, r_e + h
+    tl = math.tan(lat)
+    jv = np.zeros((3, 3))  # ∂ω_en/∂v (columns v_N, v_E, v_D)
+    jv[1, 0] = -1.0 / rn_h
+    jv[0, 1] = 1.0 / re_h
+    jv[2, 1] = -tl / re_h
+    om = math.sqrt(wie[0] ** 2 + wie[2] ** 2)
+    sl, cl = math.sin(lat), math.cos(lat)
+    jp_in = np.zeros((3, 3))  # ∂ω_in/∂p (columns δp_N, δp_E, δp_D; δL = δp_N/(R_N+h), δh = −δp_D)
+    jp_co = np.zeros((3, 3))  # ∂ω_co/∂p
+    den_l = -vel[1] / (re_h * cl * cl)  # ∂ω_en,D/∂L
+    jp_in[0, 0] = -om * sl / rn_h
+    jp_in[2, 0] = (-om * cl + den_l) / rn_h
+    jp_co[0, 0] = -2.0 * om * sl / rn_h
+    jp_co[2, 0] = (-2.0 * om * cl + den_l) / rn_h
+    dh = np.array([-vel[1] / re_h**2, vel[0] / rn_h**2, vel[1] * tl / re_h**2])  # ∂ω_en/∂h
+    for i in range(3):
+        jp_in[i, 2] = -dh[i]
+        jp_co[i, 2] = -dh[i]
+    for i in range(3):
+        for j in range(3):
+            phi[ATT + i, V_ + j] += jv[i, j] * dt
+            phi[ATT + i, P_ + j] += jp_in[i, j] * dt
+            acc_v = 0.0
+            acc_p = 0.0
+            for m in range(3):
+                acc_v += _skew(vel, i, m) * jv[m, j]
+                acc_p += _skew(vel, i, m) * jp_co[m, j]
+            phi[V_ + i, V_ + j] += acc_v * dt
+            phi[V_ + i, P_ + j] += acc_p * dt
+    # δṗ in NED metres over the curved Earth: δṗ_N = δv_N + (v_N δp_D − v_D δp_N)/(R_N + h),
+    # δṗ_E = δv_E + (v_E δp_D − v_D δp_E)/(R_E + h) + tan L (v_E δp_N − v_N δp_E)/(R_N + h)
+    phi[P_ + 0, P_ + 2] += vel[0] / rn_h * dt
+    phi[P_ + 0, P_ + 0] += -vel[2] / rn_h * dt
+    phi[P_ + 1, P_ + 2] += vel[1] / re_h * dt
+    phi[P_ + 1, P_ + 1] += -vel[2] / re_h * dt
+    phi[P_ + 1, P_ + 0] += tl * vel[1] / rn_h * dt
+    phi[P_ + 1, P_ + 1] += -tl * vel[0] / rn_h * dt
     # ψ̇ = −[ω_in×]ψ + C δb_g + C diag(ω) δs_g
     phi[ATT + 0, ATT + 1] += win[2] * dt
     phi[ATT + 0, ATT + 2] += -win[1] * dt
@@ -387,11 +445,17 @@ def scalar_update(
     p: np.ndarray, x: np.ndarray, h: np.ndarray, dz: float, r: float
 ) -> tuple[float, float]:
     """Sequential scalar Kalman update of the error state ``x`` and ``p`` in place with the
-    row ``h``, the measured-minus-… ``dz`` = z_predicted − z_measured and noise variance
-    ``r``. Returns the innovation ``ν = dz − h·x`` and its variance ``s`` (for the weights and
-    the gate). ``P ← P − (P h)(P h)ᵀ/s``, each pair computed once and mirrored, so P stays
-    exactly symmetric (rounding cannot split P[i, j] from P[j, i]); a variance rounding takes
-    below zero is caught and counted where the covariance is next propagated."""
+    row ``h``, ``dz`` = z_predicted − z_measured and noise variance ``r`` (> 0). Returns the
+    innovation ``ν = dz − h·x`` and its variance ``s = hᵀPh + r`` (for the weights and the
+    gate).
+
+    P is updated in the Joseph form ``P ← (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ`` with
+    ``k = P h / s``, evaluated as products in O(n²): ``M = P − k (P h)ᵀ``, ``m = M h``,
+    ``P ← M − m kᵀ + r k kᵀ``, then mirrored (each pair averaged), so P stays exactly
+    symmetric. Unlike ``P − (P h)(P h)ᵀ/s`` — equal in exact arithmetic — the rounding of
+    ``M`` enters the measured direction only multiplied by ``r/s``: a precise measurement of a
+    poorly known state (r ≪ hᵀPh, RTK fixes on a fresh filter) cannot drive a variance
+    negative."""
     n = x.size
     ph = np.zeros(n)
     for i in range(n):
@@ -404,14 +468,115 @@ def scalar_update(
     for i in range(n):
         s += h[i] * ph[i]
         nu -= h[i] * x[i]
+    k = ph / s
     for i in range(n):
-        k = ph[i] / s
-        x[i] += k * nu
+        x[i] += k[i] * nu
+    # M = (I − k hᵀ) P, then m = M h: both kept as computed (not simplified to k r), which is
+    # what makes the product form robust
+    mm = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            mm[i, j] = p[i, j] - k[i] * ph[j]
+    m = np.zeros(n)
+    for j in range(n):
+        hj = h[j]
+        if hj != 0.0:
+            for i in range(n):
+                m[i] += mm[i, j] * hj
+    for i in range(n):
         for j in range(i + 1):
-            v = p[i, j] - k * ph[j]
+            a = mm[i, j] - m[i] * k[j] + r * k[i] * k[j]
+            b = mm[j, i] - m[j] * k[i] + r * k[j] * k[i]
+            v = 0.5 * (a + b)
             p[i, j] = v
             p[j, i] = v
     return nu, s
+
+
+@njit(cache=True)
+def variance_floor(n: int, theta: np.ndarray) -> np.ndarray:
+    """The smallest variance the filter may claim for each of the ``n`` error states, tied
+    to the state's scale: 10⁻⁴ m, m/s for position and velocity, 10⁻⁶ rad for attitude, 10⁻⁴ of
+    the prior σ for the sensor errors and the GNSS error, 10⁻⁶ s for the time offset (each
+    squared). Far below what any fix or constraint can teach (RTK fixes say 1 cm); used only
+    to repair a covariance rounding has made indefinite (:func:`repair_covariance`)."""
+    f = np.empty(n)
+    for i in range(3):
+        f[P_ + i] = 1e-4**2
+        f[V_ + i] = 1e-4**2
+        f[ATT + i] = 1e-6**2
+        f[BA + i] = (1e-4 * theta[TH_BA_SIGMA]) ** 2
+        f[BG + i] = (1e-4 * theta[TH_BG_SIGMA]) ** 2
+        if has_scale_factors(n):
+            f[SA + i] = (1e-4 * theta[TH_SA_SIGMA]) ** 2
+            f[SG + i] = (1e-4 * theta[TH_SG_SIGMA]) ** 2
+    ie = gnss_error_index(n)
+    if ie >= 0:
+        for i in range(3):
+            sig = theta[TH_GNSS_GM_SIGMA] * (theta[TH_GNSS_GM_VFACTOR] if i == 2 else 1.0)
+            f[ie + i] = (1e-4 * sig) ** 2
+    it = time_offset_index(n)
+    if it >= 0:
+        f[it] = 1e-6**2
+    for i in range(n):
+        if not f[i] > 0.0:
+            f[i] = 1e-30  # a state whose prior σ is zero still gets no zero variance
+    return f
+
+
+@njit(cache=True)
+def repair_covariance(p: np.ndarray, floor: np.ndarray, work: np.ndarray) -> int:
+    """Make P (n, n) symmetric and at least ``floor`` in every direction, in place; returns
+    1 if it had to be changed beyond symmetrising, else 0.
+
+    With ``D = diag(floor)`` the test is whether ``D^{-1/2} P D^{-1/2} − I`` is positive
+    semi-definite (a Cholesky factorisation in ``work``, n × n, which fails otherwise): that
+    is ``xᵀPx ≥ xᵀDx`` for every x. If it fails, the scaled matrix's eigenvalues below 2 are
+    raised to 2 and P rebuilt (twice the floor, so that the rebuilt P, rounded, passes the
+    test again): no variance, and no combination of states, is ever claimed better known
+    than its floor (:func:`variance_floor`) — a repaired state is never counted as perfectly
+    known."""
+    n = p.shape[0]
+    for i in range(n):
+        for j in range(i):
+            v = 0.5 * (p[i, j] + p[j, i])
+            p[i, j] = v
+            p[j, i] = v
+    ok = True
+    for i in range(n):
+        if not math.isfinite(p[i, i]):
+            return 0  # a non-finite state is caught and reported by the run, not here
+    for j in range(n):
+        sj = math.sqrt(floor[j])
+        v = p[j, j] / floor[j] - 1.0
+        for m in range(j):
+            v -= work[j, m] * work[j, m]
+        if v <= 0.0:
+            ok = False
+            break
+        d = math.sqrt(v)
+        work[j, j] = d
+        for i in range(j + 1, n):
+            w = p[i, j] / (math.sqrt(floor[i]) * sj)
+            for m in range(j):
+                w -= work[i, m] * work[j, m]
+            work[i, j] = w / d
+    if ok:
+        return 0
+    sc = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            sc[i, j] = p[i, j] / math.sqrt(floor[i] * floor[j])
+    lam, vec = np.linalg.eigh(sc)
+    for a in range(n):
+        lam[a] = max(lam[a], 2.0)
+    rebuilt = (vec * lam) @ vec.T
+    for i in range(n):
+        for j in range(i + 1):
+            v = 0.5 * (rebuilt[i, j] + rebuilt[j, i]) * math.sqrt(floor[i] * floor[j])
+            p[i, j] = v
+            p[j, i] = v
+    return 1
 
 
 @njit(cache=True)
@@ -439,6 +604,7 @@ def gnss_rows(
     theta: np.ndarray,
     aux: np.ndarray,
     dv_back: np.ndarray,
+    acc_back: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rows H (6, n) and ``δz`` (6,) of a GNSS fix taken ``lag`` seconds before the nominal's
     time, with the navigator's extras ``aux`` (GNSS error estimate, IMU time offset [s]):
@@ -446,8 +612,10 @@ def gnss_rows(
     vehicle's ``lag`` + ``theta[TH_GNSS_VEL_LAG]`` seconds before the nominal's time (a
     receiver reports the velocity of the epoch before): ``dv_back`` is how much the nominal's
     velocity has changed since then (NED m/s; the kernel keeps its recent increments), and
-    the error is taken as the same then as now (it moves slowly). ``fix_vel`` NaN: the
-    velocity rows are left zero and ``δz`` NaN there."""
+    the error is taken as the same then as now (it moves slowly). With the IMU time offset τ
+    the state is the vehicle's τ later still, so the velocity is taken back a further τ with
+    the nominal's acceleration ``acc_back`` then (NED m/s²): ``− a τ``, and its δτ row −a.
+    ``fix_vel`` NaN: the velocity rows are left zero and ``δz`` NaN there."""
     c = q_to_dcm(q)
     lever = theta[TH_LEVER : TH_LEVER + 3]
     cl = c @ lever
@@ -475,8 +643,10 @@ def gnss_rows(
         if ie >= 0:
             dz[i] += aux[AUX_E + i]
             hmat[i, ie + i] = 1.0
-        dz[3 + i] = vel[i] - dv_back[i] + cwl[i] - fix_vel[i]
+        dz[3 + i] = vel[i] - dv_back[i] - acc_back[i] * tau + cwl[i] - fix_vel[i]
         hmat[3 + i, V_ + i] = 1.0
+        if it >= 0:
+            hmat[3 + i, it] = -acc_back[i]
     # δ(C l) = [(C l)×] ψ
     _skew_into(hmat, 0, ATT, cl)
     _skew_into(hmat, 3, ATT, cwl)

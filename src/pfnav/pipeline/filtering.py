@@ -34,7 +34,7 @@ from pfnav.filters.particle_smoother import heaviest_lines
 from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
 from pfnav.filters.sequential import FilterResult, SequentialFilter, initial_guess
 from pfnav.io.tables import InputError
-from pfnav.models.along_track import GS_RELEASES, AlongTrackModel
+from pfnav.models.along_track import GS_REJECTED, GS_RELEASES, AlongTrackModel
 from pfnav.pipeline.resources import check_along_track, check_strapdown
 from pfnav.pipeline.start_strapdown import InsStart, start_ins
 from pfnav.pipeline.types import Fixes3D, FusionRun, InsSolution
@@ -152,6 +152,9 @@ def filter_along_track(
         "gnss_gated": int(res.gated),
         "ukf_negative_pivots": int(res.negative_pivots),
         "gnss_outlier_releases": int(filt.gnss_state[GS_RELEASES]),
+        # fixes rejected against the filter's prediction: gated (EKF/UKF), gross or read as
+        # outliers (PF); none of them moved the estimate
+        "gnss_rejected": int(res.gated + filt.gnss_state[GS_REJECTED]),
         "reseeds": list(getattr(filt, "reseeds", [])),
         # no standstill needed: the prior is centred on the first fixes, moving or not
         "start": {
@@ -227,13 +230,16 @@ def _kernel_call(s: InsStart, rec: tuple, lines: tuple, counter: np.ndarray) -> 
 
 
 def filter_ins(
-    s: InsStart, smooth: bool = False, jitters: tuple[np.ndarray, np.ndarray] | None = None
+    s: InsStart,
+    smooth: bool = False,
+    jitters: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> InsSolution:
     """The 3-D kernel from its start; a navigator whose state turns non-finite stops the run
     with the time (:class:`pfnav.filters.particle.FilterDegeneracyError`). ``smooth``:
     ``InsSolution.smoothed``, the smoothed solution at the same times — the EKF's RTS, the
-    RBPF's the RTS along its heaviest ancestral lines (:func:`_smoothed_rbpf`). ``jitters``
-    (IMU samples, heading jitters [rad]): a one-navigator replay of such a line."""
+    EKF bank's (``rbpf``) the RTS along its heaviest ancestral lines
+    (:func:`_smoothed_rbpf`). ``jitters`` (IMU samples, heading jitters [rad], the variances
+    they added [rad²]): a one-navigator replay of such a line."""
     n_p = s.q.shape[0]
     n = s.p0.shape[1]
     if smooth and jitters is None:  # the smoother's records, on the log's own size
@@ -241,11 +247,11 @@ def filter_ins(
     start = _copy_start(s) if smooth and n_p > 1 else None
     cap = _propagations(s) + 1 if smooth and n_p == 1 else 0
     rec = smoother_records(cap, n)
-    jk, jd = jitters if jitters is not None else (None, None)
-    lines = line_records(s.fixes.t.size if start is not None else 0, n_p, jk, jd)
-    label = "3-D EKF" if n_p == 1 else f"3-D RBPF, {n_p} navigators"
+    jk, jd, jv = jitters if jitters is not None else (None, None, None)
+    lines = line_records(s.fixes.t.size if start is not None else 0, n_p, jk, jd, jv)
+    label = "3-D EKF" if n_p == 1 else f"3-D EKF bank (rbpf), {n_p} navigators"
     res = _kernel(s, rec, lines, label)
-    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau = res
+    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau, cov_ne = res
     if counts[COUNT_NONFINITE] >= 0:
         k_bad = int(counts[COUNT_NONFINITE])
         raise FilterDegeneracyError(
@@ -263,7 +269,19 @@ def filter_ins(
     info = {**s.info, "time_offset_s": float(tau[-1]) if s.time_offset_state else None}
     offset = tau if s.time_offset_state else None
     sol = InsSolution(
-        s.t[idx], llh, vel, rpy, ba, bg, sd_out, ess, kernel_counts, s.k0, info, offset
+        s.t[idx],
+        llh,
+        vel,
+        rpy,
+        ba,
+        bg,
+        sd_out,
+        ess,
+        kernel_counts,
+        s.k0,
+        info,
+        offset,
+        cov_ne=cov_ne,
     )
     if smooth and n_p == 1:
         m = int(rec[5][0])
@@ -287,6 +305,7 @@ def line_start(start: InsStart, lines: tuple, final: int) -> tuple:
     heading jitters it met: traced back through the resamplings ``lines`` recorded."""
     n_res = int(lines[5][0])
     res_k, anc, dpsi = lines[2][:n_res], lines[3][:n_res], lines[4][:n_res]
+    var = lines[7][:n_res]
     jit = np.empty(n_res)
     cur = final
     for r in range(n_res - 1, -1, -1):  # per resampling, not per sample
@@ -302,7 +321,7 @@ def line_start(start: InsStart, lines: tuple, final: int) -> tuple:
         log_w=np.zeros(1),
         rng=np.random.default_rng(0),  # unused: one navigator never resamples
     )
-    return one, (res_k.copy(), jit)
+    return one, (res_k.copy(), jit, var.copy())
 
 
 def _smoothed_rbpf(
@@ -313,13 +332,15 @@ def _smoothed_rbpf(
     max_lines: int = 16,
     weight_share: float = 0.999,
 ) -> InsSolution:
-    """The 3-D RBPF's smoother: the RTS smoother run along its heaviest surviving ancestral
-    lines, mixed by their final weights. A navigator's only randomness is its initial heading
-    and the heading jitters of the resamplings it came through; given those its error-state
-    filter is deterministic, so each line is replayed as one navigator (the jitters applied
-    where it met them, each recorded as a correction its nominal took) and smoothed as the
-    EKF is. The lines holding ``weight_share`` of the final weight are used, at most
-    ``max_lines`` (their weights renormalised)."""
+    """The 3-D EKF bank's (``rbpf``) smoother: the RTS smoother run along its heaviest
+    surviving ancestral lines, mixed by their final weights. A navigator's only randomness is
+    its initial heading and the heading jitters of the resamplings it came through; given
+    those its error-state filter is deterministic, so each line is replayed as one navigator
+    (the jitters applied where it met them, each recorded as a correction its nominal took,
+    its variance added to the heading's as the bank did; the RTS pass takes that addition as
+    part of the filtered covariance at the next node) and smoothed as the EKF is. The lines
+    holding ``weight_share`` of the final weight are used, at most ``max_lines`` (their
+    weights renormalised)."""
     finals, w_line = heaviest_lines(log_w, max_lines, weight_share)
     sols = []
     with progress.task("smoothing the heaviest lines", len(finals), "lines") as done:
@@ -362,6 +383,10 @@ def _mixture(fwd: InsSolution, sols: list[InsSolution], w: np.ndarray) -> InsSol
     )
     std = np.sqrt(sum(wi * sol.std**2 for wi, sol in zip(w, sols, strict=True)))
     std[:, :15] = np.sqrt(var)
+    cov_ne = sum(
+        wi * (sol.cov_ne + (x[:, 0] - mean[:, 0]) * (x[:, 1] - mean[:, 1]))
+        for wi, x, sol in zip(w, parts, sols, strict=True)
+    )
     llh = np.column_stack([
         ref.llh[:, 0] + mean[:, 0] / (r_n + h0),
         ref.llh[:, 1] + mean[:, 1] / ((r_e + h0) * np.cos(ref.llh[:, 0])),
@@ -377,6 +402,7 @@ def _mixture(fwd: InsSolution, sols: list[InsSolution], w: np.ndarray) -> InsSol
         bias_gyro=mean[:, 12:15],
         std=std,
         ess=np.ones(fwd.t.size),
+        cov_ne=cov_ne,
         smoothed=None,
     )
 
@@ -396,21 +422,26 @@ def _smoothed_ins(fwd: InsSolution, idx: np.ndarray, rec: list, p_end: np.ndarra
     rec_p, rec_phi, rec_qd, rec_du, rec_k = rec
     n_rec, n = rec_qd.shape
     before, var_before, pre = (np.empty((n_rec, n)) for _ in range(3))
-    ins_rts_backward(rec_p, rec_phi, rec_qd, rec_du, p_end, before, var_before, pre)
+    cne_before = np.empty(n_rec)
+    ins_rts_backward(rec_p, rec_phi, rec_qd, rec_du, p_end, before, var_before, pre, cne_before)
     # after propagation i's updates: the node before propagation i + 1 (the last: the end)
     post = np.vstack([before[1:], np.zeros((1, n))])
     var_post = np.vstack([var_before[1:], np.diag(p_end)[None, :]])
+    cne_post = np.append(cne_before[1:], p_end[0, 1])
     i = np.searchsorted(rec_k, idx, side="right") - 1
     e = np.empty((idx.size, n))
     var = np.empty((idx.size, n))
     first = i < 0  # the start, before any propagation
-    e[first], var[first] = before[0], var_before[0]
+    cne = np.empty(idx.size)
+    e[first], var[first], cne[first] = before[0], var_before[0], cne_before[0]
     j = np.clip(i, 0, n_rec - 1)
     nxt = np.minimum(j + 1, n_rec - 1)
     span = np.maximum(rec_k[nxt] - rec_k[j], 1)
     w = np.where(nxt > j, (idx - rec_k[j]) / span, 0.0)[:, None]
     e[~first] = (post[j] + w * (pre[nxt] - post[j]))[~first]
     var[~first] = (var_post[j] + w * (var_post[nxt] - var_post[j]))[~first]
+    w1 = w[:, 0]
+    cne[~first] = (cne_post[j] + w1 * (cne_post[nxt] - cne_post[j]))[~first]
     # truth = estimate − error, as the filter feeds its own estimates back
     llh = fwd.llh.copy()
     r_n, r_e = radii_array(llh[:, 0])
@@ -429,6 +460,7 @@ def _smoothed_ins(fwd: InsSolution, idx: np.ndarray, rec: list, p_end: np.ndarra
         bias_gyro=fwd.bias_gyro - e[:, 12:15],
         std=std,
         ess=np.ones(idx.size),
+        cov_ne=cne,
     )
 
 

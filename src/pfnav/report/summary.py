@@ -25,7 +25,9 @@ def num(v, spec: str = ".3f", unit: str = "") -> str:
 
 def _filter_row(summary: dict) -> tuple[str, str]:
     if summary.get("model") == "strapdown":
-        return "filter", f"{summary['filter']} ({summary['particles']} navigator(s))"
+        what = summary.get("filter_description")  # what the name means (rbpf: an EKF bank)
+        head = f"{summary['filter']} ({summary['particles']} navigator(s))"
+        return "filter", f"{head}: {what}" if what else head
     s = summary["settings"]["filter"]
     if s["method"] in ("pf", "rbpf"):
         return f"{s['method']}: particles / proposal", f"{s['particles']} / {s['proposal']}"
@@ -66,6 +68,11 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
         if key in summary.get("smoothed", {}):
             value = num(summary["smoothed"][key])
             rows.append((f"{label.format(kind=kind)}, smoothed{unit}", value))
+    if summary.get("gnss_rejected"):
+        text = f"{summary['gnss_rejected']}"
+        if summary.get("gnss_outlier_releases"):
+            text += f" (lockout released {summary['gnss_outlier_releases']}×)"
+        rows.append(("GNSS fixes rejected against the prediction", text))
     for o in summary.get("outages", []):
         rows.append((f"outage {o['start_s']:g}+{o['length_s']:g} s", outage_text(o)))
     return rows
