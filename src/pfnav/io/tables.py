@@ -196,7 +196,8 @@ def read_truth(path: str | Path) -> Table:
         path,
         ("t", "d"),
         optional=("v", "a", "b", "S"),
-        limits={"d": MAX_DISTANCE_M, "v": 1.0e4, "a": MAX_ACC_M_S2},
+        # and a bias beyond 100 g, a scale factor beyond ±1000 %
+        limits={"d": MAX_DISTANCE_M, "v": 1.0e4, "a": MAX_ACC_M_S2, "b": MAX_ACC_M_S2, "S": 10.0},
     )
 
 
