@@ -50,9 +50,25 @@ class OneErrorPath(TyperGroup):
     never a traceback (``PFNAV_TRACEBACK=1`` shows a bug's)."""
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        import warnings
+
         from pfnav.io.outdir import set_command_line
 
         set_command_line(sys.argv[1:] if args is None else args)
+        # numpy's warnings (an overflow on the way to a refusal) are held back: an error is
+        # its one line alone; a run that ends well shows them after its work
+        with warnings.catch_warnings(record=True) as held:
+            warnings.simplefilter("always")
+            rv = self._main_once(args, prog_name, complete_var, **extra)
+        if rv == 0 or os.environ.get("PFNAV_TRACEBACK"):
+            for w in held:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        code = rv if isinstance(rv, int) else 0
+        if standalone_mode:
+            sys.exit(code)
+        return code
+
+    def _main_once(self, args, prog_name, complete_var, **extra) -> int:
         try:
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except typer.Abort:
@@ -72,10 +88,7 @@ class OneErrorPath(TyperGroup):
                 f"internal error, not your input's fault ({type(e).__name__}: {e}); "
                 "PFNAV_TRACEBACK=1 shows where"
             )
-        code = rv if isinstance(rv, int) else 0
-        if standalone_mode:
-            sys.exit(code)
-        return code
+        return rv if isinstance(rv, int) else 0
 
 
 app = typer.Typer(
@@ -238,8 +251,14 @@ def run(
     outage: Annotated[
         list[str] | None, typer.Option(help="START:LENGTH [s] from the first fix; repeatable")
     ] = None,
-    seed: Annotated[int | None, typer.Option(help="seed of the filter")] = None,
-    proposal: Annotated[str | None, typer.Option(help="optimal | prior")] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(
+            help="seed of the particle filters (pf, rbpf) and of --gnss-degrade's noise; "
+            "with ekf/ukf only together with --gnss-degrade"
+        ),
+    ] = None,
+    proposal: Annotated[str | None, typer.Option(help="the pf's proposal: optimal | prior")] = None,
     filter_: Annotated[
         str | None,
         typer.Option(
@@ -273,11 +292,15 @@ def run(
     ] = None,
     from_s: Annotated[
         float | None,
-        typer.Option("--from", help="cut the logs: start this many s after the first fix"),
+        typer.Option(
+            "--from",
+            help="cut the logs: start this many s after the first IMU sample (as in pfnav "
+            "allan; --outage counts from the first fix)",
+        ),
     ] = None,
     to_s: Annotated[
         float | None,
-        typer.Option("--to", help="cut the logs: end this many s after the first fix"),
+        typer.Option("--to", help="cut the logs: end this many s after the first IMU sample"),
     ] = None,
     model: Annotated[
         str,
@@ -345,6 +368,15 @@ def run(
             GnssDegrade.parse(gnss_degrade, cfg.filter.seed),
             smooth,
             only_1d,
+            tuple(
+                name
+                for name, v in (
+                    ("--particles", particles),
+                    ("--seed", seed),
+                    ("--proposal", proposal),
+                )
+                if v is not None
+            ),
         )
         with progress.showing(not quiet):
             sol = run_pipeline(cfg, req, out, draw_solution if figures else None, report)
@@ -504,10 +536,12 @@ def allan_cmd(
         str | None, typer.Option(help="auto | csv-timetag | generic-csv | xsens | ubx-esf")
     ] = None,
     from_s: Annotated[
-        float | None, typer.Option("--from", help="start, s after the first sample")
+        float | None,
+        typer.Option("--from", help="start this many s after the first IMU sample (as in run)"),
     ] = None,
     to_s: Annotated[
-        float | None, typer.Option("--to", help="end, s after the first sample")
+        float | None,
+        typer.Option("--to", help="end this many s after the first IMU sample (as in run)"),
     ] = None,
     min_standstill: Annotated[
         float, typer.Option(help="the least standstill to fit [s] (without --from/--to)")
