@@ -20,9 +20,13 @@ filters read road grade and turns into S and, once there, amplify it: on drive07
 −0.9 unconstrained; clipping S alone left the bias holding what S had absorbed (RMSE 13.6 m,
 2.6× the RBPF's); the projection gives 5.8 m, 1.11×.
 
-GNSS updates are linear; with ``gate > 0`` a fix whose normalised innovation squared exceeds
-``gate`` is rejected and counted (the Kalman filters' answer to GNSS outliers, where the
-particle filter uses a heavy-tailed likelihood).
+GNSS updates are linear. A gross fix (its normalised innovation squared alone above the
+divergence monitor's limit, 35.9 ≈ 6σ by default) is rejected and counted, and a run of
+``GROSS_CONFIRM`` of them on one track re-initialises the position on that track
+(:func:`kalman_reseed`, listed in ``reseeds``): the rule of every 1-D filter,
+:func:`pfnav.models.along_track.judge_fix`. With ``gate > 0`` a fix whose normalised
+innovation squared exceeds ``gate`` is rejected and counted besides (the Kalman filters' older
+answer to GNSS outliers, where the particle filters use a heavy-tailed likelihood).
 The EKF's covariance updates (GNSS fixes, and the accelerometer's linearised row) use the
 Joseph form ``(I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ`` (:func:`kf_scalar_update`), which stays
 symmetric and positive semi-definite with the accelerometer's tiny noise at 100 Hz. The UKF's
@@ -39,23 +43,82 @@ from numba import njit
 
 from pfnav.filters.sequential import FilterResult, SequentialFilter, StepPlan
 from pfnav.models.along_track import (
+    FIX_REJECTED,
+    FIX_RELEASED,
+    GROSS_CONFIRM,
+    GS_RESEEDS,
+    GS_RUN_SUMS,
     N_STATES,
+    TH_GNSS_GM_SIGMA,
+    TH_PRIOR_V_SIGMA,
     TH_S_MAX,
     TH_S_MIN,
     A,
     AlongTrackModel,
     B,
+    D,
     S,
+    V,
     acc_jacobian_row,
     acc_mean,
     gnss_error_step,
     gnss_jacobian_row,
+    judge_fix,
     kalman_transition,
 )
 
 E = 5  # the GNSS Gauss–Markov error in the Kalman state
 N_KF = 6
 KINDS = ("ekf", "ukf")
+# the reason a re-seed by a run of gross fixes is listed under (as the particle filter's)
+GROSS_REASON = f"{GROSS_CONFIRM} gross fixes in a row on one track"
+
+
+def gross_nis_limit(monitor_fixes: int = 5, false_alarm: float = 1e-6) -> float:
+    """The NIS above which one fix is gross: the divergence monitor's limit, the χ² point
+    of ``monitor_fixes`` degrees of freedom exceeded with probability ``false_alarm`` (the
+    particle filter's, :class:`~pfnav.filters.particle.ParticleFilter`); ``inf`` (no fix is
+    gross) with the monitor off."""
+    from scipy.stats import chi2
+
+    return float(chi2.isf(false_alarm, monitor_fixes)) if monitor_fixes else math.inf
+
+
+@njit(cache=True)
+def kalman_reseed(x: np.ndarray, p: np.ndarray, tau: float, z: float, r: float, theta) -> None:
+    """Re-initialise a lost filter's position on a fix, in place (the release of a run of
+    gross fixes on one track): the GNSS error restarted from its prior (mean 0, σ the
+    Gauss–Markov part's), the velocity's variance widened to at least the prior's (its
+    covariances dropped: the track the filter followed is in doubt), and the position taken
+    from the fix alone, d = z − τ·v − ½τ²·a − e − w with w ~ N(0, ``r``) the fix's white
+    error [m²] — exactly the posterior of a flat prior on d given this fix (the fix is used
+    up: it is not applied again). The other states (acceleration, the sensor's errors) keep
+    what the accelerometer taught them."""
+    n = x.size
+    var_v = max(p[V, V], theta[TH_PRIOR_V_SIGMA] ** 2)
+    for m in range(n):
+        for row in (D, V, E):
+            p[row, m] = 0.0
+            p[m, row] = 0.0
+    p[V, V] = var_v
+    p[E, E] = theta[TH_GNSS_GM_SIGMA] ** 2
+    x[E] = 0.0
+    g = np.zeros(n)  # d = z + g·x − w
+    g[V] = -tau
+    g[A] = -0.5 * tau * tau
+    g[E] = -1.0
+    d = z
+    for m in range(n):
+        d += g[m] * x[m]
+    x[D] = d
+    pg = p @ g
+    var_d = r
+    for m in range(n):
+        var_d += g[m] * pg[m]
+    for m in range(n):
+        p[D, m] = pg[m]
+        p[m, D] = pg[m]
+    p[D, D] = var_d
 
 
 @njit(cache=True)
@@ -260,7 +323,9 @@ def rts_backward(
     smoothed state before prediction i is x⁺ + C (xˢ − x⁻), its covariance P⁺ + C (Pˢ − P⁻) Cᵀ,
     C = P⁺ Fᵀ (P⁻)⁺ (a pseudo-inverse: a state held fixed has no variance), where xˢ, Pˢ are
     the smoothed state after it — the one before the next prediction, the updates between
-    them changing no time. Fills ``sm_x`` and ``sm_var`` (the diagonal) per record."""
+    them changing no time. Fills ``sm_x`` and ``sm_var`` (the diagonal) per record. A re-seed
+    (record kind 2) cuts the chain: the filter threw its past away there, so nothing after it
+    informs the states before it (their smoothed state starts from the filtered one)."""
     n = x_end.size
     xs = x_end.copy()
     ps = p_end.copy()
@@ -269,6 +334,13 @@ def rts_backward(
     for i in range(rec_x.shape[0] - 1, -1, -1):
         xp = rec_x[i]
         pp = rec_p[i]
+        if rec_par[i, 0] == 2.0:
+            xs = xp.copy()
+            ps = pp.copy()
+            sm_x[i] = xs
+            for j in range(n):
+                sm_var[i, j] = max(ps[j, j], 0.0)
+            continue
         prediction_matrices(xp, rec_par[i], theta, f, q)
         x_minus = f @ xp
         p_minus = f @ pp @ f.T + q
@@ -293,6 +365,7 @@ def kalman_steps(
     gate: float,
     gate_release: int,
     gate_run: np.ndarray,
+    gross_limit: float,
     out_mean: np.ndarray,
     out_std: np.ndarray,
     flags: np.ndarray,
@@ -303,12 +376,19 @@ def kalman_steps(
     rec_n: np.ndarray,
     s_path: np.ndarray,
     fix_take: np.ndarray,
+    out_reseed: np.ndarray,
 ) -> int:
     """Run an EKF (or UKF) over K prepared steps; returns the number of gated fixes.
 
     After ``gate_release`` fixes in a row have been rejected the next is taken whatever its
     innovation (``gate_run[0]`` carries the count between calls): a filter that has drifted
     away would otherwise reject every good fix for ever.
+
+    Gross fixes (:func:`pfnav.models.along_track.judge_fix` with ``gross_limit``): rejected
+    and counted in ``gnss_state``; the last of a run on one track re-initialises the position
+    on it (:func:`kalman_reseed`, recorded as a prediction of kind 2 that the smoother does
+    not cross), counted in ``gnss_state[GS_RESEEDS]``; ``out_reseed[k]`` gets the run's NIS
+    sum, negated (NaN: no re-seed in step k).
 
     For the smoother (``rec_x`` with rows; none: no recording) every prediction is recorded
     as it starts: the filtered state and covariance before it, what it was (``rec_par``: 0 and
@@ -318,9 +398,11 @@ def kalman_steps(
     ``s_path`` (K values, or none): the scale factor is not estimated but given, step by step
     — the Kalman filter an RBPF particle carries along its ancestral line (S known from
     each motion on, :mod:`pfnav.filters.rbpf`), which the RBPF's smoother re-runs.
-    ``fix_take`` (a flag per fix of the block, or none: every fix): with it, a fix flagged
-    False moves the GNSS error to its time but updates nothing — the line's particle read
-    it as an outlier under the mixture likelihood and left its Kalman filter alone."""
+    ``fix_take`` (a verdict per fix of the block, ``FIX_*`` of the model, or none: the filter
+    judges itself): with it, the filter does what it is told, not what it would judge — a
+    fix ``FIX_REJECTED`` moves the GNSS error to its time but updates nothing (the line's
+    particle read it as an outlier, or the cloud as gross), one ``FIX_RELEASED`` re-seeds
+    the filter on itself (:func:`kalman_reseed`), as the line's particle was."""
     dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
     record = rec_x.shape[0] > 0
 
@@ -336,7 +418,8 @@ def kalman_steps(
                     _record(x, p, 0.0, be, qe, k, rec_x, rec_p, rec_par, rec_step, rec_n)
                 gnss_error_predict(x, p, be, qe)
             gnss_state[0] = fix_t[j]
-            if fix_take.size > 0 and not fix_take[j]:
+            told = fix_take.size > 0
+            if told and fix_take[j] == FIX_REJECTED:
                 continue
             gnss_jacobian_row(fix_tau[j], h)
             h[E] = 1.0
@@ -346,6 +429,21 @@ def kalman_steps(
                 nu -= h[a_] * x[a_]
                 for b_ in range(N_KF):
                     s_nu += h[a_] * p[a_, b_] * h[b_]
+            if told:
+                verdict = fix_take[j]
+            else:
+                verdict = judge_fix(gnss_state, fix_t[j], nu, s_nu, False, 1.0, gross_limit, 0)[0]
+            if verdict == FIX_REJECTED:
+                continue
+            if verdict == FIX_RELEASED:
+                if record:
+                    _record(x, p, 2.0, 0.0, 0.0, k, rec_x, rec_p, rec_par, rec_step, rec_n)
+                kalman_reseed(x, p, fix_tau[j], fix_z[j], fix_var[j], theta)
+                if not told:
+                    gnss_state[GS_RESEEDS] += 1.0
+                    out_reseed[k] = -gnss_state[GS_RUN_SUMS + 5]
+                gate_run[0] = 0
+                continue
             if gate > 0.0 and nu * nu / s_nu > gate and gate_run[0] < gate_release:
                 gated += 1
                 gate_run[0] += 1
@@ -378,6 +476,15 @@ def kalman_steps(
     return gated
 
 
+def gross_reseeds(t: np.ndarray, reseed_nis: np.ndarray, reason: str) -> list[dict]:
+    """The ``reseeds`` entries of a block: a step's time [s] where ``reseed_nis`` (the run's
+    NIS sum, negated) is finite, with ``reason``."""
+    return [
+        {"t_s": float(t[i]), "reason": reason, "nis_sum": float(abs(reseed_nis[i]))}
+        for i in np.flatnonzero(np.isfinite(reseed_nis))
+    ]
+
+
 class KalmanFilter(SequentialFilter):
     """EKF or UKF on the along-track model, online or in blocks.
 
@@ -391,6 +498,15 @@ class KalmanFilter(SequentialFilter):
         Take a fix whatever its innovation after this many rejections in a row.
     d0, v0 : float
         Prior means of position and velocity where the model's prior leaves them to the data.
+    gross_limit : float, optional
+        The NIS above which one fix is gross (:func:`gross_nis_limit`; default: that of the
+        default divergence monitor, 35.9; ``inf``: none is).
+
+    Attributes
+    ----------
+    reseeds : list of dict
+        The re-seeds by runs of gross fixes so far: time (s), reason and the run's NIS sum
+        (the particle filter's layout).
     """
 
     def __init__(
@@ -402,6 +518,7 @@ class KalmanFilter(SequentialFilter):
         v0: float | None = None,
         gate_release: int = 8,
         smooth: bool = False,
+        gross_limit: float | None = None,
     ) -> None:
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
@@ -410,6 +527,8 @@ class KalmanFilter(SequentialFilter):
         self.gate = float(gate)
         self.gate_release = int(gate_release)
         self._gate_run = np.zeros(1, dtype=np.int64)
+        self.gross_limit = gross_nis_limit() if gross_limit is None else float(gross_limit)
+        self.reseeds: list[dict] = []
         self._flags = np.zeros(1, dtype=np.int64)  # the UKF's negative pivots
         mean, cov = model.prior_mean_cov(self.d_mean, self.v_mean)
         self.x = np.zeros(N_KF)
@@ -439,6 +558,7 @@ class KalmanFilter(SequentialFilter):
             np.empty(cap, dtype=np.int64),
             np.zeros(1, dtype=np.int64),
         )
+        reseed_nis = np.full(k, np.nan)
         gated = kalman_steps(
             self.x,
             self.p,
@@ -449,6 +569,7 @@ class KalmanFilter(SequentialFilter):
             self.gate,
             self.gate_release,
             self._gate_run,
+            self.gross_limit,
             mean,
             std,
             self._flags,
@@ -456,10 +577,12 @@ class KalmanFilter(SequentialFilter):
             np.empty(0)
             if self.s_path is None
             else np.ascontiguousarray(self.s_path[self._n_out : self._n_out + k]),
-            np.empty(0, dtype=np.bool_)
+            np.empty(0, dtype=np.int8)
             if self.fix_take is None
             else np.ascontiguousarray(self.fix_take[self._n_fix : self._n_fix + plan.fix_t.size]),
+            reseed_nis,
         )
+        self.reseeds.extend(gross_reseeds(plan.t, reseed_nis, GROSS_REASON))
         self._n_fix += plan.fix_t.size
         if self.smooth:
             n = int(rec[4][0])

@@ -17,6 +17,16 @@ two-component mixture, and its Kalman filter, whose posterior would be a two-com
 mixture too, is collapsed onto the likelier component: a fix the particle reads as an outlier
 (inlier probability < 1/2) leaves its Kalman filter alone. The smoother replays each line's
 filter with the same decisions (recorded on the replay), so it smooths the filter that ran.
+
+Gross fixes and the lockout, by the rule of every 1-D filter
+(:func:`pfnav.models.along_track.judge_fix`) on the cloud's prediction of the fix (its
+weighted mean innovation; variance: the mean of the particles' innovation variances plus
+their innovations' spread): without the mixture a gross fix (NIS above the divergence
+monitor's limit) moves no particle's filter and no weight; a run of rejected fixes on one
+track (``GROSS_CONFIRM`` gross; more than ``outlier_release`` read by the cloud as outliers
+under the mixture) re-initialises every particle's position on the fix
+(:func:`pfnav.filters.kalman.kalman_reseed`), listed in ``reseeds``. The smoother's lines
+replay both (``fix_take``).
 """
 
 from __future__ import annotations
@@ -26,7 +36,17 @@ import math
 import numpy as np
 from numba import njit
 
-from pfnav.filters.kalman import N_KF, E, gnss_error_predict, kf_predict, kf_scalar_update
+from pfnav.filters.kalman import (
+    GROSS_REASON,
+    N_KF,
+    E,
+    gnss_error_predict,
+    gross_nis_limit,
+    gross_reseeds,
+    kalman_reseed,
+    kf_predict,
+    kf_scalar_update,
+)
 from pfnav.filters.particle import (
     FilterDegeneracyError,
     ParticleFilterSettings,
@@ -36,7 +56,13 @@ from pfnav.filters.particle_smoother import heaviest_lines
 from pfnav.filters.resampling import RESAMPLER_CODES, resample_and_roughen
 from pfnav.filters.sequential import FilterResult, SequentialFilter, StepPlan
 from pfnav.models.along_track import (
+    FIX_REJECTED,
+    FIX_RELEASED,
+    FIX_TAKEN,
+    GS_RESEEDS,
+    GS_RUN_SUMS,
     N_STATES,
+    TH_OUTLIER_P,
     A,
     AlongTrackModel,
     B,
@@ -46,6 +72,7 @@ from pfnav.models.along_track import (
     gnss_error_step,
     gnss_jacobian_row,
     gnss_mixture,
+    judge_fix,
     kalman_transition,
     step_coefficients,
 )
@@ -79,6 +106,9 @@ def rbpf_steps(
     rough_k: float,
     kernel: int,
     shrink_a: float,
+    gross_limit: float,
+    outlier_release: int,
+    out_reseed: np.ndarray,
     out_mean: np.ndarray,
     out_std: np.ndarray,
     out_ess: np.ndarray,
@@ -102,8 +132,11 @@ def rbpf_steps(
     For the smoother: ``res_slot`` (K, or none) gets each step's resampling slot (−1: none)
     and ``res_idx[slot]`` its ancestors (``res_n[0]`` counts them); on the replay,
     ``watch_s[k, m]`` (or none) gets the scale factor of particle ``watch_idx[k, m]`` after
-    step k — the S path of an ancestral line — and ``watch_take[j, m]`` whether that
-    particle's Kalman filter took fix j (False: read as an outlier). ``kernel`` and
+    step k — the S path of an ancestral line — and ``watch_take[j, m]`` what that
+    particle's Kalman filter did with fix j (``FIX_TAKEN``; ``FIX_REJECTED``: read as an
+    outlier by it, or gross by the cloud; ``FIX_RELEASED``: re-seeded on it). ``gross_limit``
+    and ``outlier_release``: the gross-fix rule's (:func:`judge_fix`); ``out_reseed[k]`` the
+    NIS sum, negated, of a run that re-seeded in step k (else left). ``kernel`` and
     ``shrink_a``: the roughening of ``S``
     (:meth:`~pfnav.filters.particle.ParticleFilterSettings.roughening_kernel`)."""
     dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
@@ -113,47 +146,81 @@ def rbpf_steps(
     q = np.zeros((N_KF, N_KF))
     h = np.zeros(N_KF)
     w = np.empty(n)
+    inc = np.empty(n)
+    nu_i = np.empty(n)
+    s_i = np.empty(n)
+    ll_i = np.empty(n)
+    pin_i = np.empty(n)
+    heavy = theta[TH_OUTLIER_P] > 0.0
     n_snap = snap_steps.size
     n_watch = watch_s.shape[1] if watch_s.shape[0] > 0 else 0
     rough_cols = np.array([S], dtype=np.int64)
-    s_i = 0
+    snap_i = 0
     for k in range(dt.size):
         lo = fix_lo[k]
         hi = fix_hi[k]
-        # the GNSS error's step between fixes is the same for every particle
-        n_fix = hi - lo
-        be = np.ones(n_fix)
-        qe = np.zeros(n_fix)
-        first_fix = np.zeros(n_fix, dtype=np.bool_)
-        for j in range(n_fix):
-            if np.isfinite(gnss_state[0]):
-                be[j], qe[j] = gnss_error_step(fix_t[lo + j] - gnss_state[0], theta)
-            else:
-                first_fix[j] = True
-            gnss_state[0] = fix_t[lo + j]
+        inc[:] = 0.0
+        for jj in range(lo, hi):
+            # the GNSS error's step to the fix is the same for every particle
+            first_fix = not np.isfinite(gnss_state[0])
+            be, qe = 1.0, 0.0
+            if not first_fix:
+                be, qe = gnss_error_step(fix_t[jj] - gnss_state[0], theta)
+            gnss_state[0] = fix_t[jj]
+            gnss_jacobian_row(fix_tau[jj], h)
+            h[E] = 1.0
+            # every particle's prediction of the fix, then the cloud's (its weights'
+            # mixture: mean innovation, variance with the innovations' spread)
+            w_max = logw.max()
+            w_sum = nu_bar = nu_sq = s_bar = p_cloud = 0.0
+            for i in range(n):
+                xi = x[i]
+                pi = p[i]
+                if not first_fix:
+                    gnss_error_predict(xi, pi, be, qe)
+                nu = fix_z[jj]
+                for m in range(N_KF):
+                    nu -= h[m] * xi[m]
+                nu_i[i] = nu
+                s_i[i] = _innovation_var(pi, h, fix_var[jj])
+                ll_i[i], pin_i[i] = gnss_mixture(nu, s_i[i], theta)
+                wi = math.exp(logw[i] - w_max)
+                w_sum += wi
+                nu_bar += wi * nu
+                nu_sq += wi * nu * nu
+                s_bar += wi * s_i[i]
+                p_cloud += wi * pin_i[i]
+            nu_bar /= w_sum
+            var_pred = s_bar / w_sum + max(nu_sq / w_sum - nu_bar * nu_bar, 0.0)
+            verdict = judge_fix(
+                gnss_state, fix_t[jj], nu_bar, var_pred, heavy, p_cloud / w_sum, gross_limit,
+                outlier_release,
+            )[0]  # fmt: skip
+            if verdict == FIX_RELEASED:
+                # the cloud is lost, not the fixes wrong: every particle's filter onto the
+                # fix (which it uses up), the weights kept (the accelerometer shaped them)
+                gnss_state[GS_RESEEDS] += 1.0
+                out_reseed[k] = -gnss_state[GS_RUN_SUMS + 5]
+                for i in range(n):
+                    kalman_reseed(x[i], p[i], fix_tau[jj], fix_z[jj], fix_var[jj], theta)
+            for i in range(n):
+                if verdict == FIX_RELEASED or (verdict == FIX_REJECTED and not heavy):
+                    code = verdict  # a gross fix moves no filter and no weight
+                else:
+                    inc[i] += ll_i[i]
+                    # read as an outlier, the fix leaves the particle's filter alone
+                    code = FIX_TAKEN if pin_i[i] >= 0.5 else FIX_REJECTED
+                    if code == FIX_TAKEN:
+                        kf_scalar_update(x[i], p[i], h, fix_var[jj], nu_i[i])
+                for mm in range(n_watch):
+                    if watch_idx[k, mm] == i:
+                        watch_take[jj, mm] = code
         if use_acc[k]:
             sd_s = step_coefficients(dt[k], theta)[5]
             beta_s = step_coefficients(dt[k], theta)[4]
         for i in range(n):
             xi = x[i]
             pi = p[i]
-            inc = 0.0
-            for j in range(n_fix):
-                if not first_fix[j]:
-                    gnss_error_predict(xi, pi, be[j], qe[j])
-                gnss_jacobian_row(fix_tau[lo + j], h)
-                h[E] = 1.0
-                nu = fix_z[lo + j]
-                for m in range(N_KF):
-                    nu -= h[m] * xi[m]
-                s_nu = _innovation_var(pi, h, fix_var[lo + j])
-                ll, p_in = gnss_mixture(nu, s_nu, theta)
-                inc += ll
-                if p_in >= 0.5:  # read as an outlier, the fix leaves the particle's filter alone
-                    kf_scalar_update(xi, pi, h, fix_var[lo + j], nu)
-                for mm in range(n_watch):
-                    if watch_idx[k, mm] == i:
-                        watch_take[lo + j, mm] = p_in >= 0.5
             if use_acc[k]:
                 s_new = beta_s * xi[S] + sd_s * rng.standard_normal()
                 kalman_transition(dt[k], theta, s_new, var_a_extra[k], f, q)
@@ -165,9 +232,9 @@ def rbpf_steps(
                     pi[m, S] = 0.0
                 acc_jacobian_row(xi, h)
                 nu = gamma[k] - acc_mean(xi[A], xi[B], xi[S])
-                inc += _log_normal(nu, _innovation_var(pi, h, var_acc[k]))
+                inc[i] += _log_normal(nu, _innovation_var(pi, h, var_acc[k]))
                 kf_scalar_update(xi, pi, h, var_acc[k], nu)
-            logw[i] += inc
+            logw[i] += inc[i]
         lse, ess = normalise_log_weights(logw, w)
         if not np.isfinite(lse):
             return k
@@ -187,12 +254,12 @@ def rbpf_steps(
             watch_s[k, m] = x[watch_idx[k, m], S]
         if res_slot.size > 0:
             res_slot[k] = -1
-        while s_i < n_snap and snap_steps[s_i] == k:
+        while snap_i < n_snap and snap_steps[snap_i] == k:
             for i in range(n):
-                snap_w[s_i, i] = w[i]
-                snap_mu[s_i, i] = x[i, 0]
-                snap_sd[s_i, i] = math.sqrt(max(p[i, 0, 0], 0.0))
-            s_i += 1
+                snap_w[snap_i, i] = w[i]
+                snap_mu[snap_i, i] = x[i, 0]
+                snap_sd[snap_i, i] = math.sqrt(max(p[i, 0, 0], 0.0))
+            snap_i += 1
         if always or ess < ess_min:
             # S alone is sampled (d = 1); the Kalman parts travel with their particle, and
             # with S known to them (no variance) a jittered S is as consistent as the copy's
@@ -248,6 +315,9 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
         self.p[:, :, S] = 0.0
         self.p[:, E, E] = model.gnss_gm_sigma_m**2
         self.logw = np.full(n, -math.log(n))
+        self.reseeds: list[dict] = []
+        # a gross fix: one whose NIS alone would trip the particle filter's monitor
+        self.gross_limit = gross_nis_limit(settings.monitor_fixes, settings.monitor_false_alarm)
         self.smooth = bool(smooth)
         self._blocks: list[tuple] = []  # per block: its plan, resampling slots and ancestors
         self._start = (
@@ -257,7 +327,15 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
         )  # fmt: skip
 
     def _kernel(
-        self, state: tuple, plan: StepPlan, out: tuple, snaps: tuple, rng, rec: tuple, watch: tuple
+        self,
+        state: tuple,
+        plan: StepPlan,
+        out: tuple,
+        snaps: tuple,
+        rng,
+        rec: tuple,
+        watch: tuple,
+        reseed_nis: np.ndarray,
     ) -> int:
         """One call of :func:`rbpf_steps`: the forward run (``_run``) and the smoother's replay
         share it."""
@@ -276,6 +354,9 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             RESAMPLER_CODES[s.resampler],
             s.roughening,
             *s.roughening_kernel(),
+            self.gross_limit,
+            s.outlier_release,
+            reseed_nis,
             *out,
             plan.snap_steps,
             *snaps,
@@ -296,6 +377,7 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
         snap_w, snap_mu, snap_sd = np.empty((ns, n)), np.empty((ns, n)), np.empty((ns, n))
         kk = k if self.smooth else 0
         rec = (np.empty(kk, np.int64), np.empty((kk, n), np.int64), np.zeros(1, np.int64))
+        reseed_nis = np.full(k, np.nan)
         status = self._kernel(
             (self.x, self.p, self.logw, self.gnss_state),
             plan,
@@ -303,7 +385,8 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
             (snap_w, snap_mu, snap_sd),
             self.rng,
             rec,
-            (np.empty((0, 1), np.int64), np.empty((0, 1)), np.empty((0, 1), np.bool_)),
+            (np.empty((0, 1), np.int64), np.empty((0, 1)), np.empty((0, 1), np.int8)),
+            reseed_nis,
         )
         if self.smooth:
             self._blocks.append((plan, rec[0], rec[1][: int(rec[2][0])].copy()))
@@ -312,6 +395,13 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
                 f"every particle weight vanished at t = {plan.t[status]:.3f} s "
                 "(a measurement far outside the cloud, or a NaN in the input)"
             )
+        heavy = self.model.gnss_outlier_prob > 0.0
+        reason = (
+            f"{s.outlier_release + 1} fixes read as outliers in a row on one track"
+            if heavy
+            else GROSS_REASON
+        )
+        self.reseeds.extend(gross_reseeds(plan.t, reseed_nis, reason))
         mix = {float(ts): (snap_w[i], snap_mu[i], snap_sd[i]) for i, ts in enumerate(plan.snap_t)}
         return FilterResult(plan.t, mean, std, ess, resampled, snapshot_mixtures=mix)
 
@@ -373,7 +463,7 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
         rng = np.random.default_rng()
         rng.bit_generator.state = rng_state
         s_path = np.empty((k, m))
-        take = np.ones((sum(pl.fix_t.size for pl in plans), m), dtype=np.bool_)
+        take = np.full((sum(pl.fix_t.size for pl in plans), m), FIX_TAKEN, dtype=np.int8)
         none = (np.empty(0, np.int64), np.empty((0, 1), np.int64), np.zeros(1, np.int64))
         f0 = 0
         for pl, k0 in zip(plans, self._offsets(), strict=True):
@@ -387,7 +477,9 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
                 np.empty((ns, self.settings.particles)),
                 np.empty((ns, self.settings.particles)),
             )
-            self._kernel((x, p, logw, gnss_state), pl, out, snaps, rng, none, watch_b)
+            self._kernel(
+                (x, p, logw, gnss_state), pl, out, snaps, rng, none, watch_b, np.empty(kb)
+            )
             f0 += nf
         return s_path, take, w_line
 

@@ -552,6 +552,58 @@ def _rejected_run_add(
     return False
 
 
+# what :func:`judge_fix` makes of a fix
+FIX_TAKEN = 0  # taken
+FIX_REJECTED = 1  # rejected: gross (or read as an outlier under the mixture), counted
+FIX_RELEASED = 2  # the last of a run of rejected fixes on one track: the filter is lost
+
+
+@njit(cache=True)
+def judge_fix(
+    gnss_state: np.ndarray,
+    t: float,
+    nu: float,
+    var_pred: float,
+    heavy: bool,
+    p_inlier: float,
+    limit: float,
+    outlier_release: int,
+) -> tuple[int, float]:
+    """The rule every 1-D filter (PF, RBPF, EKF, UKF) applies to a fix, in one place.
+
+    A fix is judged against the filter's prediction of it: the (mean) innovation ``nu`` [m]
+    and its predicted variance ``var_pred`` [m²] (the fix's own and the filter's; for a
+    particle cloud, plus the spread of the particles' innovations). Without the outlier
+    mixture (``heavy`` False) it is gross when its normalised innovation squared ν²/var alone
+    exceeds ``limit`` (the divergence monitor's χ² limit, 35.9 ≈ 6σ by default; ``inf``: no
+    fix is gross); with it, when the filter reads it as an outlier (``p_inlier`` < 1/2). A
+    rejected fix is counted in ``gnss_state[GS_REJECTED]`` and added to the run of rejected
+    fixes (:func:`_rejected_run_add`); a run of ``GROSS_CONFIRM`` gross fixes (of more than
+    ``outlier_release`` under the mixture) that is one track says the filter is lost, not the
+    fixes wrong: the lockout is released (counted in ``gnss_state[GS_RELEASES]``) and the
+    run ends. Any taken fix ends the run too.
+
+    Returns the verdict (``FIX_TAKEN``, ``FIX_REJECTED`` or ``FIX_RELEASED``) and, on a
+    release, the run's mean squared innovation [m²] (else 0); the run's weighted sums
+    (``GS_RUN_SUMS``, whose last is its NIS sum) stay readable until the next rejected fix.
+    """
+    if heavy:
+        rejected = p_inlier < 0.5
+    else:
+        rejected = nu * nu / var_pred > limit
+    if not rejected:
+        gnss_state[GS_OUTLIER_RUN] = 0.0
+        return FIX_TAKEN, 0.0
+    gnss_state[GS_REJECTED] += 1.0
+    confirm = outlier_release if heavy else GROSS_CONFIRM - 1
+    if _rejected_run_add(gnss_state, t, nu, var_pred, confirm):
+        gnss_state[GS_RELEASES] += 1.0
+        miss = gnss_state[GS_RUN_NU2] / gnss_state[GS_OUTLIER_RUN]
+        gnss_state[GS_OUTLIER_RUN] = 0.0
+        return FIX_RELEASED, miss
+    return FIX_REJECTED, 0.0
+
+
 @njit(cache=True)
 def gnss_update_particles(
     x: np.ndarray,
@@ -637,6 +689,7 @@ def gnss_update_particles(
         tau = gnss_tau[j]
         s_nu = _fix_innovation(cov, tau, gnss_var[j], ph)
         release = False
+        rejected = False
         p_cloud = 1.0
         if monitor_fixes > 0 or heavy:
             nu_bar = 0.0
@@ -658,16 +711,24 @@ def gnss_update_particles(
             nu_sq /= w_sum
             e_bar /= w_sum
             p_cloud /= w_sum
-            nis = nu_bar * nu_bar / (s_nu + max(nu_sq - nu_bar * nu_bar, 0.0))
+            var_pred = s_nu + max(nu_sq - nu_bar * nu_bar, 0.0)
+            nis = nu_bar * nu_bar / var_pred
             # A gross fix — one that alone would trip the monitor — is rejected: it moves
             # neither the weights nor the means, and does not enter the monitor's run (a
             # single 10 km outlier re-seeded the cloud onto itself). Under the mixture, a fix
             # the cloud reads as an outlier is the mixture's to handle, and is counted so.
-            if heavy:
-                rejected = p_cloud < 0.5
-            else:
-                rejected = monitor_fixes > 0 and nis > monitor_limit
-            if monitor_fixes > 0 and not rejected:
+            # Outlier lockout: a cloud that has drifted away reads every fix as an outlier (or
+            # as gross), and is then given no pull back; a run of them on one track releases
+            # it (:func:`judge_fix`, the rule of every 1-D filter): the fix is taken, the
+            # cloud first moved onto it — by its mean innovation under the mixture, re-seeded
+            # as wide as the run's misses without it. Fixes that disagree (outliers, not a
+            # lost cloud) keep the lockout: the run restarts from the latest.
+            verdict, miss = judge_fix(
+                gnss_state, gnss_t[j], nu_bar, var_pred, heavy, p_cloud, monitor_limit,
+                outlier_release,
+            )  # fmt: skip
+            rejected = verdict == FIX_REJECTED
+            if monitor_fixes > 0 and verdict == FIX_TAKEN:
                 seen = int(gnss_state[GS_MONITOR_RUN])
                 slot = seen % monitor_fixes
                 nis_hist[0, slot] = nis
@@ -687,43 +748,22 @@ def gnss_update_particles(
                     p_cloud = 1.0
                     if record:
                         rec_break[j] = True
-            # Outlier lockout: a cloud that has drifted away reads every fix as an outlier (or
-            # as gross), and is then given no pull back. When more than ``outlier_release``
-            # fixes in a row were read as outliers (under the mixture), or GROSS_CONFIRM
-            # were gross, and they agree among themselves (one track: a line through their
-            # innovations, :data:`RUN_CONSISTENT_MS`), the cloud is lost, not the fixes
-            # wrong: the fix is taken, the cloud first moved onto it — by its mean
-            # innovation under the mixture, re-seeded as wide as the run's misses without it.
-            # Fixes that disagree (outliers, not a lost cloud) keep the lockout: the run
-            # restarts from the latest.
-            if rejected:
-                gnss_state[GS_REJECTED] += 1.0
-                # the run's spread is judged against each fix's predicted innovation variance
-                # (the fix's own and the cloud's); a gross run is confirmed by GROSS_CONFIRM
-                confirm = outlier_release if heavy else GROSS_CONFIRM - 1
-                var_pred = s_nu + max(nu_sq - nu_bar * nu_bar, 0.0)
-                if _rejected_run_add(gnss_state, gnss_t[j], nu_bar, var_pred, confirm):
-                    release = True
-                    rejected = False
-                    gnss_state[GS_RELEASES] += 1.0
-                    if record:
-                        rec_break[j] = True
-                    if heavy:
-                        for i in range(n):
-                            x[i, D] += nu_bar
-                    else:
-                        gnss_state[GS_RESEEDS] += 1.0
-                        # reported as the monitor's re-seeds are, the run's NIS sum negated
-                        reseed_nis = -gnss_state[GS_RUN_SUMS + 5]
-                        var_v = theta[TH_PRIOR_V_SIGMA] ** 2
-                        miss = gnss_state[GS_RUN_NU2] / gnss_state[GS_OUTLIER_RUN]
-                        _reseed(x, cov, nu_bar + be * e_bar, miss, var_v, rng)
-                        cov[CV_E, CV_E] = theta[TH_GNSS_GM_SIGMA] ** 2
-                        s_nu = _fix_innovation(cov, tau, gnss_var[j], ph)
-                        gnss_state[GS_MONITOR_RUN] = 0.0
-                    gnss_state[GS_OUTLIER_RUN] = 0.0
-            else:
-                gnss_state[GS_OUTLIER_RUN] = 0.0
+            if verdict == FIX_RELEASED:
+                release = True
+                if record:
+                    rec_break[j] = True
+                if heavy:
+                    for i in range(n):
+                        x[i, D] += nu_bar
+                else:
+                    gnss_state[GS_RESEEDS] += 1.0
+                    # reported as the monitor's re-seeds are, the run's NIS sum negated
+                    reseed_nis = -gnss_state[GS_RUN_SUMS + 5]
+                    var_v = theta[TH_PRIOR_V_SIGMA] ** 2
+                    _reseed(x, cov, nu_bar + be * e_bar, miss, var_v, rng)
+                    cov[CV_E, CV_E] = theta[TH_GNSS_GM_SIGMA] ** 2
+                    s_nu = _fix_innovation(cov, tau, gnss_var[j], ph)
+                    gnss_state[GS_MONITOR_RUN] = 0.0
         # The shared Kalman step of (d, v, e). With the outlier mixture each particle's
         # posterior is a two-component mixture; it is collapsed onto one component, and since
         # the covariance is shared the choice is the cloud's (its weighted inlier

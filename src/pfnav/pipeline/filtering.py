@@ -22,7 +22,7 @@ from pfnav.filters.ins import (
     line_records,
     smoother_records,
 )
-from pfnav.filters.kalman import KalmanFilter
+from pfnav.filters.kalman import KalmanFilter, gross_nis_limit
 from pfnav.filters.particle import (
     FilterDegeneracyError,
     ParticleFilter,
@@ -62,8 +62,10 @@ def build_filter(
         return ParticleFilter(model, settings, d0, v0, smooth=smooth)
     if method == "rbpf":
         return RaoBlackwellisedParticleFilter(model, settings, d0, v0, smooth=smooth)
+    # a gross fix is one whose NIS alone would trip the PF's divergence monitor, in every filter
+    gross = gross_nis_limit(cfg.filter.monitor_fixes, cfg.filter.monitor_false_alarm)
     return KalmanFilter(
-        model, method, cfg.filter.gnss_gate, d0, v0, cfg.filter.gnss_gate_release, smooth
+        model, method, cfg.filter.gnss_gate, d0, v0, cfg.filter.gnss_gate_release, smooth, gross
     )
 
 
