@@ -477,9 +477,7 @@ class RaoBlackwellisedParticleFilter(SequentialFilter):
                 np.empty((ns, self.settings.particles)),
                 np.empty((ns, self.settings.particles)),
             )
-            self._kernel(
-                (x, p, logw, gnss_state), pl, out, snaps, rng, none, watch_b, np.empty(kb)
-            )
+            self._kernel((x, p, logw, gnss_state), pl, out, snaps, rng, none, watch_b, np.empty(kb))
             f0 += nf
         return s_path, take, w_line
 
