@@ -8,6 +8,7 @@ outlier must be, afterwards, the filter that never saw it."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from pfnav.config import SimulationConfig
 from pfnav.filters.kalman import KalmanFilter
 from pfnav.filters.particle import ParticleFilter, ParticleFilterSettings, run_filter
 from pfnav.filters.rbpf import RaoBlackwellisedParticleFilter
+from pfnav.models.along_track import FIX_REJECTED, FIX_TAKEN, GS_REJECTED
 from pfnav.sim.drive1d import simulate
 
 OUTLIER_M = 60.0  # 120 σ of the fixes' white error, 2 σ of the model's outlier component
@@ -48,30 +50,42 @@ def _z_after(res_mean, ref_mean, ref_var, after):
 def test_an_outlier_is_a_fix_never_seen(one_outlier, method):
     """PF and RBPF with the mixture likelihood (ε = 0.01), EKF and UKF with their gate: after
     the 60 m outlier each is the exact filter of the data without it. With ε = 0 (no gate)
+    and the gross-fix rule off (it rejects a 120 σ fix in every filter, :func:`judge_fix`)
     the same filters are pulled far off it — the test can tell the two apart."""
     sim, gt, gd, keep, after = one_outlier
     var = np.full(gt.size, 0.25)
     ref_m, ref_v = reference_kf(sim.imu_t, sim.acc_x, gt[keep], gd[keep])
 
-    def make(eps: float, gate: float):
+    def make(eps: float, gate: float, gross: bool = True):
         m = heavy_model(eps)
+        monitor = {} if gross else {"monitor_fixes": 0}  # the monitor off: no fix is gross
         if method == "pf":
-            return ParticleFilter(m, ParticleFilterSettings(particles=2000, seed=1), 0.0, 0.0)
+            st = ParticleFilterSettings(particles=2000, seed=1, **monitor)
+            return ParticleFilter(m, st, 0.0, 0.0)
         if method == "rbpf":
-            st = ParticleFilterSettings(particles=5, seed=1)
+            st = ParticleFilterSettings(particles=5, seed=1, **monitor)
             return RaoBlackwellisedParticleFilter(m, st, 0.0, 0.0)
         # a gate at 5 σ: the outlier out, every genuine fix of this drive in
-        return KalmanFilter(m, method, gate=gate, d0=0.0, v0=0.0)
+        limit = None if gross else math.inf
+        return KalmanFilter(m, method, gate=gate, d0=0.0, v0=0.0, gross_limit=limit)
 
-    res = run_filter(make(0.01, 25.0), sim.imu_t, sim.acc_x, gt, gd, var)
+    filt = make(0.01, 25.0)
+    res = run_filter(filt, sim.imu_t, sim.acc_x, gt, gd, var)
     z = _z_after(res.mean, ref_m, ref_v, after)
     # S known makes the RBPF's particles and the Kalman filters exact (rounding); the PF's
     # Kalman means are exact given its acceleration draws, N = 2000: measured 0.003 σ
     assert z < (0.02 if method == "pf" else 1e-4), z
     if method in ("ekf", "ukf"):
-        assert res.gated == 1
-    pulled = run_filter(make(0.0, 0.0), sim.imu_t, sim.acc_x, gt, gd, var)
+        # 120 σ: gross before it is gated (judge_fix comes first), rejected and counted once
+        assert res.gated + filt.gnss_state[GS_REJECTED] == 1
+    pulled = run_filter(make(0.0, 0.0, gross=False), sim.imu_t, sim.acc_x, gt, gd, var)
     assert _z_after(pulled.mean, ref_m, ref_v, after) > 5.0  # measured 14–32 σ
+    # with the rule on, ε = 0 and no gate: the 120 σ fix is gross in every filter, rejected
+    # and counted, and the filter is again the one that never saw it
+    robust = make(0.0, 0.0)
+    res = run_filter(robust, sim.imu_t, sim.acc_x, gt, gd, var)
+    assert robust.gnss_state[GS_REJECTED] == 1
+    assert _z_after(res.mean, ref_m, ref_v, after) < (0.02 if method == "pf" else 1e-4)
 
 
 @pytest.mark.parametrize(
@@ -145,13 +159,14 @@ def test_rbpf_line_replay_is_its_particle_under_the_outlier_mixture(heavy_tail_r
     s_path, take, _ = rb._lines(16, 0.999)
     chosen, _ = heaviest_lines(rb.logw, 16, 0.999)
     cols = [0, 1, 2, 3, 5]  # d, v, a, b, e (S is given)
-    assert (~take).sum(axis=0).min() >= 5  # every line read some fixes as outliers
+    # every line read some fixes as outliers (a verdict per fix, FIX_* of the model)
+    assert (take == FIX_REJECTED).sum(axis=0).min() >= 5
     for j in (0, chosen.size - 1):
         kf = rb._line_filter(s_path[:, j], take[:, j])
         np.testing.assert_allclose(kf.x[cols], rb.x[chosen[j], cols], rtol=0, atol=1e-9)
         np.testing.assert_allclose(kf.p[np.ix_(cols, cols)], rb.p[chosen[j]][np.ix_(cols, cols)],
                                    rtol=1e-9, atol=1e-12)  # fmt: skip
-        every = rb._line_filter(s_path[:, j], None)
+        every = rb._line_filter(s_path[:, j], np.full_like(take[:, j], FIX_TAKEN))
         assert np.max(np.abs(every.x[cols] - rb.x[chosen[j], cols])) > 1e-3
 
 
