@@ -308,7 +308,9 @@ def test_the_memory_figure_is_what_the_filter_and_smoother_allocate(short_drive,
     from pfnav.pipeline.filtering import build_filter
     from pfnav.pipeline.resources import along_track_bytes
 
-    sim, n = short_drive, 1000
+    # the RBPF's particles each carry a Kalman filter (its smoother replays up to 16 lines):
+    # 300 of them hold the same proportion as the others' 1000 at a quarter of the time
+    sim, n = short_drive, (300 if method == "rbpf" else 1000)
     cfg = PfnavConfig()
     cfg = cfg.model_copy(update={"filter": cfg.filter.model_copy(update={"method": method})})
 
