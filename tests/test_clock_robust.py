@@ -107,3 +107,20 @@ def test_the_run_does_not_move_with_one_fix(tmp_path, how):
         )  # fmt: skip
         rmse[k] = run(cfg, req, tmp_path / f"out_{k[:5]}").summary["rmse_position_m"]
     assert abs(rmse[how] - rmse["intact"]) < 0.03 * rmse["intact"], rmse
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_clocks_sigma_covers_the_lags_error_on_noisy_fixes(tmp_path, seed):
+    """With the simulator's 0.5 m fixes the lag is known to ±0.04 s only, and the clock is read
+    on the fixes' times less it, so an error in the lag moves the clock one for one. The clock's
+    σ carries the lag's, and neither is shrunk towards 0 (receivers lag by about an epoch): both
+    lie within 3.5 of their own σ of the truth. A review found seed 3's clock 136 ms off with a
+    reported σ of 11 ms (the lag shrunk to 0.85 of itself and its error left out)."""
+    write_drive_3d(
+        with_clock_errors(simulate_drive_3d(Simulation3DConfig(), seed), OFFSET, LAG), tmp_path
+    )
+    ti = read_inputs(load_config(None, {}), tmp_path / "imu.csv", tmp_path / "gnss.pos").time_info
+    lag, off = ti["gnss_velocity_lag"], ti["residual_offset"]
+    assert abs(lag["lag_s"] - LAG) < 3.5 * lag["sigma_s"], lag
+    assert abs(off["offset_s"] - OFFSET) < 3.5 * off["sigma_s"], off
+    assert off["sigma_s"] >= lag["sigma_s"]

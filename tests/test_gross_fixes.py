@@ -87,10 +87,10 @@ def test_a_consistent_run_of_rejected_fixes_releases_the_lockout(sim, method, pr
     run = _fuse(d, sim, truth, smooth=True, **over)
     got = run.summary
     # a run of GROSS_CONFIRM gross fixes (Gaussian), of gnss_gate_release + 1 read as
-    # outliers (mixture), the last of them taken
+    # outliers (mixture), the last of them taken: every one but that last counted rejected
     run_len = GROSS_CONFIRM if prob == 0 else load_config(None, {}).filter.gnss_gate_release + 1
     assert got["gnss_outlier_releases"] == 1, got
-    assert got["gnss_rejected"] == run_len, got["gnss_rejected"]
+    assert got["gnss_rejected"] == run_len - 1, got["gnss_rejected"]
     # a re-seed, listed with its reason (the PF under the mixture moves its cloud by the
     # mean innovation instead; every other filter re-initialises its position on the fix)
     reseeds = [r for r in got["reseeds"] if "on one track" in r["reason"]]

@@ -432,7 +432,9 @@ class FilterConfig(_Section):
     monitor_false_alarm: float = Field(
         1e-6, gt=0, lt=1, description="pf: chance a consistent cloud trips the monitor per run"
     )
-    seed: int = Field(0, ge=0, description="seed of the filter's random stream")
+    seed: int = Field(
+        0, ge=0, description="seed of the filter's random stream (and of --gnss-degrade's noise)"
+    )
     snapshots_s: list[Annotated[float, Field(ge=0)]] = Field(
         [40.0, 60.0, 80.0], description="times whose particle cloud is kept for fig. 1 [s]"
     )

@@ -577,7 +577,8 @@ def judge_fix(
     mixture (``heavy`` False) it is gross when its normalised innovation squared ν²/var alone
     exceeds ``limit`` (the divergence monitor's χ² limit, 35.9 ≈ 6σ by default; ``inf``: no
     fix is gross); with it, when the filter reads it as an outlier (``p_inlier`` < 1/2). A
-    rejected fix is counted in ``gnss_state[GS_REJECTED]`` and added to the run of rejected
+    rejected fix is counted in ``gnss_state[GS_REJECTED]`` (the one that releases is used,
+    and is not) and added to the run of rejected
     fixes (:func:`_rejected_run_add`); a run of ``GROSS_CONFIRM`` gross fixes (of more than
     ``outlier_release`` under the mixture) that is one track says the filter is lost, not the
     fixes wrong: the lockout is released (counted in ``gnss_state[GS_RELEASES]``) and the
@@ -597,6 +598,8 @@ def judge_fix(
     gnss_state[GS_REJECTED] += 1.0
     confirm = outlier_release if heavy else GROSS_CONFIRM - 1
     if _rejected_run_add(gnss_state, t, nu, var_pred, confirm):
+        # the releasing fix is used (the filter is moved onto it): not a rejected one
+        gnss_state[GS_REJECTED] -= 1.0
         gnss_state[GS_RELEASES] += 1.0
         miss = gnss_state[GS_RUN_NU2] / gnss_state[GS_OUTLIER_RUN]
         gnss_state[GS_OUTLIER_RUN] = 0.0

@@ -277,6 +277,7 @@ def estimate_time_offset(
     search_s: float = 0.5,
     min_speed_mps: float = 0.5,
     lever_arm_frd_m: np.ndarray | None = None,
+    time_sigma_s: float = 0.0,
 ) -> tuple[float, dict]:
     """The offset τ [s] to add to the IMU's time stamps so that its heading turns as the GNSS
     course does, and how well they agree.
@@ -359,8 +360,14 @@ def estimate_time_offset(
     if corr < 0.5:
         why = f"gyro and course agree poorly (correlation {corr:.2f})"
         return 0.0, {"estimated": False, "why": why, "found_s": tau, "correlation": corr}
-    shrink = OFFSET_PRIOR_S**2 / (OFFSET_PRIOR_S**2 + fit["sigma"] ** 2)
-    info.update(found_s=tau, offset_s=tau * shrink, shrink=shrink)
+    # the fixes' times are the positions' less the velocity lag L: an error in L moves τ one
+    # for one, so τ's sigma holds L's (time_sigma_s) beside the course fit's own
+    sigma = math.hypot(fit["sigma"], time_sigma_s)
+    shrink = OFFSET_PRIOR_S**2 / (OFFSET_PRIOR_S**2 + sigma**2)
+    info.update(
+        found_s=tau, offset_s=tau * shrink, shrink=shrink, sigma_s=sigma,
+        course_fit_sigma_s=fit["sigma"], lag_sigma_s=time_sigma_s,
+    )  # fmt: skip
     return tau * shrink, info
 
 
@@ -379,6 +386,7 @@ def align_imu_clock(
     estimate: bool,
     platform: str,
     lever_arm_frd_m: np.ndarray | None = None,
+    time_sigma_s: float = 0.0,
 ) -> dict:
     """Shift ``imu.t`` in place by the offset :func:`estimate_time_offset` finds, when
     ``estimate`` and the platform is a vehicle; returns what was found.
@@ -387,7 +395,8 @@ def align_imu_clock(
     the torso) before the path: on walk0827 the sensor's heading leads the course by 0.6 s
     (correlation 0.97; its yaw rate the course rate by 0.32 s), behaviour and not clock, and
     shifting the IMU by it tripled the outage drift. The lag is reported and not applied.
-    ``lever_arm_frd_m``: the antenna's arm [m] (:func:`estimate_time_offset`)."""
+    ``lever_arm_frd_m``: the antenna's arm [m]; ``time_sigma_s``: the σ [s] of the velocity
+    lag taken off ``fixes_t`` (both :func:`estimate_time_offset`)."""
     if not estimate:
         return {"estimated": False, "why": "[imu] estimate_time_offset = false"}
     # a walker's lead is reported, never applied: read it over a wider search (walk0827's
@@ -395,6 +404,7 @@ def align_imu_clock(
     tau, info = estimate_time_offset(
         imu.t, imu.f_m_s2, imu.w_rad_s, fixes_t, vel_ned,
         search_s=0.5 if platform == "vehicle" else 1.0, lever_arm_frd_m=lever_arm_frd_m,
+        time_sigma_s=time_sigma_s,
     )  # fmt: skip
     if platform != "vehicle" and info.get("estimated"):
         info = {
@@ -432,10 +442,11 @@ def velocity_lag(
     deleted fix moved it). Receivers report a velocity averaged over the epoch before
     (drive0708's RTKLIB solution and walk0827's u-blox NAV-PVT alike: 0.13 s at 4 Hz); read
     as current, it bends every turn and misaligns the gyro with the course. The fit's σ
-    is folded in as a shrinkage towards 0 with a prior σ of ``LAG_PRIOR_S``
-    (L·σ0²/(σ0² + σ²)): RTK fixes tell L to a millisecond and keep it whole; fixes with
-    0.5 m of white noise tell it to ±0.04 s and keep 86 % of it; a log that hardly moves
-    gets next to nothing — smoothly, with no threshold one fix could cross. ``use``: the
+    is reported beside it (``sigma_s``) and carried into the clock's (:func:`align_imu_clock`'s
+    ``time_sigma_s``), and L is used as found: RTK fixes tell it to a millisecond, fixes with
+    0.5 m of white noise to ±0.04 s. It is not shrunk towards 0: receivers lag by about an
+    epoch (0.1–0.25 s), so a prior at 0 pulled a real lag down (to 0.84 of it on a
+    simulated drive with 0.5 m fixes) and the clock took the difference. ``use``: the
     fixes that may be used (outside the outage windows; nothing is bridged across one)."""
     use = np.ones(t.size, bool) if use is None else np.asarray(use, bool)
     ok = use & np.all(np.isfinite(vel_enu[:, :2]), axis=1)
@@ -475,16 +486,14 @@ def velocity_lag(
     }
     if abs(lag) > search_s:
         return 0.0, {"estimated": False, "why": "the best lag is beyond the search", "found_s": lag}
-    shrink = LAG_PRIOR_S**2 / (LAG_PRIOR_S**2 + fit["sigma"] ** 2)
-    info.update(found_s=lag, lag_s=lag * shrink, shrink=shrink)
-    return lag * shrink, info
+    info.update(found_s=lag)
+    return lag, info
 
 
 OFFSET_BAND_S = (0.25, 3.0)  # the clock: half-widths [s] of the band-pass's two lines
 LAG_BAND_S = (1.0, 4.0)  # the velocity lag: shorter, the slow GNSS error leaks in beyond
-# the priors the estimates shrink towards 0 with [s]: receivers lag their velocities by up to
-# an epoch (0.1-0.25 s), IMU clocks are off by up to a few tenths of a second
-LAG_PRIOR_S = 0.1
+# the prior the clock's estimate shrinks towards 0 with [s]: IMU clocks are off by up to a
+# few tenths of a second
 FULL_FRACTION = 1.0
 OFFSET_PRIOR_S = 0.2
 
@@ -545,8 +554,8 @@ def band_pass(
     ``y`` (K, C) on the time stamps ``t`` [s], weights ``w``, inside each stretch ``seg``.
     A local line reproduces a line exactly whatever the spacing, so offsets and trends
     cancel on any time stamps; the same filter on both sides of a linear relation keeps it.
-    Returns the band-passed series, where the long window lies wholly inside its stretch,
-    and the short window's total weight (the output's information)."""
+    Returns the band-passed series, where at least half the long window lies inside its
+    stretch (a mask), and the short window's total weight (the output's information)."""
     y2 = np.ascontiguousarray(y.reshape(t.size, -1), dtype=float)
     w = np.ascontiguousarray(w, dtype=float)
     seg = np.ascontiguousarray(seg, dtype=np.int64)

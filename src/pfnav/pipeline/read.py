@@ -184,9 +184,10 @@ def read_inputs(
     vel_lag, time_info["gnss_velocity_lag"] = fixes_velocity_lag(fixes, use, cfg.gnss)
     platform, platform_how = resolve_platform(cfg.strapdown.platform, vel_ned[use])
     # the gyro lines up with the course the velocities turn, at the time they describe
+    lag_sd = float(time_info["gnss_velocity_lag"].get("sigma_s", 0.0) or 0.0)
     time_info["residual_offset"] = align_imu_clock(
         imu, fixes.t[use] - vel_lag, vel_ned[use], cfg.imu.estimate_time_offset, platform,
-        cfg.strapdown.lever_arm_frd_m,
+        cfg.strapdown.lever_arm_frd_m, lag_sd,
     )  # fmt: skip
     counts = {"imu": _record_counts(imu), "gnss": _record_counts(fixes)}
     counts["gnss"]["read"] = fixes_all.rows_read

@@ -132,7 +132,7 @@ def read_log(
     outages: list[Outage] | None = None,
 ) -> AlongTrackLog:
     """Read a sensor log and its fixes (:func:`pfnav.pipeline.read.read_inputs`) and reduce
-    them to the along-track model; ``span`` (from, to) [s from the first fix] keeps only that
+    them to the along-track model; ``span`` (from, to) [s from the first IMU sample] keeps only that
     part of the logs, as if they had been cut there (the truth stays whole)."""
     from pfnav.io.fixes import read_fixes
 

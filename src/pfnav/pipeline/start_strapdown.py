@@ -122,7 +122,7 @@ def read_logs_3d(
     span: tuple[float | None, float | None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Fixes3D, dict]:
     """Read a sensor log and its fixes (:func:`pfnav.pipeline.read.read_inputs`) into the 3-D
-    filters' frames (:func:`sensor_frames`); ``span`` (from, to) [s from the first fix] keeps
+    filters' frames (:func:`sensor_frames`); ``span`` (from, to) [s from the first IMU sample] keeps
     only that part of the logs, as if they had been cut there."""
     log = read_inputs(cfg, imu_path, gnss_path, outages, span)
     return sensor_frames(cfg, log, mount_yaw_deg)
