@@ -32,7 +32,9 @@ CASE_IDS = [f"{m}-{'mixture' if p else 'gaussian'}" for m, p in CASES]
 
 
 def _fuse(gnss_d: np.ndarray, sim, truth=None, smooth=False, **over):
-    cfg = load_config(None, {"filter.seed": 0, **over})
+    # the rule in every filter (by default the PF alone: [filter] gross_fixes)
+    every = {"filter.gross_fixes": ["pf", "rbpf", "ekf", "ukf"]}
+    cfg = load_config(None, {"filter.seed": 0, **every, **over})
     return fuse(
         cfg, sim.imu_t, sim.acc_x, sim.gnss_t, gnss_d, truth=truth or sim.truth, smooth=smooth
     )
@@ -131,3 +133,19 @@ def test_outliers_that_disagree_keep_the_lockout(sim, method):
     assert got["reseeds"] == clean["reseeds"]
     assert got["gnss_outlier_releases"] == 0 and got["gnss_rejected"] == burst.size, got
     assert got["rmse_position_m"] < 1.05 * clean["rmse_position_m"] + 0.1, (got, clean)
+
+
+def test_the_rule_is_the_pfs_by_default_and_every_filters_on_request():
+    # [filter] gross_fixes: the PF alone by default (the Kalman filters' and the RBPF's sigma
+    # does not cover drive0708's misfits: the rule rejected 195 of its RTK fixes), any of the
+    # four on request
+    import math
+
+    from pfnav.pipeline.filtering import build_filter
+
+    for method in ("rbpf", "ekf", "ukf"):
+        for rule, finite in (([], False), ([method], True)):
+            cfg = load_config(None, {"filter.method": method, "filter.gross_fixes": rule})
+            limit = build_filter(cfg, None, 0.0, 10.0).gross_limit
+            assert math.isfinite(limit) == finite, (method, rule, limit)
+    assert load_config(None, {}).filter.gross_fixes == ["pf"]

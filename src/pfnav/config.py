@@ -429,6 +429,12 @@ class FilterConfig(_Section):
     monitor_fixes: int = Field(
         5, ge=0, description="pf: fixes whose NIS the divergence monitor sums; 0: off"
     )
+    gross_fixes: list[Literal["pf", "rbpf", "ekf", "ukf"]] = Field(
+        ["pf"],
+        description="1-D filters that reject a gross fix (NIS beyond the monitor's limit) and "
+        "re-seed on a run of them on one track; the PF by default: the others' sigma on a "
+        "real log is too small for a 6-sigma rule (drive0708 RTK: 195 fixes rejected)",
+    )
     monitor_false_alarm: float = Field(
         1e-6, gt=0, lt=1, description="pf: chance a consistent cloud trips the monitor per run"
     )

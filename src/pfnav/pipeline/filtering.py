@@ -4,6 +4,7 @@ the loops the compiled kernels' (:mod:`pfnav.filters`)."""
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 
@@ -60,10 +61,19 @@ def build_filter(
     method = cfg.filter.method
     if method == "pf":
         return ParticleFilter(model, settings, d0, v0, smooth=smooth)
+    # a gross fix is one whose NIS alone would trip the PF's divergence monitor, in the filters
+    # [filter] gross_fixes names: by default the PF alone. The others' own sigma does not cover
+    # a real log's misfits yet (drive0708, RTK fixes, five windows: the EKF's 95 % coverage is
+    # 0.89, and with the rule it rejected 195 fixes and re-seeded 96 times, RMSE 6.21 -> 8.55 m,
+    # the RBPF's 5.50 -> 7.72 m); without it a 10 km fix pulls them (tests/test_gross_fixes.py)
+    rule = method in cfg.filter.gross_fixes
     if method == "rbpf":
-        return RaoBlackwellisedParticleFilter(model, settings, d0, v0, smooth=smooth)
-    # a gross fix is one whose NIS alone would trip the PF's divergence monitor, in every filter
+        filt = RaoBlackwellisedParticleFilter(model, settings, d0, v0, smooth=smooth)
+        if not rule:
+            filt.gross_limit = math.inf
+        return filt
     gross = gross_nis_limit(cfg.filter.monitor_fixes, cfg.filter.monitor_false_alarm)
+    gross = gross if rule else math.inf
     return KalmanFilter(
         model, method, cfg.filter.gnss_gate, d0, v0, cfg.filter.gnss_gate_release, smooth, gross
     )
