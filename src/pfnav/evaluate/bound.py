@@ -51,7 +51,7 @@ from numba import njit
 
 from pfnav.config import PfnavConfig
 from pfnav.sensors.gauss_markov import simulate_gauss_markov
-from pfnav.sim.drive1d import SimulatedDrive, simulate
+from pfnav.sim.drive1d import SimulatedDrive, gnss_errors, simulate
 
 N_BOUND = 8
 
@@ -224,11 +224,7 @@ def simulate_reference(cfg: PfnavConfig, seed: int = 1) -> SimulatedDrive:
     k = np.searchsorted(t, gnss_t, side="left") - 1  # t[k] < t_g <= t[k + 1]
     tau = gnss_t - t[k]
     g_d = d[k] + v[k] * tau + 0.5 * a[k] * tau * tau
-    err = simulate_gauss_markov(gnss_t, sc.gnss_gm_sigma_m, sc.gnss_gm_tau_s, r_gnss)
-    err += sc.gnss_white_sigma_m * r_gnss.standard_normal(gnss_t.size)
-    if sc.gnss_outlier_prob > 0.0:
-        outlier = r_gnss.random(gnss_t.size) < sc.gnss_outlier_prob
-        err += outlier * sc.gnss_outlier_sigma_m * r_gnss.standard_normal(gnss_t.size)
+    err = gnss_errors(sc, gnss_t, r_gnss)
     truth = {"t": t, "d": d, "v": v, "a": a, "b": b, "S": s}
     return SimulatedDrive(t, acc_x, gnss_t, g_d + err, g_d, truth, sc, seed)
 

@@ -122,10 +122,18 @@ def simulate(cfg: SimulationConfig | None = None, seed: int = 1) -> SimulatedDri
 
     gnss_t = np.arange(cfg.gnss_offset_s, cfg.duration_s, 1.0 / cfg.gnss_rate_hz)
     g_d, _, _ = kinematics(pulses, gnss_t)
-    err = simulate_gauss_markov(gnss_t, cfg.gnss_gm_sigma_m, cfg.gnss_gm_tau_s, r_gnss)
-    err += cfg.gnss_white_sigma_m * r_gnss.standard_normal(gnss_t.size)
-    if cfg.gnss_outlier_prob > 0.0:
-        outlier = r_gnss.random(gnss_t.size) < cfg.gnss_outlier_prob
-        err += outlier * cfg.gnss_outlier_sigma_m * r_gnss.standard_normal(gnss_t.size)
+    err = gnss_errors(cfg, gnss_t, r_gnss)
     truth = {"t": imu_t, "d": d, "v": v, "a": a, "b": b, "S": s}
     return SimulatedDrive(imu_t, acc_x, gnss_t, g_d + err, g_d, truth, cfg, seed)
+
+
+def gnss_errors(cfg: SimulationConfig, gnss_t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The simulated receiver's error [m] at the fix times ``gnss_t`` [s]: the Gauss–Markov
+    wander, white noise, and with ``gnss_outlier_prob`` the mixture's outliers, drawn from
+    ``rng`` in that order (the reference process of :mod:`pfnav.evaluate.bound` draws the same)."""
+    err = simulate_gauss_markov(gnss_t, cfg.gnss_gm_sigma_m, cfg.gnss_gm_tau_s, rng)
+    err += cfg.gnss_white_sigma_m * rng.standard_normal(gnss_t.size)
+    if cfg.gnss_outlier_prob > 0.0:
+        outlier = rng.random(gnss_t.size) < cfg.gnss_outlier_prob
+        err += outlier * cfg.gnss_outlier_sigma_m * rng.standard_normal(gnss_t.size)
+    return err
