@@ -209,21 +209,20 @@ def test_the_consistency_section_names_every_kind_it_saw(drive):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="#23: the Gauss-Markov share is not calibrated (factor on the reported 1.00, truth "
-    "0.33). Tried: one lambda on the whole budget (white R and the state's driving noise) "
-    "learnt from the predictive innovations reads the white 1 m jitter against the floored "
-    "5 cm rows and goes the wrong way (3.49); from the posterior of the fix's total error it "
-    "stalls at 0.71 (slow error and INS drift are one direction the data hardly separate)",
+    reason="#23: the slow share of an over-declared sigma is not calibrated. The white share is "
+    "read from the fixes (0.96 m of the simulator's 1 m), but the rest of the declared 3 m "
+    "stays a 2.84 m Gauss-Markov error (truth 0): factor on the reported 0.99, truth 0.33. "
+    "Tried: one lambda on the whole budget learnt from the predictive innovations (3.49, the "
+    "wrong way) or from the posterior of the fix's total error (stalls at 0.71): slow error "
+    "and INS drift are one direction the data hardly separate",
 )
 def test_the_gauss_markov_share_of_the_fixes_sigma_is_calibrated_too(drive):
-    # #23's u-blox: a receiver at or under 2 m has its whole reported σ put in the GNSS
-    # Gauss–Markov state, the white rows at the 5 cm floor. Here the filter is told the
-    # budget is a 3 m Gauss–Markov error (declared 3× the truth, the simulator's 1 m white
-    # error): the one λ on the whole budget (white R and the state's driving variance) must
-    # find the factor 1/3 on the reported σ, which VB on the floored white rows alone cannot
-    # (its λ reads the residual against 5 cm). The errors are white, so the VB's independence
-    # holds and the spread is the white case's (3 % in σ); 20 % allows the closed loop's bias
-    # from modelling a white error as a slow one (the state soaks up part of each fix)
+    # #23's u-blox: a receiver whose declared σ is three times its error. Its white jitter
+    # shows in the fixes themselves (the start reads it: white rows near the simulator's 1 m);
+    # the rest of the declared 3 m is taken as the receiver's slow wander, which here it does
+    # not have. The factor on the reported σ must still find 1/3. The errors are white, so
+    # the VB's independence holds and the spread is the white case's (3 % in σ); 20 % allows
+    # the closed loop's bias from the slow state soaking up part of each fix
     cfg, d = drive
     fixes = Fixes3D(
         d.gnss_t,
@@ -240,8 +239,8 @@ def test_the_gauss_markov_share_of_the_fixes_sigma_is_calibrated_too(drive):
     c = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=upd)})
     sol = run_ins(c, d.imu_t, d.w_imu, d.f_imu, fixes, "ekf", [Outage(150.0, 15.0)])
     f = gnss_sigma_factor(sol)
-    assert f["on_reported"]["gm_m"] == pytest.approx(3.0)
-    assert f["on_reported"]["white_median_m"] < 0.1  # the budget is the state's
+    assert f["on_reported"]["white_median_m"] == pytest.approx(1.0, rel=0.1)  # read
+    assert f["on_reported"]["gm_m"] > 2.5  # the rest of the budget: the state's
     got = f["on_reported"]["median"]
     assert abs(got * 3.0 - 1.0) < 0.2, got
     assert "pessimistic" in sigma_factor_text(f)

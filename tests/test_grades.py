@@ -256,15 +256,37 @@ def test_default_3d_filter_beats_the_fixes_on_a_graded_highway(highway_runs, gra
     assert s["rmse_position_at_fixes_m"] <= 0.8 * s["rmse_gnss_only_m"]
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="#23, open: the default 3-D EKF over-covers the graded highways (smoothed coverage "
-    "1.000 for every grade, NEES/dof 0.3-0.4 on benchmarks/grades.py --seeds 3): the reported "
-    "0.43 m goes wholly into the Gauss-Markov state, whose share the noise scales learnt "
-    "online do not calibrate (tests/test_adaptive_noise.py's strict xfail)",
-)
-@pytest.mark.parametrize("grade", list(GRADES))
-def test_default_3d_filter_covers_95_percent_on_a_graded_highway(highway_runs, grade):
-    s = highway_runs[grade]
-    assert 0.90 <= s["coverage_95_position"] <= 0.99
-    assert 0.85 <= s["smoothed"]["coverage_95_position"] <= 0.99
+# a 90 s highway's errors are dominated by the receiver's slow wander (τ 30 s): one run holds
+# a few independent samples of it and its coverage is 0.89 or 1.00 by the draw
+# (benchmarks/grades.py --seeds 6 --trajectories highway --duration 90 --outages 40: single
+# seeds 0.87-1.00 forward, 0.91-1.00 smoothed; the means 0.964 and 0.98). The bars are on the
+# coverage pooled over four seeds; the grades hardly differ here (the fixes decide), so one
+@pytest.fixture(scope="module")
+def consumer_highways(tmp_path_factory, highway_runs):
+    runs = [highway_runs["consumer"]]
+    runs += [
+        _run_3d(tmp_path_factory.mktemp(f"highway-consumer-{s}"), "consumer", "highway", seed=s)
+        for s in (2, 3, 4)
+    ]
+    return runs
+
+
+def test_default_3d_filter_covers_95_percent_on_graded_highways(consumer_highways):
+    runs = consumer_highways
+    cov = np.mean([s["coverage_95_position"] for s in runs])
+    cov_s = np.mean([s["smoothed"]["coverage_95_position"] for s in runs])
+    assert 0.90 <= cov <= 0.99, [s["coverage_95_position"] for s in runs]
+    assert 0.85 <= cov_s <= 0.99, [s["smoothed"]["coverage_95_position"] for s in runs]
+
+
+def test_the_receivers_white_and_slow_error_are_told_apart(consumer_highways):
+    # the simulated u-blox: 0.4 m white + 0.15 m Gauss–Markov per axis, reported as their
+    # root sum square, 0.427 m. The white figure read from the fixes within 10 % of 0.4 (its
+    # spread at 900 fixes about 3 %); the slow share the filter carries is the reported less
+    # the white it can vouch for (two standard errors under the figure): never under the
+    # truth's 0.15 by more than the spread allows, and never the whole 0.427 (which covered
+    # everything: NEES 0.3, smoothed coverage 1.000 before)
+    for s in consumer_highways:
+        gm = s["gnss_gm_sigma_m"]
+        assert gm["white_from_fixes_m"] == pytest.approx(0.4, rel=0.10), gm
+        assert 0.12 <= gm["used"] <= 0.30, gm

@@ -41,3 +41,75 @@ def test_simulated_drive_and_walk_noise_is_recovered(walker):
 def test_too_short_a_log_says_so():
     t = np.arange(0.0, 0.5, 0.01)
     assert math.isnan(white_noise_density(t, np.zeros((t.size, 3))))
+
+
+def _fixes(seed, white, gm, rate_hz=10.0, vel_sigma=0.05, duration_s=180.0):
+    # a car's track: 20 m/s with speed changes and turns (accelerations up to ~2 m/s²), its
+    # fixes' error white + Gauss–Markov (τ 30 s) per axis, velocities with white noise
+    from pfnav.sensors.gauss_markov import simulate_gauss_markov
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    w = 2 * math.pi / np.array([40.0, 25.0])
+    amp = np.array([[300.0, 150.0], [120.0, 60.0]])
+    pos = (
+        20.0 * t[:, None] * np.array([0.6, 0.8])
+        + np.column_stack(
+            [
+                amp[0, i] / w[0] * np.sin(w[0] * t) + amp[1, i] / w[1] * np.cos(w[1] * t)
+                for i in (0, 1)
+            ]
+        )
+        / 10.0
+    )
+    vel = (
+        20.0 * np.array([0.6, 0.8])
+        + np.column_stack(
+            [amp[0, i] * np.cos(w[0] * t) - amp[1, i] * np.sin(w[1] * t) for i in (0, 1)]
+        )
+        / 10.0
+    )
+    err = white * rng.standard_normal(pos.shape)
+    if gm > 0:
+        err += np.column_stack([simulate_gauss_markov(t, gm, 30.0, rng) for _ in (0, 1)])
+    return t, pos + err, vel + vel_sigma * rng.standard_normal(vel.shape)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("with_velocity", [True, False])
+def test_the_fixes_white_jitter_is_told_from_their_slow_wander(seed, with_velocity):
+    # a u-blox-class receiver: 0.4 m white and 0.15 m slow per axis at 10 Hz. 1800 fixes give
+    # the lag-1 moment with a spread of about √(5/(2·1800)) ≈ 4 % in σ² (2 % in σ) with the
+    # velocities; the second differences' combination spreads about twice as much. 10 %
+    from pfnav.sensors.noise import fix_white_sigma
+
+    t, pos, vel = _fixes(seed, 0.4, 0.15)
+    got, info = fix_white_sigma(t, pos, vel if with_velocity else None)
+    assert got == pytest.approx(0.4, rel=0.10), info
+    want = "velocity-corrected differences" if with_velocity else "second differences"
+    assert info["method"] == want
+
+
+@pytest.mark.parametrize("with_velocity", [True, False])
+def test_a_slow_error_alone_is_not_read_as_white(with_velocity):
+    # a 2 m Gauss–Markov wander and no jitter: its increments are independent, so the white
+    # figure stays near 0 (expected 0; its sampling spread at 1800 fixes is under 0.1 m)
+    from pfnav.sensors.noise import fix_white_sigma
+
+    t, pos, vel = _fixes(4, 0.0, 2.0)
+    got, _ = fix_white_sigma(t, pos, vel if with_velocity else None)
+    assert got < 0.15
+
+
+def test_the_white_figure_ignores_a_few_jumps_and_says_when_it_cannot_be_read():
+    from pfnav.sensors.noise import fix_white_sigma
+
+    t, pos, vel = _fixes(5, 0.4, 0.15)
+    jumped = pos.copy()
+    jumped[::97] += 30.0  # an outlier every ten seconds
+    got, _ = fix_white_sigma(t, jumped, vel)
+    assert got == pytest.approx(0.4, rel=0.10)
+    # too few fixes, or fixes at no common spacing: no figure (the caller takes all as slow)
+    assert math.isnan(fix_white_sigma(t[:15], pos[:15], vel[:15])[0])
+    uneven = np.cumsum(np.where(np.arange(t.size) % 2 == 0, 0.1, 1.0))  # 0.1 s, 1 s, …
+    assert math.isnan(fix_white_sigma(uneven, pos, vel)[0])

@@ -171,10 +171,10 @@ def start_ins(
 ) -> InsStart:
     """The start of the EKF (``method="ekf"``: one navigator) or the RBPF (``"rbpf"``) over a
     log: the settings the log implies, the start fix, the alignment and the priors."""
-    cfg, gm_info = gnss_error_settings(cfg, fixes)
+    keep = apply_outages(fixes.t, outages or [], float(t[-1]))
+    cfg, gm_info = gnss_error_settings(cfg, fixes, keep)
     cfg, noise_info = noise_settings(cfg, t, w_frd, f_frd)
     c = cfg.strapdown
-    keep = apply_outages(fixes.t, outages or [], float(t[-1]))
     speed, vel_sd, course_vel = fix_velocities(cfg, fixes)
     if static is None:
         static = detect_static(t, w_frd, f_frd, c, fixes, speed, vel_sd, keep)
@@ -710,18 +710,48 @@ def noise_settings(
     return cfg, info
 
 
-def gnss_error_settings(cfg: PfnavConfig, fixes: Fixes3D) -> tuple[PfnavConfig, dict]:
-    """The slow (Gauss–Markov) GNSS error the filter carries: the configured sigma, but never
-    more than the fixes' own reported horizontal sigma (median) — a receiver that says 1 cm
-    has no metre-level wander to carry, and a 2 m state on RTK fixes lets the track float."""
+def gnss_error_settings(
+    cfg: PfnavConfig, fixes: Fixes3D, keep: np.ndarray | None = None
+) -> tuple[PfnavConfig, dict]:
+    """The slow (Gauss–Markov) GNSS error the filter carries: the fixes' reported horizontal
+    sigma (median) less the white jitter the fixes themselves show
+    (:func:`pfnav.sensors.noise.fix_white_sigma`, over the fixes ``keep`` leaves the filter),
+    never more than the configured sigma. A receiver that says 1 cm has no metre-level wander
+    to carry (a 2 m state on RTK fixes lets the track float); one whose 0.4 m is mostly
+    fix-to-fix jitter is averaged down by the filter, which a state carrying all of it would
+    not do (a 95 % region that covers everything). Where the fixes cannot tell the split
+    (too few, uneven), all the reported sigma is taken as slow: the pessimistic side."""
+    from pfnav.sensors.noise import fix_white_sigma
+
     gm = cfg.strapdown.gnss_gm_sigma_m
     sd = fixes.std_ned[:, :2]
     reported = float(np.nanmedian(sd)) if np.isfinite(sd).any() else None
-    info = {"configured": gm, "used": gm, "reported_median_m": reported}
-    if reported is not None and 0.0 < reported < gm:
-        info["used"] = reported
-        info["why"] = "capped at the fixes' reported sigma"
-        upd = {"gnss_gm_sigma_m": reported}
+    info: dict = {"configured": gm, "used": gm, "reported_median_m": reported}
+    if gm <= 0.0 or reported is None or reported <= 0.0:
+        return cfg, info
+    keep = np.ones(fixes.t.size, bool) if keep is None else keep
+    r_n, r_e = radii_array(fixes.llh[:1, 0])
+    lat0, lon0 = fixes.llh[0, 0], fixes.llh[0, 1]
+    pos_ne = np.column_stack(
+        [
+            (fixes.llh[:, 0] - lat0) * r_n[0],
+            (fixes.llh[:, 1] - lon0) * r_e[0] * math.cos(lat0),
+        ]
+    )
+    white, how = fix_white_sigma(fixes.t[keep], pos_ne[keep], fixes.vel_ned[keep, :2])
+    info["white_from_fixes_m"] = None if not math.isfinite(white) else white
+    info["white_method"] = how
+    # the white share the fixes vouch for (two standard errors under the point figure)
+    w = min(how["sigma_low_m"], reported) if math.isfinite(white) else 0.0
+    slow = math.sqrt(max(reported**2 - w**2, 0.0))
+    if slow < gm:
+        info["used"] = slow
+        info["why"] = (
+            "the fixes' reported sigma less the white jitter they show"
+            if w > 0.0
+            else "capped at the fixes' reported sigma"
+        )
+        upd = {"gnss_gm_sigma_m": slow}
         cfg = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=upd)})
     return cfg, info
 

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 
 WINDOW_S = 0.1  # the motion's own change over it is far below the vibration's
+BATCHES = 16  # batch means for the white GNSS figure's standard error
 
 
 def white_noise_density(t: np.ndarray, x: np.ndarray, window_s: float = WINDOW_S) -> float:
@@ -41,3 +42,83 @@ def white_noise_density(t: np.ndarray, x: np.ndarray, window_s: float = WINDOW_S
     # variance σ²(1 − 1/k)
     sigma = 1.4826 * mad / math.sqrt(1.0 - 1.0 / k)
     return float(np.median(sigma) / math.sqrt(rate))
+
+
+def fix_white_sigma(
+    t: np.ndarray, pos_ne_m: np.ndarray, vel_ne_mps: np.ndarray | None = None
+) -> tuple[float, dict]:
+    """The white (fix-to-fix independent) part of GNSS positions' error, per horizontal axis
+    [m], read from the fixes alone; NaN when fewer than 20 evenly spaced fixes give it.
+
+    A receiver's error is a slow wander (multipath, atmosphere, its own smoothing) plus a
+    white jitter; only the white part averages away in a filter, so the split decides how
+    far the filter may trust many fixes over one. Between two fixes ``dt`` apart (at the
+    median spacing; a gap breaks the chain) the displacement less what the velocities say,
+    ``r_k = p_{k+1} − p_k − (v_k + v_{k+1}) dt / 2``, holds the white error's difference
+    ``w_{k+1} − w_k``, the slow error's increment and the velocity noise. Of these only the
+    white difference makes neighbouring ``r`` anti-correlated: its lag-1 autocovariance is
+    −σ_w² (the slow error's increments are independent, the velocity noise adds
+    +(σ_v dt)²/4, the trapezoid's error of a changing acceleration is positive), so
+    σ_w² = −γ₁. Without velocities the second differences ``p_{k+1} − 2p_k + p_{k−1}`` hold
+    the acceleration (smooth), the slow error's increments' difference (q) and the white
+    error's second difference: γ₀ = 6σ_w² + 2q, γ₁ = −4σ_w² − q, so σ_w² = −(γ₀ + 2γ₁)/2.
+    Anything smooth left in the differences pulls the figure down: the estimate errs towards
+    a slow error, which the filter does not average away (a pessimistic σ, never an
+    optimistic one). Samples beyond 5 robust σ (an outlier, a jump) are left out of the
+    moments.
+
+    Parameters
+    ----------
+    t : (K,) fix times [s]
+    pos_ne_m : (K, 2) north/east positions [m] in any local frame
+    vel_ne_mps : (K, 2) north/east velocities [m/s], NaN where none; None: none at all
+
+    Returns
+    -------
+    sigma_m : the white sigma per horizontal axis [m] (the axes' variances averaged)
+    info : how it was read (``method``, ``pairs``) and ``sigma_low_m``, the figure less two
+        standard errors (from batch means; 0 when the spread reaches it)
+    """
+    t = np.asarray(t, float)
+    p = np.asarray(pos_ne_m, float)
+    if t.size < 22:
+        return math.nan, {"method": "too few fixes", "pairs": 0}
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    even = np.abs(dt - step) <= 0.25 * step
+    v = None if vel_ne_mps is None else np.asarray(vel_ne_mps, float)
+    if v is not None and np.isfinite(v).all(axis=1).mean() >= 0.5:
+        r = np.diff(p, axis=0) - 0.5 * (v[1:] + v[:-1]) * dt[:, None]
+        ok = even & np.isfinite(r).all(axis=1)
+        method = "velocity-corrected differences"
+    else:
+        r = p[2:] - 2.0 * p[1:-1] + p[:-2]
+        ok = even[1:] & even[:-1] & np.isfinite(r).all(axis=1)
+        method = "second differences"
+    r = r - np.median(r[ok], axis=0) if ok.any() else r
+    spread = 1.4826 * np.median(np.abs(r[ok]), axis=0) if ok.any() else np.zeros(2)
+    ok &= (np.abs(r) <= 5.0 * np.maximum(spread, 1e-9)).all(axis=1)
+    both = ok[1:] & ok[:-1]  # neighbours both valid
+    n = int(both.sum())
+    if n < 20:
+        return math.nan, {"method": method, "pairs": n}
+    x0, x1 = r[:-1][both], r[1:][both]
+    g1 = np.sum(x0 * x1, axis=1) / 2.0  # per axis, per pair
+    if method == "second differences":
+        var_k = -(np.sum(x0 * x0, axis=1) / 2.0 + 2.0 * g1) / 2.0
+    else:
+        var_k = -g1
+    var = float(np.mean(var_k))
+    # its standard error from batch means (neighbouring products are correlated): the
+    # caller subtracts the white share it can vouch for, var − 2 se, since the slow rest is
+    # what the filter cannot average away (the difference of two near-equal variances is
+    # ill-conditioned: 0.42 read against a reported 0.427 leaves 0.06 of slow error where
+    # the truth had 0.15)
+    batches = np.array_split(var_k, BATCHES)
+    se = float(np.std([b.mean() for b in batches], ddof=1) / math.sqrt(BATCHES))
+    info = {
+        "method": method,
+        "pairs": n,
+        "sigma_low_m": math.sqrt(max(var - 2.0 * se, 0.0)),
+    }
+    return math.sqrt(max(var, 0.0)), info
