@@ -2,6 +2,8 @@
 and the 1-D consistency monitor (pfnav.pipeline.consistency.consistency_summary), against
 what was injected."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -90,3 +92,33 @@ def test_speed_integral_random_walk_read_against_the_positions():
     # no random walk: what is read is small against it
     flat = AlongTrack(t, s_true, np.full(t.size, 10.0), enu, (0.0, 0.0, 0.0), None)
     assert speed_integral_rw(flat) < 0.004
+
+
+def test_a_standstill_adds_no_distance_from_velocity_noise():
+    # a car standing 60 s, driving 60 s at 10 m/s, standing 60 s; 10 Hz velocities with
+    # 0.05 m/s white noise per axis. Their norm reads 0.08 m/s at rest (1.6 σ: 9.6 m over the
+    # two stops); the speed along the direction of travel has the noise's zero mean there: the
+    # distance's error is then the random walk, 0.05·√(0.1·180) ≈ 0.2 m at the end (1 m is 5 σ)
+    from pfnav.config import GnssConfig
+    from pfnav.io.records import GnssFixes
+    from pfnav.nav.reduction import along_track, track_speed
+
+    rng = np.random.default_rng(2)
+    t = 1.4e9 + np.arange(0.0, 180.0, 0.1)
+    moving = (t - t[0] >= 60.0) & (t - t[0] < 120.0)
+    v_true = np.where(moving, 10.0, 0.0)
+    east = np.concatenate([[0.0], np.cumsum(0.5 * (v_true[1:] + v_true[:-1]) * 0.1)])
+    vel = np.column_stack([v_true, 0 * t, 0 * t]) + 0.05 * rng.standard_normal((t.size, 3))
+    lat = 40.0 + 0 * t
+    lon = 8.0 + east / (6378137.0 * math.cos(math.radians(40.0))) * 180.0 / math.pi
+    fixes = GnssFixes(t, lat, lon, 0 * t, np.ones(t.size, int), np.full((t.size, 3), 0.02),
+                      vel, np.full((t.size, 3), 0.05))  # fmt: skip
+    tr = along_track(fixes, GnssConfig())
+    assert abs(tr.d[-1] - east[-1]) < 1.0, tr.d[-1] - east[-1]
+    # the norm's bias, which this removes, is there to remove
+    speed = np.linalg.norm(vel, axis=1)
+    by_norm = float(np.sum(0.5 * (speed[1:] + speed[:-1]) * 0.1))
+    assert by_norm - east[-1] > 5.0
+    # in motion the speed is the norm (a walker's sway is along-track to its accelerometer)
+    s = track_speed(t, vel, 0.05)
+    np.testing.assert_array_equal(s[moving][20:-20], np.linalg.norm(vel, axis=1)[moving][20:-20])

@@ -1,8 +1,10 @@
 """The 1-D reduction of a real drive for the paper's along-track model.
 
 - Along-track distance from the GNSS fixes: the integral of the fixes' 3-D speed where they
-  carry velocities (RTKLIB, NAV-PVT), else the arc length of the track smoothed over
-  ``smoothing_s`` — never the raw arc length of noisy fixes, which grows with their noise.
+  carry velocities (RTKLIB, NAV-PVT; projected on the direction of travel where slow, so that
+  a standstill's velocity noise adds no distance: :func:`track_speed`), else the arc length
+  of the track smoothed over ``smoothing_s`` — never the raw arc length of noisy fixes,
+  which grows with their noise.
 - The forward specific force: the IMU mapped to body forward-right-down and the mount removed
   (given, or estimated in motion from the specific force against the GNSS acceleration:
   :func:`pfnav.nav.alignment.estimate_mount`; no standstill needed).
@@ -70,6 +72,9 @@ def along_track(
     t = fixes.t
     if fixes.vel_enu_mps is not None and np.isfinite(fixes.vel_enu_mps).all():
         vel = fixes.vel_enu_mps
+        sd = None if fixes.vel_std_enu_mps is None else fixes.vel_std_enu_mps[:, :2]
+        ok = sd is not None and np.isfinite(sd).any() and np.nanmedian(sd) > 0
+        speed = track_speed(t, vel, float(np.nanmedian(sd)) if ok else DEFAULT_VEL_SIGMA_MPS)
     else:
         dt = float(np.median(np.diff(t)))
         win = max(5, int(round(cfg.smoothing_s / dt)) | 1)
@@ -78,9 +83,36 @@ def along_track(
         smooth = savgol_filter(enu, win, 2, axis=0) if win >= 5 else enu
         vel = np.gradient(smooth, t, axis=0)
         velocity_lag_s = 0.0
-    speed = np.linalg.norm(vel, axis=1)
+        speed = np.linalg.norm(vel, axis=1)
     d = _speed_integral(t - velocity_lag_s, speed, t)
     return AlongTrack(t, d - d[0], speed, enu, origin, vel)
+
+
+DIRECTION_WINDOW_S = 2.0  # the neighbours whose mean velocity gives the direction of travel
+DEFAULT_VEL_SIGMA_MPS = 0.05  # a receiver's Doppler velocity per axis, where none is reported
+SLOW_PER_SIGMA = 10.0  # slower than this many velocity sigmas, |v| is the noise's as much
+
+
+def track_speed(t: np.ndarray, vel: np.ndarray, vel_sigma_mps: float) -> np.ndarray:
+    """The speed along the direction of travel [m/s] of reported velocities ``vel`` (K, 3)
+    [m/s] with noise ``vel_sigma_mps`` per axis. The norm |v| of a noisy velocity is biased
+    upwards by the noise, by about σ²/|v| in motion but by 1.6 σ at a standstill (a car
+    standing with 0.05 m/s per axis reads 0.08 m/s: 1 m of distance every 12 s, which a city
+    drive's stops add up to metres the filter did not expect). Where the neighbours' mean
+    speed (over ``DIRECTION_WINDOW_S``, the sample itself left out) is under
+    ``SLOW_PER_SIGMA`` σ, the velocity is projected on their mean's direction instead, which
+    its own noise did not set: the noise's zero mean, and the distance's error the random
+    walk the model carries. Faster, |v| (its bias under σ/10; the projection would drop a
+    walker's sway, which the forward accelerometer reads as along-track)."""
+    speed = np.linalg.norm(vel, axis=1)
+    n = max(3, int(round(DIRECTION_WINDOW_S / float(np.median(np.diff(t))))) | 1)
+    if t.size < n + 1:
+        return speed
+    around = uniform_filter1d(vel, n, axis=0, mode="nearest") * n - vel  # the others' sum
+    norm = np.linalg.norm(around, axis=1)
+    u = around / np.where(norm > 0.0, norm, 1.0)[:, None]
+    slow = (norm > 0.0) & (norm / (n - 1) < SLOW_PER_SIGMA * vel_sigma_mps)
+    return np.where(slow, np.sum(vel * u, axis=1), speed)
 
 
 # The lags [s] over which the integrated-speed distance is compared with the positions' path
