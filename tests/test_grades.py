@@ -290,3 +290,27 @@ def test_the_receivers_white_and_slow_error_are_told_apart(consumer_highways):
         gm = s["gnss_gm_sigma_m"]
         assert gm["white_from_fixes_m"] == pytest.approx(0.4, rel=0.10), gm
         assert 0.12 <= gm["used"] <= 0.30, gm
+
+
+def test_the_1d_random_walk_is_not_read_through_a_receivers_jitter(tmp_path):
+    # a u-blox-class receiver (0.4 m white per axis at 10 Hz, 0.05 m/s Doppler): the walk of
+    # the distance integrated from its speeds, 0.05·√0.1 = 0.016 m/√s, grows to 0.008 m² over
+    # 32 s, against 0.32 m² of the positions' jitter in every difference, through which the
+    # log's reading found 1 m/√s; the reported speeds' figure must stand
+    sim, run = tmp_path / "sim", tmp_path / "run"
+    r = runner.invoke(
+        app,
+        ["simulate", "--grade", "consumer", "--trajectory", "highway", "--duration", "90",
+         "--seed", "1", "--out", str(sim)],
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(
+        app,
+        ["run", "--config", str(sim / "config.toml"), "--imu", str(sim / "imu.csv"), "--gnss",
+         str(sim / "gnss.pos"), "--model", "along-track", "--quiet", "--no-figures", "--out",
+         str(run)],
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    rw = json.loads((run / "summary.json").read_text())["model_settings"]["gnss_rw_density"]
+    assert rw["value"] == pytest.approx(0.05 * math.sqrt(0.1), rel=0.01), rw
+    assert "speed sigma" in rw["source"]

@@ -15,6 +15,7 @@ import numpy as np
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage
 from pfnav.nav.reduction import (
+    RW_LAGS_S,
     AccelerationError,
     acceleration_error,
     along_track,
@@ -24,7 +25,7 @@ from pfnav.nav.reduction import (
 )
 from pfnav.pipeline.read import read_inputs
 from pfnav.pipeline.types import GnssDegrade, Log
-from pfnav.sensors.noise import white_noise_density
+from pfnav.sensors.noise import fix_white_sigma, white_noise_density
 
 
 @dataclass
@@ -126,6 +127,15 @@ def reduce_log(cfg: PfnavConfig, log: Log) -> AlongTrackLog:
     rw = None
     if fixes.vel_enu_mps is not None and np.isfinite(fixes.vel_enu_mps).all():
         rw = speed_integral_rw(track, log.use)
+        # the reading needs positions whose white jitter (2 σ_w² in every difference) is
+        # small against what the walk grows to over the longest lag; where it is not (a
+        # u-blox's 0.4 m against 0.016 m/√s: 0.32 m² against 0.008), the jitter's own
+        # scatter sets the slope (a simulated 10 Hz drive read 1 m/√s) and the reported
+        # speeds' figure stands
+        white, _ = fix_white_sigma(track.t, track.enu[:, :2], track.vel_enu[:, :2])
+        q_rep = _speed_integral_density(fixes)
+        if rw is not None and math.isfinite(white) and 2.0 * white**2 > q_rep**2 * RW_LAGS_S[-1]:
+            rw = None
     track, shift = _without_windows(track, fixes, log.use, cfg, lag)
     truth = None
     if log.truth_fixes is not None:
@@ -184,12 +194,11 @@ REDUCTION_GNSS_FLOOR_M = 0.05
 DEFAULT_SPEED_SIGMA_MPS = 0.05
 
 
-def _speed_integral_density(log: AlongTrackLog) -> float | None:
+def _speed_integral_density(fixes) -> float | None:
     """The random-walk density [m/√s] of a distance integrated from the fixes' reported speeds
     (None when the distance is a smoothed track's arc length): the speeds' error, white from
     fix to fix with σ_s (the median reported horizontal velocity σ, else
     :data:`DEFAULT_SPEED_SIGMA_MPS`), integrated over fixes Δt apart, grows as σ_s·√(Δt·T)."""
-    fixes = log.fixes
     if fixes is None or fixes.vel_enu_mps is None or not np.isfinite(fixes.vel_enu_mps).all():
         return None
     sigma = DEFAULT_SPEED_SIGMA_MPS
@@ -273,7 +282,7 @@ def log_model_settings(cfg: PfnavConfig, log: AlongTrackLog) -> tuple[PfnavConfi
         if reported < m.gnss_gm_sigma_m:
             upd["gnss_gm_sigma_m"] = reported
             info["gnss_gm_sigma_m"] = "capped at the fixes' reported sigma (5 cm at least)"
-    q = _speed_integral_density(log)
+    q = _speed_integral_density(log.fixes)
     if q is not None and "gnss_rw_density" not in given:
         upd["gnss_rw_density"] = q
         info["gnss_rw_density"] = (
