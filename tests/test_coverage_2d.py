@@ -76,3 +76,22 @@ def test_the_radius_is_right_for_nearly_flat_ellipses():
         e = rng.standard_normal((4_000_000, 2)) * np.sqrt([1.0, r])
         q = np.quantile(np.hypot(e[:, 0], e[:, 1]), 0.95)
         assert abs(radius_95_h(1.0, r, 0.0) - q) < 0.004, (r, q)
+
+
+def test_the_coverage_is_split_at_the_outage_windows():
+    # 100 s at 10 Hz, one 20 s window from 30 s after the first fix (t_first 5 s): inside
+    # it every other sample misses its region, outside none does
+    from pfnav.evaluate.outages import Outage
+    from pfnav.pipeline.score import coverage_split
+
+    t = np.arange(0.0, 100.0, 0.1)
+    w = (t >= 35.0) & (t < 55.0)
+    inside = ~(w & (np.arange(t.size) % 2 == 0))
+    ok = np.ones(t.size, bool)
+    s = coverage_split(t, inside, ok, [Outage(30.0, 20.0)], 5.0)
+    assert s["in_outages"] == pytest.approx(0.5)
+    assert s["outside_outages"] == 1.0
+    assert s["share_in_outages"] == pytest.approx(0.2)
+    # the whole run's coverage is their mixture by the share
+    assert np.mean(inside) == pytest.approx(0.2 * 0.5 + 0.8 * 1.0)
+    assert coverage_split(t, inside, ok, [], 5.0) is None

@@ -277,6 +277,14 @@ def test_default_3d_filter_covers_95_percent_on_graded_highways(consumer_highway
     cov_s = np.mean([s["smoothed"]["coverage_95_position"] for s in runs])
     assert 0.90 <= cov <= 0.99, [s["coverage_95_position"] for s in runs]
     assert 0.85 <= cov_s <= 0.99, [s["smoothed"]["coverage_95_position"] for s in runs]
+    # the summary splits it at the outage windows: their mixture is the whole
+    for s in runs:
+        for part in (s, s["smoothed"]):
+            sp = part["coverage_95_position_split"]
+            f = sp["share_in_outages"]
+            assert 0.1 < f < 0.25  # 15 s of about 85 s after the start
+            mix = f * sp["in_outages"] + (1 - f) * sp["outside_outages"]
+            assert mix == pytest.approx(part["coverage_95_position"], abs=1e-9)
 
 
 def test_the_receivers_white_and_slow_error_are_told_apart(consumer_highways):

@@ -187,7 +187,12 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
             err_s, sm = score_strapdown(ins.smoothed, log.truth_fixes, log.t0, req.outages, t_first)
             summary["smoothed"] = {
                 k: sm[k]
-                for k in ("rmse_position_m", "rmse_velocity_mps", "coverage_95_position")
+                for k in (
+                    "rmse_position_m",
+                    "rmse_velocity_mps",
+                    "coverage_95_position",
+                    "coverage_95_position_split",
+                )
                 if k in sm
             }
             for o, m in zip(req.outages, summary["outages"], strict=True):

@@ -107,6 +107,9 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
         summary["rmse_velocity_mps"] = rmse(v_err[ok])
     summary["coverage_95_position"] = coverage(err[ok], pos_std[ok], Z95)
     t_first = float(run.gnss_t[0])
+    split = coverage_split(res.t, np.abs(err) <= Z95 * pos_std, ok, run.outages, t_first)
+    if split is not None:
+        summary["coverage_95_position_split"] = split
     summary["outages"] = scored_outages(res.t[ok], err[ok], run.outages, t_first, res.t[0])
     run.truth_gnss_d = truth_at(run.gnss_t, truth["t"], truth["d"])
     gnss_err = run.gnss_d - run.truth_gnss_d
@@ -132,6 +135,9 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
             "rmse_position_m": rmse(err_s[ok]),
             "coverage_95_position": coverage(err_s[ok], pos_s_std[ok], Z95),
         }
+        split = coverage_split(sm.t, np.abs(err_s) <= Z95 * pos_s_std, ok, run.outages, t_first)
+        if split is not None:
+            scores["coverage_95_position_split"] = split
         if "v" in truth:
             v_err = sm.mean[:, 1] - truth_at(sm.t, truth["t"], truth["v"])
             scores["rmse_velocity_mps"] = rmse(v_err[ok])
@@ -140,6 +146,30 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
             if not m.get("not_scored"):
                 m["smoothed_max_error_m"] = window_max(res.t[ok], err_s[ok], o, t_first)
     return err
+
+
+def coverage_split(
+    t: np.ndarray, inside: np.ndarray, ok: np.ndarray, outages: list[Outage], t_first: float
+) -> dict | None:
+    """The 95 % coverage inside the outage windows and outside them (``inside``: a sample's
+    truth in its 95 % region; ``ok``: scored), and the windows' share of the scored samples;
+    None without windows. Where the truth is the fixes the filter was fed, outside the
+    windows an honest σ (which holds the fixes' own error) covers its distance from those
+    same fixes almost surely: the whole run's coverage is then about
+    1 − share·(1 − in_outages), beyond 0.99 for any honest filter once the windows hold less
+    than a fifth of the run."""
+    if not outages:
+        return None
+    w = np.zeros(t.size, bool)
+    for o in outages:
+        a, b = o.window(t_first)
+        w |= (t >= a) & (t < b)
+    n_in, n_out = int((ok & w).sum()), int((ok & ~w).sum())
+    return {
+        "in_outages": float(np.mean(inside[ok & w])) if n_in else None,
+        "outside_outages": float(np.mean(inside[ok & ~w])) if n_out else None,
+        "share_in_outages": n_in / max(n_in + n_out, 1),
+    }
 
 
 def window_max(t: np.ndarray, err: np.ndarray, outage: Outage, t_first_fix: float) -> float:
@@ -208,9 +238,13 @@ def coverage_95_h(sol: InsSolution, err_ne: np.ndarray, ok: np.ndarray) -> float
     """The share of the samples ``ok`` whose horizontal error ``err_ne`` (K, 2) [m] lies in
     the solution's own 95 % ellipse (:func:`inside_95_h`); a solution without the
     north–east covariance is taken as uncorrelated."""
+    return float(np.mean(_inside_95(sol, err_ne)[ok]))
+
+
+def _inside_95(sol: InsSolution, err_ne: np.ndarray) -> np.ndarray:
+    """Per sample: is the horizontal error ``err_ne`` inside the solution's 95 % ellipse."""
     cov = sol.cov_ne if sol.cov_ne is not None else np.zeros(sol.t.size)
-    inside = inside_95_h(err_ne[:, 0], err_ne[:, 1], sol.std[:, 0] ** 2, sol.std[:, 1] ** 2, cov)
-    return float(np.mean(inside[ok]))
+    return inside_95_h(err_ne[:, 0], err_ne[:, 1], sol.std[:, 0] ** 2, sol.std[:, 1] ** 2, cov)
 
 
 def horizontal_error(sol: InsSolution, truth_t: np.ndarray, truth_llh: np.ndarray) -> np.ndarray:
@@ -287,6 +321,9 @@ def score_strapdown(
         if good.any():
             scores["rmse_velocity_mps"] = rmse(dv[good])
     scores["outages"] = score_outages(sol, err_h, outages, t_first)
+    split = coverage_split(sol.t, _inside_95(sol, err_ne), ok, outages, t_first)
+    if split is not None:
+        scores["coverage_95_position_split"] = split
     if fed is not None:
         # the same fixes for both figures: those the filter was given (outside the windows,
         # after its start), the fusion's error interpolated to their times
