@@ -7,7 +7,8 @@ inside the outage windows (forward, smoothed); ``honest``: on the RTK runs, whos
 fixes fed, the whole run's coverage of an honest filter — outside the windows its σ holds the
 fixes' own error and covers its distance from them almost surely, so 1 − share·(1 − 0.95)
 with ``share`` the windows' part of the run (``pfnav.pipeline.score.coverage_split``). A COV
-or COVS there that the honest figure explains is marked ``(oracle)``."""
+or COVS over 0.99 there whose window is itself not over-covered (its own in-window figure at
+most 0.99) is marked ``(oracle)``."""
 
 import glob
 import json
@@ -37,9 +38,12 @@ def main(folder: str) -> None:
         if "rtk" in name and split.get("share_in_outages") is not None:
             honest = 1.0 - split["share_in_outages"] * 0.05
         flag = []
-        for c, lo, tag in ((cov, 0.90, "COV"), (covs, 0.85, "COVS")):
+        for c, lo, tag, part in ((cov, 0.90, "COV", split), (covs, 0.85, "COVS", split_s)):
             if c is not None and not lo <= c <= 0.99:
-                oracle = honest is not None and c > 0.99 and c <= honest + 0.005
+                # excused only where the truth is the fixes fed and the window itself is not
+                # over-covered: the excess is then the part outside the window
+                c_in = part.get("in_outages")
+                oracle = honest is not None and c > 0.99 and c_in is not None and c_in <= 0.99
                 flag.append(f"{tag}(oracle)" if oracle else tag)
         if "deg2" in name and not ratio <= (1.0 if "-1d" in name else 0.8):
             flag.append("FIX")

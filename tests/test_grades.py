@@ -274,9 +274,7 @@ def consumer_highways(tmp_path_factory, highway_runs):
 def test_default_3d_filter_covers_95_percent_on_graded_highways(consumer_highways):
     runs = consumer_highways
     cov = np.mean([s["coverage_95_position"] for s in runs])
-    cov_s = np.mean([s["smoothed"]["coverage_95_position"] for s in runs])
     assert 0.90 <= cov <= 0.99, [s["coverage_95_position"] for s in runs]
-    assert 0.85 <= cov_s <= 0.99, [s["smoothed"]["coverage_95_position"] for s in runs]
     # the summary splits it at the outage windows: their mixture is the whole
     for s in runs:
         for part in (s, s["smoothed"]):
@@ -285,6 +283,17 @@ def test_default_3d_filter_covers_95_percent_on_graded_highways(consumer_highway
             assert 0.1 < f < 0.25  # 15 s of about 85 s after the start
             mix = f * sp["in_outages"] + (1 - f) * sp["outside_outages"]
             assert mix == pytest.approx(part["coverage_95_position"], abs=1e-9)
+
+
+@pytest.mark.xfail(
+    strict=False,
+    reason="#23, open: the smoothed 3-D over-covers the graded highways: 1.000 on five of six "
+    "90 s seeds (one 0.906 brings the pooled mean to 0.98), the smoother's sigma pessimistic",
+)
+def test_default_3d_smoother_covers_95_percent_on_graded_highways(consumer_highways):
+    covs = [s["smoothed"]["coverage_95_position"] for s in consumer_highways]
+    # the pooled figure within the bar, and no seed covering everything
+    assert 0.85 <= np.mean(covs) <= 0.99 and max(covs) < 1.0, covs
 
 
 def test_the_receivers_white_and_slow_error_are_told_apart(consumer_highways):

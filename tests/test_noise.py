@@ -44,8 +44,9 @@ def test_too_short_a_log_says_so():
 
 
 def _fixes(seed, white, gm, rate_hz=10.0, vel_sigma=0.05, duration_s=180.0):
-    # a car's track: 20 m/s with speed changes and turns (accelerations up to ~2 m/s²), its
-    # fixes' error white + Gauss–Markov (τ 30 s) per axis, velocities with white noise
+    # a track at 9-65 m/s that speeds up, slows and turns (accelerations up to 8 m/s²: harder
+    # than a car), its fixes' error white + Gauss–Markov (τ 30 s) per axis, velocities with
+    # white noise
     from pfnav.sensors.gauss_markov import simulate_gauss_markov
 
     rng = np.random.default_rng(seed)
@@ -109,6 +110,12 @@ def test_the_white_figure_ignores_a_few_jumps_and_says_when_it_cannot_be_read():
     jumped[::97] += 30.0  # an outlier every ten seconds
     got, _ = fix_white_sigma(t, jumped, vel)
     assert got == pytest.approx(0.4, rel=0.10)
+    # velocities missing in every third row leave too few neighbouring differences with
+    # them: the second differences give the figure instead
+    holes = vel.copy()
+    holes[::3] = np.nan
+    got, info = fix_white_sigma(t, pos, holes)
+    assert info["method"] == "second differences" and got == pytest.approx(0.4, rel=0.10)
     # too few fixes, or fixes at no common spacing: no figure (the caller takes all as slow)
     assert math.isnan(fix_white_sigma(t[:15], pos[:15], vel[:15])[0])
     uneven = np.cumsum(np.where(np.arange(t.size) % 2 == 0, 0.1, 1.0))  # 0.1 s, 1 s, …

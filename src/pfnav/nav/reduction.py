@@ -103,7 +103,9 @@ def track_speed(t: np.ndarray, vel: np.ndarray, vel_sigma_mps: float) -> np.ndar
     ``SLOW_PER_SIGMA`` σ, the velocity is projected on their mean's direction instead, which
     its own noise did not set: the noise's zero mean, and the distance's error the random
     walk the model carries. Faster, |v| (its bias under σ/10; the projection would drop a
-    walker's sway, which the forward accelerometer reads as along-track)."""
+    walker's sway, which the forward accelerometer reads as along-track). In the first and
+    last second the window's edge repeats the end sample, whose own noise then enters the
+    direction a little (a few centimetres of distance at most)."""
     speed = np.linalg.norm(vel, axis=1)
     n = max(3, int(round(DIRECTION_WINDOW_S / float(np.median(np.diff(t))))) | 1)
     if t.size < n + 1:

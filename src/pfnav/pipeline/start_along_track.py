@@ -132,7 +132,8 @@ def reduce_log(cfg: PfnavConfig, log: Log) -> AlongTrackLog:
         # u-blox's 0.4 m against 0.016 m/√s: 0.32 m² against 0.008), the jitter's own
         # scatter sets the slope (a simulated 10 Hz drive read 1 m/√s) and the reported
         # speeds' figure stands
-        white, _ = fix_white_sigma(track.t, track.enu[:, :2], track.vel_enu[:, :2])
+        u = log.use  # the fixes inside the windows reach none of the settings
+        white, _ = fix_white_sigma(track.t[u], track.enu[u, :2], track.vel_enu[u, :2])
         q_rep = _speed_integral_density(fixes)
         if rw is not None and math.isfinite(white) and 2.0 * white**2 > q_rep**2 * RW_LAGS_S[-1]:
             rw = None

@@ -710,6 +710,9 @@ def noise_settings(
     return cfg, info
 
 
+SLOW_SHARE_MIN = 0.2  # the least share of a receiver's reported σ taken as slow wander
+
+
 def gnss_error_settings(
     cfg: PfnavConfig, fixes: Fixes3D, keep: np.ndarray | None = None
 ) -> tuple[PfnavConfig, dict]:
@@ -743,7 +746,9 @@ def gnss_error_settings(
     info["white_method"] = how
     # the white share the fixes vouch for (two standard errors under the point figure)
     w = min(how["sigma_low_m"], reported) if math.isfinite(white) else 0.0
-    slow = math.sqrt(max(reported**2 - w**2, 0.0))
+    # a receiver whose jitter reaches its whole reported σ under-reports it; it still wanders
+    # (all receivers do), so the slow state keeps a fifth of the σ rather than vanishing
+    slow = max(math.sqrt(max(reported**2 - w**2, 0.0)), SLOW_SHARE_MIN * reported)
     if slow < gm:
         info["used"] = slow
         info["why"] = (

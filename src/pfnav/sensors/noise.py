@@ -61,11 +61,13 @@ def fix_white_sigma(
     +(σ_v dt)²/4, the trapezoid's error of a changing acceleration is positive), so
     σ_w² = −γ₁. Without velocities the second differences ``p_{k+1} − 2p_k + p_{k−1}`` hold
     the acceleration (smooth), the slow error's increments' difference (q) and the white
-    error's second difference: γ₀ = 6σ_w² + 2q, γ₁ = −4σ_w² − q, so σ_w² = −(γ₀ + 2γ₁)/2.
-    Anything smooth left in the differences pulls the figure down: the estimate errs towards
-    a slow error, which the filter does not average away (a pessimistic σ, never an
-    optimistic one). Samples beyond 5 robust σ (an outlier, a jump) are left out of the
-    moments.
+    error's second difference: γ₀ = 6σ_w² + 2q, γ₁ = −4σ_w² − q, so σ_w² = −(γ₀ + 2γ₁)/2
+    (used too where too few neighbouring rows carry velocities). Anything smooth left in the
+    differences pulls the figure down, towards a slow error the filter does not average away.
+    Two things push it up: the fixes' time-tag jitter (white too: 3 ms at 11 m/s reads as
+    2.5 cm) and a slow error whose correlation time is only a few fix intervals (its
+    increments' lag-1 covariance is −σ²(1 − e^(−Δt/τ))²: nil at τ = 30 s and 10 Hz). Samples
+    beyond 5 robust σ (an outlier, a jump) are left out of the moments.
 
     Parameters
     ----------
@@ -86,21 +88,34 @@ def fix_white_sigma(
     dt = np.diff(t)
     step = float(np.median(dt))
     even = np.abs(dt - step) <= 0.25 * step
-    v = None if vel_ne_mps is None else np.asarray(vel_ne_mps, float)
-    if v is not None and np.isfinite(v).all(axis=1).mean() >= 0.5:
+    got = None
+    if vel_ne_mps is not None:
+        v = np.asarray(vel_ne_mps, float)
         r = np.diff(p, axis=0) - 0.5 * (v[1:] + v[:-1]) * dt[:, None]
-        ok = even & np.isfinite(r).all(axis=1)
-        method = "velocity-corrected differences"
-    else:
+        got = _lag1_white(r, even & np.isfinite(r).all(axis=1), "velocity-corrected differences")
+    if got is None or got[1]["pairs"] < MIN_PAIRS:
+        # no velocities, or too few neighbouring rows with them (NaN scattered among them)
         r = p[2:] - 2.0 * p[1:-1] + p[:-2]
         ok = even[1:] & even[:-1] & np.isfinite(r).all(axis=1)
-        method = "second differences"
-    r = r - np.median(r[ok], axis=0) if ok.any() else r
-    spread = 1.4826 * np.median(np.abs(r[ok]), axis=0) if ok.any() else np.zeros(2)
-    ok &= (np.abs(r) <= 5.0 * np.maximum(spread, 1e-9)).all(axis=1)
+        got = _lag1_white(r, ok, "second differences")
+    return got
+
+
+MIN_PAIRS = 20  # neighbouring differences the white GNSS figure needs
+PAIRS_PER_BATCH = 8  # a batch mean over fewer misses the neighbours' correlation
+
+
+def _lag1_white(r: np.ndarray, ok: np.ndarray, method: str) -> tuple[float, dict]:
+    """The white variance's estimate from the differences ``r`` (M, 2) [m] valid at ``ok``
+    (see :func:`fix_white_sigma`), its figure less two standard errors, and the pairs used."""
+    if not ok.any():
+        return math.nan, {"method": method, "pairs": 0}
+    r = r - np.median(r[ok], axis=0)
+    spread = 1.4826 * np.median(np.abs(r[ok]), axis=0)
+    ok = ok & (np.abs(r) <= 5.0 * np.maximum(spread, 1e-9)).all(axis=1)
     both = ok[1:] & ok[:-1]  # neighbours both valid
     n = int(both.sum())
-    if n < 20:
+    if n < MIN_PAIRS:
         return math.nan, {"method": method, "pairs": n}
     x0, x1 = r[:-1][both], r[1:][both]
     g1 = np.sum(x0 * x1, axis=1) / 2.0  # per axis, per pair
@@ -114,8 +129,9 @@ def fix_white_sigma(
     # what the filter cannot average away (the difference of two near-equal variances is
     # ill-conditioned: 0.42 read against a reported 0.427 leaves 0.06 of slow error where
     # the truth had 0.15)
-    batches = np.array_split(var_k, BATCHES)
-    se = float(np.std([b.mean() for b in batches], ddof=1) / math.sqrt(BATCHES))
+    n_b = max(2, min(BATCHES, n // PAIRS_PER_BATCH))
+    batches = np.array_split(var_k, n_b)
+    se = float(np.std([b.mean() for b in batches], ddof=1) / math.sqrt(n_b))
     info = {
         "method": method,
         "pairs": n,
