@@ -122,3 +122,20 @@ def test_a_standstill_adds_no_distance_from_velocity_noise():
     # in motion the speed is the norm (a walker's sway is along-track to its accelerometer)
     s = track_speed(t, vel, 0.05)
     np.testing.assert_array_equal(s[moving][20:-20], np.linalg.norm(vel, axis=1)[moving][20:-20])
+
+
+def test_a_gap_is_bridged_by_the_arc_its_ends_span():
+    # the positions' reading of a gap: exact on a straight road and on a circular bend
+    # (90° of a 50 m radius: π·50/2), the chord where an end is too slow to have a course
+    from pfnav.nav.reduction import bridge_distance
+
+    a, b = np.array([0.0, 0.0, 0.0]), np.array([30.0, 40.0, 0.0])
+    v = np.array([6.0, 8.0, 0.0])
+    assert bridge_distance(a, b, v, v) == pytest.approx(50.0)
+    r = 50.0
+    got = bridge_distance(np.zeros(3), np.array([r, r, 0.0]), np.array([0.0, 10.0, 0.0]),
+                          np.array([10.0, 0.0, 0.0]))  # fmt: skip
+    assert got == pytest.approx(math.pi * r / 2.0, rel=1e-12)
+    slow = bridge_distance(np.zeros(3), np.array([r, r, 0.0]), np.array([0.0, 0.1, 0.0]),
+                           np.array([10.0, 0.0, 0.0]))  # fmt: skip
+    assert slow == pytest.approx(math.hypot(r, r))

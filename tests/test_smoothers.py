@@ -310,7 +310,8 @@ def test_linear_part_matrices_are_what_the_particle_kernels_do_to_the_covariance
     rec = (np.empty((1, 3, 3)), np.empty((1, 2)), np.empty((1, 3)), np.empty((1, 4)),
            np.zeros(1, dtype=bool))  # fmt: skip
     tau, r = 0.004, 0.25
-    args = (np.array([0.0]), np.array([tau]), np.array([1.0]), np.array([r]), gs, theta)
+    args = (np.array([0.0]), np.array([tau]), np.array([1.0]), np.array([r]), np.zeros(1))
+    args += (gs, theta)
     gnss_update_particles(
         x, logw, cov, *args, 8, np.inf, np.zeros((3, 0)), rng, rec, np.empty((0, 2))
     )

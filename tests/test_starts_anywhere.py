@@ -176,7 +176,10 @@ def test_drive0708_cut_while_moving_1d(drive_full, fix_lead, method):
         outs = [Outage(w - cut, 20.0) for w in later]
         log = read_log(c, imu, pos, pos, span=(cut + fix_lead, None) if cut else None, outages=outs)
         c2, d_in, d_std = degraded_inputs(c, log, None)
-        run = fuse(c2, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, outs, log.truth)
+        run = fuse(
+            c2, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, outs, log.truth,
+            gnss_jump=log.gnss_jump,
+        )  # fmt: skip
         assert np.isfinite(run.result.mean).all()
         drifts[cut] = {w: o["drift_m"] for w, o in zip(later, run.summary["outages"], strict=True)}
     for cut in (45.0, 100.0):

@@ -415,7 +415,8 @@ def kalman_steps(
     particle read it as an outlier, or the cloud as gross), one ``FIX_RELEASED`` re-seeds
     the filter on itself (:func:`kalman_reseed`), as the line's particle was."""
     c_track = track_share(theta)
-    dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
+    (dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi) = steps[:7]
+    fix_t, fix_tau, fix_z, fix_var, fix_jump = steps[7:]
     record = rec_x.shape[0] > 0
 
     f = np.zeros((N_KF, N_KF))
@@ -427,6 +428,7 @@ def kalman_steps(
             dt_fix = fix_t[j] - gnss_state[0] if np.isfinite(gnss_state[0]) else 0.0
             if np.isfinite(gnss_state[0]):
                 be, qe = gnss_error_step(fix_t[j] - gnss_state[0], theta)
+                qe = math.sqrt(qe * qe + fix_jump[j])  # a gap's doubt (0 elsewhere)
                 if record:
                     _record(x, p, 0.0, be, qe, k, rec_x, rec_p, rec_par, rec_step, rec_n)
                 gnss_error_predict(x, p, be, qe)

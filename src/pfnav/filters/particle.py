@@ -286,7 +286,8 @@ def pf_steps(
     — the smoothing weights and Kalman corrections, from which the smoothed moments of each
     step are written beside the forward ones. ``fix_out`` (F, 2; or no rows) gets each fix's
     NIS and the factor its variance was used with (:func:`gnss_update_particles`)."""
-    dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
+    (dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi) = steps[:7]
+    fix_t, fix_tau, fix_z, fix_var, fix_jump = steps[7:]
     (
         optimal,
         common_draw,
@@ -320,6 +321,7 @@ def pf_steps(
             fix_tau[lo:hi],
             fix_z[lo:hi],
             fix_var[lo:hi],
+            fix_jump[lo:hi],
             gnss_state,
             theta,
             outlier_release,
@@ -639,9 +641,11 @@ def run_filter(
     gnss_var: np.ndarray | None = None,
     snapshot_times: tuple[float, ...] = (),
     label: str = "along-track filter",
+    gnss_jump: np.ndarray | None = None,
 ) -> FilterResult:
     """Batch run of any along-track filter over whole arrays (IMU times s, forward specific
-    force m/s², GNSS times s, along-track positions m, optional white variances m²). Where a
+    force m/s², GNSS times s, along-track positions m, optional white variances m² and gap
+    variances m², :meth:`SequentialFilter.process`). Where a
     progress bar is showing (:mod:`pfnav.progress`) the log goes in blocks, each fix and
     snapshot with the block whose samples use it, so the result is the whole run's."""
     imu_t = np.asarray(imu_t, dtype=float)
@@ -651,9 +655,10 @@ def run_filter(
     if gnss_var is None:
         gnss_var = np.full(gnss_t.size, filt.model.gnss_sigma_m**2)
     gnss_var = np.asarray(gnss_var, dtype=float)
+    jump = np.zeros(gnss_t.size) if gnss_jump is None else np.asarray(gnss_jump, dtype=float)
     n = imu_t.size
     if not progress.active() or n <= 2 * PROGRESS_BLOCK:
-        return filt.process(imu_t, acc, gnss_t, gnss_d, gnss_var, snapshot_times)
+        return filt.process(imu_t, acc, gnss_t, gnss_d, gnss_var, snapshot_times, jump)
     snaps = np.asarray(sorted(snapshot_times), dtype=float)
     snap_at = np.searchsorted(imu_t, snaps, side="left")  # the sample that takes each
     edges = np.unique(np.r_[np.arange(0, n, PROGRESS_BLOCK), n])
@@ -666,7 +671,9 @@ def run_filter(
             sel = (gnss_t > t_lo) & ((gnss_t <= imu_t[b - 1]) | (b == n))
             snap = tuple(snaps[(snap_at >= a) & (snap_at < b)])
             parts.append(
-                filt.process(imu_t[a:b], acc[a:b], gnss_t[sel], gnss_d[sel], gnss_var[sel], snap)
+                filt.process(
+                    imu_t[a:b], acc[a:b], gnss_t[sel], gnss_d[sel], gnss_var[sel], snap, jump[sel]
+                )
             )
             done(b)
     return _joined(parts)

@@ -151,7 +151,8 @@ def rbpf_steps(
     (or none) gets fix j's normalised innovation squared against the cloud before it is
     used (the mixture's mean innovation squared over its variance), for the consistency
     monitor."""
-    dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z, fix_var = steps
+    (dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi) = steps[:7]
+    fix_t, fix_tau, fix_z, fix_var, fix_jump = steps[7:]
 
     n = x.shape[0]
     c_track = track_share(theta)
@@ -180,6 +181,7 @@ def rbpf_steps(
             be, qe = 1.0, 0.0
             if not first_fix:
                 be, qe = gnss_error_step(fix_t[jj] - gnss_state[0], theta)
+                qe = math.sqrt(qe * qe + fix_jump[jj])  # a gap's doubt (0 elsewhere)
             gnss_state[0] = fix_t[jj]
             gnss_jacobian_row(fix_tau[jj], h)
             h[E] = 1.0

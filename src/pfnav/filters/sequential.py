@@ -95,11 +95,13 @@ class StepPlan:
     fix_var: np.ndarray
     snap_t: np.ndarray
     snap_steps: np.ndarray
+    # per fix: variance [m²] added to the GNSS-error state's step before it (a gap's doubt)
+    fix_jump: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def kernel_args(self) -> tuple:
         """The step arrays as the compiled kernels take them, one tuple in this order:
         (dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z,
-        fix_var)."""
+        fix_var, fix_jump)."""
         return (
             self.dt,
             self.gamma,
@@ -112,6 +114,7 @@ class StepPlan:
             self.fix_tau,
             self.fix_z,
             self.fix_var,
+            self.fix_jump if self.fix_jump.size == self.fix_t.size else np.zeros(self.fix_t.size),
         )
 
 
@@ -153,7 +156,8 @@ class SequentialFilter:
         self.v_mean = prior.v_mean if prior.v_mean is not None else (v0 or 0.0)
         self.t_prev = math.nan
         self.n_steps = 0
-        self._pending: list[tuple[float, float, float]] = []  # fixes after the last sample
+        # fixes after the last sample: (t, d, white variance, the jump variance before it)
+        self._pending: list[tuple[float, float, float, float]] = []
         self._snap_pending: set[float] = set()  # snapshot times after the last sample
         self.skipped_gnss_before_start = 0
         # between fixes: the time of the last fix used, the monitor's and the outlier
@@ -167,7 +171,7 @@ class SequentialFilter:
         used by the first IMU sample at or after ``t``."""
         if var is None:
             var = self.model.gnss_sigma_m**2
-        self._pending.append((float(t), float(d), float(var)))
+        self._pending.append((float(t), float(d), float(var), 0.0))
 
     def step(self, t: float, gamma: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Process one accelerometer sample; returns (mean (5,), std (5,), ess)."""
@@ -186,9 +190,12 @@ class SequentialFilter:
         gnss_d: np.ndarray,
         gnss_var: np.ndarray,
         snapshot_times: tuple[float, ...] = (),
+        gnss_jump: np.ndarray | None = None,
     ) -> FilterResult:
         """Process a block of IMU samples (times s, forward specific force m/s²) and GNSS
-        fixes (times s, along-track positions m, white variances m²).
+        fixes (times s, along-track positions m, white variances m², and optionally
+        ``gnss_jump``: per fix the variance m² the GNSS-error state gains before it, the doubt
+        a gap leaves in the distance the fixes are counted in).
 
         ``t`` must be strictly increasing and later than every sample already processed; it
         may be empty (the block's fixes then only wait). A fix is used at the first IMU
@@ -202,21 +209,23 @@ class SequentialFilter:
         t = np.asarray(t, dtype=float)
         gamma = np.asarray(gamma, dtype=float)
         gnss_t, gnss_d, gnss_var = (np.asarray(c, dtype=float) for c in (gnss_t, gnss_d, gnss_var))
+        jump = np.zeros(gnss_t.size) if gnss_jump is None else np.asarray(gnss_jump, float)
         if self._pending:
             # the fixes an earlier block (or add_gnss) left waiting come first: a stable sort
             # then keeps fixes of one time in the order they were given
-            pt, pd, pv = (np.array(c, dtype=float) for c in zip(*self._pending, strict=True))
+            pt, pd, pv, pj = (np.array(c, dtype=float) for c in zip(*self._pending, strict=True))
             self._pending = []
             gnss_t, gnss_d, gnss_var = np.r_[pt, gnss_t], np.r_[pd, gnss_d], np.r_[pv, gnss_var]
+            jump = np.r_[pj, jump]
         if t.size == 0:
             self._snap_pending |= {float(v) for v in snapshot_times}
             self._pending.extend(
-                (float(a), float(b), float(c))
-                for a, b, c in zip(gnss_t, gnss_d, gnss_var, strict=True)
+                (float(a), float(b), float(c), float(e))
+                for a, b, c, e in zip(gnss_t, gnss_d, gnss_var, jump, strict=True)
             )
             empty = np.empty((0, N_STATES))
             return FilterResult(t, empty, empty.copy(), np.empty(0), np.zeros(0, dtype=bool))
-        plan = self._plan(t, gamma, gnss_t, gnss_d, gnss_var, snapshot_times)
+        plan = self._plan(t, gamma, gnss_t, gnss_d, gnss_var, jump, snapshot_times)
         t0 = time.perf_counter()
         res = self._run(plan)
         res.runtime_s = time.perf_counter() - t0
@@ -227,7 +236,7 @@ class SequentialFilter:
     def _run(self, plan: StepPlan) -> FilterResult:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def _plan(self, t, gamma, gnss_t, gnss_d, gnss_var, snapshot_times) -> StepPlan:
+    def _plan(self, t, gamma, gnss_t, gnss_d, gnss_var, jump, snapshot_times) -> StepPlan:
         k = t.size
         first = self.n_steps == 0
         t_prev = np.empty(k)
@@ -239,16 +248,18 @@ class SequentialFilter:
         var_a_extra = np.where(self.n_steps + np.arange(k) == 1, self.model.prior.a_sigma**2, 0.0)
 
         order = np.argsort(gnss_t, kind="stable")
-        gnss_t, gnss_d, gnss_var = gnss_t[order], gnss_d[order], gnss_var[order]
+        gnss_t, gnss_d, gnss_var, jump = gnss_t[order], gnss_d[order], gnss_var[order], jump[order]
         start_t = t[0] if first else self.t_prev
         early = gnss_t < start_t if first else gnss_t <= start_t
         self.skipped_gnss_before_start += int(early.sum())
-        gnss_t, gnss_d, gnss_var = gnss_t[~early], gnss_d[~early], gnss_var[~early]
+        gnss_t, gnss_d, gnss_var, jump = (c[~early] for c in (gnss_t, gnss_d, gnss_var, jump))
         step_of_fix = np.searchsorted(t, gnss_t, side="left")
         inside = step_of_fix < k
-        for tt, dd, vv in zip(gnss_t[~inside], gnss_d[~inside], gnss_var[~inside], strict=True):
-            self._pending.append((float(tt), float(dd), float(vv)))
-        gnss_t, gnss_d, gnss_var = gnss_t[inside], gnss_d[inside], gnss_var[inside]
+        for tt, dd, vv, jj in zip(
+            gnss_t[~inside], gnss_d[~inside], gnss_var[~inside], jump[~inside], strict=True
+        ):
+            self._pending.append((float(tt), float(dd), float(vv), float(jj)))
+        gnss_t, gnss_d, gnss_var, jump = (c[inside] for c in (gnss_t, gnss_d, gnss_var, jump))
         step_of_fix = step_of_fix[inside]
         steps = np.arange(k)
         # a snapshot too is taken at the first sample at or after its time: one after this
@@ -273,6 +284,7 @@ class SequentialFilter:
             fix_tau=gnss_t - t_prev[step_of_fix],
             fix_z=np.ascontiguousarray(gnss_d),
             fix_var=np.ascontiguousarray(gnss_var),
+            fix_jump=np.ascontiguousarray(jump),
             snap_t=snap_t[keep],
             snap_steps=snap_steps[keep].astype(np.int64),
         )

@@ -742,6 +742,7 @@ def gnss_update_particles(
     gnss_tau: np.ndarray,
     gnss_z: np.ndarray,
     gnss_var: np.ndarray,
+    gnss_jump: np.ndarray,
     gnss_state: np.ndarray,
     theta: np.ndarray,
     outlier_release: int,
@@ -760,6 +761,10 @@ def gnss_update_particles(
     its own means (columns ``D``, ``V``, ``E_MEAN``). When position and velocity are sampled
     (the paper's filter) their block of ``cov`` is zero, the gain on them vanishes, and only the
     GNSS error is marginalised — the same code.
+
+    ``gnss_jump`` [m²], per fix, is added to the GNSS error's step before it: the doubt a gap
+    in the fixes leaves in the distance they are counted in (0 between fixes that follow each
+    other; see :func:`pfnav.pipeline.start_along_track.reduce_log`).
 
     The divergence monitor: the cloud predicts each fix as a mixture whose mean is the weighted
     mean innovation ν̄ and whose variance is the innovation variance plus the spread of the
@@ -809,6 +814,7 @@ def gnss_update_particles(
         # the GNSS error to the fix time (Gauss–Markov), or from its stationary prior
         if np.isfinite(gnss_state[GS_T_LAST]):
             be, qe = gnss_error_step(gnss_t[j] - gnss_state[GS_T_LAST], theta)
+            qe = math.sqrt(qe * qe + gnss_jump[j])  # a gap's doubt (0 elsewhere)
             for m in range(3):
                 cov[CV_E, m] *= be
                 cov[m, CV_E] *= be

@@ -88,6 +88,26 @@ def along_track(
     return AlongTrack(t, d - d[0], speed, enu, origin, vel)
 
 
+def bridge_distance(
+    enu_a: np.ndarray, enu_b: np.ndarray, vel_a: np.ndarray, vel_b: np.ndarray
+) -> float:
+    """The along-track distance [m] between two fixes with nothing known between them, from
+    their positions: the chord from ``enu_a`` to ``enu_b`` [m, ENU] lengthened as an arc of
+    constant curvature through the course change Δψ between their horizontal velocities
+    ``vel_a``, ``vel_b`` [m/s, ENU]: chord · (Δψ/2) / sin(Δψ/2). Exact on a straight road
+    and on a circular bend whatever the speeds did (a stop inside the gap included); short
+    of the path where it wound or turned back (a walker's loop: 6 m for 18). Below 0.5 m/s
+    on either side the course is the noise's, and the chord stands."""
+    chord = float(np.linalg.norm(np.asarray(enu_b, float) - np.asarray(enu_a, float)))
+    va, vb = np.asarray(vel_a, float)[:2], np.asarray(vel_b, float)[:2]
+    sa, sb = float(np.hypot(*va)), float(np.hypot(*vb))
+    if not (sa > BRIDGE_MIN_SPEED_MPS and sb > BRIDGE_MIN_SPEED_MPS):
+        return chord
+    half = 0.5 * math.acos(float(np.clip(np.dot(va, vb) / (sa * sb), -1.0, 1.0)))
+    return chord * half / math.sin(half) if half > 1e-6 else chord
+
+
+BRIDGE_MIN_SPEED_MPS = 0.5
 DIRECTION_WINDOW_S = 2.0  # the neighbours whose mean velocity gives the direction of travel
 DEFAULT_VEL_SIGMA_MPS = 0.05  # a receiver's Doppler velocity per axis, where none is reported
 SLOW_PER_SIGMA = 10.0  # slower than this many velocity sigmas, |v| is the noise's as much

@@ -122,12 +122,15 @@ def filter_along_track(
     outages: list[Outage] | None = None,
     counts: dict | None = None,
     smooth: bool = False,
+    gnss_jump: np.ndarray | None = None,
 ) -> FusionRun:
     """The along-track filter over a log's arrays: IMU times [s, strictly increasing] and
     forward specific force [m/s²]; fix times [s], along-track positions [m] and optional σ
-    [m], less those inside ``outages``. The summary holds the run's settings, counts and
-    start; :func:`pfnav.pipeline.score.score_along_track` adds the truth's scores. ``smooth``:
-    the smoothed solution too (``FusionRun.smoothed``; the Kalman filters' RTS)."""
+    [m] and gap variances [m²] (``gnss_jump``: what a gap before a fix leaves in doubt,
+    :func:`pfnav.pipeline.start_along_track.reduce_log`), less those inside ``outages``.
+    The summary holds the run's settings, counts and start;
+    :func:`pfnav.pipeline.score.score_along_track` adds the truth's scores. ``smooth``: the
+    smoothed solution too (``FusionRun.smoothed``; the Kalman filters' RTS)."""
     outages = outages or []
     if smooth and cfg.filter.method not in SMOOTHED_METHODS:
         raise InputError(
@@ -153,9 +156,11 @@ def filter_along_track(
     label = f"along-track {cfg.filter.method.upper()}"
     if cfg.filter.method in ("pf", "rbpf"):
         label += f", {cfg.filter.particles} particles"
+    jump = None if gnss_jump is None else np.asarray(gnss_jump, float)[keep]
     res = run_filter(
-        filt, imu_t, acc_x, gnss_t[keep], gnss_d[keep], var, tuple(cfg.filter.snapshots_s), label
-    )
+        filt, imu_t, acc_x, gnss_t[keep], gnss_d[keep], var, tuple(cfg.filter.snapshots_s), label,
+        gnss_jump=jump,
+    )  # fmt: skip
     wall = time.perf_counter() - wall0
     smoothed, wall_s = None, 0.0
     if smooth:

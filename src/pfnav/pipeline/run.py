@@ -54,6 +54,7 @@ def fuse(
     truth: dict[str, np.ndarray] | None = None,
     counts: dict | None = None,
     smooth: bool = False,
+    gnss_jump: np.ndarray | None = None,
 ) -> FusionRun:
     """The along-track filter on arrays, scored against ``truth`` when given (and with
     ``smooth``, its smoother too: ``FusionRun.smoothed``, ``summary["smoothed"]``).
@@ -70,10 +71,17 @@ def fuse(
     truth : dict with "t" and "d" (and optionally "v", ...), or None
     counts : dict
         What the readers read and skipped, copied into the summary.
+    gnss_jump : ndarray or None
+        Per fix, the variance (m²) a gap before it leaves in the fed distance
+        (``AlongTrackLog.gnss_jump``). Given, the fixes are a sensor log's track and the run
+        is scored as ``pfnav run`` scores one: on the distance along that track (d with the
+        GNSS-error state's share, ``FusionRun.on_track``).
     """
     run = filter_along_track(
-        cfg, imu_t, acc_x, gnss_t, gnss_d, gnss_std, outages, counts, smooth=smooth
-    )
+        cfg, imu_t, acc_x, gnss_t, gnss_d, gnss_std, outages, counts, smooth=smooth,
+        gnss_jump=gnss_jump,
+    )  # fmt: skip
+    run.on_track = gnss_jump is not None
     score_along_track(run, truth)
     return run
 
@@ -101,7 +109,7 @@ def run_along_track(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     cfg, d_in, d_std = degraded_inputs(cfg, alog, req.degrade)
     run = filter_along_track(
         cfg, alog.imu_t, alog.f_fwd, alog.gnss_t, d_in, d_std, req.outages, alog.counts,
-        smooth=req.smooth,
+        smooth=req.smooth, gnss_jump=alog.gnss_jump,
     )  # fmt: skip
     run.on_track = alog.track is not None
     err = score_along_track(run, alog.truth)

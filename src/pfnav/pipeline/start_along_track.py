@@ -19,6 +19,7 @@ from pfnav.nav.reduction import (
     AccelerationError,
     acceleration_error,
     along_track,
+    bridge_distance,
     degrade,
     forward_specific_force,
     speed_integral_rw,
@@ -55,22 +56,54 @@ class AlongTrackLog:
     # the integrated-speed distance's random-walk density read from the log [m/√s] (None:
     # not a distance from speeds, or too little motion to read it)
     rw_density: float | None = None
+    # per fix: the variance [m²] a gap before it leaves in the fed distance (_without_windows)
+    gnss_jump: np.ndarray | None = None
+
+
+# a gap in the fed fixes: longer than this and than GAP_MIN_INTERVALS fix intervals [s]
+GAP_MIN_S = 2.0
+GAP_MIN_INTERVALS = 5
+# the doubt left when the two readings of a gap agree: a share of its distance
+BRIDGE_DOUBT = 0.01
 
 
 def _without_windows(track, fixes, use: np.ndarray, cfg: PfnavConfig, lag: float):
     """The along-track distance of the fixes the filter is fed, with nothing from inside the
-    outage windows: across each window it grows by the trapezoid of the speeds at the fixes
-    on either side (the fixes inside never reach it). That is not the path's true length, so
-    after each window the fed distances and the truth's differ by what the window hid; the
-    returned ``shift(t)`` [m] (that difference, held from the last fed fix at or before t)
-    puts the truth into the fed frame — where the fed fixes are, on the map, is where the
-    truth is. Entries inside the windows (never fed) are interpolated, for the plots."""
+    outage windows, and what a gap in them leaves in doubt. Across a gap (a window, or fixes
+    the receiver did not give) two readings of the distance disagree where the vehicle did
+    something the ends do not show: the trapezoid of the speeds on either side (right at a
+    steady speed, wrong across a stop: drive0708's 20 s windows 131 m for 188) and the arc
+    their positions and courses span (:func:`pfnav.nav.reduction.bridge_distance`: right on
+    a road, wrong on a walker's loop, 6 m for 18). The fed distance grows by their mean, and
+    the first fix after the gap carries the variance of their half-difference (with
+    :data:`BRIDGE_DOUBT` of the distance) for the filter's GNSS-error state, so that it
+    takes the fix's frame as doubtful instead of calling the fix an outlier (``jump``, m²
+    per fix). That is not the path's true length, so after each gap the fed distances and
+    the truth's differ by what the gap hid; the returned ``shift(t)`` [m] (that difference,
+    held from the last fed fix at or before t) puts the truth into the fed frame — where the
+    fed fixes are, on the map, is where the truth is. Entries inside the windows (never
+    fed) are interpolated, for the plots."""
     fed = (
         along_track(fixes.select(use), cfg.gnss, origin=track.origin, velocity_lag_s=lag)
         if not use.all()
         else track
     )
+    jump_fed = np.zeros(fed.t.size)
+    if fed.t.size > 2:
+        step = np.diff(fed.t)
+        gaps = np.flatnonzero(step > max(GAP_MIN_S, GAP_MIN_INTERVALS * float(np.median(step))))
+        if gaps.size:
+            inc = np.diff(fed.d)
+            for j in gaps:
+                trap = float(inc[j])
+                ends = (fed.enu[j], fed.enu[j + 1], fed.vel_enu[j], fed.vel_enu[j + 1])
+                arc = bridge_distance(*ends)
+                inc[j] = 0.5 * (trap + arc)
+                jump_fed[j + 1] = (0.5 * (trap - arc)) ** 2 + (BRIDGE_DOUBT * inc[j]) ** 2
+            fed = replace(fed, d=np.concatenate([[0.0], np.cumsum(inc)]))
     d_fed = np.interp(track.t, fed.t, fed.d)
+    jump = np.zeros(track.t.size)
+    jump[np.flatnonzero(use)] = jump_fed
     gap_shift = track.d[use] - fed.d
 
     def shift(t):
@@ -79,7 +112,7 @@ def _without_windows(track, fixes, use: np.ndarray, cfg: PfnavConfig, lag: float
 
     # the fed fixes at which the shift steps (the first after each window)
     shift.steps = fed.t[1:][np.abs(np.diff(gap_shift)) > 0.0]
-    return replace(track, d=d_fed), shift
+    return replace(track, d=d_fed), shift, jump
 
 
 def _truth_along(cfg: PfnavConfig, tfix, track, shift, t0: float) -> dict[str, np.ndarray]:
@@ -137,7 +170,7 @@ def reduce_log(cfg: PfnavConfig, log: Log) -> AlongTrackLog:
         q_rep = _speed_integral_density(fixes)
         if rw is not None and math.isfinite(white) and 2.0 * white**2 > q_rep**2 * RW_LAGS_S[-1]:
             rw = None
-    track, shift = _without_windows(track, fixes, log.use, cfg, lag)
+    track, shift, jump = _without_windows(track, fixes, log.use, cfg, lag)
     truth = None
     if log.truth_fixes is not None:
         truth = _truth_along(cfg, log.truth_fixes, track, shift, t0)
@@ -148,7 +181,7 @@ def reduce_log(cfg: PfnavConfig, log: Log) -> AlongTrackLog:
     q = white_noise_density(imu.t, force.f_fwd)
     return AlongTrackLog(
         t0, imu.t - t0, force.f_fwd, track, fixes, d_std, truth, log.counts, log.time_info,
-        force, q, track.t - t0, track.d, acc_err, rw,
+        force, q, track.t - t0, track.d, acc_err, rw, jump,
     )  # fmt: skip
 
 
