@@ -158,7 +158,12 @@ def test_filters_without_roughening_run_as_before(name):
     f = cls(AlongTrackModel(), st, smooth=True)
     r = run_filter(f, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d)
     m, _ = f.smoothed()
-    assert (int(r.resampled.sum()), float(r.mean[-1, 0]), float(m[0, 0])) == BEFORE[name]
+    n_res, fwd, smoothed = BEFORE[name]
+    assert (int(r.resampled.sum()), float(r.mean[-1, 0])) == (n_res, fwd)
+    # the smoother's backward sums move in their last digits with the libraries' versions
+    # (numpy 2.4 against the 2.x this was recorded with: 1e-13 of the value); a resampling or
+    # roughening change moves them by far more
+    assert float(m[0, 0]) == pytest.approx(smoothed, rel=1e-11)
 
 
 def test_the_rbpf_honours_the_roughening_setting():

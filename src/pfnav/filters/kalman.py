@@ -428,7 +428,8 @@ def kalman_steps(
             dt_fix = fix_t[j] - gnss_state[0] if np.isfinite(gnss_state[0]) else 0.0
             if np.isfinite(gnss_state[0]):
                 be, qe = gnss_error_step(fix_t[j] - gnss_state[0], theta)
-                qe = math.sqrt(qe * qe + fix_jump[j])  # a gap's doubt (0 elsewhere)
+                if fix_jump[j] > 0.0:  # a gap's doubt (untouched elsewhere: bit for bit)
+                    qe = math.sqrt(qe * qe + fix_jump[j])
                 if record:
                     _record(x, p, 0.0, be, qe, k, rec_x, rec_p, rec_par, rec_step, rec_n)
                 gnss_error_predict(x, p, be, qe)

@@ -181,7 +181,8 @@ def rbpf_steps(
             be, qe = 1.0, 0.0
             if not first_fix:
                 be, qe = gnss_error_step(fix_t[jj] - gnss_state[0], theta)
-                qe = math.sqrt(qe * qe + fix_jump[jj])  # a gap's doubt (0 elsewhere)
+                if fix_jump[jj] > 0.0:  # a gap's doubt (untouched elsewhere: bit for bit)
+                    qe = math.sqrt(qe * qe + fix_jump[jj])
             gnss_state[0] = fix_t[jj]
             gnss_jacobian_row(fix_tau[jj], h)
             h[E] = 1.0

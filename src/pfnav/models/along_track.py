@@ -814,7 +814,8 @@ def gnss_update_particles(
         # the GNSS error to the fix time (Gauss–Markov), or from its stationary prior
         if np.isfinite(gnss_state[GS_T_LAST]):
             be, qe = gnss_error_step(gnss_t[j] - gnss_state[GS_T_LAST], theta)
-            qe = math.sqrt(qe * qe + gnss_jump[j])  # a gap's doubt (0 elsewhere)
+            if gnss_jump[j] > 0.0:  # a gap's doubt (untouched elsewhere: bit for bit)
+                qe = math.sqrt(qe * qe + gnss_jump[j])
             for m in range(3):
                 cov[CV_E, m] *= be
                 cov[m, CV_E] *= be
