@@ -40,7 +40,10 @@ def run_one(cfg, log, method: str, n: int | None, seed: int, degrade: bool) -> d
         cfg.model_copy(update=over), log, GnssDegrade(2.0, 0.0, seed) if degrade else None
     )
     outages = [Outage(float(s), 20.0) for s in WINDOWS]
-    run = fuse(c, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, outages, log.truth)
+    run = fuse(
+        c, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, outages, log.truth,
+        gnss_jump=log.gnss_jump, on_track=True,
+    )  # fmt: skip
     return run.summary
 
 

@@ -96,7 +96,7 @@ class StepPlan:
     snap_t: np.ndarray
     snap_steps: np.ndarray
     # per fix: variance [m²] added to the GNSS-error state's step before it (a gap's doubt)
-    fix_jump: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    fix_jump: np.ndarray
 
     def kernel_args(self) -> tuple:
         """The step arrays as the compiled kernels take them, one tuple in this order:
@@ -114,7 +114,7 @@ class StepPlan:
             self.fix_tau,
             self.fix_z,
             self.fix_var,
-            self.fix_jump if self.fix_jump.size == self.fix_t.size else np.zeros(self.fix_t.size),
+            self.fix_jump,
         )
 
 
@@ -210,6 +210,8 @@ class SequentialFilter:
         gamma = np.asarray(gamma, dtype=float)
         gnss_t, gnss_d, gnss_var = (np.asarray(c, dtype=float) for c in (gnss_t, gnss_d, gnss_var))
         jump = np.zeros(gnss_t.size) if gnss_jump is None else np.asarray(gnss_jump, float)
+        if jump.shape != gnss_t.shape:
+            raise ValueError(f"gnss_jump has {jump.size} entries for {gnss_t.size} fixes")
         if self._pending:
             # the fixes an earlier block (or add_gnss) left waiting come first: a stable sort
             # then keeps fixes of one time in the order they were given

@@ -55,6 +55,7 @@ def fuse(
     counts: dict | None = None,
     smooth: bool = False,
     gnss_jump: np.ndarray | None = None,
+    on_track: bool = False,
 ) -> FusionRun:
     """The along-track filter on arrays, scored against ``truth`` when given (and with
     ``smooth``, its smoother too: ``FusionRun.smoothed``, ``summary["smoothed"]``).
@@ -73,15 +74,22 @@ def fuse(
         What the readers read and skipped, copied into the summary.
     gnss_jump : ndarray or None
         Per fix, the variance (m²) a gap before it leaves in the fed distance
-        (``AlongTrackLog.gnss_jump``). Given, the fixes are a sensor log's track and the run
-        is scored as ``pfnav run`` scores one: on the distance along that track (d with the
-        GNSS-error state's share, ``FusionRun.on_track``).
+        (``AlongTrackLog.gnss_jump``; taken only where the GNSS error is the random walk of
+        a distance integrated from speeds, whose state the distance on the track holds).
+    on_track : bool
+        The fixes are a sensor log's track: score the run as ``pfnav run`` scores one, on the
+        distance along that track (d with the GNSS-error state's share,
+        ``FusionRun.on_track``).
     """
+    if cfg.model.gnss_rw_density <= 0.0:
+        # a Gauss–Markov error decays and the track does not hold it: a frame's jump there
+        # would be forgotten in τ (d itself would need it); the fixes' mean bridge stands
+        gnss_jump = None
     run = filter_along_track(
         cfg, imu_t, acc_x, gnss_t, gnss_d, gnss_std, outages, counts, smooth=smooth,
         gnss_jump=gnss_jump,
     )  # fmt: skip
-    run.on_track = gnss_jump is not None
+    run.on_track = on_track
     score_along_track(run, truth)
     return run
 
@@ -109,7 +117,8 @@ def run_along_track(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     cfg, d_in, d_std = degraded_inputs(cfg, alog, req.degrade)
     run = filter_along_track(
         cfg, alog.imu_t, alog.f_fwd, alog.gnss_t, d_in, d_std, req.outages, alog.counts,
-        smooth=req.smooth, gnss_jump=alog.gnss_jump,
+        smooth=req.smooth,
+        gnss_jump=alog.gnss_jump if cfg.model.gnss_rw_density > 0.0 else None,
     )  # fmt: skip
     run.on_track = alog.track is not None
     err = score_along_track(run, alog.truth)

@@ -111,7 +111,7 @@ def _without_windows(track, fixes, use: np.ndarray, cfg: PfnavConfig, lag: float
         return gap_shift[np.clip(k, 0, None)]
 
     # the fed fixes at which the shift steps (the first after each window)
-    shift.steps = fed.t[1:][np.abs(np.diff(gap_shift)) > 0.0]
+    shift.steps = fed.t[1:][np.abs(np.diff(gap_shift)) > 1e-9]
     return replace(track, d=d_fed), shift, jump
 
 
