@@ -53,7 +53,7 @@ from pfnav.io.tables import InputError
 from pfnav.models.strapdown import StrapdownModel
 from pfnav.nav.alignment import detect_platform, mount_rotation
 from pfnav.nav.earth import OMEGA_IE, radii_array
-from pfnav.nav.frames import axis_map, rotation_rpy, static_mask
+from pfnav.nav.frames import axis_map, geodetic_to_enu, rotation_rpy, static_mask
 from pfnav.nav.mechanization import q_from_euler, q_from_euler_array, q_to_dcm
 from pfnav.pipeline.read import read_inputs
 from pfnav.pipeline.resources import check_particle_memory
@@ -733,14 +733,9 @@ def gnss_error_settings(
     if gm <= 0.0 or reported is None or reported <= 0.0:
         return cfg, info
     keep = np.ones(fixes.t.size, bool) if keep is None else keep
-    r_n, r_e = radii_array(fixes.llh[:1, 0])
-    lat0, lon0 = fixes.llh[0, 0], fixes.llh[0, 1]
-    pos_ne = np.column_stack(
-        [
-            (fixes.llh[:, 0] - lat0) * r_n[0],
-            (fixes.llh[:, 1] - lon0) * r_e[0] * math.cos(lat0),
-        ]
-    )
+    lat, lon = np.degrees(fixes.llh[:, 0]), np.degrees(fixes.llh[:, 1])
+    enu = geodetic_to_enu(lat, lon, fixes.llh[:, 2], (lat[0], lon[0], fixes.llh[0, 2]))
+    pos_ne = enu[:, [1, 0]]
     white, how = fix_white_sigma(fixes.t[keep], pos_ne[keep], fixes.vel_ned[keep, :2])
     info["white_from_fixes_m"] = None if not math.isfinite(white) else white
     info["white_method"] = how
