@@ -42,7 +42,7 @@ def run_one(cfg, log, method: str, n: int | None, seed: int, degrade: bool) -> d
     outages = [Outage(float(s), 20.0) for s in WINDOWS]
     run = fuse(
         c, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, outages, log.truth,
-        gnss_jump=log.gnss_jump, on_track=True,
+        gnss_jump=log.gnss_jump, on_track=True, truth_on_track=log.truth_on_track,
     )  # fmt: skip
     return run.summary
 

@@ -10,7 +10,7 @@ prints the mean (and worst seed) of
 - ``cov``: ``coverage_95_position`` forward (bar [0.90, 0.99]),
 - ``covS``: the smoothed one (bar [0.85, 0.99]),
 - ``NEES``: the mean horizontal NEES per degree of freedom after the start — the north-east
-  error against the solution's e/n σ and ``cov_ne`` (3-D), error²/σ² along the track (1-D);
+  error against the solution's e/n σ and ``cov_ne`` (3-D), the summary's ``nees_position`` (1-D);
   bar [0.5, 2],
 - ``fix/gnss``: ``rmse_position_at_fixes_m`` / ``rmse_gnss_only_m`` (bar ≤ 1; 3-D ≤ 0.8),
 - ``drift``: the median of the outages' ``drift_m`` [m],
@@ -60,11 +60,9 @@ def env() -> dict[str, str]:
 
 def nees_per_dof(run: Path, truth: Path, model: str) -> float:
     """The mean horizontal NEES per degree of freedom of a run against the truth."""
+    if model == "1d":  # the position scored against its σ, as pfnav run's summary has it
+        return float(json.loads((run / "summary.json").read_text())["nees_position"])
     sol = np.genfromtxt(run / "solution.csv", delimiter=",", names=True)
-    if model == "1d":
-        err, sd = sol["error_position_m"], sol["d_std"]
-        ok = np.isfinite(err) & (sd > 0)
-        return float(np.mean(err[ok] ** 2 / sd[ok] ** 2))
     from pfnav.io.rtklib import read_rtklib_pos
     from pfnav.pipeline.score import _error_ne
 

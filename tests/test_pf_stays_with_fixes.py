@@ -37,7 +37,7 @@ def _run_drive(cfg, log, method, degrade, seed=0, particles=None):
     c, d_in, d_std = degraded_inputs(c, log, GnssDegrade(2.0, 0.0, seed) if degrade else None)
     return fuse(
         c, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, WINDOWS, log.truth,
-        gnss_jump=log.gnss_jump, on_track=True,
+        gnss_jump=log.gnss_jump, on_track=True, truth_on_track=log.truth_on_track,
     )  # fmt: skip
 
 

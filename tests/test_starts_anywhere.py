@@ -178,7 +178,7 @@ def test_drive0708_cut_while_moving_1d(drive_full, fix_lead, method):
         c2, d_in, d_std = degraded_inputs(c, log, None)
         run = fuse(
             c2, log.imu_t, log.f_fwd, log.track.t - log.t0, d_in, d_std, outs, log.truth,
-            gnss_jump=log.gnss_jump, on_track=True,
+            gnss_jump=log.gnss_jump, on_track=True, truth_on_track=log.truth_on_track,
         )  # fmt: skip
         assert np.isfinite(run.result.mean).all()
         drifts[cut] = {w: o["drift_m"] for w, o in zip(later, run.summary["outages"], strict=True)}

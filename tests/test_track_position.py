@@ -9,15 +9,17 @@ from pfnav.config import PfnavConfig
 from pfnav.evaluate.metrics import truth_at
 from pfnav.pipeline.filtering import filter_along_track
 from pfnav.pipeline.score import score_along_track
+from pfnav.pipeline.start_along_track import truth_shares_fixes
 from pfnav.sim.drive1d import simulate
 
 RW = 0.02  # m/√s: a 5 cm/s speed error at 6 Hz integrated (the real logs' 0.02)
 
 
-def _run(seed: int, method: str):
+def _run(seed: int, method: str, shared: bool = True):
     """A simulated drive whose fixes are a white 1 cm position on a distance that carries the
     integrated speeds' random walk e (as a sensor log's along-track distance does), fused with
-    the model told both; the truth on the track is d + e."""
+    the model told both; the truth on the track is d + e (``shared``: a truth that is the
+    fixes), else the path's own d (an independent reference)."""
     cfg = PfnavConfig()
     sim_cfg = cfg.simulation.model_copy(
         update={"duration_s": 300.0, "gnss_gm_sigma_m": 0.0, "gnss_white_sigma_m": 0.01}
@@ -34,8 +36,8 @@ def _run(seed: int, method: str):
     run = filter_along_track(
         cfg, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d + e, None, [], {}, smooth=False
     )
-    run.on_track = True
-    d_on_track = sim.truth["d"] + np.interp(sim.imu_t, sim.gnss_t, e)
+    run.on_track, run.truth_on_track, run.track_rw_density = True, shared, RW
+    d_on_track = sim.truth["d"] + (np.interp(sim.imu_t, sim.gnss_t, e) if shared else 0.0)
     score_along_track(run, {"t": sim.imu_t, "d": d_on_track})
     return run, d_on_track
 
@@ -58,3 +60,40 @@ def test_track_sigma_covers_the_track_position(method):
         assert np.median(res.std[:, 0]) > 3.0 * np.median(res.track_std)
     assert 0.5 < np.mean(nees) < 1.5
     assert min(cov_d) > 0.995
+
+
+def test_track_sigma_covers_an_independent_truth():
+    # an independent reference does not share the fixes' integration error: the track's
+    # σ alone would claim the random walk known (a consumer car's 1-D coverage 0.23-0.96,
+    # mean 0.59, on the simulated grades); with its variance q²(t - t0) added the pooled
+    # coverage over 12 seeds × 300 s is near 0.95 (a walk's coverage by seed is either
+    # near 1 or well below it, so the pool, not each seed: 12 seeds' pooled share has a
+    # spread of about ±0.03) and the NEES near 1
+    inside, nees = [], []
+    for seed in range(12):
+        run, truth = _run(seed, "ekf", shared=False)
+        res = run.result
+        pos, sd = run.position()
+        err = pos - truth_at(res.t, run.truth["t"], run.truth["d"])
+        after = res.t > run.gnss_t[0] + 10.0
+        inside.append(np.abs(err[after]) <= 1.96 * sd[after])
+        nees.append(np.mean((err[after] / sd[after]) ** 2))
+        # what the filter's track σ alone would claim
+        assert np.median(res.track_std) < 0.5 * np.median(sd[after])
+    assert 0.9 <= np.mean(np.concatenate(inside)) <= 0.99
+    assert 0.5 < np.mean(nees) < 1.6
+
+
+def test_truth_that_is_the_fixes_is_told_from_an_independent_one():
+    # the scorer's choice: a truth that is the fixes (to 1 mm) shares their integration
+    # error; an independent path's distance departs from theirs by their random walk
+    rng = np.random.default_rng(7)
+    t = np.arange(0.0, 300.0, 0.1)
+    d = 10.0 * t
+    e = np.cumsum(RW * np.sqrt(0.1) * rng.standard_normal(t.size))
+    e -= e[0]
+    fixes = d + e
+    same = {"t": t, "d": fixes + 1e-3 * rng.standard_normal(t.size)}
+    assert truth_shares_fixes(t, fixes, same, RW)
+    assert not truth_shares_fixes(t, fixes, {"t": t, "d": d}, RW)
+    assert not truth_shares_fixes(t, fixes, same, None)  # not a distance from speeds

@@ -56,6 +56,7 @@ def fuse(
     smooth: bool = False,
     gnss_jump: np.ndarray | None = None,
     on_track: bool = False,
+    truth_on_track: bool | None = None,
 ) -> FusionRun:
     """The along-track filter on arrays, scored against ``truth`` when given (and with
     ``smooth``, its smoother too: ``FusionRun.smoothed``, ``summary["smoothed"]``).
@@ -80,6 +81,10 @@ def fuse(
         The fixes are a sensor log's track: score the run as ``pfnav run`` scores one, on the
         distance along that track (d with the GNSS-error state's share,
         ``FusionRun.on_track``).
+    truth_on_track : bool or None
+        The truth carries the fixes' integration error (``AlongTrackLog.truth_on_track``):
+        score on the track; else on it with the σ of the fixes' integration random walk
+        added (``FusionRun.position``). None: as ``on_track``.
     """
     if cfg.model.gnss_rw_density <= 0.0:
         # a Gauss–Markov error decays and the track does not hold it: a frame's jump there
@@ -90,6 +95,8 @@ def fuse(
         gnss_jump=gnss_jump,
     )  # fmt: skip
     run.on_track = on_track
+    run.truth_on_track = on_track and (on_track if truth_on_track is None else truth_on_track)
+    run.track_rw_density = cfg.model.gnss_rw_density
     score_along_track(run, truth)
     return run
 
@@ -121,6 +128,8 @@ def run_along_track(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
         gnss_jump=alog.gnss_jump if cfg.model.gnss_rw_density > 0.0 else None,
     )  # fmt: skip
     run.on_track = alog.track is not None
+    run.truth_on_track = run.on_track and alog.truth_on_track
+    run.track_rw_density = cfg.model.gnss_rw_density
     err = score_along_track(run, alog.truth)
     s = run.summary
     s["inputs"] = req.paths()

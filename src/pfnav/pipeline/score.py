@@ -97,7 +97,11 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
     summary["position_error"] = "along-track"
     if run.on_track:
         summary["position_scored"] = (
-            "the distance along the fixes' track (d plus the fixes' integration error)"
+            "the distance along the fixes' track (d plus the fixes' integration error, "
+            "which the truth shares: it is the fixes)"
+            if run.truth_on_track and res.track_mean.size == res.t.size
+            else "the distance along the fixes' track, its sigma with the fixes' integration "
+            "random walk since the first fix (the truth is independent of it)"
             if res.track_mean.size == res.t.size
             else "d"
         )
@@ -106,6 +110,9 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
         v_err = res.mean[:, 1] - truth_at(res.t, truth["t"], truth["v"])
         summary["rmse_velocity_mps"] = rmse(v_err[ok])
     summary["coverage_95_position"] = coverage(err[ok], pos_std[ok], Z95)
+    # the normalised estimation error squared of the position scored (1 for an honest σ)
+    pos_ok = ok & (pos_std > 0.0)
+    summary["nees_position"] = float(np.mean((err[pos_ok] / pos_std[pos_ok]) ** 2))
     t_first = float(run.gnss_t[0])
     split = coverage_split(res.t, np.abs(err) <= Z95 * pos_std, ok, run.outages, t_first)
     if split is not None:

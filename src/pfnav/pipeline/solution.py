@@ -47,7 +47,7 @@ def solution_along_track(
     track, t0 = None, 0.0
     if alog is not None and alog.track is not None:
         path, t0 = alog.track, alog.t0
-        d_hat, sd = run.position()
+        d_hat, sd = run.mapped()
         enu = [np.interp(d_hat, path.d, path.enu[:, j]) for j in range(3)]
         lat, lon, h = (np.asarray(a) for a in pymap3d.enu2geodetic(*enu, *path.origin))
         cols["lat"], cols["lon"], cols["h"] = lat, lon, h

@@ -58,6 +58,9 @@ class AlongTrackLog:
     rw_density: float | None = None
     # per fix: the variance [m²] a gap before it leaves in the fed distance (_without_windows)
     gnss_jump: np.ndarray | None = None
+    # the truth's distance carries the fixes' own integration error (it is the fixes, or the
+    # same receiver's solution): it is then scored on the fixes' track (truth_shares_fixes)
+    truth_on_track: bool = False
 
 
 # a gap in the fed fixes: longer than this and than GAP_MIN_INTERVALS fix intervals [s]
@@ -137,6 +140,37 @@ def _truth_along(cfg: PfnavConfig, tfix, track, shift, t0: float) -> dict[str, n
     return {"t": tt - t0, "d": d_tt, "v": np.interp(tt, ttrack.t, ttrack.speed)}
 
 
+# the truth shares the fixes' integration error when its distance departs from theirs by
+# less than this share of the random walk's RMS over the run (an independent reference's
+# departure is that walk itself: below a tenth of its RMS with a chance of about 1e-4)
+SHARED_TRUTH_SHARE = 0.1
+
+
+def truth_shares_fixes(
+    t_fix: np.ndarray, d_fix: np.ndarray, truth: dict[str, np.ndarray], q: float | None
+) -> bool:
+    """Whether a truth's along-track distance carries the fixes' own integration error.
+
+    A distance integrated from the fixes' speeds (random-walk density ``q`` [m/√s]) drifts
+    from the path's length by e; a truth that is the same fixes (or the same receiver's
+    solution: walk0827's NAV-PVT against its RTKLIB file, 0.5 mm) drifts with them, and its
+    distance is then the fixes' track's, d + e; an independent reference's is the path's, d
+    (a simulated drive's 0.05-0.11 m from the fixes' against the walk's 0.15 m RMS). Read
+    at the times ``t_fix`` [s] and distances ``d_fix`` [m] of the fixes fed (outside the
+    outage windows; the log's own, before any ``--gnss-degrade``): shared when their
+    departure's RMS is below :data:`SHARED_TRUTH_SHARE` of ``q·√(T/2)``, the walk's RMS over
+    the span T."""
+    if q is None or not q > 0.0 or t_fix.size < 2:
+        return False
+    diff = np.interp(t_fix, truth["t"], truth["d"], left=np.nan, right=np.nan) - d_fix
+    ok = np.isfinite(diff)
+    if ok.sum() < 2:
+        return False
+    span = float(t_fix[ok][-1] - t_fix[ok][0])
+    rms = float(np.sqrt(np.mean((diff[ok] - diff[ok][0]) ** 2)))
+    return rms <= SHARED_TRUTH_SHARE * q * math.sqrt(span / 2.0)
+
+
 def reduce_log(cfg: PfnavConfig, log: Log) -> AlongTrackLog:
     """A log on the along-track model (see the module notes). The fixes inside the outage
     windows (``log.use`` False) reach neither the mount nor the fed distances."""
@@ -178,10 +212,15 @@ def reduce_log(cfg: PfnavConfig, log: Log) -> AlongTrackLog:
     if cfg.gnss.use_reported_std and fixes.std_enu_m is not None:
         # the along-track share of the reported horizontal sigmas
         d_std = np.sqrt(np.mean(fixes.std_enu_m[:, :2] ** 2, axis=1))
+    # on the fixes fed (inside a window the fed distance is an interpolation, not a fix)
+    u = log.use
+    shared = truth is not None and truth_shares_fixes(
+        track.t[u] - t0, track.d[u], truth, _speed_integral_density(fixes)
+    )
     q = white_noise_density(imu.t, force.f_fwd)
     return AlongTrackLog(
         t0, imu.t - t0, force.f_fwd, track, fixes, d_std, truth, log.counts, log.time_info,
-        force, q, track.t - t0, track.d, acc_err, rw, jump,
+        force, q, track.t - t0, track.d, acc_err, rw, jump, shared,
     )  # fmt: skip
 
 

@@ -147,22 +147,43 @@ class FusionRun:
     truth: dict[str, np.ndarray] | None = None
     truth_gnss_d: np.ndarray | None = None
     smoothed: FilterResult | None = None  # the smoother's, at the same times
-    # a sensor log's: the position scored and put on the map is the distance along the
-    # fixes' track (FilterResult.track_mean), not d (see pfnav.models.along_track.track_share)
+    # a sensor log's: the position put on the map is the distance along the fixes' track
+    # (FilterResult.track_mean), not d (see pfnav.models.along_track.track_share); it is
+    # also the one scored, with the σ of the fixes' own integration error added where the
+    # truth does not share it (truth_on_track: start_along_track.truth_shares_fixes)
     on_track: bool = False
+    truth_on_track: bool = False
+    track_rw_density: float = 0.0  # the fixes' integrated distance's random walk [m/√s]
     # each fix's NIS against the filter and the σ factor it was used with (NaN: never
     # offered to the filter, or a filter without the monitor), aligned with gnss_t
     fix_nis: np.ndarray | None = None
     fix_sigma_factor: np.ndarray | None = None
 
-    def position(self, res: FilterResult | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """The along-track position [m] scored and mapped, and its σ [m], of ``res`` (the
+    def mapped(self, res: FilterResult | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The along-track position [m] put on the map, and its σ [m], of ``res`` (the
         forward result by default): the distance along the fixes' track on a sensor log
         (when the filter gives it), else the state d."""
         res = self.result if res is None else res
         if self.on_track and res.track_mean.size == res.t.size:
             return res.track_mean, res.track_std
         return res.mean[:, 0], res.std[:, 0]
+
+    def position(self, res: FilterResult | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The along-track position [m] scored against the truth, and its σ [m], of ``res``:
+        the one put on the map (:meth:`mapped`). Where that is the distance along the
+        fixes' track and the truth does not share the fixes' integration error (an
+        independent reference), the track's own random walk since the first fix is an
+        error the truth does not have, and the σ adds its variance q²·(t − t₀)
+        (``track_rw_density`` q [m/√s]): the filter knows d + e, not how far the fixes'
+        integral has drifted from the path's length (the IMU, a consumer's especially,
+        tells it little of that)."""
+        res = self.result if res is None else res
+        pos, sd = self.mapped(res)
+        if self.on_track and not self.truth_on_track and self.track_rw_density > 0.0:
+            if res.track_mean.size == res.t.size:
+                since = np.maximum(res.t - float(self.gnss_t[0]), 0.0)
+                sd = np.sqrt(sd**2 + self.track_rw_density**2 * since)
+        return pos, sd
 
 
 @dataclass
