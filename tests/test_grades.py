@@ -222,12 +222,14 @@ def test_simulate_grade_writes_logs_and_the_config_with_its_lever_arm(tmp_path):
         assert len(r.output.strip().splitlines()) == 1, r.output
 
 
-def _run_3d(tmp_path, grade: str, traj: str, seed: int) -> dict:
+def _run_3d(
+    tmp_path, grade: str, traj: str, seed: int, receiver: tuple = (), duration: str = "90"
+) -> dict:
     sim, run = tmp_path / "sim", tmp_path / "run"
     r = runner.invoke(
         app,
-        ["simulate", "--grade", grade, "--trajectory", traj, "--duration", "90", "--seed",
-         str(seed), "--out", str(sim)],
+        ["simulate", "--grade", grade, "--trajectory", traj, "--duration", duration, "--seed",
+         str(seed), *receiver, "--out", str(sim)],
     )  # fmt: skip
     assert r.exit_code == 0, r.output
     r = runner.invoke(
@@ -331,3 +333,21 @@ def test_the_1d_random_walk_is_not_read_through_a_receivers_jitter(tmp_path):
     rw = json.loads((run / "summary.json").read_text())["model_settings"]["gnss_rw_density"]
     assert rw["value"] == pytest.approx(0.05 * math.sqrt(0.1), rel=0.01), rw
     assert "speed sigma" in rw["source"]
+
+
+def test_the_issues_car_over_declaring_speed_and_course_beats_its_receiver(tmp_path):
+    # #23's other car: a consumer IMU on a highway, the u-blox declaring 3.4 × its σ and
+    # giving a speed and a course (its file's vertical velocity 0 with a sigma). Before: 0.61
+    # m at the fixes against 0.60 alone (the vertical 0 held the car level on the grades;
+    # the state carried 1.4 m of the declared 1.45 m as wander). Now the vertical is read as
+    # not measured and the wander bounded from the positions against the velocities (over
+    # 180 s: a 90 s log with its window leaves too little unbroken track for τ = 30 s)
+    s = _run_3d(
+        tmp_path, "consumer", "highway", seed=1, duration="180",
+        receiver=("--gnss-sigma-factor", "3.4", "--gnss-velocity", "speed-course"),
+    )  # fmt: skip
+    assert s["aiding"]["gnss_vertical_velocity"].startswith("not measured")
+    gm = s["gnss_gm_sigma_m"]
+    assert gm["why"].startswith("the wander the positions show") and gm["used"] < 0.6, gm
+    # the 3-D bar, 0.8 × the fixes alone (measured 0.51 ×; 1.02 × before, over two 180 s seeds)
+    assert s["rmse_position_at_fixes_m"] <= 0.8 * s["rmse_gnss_only_m"]

@@ -120,3 +120,49 @@ def test_the_white_figure_ignores_a_few_jumps_and_says_when_it_cannot_be_read():
     assert math.isnan(fix_white_sigma(t[:15], pos[:15], vel[:15])[0])
     uneven = np.cumsum(np.where(np.arange(t.size) % 2 == 0, 0.1, 1.0))  # 0.1 s, 1 s, …
     assert math.isnan(fix_white_sigma(uneven, pos, vel)[0])
+
+
+def _slow_bounds(white, gm, seeds, duration_s=180.0, declared_white=None):
+    """fix_slow_sigma's bound over seeds of _fixes' track, two 15 s windows cut out (the
+    chains a run's windows leave), given the white figure 2.5 % under the truth (a low
+    figure, as the caller passes it)."""
+    from pfnav.sensors.noise import fix_slow_sigma
+
+    out = []
+    for seed in seeds:
+        t, pos, vel = _fixes(seed, white, gm, duration_s=duration_s)
+        keep = ~(((t >= 60) & (t < 75)) | ((t >= 120) & (t < 135)))
+        hi, info = fix_slow_sigma(t[keep], pos[keep], vel[keep], 30.0, 0.975 * white)
+        assert info["method"] == "positions against the integrated velocities", info
+        out.append(hi)
+    return np.array(out)
+
+
+def test_the_fixes_slow_wander_is_bounded_from_their_velocities():
+    # #23's car: 0.4 m white + 0.15 m slow, declared 1.45 m (the state would carry 1.4 m of
+    # wander). Over 40 seeds × 180 s the bound errs high — below the true 0.15 m on at most
+    # 5 % (a 2σ one-sided bound: 2.5 % nominal, measured 2 % on 200 seeds) — and stays near
+    # it (median measured 0.36 m: well under the 1.4 m the declared figure would give)
+    small = _slow_bounds(0.4, 0.15, range(40))
+    assert np.mean(small < 0.15) <= 0.05
+    assert np.median(small) < 0.5
+    # an honest 2 m wander with 0.1 m of jitter: the bound does not cut it (below 2 m on
+    # 1.5 % of 200 seeds) — a receiver's true σ is never taken away
+    big = _slow_bounds(0.1, 2.0, range(40))
+    assert np.mean(big < 2.0) <= 0.05
+
+
+def test_velocities_made_from_the_positions_vouch_for_no_wander():
+    # central differences of the positions as the "velocity": p − ∫v holds no wander at
+    # all, and the ratio of the differences' variance to their anticovariance (4/3 for
+    # white positions) says so: no figure, not a bound of zero
+    from pfnav.sensors.noise import fix_slow_sigma
+
+    t, pos, vel = _fixes(3, 0.4, 2.0)
+    derived = np.gradient(pos, t, axis=0)
+    hi, info = fix_slow_sigma(t, pos, derived, 30.0, 0.39)
+    assert math.isnan(hi) and info["method"] == "velocities that follow the positions", info
+    assert info["ratio"] == pytest.approx(4.0 / 3.0, rel=0.1)
+    # too short a track for the correlation time (two of them at least)
+    hi, info = fix_slow_sigma(t[:700], pos[:700], vel[:700], 30.0, 0.39)
+    assert math.isnan(hi) and info["method"].startswith("too little unbroken track"), info

@@ -166,6 +166,7 @@ def _strapdown_summary(
             "nhc": cfg.strapdown.nhc,
             "zupt": cfg.strapdown.zupt,
             "gnss_velocity": cfg.strapdown.gnss_velocity,
+            "gnss_vertical_velocity": info.get("gnss_vertical_velocity"),
         },
         "inputs": req.paths(),
         "particles": ins.info["particles"],

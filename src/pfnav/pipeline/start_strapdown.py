@@ -93,12 +93,40 @@ def sensor_frames(
         "time_origin_gpst_s": t0,
         "imu_time_base": log.time_info,
     }
-    return imu.t - t0, w @ r.T, f @ r.T, replace(fixes_ned(fx, t0), vel_lag_s=log.vel_lag_s), info
+    fixes = fixes_ned(fx, t0)
+    info["gnss_vertical_velocity"] = (
+        "not measured: 0 in every fix (a speed and a course), taken with a sigma of "
+        f"{NO_AXIS_SIGMA_MPS:g} m/s"
+        if flat_vertical_velocity(fx)
+        else "measured"
+    )
+    return imu.t - t0, w @ r.T, f @ r.T, replace(fixes, vel_lag_s=log.vel_lag_s), info
+
+
+# the σ [m/s] of a velocity axis the receiver did not measure: information nil beside any
+# other (the filters take three axes or none)
+NO_AXIS_SIGMA_MPS = 1.0e3
+FLAT_MIN_FIXES = 20  # fewer rows than this can be level by chance
+
+
+def flat_vertical_velocity(fx) -> bool:
+    """Whether the fixes' vertical velocity is no measurement: exactly 0 in every row that
+    has a velocity (at least :data:`FLAT_MIN_FIXES`) — a receiver that gives a speed and a
+    course (NMEA RMC, a u-blox's gSpeed/headMot) has none, and a file that writes 0 with a
+    sigma would hold the vehicle level on any grade (the simulated highway of #23: 0.61 m at
+    the fixes against 0.20 m with its Doppler's vertical). A Doppler vertical is never 0 to
+    the last digit fix after fix, even standing still."""
+    v = fx.vel_enu_mps
+    if v is None:
+        return False
+    up = v[np.isfinite(v).all(axis=1), 2]
+    return up.size >= FLAT_MIN_FIXES and bool(np.all(up == 0.0))
 
 
 def fixes_ned(fx, t0: float) -> Fixes3D:
     """GNSS fixes (:class:`pfnav.io.records.GnssFixes`) on the run clock, llh in radians,
-    velocities and sigmas in NED."""
+    velocities and sigmas in NED; a vertical velocity that is no measurement
+    (:func:`flat_vertical_velocity`) gets the σ :data:`NO_AXIS_SIGMA_MPS`."""
     llh = np.stack([np.radians(fx.lat_deg), np.radians(fx.lon_deg), fx.h_m], axis=1)
     k = len(fx)
 
@@ -108,9 +136,10 @@ def fixes_ned(fx, t0: float) -> Fixes3D:
         return np.stack([a[:, 1], a[:, 0], sign_down * a[:, 2]], axis=1)
 
     # sigmas swap axes but keep their sign
-    return Fixes3D(
-        fx.t - t0, llh, ned(fx.vel_enu_mps), ned(fx.std_enu_m, 1.0), ned(fx.vel_std_enu_mps, 1.0)
-    )
+    vel_std = ned(fx.vel_std_enu_mps, 1.0)
+    if flat_vertical_velocity(fx):
+        vel_std[:, 2] = NO_AXIS_SIGMA_MPS
+    return Fixes3D(fx.t - t0, llh, ned(fx.vel_enu_mps), ned(fx.std_enu_m, 1.0), vel_std)
 
 
 def read_logs_3d(
@@ -711,6 +740,8 @@ def noise_settings(
 
 
 SLOW_SHARE_MIN = 0.2  # the least share of a receiver's reported σ taken as slow wander
+# ... unless its positions against its velocities show less: then no less than this share
+SLOW_READ_MIN = 0.1
 
 
 def gnss_error_settings(
@@ -723,8 +754,12 @@ def gnss_error_settings(
     to carry (a 2 m state on RTK fixes lets the track float); one whose 0.4 m is mostly
     fix-to-fix jitter is averaged down by the filter, which a state carrying all of it would
     not do (a 95 % region that covers everything). Where the fixes cannot tell the split
-    (too few, uneven), all the reported sigma is taken as slow: the pessimistic side."""
-    from pfnav.sensors.noise import fix_white_sigma
+    (too few, uneven), all the reported sigma is taken as slow: the pessimistic side. Where
+    the positions against the receiver's own velocities bound the wander below that
+    (:func:`pfnav.sensors.noise.fix_slow_sigma`: a σ over-declared, most of it neither
+    jitter nor wander), the bound is taken, never below :data:`SLOW_READ_MIN` of the
+    reported σ."""
+    from pfnav.sensors.noise import fix_slow_sigma, fix_white_sigma
 
     gm = cfg.strapdown.gnss_gm_sigma_m
     sd = fixes.std_ned[:, :2]
@@ -744,13 +779,26 @@ def gnss_error_settings(
     # a receiver whose jitter reaches its whole reported σ under-reports it; it still wanders
     # (all receivers do), so the slow state keeps a fifth of the σ rather than vanishing
     slow = max(math.sqrt(max(reported**2 - w**2, 0.0)), SLOW_SHARE_MIN * reported)
+    why = (
+        "the fixes' reported sigma less the white jitter they show"
+        if w > 0.0
+        else "capped at the fixes' reported sigma"
+    )
+    # what the positions against the receiver's own velocities allow of a wander: a
+    # receiver that over-declares its sigma (3.4x on #23's car) has most of the reported
+    # figure in neither the jitter nor the wander, and the state would carry it as wander
+    slow_high, slow_how = fix_slow_sigma(
+        fixes.t[keep], pos_ne[keep], fixes.vel_ned[keep, :2], cfg.strapdown.gnss_gm_tau_s, w,
+        fixes.vel_lag_s,
+    )  # fmt: skip
+    info["slow_from_fixes_m"] = None if not math.isfinite(slow_high) else slow_high
+    info["slow_method"] = slow_how
+    if math.isfinite(slow_high) and max(slow_high, SLOW_READ_MIN * reported) < slow:
+        slow = max(slow_high, SLOW_READ_MIN * reported)
+        why = "the wander the positions show against the receiver's velocities (its upper bound)"
     if slow < gm:
         info["used"] = slow
-        info["why"] = (
-            "the fixes' reported sigma less the white jitter they show"
-            if w > 0.0
-            else "capped at the fixes' reported sigma"
-        )
+        info["why"] = why
         upd = {"gnss_gm_sigma_m": slow}
         cfg = cfg.model_copy(update={"strapdown": cfg.strapdown.model_copy(update=upd)})
     return cfg, info
@@ -783,7 +831,10 @@ def degrade_fixes(fixes: Fixes3D, spec: GnssDegrade) -> Fixes3D:
     llh[:, 2] -= e[:, 2]
     vel_sigma = DEGRADE_VEL_PER_POS * sigma
     vel = fixes.vel_ned + vel_sigma * rng.standard_normal((k, 3))
-    sd = (np.tile(scale, (k, 1)), np.full((k, 3), vel_sigma))
+    vel_sd = np.full((k, 3), vel_sigma)
+    # an axis the receiver did not measure stays unmeasured
+    vel_sd[fixes.vel_std_ned == NO_AXIS_SIGMA_MPS] = NO_AXIS_SIGMA_MPS
+    sd = (np.tile(scale, (k, 1)), vel_sd)
     return Fixes3D(fixes.t, llh, vel, *sd, fixes.vel_lag_s)
 
 

@@ -138,3 +138,119 @@ def _lag1_white(r: np.ndarray, ok: np.ndarray, method: str) -> tuple[float, dict
         "sigma_low_m": math.sqrt(max(var - 2.0 * se, 0.0)),
     }
     return math.sqrt(max(var, 0.0)), info
+
+
+# the white-dominated differences of positions against independent velocities have a
+# variance at least twice their lag-1 anticovariance (2σ_w² + (σ_v dt)²/2 against σ_w² −
+# (σ_v dt)²/4); velocities taken from the positions themselves give 1.33 (central
+# differences) or 1.5 (backward ones): below this the velocities cannot vouch for the wander
+INDEPENDENT_VELOCITY_RATIO = 1.8
+SLOW_BATCHES = 8  # batch means for the slow figure's standard error
+
+
+def fix_slow_sigma(
+    t: np.ndarray,
+    pos_ne_m: np.ndarray,
+    vel_ne_mps: np.ndarray,
+    tau_s: float,
+    white_m: float,
+    velocity_lag_s: float = 0.0,
+) -> tuple[float, dict]:
+    """An upper bound [m] on the slow (Gauss–Markov, correlation time ``tau_s`` [s]) part of
+    GNSS positions' error per horizontal axis, read from the positions against the
+    receiver's own velocities; NaN where the fixes cannot give it.
+
+    A receiver's velocity comes from the Doppler shift, not from its positions, so the
+    positions less the velocities' integral, ``c_k = p_k − ∫v``, hold the position error
+    (white ``w`` and slow ``s``) and the velocity noise's random walk, not the motion. Over a
+    lag L = τ: ``E (c_{k+L} − c_k)² = 2σ_s²(1 − e^(−1)) + 2σ_w² + q_v²·L`` per axis, so
+    ``σ_s² ≤ (D(τ) − 2σ_w²) / (2(1 − e^(−1)))`` — an upper bound, the velocities' walk left
+    in (a receiver that over-declares its position σ over-declares its velocity σ too: the
+    walk is not subtracted on its word). The bound takes D's batch-means standard error
+    twice above (never below what √(T/L) nearly independent increments leave, over the
+    T of unbroken track) and the white figure's low value (``white_m``, the caller's),
+    which errs high: 1-2 % of 180 s tracks and none of 600 s ones read a bound below the
+    true wander in ``tests/test_noise.py``'s Monte Carlo. A gap breaks
+    the chain; the velocities describe ``t − velocity_lag_s`` and are read at ``t`` for it.
+
+    Only where the positions' differences are white-dominated and the velocities are not
+    made from them (the variance of the differences at least
+    :data:`INDEPENDENT_VELOCITY_RATIO` times their lag-1 anticovariance; a receiver's
+    smooth positions and filter-made velocities would read no wander at all) is a figure
+    returned; else NaN, with why in ``info["method"]``.
+
+    Parameters
+    ----------
+    t : (K,) fix times [s]
+    pos_ne_m : (K, 2) north/east positions [m] in any local frame
+    vel_ne_mps : (K, 2) north/east velocities [m/s], NaN where none
+    tau_s : the slow error's correlation time [s]
+    white_m : the white sigma per axis [m] the fixes vouch for (its low figure)
+    velocity_lag_s : how late the velocities are [s]
+
+    Returns
+    -------
+    sigma_high_m : the bound per axis [m] (NaN: not read)
+    info : ``method``, ``lag_s``, ``pairs``, ``sigma_m`` (the point figure), ``ratio``
+    """
+    t = np.asarray(t, float)
+    p = np.asarray(pos_ne_m, float)
+    v = np.asarray(vel_ne_mps, float)
+    out = {"method": "", "lag_s": float(tau_s), "pairs": 0}
+    if t.size < 22 or not tau_s > 0.0 or not np.isfinite(v).any():
+        out["method"] = "too few fixes with velocities"
+        return math.nan, out
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    m = int(round(tau_s / step))
+    have = np.isfinite(v).all(axis=1)
+    vi = np.column_stack([np.interp(t + velocity_lag_s, t[have], v[have, j]) for j in range(2)])
+    vi[~have] = np.nan
+    even = np.abs(dt - step) <= 0.25 * step
+    r = np.diff(p, axis=0) - 0.5 * (vi[1:] + vi[:-1]) * dt[:, None]
+    ok = even & np.isfinite(r).all(axis=1)
+    both = ok[1:] & ok[:-1]
+    if both.sum() < MIN_PAIRS or m < 1 or t.size <= 2 * m:
+        out["method"] = "too few evenly spaced fixes with velocities"
+        return math.nan, out
+    rc = r - np.median(r[ok], axis=0)
+    g0 = float(np.mean(np.sum(rc[ok] ** 2, axis=1)) / 2.0)
+    g1 = float(np.mean(np.sum(rc[:-1][both] * rc[1:][both], axis=1)) / 2.0)
+    ratio = g0 / -g1 if g1 < 0.0 else math.inf
+    out["ratio"] = ratio
+    if not (ratio >= INDEPENDENT_VELOCITY_RATIO and math.isfinite(ratio)):
+        out["method"] = (
+            "velocities that follow the positions"
+            if ratio < INDEPENDENT_VELOCITY_RATIO
+            else "differences not white-dominated: the velocities cannot be checked"
+        )
+        return math.nan, out
+    # c over chains of even steps with velocities (a break starts a new chain)
+    chain = np.concatenate([[0], np.cumsum(~ok)])
+    inc = np.where(ok[:, None], 0.5 * (vi[1:] + vi[:-1]) * dt[:, None], 0.0)
+    c = p - np.concatenate([np.zeros((1, 2)), np.cumsum(inc, axis=0)])
+    d = c[m:] - c[:-m]
+    # the chain index counts the breaks before each fix: equal at both ends of a pair, none
+    # between them
+    same = (chain[m:] == chain[:-m]) & np.isfinite(d).all(axis=1)
+    if same.sum() < 2 * m:
+        out["method"] = "too little unbroken track over the slow error's correlation time"
+        return math.nan, out
+    d = d[same] - np.median(d[same], axis=0)  # a constant velocity bias is not a wander
+    q = np.mean(d**2, axis=1)  # per axis
+    n_b = max(2, min(SLOW_BATCHES, q.size // m))
+    means = [b.mean() for b in np.array_split(q, n_b)]
+    big_d, se = float(np.mean(q)), float(np.std(means, ddof=1) / math.sqrt(n_b))
+    # a wander's squared increments over L are correlated over L: few batches of a short
+    # track understate their spread (an honest 2 m wander read below 2 m on 38 % of 180 s
+    # tracks); the mean of T/L nearly independent ones has a relative error near √(2L/T),
+    # taken twice over for a bound that errs high
+    slow_part = max(big_d - 2.0 * white_m**2, 0.0)
+    se = max(se, slow_part * math.sqrt(4.0 * tau_s / (q.size * step)))
+    k = 2.0 * (1.0 - math.exp(-1.0))
+    out.update(
+        method="positions against the integrated velocities",
+        pairs=int(same.sum()),
+        sigma_m=math.sqrt(max(big_d - 2.0 * white_m**2, 0.0) / k),
+    )
+    return math.sqrt(max(big_d + 2.0 * se - 2.0 * white_m**2, 0.0) / k), out
