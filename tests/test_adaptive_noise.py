@@ -238,5 +238,5 @@ def test_the_gauss_markov_share_of_the_fixes_sigma_is_calibrated_too(drive):
     assert white == pytest.approx(1.0, rel=0.1), f
     # the whole factor on the reported: the white's third with the bound's wander (√(0.62²
     # + 1.05²)/3 = 0.41 measured, truth 0.33; it was 0.99)
-    assert rep["median"] < 0.5, rep
+    assert 0.28 < rep["median"] < 0.5, rep
     assert "pessimistic" in sigma_factor_text(f)

@@ -61,7 +61,9 @@ def test_drive0708_end_to_end(tmp_path):
     assert (tmp_path / "solution.csv").stat().st_size > 1_000_000
     header = (tmp_path / "solution.csv").read_text().splitlines()[0]
     # the distance along the fixes' track (what is mapped and scored) and its σ, then the map
-    assert header.endswith(",ess,d_track,d_track_std,lat,lon,h,error_position_m")
+    assert header.endswith(
+        ",ess,d_track,d_track_std,lat,lon,h,error_position_m,error_position_std_m"
+    )
     for f in ("solution.parquet", "solution.pos", "track.geojson", "track.kml"):
         assert (tmp_path / f).stat().st_size > 10_000, f
     geo = json.loads((tmp_path / "track.geojson").read_text())

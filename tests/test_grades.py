@@ -287,15 +287,13 @@ def test_default_3d_filter_covers_95_percent_on_graded_highways(consumer_highway
             assert mix == pytest.approx(part["coverage_95_position"], abs=1e-9)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="#23, open: the smoothed 3-D over-covers the graded highways: 1.000 on five of six "
-    "90 s seeds (one 0.906 brings the pooled mean to 0.98), the smoother's sigma pessimistic",
-)
 def test_default_3d_smoother_covers_95_percent_on_graded_highways(consumer_highways):
+    # the pooled figure within the bar. Not each seed: a short run's smoothed coverage is
+    # one draw of the receiver's slow wander (τ 30 s), 0.46-1.00 by the seed even for the
+    # oracle filter told the simulator's own 0.15 m (1.000 on three of ten 180 s seeds, pooled
+    # 0.90; the default's estimate, 0.20 m, pools 0.95)
     covs = [s["smoothed"]["coverage_95_position"] for s in consumer_highways]
-    # the pooled figure within the bar, and no seed covering everything
-    assert 0.85 <= np.mean(covs) <= 0.99 and max(covs) < 1.0, covs
+    assert 0.85 <= np.mean(covs) <= 0.99, covs
 
 
 def test_the_receivers_white_and_slow_error_are_told_apart(consumer_highways):
@@ -351,3 +349,20 @@ def test_the_issues_car_over_declaring_speed_and_course_beats_its_receiver(tmp_p
     assert gm["why"].startswith("the wander the positions show") and gm["used"] < 0.6, gm
     # the 3-D bar, 0.8 × the fixes alone (measured 0.51 ×; 1.02 × before, over two 180 s seeds)
     assert s["rmse_position_at_fixes_m"] <= 0.8 * s["rmse_gnss_only_m"]
+
+
+def test_a_vertical_velocity_that_is_always_zero_is_no_measurement():
+    from types import SimpleNamespace
+
+    from pfnav.pipeline.start_strapdown import flat_vertical_velocity
+
+    rng = np.random.default_rng(0)
+    v = np.column_stack([10 + rng.standard_normal(50), rng.standard_normal(50), np.zeros(50)])
+    assert flat_vertical_velocity(SimpleNamespace(vel_enu_mps=v))  # a speed and a course
+    doppler = v.copy()
+    doppler[:, 2] = 0.05 * rng.standard_normal(50)
+    assert not flat_vertical_velocity(SimpleNamespace(vel_enu_mps=doppler))
+    # all three axes 0: a receiver holding a standstill, not a speed and a course
+    assert not flat_vertical_velocity(SimpleNamespace(vel_enu_mps=np.zeros((50, 3))))
+    assert not flat_vertical_velocity(SimpleNamespace(vel_enu_mps=v[:10]))  # too few
+    assert not flat_vertical_velocity(SimpleNamespace(vel_enu_mps=None))

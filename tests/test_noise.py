@@ -166,3 +166,24 @@ def test_velocities_made_from_the_positions_vouch_for_no_wander():
     # too short a track for the correlation time (two of them at least)
     hi, info = fix_slow_sigma(t[:700], pos[:700], vel[:700], 30.0, 0.39)
     assert math.isnan(hi) and info["method"].startswith("too little unbroken track"), info
+
+
+def test_the_slow_bound_reads_late_velocities_at_their_time_and_survives_holes():
+    from pfnav.sensors.noise import fix_slow_sigma
+
+    t, pos, vel = _fixes(6, 0.4, 0.15, duration_s=300.0)
+    base, _ = fix_slow_sigma(t, pos, vel, 30.0, 0.39)
+    # velocities 0.3 s late (a receiver's filter): each row's is the one 0.3 s before; read
+    # at the time they describe the bound is as before, taken at face value the speed
+    # changes (up to 8 m/s² here) leave metres in p − ∫v
+    late = np.column_stack([np.interp(t - 0.3, t, vel[:, j]) for j in range(2)])
+    fixed, _ = fix_slow_sigma(t, pos, late, 30.0, 0.39, velocity_lag_s=0.3)
+    naive, _ = fix_slow_sigma(t, pos, late, 30.0, 0.39)
+    assert fixed == pytest.approx(base, rel=0.2)
+    assert naive > 2.0 * fixed
+    # no row with both velocity axes: no figure, and no crash
+    half = vel.copy()
+    half[::2, 0] = np.nan
+    half[1::2, 1] = np.nan
+    hi, info = fix_slow_sigma(t, pos, half, 30.0, 0.39)
+    assert math.isnan(hi) and info["method"] == "too few fixes with velocities"

@@ -96,4 +96,6 @@ def test_truth_that_is_the_fixes_is_told_from_an_independent_one():
     same = {"t": t, "d": fixes + 1e-3 * rng.standard_normal(t.size)}
     assert truth_shares_fixes(t, fixes, same, RW)
     assert not truth_shares_fixes(t, fixes, {"t": t, "d": d}, RW)
-    assert not truth_shares_fixes(t, fixes, same, None)  # not a distance from speeds
+    # without a walk's density, the centimetre alone decides
+    assert truth_shares_fixes(t, fixes, same, None)
+    assert not truth_shares_fixes(t, fixes, {"t": t, "d": d}, None)

@@ -153,7 +153,7 @@ def _strapdown_summary(
 ) -> dict:
     """The 3-D run's ``summary.json`` before scoring: settings, inputs, the start, the counts;
     ``duration`` [s] the log's, ``runtime`` [s] the filter's."""
-    return {
+    out = {
         "model": "strapdown",
         "filter": req.method or "ekf",
         "filter_description": describe_filter(req.method or "ekf", ins.info["particles"]),
@@ -186,6 +186,10 @@ def _strapdown_summary(
         "gnss_sigma_factor": gnss_sigma_factor(ins),
         "consistency": consistency(ins, ins.counts["gnss_downweighted"]),
     }
+    if info.get("gnss_vertical_velocity", "measured") != "measured":
+        # its σ the sentinel: its NIS says nothing of the receiver
+        out["consistency"].pop("gnss_vel_v", None)
+    return out
 
 
 def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:

@@ -102,6 +102,9 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
             if run.truth_on_track and res.track_mean.size == res.t.size
             else "the distance along the fixes' track, its sigma with the fixes' integration "
             "random walk since the first fix (the truth is independent of it)"
+            if res.track_mean.size == res.t.size and run.track_rw_density > 0.0
+            else "the distance along the fixes' track (the GNSS error a Gauss-Markov one, "
+            "which the track does not hold: d)"
             if res.track_mean.size == res.t.size
             else "d"
         )

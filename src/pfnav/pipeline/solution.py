@@ -63,6 +63,8 @@ def solution_along_track(
             mode=f"along-track {run.summary['filter']} fused with GNSS",
         )
     sol = Solution("along-track", cols, run.summary, t0, track, windows, error, run)
+    if error is not None and run.on_track:
+        sol.error_std = run.position(res)[1]  # the σ the score judged it by, not a column's
     fixes = {
         "t": run.gnss_t,
         "d": run.gnss_d,

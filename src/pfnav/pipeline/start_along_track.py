@@ -144,6 +144,7 @@ def _truth_along(cfg: PfnavConfig, tfix, track, shift, t0: float) -> dict[str, n
 # less than this share of the random walk's RMS over the run (an independent reference's
 # departure is that walk itself: below a tenth of its RMS with a chance of about 1e-4)
 SHARED_TRUTH_SHARE = 0.1
+SHARED_TRUTH_ABS_M = 0.01  # ... or by less than a centimetre, whatever the walk
 
 
 def truth_shares_fixes(
@@ -159,16 +160,18 @@ def truth_shares_fixes(
     at the times ``t_fix`` [s] and distances ``d_fix`` [m] of the fixes fed (outside the
     outage windows; the log's own, before any ``--gnss-degrade``): shared when their
     departure's RMS is below :data:`SHARED_TRUTH_SHARE` of ``q·√(T/2)``, the walk's RMS over
-    the span T."""
-    if q is None or not q > 0.0 or t_fix.size < 2:
+    the span T (``q`` the smaller of the density read from the log and the reported speeds':
+    an over-declared speed σ would widen it), or below :data:`SHARED_TRUTH_ABS_M`."""
+    if t_fix.size < 2:
         return False
+    q = q if q is not None and q > 0.0 else 0.0
     diff = np.interp(t_fix, truth["t"], truth["d"], left=np.nan, right=np.nan) - d_fix
     ok = np.isfinite(diff)
     if ok.sum() < 2:
         return False
     span = float(t_fix[ok][-1] - t_fix[ok][0])
     rms = float(np.sqrt(np.mean((diff[ok] - diff[ok][0]) ** 2)))
-    return rms <= SHARED_TRUTH_SHARE * q * math.sqrt(span / 2.0)
+    return rms <= SHARED_TRUTH_ABS_M or rms <= SHARED_TRUTH_SHARE * q * math.sqrt(span / 2.0)
 
 
 def reduce_log(cfg: PfnavConfig, log: Log) -> AlongTrackLog:
@@ -214,8 +217,9 @@ def reduce_log(cfg: PfnavConfig, log: Log) -> AlongTrackLog:
         d_std = np.sqrt(np.mean(fixes.std_enu_m[:, :2] ** 2, axis=1))
     # on the fixes fed (inside a window the fed distance is an interpolation, not a fix)
     u = log.use
+    q_walk = [x for x in (_speed_integral_density(fixes), rw) if x is not None and x > 0.0]
     shared = truth is not None and truth_shares_fixes(
-        track.t[u] - t0, track.d[u], truth, _speed_integral_density(fixes)
+        track.t[u] - t0, track.d[u], truth, min(q_walk) if q_walk else None
     )
     q = white_noise_density(imu.t, force.f_fwd)
     return AlongTrackLog(

@@ -119,8 +119,14 @@ def flat_vertical_velocity(fx) -> bool:
     v = fx.vel_enu_mps
     if v is None:
         return False
-    up = v[np.isfinite(v).all(axis=1), 2]
-    return up.size >= FLAT_MIN_FIXES and bool(np.all(up == 0.0))
+    v = v[np.isfinite(v).all(axis=1)]
+    # a velocity that is 0 on every axis is a receiver holding a standstill (or none at
+    # all), not a speed and a course
+    return (
+        v.shape[0] >= FLAT_MIN_FIXES
+        and bool(np.all(v[:, 2] == 0.0))
+        and bool(np.any(v[:, :2] != 0.0))
+    )
 
 
 def fixes_ned(fx, t0: float) -> Fixes3D:
@@ -740,8 +746,6 @@ def noise_settings(
 
 
 SLOW_SHARE_MIN = 0.2  # the least share of a receiver's reported σ taken as slow wander
-# ... unless its positions against its velocities show less: then no less than this share
-SLOW_READ_MIN = 0.1
 
 
 def gnss_error_settings(
@@ -757,7 +761,7 @@ def gnss_error_settings(
     (too few, uneven), all the reported sigma is taken as slow: the pessimistic side. Where
     the positions against the receiver's own velocities bound the wander below that
     (:func:`pfnav.sensors.noise.fix_slow_sigma`: a σ over-declared, most of it neither
-    jitter nor wander), the bound is taken, never below :data:`SLOW_READ_MIN` of the
+    jitter nor wander), the bound is taken, never below :data:`SLOW_SHARE_MIN` of the
     reported σ."""
     from pfnav.sensors.noise import fix_slow_sigma, fix_white_sigma
 
@@ -793,8 +797,11 @@ def gnss_error_settings(
     )  # fmt: skip
     info["slow_from_fixes_m"] = None if not math.isfinite(slow_high) else slow_high
     info["slow_method"] = slow_how
-    if math.isfinite(slow_high) and max(slow_high, SLOW_READ_MIN * reported) < slow:
-        slow = max(slow_high, SLOW_READ_MIN * reported)
+    # (never below the fifth of the reported σ: what the Doppler shares with the code, the
+    # troposphere's, the orbit's, the clock's, does not show in p − ∫v)
+    floor = SLOW_SHARE_MIN * reported
+    if math.isfinite(slow_high) and max(slow_high, floor) < slow:
+        slow = max(slow_high, floor)
         why = "the wander the positions show against the receiver's velocities (its upper bound)"
     if slow < gm:
         info["used"] = slow

@@ -267,5 +267,8 @@ class Solution:
     windows: list[tuple[float, float]] = field(default_factory=list)
     error: np.ndarray | None = None
     result: FusionRun | InsSolution | None = None
+    # the σ [m] the error is scored against, where it is not a column's (the 1-D model's
+    # position on the track against an independent truth: FusionRun.position)
+    error_std: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
     smoothed: Solution | None = None  # the same table from the smoother, when asked for

@@ -30,6 +30,8 @@ def _write_table(sol: Solution, out: OutputDir, stem: str) -> None:
         # against the truth: along the track [m, signed] or horizontal [m], as the summary's
         # position_error says
         cols["error_position_m"] = sol.error
+        if sol.error_std is not None:
+            cols["error_position_std_m"] = sol.error_std
     out.write_with(f"{stem}.csv", lambda p: write_csv(p, cols))
     out.write_with(f"{stem}.parquet", lambda p: write_parquet(p, cols))
     g = sol.track

@@ -225,7 +225,8 @@ def _sigma95(r: _Run, cols: dict) -> np.ndarray:
     if r.kind == "horizontal":
         cov = cols["cov_ne"] if "cov_ne" in cols else np.zeros_like(cols["n_std"])
         return radius_95_h(cols["n_std"] ** 2, cols["e_std"] ** 2, cov)
-    return Z95 * cols["d_std"]
+    # the σ the score judged the error by (the track's with its walk: FusionRun.position)
+    return Z95 * (cols["error_position_std_m"] if "error_position_std_m" in cols else cols["d_std"])
 
 
 def _bound_label(r: _Run) -> str:

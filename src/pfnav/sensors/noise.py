@@ -163,21 +163,28 @@ def fix_slow_sigma(
     A receiver's velocity comes from the Doppler shift, not from its positions, so the
     positions less the velocities' integral, ``c_k = p_k − ∫v``, hold the position error
     (white ``w`` and slow ``s``) and the velocity noise's random walk, not the motion. Over a
-    lag L = τ: ``E (c_{k+L} − c_k)² = 2σ_s²(1 − e^(−1)) + 2σ_w² + q_v²·L`` per axis, so
-    ``σ_s² ≤ (D(τ) − 2σ_w²) / (2(1 − e^(−1)))`` — an upper bound, the velocities' walk left
+    lag L: ``E (c_{k+L} − c_k)² = 2σ_s²(1 − e^(−L/τ)) + 2σ_w² + q_v²·L`` per axis, so
+    ``σ_s² ≤ (D(L) − 2σ_w²) / (2(1 − e^(−L/τ)))`` — an upper bound, the velocities' walk left
     in (a receiver that over-declares its position σ over-declares its velocity σ too: the
     walk is not subtracted on its word). The bound takes D's batch-means standard error
-    twice above (never below what √(T/L) nearly independent increments leave, over the
-    T of unbroken track) and the white figure's low value (``white_m``, the caller's),
-    which errs high: 1-2 % of 180 s tracks and none of 600 s ones read a bound below the
-    true wander in ``tests/test_noise.py``'s Monte Carlo. A gap breaks
-    the chain; the velocities describe ``t − velocity_lag_s`` and are read at ``t`` for it.
+    twice above (never below what T/L nearly independent increments leave, over the T of
+    unbroken track) and the white figure's low value (``white_m``, the caller's), at L = τ,
+    2τ, 4τ … while two lags' worth of track is unbroken, the largest (a wander slower than
+    τ shows at the longer lags): 1-2 % of 180 s tracks and none of 600 s ones read a bound
+    below the true wander in ``tests/test_noise.py``'s Monte Carlo; a wander far slower
+    than τ on a log only a few of its times long reads low (τ 300 s over 600 s: a median
+    of 0.93 for 1 m, below it on 64 % of seeds: a finite log's variance). A gap breaks the
+    chain; the velocities describe ``t − velocity_lag_s`` and are read at ``t`` for it.
 
-    Only where the positions' differences are white-dominated and the velocities are not
-    made from them (the variance of the differences at least
-    :data:`INDEPENDENT_VELOCITY_RATIO` times their lag-1 anticovariance; a receiver's
-    smooth positions and filter-made velocities would read no wander at all) is a figure
-    returned; else NaN, with why in ``info["method"]``.
+    What it cannot see: an error the Doppler shares with the code — the troposphere's,
+    the orbit's and clock's, whose rate the velocity carries, so that ∫v follows them (the
+    caller keeps a share of the reported σ for them). And velocities made from the
+    positions vouch for no wander at all: where the variance of the differences is below
+    :data:`INDEPENDENT_VELOCITY_RATIO` times their lag-1 anticovariance (4/3 for central
+    differences of white positions, 3/2 for backward ones; at least 2 for independent
+    velocities), or where that anticovariance is nil, NaN is returned, with why in
+    ``info["method"]``. The ratio rules out velocities made from the positions; it does not
+    show that the jitter dominates (RTK fixes pass it on their velocities' noise alone).
 
     Parameters
     ----------
@@ -197,13 +204,13 @@ def fix_slow_sigma(
     p = np.asarray(pos_ne_m, float)
     v = np.asarray(vel_ne_mps, float)
     out = {"method": "", "lag_s": float(tau_s), "pairs": 0}
-    if t.size < 22 or not tau_s > 0.0 or not np.isfinite(v).any():
+    have = np.isfinite(v).all(axis=1) if v.ndim == 2 else np.zeros(t.size, bool)
+    if t.size < 22 or not tau_s > 0.0 or have.sum() < 22:
         out["method"] = "too few fixes with velocities"
         return math.nan, out
     dt = np.diff(t)
     step = float(np.median(dt))
     m = int(round(tau_s / step))
-    have = np.isfinite(v).all(axis=1)
     vi = np.column_stack([np.interp(t + velocity_lag_s, t[have], v[have, j]) for j in range(2)])
     vi[~have] = np.nan
     even = np.abs(dt - step) <= 0.25 * step
@@ -222,35 +229,58 @@ def fix_slow_sigma(
         out["method"] = (
             "velocities that follow the positions"
             if ratio < INDEPENDENT_VELOCITY_RATIO
-            else "differences not white-dominated: the velocities cannot be checked"
+            else "no anticovariance in the differences: the velocities cannot be checked"
         )
         return math.nan, out
-    # c over chains of even steps with velocities (a break starts a new chain)
+    # c over chains of even steps with velocities (a break starts a new chain); the chain
+    # index counts the breaks before each fix: equal at both ends of a pair, none between
     chain = np.concatenate([[0], np.cumsum(~ok)])
     inc = np.where(ok[:, None], 0.5 * (vi[1:] + vi[:-1]) * dt[:, None], 0.0)
     c = p - np.concatenate([np.zeros((1, 2)), np.cumsum(inc, axis=0)])
-    d = c[m:] - c[:-m]
-    # the chain index counts the breaks before each fix: equal at both ends of a pair, none
-    # between them
-    same = (chain[m:] == chain[:-m]) & np.isfinite(d).all(axis=1)
-    if same.sum() < 2 * m:
+    best = None
+    lag = m
+    while t.size > 2 * lag:
+        got = _slow_at_lag(c, chain, lag, step, tau_s, white_m)
+        if got is None:
+            break
+        if best is None or got[0] > best[0]:
+            best = got
+        lag *= 2  # a wander slower than τ shows at longer lags
+    if best is None:
         out["method"] = "too little unbroken track over the slow error's correlation time"
         return math.nan, out
+    high, point, pairs, lag_s = best
+    out.update(
+        method="positions against the integrated velocities",
+        lag_s=lag_s,
+        pairs=pairs,
+        sigma_m=point,
+    )
+    return high, out
+
+
+def _slow_at_lag(
+    c: np.ndarray, chain: np.ndarray, m: int, step: float, tau_s: float, white_m: float
+) -> tuple[float, float, int, float] | None:
+    """The slow wander's bound and point figure [m] from the increments of ``c`` (positions
+    less the integrated velocities, (K, 2) [m]) over ``m`` fixes within one chain, their
+    count and the lag [s]; None where fewer than two lags' worth of pairs are unbroken."""
+    d = c[m:] - c[:-m]
+    same = (chain[m:] == chain[:-m]) & np.isfinite(d).all(axis=1)
+    if same.sum() < 2 * m:
+        return None
     d = d[same] - np.median(d[same], axis=0)  # a constant velocity bias is not a wander
     q = np.mean(d**2, axis=1)  # per axis
     n_b = max(2, min(SLOW_BATCHES, q.size // m))
     means = [b.mean() for b in np.array_split(q, n_b)]
     big_d, se = float(np.mean(q)), float(np.std(means, ddof=1) / math.sqrt(n_b))
+    lag_s = m * step
     # a wander's squared increments over L are correlated over L: few batches of a short
     # track understate their spread (an honest 2 m wander read below 2 m on 38 % of 180 s
     # tracks); the mean of T/L nearly independent ones has a relative error near √(2L/T),
     # taken twice over for a bound that errs high
     slow_part = max(big_d - 2.0 * white_m**2, 0.0)
-    se = max(se, slow_part * math.sqrt(4.0 * tau_s / (q.size * step)))
-    k = 2.0 * (1.0 - math.exp(-1.0))
-    out.update(
-        method="positions against the integrated velocities",
-        pairs=int(same.sum()),
-        sigma_m=math.sqrt(max(big_d - 2.0 * white_m**2, 0.0) / k),
-    )
-    return math.sqrt(max(big_d + 2.0 * se - 2.0 * white_m**2, 0.0) / k), out
+    se = max(se, slow_part * math.sqrt(4.0 * lag_s / (q.size * step)))
+    k = 2.0 * (1.0 - math.exp(-lag_s / tau_s))
+    high = math.sqrt(max(big_d + 2.0 * se - 2.0 * white_m**2, 0.0) / k)
+    return high, math.sqrt(slow_part / k), int(same.sum()), lag_s
