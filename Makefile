@@ -30,16 +30,19 @@ browser:
 	  echo "could not install chromium and chromium-driver: the browser test will say so"; \
 	fi
 
+# pytest on one worker a core (pytest-xdist), each test file on one worker so that its module
+# fixtures are built once; each worker keeps its own numba cache (tests/conftest.py)
 test: $(STAMP) browser
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_pf.py
 
 clean-cache:
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete
+	rm -rf .numba-cache
 
 clean: clean-cache
 	rm -rf $(VENV) out build *.egg-info src/*.egg-info

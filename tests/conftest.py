@@ -7,9 +7,18 @@ from pathlib import Path
 
 import pytest
 
-from pfnav.cli import write_simulation
-from pfnav.config import SimulationConfig
-from pfnav.sim.drive1d import simulate
+# Under pytest-xdist each worker compiles the numba kernels into a cache of its own (before
+# numba is imported, here): two processes writing one function's cache files at once is a
+# race numba does not lock against (numba/numba#10128)
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER")
+if _WORKER and "NUMBA_CACHE_DIR" not in os.environ:
+    os.environ["NUMBA_CACHE_DIR"] = str(
+        Path(__file__).resolve().parents[1] / ".numba-cache" / _WORKER
+    )
+
+from pfnav.cli import write_simulation  # noqa: E402
+from pfnav.config import SimulationConfig  # noqa: E402
+from pfnav.sim.drive1d import simulate  # noqa: E402
 
 
 def data_dir() -> Path | None:

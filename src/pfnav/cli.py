@@ -104,7 +104,9 @@ app = typer.Typer(
     help="Particle-filter fusion of MEMS inertial sensors with GNSS (Bistrovs & Kluga 2011): "
     "along the track (the paper's model) and in 3-D (strapdown).",
 )
-console = Console(markup=False)  # "[m]", "[s]" are units here, not markup
+# "[m]", "[s]" are units here, not markup; a long path is printed whole, never broken
+# across lines where the console is narrow (a user copies it)
+console = Console(markup=False, soft_wrap=True)
 
 
 def _version(value: bool) -> None:
