@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pytest
 
-# Under pytest-xdist each worker compiles the numba kernels into a cache of its own (before
-# numba is imported, here): two processes writing one function's cache files at once is a
-# race numba does not lock against (numba/numba#10128)
+# Under pytest-xdist each worker (and what it starts) compiles the numba kernels into a cache
+# of its own, set before numba is imported: a precaution — numba writes an njit cache file
+# atomically, but two processes compiling one function at once is a race it does not lock
+# against (its GUFunc caches have lost it: numba/numba#10128)
 _WORKER = os.environ.get("PYTEST_XDIST_WORKER")
 if _WORKER and "NUMBA_CACHE_DIR" not in os.environ:
     os.environ["NUMBA_CACHE_DIR"] = str(

@@ -104,9 +104,13 @@ app = typer.Typer(
     help="Particle-filter fusion of MEMS inertial sensors with GNSS (Bistrovs & Kluga 2011): "
     "along the track (the paper's model) and in 3-D (strapdown).",
 )
-# "[m]", "[s]" are units here, not markup; a long path is printed whole, never broken
-# across lines where the console is narrow (a user copies it)
-console = Console(markup=False, soft_wrap=True)
+console = Console(markup=False)  # "[m]", "[s]" are units here, not markup
+
+
+def say(text: str) -> None:
+    """One line to the user, printed whole: a long path is never broken across lines where
+    the console is narrow (a user copies it); tables keep the console's width."""
+    console.print(text, soft_wrap=True)
 
 
 def _version(value: bool) -> None:
@@ -252,7 +256,7 @@ def simulate(
         od = plan_output(out, "simulate", DRIVE_3D_FILES, (config,), SIMULATE_FAMILY)
         n = write_drive_3d(simulate_drive_3d(sim3d, seed, opts), od, what=what)
         od.remove_stale()
-        console.print(
+        say(
             f"wrote {out}/imu.csv ({n['imu_samples']} samples), gnss.pos ({n['fixes']} fixes), "
             f"truth.pos, config.toml (the lever arm: run with --config {out}/config.toml) — "
             f"{sim3d.duration_s:g} s, seed {seed}" + (f", {what}" if graded else "")
@@ -263,7 +267,7 @@ def simulate(
     sim = simulate_drive(cfg.simulation, seed=seed)
     write_simulation(sim, od)
     od.remove_stale()
-    console.print(
+    say(
         f"wrote {out}/imu.csv ({sim.imu_t.size} samples), gnss.csv ({sim.gnss_t.size} fixes), "
         f"truth.csv — {cfg.simulation.duration_s:g} s, seed {seed}"
     )
@@ -447,7 +451,7 @@ def run(
     written = "solution.csv, summary.json"
     if sol.track is not None:
         written += ", solution.pos, track.geojson"
-    console.print(f"wrote {out}/{written}" + (", figures/" if figures else ""))
+    say(f"wrote {out}/{written}" + (", figures/" if figures else ""))
     if report:
         _report_written(out / "report.html")
 
@@ -463,7 +467,7 @@ def _write_report(run_dir: Path) -> None:
 
 
 def _report_written(path: Path) -> None:
-    console.print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, opens offline)")
+    say(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, opens offline)")
 
 
 @app.command("report")
@@ -500,7 +504,7 @@ def demo(
     req = RunRequest(d / "imu.csv", d / "gnss.csv", d / "truth.csv", outages=[Outage(60.0, 20.0)])
     sol = run_pipeline(cfg, req, od, draw_solution, report=True)
     console.print(_summary_table(sol.summary))
-    console.print(f"figures in {out}/figures/, solution in {out}/solution.csv")
+    say(f"figures in {out}/figures/, solution in {out}/solution.csv")
     _report_written(out / "report.html")
 
 
@@ -566,15 +570,15 @@ def compare(
     identity = study.study_identity(scenario, runs, pf_n, rbpf_n, smooth, jobs)
     study.write_study_json(od, identity)
     if resume:
-        console.print(f"reused {len(plan.reuse)} of {len(jobs)} runs from {res_dir}")
+        say(f"reused {len(plan.reuse)} of {len(jobs)} runs from {res_dir}")
     if plan.delete:
-        console.print(f"deleted {len(plan.delete)} earlier runs from {res_dir} (--replace)")
+        say(f"deleted {len(plan.delete)} earlier runs from {res_dir} (--replace)")
     with progress.showing(not quiet):
         info = _run_jobs(study, plan.todo, res_dir, serial, scheduler, workers)
-    console.print(f"{info['ran']} filter runs in {info['wall_s']:.1f} s")
+    say(f"{info['ran']} filter runs in {info['wall_s']:.1f} s")
     _, md = study.write_study_outputs(out, scenario, runs, o, smooth=smooth, jobs=jobs, outdir=od)
     sys.stdout.write(md)
-    console.print(f"wrote {out}/compare.csv, compare.md, bound.csv, study.json, figures/, results/")
+    say(f"wrote {out}/compare.csv, compare.md, bound.csv, study.json, figures/, results/")
 
 
 def _run_jobs(study, todo, res_dir: Path, serial, scheduler, workers) -> dict:
@@ -717,7 +721,7 @@ def allan_cmd(
     console.print(tab)
     sys.stdout.write(snippet)
     extra = ", config.toml (the --config file with these floors)" if config else ""
-    console.print(f"wrote {out}/allan.json, allan.toml, figures/allan.png{extra}")
+    say(f"wrote {out}/allan.json, allan.toml, figures/allan.png{extra}")
 
 
 @app.command("config")
