@@ -95,7 +95,7 @@ def fuse(
         gnss_jump=gnss_jump,
     )  # fmt: skip
     run.on_track = on_track
-    run.truth_on_track = on_track and (on_track if truth_on_track is None else truth_on_track)
+    run.truth_on_track = on_track and truth_on_track is not False
     run.track_rw_density = cfg.model.gnss_rw_density
     score_along_track(run, truth)
     return run

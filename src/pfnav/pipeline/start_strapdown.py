@@ -97,7 +97,7 @@ def sensor_frames(
     info["gnss_vertical_velocity"] = (
         "not measured: 0 in every fix (a speed and a course), taken with a sigma of "
         f"{NO_AXIS_SIGMA_MPS:g} m/s"
-        if flat_vertical_velocity(fx)
+        if np.any(fixes.vel_std_ned[:, 2] == NO_AXIS_SIGMA_MPS)
         else "measured"
     )
     return imu.t - t0, w @ r.T, f @ r.T, replace(fixes, vel_lag_s=log.vel_lag_s), info
