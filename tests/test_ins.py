@@ -26,7 +26,7 @@ from pfnav.models.strapdown import (
     scalar_update,
     variance_floor,
 )
-from pfnav.nav.mechanization import mechanize_step, q_from_euler, q_mul
+from pfnav.nav.mechanization import mechanize_step, q_from_euler, q_mul, q_to_dcm
 from pfnav.pipeline.filtering import run_ins
 from pfnav.pipeline.score import (
     horizontal_error,
@@ -147,12 +147,14 @@ def test_transport_rate_couplings_match_the_mechanization(which):
 
 @pytest.mark.parametrize("n", [15, 16, 19])
 def test_measurement_rows_match_finite_differences(n):
-    # 16: with the IMU time offset; 19: with the GNSS Gauss-Markov error and the offset
+    # 16: with the IMU time offset (and a carried sensor's vertical row at the sensor, its
+    # sideways row's point behind it); 19: with the GNSS Gauss-Markov error and the offset
     model = StrapdownModel(
         time_offset=n in (16, 19),
         gnss_gm_sigma_m=2.0 if n == 19 else 0.0,
         lever_arm_frd_m=(0.4, -0.2, -1.1),
         nhc_lever_arm_frd_m=(-1.5, 0.1, 0.8),
+        nhc_vertical_lever_frd_m=(0.0, 0.0, 0.0) if n == 16 else None,
     )
     theta = model.theta()
     q = q_from_euler(0.1, -0.05, 2.0)
@@ -167,6 +169,9 @@ def test_measurement_rows_match_finite_differences(n):
     acc = np.array([0.8, -1.5, 0.1])  # the nominal's acceleration a lag ago, NED m/s²
     h0, dz0 = gnss_rows(q, vel, llh, w_b, fix_llh, fix_vel, lag, n, theta, aux, np.zeros(3), acc)
     hn0, dzn0, _ = nhc_rows(q, vel, w_b, n, theta)
+    if n == 16:  # the vertical row at the sensor: its body-z velocity, no ω × l
+        assert dzn0[1] == pytest.approx(q_to_dcm(q)[:, 2] @ vel, abs=1e-12)
+        assert not hn0[1, 12:15].any()
     # steps large enough that latitude in radians keeps its digits, small enough to be linear
     steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3)
     steps = np.concatenate([steps, [1e-2] * 3 if n == 19 else [], [1e-4]])

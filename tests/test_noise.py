@@ -187,3 +187,61 @@ def test_the_slow_bound_reads_late_velocities_at_their_time_and_survives_holes()
     half[1::2, 1] = np.nan
     hi, info = fix_slow_sigma(t, pos, half, 30.0, 0.39)
     assert math.isnan(hi) and info["method"] == "too few fixes with velocities"
+
+
+def _carried_walk(lag_s: float, sway_mps: float, tau_s: float, seed: int, duration_s: float = 240):
+    """A walker at 1.3 m/s on a winding path carrying the sensor and the antenna in one hand;
+    the hand's heading follows the course ``lag_s`` late (plus a mount yaw and a gyro bias)
+    and the hand sways sideways with a first-order Gauss–Markov velocity (σ ``sway_mps``,
+    τ ``tau_s``), which the fixes' velocity carries. Returns the IMU's times and z rate,
+    the fixes' times and north/east velocities (5 Hz, 2 cm/s of noise)."""
+    rng = np.random.default_rng(seed)
+    dt = 0.01
+    t = np.arange(0.0, duration_s, dt)
+    # the path: turns of ±60° every 7-17 s
+    chi = 1.0 * np.sin(2 * np.pi * t / 17.0) + 0.6 * np.sin(2 * np.pi * t / 7.3 + 1.0)
+    a = math.exp(-dt / tau_s)
+    e = rng.normal(0.0, sway_mps * math.sqrt(1 - a * a), t.size)
+    u = np.empty(t.size)
+    u[0] = rng.normal(0.0, sway_mps)
+    for k in range(1, t.size):
+        u[k] = a * u[k - 1] + e[k]
+    psi = np.interp(t - lag_s, t, chi) + 0.3
+    w_z = np.gradient(psi, dt) + math.radians(0.2) + rng.normal(0.0, 0.01, t.size)
+    f = slice(None, None, 20)
+    c, s = np.cos(chi[f]), np.sin(chi[f])
+    vel = 1.3 * np.column_stack([c, s]) + u[f, None] * np.column_stack([-s, c])
+    return t, w_z, t[f], vel + rng.normal(0, 0.02, vel.shape)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_carried_sensors_lead_and_sway_are_read_from_the_log(seed):
+    """The sideways constraint of a carried sensor (:func:`pfnav.sensors.noise.sway_sigma`)
+    against a walk whose hand lags the course by 0.45 s and sways sideways by 0.25 m/s over
+    0.8 s: the lag comes back as the constraint point's lever (−L·speed), and the white
+    sigma at 10 Hz as the sway's low-frequency density over the update interval,
+    √(2σ²τ/Δt) (four minutes of a 0.8 s process give its variance to about 10 %; the
+    line taken out of each run takes a little: within 20 %)."""
+    from pfnav.sensors.noise import sway_sigma
+
+    t, w_z, tf, vel = _carried_walk(0.45, 0.25, 0.8, seed)
+    sigma, lever_x, info = sway_sigma(t, w_z, tf, vel, np.ones(tf.size, bool), 0.1)
+    assert info["turn_slope_s"] == pytest.approx(0.45, rel=0.15)
+    assert lever_x == pytest.approx(-0.45 * 1.3, rel=0.15)
+    want = math.sqrt(2 * 0.25**2 * 0.8 / 0.1)
+    assert sigma == pytest.approx(want, rel=0.2), info
+
+
+def test_a_sensor_held_on_the_path_reads_no_lead_and_little_sway():
+    """A hand that holds the sensor on the path (no lag, 2 cm/s of sway): the lever is near 0
+    and the sigma at 10 Hz far below the 0.5 m/s the carried-sensor constraint keeps as its
+    floor (the pipeline takes the larger); too short a track says so."""
+    from pfnav.sensors.noise import sway_sigma
+
+    t, w_z, tf, vel = _carried_walk(0.0, 0.02, 0.8, 3)
+    sigma, lever_x, info = sway_sigma(t, w_z, tf, vel, np.ones(tf.size, bool), 0.1)
+    assert abs(lever_x) < 0.05
+    assert sigma < 0.2
+    short = tf < 20.0
+    sigma, lever_x, info = sway_sigma(t, w_z, tf, vel, short, 0.1)
+    assert math.isnan(sigma) and math.isnan(lever_x) and "under" in info["method"]

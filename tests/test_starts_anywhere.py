@@ -75,9 +75,17 @@ def test_walk0827_bridges_both_windows(tmp_path, method, gnss):
     assert abs(abs(roll) - 180.0) < 5.0 and abs(yaw + 85.0) < 10.0, s["mount_rpy_deg"]
     drift = [o["drift_m"] for o in s["outages"]]
     # upstream's EKF (rtklibexplorer/GNSS_IMU, ZUPT on): 5.8 and 5.8 m. Measured here, the
-    # noise densities estimated from the log: EKF 3.23/2.10 (RTK), 2.22/2.04 (NAV-PVT); RBPF
-    # 2.23/2.91, 2.49/3.17
+    # noise densities and the sideways constraint read from the log: EKF 3.05/1.69 (RTK),
+    # 3.19/1.92 (NAV-PVT); RBPF 2.24/1.90, 2.15/1.72
     assert max(drift) < 3.5, drift
+    # the hand's sideways velocity is read from the log: in turns it follows 0.50 s × speed ×
+    # the yaw rate (the constraint's point 0.64 m behind the hand), the rest sways 0.23 m/s
+    # over 0.92 s (0.97 m/s at 10 Hz)
+    side = s["alignment"]["sideways_constraint"]
+    assert -1.0 < side["lever_frd_m"][0] < -0.3 and side["sigma_mps"] > 0.5, side
+    # so the 95 % region covers inside the windows: 0.97-1.00 (as white 0.5 m/s at the hand,
+    # the constraint had claimed the sideways velocity known: 0.62-0.78)
+    assert s["coverage_95_position_split"]["in_outages"] >= 0.9, s["coverage_95_position_split"]
     # the noise the filter assumed came from the log, and it is a vibrating hand's
     noise = s["imu_noise"]
     assert noise["acc_noise_density"]["source"] == "estimated from the log"

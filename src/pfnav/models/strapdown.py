@@ -114,7 +114,9 @@ TH_GNSS_VEL_LAG = 28  # s: how late the fixes' velocities are against their posi
 TH_ADAPT_WINDOW = 29  # s: the noise scales' memory (forgetting e^(−Δt/T) towards the prior)
 TH_ADAPT_PRIOR = 30  # the prior λ = 1's weight, in updates' worth
 TH_ADAPT_MAX = 31  # the σ factor's bound: λ in [1/m², m²] (≤ 1: no adaptation)
-N_THETA = 32
+TH_NHC_LEVER_V = 32  # 32:35 the point the vertical row holds at (a car: the same rear axle;
+# a carried sensor: itself, its sideways point being a turn's, not a rigid body's)
+N_THETA = 35
 AUX_E = 0  # per-navigator extras: the GNSS error estimate (NED, 0:3) and the time offset (3)
 AUX_TAU = 3
 N_AUX = 4
@@ -156,6 +158,7 @@ class StrapdownModel:
     gnss_vel_sigma_mps: float = 0.1
     gnss_gate: float = 30.0
     nhc_lever_arm_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    nhc_vertical_lever_frd_m: tuple[float, float, float] | None = None  # None: the same
     nhc_turn_sigma_m: float = 1.0
     time_offset: bool = False
     time_offset_rw: float = 1e-4
@@ -239,6 +242,10 @@ class StrapdownModel:
         th[TH_GNSS_VEL_SIGMA] = self.gnss_vel_sigma_mps
         th[TH_GNSS_GATE] = self.gnss_gate
         th[TH_NHC_LEVER : TH_NHC_LEVER + 3] = self.nhc_lever_arm_frd_m
+        v_lever = self.nhc_vertical_lever_frd_m
+        th[TH_NHC_LEVER_V : TH_NHC_LEVER_V + 3] = (
+            self.nhc_lever_arm_frd_m if v_lever is None else v_lever
+        )
         th[TH_NHC_TURN] = self.nhc_turn_sigma_m
         th[TH_TAU_RW] = self.time_offset_rw
         th[TH_GNSS_GM_SIGMA] = self.gnss_gm_sigma_m
@@ -704,21 +711,38 @@ def _skew_into(hmat: np.ndarray, row: int, col: int, v: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def zupt_rows(
+    q: np.ndarray, vel: np.ndarray, lat: float, w_mean: np.ndarray, n: int, theta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows (6, n), ``δz`` and noise variances of a standstill's update: zero velocity
+    (NED, σ ``TH_ZUPT_SIGMA``) and zero angular rate against the Earth's (the gyro's mean
+    ``w_mean`` [rad/s, FRD] over the standstill less the Earth rate in the body frame, on
+    the gyro bias; σ ``TH_ZARU_SIGMA``)."""
+    c = q_to_dcm(q)
+    wie = earth_rate_ned(lat)
+    hmat = np.zeros((6, n))
+    dz = np.empty(6)
+    r = np.empty(6)
+    for a in range(3):
+        hmat[a, V_ + a] = 1.0
+        dz[a] = vel[a]
+        r[a] = theta[TH_ZUPT_SIGMA] ** 2
+        hmat[3 + a, BG + a] = -1.0
+        dz[3 + a] = w_mean[a] - (c[0, a] * wie[0] + c[1, a] * wie[1] + c[2, a] * wie[2])
+        r[3 + a] = theta[TH_ZARU_SIGMA] ** 2
+    return hmat, dz, r
+
+
+@njit(cache=True)
 def nhc_rows(
     q: np.ndarray, vel: np.ndarray, w_b: np.ndarray, n: int, theta: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows (2, n), ``δz`` and noise variances of the non-holonomic constraint: no sideways
-    or vertical velocity at the constraint's point (IMU + lever l, FRD), ``Cᵀv + ω × l``.
-    The point is never known exactly, so the sigma grows with the yaw rate."""
+    or vertical velocity at the constraint's point (IMU + lever l, FRD), ``Cᵀv + ω × l``;
+    the vertical row's point is its own (``TH_NHC_LEVER_V``: a car's rear axle for both, a
+    carried sensor's sideways point only for the sideways row). The point is never known
+    exactly, so the sigma grows with the yaw rate."""
     c = q_to_dcm(q)
-    lever = theta[TH_NHC_LEVER : TH_NHC_LEVER + 3]
-    wl = np.array(
-        [
-            w_b[1] * lever[2] - w_b[2] * lever[1],
-            w_b[2] * lever[0] - w_b[0] * lever[2],
-            w_b[0] * lever[1] - w_b[1] * lever[0],
-        ]
-    )
     hmat = np.zeros((2, n))
     dz = np.empty(2)
     r = np.empty(2)
@@ -727,7 +751,12 @@ def nhc_rows(
     r[1] = theta[TH_NHC_SIGMA_Z] ** 2 + turn
     for row in range(2):
         b = row + 1  # body axis y, z
-        dz[row] = c[0, b] * vel[0] + c[1, b] * vel[1] + c[2, b] * vel[2] + wl[b]
+        at = TH_NHC_LEVER if row == 0 else TH_NHC_LEVER_V
+        lever = theta[at : at + 3]
+        # (ω × l)_b
+        b1, b2 = (b + 1) % 3, (b + 2) % 3
+        wl = w_b[b1] * lever[b2] - w_b[b2] * lever[b1]
+        dz[row] = c[0, b] * vel[0] + c[1, b] * vel[1] + c[2, b] * vel[2] + wl
         for j in range(3):
             hmat[row, V_ + j] = c[j, b]
         # −Cᵀ [v×] ψ: row b of Cᵀ times −[v×]

@@ -228,6 +228,17 @@ def start_ins(
         gm_info = {**gm_info, "used": gm_lever, "lever_arm_sigma_m": lever["sigma_m"], "why": why}
         c = c.model_copy(update={"gnss_gm_sigma_m": gm_lever})
     model = replace(StrapdownModel.from_config(c), gnss_vel_lag_s=fixes.vel_lag_s)
+    if platform_info["platform"] == "pedestrian" and c.nhc:
+        sway, point, sway_info = walking_sway(c, t, w_frd, fixes, keep, speed)
+        platform_info["sideways_constraint"] = sway_info
+        # the sideways row's point is a turn's, not a rigid body's: the vertical row keeps
+        # the sensor's own (a step's bob is not a rear axle's)
+        model = replace(
+            model,
+            nhc_sigma_y_mps=sway,
+            nhc_lever_arm_frd_m=tuple(point),
+            nhc_vertical_lever_frd_m=(0.0, 0.0, 0.0),
+        )
     j0, k0, course_sd_deg, heading_sd_deg = choose_start(c, t, fixes, static, keep, speed, vel_sd)
     f_mean, w_mean, static_info = standstill_before(
         c, t, w_frd, f_frd, fixes, static, keep, speed, k0, vel_sd
@@ -345,6 +356,43 @@ def platform_settings(c: StrapdownConfig, speed: np.ndarray) -> tuple[StrapdownC
             # a walker carries the receiver and the IMU in one hand or one device
             c = c.model_copy(update={"lever_arm_sigma_m": PEDESTRIAN_LEVER_SIGMA_M})
     return c, {"platform": platform, "how": why}
+
+
+def walking_sway(
+    c: StrapdownConfig,
+    t: np.ndarray,
+    w_frd: np.ndarray,
+    fixes: Fixes3D,
+    keep: np.ndarray,
+    speed: np.ndarray,
+) -> tuple[float, np.ndarray, dict]:
+    """A carried sensor's sideways constraint, read from the moving fixes outside the
+    windows (:func:`pfnav.sensors.noise.sway_sigma`): the sigma [m/s] at its update rate
+    (``walking_sigma_mps``, or where the log shows a wider sway, the sway's) and the point
+    it holds at (FRD from the IMU [m]: behind the hand by its lead in turns; none where the
+    log cannot tell), and how they were found. The vertical row keeps ``walking_sigma_mps``
+    (a step's bob, which the fixes' course cannot show)."""
+    from pfnav.sensors.noise import sway_sigma
+
+    dt_imu = float(np.median(np.diff(t)))
+    dt = max(1, round(1.0 / (dt_imu * c.nhc_rate_hz))) * dt_imu
+    moving = keep & np.isfinite(speed) & (speed > c.align_speed_mps)
+    read, lever_x, info = sway_sigma(
+        t, w_frd[:, 2], fixes.t - fixes.vel_lag_s, fixes.vel_ned[:, :2], moving, dt
+    )
+    used = c.walking_sigma_mps
+    lever = np.zeros(3)
+    if math.isfinite(read):
+        lever[0] = lever_x
+        if read > used:
+            used = read
+    info |= {
+        "sigma_mps": used,
+        "sigma_source": "the log's sway" if used > c.walking_sigma_mps else "walking_sigma_mps",
+        "lever_frd_m": lever.tolist(),
+        "update_interval_s": dt,
+    }
+    return used, lever, info
 
 
 def motion_tilt_spreads(

@@ -284,3 +284,142 @@ def _slow_at_lag(
     k = 2.0 * (1.0 - math.exp(-lag_s / tau_s))
     high = math.sqrt(max(big_d + 2.0 * se - 2.0 * white_m**2, 0.0) / k)
     return high, math.sqrt(slow_part / k), int(same.sum()), lag_s
+
+
+SWAY_RUN_S = 10.0  # an unbroken moving run this long at least is read
+SWAY_MIN_S = 30.0  # of unbroken moving track, for a correlation time of about a second
+
+
+def sway_sigma(
+    t_imu: np.ndarray,
+    yaw_rate_rps: np.ndarray,
+    t_fix: np.ndarray,
+    vel_ne_mps: np.ndarray,
+    moving: np.ndarray,
+    update_dt_s: float,
+) -> tuple[float, float, dict]:
+    """A carried sensor's sideways velocity, read from the log: the point behind it that
+    follows the path (its forward lever [m], FRD x) and the white-noise sigma [m/s] that a
+    sideways-velocity pseudo-measurement taken every ``update_dt_s`` [s] at that point must
+    have to carry no more information than the rest of the sway gives; NaN where the log
+    cannot tell.
+
+    A hand does not hold a sensor on the walking direction. In a turn the path and the
+    hand's heading part for a moment: the sensor's sideways velocity follows
+    ``L·speed·ω_z`` (walk0827: L = 0.50 s), as a car's IMU ahead of its rear axle by d sees
+    ``d·ω_z``, so the constraint holds at ``l_x = −L·speed``, behind the hand for L > 0
+    (the velocity turning before the sensor does). What is left sways over a second or two: a
+    correlated process, not white noise at the update rate. Taken as white at 10 Hz, a
+    constraint of σ = 0.5 m/s at the sensor claimed the sideways velocity known far better
+    than that (walk0827's 3-D runs covered 0.54-0.78 inside their outage windows). What
+    matters for the drift is the sway's low-frequency density ``S = 2σ_s²τ`` (σ_s its spread,
+    τ the integral of its autocorrelation up to the first zero, which leaves out a swing
+    back's negative lobe, so S errs high): white rows every Δt carry the same when
+    ``σ² = S / Δt``.
+
+    The sway is read before the filter, from the sensor's heading rate against the fixes'
+    course: ``δ = course − ∫ω_z dt`` holds the mount's residual yaw (a constant, the mount
+    estimate's to answer for), the gyro bias's ramp (the filter's bias state follows it) —
+    a line fitted over each unbroken run of at least :data:`SWAY_RUN_S` takes both out —
+    and the hand's yaw to the path (a rest that does not decorrelate within a run keeps the
+    integral so far, ``decorrelated`` false); the sideways velocity is
+    ``speed · sin δ``, and ``L`` its least-squares slope on ``speed·ω_z`` (the same line
+    taken out; ω_z the sample's, as the constraint takes it). The
+    approximation: ``ω_z`` (the vehicle frame's, FRD) is taken as the heading rate, which
+    holds for a frame within a few degrees of level (the mount makes it so on average); the
+    course's own noise (σ_v / speed) enters as white and adds its σ_v.
+
+    Parameters
+    ----------
+    t_imu : (N,) IMU times [s]
+    yaw_rate_rps : (N,) the vehicle frame's z rate (FRD) [rad/s]
+    t_fix : (K,) fix times [s], same clock
+    vel_ne_mps : (K, 2) the fixes' north/east velocities [m/s], NaN where none
+    moving : (K,) the fixes to read (moving, not in an outage window)
+    update_dt_s : the pseudo-measurement's update interval [s]
+
+    Returns
+    -------
+    sigma_mps : the white sigma at ``update_dt_s`` (NaN: not read)
+    lever_x_m : the constraint point's forward lever from the sensor [m] (NaN: not read)
+    info : ``method``, ``seconds`` of moving track read, ``turn_slope_s`` (L), ``sideways_mps``
+        (the sideways velocity's spread), ``sway_mps`` (σ_s, the rest), ``tau_s``
+    """
+    t_fix = np.asarray(t_fix, float)
+    t_imu = np.asarray(t_imu, float)
+    w = np.asarray(yaw_rate_rps, float)
+    v = np.asarray(vel_ne_mps, float)
+    # a fix outside the IMU's span has no heading to compare with
+    inside = (t_fix >= t_imu[0]) & (t_fix <= t_imu[-1]) if t_imu.size else np.zeros(0, bool)
+    ok = np.asarray(moving, bool) & np.isfinite(v).all(axis=1) & inside
+    out: dict = {"method": "", "seconds": 0.0}
+    if ok.sum() < 10 or t_imu.size < 10:
+        out["method"] = "too few moving fixes with velocities"
+        return math.nan, math.nan, out
+    step = float(np.median(np.diff(t_fix[ok])))
+    if not step > 0.0:
+        out["method"] = "the fixes' times do not advance"
+        return math.nan, math.nan, out
+    # the heading from the gyro (trapezoid integral)
+    psi = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t_imu))])
+    # a uniform grid of the fixes' spacing; a point is read where a moving fix lies within
+    # half a step of it
+    grid = np.arange(t_fix[ok][0], t_fix[ok][-1] + 0.5 * step, step)
+    idx = np.clip(np.searchsorted(t_fix, grid), 1, t_fix.size - 1)
+    nearest = np.where(np.abs(t_fix[idx - 1] - grid) < np.abs(t_fix[idx] - grid), idx - 1, idx)
+    near = ok[nearest] & (np.abs(t_fix[nearest] - grid) <= 0.5 * step)
+    vn, ve = v[nearest, 0], v[nearest, 1]
+    tn = t_fix[nearest]
+    delta = np.arctan2(ve, vn) - np.interp(tn, t_imu, psi)
+    # the rate as the constraint will see it: the sample's, a step's wobble and all (its
+    # share the slope does not explain stays in the sway)
+    turn = np.hypot(vn, ve) * np.interp(tn, t_imu, w)
+    # unwrap within each unbroken run of read points and take out the mount's yaw and the
+    # gyro bias's ramp (a line in time: the filter estimates both as states)
+    run = np.concatenate([[0], np.cumsum(~near[1:] | ~near[:-1])])
+    lat = np.full(grid.size, np.nan)
+    for r in np.unique(run[near]):
+        sel = np.flatnonzero((run == r) & near)
+        if sel.size * step < SWAY_RUN_S:
+            continue
+        d = np.unwrap(delta[sel])
+        d = d - np.polyval(np.polyfit(grid[sel], d, 1), grid[sel])
+        lat[sel] = np.hypot(ve[sel], vn[sel]) * np.sin(d)
+        # the same line out of the turn's share, so that the slope compares like with like
+        turn[sel] -= np.polyval(np.polyfit(grid[sel], turn[sel], 1), grid[sel])
+    have = np.isfinite(lat)
+    out["seconds"] = float(have.sum() * step)
+    if out["seconds"] < SWAY_MIN_S:
+        out["method"] = f"under {SWAY_MIN_S:g} s of unbroken moving track"
+        return math.nan, math.nan, out
+    y = lat[have]
+    x = turn[have]
+    lead = float(np.sum(x * y) / np.sum(x * x)) if np.sum(x * x) > 0.0 else 0.0
+    rest = np.zeros(grid.size)
+    rest[have] = y - lead * x
+    var = float(np.mean(rest[have] ** 2))
+    # τ: the autocorrelation's integral up to its first zero (the integral time scale; it
+    # leaves out a swing back's negative lobe, so S errs high)
+    tau = 0.5 * step
+    crossed = False
+    for k in range(1, min(int(SWAY_RUN_S / step), grid.size - 1)):
+        both = have[:-k] & have[k:]
+        rho = float(np.mean(rest[:-k][both] * rest[k:][both]) / var) if both.sum() > 10 else 0.0
+        if rho <= 0.0:
+            crossed = True
+            break
+        tau += rho * step
+    # what does not decorrelate within a run (a slow sway, or a drift the line missed: a
+    # wandering bias, a changed grip) keeps the integral so far: a weak constraint, not a
+    # white one that claims to know it
+    out["decorrelated"] = crossed
+    speed = float(np.median(np.hypot(vn[have], ve[have])))
+    out.update(
+        method="sway from the gyro's heading against the course",
+        turn_slope_s=lead,
+        sideways_mps=float(np.std(y)),
+        sway_mps=var**0.5,
+        tau_s=tau,
+        speed_mps=speed,
+    )
+    return math.sqrt(2.0 * var * tau / update_dt_s), -lead * speed, out
