@@ -54,10 +54,7 @@ from pfnav.models.strapdown import (
     ATT,
     AUX_E,
     AUX_TAU,
-    BG,
     GNSS_ROW_KINDS,
-    KIND_POS_H,
-    KIND_POS_V,
     N_KINDS,
     NHC_ROW_KINDS,
     TH_GNSS_GATE,
@@ -65,8 +62,6 @@ from pfnav.models.strapdown import (
     TH_GNSS_SIGMA,
     TH_GNSS_VEL_LAG,
     TH_GNSS_VEL_SIGMA,
-    TH_ZARU_SIGMA,
-    TH_ZUPT_SIGMA,
     V_,
     ZUPT_ROW_KINDS,
     adapt_forget,
@@ -83,9 +78,10 @@ from pfnav.models.strapdown import (
     repair_covariance,
     variance_floor,
     vb_update,
+    zupt_rows,
 )
-from pfnav.nav.earth import earth_rate_ned, radii
-from pfnav.nav.mechanization import euler_from_q, mechanize_step, q_from_rotvec, q_mul, q_to_dcm
+from pfnav.nav.earth import radii
+from pfnav.nav.mechanization import euler_from_q, mechanize_step, q_from_rotvec, q_mul
 
 # option vector of the kernel
 OPT_NHC = 0  # 1: non-holonomic constraint while moving
@@ -130,6 +126,92 @@ def describe_filter(method: str, navigators: int) -> str:
 def wrap_pi(a: float) -> float:
     """An angle [rad] wrapped into [−π, π)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def gated_update(
+    p: np.ndarray,
+    x: np.ndarray,
+    hmat: np.ndarray,
+    dz: np.ndarray,
+    r_decl: np.ndarray,
+    rows: np.ndarray,
+    gate_rows: np.ndarray,
+    kinds: np.ndarray,
+    ad: np.ndarray,
+    t_now: float,
+    theta: np.ndarray,
+    nis_acc: np.ndarray,
+    w_nav: float,
+    n_p: int,
+    rejected: int,
+    release: float,
+) -> tuple[float, bool, bool, int]:
+    """One navigator's update of ``rows`` under a gate on ``gate_rows``, as the fixes take
+    it: the NIS of the gate rows at the noise the filter now gives them (λ̂ R, the scales
+    forgotten to ``t_now``: after an outage they have relaxed towards 1 before the gate,
+    the inflation and the weight read them). Beyond ``TH_GNSS_GATE``, while ``rejected``
+    (this navigator's run of refusals) is under ``release``, the measurement is
+    down-weighted, not dropped (Huber-like): R is inflated until its NIS meets the gate
+    (NIS(c) falls with c, slower than 1/c, so c ← c·NIS(c)/gate climbs to the root from
+    below). Then :func:`vb_update`. Returns the log-weight the navigator takes (in a bank,
+    a down-weighted measurement still weighs the navigator on its full evidence: an
+    off-heading hypothesis must not escape it by being down-weighted), whether it was
+    taken at full weight, whether this ended a run of refusals that reached ``release``,
+    and the new run length."""
+    n_rows = len(kinds)
+    for a in range(n_rows):
+        if kinds[a] >= 0:  # −1: a row of fixed σ, no scale learnt (as vb_update reads it)
+            adapt_forget(ad, kinds[a], t_now, theta)
+    lam = np.ones(n_rows)
+    for a in range(n_rows):
+        if kinds[a] >= 0:
+            lam[a] = adapt_scale(ad, kinds[a], theta)
+    r_used = np.empty(n_rows)
+    for a in range(n_rows):
+        r_used[a] = r_decl[a] * lam[a]
+    nis, _ = _nis(p, hmat, dz, r_used, gate_rows)
+    gate = theta[TH_GNSS_GATE]
+    infl = 1.0
+    accepted = False
+    released = False
+    if nis > gate and rejected < release:
+        rejected += 1
+        for _it in range(6):
+            for a in range(n_rows):
+                r_used[a] = r_decl[a] * infl
+                r_used[a] *= lam[a]
+            nis_c, _ = _nis(p, hmat, dz, r_used, gate_rows)
+            if nis_c <= gate * 1.01:
+                break
+            infl *= nis_c / gate
+    else:
+        if rejected >= release:
+            released = True
+        rejected = 0
+        accepted = True
+    ll_full = 0.0
+    if infl > 1.0 and n_p > 1:
+        for a in range(n_rows):
+            r_used[a] = r_decl[a] * lam[a]
+        ll_full = _nis(p, hmat, dz, r_used, rows)[1]
+    if infl > 1.0:
+        # the monitor counts the NIS as it was, not as inflated, split over the gate rows'
+        # kinds by their rows (the fixes' position: 2 horizontal, 1 down)
+        n_gate = float(len(gate_rows))
+        for kd in range(nis_acc.shape[0]):
+            cnt = 0.0
+            for m in gate_rows:
+                if kinds[m] == kd:
+                    cnt += 1.0
+            if cnt > 0.0:
+                nis_acc[kd, 0] += w_nav * nis * cnt / n_gate
+                nis_acc[kd, 1] += w_nav * cnt
+    ll = vb_update(
+        p, x, hmat, dz, r_decl, infl, rows, kinds, ad, t_now, theta, nis_acc,
+        0.0 if infl > 1.0 else w_nav,
+    )  # fmt: skip
+    return (ll_full if infl > 1.0 and n_p > 1 else ll), accepted, released, rejected
 
 
 @njit(cache=True)
@@ -283,9 +365,6 @@ def ins_bank_run(
         j += 1
     o = 0
     ess = float(n_p)
-    hz = np.zeros((6, n))
-    dzz = np.zeros(6)
-    rz = np.zeros(6)
     cov_every = max(1, int(opts[OPT_COV_EVERY]))
     zupt_every = int(opts[OPT_ZUPT_EVERY])
     nhc_every = int(opts[OPT_NHC_EVERY])
@@ -365,18 +444,10 @@ def ins_bank_run(
                     sp = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2 + vel[i, 2] ** 2)
                     if sp > opts[OPT_ZUPT_MAX_SPEED]:
                         continue
-                    c = q_to_dcm(q[i])
-                    wie = earth_rate_ned(llh[i, 0])
-                    hz[:, :] = 0.0
-                    for a in range(3):
-                        hz[a, V_ + a] = 1.0
-                        dzz[a] = vel[i, a]
-                        rz[a] = theta[TH_ZUPT_SIGMA] ** 2
-                        hz[3 + a, BG + a] = -1.0
-                        dzz[3 + a] = w_sum[i, a] / n_sum - (
-                            c[0, a] * wie[0] + c[1, a] * wie[1] + c[2, a] * wie[2]
-                        )
-                        rz[3 + a] = theta[TH_ZARU_SIGMA] ** 2
+                    # no rate averaged yet (the start's own sample): the angular-rate rows
+                    # are skipped (NaN), the zero velocity taken
+                    w_mean = w_sum[i] / n_sum if n_sum > 0 else np.full(3, np.nan)
+                    hz, dzz, rz = zupt_rows(q[i], vel[i], llh[i, 0], w_mean, n, theta)
                     logw[i] += vb_update(
                         p[i], x, hz, dzz, rz, 1.0, rows6, ZUPT_ROW_KINDS,
                         adapt[i], t[k], theta, nis_acc, w_nav,
@@ -443,56 +514,14 @@ def ins_bank_run(
                             dv_back,
                             acc_back,
                         )
-                        # the gate on the fix's position as the filter now weighs it (λ̂ R,
-                        # forgotten to now: after an outage the scale has relaxed towards 1
-                        # before the gate, the inflation and the weight read it)
-                        for a in range(6):
-                            adapt_forget(adapt[i], GNSS_ROW_KINDS[a], t[k], theta)
-                        r_used = np.empty(6)
-                        for a in range(6):
-                            r_used[a] = r6[a] * adapt_scale(adapt[i], GNSS_ROW_KINDS[a], theta)
-                        nis, _ = _nis(p[i], hg, dzg, r_used, rows3)
-                        gate = theta[TH_GNSS_GATE]
-                        infl = 1.0
-                        if nis > gate and rejected[i] < opts[OPT_GATE_RELEASE]:
-                            rejected[i] += 1
-                            # down-weighted, not dropped (Huber-like): the fix's R inflated
-                            # until its NIS meets the gate; NIS(c) falls with c, slower than
-                            # 1/c, so c ← c·NIS(c)/gate climbs to the root from below
-                            for _it in range(6):
-                                for a in range(6):
-                                    r_used[a] = r6[a] * infl
-                                    r_used[a] *= adapt_scale(adapt[i], GNSS_ROW_KINDS[a], theta)
-                                nis_c, _ = _nis(p[i], hg, dzg, r_used, rows3)
-                                if nis_c <= gate * 1.01:
-                                    break
-                                infl *= nis_c / gate
-                        else:
-                            if rejected[i] >= opts[OPT_GATE_RELEASE]:
-                                released = True
-                            rejected[i] = 0
-                            any_ok = True
                         rows = rows6 if use_vel else rows3
-                        ll_full = 0.0
-                        if infl > 1.0 and n_p > 1:
-                            # a down-weighted fix still weighs the particle on its full
-                            # evidence (an off-heading hypothesis must not escape it by being
-                            # down-weighted): the joint likelihood of the rows at λ̂ R
-                            for a in range(6):
-                                r_used[a] = r6[a] * adapt_scale(adapt[i], GNSS_ROW_KINDS[a], theta)
-                            ll_full = _nis(p[i], hg, dzg, r_used, rows)[1]
-                        if infl > 1.0:
-                            # the monitor counts the fix's NIS as it was, not as inflated: its
-                            # position's three rows split by their dof (2 horizontal, 1 down)
-                            nis_acc[KIND_POS_H, 0] += w_nav * nis * 2.0 / 3.0
-                            nis_acc[KIND_POS_H, 1] += w_nav * 2.0
-                            nis_acc[KIND_POS_V, 0] += w_nav * nis / 3.0
-                            nis_acc[KIND_POS_V, 1] += w_nav
-                        ll = vb_update(
-                            p[i], x, hg, dzg, r6, infl, rows, GNSS_ROW_KINDS, adapt[i], t[k],
-                            theta, nis_acc, 0.0 if infl > 1.0 else w_nav,
+                        ll, accepted, run_ended, rejected[i] = gated_update(
+                            p[i], x, hg, dzg, r6, rows, rows3, GNSS_ROW_KINDS, adapt[i], t[k],
+                            theta, nis_acc, w_nav, n_p, rejected[i], opts[OPT_GATE_RELEASE],
                         )  # fmt: skip
-                        logw[i] += ll_full if infl > 1.0 and n_p > 1 else ll
+                        logw[i] += ll
+                        any_ok = any_ok or accepted
+                        released = released or run_ended
                         if record and rec_n[0] > 0:
                             rec_du[rec_n[0] - 1] += x
                         apply_correction(
