@@ -4,35 +4,44 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean clean-cache browser
+.PHONY: demo test lint bench clean clean-cache browser debian
+
+# cssrlib (the raw GNSS side: RINEX, broadcast ephemerides, navigation messages) declares
+# notebook, cartopy, galois and crccheck for its plotting and correction-service parts; the
+# modules pfnav uses (rinex, ephemeris, gnss, rawnav) need numpy, scipy and bitstruct only,
+# so it is installed without them (pfnav.gnss says so in one line where it is missing)
+CSSRLIB := cssrlib==1.2.1
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet --no-deps $(CSSRLIB)
 	touch $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/pfnav demo --out out/demo
 
-# The report's browser test runs Debian's chromium through its chromedriver. Installed here
-# when missing (apt-get, as root); when that cannot be done the test says so in one line
-# (and fails under any truthy CI: true, 1, yes).
-BROWSER_BINS := /usr/bin/chromium /usr/bin/chromedriver
-browser:
-	@for b in $(BROWSER_BINS); do test -x $$b || missing=1; done; \
-	if [ -n "$$missing" ]; then \
-	  echo "installing Debian's chromium and chromium-driver for the report's browser test"; \
-	  (DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium chromium-driver >/dev/null 2>&1 || \
+# Debian packages the tests use, installed here when missing (apt-get, as root): chromium and
+# its chromedriver for the report's browser test, rtklib (convbin, rnx2rtkp) as the raw GNSS
+# tests' reference. When that cannot be done the tests say so in one line (and fail under
+# any truthy CI: true, 1, yes).
+DEBIAN_BINS := /usr/bin/chromium:chromium /usr/bin/chromedriver:chromium-driver \
+	/usr/bin/convbin:rtklib /usr/bin/rnx2rtkp:rtklib
+browser debian:
+	@pkgs=""; for bp in $(DEBIAN_BINS); do b=$${bp%%:*}; p=$${bp#*:}; \
+	  test -x $$b || case " $$pkgs " in *" $$p "*) ;; *) pkgs="$$pkgs $$p";; esac; done; \
+	if [ -n "$$pkgs" ]; then \
+	  echo "installing Debian's$$pkgs for the tests"; \
+	  (DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$pkgs >/dev/null 2>&1 || \
 	   (apt-get update -q >/dev/null 2>&1 && \
-	    DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium chromium-driver \
-	      >/dev/null 2>&1)) || \
-	  echo "could not install chromium and chromium-driver: the browser test will say so"; \
+	    DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$pkgs >/dev/null 2>&1)) || \
+	  echo "could not install$$pkgs: the tests that need them will say so"; \
 	fi
 
 # pytest on one worker a core (pytest-xdist), each test file on one worker so that its module
 # fixtures are built once; each worker keeps its own numba cache (tests/conftest.py)
-test: $(STAMP) browser
+test: $(STAMP) debian
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(PY) -m pytest -q -n auto --dist loadfile

@@ -49,6 +49,21 @@ def require_data(relpath: str) -> Path:
     return path
 
 
+def require_tool(name: str, why: str) -> str:
+    """The path of a program the tests use as a reference (Debian's rtklib: convbin,
+    rnx2rtkp; make test installs it), or one line: a failure under any truthy CI, a skip
+    elsewhere."""
+    import shutil
+
+    path = shutil.which(name)
+    if path is None:
+        msg = f"{why} needs {name} (Debian: apt-get install rtklib; make test does this)"
+        if ci_run():
+            pytest.fail(msg)
+        pytest.skip(msg)
+    return path
+
+
 @pytest.fixture(scope="session")
 def short_drive():
     """A 40 s simulated drive (seed 3)."""

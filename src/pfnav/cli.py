@@ -345,7 +345,15 @@ def run(
         typer.Option(help="auto | pfnav-csv | csv-timetag | generic-csv | xsens | ubx-esf"),
     ] = None,
     gnss_format: Annotated[
-        str | None, typer.Option(help="auto | pfnav-csv | rtklib | nmea | ubx | xsens")
+        str | None,
+        typer.Option(
+            help="auto | pfnav-csv | rtklib | nmea | ubx | xsens | ubx-raw | rinex-obs "
+            "(the last two: single-point fixes from raw measurements)"
+        ),
+    ] = None,
+    nav: Annotated[
+        str | None,
+        typer.Option(help="RINEX navigation file for raw measurements ([gnss] nav)"),
     ] = None,
     gnss_degrade: Annotated[
         str | None,
@@ -381,6 +389,14 @@ def run(
             "solution_smoothed.*, a track layer, summary 'smoothed'"
         ),
     ] = False,
+    truth_offset: Annotated[
+        str | None,
+        typer.Option(
+            help="estimate: score against the truth less its constant offset from the "
+            "fixes fed, outside the windows (a truth on another datum, e.g. an RTK track "
+            "against raw-measurement fixes; summary truth_offset). 3-D model"
+        ),
+    ] = None,
     report: Annotated[
         bool,
         typer.Option(
@@ -409,6 +425,7 @@ def run(
             "filter.seed": seed,
             "imu.format": imu_format,
             "gnss.format": gnss_format,
+            "gnss.nav": nav,
             "filter.proposal": proposal,
         }
         only_1d = tuple(
@@ -443,6 +460,9 @@ def run(
                 if v is not None
             ),
         )
+        if truth_offset not in (None, "estimate"):
+            raise InputError(f"--truth-offset {truth_offset!r}: only 'estimate'")
+        req.truth_offset = truth_offset
         with progress.showing(not quiet):
             sol = run_pipeline(cfg, req, out, draw_solution if figures else None, report)
     except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:

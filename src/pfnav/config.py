@@ -555,8 +555,17 @@ class ImuConfig(_Section):
 class GnssConfig(_Section):
     """How real GNSS fixes are read and reduced to the along-track position."""
 
-    format: Literal["auto", "pfnav-csv", "rtklib", "nmea", "ubx", "xsens"] = Field(
-        "auto", description="file format"
+    format: Literal[
+        "auto", "pfnav-csv", "rtklib", "nmea", "ubx", "xsens", "ubx-raw", "rinex-obs"
+    ] = Field(
+        "auto",
+        description="file format; ubx-raw / rinex-obs: single-point fixes from the raw "
+        "measurements (RXM-RAWX, RINEX 3 observations)",
+    )
+    nav: str | None = Field(
+        None,
+        description="a RINEX navigation file for raw measurements; unset: a u-blox log's "
+        "own navigation messages",
     )
     max_quality: int = Field(
         5, ge=1, description="keep fixes with RTKLIB Q <= this (1 fix, 2 float, 5 single)"

@@ -12,7 +12,9 @@ from pfnav.io.text import refuse_utf16
 
 def read_fixes(path: str | Path, fmt: str, date_hint_gpst: float | None = None) -> GnssFixes:
     """GNSS fixes of any supported format (``auto`` detects it); ``date_hint_gpst`` [s] dates
-    a log that gives only times of day (NMEA without RMC): the IMU log's time."""
+    a log that gives only times of day (NMEA without RMC): the IMU log's time. (Fixes made
+    from raw measurements, ``ubx-raw`` and ``rinex-obs``, are :func:`pfnav.gnss.spp.
+    raw_fixes`'s: the pipeline's read stage calls it.)"""
     from pfnav.io.nmea import looks_like_nmea, read_nmea
     from pfnav.io.rtklib import looks_like_rtklib, read_rtklib_pos
     from pfnav.io.ubx import looks_like_ubx, read_ubx

@@ -17,6 +17,7 @@ import numpy as np
 
 from pfnav.config import PEDESTRIAN_LEVER_SIGMA_M, DefaultWarning, ImuConfig, PfnavConfig
 from pfnav.evaluate.outages import Outage, apply_outages
+from pfnav.gnss.spp import RAW_FORMATS, raw_fixes
 from pfnav.io.fixes import read_fixes
 from pfnav.io.imu_logs import detect_imu_format, read_imu_log
 from pfnav.io.records import ImuSamples, cut_to_span
@@ -171,7 +172,10 @@ def read_inputs(
         )
     imu, time_info = read_imu_log(imu_path, cfg.imu)
     imu = validate_imu(imu, cfg.imu.max_gap_s)
-    raw = read_fixes(gnss_path, cfg.gnss.format, date_hint_gpst=float(imu.t[0]))
+    if cfg.gnss.format in RAW_FORMATS:
+        raw = raw_fixes(gnss_path, cfg.gnss.format, cfg.gnss.nav)
+    else:
+        raw = read_fixes(gnss_path, cfg.gnss.format, date_hint_gpst=float(imu.t[0]))
     fixes_all = validate_fixes(raw, cfg.gnss.max_speed_mps)
     check_overlap(imu, fixes_all)
     keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)

@@ -24,7 +24,7 @@ from pfnav.pipeline.consistency import consistency, gnss_sigma_factor
 from pfnav.pipeline.filtering import filter_along_track, filter_ins, sample_counts
 from pfnav.pipeline.read import check_inputs, planned_model, read_run
 from pfnav.pipeline.resources import check_run_resources
-from pfnav.pipeline.score import score_along_track, score_strapdown, window_max
+from pfnav.pipeline.score import score_along_track, score_strapdown, shifted_truth, window_max
 from pfnav.pipeline.solution import solution_along_track, solution_strapdown
 from pfnav.pipeline.start_along_track import (
     along_track_method,
@@ -117,6 +117,11 @@ def fuse_simulated(
 
 def run_along_track(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     """The along-track model's start, filter, score and solution over a read log."""
+    if req.truth_offset is not None:
+        raise InputError(
+            "--truth-offset is the 3-D model's (it moves a truth on the map; the along-track "
+            "model scores distances along the fixes' own track)"
+        )
     method, method_why = along_track_method(cfg, req.method, log.along is None)
     cfg = cfg.model_copy(update={"filter": cfg.filter.model_copy(update={"method": method})})
     alog = reduce_log(cfg, log)  # start
@@ -211,11 +216,14 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     t_first = float(fixes.t[0])
     err_h = None
     err_s = None
-    if log.truth_fixes is not None:
-        err_h, scores = score_strapdown(ins, log.truth_fixes, log.t0, req.outages, t_first, fed)
+    truth = log.truth_fixes
+    if truth is not None and req.truth_offset == "estimate":
+        truth, summary["truth_offset"] = shifted_truth(truth, fed, start.keep, log.t0)
+    if truth is not None:
+        err_h, scores = score_strapdown(ins, truth, log.t0, req.outages, t_first, fed)
         summary.update(scores)
         if ins.smoothed is not None:
-            err_s, sm = score_strapdown(ins.smoothed, log.truth_fixes, log.t0, req.outages, t_first)
+            err_s, sm = score_strapdown(ins.smoothed, truth, log.t0, req.outages, t_first)
             summary["smoothed"] = {
                 k: sm[k]
                 for k in (

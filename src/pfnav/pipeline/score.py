@@ -350,3 +350,53 @@ def score_strapdown(
             scores["rmse_gnss_only_m"] = rmse(gnss_err[same])
             scores["rmse_position_at_fixes_m"] = rmse(np.interp(fed.t[same], sol.t[ok], err_h[ok]))
     return err_h, scores
+
+
+def shifted_truth(
+    truth: GnssFixes, fed: Fixes3D, keep: np.ndarray, t0: float
+) -> tuple[GnssFixes, dict]:
+    """The truth moved by its constant offset from the fixes fed, and how: the median over
+    the fixes the filter was given (``keep``: outside the windows) of fix − truth, north,
+    east, down [m]. For a truth on another datum than the fixes (an RTK track, whose base
+    station's coordinates carry their own error, against single-point fixes from raw
+    measurements: 6.5 m east and 4.9 m north on walk0827); the scores are then of the
+    solution's error less that constant, which the summary says (``truth_offset``)."""
+    from dataclasses import replace
+
+    t_truth = truth.t - t0
+    inside = keep & (fed.t >= t_truth[0]) & (fed.t <= t_truth[-1])
+    lat_t = np.radians(np.interp(fed.t, t_truth, truth.lat_deg))
+    lon_t = np.radians(np.interp(fed.t, t_truth, truth.lon_deg))
+    h_t = np.interp(fed.t, t_truth, truth.h_m)
+    r_n, r_e = radii_array(lat_t)
+    d_ned = np.column_stack(
+        [
+            (fed.llh[:, 0] - lat_t) * r_n,
+            (fed.llh[:, 1] - lon_t) * r_e * np.cos(lat_t),
+            -(fed.llh[:, 2] - h_t),
+        ]
+    )
+    ok = inside & np.isfinite(d_ned).all(axis=1)
+    if ok.sum() < 10:
+        from pfnav.io.tables import InputError
+
+        raise InputError(
+            "--truth-offset estimate: fewer than 10 fixes outside the windows inside the "
+            "truth's span"
+        )
+    off = np.median(d_ned[ok], axis=0)
+    lat0 = np.radians(np.median(truth.lat_deg))
+    rn0, re0 = radii_array(np.array([lat0]))
+    moved = replace(
+        truth,
+        lat_deg=truth.lat_deg + np.degrees(off[0] / rn0[0]),
+        lon_deg=truth.lon_deg + np.degrees(off[1] / (re0[0] * math.cos(lat0))),
+        h_m=truth.h_m - off[2],
+    )
+    info = {
+        "ned_m": off.tolist(),
+        "method": "median of the fixes fed less the truth, outside the windows; every score "
+        "is against the truth moved by it (so the fixes' own constant error is not scored)",
+        "fixes": int(ok.sum()),
+    }
+    return moved, info

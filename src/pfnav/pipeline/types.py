@@ -80,6 +80,10 @@ class RunRequest:
     # the filter's options given on the command line ("--particles", "--seed", "--proposal"):
     # one the chosen filter does not use is an error (pipeline.run.check_filter_options)
     filter_options: tuple[str, ...] = ()
+    # "estimate": the truth is scored less its constant offset from the fixes fed (a truth
+    # on another datum: an RTK track against raw-measurement fixes, whose base station's
+    # coordinates carry their own error); None: as it is
+    truth_offset: str | None = None
 
     def paths(self) -> dict:
         return {

@@ -1,0 +1,318 @@
+"""Raw GNSS measurements and broadcast ephemerides read from walk0827's u-blox log, against
+RTKLIB's own decode of the same log (Debian's ``convbin``): an independent reader of the
+same bytes (RTKLIB's ublox.c against pyubx2 and cssrlib's navigation-message decoders)."""
+
+from __future__ import annotations
+
+import struct
+import subprocess
+
+import numpy as np
+import pytest
+from conftest import ci_run, require_data, require_tool
+
+try:
+    import cssrlib  # noqa: F401
+except ImportError:  # make installs it; only a hand-made environment lacks it
+    if ci_run():
+        raise
+    pytest.skip("raw GNSS needs cssrlib (make installs it)", allow_module_level=True)
+
+from pfnav.gnss.ephemeris import (  # noqa: E402
+    crc24q,
+    decode_ubx_navigation,
+    inav_frame,
+    read_rinex_nav,
+)
+from pfnav.gnss.observations import read_rawx, read_rinex_obs  # noqa: E402
+from pfnav.io.tables import InputError  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def walk_ubx():
+    return require_data("walk0827/gnss_1730.ubx")
+
+
+@pytest.fixture(scope="module")
+def rtklib_rinex(walk_ubx, tmp_path_factory):
+    """RTKLIB's RINEX 3 observation and navigation files of the walk's log."""
+    convbin = require_tool("convbin", "the raw GNSS reference")
+    out = tmp_path_factory.mktemp("rinex")
+    obs, nav = out / "walk.obs", out / "walk.nav"
+    subprocess.run(
+        [convbin, "-r", "ubx", "-od", "-os", "-o", str(obs), "-n", str(nav), str(walk_ubx)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    return obs, nav
+
+
+@pytest.fixture(scope="module")
+def raw_and_nav(walk_ubx):
+    from pfnav.gnss import read_ubx_raw
+
+    return read_ubx_raw(walk_ubx)
+
+
+@pytest.fixture(scope="module")
+def rawx(raw_and_nav):
+    return raw_and_nav[0]
+
+
+@pytest.fixture(scope="module")
+def ephemerides(raw_and_nav):
+    return raw_and_nav[1]
+
+
+def test_the_raw_measurements_are_rtklibs(rawx, rtklib_rinex):
+    """Every RXM-RAWX epoch (536, 4 Hz) and, on the signals RTKLIB writes (GPS L1 C/A and
+    L2 CL, Galileo E1 C, SBAS L1), every pseudorange and Doppler within RINEX's last
+    decimal (1 mm, 1 mHz); what RINEX has and RAWX not is a code it did not observe."""
+    rnx = read_rinex_obs(rtklib_rinex[0])
+    assert rawx.t_epoch.size == 536 and np.array_equal(rawx.t_epoch, rnx.t_epoch)
+    assert rawx.skipped == {}
+    ours = {
+        (e, s, p, g): (pr, d)
+        for e, s, p, g, pr, d in zip(
+            rawx.epoch, rawx.system, rawx.prn, rawx.signal, rawx.pseudorange_m,
+            rawx.doppler_hz, strict=True,
+        )
+    }  # fmt: skip
+    dp, dd, unmatched = [], [], []
+    for e, s, p, g, pr, d in zip(
+        rnx.epoch, rnx.system, rnx.prn, rnx.signal, rnx.pseudorange_m, rnx.doppler_hz,
+        strict=True,
+    ):  # fmt: skip
+        if (e, s, p, g) in ours:
+            dp.append(pr - ours[(e, s, p, g)][0])
+            dd.append(d - ours[(e, s, p, g)][1])
+        else:
+            unmatched.append(pr)
+    assert len(dp) > 8000
+    assert np.abs(dp).max() <= 1e-3 and np.abs(dd).max() <= 1e-3
+    assert not np.any(unmatched)  # all 0: not observed
+    # the receiver's own signals beyond RTKLIB's: L5, E5a, E6, BeiDou
+    assert {("G", "5Q"), ("E", "5Q"), ("E", "6B"), ("C", "1P")} <= set(
+        zip(rawx.system.tolist(), rawx.signal.tolist(), strict=True)
+    )
+
+
+def test_the_broadcast_ephemerides_of_the_log(ephemerides, rtklib_rinex, rawx):
+    """The navigation messages give what #24 measured (4 GPS LNAV, 7 GPS CNAV with the
+    Klobuchar terms, 7 Galileo I/NAV), no frame failing its CRC; the LNAV ephemerides place
+    the satellites and their clocks where RTKLIB's decode of the same subframes does (to
+    1 mm and 1 ps over the whole log; they agree to 0.2 mm)."""
+    from cssrlib.ephemeris import eph2clk, eph2pos
+    from cssrlib.gnss import gpst2time, sat2id
+
+    assert ephemerides.counts == {"gps_lnav": 4, "gps_cnav": 7, "gal_inav": 7}
+    assert ephemerides.rejected == {"cnav_crc": 0, "inav_crc": 0}
+    assert ephemerides.ion is not None and ephemerides.ion.shape == (2, 4)
+    assert len(ephemerides.satellites()) == 14
+    ref = read_rinex_nav(rtklib_rinex[1])
+    by_key = {(sat2id(e.sat), e.iode): e for e in ref.nav.eph}
+    lnav = [e for e in ephemerides.nav.eph if e.mode == 0 and sat2id(e.sat)[0] == "G"]
+    assert len(lnav) >= 4
+    compared = 0
+    for e in lnav:
+        r = by_key.get((sat2id(e.sat), e.iode))
+        if r is None:
+            continue
+        for t_s in rawx.t_epoch[::50]:
+            t = gpst2time(int(t_s // 604800), t_s % 604800)
+            assert np.linalg.norm(eph2pos(t, e)[0] - eph2pos(t, r)[0]) < 1e-3
+            assert abs(eph2clk(t, e) - eph2clk(t, r)) < 1e-12
+        compared += 1
+    assert compared == 4
+
+
+def test_a_frame_that_fails_its_check_is_not_decoded(walk_ubx):
+    """CRC-24Q has its published check value; a Galileo I/NAV frame of the walk's log
+    passes its check, and fails it with any one of its data bits flipped."""
+    from pyubx2 import UBXReader
+
+    assert crc24q(b"123456789", 72) == 0xCDE703
+    with open(walk_ubx, "rb") as fh:
+        for _, msg in UBXReader(fh, protfilter=2, quitonerror=0):
+            if msg is not None and msg.identity == "RXM-SFRBX" and msg.gnssId == 2:
+                if msg.sigId == 1 and msg.numWords == 8:
+                    words = [getattr(msg, f"dwrd_{i + 1:02d}") for i in range(8)]
+                    break
+    assert inav_frame(words)[1]
+    for word, bit in ((0, 29), (2, 3), (4, 30), (6, 20)):  # even and odd parts, data and CRC
+        flipped = list(words)
+        flipped[word] ^= 1 << bit
+        assert not inav_frame(flipped)[1], (word, bit)
+
+
+def test_a_log_without_raw_measurements_or_ephemerides_is_one_line(tmp_path, walk_ubx):
+    empty = tmp_path / "empty.ubx"
+    empty.write_bytes(b"")
+    with pytest.raises(InputError, match="no RXM-RAWX"):
+        read_rawx(empty)
+    # the walk's RAWX frames alone: observations, but nothing to place the satellites
+    data = walk_ubx.read_bytes()
+    only_rawx = bytearray()
+    i = 0
+    while (i := data.find(b"\xb5\x62\x02\x15", i)) >= 0:
+        n = struct.unpack_from("<H", data, i + 4)[0]
+        only_rawx += data[i : i + 8 + n]
+        i += 8 + n
+    path = tmp_path / "rawx_only.ubx"
+    path.write_bytes(bytes(only_rawx))
+    assert read_rawx(path).t_epoch.size == 536
+    with pytest.raises(InputError, match="no broadcast ephemeris.*--nav"):
+        decode_ubx_navigation(path)
+
+
+RTKLIB_DEFAULT_ION = np.array(
+    [[0.1118e-07, -0.7451e-08, -0.5961e-07, 0.1192e-06],
+     [0.1167e06, -0.2294e06, -0.1311e06, 0.1049e07]]
+)  # fmt: skip  # RTKLIB's ion_default: what its pntpos takes when a file gives none
+
+
+@pytest.mark.parametrize("iono", ["off", "brdc"])
+def test_the_single_point_solution_is_rnx2rtkps(rtklib_rinex, tmp_path, iono):
+    """RTKLIB's single-point solution (``rnx2rtkp``, GPS, 10° mask, Saastamoinen, with
+    and without its Klobuchar terms) of RTKLIB's own RINEX files: on the four GPS
+    satellites with an LNAV ephemeris every epoch is exactly determined, so the orbits,
+    clocks, T_GD, Sagnac, troposphere and ionosphere must all agree: within 1 mm at every
+    one of its 528 epochs (0.2 mm measured)."""
+    from pfnav.gnss.spp import single_point
+
+    rnx2rtkp = require_tool("rnx2rtkp", "the single-point reference")
+    obs_path, nav_path = rtklib_rinex
+    conf = tmp_path / "spp.conf"
+    conf.write_text(
+        "pos1-posmode=single\npos1-elmask=10\npos1-tropopt=saas\npos1-navsys=1\n"
+        f"pos1-ionoopt={iono}\nout-timeform=tow\nout-solformat=xyz\n"
+    )
+    out = tmp_path / "spp.pos"
+    subprocess.run(
+        [rnx2rtkp, "-k", str(conf), "-o", str(out), str(obs_path), str(nav_path)],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    ref = np.loadtxt(out, comments="%")
+    obs, eph = read_rinex_obs(obs_path), read_rinex_nav(nav_path)
+    if iono == "brdc":
+        eph.ion = RTKLIB_DEFAULT_ION
+    sol = single_point(obs, eph, signals={"G": "1C"}, iono=iono == "brdc")
+    assert ref.shape[0] == 528 == int(np.isfinite(sol.pos_ecef[:, 0]).sum())
+    t_ref = ref[:, 0] * 604800.0 + ref[:, 1]  # rnx2rtkp writes the epoch to 1 ms
+    i = np.abs(sol.t_gpst[None, :] - t_ref[:, None]).argmin(axis=1)
+    assert np.abs(sol.t_gpst[i] - t_ref).max() < 5e-3
+    assert np.abs(sol.pos_ecef[i] - ref[:, 2:5]).max() < 1e-3
+
+
+def test_the_walks_single_point_solution(rawx, ephemerides, walk_ubx):
+    """GPS + Galileo from the receiver's own log (RXM-RAWX, the ephemerides of its SFRBX),
+    against the RTK track after its constant offset (the base station's coordinates:
+    6.5 m east, 4.9 m north here, as the data's README says): horizontal RMS 0.89 m
+    measured (bar 1.05 m, #24's own single-point figure), its σ right (normalised RMS
+    0.88-1.05), 9-14 satellites, PDOP 1.7; the multipath satellites the issue names are
+    the worst (G08 1.88 m RMS where used, G32 0.23 m; E14, flagged unhealthy, never)."""
+    import pymap3d
+
+    from pfnav.gnss.spp import single_point
+    from pfnav.io.fixes import read_fixes
+
+    sol = single_point(rawx, ephemerides)
+    ok = np.isfinite(sol.pos_ecef[:, 0])
+    assert ok.all() and sol.n_used.min() >= 9 and np.median(sol.pdop) < 2.0
+    fx = read_fixes(require_data("walk0827/gnss_1730_sf.pos"), "auto")
+    geoid = -21.39  # the track's heights are NAV-PVT's above mean sea level (data README)
+    ref = (fx.lat_deg[0], fx.lon_deg[0], fx.h_m[0] + geoid)
+    truth = np.column_stack(pymap3d.geodetic2enu(fx.lat_deg, fx.lon_deg, fx.h_m + geoid, *ref))
+    got = np.column_stack(pymap3d.ecef2enu(*sol.pos_ecef.T, *ref))
+    err = got - np.column_stack([np.interp(sol.t_gpst, fx.t, truth[:, k]) for k in range(3)])
+    offset = np.median(err, axis=0)
+    assert 5.0 < offset[0] < 8.0 and 3.5 < offset[1] < 6.5, offset
+    h = np.hypot(*(err - offset)[:, :2].T)
+    assert np.sqrt(np.mean(h**2)) < 1.05
+    sat = rawx.satellite
+    rms = {s: np.sqrt(np.mean(sol.residual_m[sol.used & (sat == s)] ** 2)) for s in ("G08", "G32")}
+    assert rms["G08"] > 4.0 * rms["G32"]  # 1.88 against 0.23 m
+
+
+@pytest.fixture(scope="module")
+def loose_on_raw(walk_ubx, tmp_path_factory):
+    """``pfnav run --gnss-format ubx-raw --truth-offset estimate`` on the walk (3-D EKF, no
+    windows): its summary."""
+    import json
+    import sys
+    from pathlib import Path
+
+    pos = require_data("walk0827/gnss_1730_sf.pos")
+    imu = require_data("walk0827/imu_1730.csv")
+    cfg = Path(__file__).resolve().parents[1] / "examples" / "walk0827.toml"
+    out = tmp_path_factory.mktemp("raw")
+    r = subprocess.run(
+        [sys.executable, "-m", "pfnav.cli", "run", "--config", str(cfg), "--imu", str(imu),
+         "--gnss", str(walk_ubx), "--gnss-format", "ubx-raw", "--truth", str(pos),
+         "--truth-offset", "estimate", "--model", "strapdown", "--no-figures", "--quiet",
+         "--out", str(out)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_a_run_on_single_point_fixes_of_the_raw_measurements(loose_on_raw):
+    """The 3-D EKF loosely coupled to single-point fixes made from the log's own raw
+    measurements and ephemerides runs through the same pipeline, scored against the RTK
+    track moved by its offset from those fixes: the base station's coordinates, 4.9 m
+    north, 6.5 m east (the data's README: 4-6 and 5-7 m); down 23.6 m, the track's heights
+    being above mean sea level (geoid −21.4 m) and the single-point heights' own error."""
+    s = loose_on_raw
+    # every epoch has a fix; the IMU log starts 1.2 s after the receiver's
+    assert s["samples"]["gnss"]["read"] == 536, s["samples"]["gnss"]
+    assert s["samples"]["gnss"]["skipped"] == {"before_first_imu_sample": 5}
+    north, east, down = s["truth_offset"]["ned_m"]
+    assert 3.5 < north < 6.5 and 5.0 < east < 8.0 and 20.0 < down < 26.0, s["truth_offset"]
+    assert s["rmse_gnss_only_m"] < 1.0  # 0.78 m: the fixes alone, after the offset
+
+
+@pytest.mark.xfail(strict=True, reason="known defect, #24: measured 1.63 m against 0.78 m")
+def test_the_loose_fusion_of_single_point_fixes_beats_them(loose_on_raw):
+    """A fusion worse than the fixes it was given is a defect: loosely coupled to the
+    walk's single-point fixes, the 3-D EKF is 1.63 m at its fixes where they alone are
+    0.78 m (coverage 0.42), its position drifting 1.9 m from theirs over the walk. Their
+    Doppler velocities carry a mean error of 0.09 m/s (per satellite ±0.03-0.12 m/s against
+    the RTK velocities, which agree with their own positions to 0.5 mm/s) that the filter
+    integrates; without them it is 0.99 m against 0.90 m, coverage 0.93. Left for the
+    tightly coupled filter, which weighs each satellite's Doppler by its own errors."""
+    s = loose_on_raw
+    assert s["rmse_position_at_fixes_m"] <= s["rmse_gnss_only_m"]
+
+
+def test_the_truths_offset_is_the_median_of_the_fixes_less_the_truth():
+    """:func:`pfnav.pipeline.score.shifted_truth` on a truth that is the fixes moved by a
+    known 3 m north, −2 m east, 1 m down, with one outlier and a window: the offset comes
+    back within a millimetre, the window's fixes left out."""
+    from pfnav.io.records import GnssFixes
+    from pfnav.nav.earth import radii_array
+    from pfnav.pipeline.score import shifted_truth
+    from pfnav.pipeline.types import Fixes3D
+
+    n = 200
+    t = np.arange(n) * 0.25
+    lat = np.radians(40.0) + 1e-7 * np.arange(n)
+    lon = np.radians(-105.0) + 2e-7 * np.arange(n)
+    h = 1600.0 + 0.01 * np.arange(n)
+    fed = Fixes3D(t, np.column_stack([lat, lon, h]), np.full((n, 3), np.nan),
+                  np.ones((n, 3)), np.full((n, 3), np.nan))  # fmt: skip
+    rn, re = radii_array(lat)
+    truth_lat = lat - 3.0 / rn
+    truth_lon = lon + 2.0 / (re * np.cos(lat))
+    truth_h = h + 1.0
+    truth_lat[50] += 1e-4  # one wild truth epoch: the median does not follow it
+    truth = GnssFixes(t + 1000.0, np.degrees(truth_lat), np.degrees(truth_lon), truth_h,
+                      np.ones(n, int))  # fmt: skip
+    keep = np.ones(n, bool)
+    keep[100:140] = False
+    moved, info = shifted_truth(truth, fed, keep, 1000.0)
+    assert np.allclose(info["ned_m"], [3.0, -2.0, 1.0], atol=1e-3)
+    assert info["fixes"] == n - 40
+    assert np.allclose(moved.h_m, h, atol=1e-3)
+    keep_rows = np.arange(n) != 50
+    assert np.allclose(np.radians(moved.lat_deg)[keep_rows], lat[keep_rows], atol=1e-3 / rn[0])
+    assert np.allclose(np.radians(moved.lon_deg), lon, atol=1e-3 / (re[0] * np.cos(lat[0])))
