@@ -14,6 +14,7 @@ from pfnav.config import PfnavConfig, load_config
 from pfnav.evaluate.outages import Outage
 from pfnav.models.strapdown import (
     ATT,
+    N_AUX,
     StrapdownModel,
     apply_correction,
     corrected_imu,
@@ -38,6 +39,8 @@ from pfnav.pipeline.types import Fixes3D
 from pfnav.sim.drive3d import run_overrides, simulate_drive_3d
 
 LLH0 = np.array([math.radians(40.1), math.radians(-105.1), 1600.0])
+# a loosely coupled model's parameters: apply_correction reads the layout (no clock) from them
+THETA0 = StrapdownModel().theta()
 
 
 def _corrupt(x, q, vel, llh, ba, bg):
@@ -45,7 +48,9 @@ def _corrupt(x, q, vel, llh, ba, bg):
     offset, when x has one, is left to the caller)."""
     qe, ve, pe, bae, bge = q.copy(), vel.copy(), llh.copy(), ba.copy(), bg.copy()
     # apply_correction removes an error; removing −x adds it
-    apply_correction(-x.copy(), qe, ve, pe, bae, bge, np.zeros(3), np.zeros(3), np.zeros(4))
+    apply_correction(
+        -x.copy(), qe, ve, pe, bae, bge, np.zeros(3), np.zeros(3), np.zeros(N_AUX), THETA0
+    )
     return qe, ve, pe, bae, bge
 
 
@@ -69,7 +74,7 @@ def test_error_dynamics_match_finite_differences_of_the_mechanization(n):
     x0 = rng.normal(0.0, sig[:n])
     truth = (q, vel, llh, ba, bg, sa, sg)
     est = [a.copy() for a in truth]
-    apply_correction(-x0.copy(), *est, np.zeros(4))  # removing −x0 adds the error x0
+    apply_correction(-x0.copy(), *est, np.zeros(N_AUX), THETA0)  # removing −x0 adds the error x0
 
     def step(state):
         qq, vv, pp, b_a, b_g, s_a, s_g = (a.copy() for a in state)
@@ -115,7 +120,7 @@ def test_transport_rate_couplings_match_the_mechanization(which):
     z3 = np.zeros(3)
     truth = (q, vel, llh, z3, z3, z3, z3)
     est = [a.copy() for a in truth]
-    apply_correction(-x0.copy(), *est, np.zeros(4))
+    apply_correction(-x0.copy(), *est, np.zeros(N_AUX), THETA0)
 
     def step(state):
         qq, vv, pp = (a.copy() for a in state[:3])
@@ -493,6 +498,7 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
         OPT_ZUPT,
         ins_bank_run,
         line_records,
+        raw_records,
         smoother_records,
     )
     from pfnav.models.strapdown import N_AD, N_KINDS, propagate_covariance
@@ -520,14 +526,14 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
     opts[OPT_ESS] = 0.0  # no resampling: the weights are the likelihoods
     state = [
         q0.copy(), vel0.copy(), llh0.copy(), np.zeros((n_p, 3)), np.zeros((n_p, 3)),
-        np.zeros((n_p, 3)), np.zeros((n_p, 3)), np.zeros((n_p, 4)),
+        np.zeros((n_p, 3)), np.zeros((n_p, 3)), np.zeros((n_p, N_AUX)),
         np.zeros((n_p, N_KINDS, N_AD)), p0.copy(),
     ]  # fmt: skip
     logw = np.full(n_p, -math.log(n_p))
     ins_bank_run(
         t, w_raw, f_raw, np.zeros(2, np.bool_), t[1:], fix_llh, fix_vel, std, vstd,
         np.ones(1, np.bool_), *state, logw, theta, opts, 0, np.random.default_rng(0),
-        *smoother_records(0, n), line_records(), np.zeros(1, np.int64),
+        *smoother_records(0, n), line_records(), raw_records(), np.zeros(1, np.int64),
     )  # fmt: skip
     expected = []
     for i in range(n_p):

@@ -233,10 +233,9 @@ def test_the_walks_single_point_solution(rawx, ephemerides, walk_ubx):
     assert rms["G08"] > 4.0 * rms["G32"]  # 1.88 against 0.23 m
 
 
-@pytest.fixture(scope="module")
-def loose_on_raw(walk_ubx, tmp_path_factory):
-    """``pfnav run --gnss-format ubx-raw --truth-offset estimate`` on the walk (3-D EKF, no
-    windows): its summary."""
+def _walk_raw_run(walk_ubx, out, *extra: str) -> dict:
+    """``pfnav run --gnss-format ubx-raw --truth-offset estimate`` on the walk (3-D EKF)
+    with ``extra`` options: its summary."""
     import json
     import sys
     from pathlib import Path
@@ -244,16 +243,27 @@ def loose_on_raw(walk_ubx, tmp_path_factory):
     pos = require_data("walk0827/gnss_1730_sf.pos")
     imu = require_data("walk0827/imu_1730.csv")
     cfg = Path(__file__).resolve().parents[1] / "examples" / "walk0827.toml"
-    out = tmp_path_factory.mktemp("raw")
     r = subprocess.run(
         [sys.executable, "-m", "pfnav.cli", "run", "--config", str(cfg), "--imu", str(imu),
          "--gnss", str(walk_ubx), "--gnss-format", "ubx-raw", "--truth", str(pos),
          "--truth-offset", "estimate", "--model", "strapdown", "--no-figures", "--quiet",
-         "--out", str(out)],
+         "--out", str(out), *extra],
         capture_output=True, text=True,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads((out / "summary.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def loose_on_raw(walk_ubx, tmp_path_factory):
+    """The walk loosely coupled to its single-point fixes (no windows): the summary."""
+    return _walk_raw_run(walk_ubx, tmp_path_factory.mktemp("raw"))
+
+
+@pytest.fixture(scope="module")
+def tight_on_raw(walk_ubx, tmp_path_factory):
+    """The walk tightly coupled (``--coupling tight``, no windows): the summary."""
+    return _walk_raw_run(walk_ubx, tmp_path_factory.mktemp("tight"), "--coupling", "tight")
 
 
 def test_a_run_on_single_point_fixes_of_the_raw_measurements(loose_on_raw):
@@ -316,3 +326,123 @@ def test_the_truths_offset_is_the_median_of_the_fixes_less_the_truth():
     keep_rows = np.arange(n) != 50
     assert np.allclose(np.radians(moved.lat_deg)[keep_rows], lat[keep_rows], atol=1e-3 / rn[0])
     assert np.allclose(np.radians(moved.lon_deg), lon, atol=1e-3 / (re[0] * np.cos(lat[0])))
+
+
+def test_range_rows_match_finite_differences():
+    """The pseudorange and range-rate rows of :func:`pfnav.models.strapdown.range_rows`
+    against the prediction itself: each error state moved by a small step (the nominal
+    corrected by it, :func:`apply_correction`) changes the predicted range and rate by the
+    row times the step — position, velocity, attitude (through the lever arm), the gyro
+    bias (ω × l), the IMU time offset (through the lag), the clock's bias, the second
+    system's offset and the drift."""
+    from pfnav.models.strapdown import (
+        AUX_CLK,
+        N_AUX,
+        StrapdownModel,
+        antenna_ecef,
+        apply_correction,
+        gnss_rows,
+        range_rows,
+    )
+    from pfnav.nav.mechanization import q_from_euler
+
+    model = StrapdownModel(time_offset=True, lever_arm_frd_m=(0.4, -0.2, -1.1), clock_systems=2)
+    theta = model.theta()
+    n = model.n_states
+    assert n == 15 + 1 + 3
+    q0 = q_from_euler(0.1, -0.05, 2.0)
+    vel0 = np.array([8.0, -3.0, 0.2])
+    llh0 = np.array([np.radians(40.0), np.radians(-105.2), 1600.0])
+    w_b = np.array([0.02, -0.01, 0.3])
+    aux0 = np.zeros(N_AUX)
+    aux0[3] = 0.03  # the IMU time offset [s]
+    aux0[AUX_CLK : AUX_CLK + 3] = (-4.6e5, 12.0, -70.0)  # bias, Galileo's offset, drift
+    sat = np.array([15.6e6, -12.1e6, 17.3e6])
+    sat_v = np.array([1200.0, 2500.0, -800.0])
+    lag, dv_back, acc = 0.12, np.array([0.05, -0.02, 0.0]), np.array([0.4, -0.2, 0.0])
+
+    def predict(q, vel, llh, bg, aux):
+        wc = w_b - bg
+        h_a, dz_a = gnss_rows(q, vel, llh, wc, llh, np.zeros(3), lag, n, theta, aux,
+                              dv_back, acc)  # fmt: skip
+        pos, v, r_ne = antenna_ecef(llh, dz_a)
+        return range_rows(h_a, pos, v, r_ne, sat, sat_v, 2.2e7, -300.0, 1, n, theta, aux)
+
+    h0, dz0 = predict(q0.copy(), vel0.copy(), llh0.copy(), np.zeros(3), aux0.copy())
+    steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3
+                     + [1e-4] + [1e-2, 1e-2, 1e-3])  # fmt: skip
+    for j in range(n):
+        if 9 <= j < 12:
+            continue  # the accelerometer bias enters neither
+        x = np.zeros(n)
+        x[j] = steps[j]
+        q, vel, llh, bg, aux = q0.copy(), vel0.copy(), llh0.copy(), np.zeros(3), aux0.copy()
+        # truth = estimate − error: the nominal corrected by +x is the state x below it
+        apply_correction(x, q, vel, llh, np.zeros(3), bg, np.zeros(3), np.zeros(3), aux, theta)
+        _, dz1 = predict(q, vel, llh, bg, aux)
+        numeric = (dz0 - dz1) / steps[j]
+        assert np.allclose(h0[:, j], numeric, rtol=2e-3, atol=2e-3), (j, h0[:, j], numeric)
+
+
+def test_keep_highest_keeps_an_epochs_k_highest_satellites():
+    """Inside a window, the K rows of highest elevation of each epoch; all rows elsewhere;
+    K = 0 none."""
+    from pfnav.gnss.observations import RawObservations
+    from pfnav.gnss.ranges import keep_highest
+
+    ep = np.repeat(np.arange(4), 3)
+    m = ep.size
+    obs = RawObservations(
+        np.arange(4.0), ep, np.full(m, "G"), np.tile([1, 2, 3], 4), np.full(m, "1C"),
+        np.full(m, 2e7), np.zeros(m), np.full(m, 40.0), np.full(m, np.nan),
+        np.full(m, np.nan), np.full(m, np.nan), np.ones(m, bool),
+    )  # fmt: skip
+    el = np.tile([0.3, 0.9, 0.6], 4)
+    keep = keep_highest(obs, el, np.arange(4.0), [(1.0, 2.0, 2), (3.0, 4.0, 0)])
+    assert keep.tolist() == [True] * 3 + [False, True, True] + [True] * 3 + [False] * 3
+
+
+def test_a_partial_outage_names_its_satellites():
+    from pfnav.evaluate.outages import Outage, apply_outages
+
+    assert Outage.parse("25:15:3") == Outage(25.0, 15.0, 3)
+    assert Outage.parse("25:15") == Outage(25.0, 15.0, 0)
+    with pytest.raises(InputError, match="START:LENGTH:K"):
+        Outage.parse("25:15:x")
+    t = np.arange(100.0)
+    # a partial window removes no fix (its satellites say what is left); a full one does
+    keep = apply_outages(t, [Outage(10.0, 5.0, 3), Outage(50.0, 5.0)])
+    assert keep.sum() == 95 and not keep[50:55].any()
+
+
+def test_the_tight_coupling_runs_the_walk_on_its_satellites(tight_on_raw):
+    """``--coupling tight`` on the walk: every epoch's satellites are updates (the fixes
+    only start the filter), the receiver clock is a state (GPS's bias, Galileo's offset,
+    the drift read from the log), the pseudoranges' variance is scaled for their 3.8 s
+    correlation, and the Dopplers' NIS is about what their σ says."""
+    s = tight_on_raw
+    assert s["coupling"] == "tight"
+    clock = s["alignment"]["receiver_clock"]
+    assert clock["systems"] == ["G", "E"]
+    assert -100.0 < clock["drift_at_start_mps"] < -40.0, clock  # SPP's: −61 → −81 m/s
+    assert s["counts"]["gnss_used"] > 450  # of 536 epochs, after the start
+    c = s["consistency"]
+    assert c["pseudorange"]["updates"] > 5000 and c["doppler"]["updates"] > 5000
+    assert 0.5 < c["doppler"]["nis_per_dof"] < 2.0, c["doppler"]
+    # a sanity bound, not the bar (below): the fixes alone are 0.78 m
+    assert s["rmse_position_at_fixes_m"] < 2.0
+
+
+@pytest.mark.xfail(strict=True, reason="known defect, #24: measured 1.21 m, coverage 0.14")
+def test_the_tight_coupling_beats_the_single_point_solution(tight_on_raw):
+    """#24's bar: tightly coupled, the walk's horizontal RMSE at most 0.8 m and below the
+    single-point solution's (0.78 m after the offset), with a 95 % region that covers.
+    Measured: 1.21 m, coverage 0.14 — a near-constant 1.5 m south of the single-point
+    solution's mean from the start, along neither the track nor across it. With the
+    pseudoranges taken as white at their own variance (not scaled for their correlation)
+    0.52 m and coverage 0.21, with them 4× weaker still 0.72 m: the stronger they are, the
+    less of the offset is left, so it comes from the filter's own dynamics, not from the
+    ranges (the single-point solution without its exclusion moves by 5 cm)."""
+    s = tight_on_raw
+    assert s["rmse_position_at_fixes_m"] <= min(0.8, s["rmse_gnss_only_m"])
+    assert s["coverage_95_position"] >= 0.9

@@ -314,7 +314,11 @@ def run(
         int | None, typer.Option(help="number of particles N (pf, rbpf; 3-D: navigators)")
     ] = None,
     outage: Annotated[
-        list[str] | None, typer.Option(help="START:LENGTH [s] from the first fix; repeatable")
+        list[str] | None,
+        typer.Option(
+            help="START:LENGTH [s] from the first fix; repeatable. START:LENGTH:K keeps the "
+            "K highest satellites inside (raw measurements; K = 0: none)"
+        ),
     ] = None,
     seed: Annotated[
         int | None,
@@ -389,6 +393,13 @@ def run(
             "solution_smoothed.*, a track layer, summary 'smoothed'"
         ),
     ] = False,
+    coupling: Annotated[
+        str,
+        typer.Option(
+            help="loose (the receiver's fixes) | tight (each satellite's pseudorange and "
+            "Doppler: raw measurements, --gnss-format ubx-raw or rinex-obs). 3-D model"
+        ),
+    ] = "loose",
     truth_offset: Annotated[
         str | None,
         typer.Option(
@@ -463,6 +474,9 @@ def run(
         if truth_offset not in (None, "estimate"):
             raise InputError(f"--truth-offset {truth_offset!r}: only 'estimate'")
         req.truth_offset = truth_offset
+        if coupling not in ("loose", "tight"):
+            raise InputError(f"--coupling {coupling!r}: loose or tight")
+        req.coupling = coupling
         with progress.showing(not quiet):
             sol = run_pipeline(cfg, req, out, draw_solution if figures else None, report)
     except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:

@@ -12,23 +12,33 @@ from pfnav.io.tables import InputError
 
 @dataclass(frozen=True)
 class Outage:
-    """A GNSS outage: ``start_s`` seconds after the first fix, lasting ``length_s`` seconds."""
+    """A GNSS outage: ``start_s`` seconds after the first fix, lasting ``length_s`` seconds;
+    ``satellites`` K > 0: a partial one, in which the K highest satellites are still
+    received (raw measurements only: :func:`pfnav.gnss.ranges.keep_highest`)."""
 
     start_s: float
     length_s: float
+    satellites: int = 0
 
     @classmethod
     def parse(cls, text: str) -> Outage:
-        """Parse ``START:LENGTH`` (seconds)."""
+        """Parse ``START:LENGTH`` or ``START:LENGTH:K`` (seconds; K satellites kept)."""
+        parts = text.split(":")
         try:
-            start, length = (float(p) for p in text.split(":"))
+            if len(parts) not in (2, 3):
+                raise ValueError
+            start, length = float(parts[0]), float(parts[1])
+            k = int(parts[2]) if len(parts) == 3 else 0
         except ValueError:
             raise InputError(
-                f"--outage {text!r}: expected START:LENGTH in seconds, e.g. 60:20"
+                f"--outage {text!r}: expected START:LENGTH in seconds, e.g. 60:20, or "
+                "START:LENGTH:K with K satellites kept, e.g. 25:15:3"
             ) from None
         if not (np.isfinite(start) and np.isfinite(length)) or start < 0 or length <= 0:
             raise InputError(f"--outage {text!r}: START must be >= 0 and LENGTH > 0")
-        return cls(start, length)
+        if k < 0:
+            raise InputError(f"--outage {text!r}: K (satellites kept) must be >= 0")
+        return cls(start, length, k)
 
     def window(self, t_first_fix: float) -> tuple[float, float]:
         """Absolute [begin, end) of the outage, s."""
@@ -37,9 +47,15 @@ class Outage:
 
 
 def apply_outages(
-    gnss_t: np.ndarray, outages: list[Outage], t_last_imu: float | None = None
+    gnss_t: np.ndarray,
+    outages: list[Outage],
+    t_last_imu: float | None = None,
+    t_first_fix: float | None = None,
 ) -> np.ndarray:
-    """Mask of the fixes kept (True) once the fixes inside every outage are removed.
+    """Mask of the fixes (or epochs) kept (True) once those inside every outage are removed,
+    the windows counted from ``t_first_fix`` (default: ``gnss_t[0]``). A partial outage
+    (K > 0 satellites) removes nothing here: what its satellites still give is the
+    measurements' to say (:func:`pfnav.gnss.ranges.keep_highest`).
 
     Raises
     ------
@@ -49,7 +65,8 @@ def apply_outages(
     keep = np.ones(gnss_t.size, dtype=bool)
     if gnss_t.size == 0:
         return keep
-    t0, t_end = float(gnss_t[0]), float(gnss_t[-1])
+    t0 = float(gnss_t[0]) if t_first_fix is None else float(t_first_fix)
+    t_end = float(gnss_t[-1])
     if t_last_imu is not None:
         t_end = min(t_end, t_last_imu)
     for o in outages:
@@ -59,7 +76,8 @@ def apply_outages(
                 f"--outage {o.start_s:g}:{o.length_s:g}: ends {b - t0:.2f} s after the first "
                 f"fix, beyond the data ({t_end - t0:.2f} s)"
             )
-        keep &= ~((gnss_t >= a) & (gnss_t < b))
+        if o.satellites == 0:
+            keep &= ~((gnss_t >= a) & (gnss_t < b))
     return keep
 
 

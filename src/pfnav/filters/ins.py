@@ -52,9 +52,12 @@ from pfnav.filters.particle import normalise_log_weights
 from pfnav.filters.resampling import ROUGHEN_GORDON, ROUGHEN_LIU_WEST, resample_and_roughen
 from pfnav.models.strapdown import (
     ATT,
+    AUX_CLK,
     AUX_E,
     AUX_TAU,
     GNSS_ROW_KINDS,
+    KIND_DOPPLER,
+    KIND_PR,
     N_KINDS,
     NHC_ROW_KINDS,
     TH_GNSS_GATE,
@@ -62,11 +65,14 @@ from pfnav.models.strapdown import (
     TH_GNSS_SIGMA,
     TH_GNSS_VEL_LAG,
     TH_GNSS_VEL_SIGMA,
+    TH_RAW_GATE,
     V_,
     ZUPT_ROW_KINDS,
     adapt_forget,
     adapt_scale,
+    antenna_ecef,
     apply_correction,
+    core_states,
     corrected_imu,
     error_transition,
     gnss_error_index,
@@ -75,6 +81,7 @@ from pfnav.models.strapdown import (
     nhc_rows,
     propagate_covariance,
     propagate_with,
+    range_rows,
     repair_covariance,
     variance_floor,
     vb_update,
@@ -100,10 +107,11 @@ OPT_JITTER_MIN = 12  # rad: the heading jitter's floor (a collapsed cloud keeps 
 OPT_COV_EVERY = 13  # propagate the covariances every this many samples (and before updates)
 OPT_ROUGH_KERNEL = 14  # resampling.ROUGHEN_*: off, Gordon, Liu–West (the [filter] settings)
 OPT_ROUGH_SHRINK = 15  # Liu–West's shrinkage a (1: none)
-N_COUNTS = 7
+N_COUNTS = 8
 COUNT_FLOORED = 4  # covariances repaired (rounding made them indefinite: repair_covariance)
 COUNT_NONFINITE = 5  # the IMU sample at which a navigator's state turned non-finite
 COUNT_DOWNWEIGHTED = 6  # fixes beyond the gate taken with their R inflated to meet it
+COUNT_SAT_DOWNWEIGHTED = 7  # satellites' measurements likewise (tight coupling; navigator 0's)
 N_OPT = 16
 
 # output columns of the error-state spread
@@ -146,11 +154,12 @@ def gated_update(
     n_p: int,
     rejected: int,
     release: float,
+    gate: float,
 ) -> tuple[float, bool, bool, int]:
     """One navigator's update of ``rows`` under a gate on ``gate_rows``, as the fixes take
     it: the NIS of the gate rows at the noise the filter now gives them (λ̂ R, the scales
     forgotten to ``t_now``: after an outage they have relaxed towards 1 before the gate,
-    the inflation and the weight read them). Beyond ``TH_GNSS_GATE``, while ``rejected``
+    the inflation and the weight read them). Beyond ``gate``, while ``rejected``
     (this navigator's run of refusals) is under ``release``, the measurement is
     down-weighted, not dropped (Huber-like): R is inflated until its NIS meets the gate
     (NIS(c) falls with c, slower than 1/c, so c ← c·NIS(c)/gate climbs to the root from
@@ -171,7 +180,6 @@ def gated_update(
     for a in range(n_rows):
         r_used[a] = r_decl[a] * lam[a]
     nis, _ = _nis(p, hmat, dz, r_used, gate_rows)
-    gate = theta[TH_GNSS_GATE]
     infl = 1.0
     accepted = False
     released = False
@@ -289,6 +297,7 @@ def ins_bank_run(
     rec_k: np.ndarray,
     rec_n: np.ndarray,
     lines: tuple,
+    raw: tuple,
     progress: np.ndarray,
 ):
     """Run N navigators with an error-state Kalman filter each over the IMU samples
@@ -316,10 +325,19 @@ def ins_bank_run(
     (the heading turned, the variance added), recording each as a correction the nominal
     took.
 
+    ``raw`` (:func:`raw_records`; no epochs: loosely coupled) holds the satellites'
+    measurements of a tightly coupled run, taken at their epochs as the fixes are
+    (:func:`_raw_epoch`): epoch times [s, run clock], each epoch's first row (one more
+    entry, the end), per row the satellite's ECEF position [m] and velocity [m/s], the
+    corrected pseudorange [m] and range rate [m/s], their variances, the system's clock
+    column and whether the row is used (False: inside an outage beyond its K satellites).
+
     ``progress[0]`` is set to the samples done as the run goes (read by a progress bar from
     another thread: the kernel releases the GIL).
     """
     jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n, jit_var, res_var = lines
+    raw_t = raw[0]
+    jr = 0
     jn = 0
     # each navigator's velocity increments of its last samples, for the fixes' velocities,
     # which are the vehicle's of a moment before (TH_GNSS_VEL_LAG and the fix's own lag)
@@ -329,6 +347,8 @@ def ins_bank_run(
     record = rec_p.shape[0] > 0 and q.shape[0] == 1
     n_p = q.shape[0]
     n = p.shape[1]
+    nc = core_states(n, theta)
+    n_clk = n - nc
     k_n = t.size
     out_every = int(opts[OPT_OUT_EVERY])
     n_out = (k_n - 1 - k_start) // out_every + 1
@@ -363,6 +383,8 @@ def ins_bank_run(
     j = 0
     while j < gnss_t.size and gnss_t[j] <= t[k_start]:
         j += 1
+    while jr < raw_t.size and raw_t[jr] <= t[k_start]:
+        jr += 1
     o = 0
     ess = float(n_p)
     cov_every = max(1, int(opts[OPT_COV_EVERY]))
@@ -379,10 +401,10 @@ def ins_bank_run(
         if k > k_start:
             dt = t[k] - t[k - 1]
             dt_prev = t[k - 1] - t[k - 2] if k - 1 > k_start else 0.0
-            beta_e = math.exp(-dt / theta[TH_GNSS_GM_TAU]) if gnss_error_index(n) >= 0 else 1.0
+            beta_e = math.exp(-dt / theta[TH_GNSS_GM_TAU]) if gnss_error_index(nc) >= 0 else 1.0
             for i in range(n_p):
-                wc, fc = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
-                wp, fp = corrected_imu(w_raw[k - 1], f_raw[k - 1], bg[i], ba[i], sg[i], sa[i], n)
+                wc, fc = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], nc)
+                wp, fp = corrected_imu(w_raw[k - 1], f_raw[k - 1], bg[i], ba[i], sg[i], sa[i], nc)
                 v_before = vel[i].copy()
                 mechanize_step(
                     q[i], vel[i], llh[i], wc * dt, fc * dt, wp * dt_prev, fp * dt_prev, dt
@@ -395,6 +417,8 @@ def ins_bank_run(
                     w_acc[i, a] += wc[a] * dt
                     f_acc[i, a] += fc[a] * dt
                     aux[i, AUX_E + a] *= beta_e  # the GNSS error's mean decays between fixes
+                if n_clk > 0:  # the receiver clock's nominal runs at its drift
+                    aux[i, AUX_CLK] += aux[i, AUX_CLK + n_clk - 1] * dt
             if counts[COUNT_NONFINITE] >= 0:
                 break
             dt_acc += dt
@@ -404,6 +428,7 @@ def ins_bank_run(
                 or k % zupt_every == 0
                 or k % nhc_every == 0
                 or (j < gnss_t.size and gnss_t[j] <= t[k])
+                or (jr < raw_t.size and raw_t[jr] <= t[k])
                 or k == k_n - 1
             )
             if update_due and dt_acc > 0.0:
@@ -454,14 +479,16 @@ def ins_bank_run(
                     )  # fmt: skip
                     if record and rec_n[0] > 0:
                         rec_du[rec_n[0] - 1] += x
-                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i])
+                    apply_correction(
+                        x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i], theta
+                    )
             # --- moving: no sideways or vertical body velocity
             elif opts[OPT_NHC] > 0 and not static[k] and k % int(opts[OPT_NHC_EVERY]) == 0:
                 for i in range(n_p):
                     sp = math.sqrt(vel[i, 0] ** 2 + vel[i, 1] ** 2)
                     if sp < opts[OPT_NHC_MIN_SPEED]:
                         continue
-                    wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
+                    wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], nc)
                     hn, dzn, rn = nhc_rows(q[i], vel[i], wc, n, theta)
                     logw[i] += vb_update(
                         p[i], x, hn, dzn, rn, 1.0, rows2, NHC_ROW_KINDS, adapt[i], t[k],
@@ -469,7 +496,9 @@ def ins_bank_run(
                     )  # fmt: skip
                     if record and rec_n[0] > 0:
                         rec_du[rec_n[0] - 1] += x
-                    apply_correction(x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i])
+                    apply_correction(
+                        x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i], theta
+                    )
             if not static[k] or k % int(opts[OPT_ZUPT_EVERY]) == 0:
                 w_sum[:, :] = 0.0  # the ZARU averages the rate over a stretch of standstill
                 n_sum = 0
@@ -491,7 +520,7 @@ def ins_bank_run(
                     any_ok = False
                     released = False
                     for i in range(n_p):
-                        wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], n)
+                        wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], nc)
                         span = lag + theta[TH_GNSS_VEL_LAG]
                         dv_back = _velocity_change(dv_buf[i], t, k, k_start, span)
                         # the acceleration then, for the time offset's share: the span's mean
@@ -518,6 +547,7 @@ def ins_bank_run(
                         ll, accepted, run_ended, rejected[i] = gated_update(
                             p[i], x, hg, dzg, r6, rows, rows3, GNSS_ROW_KINDS, adapt[i], t[k],
                             theta, nis_acc, w_nav, n_p, rejected[i], opts[OPT_GATE_RELEASE],
+                            theta[TH_GNSS_GATE],
                         )  # fmt: skip
                         logw[i] += ll
                         any_ok = any_ok or accepted
@@ -525,7 +555,7 @@ def ins_bank_run(
                         if record and rec_n[0] > 0:
                             rec_du[rec_n[0] - 1] += x
                         apply_correction(
-                            x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i]
+                            x, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i], theta
                         )
                     if released:
                         counts[3] += 1
@@ -533,6 +563,29 @@ def ins_bank_run(
                     if not any_ok:  # no navigator took it at its full weight
                         counts[COUNT_DOWNWEIGHTED] += 1
                 j += 1
+            # --- satellites' measurements up to this sample (tight coupling)
+            while jr < raw_t.size and raw_t[jr] <= t[k]:
+                lag = t[k] - raw_t[jr]
+                n_taken = 0
+                for i in range(n_p):
+                    wc, _ = corrected_imu(w_raw[k], f_raw[k], bg[i], ba[i], sg[i], sa[i], nc)
+                    dv_back = _velocity_change(dv_buf[i], t, k, k_start, lag)
+                    if lag > 0.0:
+                        acc_back = dv_back / lag
+                    else:
+                        acc_back = dv_buf[i, k % n_buf] / max(t[k] - t[k - 1], 1e-6)
+                    ll, taken, down = _raw_epoch(
+                        raw, jr, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i],
+                        p[i], x, wc, lag, dv_back, acc_back, n, theta, adapt[i], t[k],
+                        nis_acc, w_nav, n_p, rec_du, rec_n, record,
+                    )  # fmt: skip
+                    logw[i] += ll
+                    n_taken = max(n_taken, taken)
+                    counts[COUNT_SAT_DOWNWEIGHTED] += down if i == 0 else 0
+                if n_taken > 0:
+                    had_fix = True
+                    counts[0] += 1
+                jr += 1
             # --- particles: normalise, resample and roughen the heading
             if n_p > 1 and had_fix:
                 lse, ess = normalise_log_weights(logw, wbuf)
@@ -647,6 +700,115 @@ def ins_bank_run(
         o_sig[:o],
         o_nis[:o],
     )
+
+
+@njit(cache=True)
+def _raw_epoch(
+    raw: tuple,
+    jr: int,
+    q: np.ndarray,
+    vel: np.ndarray,
+    llh: np.ndarray,
+    ba: np.ndarray,
+    bg: np.ndarray,
+    sa: np.ndarray,
+    sg: np.ndarray,
+    aux: np.ndarray,
+    p: np.ndarray,
+    x: np.ndarray,
+    wc: np.ndarray,
+    lag: float,
+    dv_back: np.ndarray,
+    acc_back: np.ndarray,
+    n: int,
+    theta: np.ndarray,
+    ad: np.ndarray,
+    t_now: float,
+    nis_acc: np.ndarray,
+    w_nav: float,
+    n_p: int,
+    rec_du: np.ndarray,
+    rec_n: np.ndarray,
+    record: bool,
+) -> tuple[float, int, int]:
+    """One navigator's update with the satellites of raw epoch ``jr`` (``lag`` seconds
+    before its state): each satellite's pseudorange and range rate in turn
+    (:func:`pfnav.models.strapdown.range_rows`), each under its own gate
+    (``TH_RAW_GATE`` on the range's NIS; beyond it the satellite's R is inflated until it
+    meets it, never dropped) and fed back before the next satellite is predicted. The
+    satellites go in the order of their NIS at the epoch's prior, smallest first: the
+    consistent ones tighten the state before a satellite in multipath is judged. Returns
+    the log-likelihood, the satellites taken and those down-weighted."""
+    _, raw_lo, rs, vs, pr, rate, pr_var, rate_var, system, use = raw
+    lo, hi = raw_lo[jr], raw_lo[jr + 1]
+    m = hi - lo
+    zero = np.zeros(3)
+    kinds = np.array([KIND_PR, KIND_DOPPLER])
+    rows2 = np.arange(2)
+    rows1 = np.arange(1)
+    r2 = np.empty(2)
+    # the order: each satellite's NIS at the prior
+    h_ant, dz_ant = gnss_rows(q, vel, llh, wc, llh, zero, lag, n, theta, aux, dv_back, acc_back)
+    pos_e, vel_e, r_ne = antenna_ecef(llh, dz_ant)
+    score = np.full(m, np.inf)
+    for a in range(m):
+        row = lo + a
+        if not use[row]:
+            continue
+        hr, dzr = range_rows(
+            h_ant, pos_e, vel_e, r_ne, rs[row], vs[row], pr[row], rate[row], system[row], n,
+            theta, aux,
+        )  # fmt: skip
+        r2[0] = pr_var[row]
+        nis1, _ = _nis(p, hr, dzr, r2, rows1)
+        score[a] = nis1
+    order = np.argsort(score)
+    ll = 0.0
+    taken = 0
+    down = 0
+    for b in range(m):
+        a = order[b]
+        if not math.isfinite(score[a]):
+            break
+        row = lo + a
+        h_ant, dz_ant = gnss_rows(q, vel, llh, wc, llh, zero, lag, n, theta, aux, dv_back, acc_back)
+        pos_e, vel_e, r_ne = antenna_ecef(llh, dz_ant)
+        hr, dzr = range_rows(
+            h_ant, pos_e, vel_e, r_ne, rs[row], vs[row], pr[row], rate[row], system[row], n,
+            theta, aux,
+        )  # fmt: skip
+        r2[0] = pr_var[row]
+        r2[1] = rate_var[row]
+        lw, accepted, _, _ = gated_update(
+            p, x, hr, dzr, r2, rows2, rows1, kinds, ad, t_now, theta, nis_acc, w_nav, n_p,
+            0, 1e18, theta[TH_RAW_GATE],
+        )  # fmt: skip
+        ll += lw
+        taken += 1
+        if not accepted:
+            down += 1
+        if record and rec_n[0] > 0:
+            rec_du[rec_n[0] - 1] += x
+        apply_correction(x, q, vel, llh, ba, bg, sa, sg, aux, theta)
+    return ll, taken, down
+
+
+def raw_records(ranges=None, use: np.ndarray | None = None) -> tuple:
+    """The kernel's ``raw`` tuple: a tightly coupled run's satellite measurements
+    (:class:`pfnav.gnss.ranges.RangeMeasurements` on the run clock, ``use`` per row), or
+    none (``ranges`` None: loosely coupled)."""
+    if ranges is None:
+        z3 = np.zeros((0, 3))
+        z = np.zeros(0)
+        return (z, np.zeros(1, np.int64), z3, z3, z, z, z, z, np.zeros(0, np.int64),
+                np.zeros(0, np.bool_))  # fmt: skip
+    c = np.ascontiguousarray
+    return (
+        c(ranges.t, float), c(ranges.lo, np.int64), c(ranges.sat_pos_ecef, float),
+        c(ranges.sat_vel_ecef, float), c(ranges.pr_m, float), c(ranges.rate_mps, float),
+        c(ranges.pr_var, float), c(ranges.rate_var, float), c(ranges.system, np.int64),
+        c(ranges.use if use is None else use, np.bool_),
+    )  # fmt: skip
 
 
 @njit(cache=True)

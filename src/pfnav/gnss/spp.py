@@ -201,8 +201,8 @@ class SinglePoint:
     """Single-point solutions, one per epoch of the observations (NaN where an epoch had too
     few satellites): ``t_gpst`` [s], ``pos_ecef`` [m] and its covariance ``pos_cov_ecef``
     [m²] (the weighted geometry's, scaled by the epoch's χ²/dof where above 1),
-    ``vel_ecef`` [m/s], ``clock_m`` per
-    system (E, k) in metres, ``n_used``, ``pdop``, ``residual_rms_m``; per measurement row
+    ``vel_ecef`` [m/s], ``clock_m`` per system (E, k) in metres (``clock_drift_mps`` its
+    drift [m/s]), ``n_used``, ``pdop``, ``residual_rms_m``; per measurement row
     ``used`` and ``residual_m`` (NaN where not used) and the elevation ``el_rad``, with
     ``systems`` the clock columns' order, ``dropped`` the rows the χ² test took out, and
     ``info`` what was done."""
@@ -221,6 +221,7 @@ class SinglePoint:
     systems: tuple
     dropped: int = 0
     info: dict = field(default_factory=dict)
+    clock_drift_mps: np.ndarray | None = None  # (E,) the receiver clock's drift [m/s]
 
 
 def _ecef_to_llh(r: np.ndarray) -> np.ndarray:
@@ -247,20 +248,13 @@ def _az_el(llh: np.ndarray, u_ecef: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return np.arctan2(e, n), np.arcsin(np.clip(u, -1.0, 1.0))
 
 
-def single_point(
-    obs: RawObservations,
-    eph: Ephemerides,
-    signals: dict[str, str] | None = None,
-    elevation_mask_deg: float = ELEVATION_MASK_DEG,
-    iono: bool = True,
-    tropo: bool = True,
-    exclude: bool = True,
-) -> SinglePoint:
-    """Single-point solutions of every epoch (the module notes) on one L1 signal a system:
-    ``signals`` (system → RINEX code), by default the first of :data:`L1_SIGNALS` the
-    observations hold (GPS L1 C/A; Galileo E1 C, X or B). The group delays modelled are
-    L1's, so another band is refused. Without broadcast Klobuchar terms the ionosphere is
-    not modelled (``info["iono"]`` says so)."""
+def l1_selection(
+    obs: RawObservations, signals: dict[str, str] | None = None
+) -> tuple[dict[str, str], np.ndarray]:
+    """The one L1 signal a system that the GNSS side takes (``signals``: system → RINEX
+    code; by default the first of :data:`L1_SIGNALS` the observations hold: GPS L1 C/A,
+    Galileo E1 C, X or B — the group delays modelled are L1's, so another band is refused)
+    and the mask of its rows with a valid pseudorange."""
     from pfnav.io.tables import InputError
 
     if signals is None:
@@ -278,12 +272,35 @@ def single_point(
             )
     if not signals:
         raise InputError(f"{obs.source}: no GPS L1 C/A or Galileo E1 code measurements")
-    systems = tuple(sorted(signals))
     sel = np.zeros(len(obs), bool)
     for s_, code in signals.items():
         sel |= (obs.system == s_) & (obs.signal == code)
-    sel &= obs.pr_valid & (obs.pseudorange_m > 0.0)
-    st = satellite_states(obs, eph, sel)
+    return signals, sel & obs.pr_valid & (obs.pseudorange_m > 0.0)
+
+
+def single_point(
+    obs: RawObservations,
+    eph: Ephemerides,
+    signals: dict[str, str] | None = None,
+    elevation_mask_deg: float = ELEVATION_MASK_DEG,
+    iono: bool = True,
+    tropo: bool = True,
+    exclude: bool = True,
+    states: SatelliteStates | None = None,
+    rows_kept: np.ndarray | None = None,
+) -> SinglePoint:
+    """Single-point solutions of every epoch (the module notes) on one L1 signal a system:
+    ``signals`` (system → RINEX code), by default the first of :data:`L1_SIGNALS` the
+    observations hold (GPS L1 C/A; Galileo E1 C, X or B). The group delays modelled are
+    L1's, so another band is refused. Without broadcast Klobuchar terms the ionosphere is
+    not modelled (``info["iono"]`` says so). ``states``: :func:`satellite_states` of the
+    observations' rows, when already computed; ``rows_kept``: a mask of the rows it may use
+    (a partial outage's satellites: :func:`pfnav.gnss.ranges.keep_highest`)."""
+    signals, sel = l1_selection(obs, signals)
+    systems = tuple(sorted(signals))
+    st = satellite_states(obs, eph, sel) if states is None else states
+    if rows_kept is not None:
+        sel &= rows_kept
     sel &= st.ok
     n_ep = obs.t_epoch.size
     k = len(systems)
@@ -399,7 +416,7 @@ def single_point(
     used_rows[rows[use]] = True
     el_rows = np.full(len(obs), np.nan)
     el_rows[rows] = el
-    vel = _doppler_velocity(obs, st, rows, ep, use, x, u, w, n_ep)
+    vel, drift = _doppler_velocity(obs, st, rows, ep, use, x, u, w, n_ep)
     info = {
         "signals": dict(signals),
         "iono": "Klobuchar (broadcast)" if ion is not None else "none (no broadcast terms)",
@@ -412,12 +429,12 @@ def single_point(
     return SinglePoint(
         obs.t_epoch.copy(), pos, cov, np.where(ok[:, None], vel, np.nan),
         np.where(ok[:, None], x[:, 3:], np.nan), n_used, pdop, np.where(ok, rms, np.nan),
-        used_rows, res_rows, el_rows, systems, dropped, info,
+        used_rows, res_rows, el_rows, systems, dropped, info, np.where(ok, drift, np.nan),
     )  # fmt: skip
 
 
-def _doppler_velocity(obs, st, rows, ep, use, x, u, w, n_ep) -> np.ndarray:
-    """Receiver velocity (ECEF) and clock drift from the Dopplers of the rows used:
+def _doppler_velocity(obs, st, rows, ep, use, x, u, w, n_ep) -> tuple[np.ndarray, np.ndarray]:
+    """Receiver velocity (ECEF) [m/s] and clock drift [m/s] from the Dopplers of the rows used:
     −λ·D = (v_s − v_r)·u + c·(ḋt_r − ḋt_s), weighted as the pseudoranges."""
     f_hz = np.array([BAND_HZ.get(str(c)[0], F_L1) for c in obs.signal[rows]])
     d = obs.doppler_hz[rows]
@@ -433,11 +450,11 @@ def _doppler_velocity(obs, st, rows, ep, use, x, u, w, n_ep) -> np.ndarray:
     np.add.at(normal, ep, hw[:, :, None] * h[:, None, :])
     np.add.at(rhs, ep, hw * y[:, None])
     n_ok = np.bincount(ep, weights=ok, minlength=n_ep)
-    out = np.full((n_ep, 3), np.nan)
+    out = np.full((n_ep, 4), np.nan)
     good = n_ok >= 4
     if good.any():
-        out[good] = np.linalg.solve(normal[good], rhs[good][..., None])[..., 0][:, :3]
-    return out
+        out[good] = np.linalg.solve(normal[good], rhs[good][..., None])[..., 0]
+    return out[:, :3], out[:, 3]
 
 
 def as_fixes(sol: SinglePoint, source) -> object:
@@ -483,11 +500,24 @@ def as_fixes(sol: SinglePoint, source) -> object:
 RAW_FORMATS = ("ubx-raw", "rinex-obs")
 
 
-def raw_fixes(path, fmt: str, nav: str | None = None):
-    """Single-point fixes (:func:`single_point`, GPS L1 C/A and Galileo E1, as
-    :func:`as_fixes`) from a u-blox log's RXM-RAWX (``ubx-raw``) or a RINEX 3 observation
-    file (``rinex-obs``), placed by the ephemerides of ``nav`` (a RINEX navigation file) or,
-    for a u-blox log, of its own navigation messages, read in the same pass."""
+@dataclass
+class RawGnss:
+    """A raw-measurement log as the read stage holds it: the observations, the ephemerides,
+    the satellites of every row (:func:`satellite_states`) and the single-point solution
+    of all the satellites."""
+
+    obs: RawObservations
+    eph: Ephemerides
+    states: SatelliteStates
+    sol: SinglePoint
+    path: object = None
+
+
+def read_raw_gnss(path, fmt: str, nav: str | None = None) -> RawGnss:
+    """A u-blox log's RXM-RAWX (``ubx-raw``) or a RINEX 3 observation file (``rinex-obs``),
+    placed by the ephemerides of ``nav`` (a RINEX navigation file) or, for a u-blox log, of
+    its own navigation messages, read in the same pass; with the single-point solution of
+    its GPS L1 C/A and Galileo E1 measurements (:func:`single_point`)."""
     from pathlib import Path
 
     from pfnav.gnss import read_ubx_raw
@@ -503,7 +533,16 @@ def raw_fixes(path, fmt: str, nav: str | None = None):
         eph = read_rinex_nav(nav)
     else:
         raise InputError(f"{path}: RINEX observations need a navigation file: give --nav")
-    fixes = as_fixes(single_point(obs, eph), path)
-    if len(fixes) == 0:
+    _, sel = l1_selection(obs)
+    states = satellite_states(obs, eph, sel)
+    sol = single_point(obs, eph, states=states)
+    if not np.isfinite(sol.pos_ecef).all(axis=1).any():
         raise InputError(f"{path}: no epoch has satellites enough for a single-point fix")
-    return fixes
+    return RawGnss(obs, eph, states, sol, path)
+
+
+def raw_fixes(path, fmt: str, nav: str | None = None):
+    """Single-point fixes (:func:`read_raw_gnss`, as :func:`as_fixes`) of a raw-measurement
+    log."""
+    rg = read_raw_gnss(path, fmt, nav)
+    return as_fixes(rg.sol, rg.path)

@@ -76,7 +76,15 @@ import numpy as np
 from numba import njit
 
 from pfnav.config import StrapdownConfig
-from pfnav.nav.earth import earth_rate_ned, gravity_ned, radii, transport_rate_ned
+from pfnav.nav.earth import (
+    OMEGA_IE,
+    earth_rate_ned,
+    ecef_from_llh,
+    ecef_from_ned_rotation,
+    gravity_ned,
+    radii,
+    transport_rate_ned,
+)
 from pfnav.nav.mechanization import q_from_rotvec, q_mul, q_to_dcm
 
 P_, V_, ATT, BA, BG, SA, SG = 0, 3, 6, 9, 12, 15, 18
@@ -116,15 +124,29 @@ TH_ADAPT_PRIOR = 30  # the prior λ = 1's weight, in updates' worth
 TH_ADAPT_MAX = 31  # the σ factor's bound: λ in [1/m², m²] (≤ 1: no adaptation)
 TH_NHC_LEVER_V = 32  # 32:35 the point the vertical row holds at (a car: the same rear axle;
 # a carried sensor: itself, its sideways point being a turn's, not a rigid body's)
-N_THETA = 35
+TH_N_CLOCK = 35  # the receiver clock's error states (tight coupling; 0: none): k + 1
+TH_CLOCK_PHASE_PSD = 36  # m²/s: the clock bias's white frequency noise (c² h₀/2)
+TH_CLOCK_DRIFT_PSD = 37  # m²/s³: the clock drift's random walk (2π² c² h₋₂, and aging)
+TH_ISB_RW = 38  # m/√s: the inter-system biases' random walk
+TH_RAW_GATE = 39  # one pseudorange's or Doppler's NIS above which it is down-weighted
+N_THETA = 40
 AUX_E = 0  # per-navigator extras: the GNSS error estimate (NED, 0:3) and the time offset (3)
 AUX_TAU = 3
-N_AUX = 4
+# the receiver clock's nominal (tight coupling): the first system's bias [m], the others'
+# offsets from it [m], the drift [m/s] last, at AUX_CLK + (0 … k)
+AUX_CLK = 4
+MAX_SYSTEMS = 4
+N_AUX = AUX_CLK + MAX_SYSTEMS + 1
 # the aiding kinds whose noise scale λ (R_used = λ·R_declared) each navigator learns
 KIND_POS_H, KIND_POS_V, KIND_VEL_H, KIND_VEL_V, KIND_NHC, KIND_ZUPT = 0, 1, 2, 3, 4, 5
-N_KINDS = 6
-KIND_NAMES = ("gnss_pos_h", "gnss_pos_v", "gnss_vel_h", "gnss_vel_v", "nhc", "zupt")
-KIND_DOF = (2, 1, 2, 1, 2, 3)  # rows per update of each kind
+KIND_PR, KIND_DOPPLER = 6, 7  # a satellite's pseudorange, its Doppler (tight coupling)
+N_KINDS = 8
+KIND_NAMES = (
+    "gnss_pos_h", "gnss_pos_v", "gnss_vel_h", "gnss_vel_v", "nhc", "zupt", "pseudorange",
+    "doppler",
+)  # fmt: skip
+# rows per update of each kind (a satellite's range or rate is one row of an epoch's several)
+KIND_DOF = (2, 1, 2, 1, 2, 3, 1, 1)
 AD_ALPHA, AD_BETA, AD_T = 0, 1, 2  # the inverse-gamma posterior (α, β), its last update's time
 N_AD = 3
 # a fix's rows as kinds: position N, E, D, then velocity N, E, D
@@ -169,6 +191,13 @@ class StrapdownModel:
     adapt_window_s: float = 60.0
     adapt_prior_updates: float = 3.0
     adapt_max_sigma_factor: float = 5.0  # 1: the declared σ as they are, no adaptation
+    # tight coupling: the receiver clock's states for this many systems (0: loose) and its
+    # noise (a TCXO's: Groves 2013 Table 9.3; the run reads the log's own, start_strapdown)
+    clock_systems: int = 0
+    clock_phase_psd: float = 0.1
+    clock_drift_psd: float = 1.0
+    isb_rw: float = 0.01
+    raw_gate: float = 16.0
 
     @classmethod
     def from_config(cls, c: StrapdownConfig) -> StrapdownModel:
@@ -212,13 +241,17 @@ class StrapdownModel:
             + (6 if self.scale_factors else 0)
             + (3 if self.gnss_gm_sigma_m > 0 else 0)
             + (1 if self.time_offset else 0)
+            + (self.clock_systems + 1 if self.clock_systems > 0 else 0)
         )
 
     @property
     def state_names(self) -> list[str]:
         names = list(STATE_NAMES_21 if self.scale_factors else STATE_NAMES_15)
         names += ["de_n", "de_e", "de_d"] if self.gnss_gm_sigma_m > 0 else []
-        return names + (["dtau"] if self.time_offset else [])
+        names += ["dtau"] if self.time_offset else []
+        if self.clock_systems > 0:
+            names += ["dclk"] + [f"disb_{i}" for i in range(1, self.clock_systems)] + ["ddrift"]
+        return names
 
     def theta(self) -> np.ndarray:
         """The parameter vector the compiled kernels read."""
@@ -255,12 +288,35 @@ class StrapdownModel:
         th[TH_ADAPT_WINDOW] = self.adapt_window_s
         th[TH_ADAPT_PRIOR] = self.adapt_prior_updates
         th[TH_ADAPT_MAX] = self.adapt_max_sigma_factor
+        if self.clock_systems > MAX_SYSTEMS:
+            raise ValueError(f"at most {MAX_SYSTEMS} systems' clocks, not {self.clock_systems}")
+        th[TH_N_CLOCK] = self.clock_systems + 1 if self.clock_systems > 0 else 0
+        th[TH_CLOCK_PHASE_PSD] = self.clock_phase_psd
+        th[TH_CLOCK_DRIFT_PSD] = self.clock_drift_psd
+        th[TH_ISB_RW] = self.isb_rw
+        th[TH_RAW_GATE] = self.raw_gate
         return th
 
 
 @njit(cache=True)
+def core_states(n: int, theta: np.ndarray) -> int:
+    """The error states before the receiver clock's (which come last, their number in
+    ``theta[TH_N_CLOCK]``): the size the layout functions below read (n itself when
+    loosely coupled)."""
+    return n - int(theta[TH_N_CLOCK])
+
+
+@njit(cache=True)
+def clock_index(n: int, theta: np.ndarray) -> int:
+    """Index of the receiver clock's first error state (the first system's bias; then the
+    other systems' offsets from it, the drift last), else −1."""
+    return n - int(theta[TH_N_CLOCK]) if theta[TH_N_CLOCK] > 0 else -1
+
+
+@njit(cache=True)
 def has_scale_factors(n: int) -> bool:
-    """Whether an n-state error vector carries the six scale factors."""
+    """Whether an error vector of ``n`` core states (:func:`core_states`) carries the six
+    scale factors."""
     return n - 15 >= 6
 
 
@@ -314,7 +370,8 @@ def error_transition(
     """Φ (n, n) and the diagonal of Q (n,) over ``dt`` [s] about the nominal (``q``, ``vel``,
     ``llh``) with the corrected body rate ``w_b`` [rad/s] and specific force ``f_b`` [m/s²]
     (see the module notes for F; the kernel passes a stretch's mean rate and force); n is
-    any of the layouts (15 + scale factors, GNSS error, time offset)."""
+    any of the layouts (15 + scale factors, GNSS error, time offset, receiver clock)."""
+    nc = core_states(n, theta)
     c = q_to_dcm(q)
     lat, h = llh[0], llh[2]
     wie = earth_rate_ned(lat)
@@ -397,7 +454,7 @@ def error_transition(
         for j in range(3):
             phi[V_ + i, BA + j] += -c[i, j] * dt
             phi[ATT + i, BG + j] += c[i, j] * dt
-            if has_scale_factors(n):
+            if has_scale_factors(nc):
                 phi[V_ + i, SA + j] += -c[i, j] * f_b[j] * dt
                 phi[ATT + i, SG + j] += c[i, j] * w_b[j] * dt
     qd = np.zeros(n)
@@ -412,22 +469,34 @@ def error_transition(
         (SG, TH_SG_SIGMA, TH_SG_TAU),
     )
     for start, i_sig, i_tau in blocks:
-        if start >= SA and not has_scale_factors(n):
+        if start >= SA and not has_scale_factors(nc):
             continue
         beta = math.exp(-dt / theta[i_tau])
         for i in range(3):
             phi[start + i, start + i] = beta
             qd[start + i] = theta[i_sig] ** 2 * (1.0 - beta * beta)
-    ie = gnss_error_index(n)
+    ie = gnss_error_index(nc)
     if ie >= 0:
         beta = math.exp(-dt / theta[TH_GNSS_GM_TAU])
         for i in range(3):
             sig = theta[TH_GNSS_GM_SIGMA] * (theta[TH_GNSS_GM_VFACTOR] if i == 2 else 1.0)
             phi[ie + i, ie + i] = beta
             qd[ie + i] = sig * sig * (1.0 - beta * beta)
-    it = time_offset_index(n)
+    it = time_offset_index(nc)
     if it >= 0:
         qd[it] = theta[TH_TAU_RW] ** 2 * dt
+    ic = clock_index(n, theta)
+    if ic >= 0:
+        # the bias integrates the drift (one oscillator for every system: the offsets
+        # between systems are the receiver's and the systems' time scales', nearly
+        # constant); white frequency noise on the bias, a random walk of the drift
+        # (Groves 2013 §9.4.2, Q of the two-state clock to first order in dt)
+        idr = n - 1
+        phi[ic, idr] = dt
+        qd[ic] = theta[TH_CLOCK_PHASE_PSD] * dt + theta[TH_CLOCK_DRIFT_PSD] * dt**3 / 3.0
+        for a in range(ic + 1, idr):
+            qd[a] = theta[TH_ISB_RW] ** 2 * dt
+        qd[idr] = theta[TH_CLOCK_DRIFT_PSD] * dt
     return phi, qd
 
 
@@ -529,8 +598,10 @@ def variance_floor(n: int, theta: np.ndarray) -> np.ndarray:
     """The smallest variance the filter may claim for each of the ``n`` error states, tied
     to the state's scale: 10⁻⁴ m, m/s for position and velocity, 10⁻⁶ rad for attitude, 10⁻⁴ of
     the prior σ for the sensor errors and the GNSS error, 10⁻⁶ s for the time offset (each
-    squared). Far below what any fix or constraint can teach (RTK fixes say 1 cm); used only
-    to repair a covariance rounding has made indefinite (:func:`repair_covariance`)."""
+    squared; the receiver clock's 1 mm and 0.1 mm/s). Far below what any fix or constraint
+    can teach (RTK fixes say 1 cm); used only to repair a covariance rounding has made
+    indefinite (:func:`repair_covariance`)."""
+    nc = core_states(n, theta)
     f = np.empty(n)
     for i in range(3):
         f[P_ + i] = 1e-4**2
@@ -538,17 +609,22 @@ def variance_floor(n: int, theta: np.ndarray) -> np.ndarray:
         f[ATT + i] = 1e-6**2
         f[BA + i] = (1e-4 * theta[TH_BA_SIGMA]) ** 2
         f[BG + i] = (1e-4 * theta[TH_BG_SIGMA]) ** 2
-        if has_scale_factors(n):
+        if has_scale_factors(nc):
             f[SA + i] = (1e-4 * theta[TH_SA_SIGMA]) ** 2
             f[SG + i] = (1e-4 * theta[TH_SG_SIGMA]) ** 2
-    ie = gnss_error_index(n)
+    ie = gnss_error_index(nc)
     if ie >= 0:
         for i in range(3):
             sig = theta[TH_GNSS_GM_SIGMA] * (theta[TH_GNSS_GM_VFACTOR] if i == 2 else 1.0)
             f[ie + i] = (1e-4 * sig) ** 2
-    it = time_offset_index(n)
+    it = time_offset_index(nc)
     if it >= 0:
         f[it] = 1e-6**2
+    ic = clock_index(n, theta)
+    if ic >= 0:
+        for a in range(ic, n - 1):
+            f[a] = 1e-3**2
+        f[n - 1] = 1e-4**2
     for i in range(n):
         if not f[i] > 0.0:
             f[i] = 1e-30  # a state whose prior σ is zero still gets no zero variance
@@ -662,8 +738,9 @@ def gnss_rows(
     hmat = np.zeros((6, n))
     dz = np.empty(6)
     d = ned_difference(llh, fix_llh)
-    it = time_offset_index(n)
-    ie = gnss_error_index(n)
+    nc = core_states(n, theta)
+    it = time_offset_index(nc)
+    ie = gnss_error_index(nc)
     tau = aux[AUX_TAU] if it >= 0 else 0.0
     for i in range(3):
         dz[i] = d[i] + cl[i] - vel[i] * (lag + tau)
@@ -771,6 +848,92 @@ def nhc_rows(
     return hmat, dz, r
 
 
+C_MPS = 299792458.0
+
+
+@njit(cache=True)
+def antenna_ecef(
+    llh: np.ndarray, dz_ant: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The antenna at a measurement's epoch in ECEF: position [m] and velocity [m/s], and
+    C_n^e at the nominal, from :func:`gnss_rows` evaluated against the nominal itself (a
+    "fix" at the nominal's position with zero velocity: its ``δz`` is then the antenna's
+    NED offset from the nominal at the epoch, lever arm, lag and time offset included, and
+    the antenna's NED velocity)."""
+    r_ne = ecef_from_ned_rotation(llh[0], llh[1])
+    base = ecef_from_llh(llh[0], llh[1], llh[2])
+    pos = base + r_ne @ dz_ant[0:3]
+    vel = r_ne @ dz_ant[3:6]
+    return pos, vel, r_ne
+
+
+@njit(cache=True)
+def range_rows(
+    h_ant: np.ndarray,
+    pos_ecef: np.ndarray,
+    vel_ecef: np.ndarray,
+    r_ne: np.ndarray,
+    sat_pos_ecef: np.ndarray,
+    sat_vel_ecef: np.ndarray,
+    pr_m: float,
+    rate_mps: float,
+    system: int,
+    n: int,
+    theta: np.ndarray,
+    aux: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rows H (2, n) and ``δz`` (2,) of one satellite's pseudorange [m] and range rate [m/s]
+    (−λ·Doppler), both already corrected for the satellite's clock and drift, group delay,
+    ionosphere and troposphere (:mod:`pfnav.gnss.ranges`), from the antenna's ECEF position
+    and velocity at the epoch (:func:`antenna_ecef`) with their NED rows ``h_ant`` (6, n):
+
+    - range: |r_s − r_a| + ω_e (x_s y_a − y_s x_a)/c (the Earth's rotation during the
+      flight, Sagnac) + the clock bias of ``system`` (the first system's, plus the
+      system's offset from it); H = −uᵀ H_pos + the clock's ones, u the line of sight
+      antenna → satellite in NED;
+    - rate: u·(v_s − v_a) + ω_e (v_xs y_a + x_s v_ya − v_ys x_a − y_s v_xa)/c + the drift;
+      H = −uᵀ H_vel + 1 on the drift (the line of sight's own change with position, about
+      |v_s|/range ≈ 4·10⁻⁵ per metre of error, is left out).
+
+    ``rate_mps`` NaN: no Doppler (its ``δz`` is NaN, which the update skips)."""
+    ic = clock_index(n, theta)
+    d = sat_pos_ecef - pos_ecef
+    rng = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+    u_e = d / rng
+    u_n = r_ne.T @ u_e
+    sagnac = OMEGA_IE * (sat_pos_ecef[0] * pos_ecef[1] - sat_pos_ecef[1] * pos_ecef[0]) / C_MPS
+    bias = aux[AUX_CLK] + (aux[AUX_CLK + system] if system > 0 else 0.0)
+    hmat = np.zeros((2, n))
+    dz = np.empty(2)
+    dz[0] = rng + sagnac + bias - pr_m
+    dv = sat_vel_ecef - vel_ecef
+    sag_rate = (
+        OMEGA_IE
+        * (
+            sat_vel_ecef[0] * pos_ecef[1]
+            + sat_pos_ecef[0] * vel_ecef[1]
+            - sat_vel_ecef[1] * pos_ecef[0]
+            - sat_pos_ecef[1] * vel_ecef[0]
+        )
+        / C_MPS
+    )
+    dz[1] = u_e[0] * dv[0] + u_e[1] * dv[1] + u_e[2] * dv[2] + sag_rate + aux[n - ic - 1 + AUX_CLK]
+    dz[1] -= rate_mps
+    for j in range(n):
+        acc_p = 0.0
+        acc_v = 0.0
+        for a in range(3):
+            acc_p += u_n[a] * h_ant[a, j]
+            acc_v += u_n[a] * h_ant[3 + a, j]
+        hmat[0, j] = -acc_p
+        hmat[1, j] = -acc_v
+    hmat[0, ic] = 1.0
+    if system > 0:
+        hmat[0, ic + system] = 1.0
+    hmat[1, n - 1] = 1.0
+    return hmat, dz
+
+
 @njit(cache=True)
 def apply_correction(
     x: np.ndarray,
@@ -782,9 +945,12 @@ def apply_correction(
     sa: np.ndarray,
     sg: np.ndarray,
     aux: np.ndarray,
+    theta: np.ndarray,
 ) -> None:
     """Feed the error estimate ``x`` back into the nominal (truth = estimate − error; ``aux``
-    holds the navigator's GNSS error estimate and time offset) and reset it to zero."""
+    holds the navigator's GNSS error estimate, time offset and receiver clock) and reset it
+    to zero."""
+    nc = core_states(x.size, theta)
     r_n, r_e = radii(llh[0])
     h = llh[2]
     llh[0] -= x[P_ + 0] / (r_n + h)
@@ -799,17 +965,21 @@ def apply_correction(
     norm = math.sqrt(qq[0] ** 2 + qq[1] ** 2 + qq[2] ** 2 + qq[3] ** 2)
     for i in range(4):
         q[i] = qq[i] / norm
-    if has_scale_factors(x.size):
+    if has_scale_factors(nc):
         for i in range(3):
             sa[i] -= x[SA + i]
             sg[i] -= x[SG + i]
-    ie = gnss_error_index(x.size)
+    ie = gnss_error_index(nc)
     if ie >= 0:
         for i in range(3):
             aux[AUX_E + i] -= x[ie + i]
-    it = time_offset_index(x.size)
+    it = time_offset_index(nc)
     if it >= 0:
         aux[AUX_TAU] -= x[it]
+    ic = clock_index(x.size, theta)
+    if ic >= 0:
+        for a in range(x.size - ic):
+            aux[AUX_CLK + a] -= x[ic + a]
     for i in range(x.size):
         x[i] = 0.0
 
@@ -828,9 +998,10 @@ def apply_correction(
 # Each row's term is clipped at the gate per degree of freedom times the λ̂ it was judged at
 # (Huber's bounded influence: one outlier moves λ by a bounded step, a run still raises it).
 # λ̂ is bounded to [1/m², m²] (m = ``TH_ADAPT_MAX``, σ factor in [1/m, m]); the
-# pseudo-measurements (NHC, ZUPT) only upwards: their σ is a physical floor and their errors
-# are correlated over the update interval, which VB, assuming white noise, would read as a σ
-# too small.
+# pseudo-measurements (NHC, ZUPT) and the pseudoranges only upwards: the first's σ is a
+# physical floor, and the errors of all three are correlated over the update interval (the
+# pseudoranges' variance already scaled for it: pfnav.gnss.ranges), which VB, assuming white
+# noise, would read as a σ too small.
 
 
 @njit(cache=True)
@@ -840,7 +1011,7 @@ def adapt_bounds(kind: int, theta: np.ndarray) -> tuple[float, float]:
     if not m > 1.0:
         return 1.0, 1.0
     hi = m * m
-    return (1.0 if kind >= KIND_NHC else 1.0 / hi), hi
+    return (1.0 if kind in (KIND_NHC, KIND_ZUPT, KIND_PR) else 1.0 / hi), hi
 
 
 @njit(cache=True)

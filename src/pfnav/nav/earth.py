@@ -41,6 +41,30 @@ def radii(lat: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
+def ecef_from_llh(lat: float, lon: float, h: float) -> np.ndarray:
+    """WGS-84 Earth-centred Earth-fixed position [m] of a geodetic point (rad, rad, m)."""
+    _, r_e = radii(lat)
+    cl = math.cos(lat)
+    out = np.empty(3)
+    out[0] = (r_e + h) * cl * math.cos(lon)
+    out[1] = (r_e + h) * cl * math.sin(lon)
+    out[2] = (r_e * (1.0 - E2) + h) * math.sin(lat)
+    return out
+
+
+@njit(cache=True)
+def ecef_from_ned_rotation(lat: float, lon: float) -> np.ndarray:
+    """The rotation C_n^e (3, 3) taking a NED vector at (lat, lon) [rad] into ECEF axes
+    (its transpose takes ECEF into NED)."""
+    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+    r = np.empty((3, 3))
+    r[0, 0], r[0, 1], r[0, 2] = -sl * co, -so, -cl * co
+    r[1, 0], r[1, 1], r[1, 2] = -sl * so, co, -cl * so
+    r[2, 0], r[2, 1], r[2, 2] = cl, 0.0, -sl
+    return r
+
+
+@njit(cache=True)
 def gravity_ned(lat: float, h: float) -> tuple[float, float, float]:
     """Normal gravity in NED [m/s²] at ``lat`` [rad] and ellipsoidal height ``h`` [m]:
     Somigliana at the surface, the free-air correction above it, and the small north

@@ -17,11 +17,13 @@ from pfnav.filters.ins import (
     COUNT_DOWNWEIGHTED,
     COUNT_FLOORED,
     COUNT_NONFINITE,
+    COUNT_SAT_DOWNWEIGHTED,
     OPT_COV_EVERY,
     OPT_NHC_EVERY,
     OPT_ZUPT_EVERY,
     ins_bank_run,
     line_records,
+    raw_records,
     smoother_records,
 )
 from pfnav.filters.kalman import KalmanFilter, gross_nis_limit
@@ -47,7 +49,15 @@ from pfnav.models.along_track import (
     N_STATES,
     AlongTrackModel,
 )
-from pfnav.models.strapdown import N_AD, N_KINDS, TH_GNSS_GM_SIGMA, TH_LEVER, gnss_error_index
+from pfnav.models.strapdown import (
+    N_AD,
+    N_AUX,
+    N_KINDS,
+    TH_GNSS_GM_SIGMA,
+    TH_LEVER,
+    core_states,
+    gnss_error_index,
+)
 from pfnav.pipeline.consistency import consistency_summary
 from pfnav.pipeline.resources import check_along_track, check_strapdown
 from pfnav.pipeline.start_strapdown import InsStart, start_ins
@@ -260,6 +270,8 @@ def _propagations(s: InsStart) -> int:
     due = ((k - s.k0) % max(1, int(o[OPT_COV_EVERY])) == 0) | (k == s.t.size - 1)
     due |= (k % int(o[OPT_ZUPT_EVERY]) == 0) | (k % int(o[OPT_NHC_EVERY]) == 0)
     fx_t = s.fixes.t[s.fixes.t > s.t[s.k0]]
+    if s.ranges is not None:
+        fx_t = np.concatenate([fx_t, s.ranges.t[s.ranges.t > s.t[s.k0]]])
     at = np.searchsorted(s.t, fx_t, side="left") - (s.k0 + 1)
     due[at[(at >= 0) & (at < k.size)]] = True
     return int(due.sum())
@@ -287,7 +299,8 @@ def _kernel_call(s: InsStart, rec: tuple, lines: tuple, counter: np.ndarray) -> 
         np.ascontiguousarray(fx.vel_ned, float),
         np.ascontiguousarray(s.fix_std_ned, float),
         np.ascontiguousarray(fx.vel_std_ned, float),
-        np.ascontiguousarray(s.keep, np.bool_),
+        # tightly coupled: no fix is an update (they started the filter)
+        np.ascontiguousarray(s.keep if s.ranges is None else np.zeros_like(s.keep), np.bool_),
         s.q,
         s.vel_ned,
         s.llh,
@@ -295,7 +308,7 @@ def _kernel_call(s: InsStart, rec: tuple, lines: tuple, counter: np.ndarray) -> 
         s.bias_gyro,
         np.zeros((n_p, 3)),
         np.zeros((n_p, 3)),
-        np.zeros((n_p, 4)),
+        np.zeros((n_p, N_AUX)) if s.aux0 is None else s.aux0.copy(),
         np.zeros((n_p, N_KINDS, N_AD)),
         s.p0,
         s.log_w,
@@ -305,6 +318,7 @@ def _kernel_call(s: InsStart, rec: tuple, lines: tuple, counter: np.ndarray) -> 
         s.rng,
         *rec,
         lines,
+        raw_records(s.ranges),
         counter,
     )
 
@@ -345,6 +359,7 @@ def filter_ins(
         "resamplings": int(counts[2]),
         "gate_releases": int(counts[3]),
         "covariance_floors": int(counts[COUNT_FLOORED]),
+        "satellites_downweighted": int(counts[COUNT_SAT_DOWNWEIGHTED]),
         "static_samples": int(s.static.sum()),
     }
     info = {**s.info, "time_offset_s": float(tau[-1]) if s.time_offset_state else None}
@@ -383,7 +398,8 @@ def _sigma_split(s: InsStart) -> dict:
     reported, widened by the IMU clock's uncertainty, floored), which the learnt factor
     scales (:func:`pfnav.pipeline.consistency.gnss_sigma_factor`)."""
     rep = s.fixes.std_ned[:, :2]
-    gm = float(s.theta[TH_GNSS_GM_SIGMA]) if gnss_error_index(s.p0.shape[1]) >= 0 else 0.0
+    nc = core_states(s.p0.shape[1], s.theta)
+    gm = float(s.theta[TH_GNSS_GM_SIGMA]) if gnss_error_index(nc) >= 0 else 0.0
     med = float(np.nanmedian(rep)) if np.isfinite(rep).any() else None
     return {
         "reported_median_m": med,
@@ -418,6 +434,7 @@ def line_start(start: InsStart, lines: tuple, final: int) -> tuple:
         llh=start.llh[cur : cur + 1].copy(),
         bias_gyro=start.bias_gyro[cur : cur + 1].copy(),
         p0=start.p0[cur : cur + 1].copy(),
+        aux0=None if start.aux0 is None else start.aux0[cur : cur + 1].copy(),
         log_w=np.zeros(1),
         rng=np.random.default_rng(0),  # unused: one navigator never resamples
     )
@@ -575,10 +592,12 @@ def run_ins(
     particles: int | None = None,
     seed: int | None = None,
     static: np.ndarray | None = None,
+    ranges=None,
 ) -> InsSolution:
     """Start (:func:`pfnav.pipeline.start_strapdown.start_ins`) and run the EKF
     (``method="ekf"``) or the RBPF (``"rbpf"``) over a log on the run clock [s]: ω [rad/s]
-    and f [m/s²] in FRD, the fixes in NED."""
+    and f [m/s²] in FRD, the fixes in NED; ``ranges``: tightly coupled on these satellites'
+    measurements (:class:`pfnav.gnss.ranges.RangeMeasurements`, run clock)."""
     return filter_ins(
-        start_ins(cfg, t, w_frd, f_frd, fixes, method, outages, particles, seed, static)
+        start_ins(cfg, t, w_frd, f_frd, fixes, method, outages, particles, seed, static, ranges)
     )

@@ -17,7 +17,8 @@ import numpy as np
 
 from pfnav.config import PEDESTRIAN_LEVER_SIGMA_M, DefaultWarning, ImuConfig, PfnavConfig
 from pfnav.evaluate.outages import Outage, apply_outages
-from pfnav.gnss.spp import RAW_FORMATS, raw_fixes
+from pfnav.gnss.ranges import keep_highest, range_measurements
+from pfnav.gnss.spp import RAW_FORMATS, as_fixes, read_raw_gnss, single_point
 from pfnav.io.fixes import read_fixes
 from pfnav.io.imu_logs import detect_imu_format, read_imu_log
 from pfnav.io.records import ImuSamples, cut_to_span
@@ -172,10 +173,42 @@ def read_inputs(
         )
     imu, time_info = read_imu_log(imu_path, cfg.imu)
     imu = validate_imu(imu, cfg.imu.max_gap_s)
+    partial = [o for o in outages or [] if o.satellites > 0]
+    rg = ranges = None
     if cfg.gnss.format in RAW_FORMATS:
-        raw = raw_fixes(gnss_path, cfg.gnss.format, cfg.gnss.nav)
+        rg = read_raw_gnss(gnss_path, cfg.gnss.format, cfg.gnss.nav)
+        raw = as_fixes(rg.sol, rg.path)
+    elif partial:
+        raise InputError(
+            f"--outage {partial[0].start_s:g}:{partial[0].length_s:g}:{partial[0].satellites}: "
+            "keeping K satellites needs raw measurements (--gnss-format ubx-raw or rinex-obs)"
+        )
     else:
         raw = read_fixes(gnss_path, cfg.gnss.format, date_hint_gpst=float(imu.t[0]))
+    imu_all = imu
+    fixes_all, fixes, imu = _usable_fixes(cfg, imu_all, raw, span, imu_path, gnss_path)
+    t_first = float(fixes.t[0])  # the outage windows' origin: the first fix of all satellites
+    if rg is not None:
+        # the outages act on the measurements: inside each window only its K highest
+        # satellites (none for K = 0), so both the single-point fixes and the tight
+        # filter's ranges there are what those satellites give (and no reference position
+        # from inside a window reaches the ranges)
+        windows = [(*o.window(t_first), o.satellites) for o in outages or []]
+        kept = keep_highest(rg.obs, rg.sol.el_rad, rg.obs.t_epoch, windows)
+        sol = rg.sol
+        if windows:
+            sol = single_point(rg.obs, rg.eph, states=rg.states, rows_kept=kept)
+            fixes_all, fixes, imu = _usable_fixes(
+                cfg, imu_all, as_fixes(sol, rg.path), span, imu_path, gnss_path
+            )
+        ranges = range_measurements(rg.obs, rg.eph, sol, rg.states, rows_kept=kept)
+        ranges.t = ranges.t_gpst - float(imu.t[0])
+    return _read_log(cfg, imu, fixes, fixes_all, time_info, outages, ranges, t_first)
+
+
+def _usable_fixes(cfg: PfnavConfig, imu, raw, span, imu_path, gnss_path) -> tuple:
+    """The fixes read, validated, of the quality asked for, inside the cut (with the IMU
+    samples the cut keeps): ``(all fixes, fixes kept, IMU samples)``; too few is one line."""
     fixes_all = validate_fixes(raw, cfg.gnss.max_speed_mps)
     check_overlap(imu, fixes_all)
     keep_q = (fixes_all.quality >= 1) & (fixes_all.quality <= cfg.gnss.max_quality)
@@ -192,11 +225,17 @@ def read_inputs(
             f"{gnss_path}: fewer than two fixes to use: {len(fixes)} of {len(fixes_all)} have "
             f"quality 1..{cfg.gnss.max_quality} ([gnss] max_quality) inside --from/--to"
         )
+    return fixes_all, fixes, imu
+
+
+def _read_log(cfg, imu, fixes, fixes_all, time_info, outages, ranges, t_first) -> Log:
+    """The log from its usable fixes: their velocity, the outage mask (windows from
+    ``t_first``), the platform and the IMU's clock."""
     # the fixes' velocity (reported, or of the smoothed track) for the clock and the mount
     track = along_track(fixes, cfg.gnss)
     vel_ned = track.vel_enu[:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
     t0 = float(imu.t[0])
-    use = apply_outages(fixes.t - t0, outages or [], float(imu.t[-1] - t0))
+    use = apply_outages(fixes.t - t0, outages or [], float(imu.t[-1] - t0), t_first - t0)
     vel_lag, time_info["gnss_velocity_lag"] = fixes_velocity_lag(fixes, use, cfg.gnss)
     platform, platform_how = resolve_platform(cfg.strapdown.platform, vel_ned[use])
     # the gyro lines up with the course the velocities turn, at the time they describe
@@ -207,11 +246,13 @@ def read_inputs(
     )  # fmt: skip
     counts = {"imu": _record_counts(imu), "gnss": _record_counts(fixes)}
     counts["gnss"]["read"] = fixes_all.rows_read
-    return Log(
+    log = Log(
         counts, imu, fixes, track, vel_ned, use, platform, platform_how, time_info,
         float(imu.t[0]),  # the run's origin: the first IMU sample on the aligned clock
         vel_lag,
     )  # fmt: skip
+    log.ranges = ranges
+    return log
 
 
 def fixes_velocity_lag(fixes, use: np.ndarray, c) -> tuple[float, dict]:

@@ -117,6 +117,10 @@ def fuse_simulated(
 
 def run_along_track(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     """The along-track model's start, filter, score and solution over a read log."""
+    if req.coupling != "loose":
+        raise InputError(
+            "--coupling tight is the 3-D model's (the along-track model takes fixes only)"
+        )
     if req.truth_offset is not None:
         raise InputError(
             "--truth-offset is the 3-D model's (it moves a truth on the map; the along-track "
@@ -161,6 +165,7 @@ def _strapdown_summary(
     out = {
         "model": "strapdown",
         "filter": req.method or "ekf",
+        "coupling": req.coupling,
         "filter_description": describe_filter(req.method or "ekf", ins.info["particles"]),
         "states": StrapdownModel.from_config(cfg.strapdown).n_states,
         "imu_time_offset_s": {
@@ -204,11 +209,21 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
         raise InputError(f"--model strapdown runs --filter ekf or rbpf, not {method!r}")
     t, w, f, fixes, info = sensor_frames(cfg, log)  # start: the platform frame
     fed = fixes
+    ranges = None
+    if req.coupling == "tight":
+        if log.ranges is None:
+            raise InputError(
+                "--coupling tight takes each satellite's measurements: give raw ones "
+                "(--gnss-format ubx-raw or rinex-obs)"
+            )
+        if req.degrade is not None:
+            raise InputError("--gnss-degrade degrades fixes; --coupling tight takes none")
+        ranges = log.ranges
     if req.degrade is not None:
         fed = degrade_fixes(fixes, req.degrade)
         cfg = degraded_config(cfg, req.degrade)
     tic = time.perf_counter()
-    start = start_ins(cfg, t, w, f, fed, method, req.outages)
+    start = start_ins(cfg, t, w, f, fed, method, req.outages, ranges=ranges)
     ins = filter_ins(start, smooth=req.smooth)
     runtime = time.perf_counter() - tic
     summary = _strapdown_summary(cfg, ins, info, req, runtime, float(t[-1] - t[0]))

@@ -10,7 +10,15 @@ import pymap3d
 
 from pfnav.evaluate.outages import fix_status
 from pfnav.models.along_track import STATE_NAMES
-from pfnav.models.strapdown import KIND_NAMES, KIND_POS_H, KIND_POS_V, KIND_VEL_H, KIND_VEL_V
+from pfnav.models.strapdown import (
+    KIND_DOPPLER,
+    KIND_NAMES,
+    KIND_POS_H,
+    KIND_POS_V,
+    KIND_PR,
+    KIND_VEL_H,
+    KIND_VEL_V,
+)
 from pfnav.pipeline.consistency import trailing_nis
 from pfnav.pipeline.score import smoothed_error
 from pfnav.pipeline.types import Fixes3D, FusionRun, GeoTrack, InsSolution, Solution
@@ -145,6 +153,8 @@ def solution_strapdown(
         # the learnt σ factors √λ̂ of each aiding kind, and the position's and velocity's NIS
         # per dof over the monitor's trailing window with the rows it is over (0: none)
         for kd, name in enumerate(KIND_NAMES):
+            if kd in (KIND_PR, KIND_DOPPLER) and not sol.nis[:, kd, 1].any():
+                continue  # a loosely coupled run has no satellites' rows
             cols[f"{name}_sigma_scale"] = sol.sigma_factor[:, kd]
         pos = sol.nis[:, KIND_POS_H] + sol.nis[:, KIND_POS_V]
         cols["nis_pos"], cols["nis_pos_dof"] = trailing_nis(sol.t, pos)

@@ -49,8 +49,9 @@ from pfnav.filters.ins import (
 )
 from pfnav.filters.particle import ParticleFilterSettings
 from pfnav.filters.resampling import RESAMPLER_CODES
+from pfnav.gnss.ranges import RangeMeasurements, clock_noise, start_clock
 from pfnav.io.tables import InputError
-from pfnav.models.strapdown import StrapdownModel
+from pfnav.models.strapdown import AUX_CLK, N_AUX, StrapdownModel
 from pfnav.nav.alignment import detect_platform, mount_rotation
 from pfnav.nav.earth import OMEGA_IE, radii_array
 from pfnav.nav.frames import axis_map, geodetic_to_enu, rotation_rpy, static_mask
@@ -190,6 +191,10 @@ class InsStart:
     rng: np.random.Generator
     time_offset_state: bool
     info: dict
+    # tightly coupled: the satellites' measurements (run clock) and each navigator's start
+    # extras (pfnav.models.strapdown.AUX_*: the receiver clock); None: loose, zeros
+    ranges: RangeMeasurements | None = None
+    aux0: np.ndarray | None = None
 
 
 def start_ins(
@@ -203,11 +208,21 @@ def start_ins(
     particles: int | None = None,
     seed: int | None = None,
     static: np.ndarray | None = None,
+    ranges: RangeMeasurements | None = None,
 ) -> InsStart:
     """The start of the EKF (``method="ekf"``: one navigator) or the RBPF (``"rbpf"``) over a
-    log: the settings the log implies, the start fix, the alignment and the priors."""
+    log: the settings the log implies, the start fix, the alignment and the priors.
+    ``ranges`` (on the run clock): tightly coupled — the satellites' measurements are the
+    filter's aiding, the fixes (their single-point solutions) only its start; the receiver
+    clock joins the state, and no Gauss–Markov error of the fixes is carried."""
     keep = apply_outages(fixes.t, outages or [], float(t[-1]))
-    cfg, gm_info = gnss_error_settings(cfg, fixes, keep)
+    if ranges is not None:
+        cfg = cfg.model_copy(
+            update={"strapdown": cfg.strapdown.model_copy(update={"gnss_gm_sigma_m": 0.0})}
+        )
+        gm_info = {"used": 0.0, "why": "tightly coupled: the fixes are not the aiding"}
+    else:
+        cfg, gm_info = gnss_error_settings(cfg, fixes, keep)
     cfg, noise_info = noise_settings(cfg, t, w_frd, f_frd)
     c = cfg.strapdown
     speed, vel_sd, course_vel = fix_velocities(cfg, fixes)
@@ -223,11 +238,21 @@ def start_ins(
         # noise it weakened the velocity aiding in drive0708's tight turns (a window 3.5 ->
         # 7.3 m) and added no coverage on the simulated 1 m arm
         # (tests/test_lever_arm_default.py)
-        gm_lever = math.hypot(c.gnss_gm_sigma_m, lever["sigma_m"])
+        gm_lever = math.hypot(c.gnss_gm_sigma_m, lever["sigma_m"]) if ranges is None else 0.0
         why = "; ".join(x for x in (gm_info.get("why"), "with the lever arm's doubt") if x)
         gm_info = {**gm_info, "used": gm_lever, "lever_arm_sigma_m": lever["sigma_m"], "why": why}
         c = c.model_copy(update={"gnss_gm_sigma_m": gm_lever})
     model = replace(StrapdownModel.from_config(c), gnss_vel_lag_s=fixes.vel_lag_s)
+    clock_info = None
+    if ranges is not None:
+        epochs_kept = apply_outages(ranges.t, outages or [], float(t[-1]), float(fixes.t[0]))
+        psd, clock_info = clock_noise(ranges, epochs_kept)
+        model = replace(
+            model,
+            gnss_vel_lag_s=0.0,
+            clock_systems=len(ranges.systems),
+            clock_drift_psd=psd,
+        )
     if platform_info["platform"] == "pedestrian" and c.nhc:
         sway, point, sway_info = walking_sway(c, t, w_frd, fixes, keep, speed)
         platform_info["sideways_constraint"] = sway_info
@@ -282,11 +307,19 @@ def start_ins(
         "particles": n_p,
         "lever_arm": lever,
     }
+    aux0 = np.zeros((n_p, N_AUX))
+    if ranges is not None:
+        aux0[:, AUX_CLK : AUX_CLK + len(ranges.systems) + 1] = start_clock(ranges, float(t[k0]))
+        info["receiver_clock"] = clock_info | {
+            "systems": list(ranges.systems),
+            "at_start_m": aux0[0, AUX_CLK : AUX_CLK + len(ranges.systems)].tolist(),
+            "drift_at_start_mps": float(aux0[0, AUX_CLK + len(ranges.systems)]),
+        }
     return InsStart(
         t, w_frd, f_frd, static, fixes, fix_sigmas(c, fixes, gm, course_vel), keep, q, vel0,
         np.tile(llh0, (n_p, 1)), np.tile(bg0, (n_p, 1)), np.tile(p0, (n_p, 1, 1)),
         np.full(n_p, -math.log(n_p)), model.theta(), kernel_options(cfg, c, t), k0, rng,
-        model.time_offset, info,
+        model.time_offset, info, ranges, aux0,
     )  # fmt: skip
 
 
@@ -585,6 +618,9 @@ def standstill_before(
     return np.median(f_frd[sel], axis=0), np.median(w_frd[sel], axis=0), info
 
 
+CLOCK_DRIFT_PRIOR_SIGMA_MPS = 0.5
+
+
 def initial_covariance(
     c: StrapdownConfig,
     model: StrapdownModel,
@@ -622,6 +658,14 @@ def initial_covariance(
         diag = np.concatenate([diag, gm**2])
     if model.time_offset:
         diag = np.concatenate([diag, [c.time_offset_sigma_s**2]])
+    if model.clock_systems > 0:
+        # the receiver clock from the single-point solution at the start: its bias as well
+        # known as the fix's position, the other systems' offsets likewise, its drift as
+        # the Dopplers tell it
+        b_var = float(np.sum(pos_var))
+        diag = np.concatenate(
+            [diag, np.full(model.clock_systems, b_var), [CLOCK_DRIFT_PRIOR_SIGMA_MPS**2]]
+        )
     p0 = np.zeros((n, n))
     p0[np.diag_indices(n)] = diag
     if c.gnss_gm_sigma_m > 0:

@@ -84,6 +84,9 @@ class RunRequest:
     # on another datum: an RTK track against raw-measurement fixes, whose base station's
     # coordinates carry their own error); None: as it is
     truth_offset: str | None = None
+    # "tight": the satellites' pseudoranges and Dopplers are the 3-D filter's aiding (raw
+    # measurements); "loose": the fixes
+    coupling: str = "loose"
 
     def paths(self) -> dict:
         return {
@@ -133,6 +136,9 @@ class Log:
     vel_lag_s: float = 0.0  # how late the fixes' reported velocities are [s]
     truth_fixes: GnssFixes | None = None
     along: AlongTrackSeries | None = None
+    # a raw-measurement log's satellites (pfnav.gnss.ranges.RangeMeasurements, ``t`` on the
+    # run clock): what a tightly coupled run takes
+    ranges: object = None
 
 
 @dataclass
