@@ -852,9 +852,7 @@ C_MPS = 299792458.0
 
 
 @njit(cache=True)
-def antenna_ecef(
-    llh: np.ndarray, dz_ant: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def antenna_ecef(llh: np.ndarray, dz_ant: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The antenna at a measurement's epoch in ECEF: position [m] and velocity [m/s], and
     C_n^e at the nominal, from :func:`gnss_rows` evaluated against the nominal itself (a
     "fix" at the nominal's position with zero velocity: its ``δz`` is then the antenna's
