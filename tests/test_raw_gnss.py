@@ -231,6 +231,14 @@ def test_the_walks_single_point_solution(rawx, ephemerides, walk_ubx):
     sat = rawx.satellite
     rms = {s: np.sqrt(np.mean(sol.residual_m[sol.used & (sat == s)] ** 2)) for s in ("G08", "G32")}
     assert rms["G08"] > 4.0 * rms["G32"]  # 1.88 against 0.23 m
+    # the Doppler velocity against the RTK track's (central differences of its positions):
+    # unbiased. cssrlib's analytic satellite velocity (differentiating the harmonic
+    # corrections with u for 2φ) had biased it by 8.5 cm/s north, 3.7 cm/s east; by central
+    # differences of the orbit: 0.1 and 2.1 cm/s (an RMS of 0.12 m/s per epoch and axis)
+    v_truth = np.column_stack([np.gradient(truth[:, k], fx.t) for k in range(2)])
+    v_got = np.column_stack(pymap3d.ecef2enuv(*sol.vel_ecef.T, *ref[:2]))[:, :2]
+    dv = v_got - np.column_stack([np.interp(sol.t_gpst, fx.t, v_truth[:, k]) for k in range(2)])
+    assert np.all(np.abs(dv.mean(axis=0)) < 0.035), dv.mean(axis=0)
 
 
 def _walk_raw_run(walk_ubx, out, *extra: str) -> dict:
@@ -281,17 +289,21 @@ def test_a_run_on_single_point_fixes_of_the_raw_measurements(loose_on_raw):
     assert s["rmse_gnss_only_m"] < 1.0  # 0.78 m: the fixes alone, after the offset
 
 
-@pytest.mark.xfail(strict=True, reason="known defect, #24: measured 1.63 m against 0.78 m")
 def test_the_loose_fusion_of_single_point_fixes_beats_them(loose_on_raw):
-    """A fusion worse than the fixes it was given is a defect: loosely coupled to the
-    walk's single-point fixes, the 3-D EKF is 1.63 m at its fixes where they alone are
-    0.78 m (coverage 0.42), its position drifting 1.9 m from theirs over the walk. Their
-    Doppler velocities carry a mean error of 0.09 m/s (per satellite ±0.03-0.12 m/s against
-    the RTK velocities, which agree with their own positions to 0.5 mm/s) that the filter
-    integrates; without them it is 0.99 m against 0.90 m, coverage 0.93. Left for the
-    tightly coupled filter, which weighs each satellite's Doppler by its own errors."""
+    """Loosely coupled to the walk's single-point fixes, the 3-D EKF is 0.58 m at its fixes
+    where they alone are 0.78 m. (Before the satellites' velocities were taken by central
+    differences it was 1.63 m: the Doppler velocities' 8.5 cm/s bias, integrated.)"""
     s = loose_on_raw
-    assert s["rmse_position_at_fixes_m"] <= s["rmse_gnss_only_m"]
+    assert s["rmse_position_at_fixes_m"] <= 0.9 * s["rmse_gnss_only_m"]
+
+
+@pytest.mark.xfail(strict=True, reason="known defect, #24: coverage 1.000")
+def test_the_loose_fusion_of_single_point_fixes_covers_honestly(loose_on_raw):
+    """Its 95 % region covers everything (1.000): the slow Gauss–Markov error it carries
+    for the fixes (0.56 m over 30 s, from their reported σ less their white jitter) is more
+    than these fixes wander once the filter has averaged them (0.58 m RMS all told)."""
+    cov = loose_on_raw["coverage_95_position"]
+    assert 0.9 <= cov <= 0.99, cov
 
 
 def test_the_truths_offset_is_the_median_of_the_fixes_less_the_truth():
@@ -433,16 +445,22 @@ def test_the_tight_coupling_runs_the_walk_on_its_satellites(tight_on_raw):
     assert s["rmse_position_at_fixes_m"] < 2.0
 
 
-@pytest.mark.xfail(strict=True, reason="known defect, #24: measured 1.21 m, coverage 0.14")
-def test_the_tight_coupling_beats_the_single_point_solution(tight_on_raw):
-    """#24's bar: tightly coupled, the walk's horizontal RMSE at most 0.8 m and below the
-    single-point solution's (0.78 m after the offset), with a 95 % region that covers.
-    Measured: 1.21 m, coverage 0.14 — a near-constant 1.5 m south of the single-point
-    solution's mean from the start, along neither the track nor across it. With the
-    pseudoranges taken as white at their own variance (not scaled for their correlation)
-    0.52 m and coverage 0.21, with them 4× weaker still 0.72 m: the stronger they are, the
-    less of the offset is left, so it comes from the filter's own dynamics, not from the
-    ranges (the single-point solution without its exclusion moves by 5 cm)."""
+def test_the_tight_coupling_beats_the_single_point_solution(tight_on_raw, loose_on_raw):
+    """#24's bar: tightly coupled, the walk's horizontal RMSE at most 0.8 m, below the
+    single-point solution's (0.78 m after the offset) and below the loose fusion of those
+    fixes (0.58 m). Measured 0.39 m."""
     s = tight_on_raw
     assert s["rmse_position_at_fixes_m"] <= min(0.8, s["rmse_gnss_only_m"])
-    assert s["coverage_95_position"] >= 0.9
+    assert s["rmse_position_at_fixes_m"] < loose_on_raw["rmse_position_at_fixes_m"]
+
+
+@pytest.mark.xfail(strict=True, reason="known defect, #24: coverage 0.85")
+def test_the_tight_couplings_region_covers(tight_on_raw):
+    """Its 95 % region covers 0.85: the position's σ settles at 0.2 m per axis while the
+    error wanders 0.3-0.5 m over tens of seconds (the standing end: 0.53 m east, σ 0.15) —
+    the part of the satellites' errors common to all of them (the ionosphere Klobuchar
+    leaves, the troposphere's wet part), which their residuals cannot show and the 3.8 s
+    correlation scaling does not cover. Carrying the fixes' slow error as in the loose
+    filter (0.56 m, 30 s) over-covers instead (1.000, and 0.45 m)."""
+    cov = tight_on_raw["coverage_95_position"]
+    assert 0.9 <= cov <= 0.99, cov

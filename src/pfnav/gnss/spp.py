@@ -46,6 +46,7 @@ CNO_REF_DBHZ = 45.0  # below it, a weak signal's variance grows as 10^(ΔC/N0 / 
 ELEVATION_MASK_DEG = 10.0
 N_ITER = 10
 MAX_EXCLUSION_ROUNDS = 8
+VELOCITY_STEP_S = 0.01  # the satellite velocity's central difference [s]
 NOMINAL_URA_M = 2.4  # URA index 0: for an ephemeris whose accuracy was not decoded (CNAV)
 CNAV_ISC_NA = -4096 * 2.0**-35  # a CNAV ISC field of −4096: "not available"
 L1_SIGNALS = {"G": ("1C",), "E": ("1C", "1X", "1B")}  # in order of preference
@@ -126,8 +127,14 @@ def satellite_states(
         if e is None or (k in ("lnav", "inav") and e.svh != 0):
             continue
         t_tx = timeadd(t_tx, -eph2clk(t_tx, e))
-        r, v, dt_s = eph2pos(t_tx, e, True)
-        rs[i], vs[i], dts[i] = r, v, dt_s
+        r, dt_s = eph2pos(t_tx, e)
+        # the velocity by a central difference of the orbit (as RTKLIB's satpos): cssrlib
+        # 1.2.1's analytic one differentiates the harmonic corrections with the argument of
+        # latitude u where they take 2φ, a satellite-specific error of several cm/s in the
+        # range rate (walk0827: the Doppler velocity biased 9 cm/s against the RTK track)
+        r_a, _ = eph2pos(timeadd(t_tx, -VELOCITY_STEP_S), e)
+        r_b, _ = eph2pos(timeadd(t_tx, VELOCITY_STEP_S), e)
+        rs[i], vs[i], dts[i] = r, (r_b - r_a) / (2.0 * VELOCITY_STEP_S), dt_s
         ddts[i] = e.af1  # the drift of the broadcast polynomial (af2 negligible over a log)
         # the L1 / E1 group delays (single_point takes those signals only)
         if k == "lnav":
