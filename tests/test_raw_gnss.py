@@ -464,3 +464,19 @@ def test_the_tight_couplings_region_covers(tight_on_raw):
     filter (0.56 m, 30 s) over-covers instead (1.000, and 0.45 m)."""
     cov = tight_on_raw["coverage_95_position"]
     assert 0.9 <= cov <= 0.99, cov
+
+
+def test_three_satellites_halve_a_windows_drift(walk_ubx, tmp_path):
+    """#24's partial outages (``--outage START:LENGTH:K``): the walk's two 15 s windows with
+    only the three highest satellites kept end at most half as far off as with none, the
+    tight filter coasting on their pseudoranges and Dopplers (measured 1.01/0.71 m against
+    2.93/1.82 m; K = 2: 1.10/1.15 m; ``benchmarks/partial_outages.py``). The loose filter,
+    which has no fix from fewer than five satellites (two systems' clocks), coasts as in a
+    full outage."""
+    drift = {}
+    for k in (0, 3):
+        windows = [a for w in ("25:15", "55:15") for a in ("--outage", f"{w}:{k}")]
+        s = _walk_raw_run(walk_ubx, tmp_path / f"k{k}", "--coupling", "tight", *windows)
+        drift[k] = [o["drift_m"] for o in s["outages"]]
+    for full, three in zip(drift[0], drift[3], strict=True):
+        assert three <= 0.5 * full, drift
