@@ -480,3 +480,24 @@ def test_three_satellites_halve_a_windows_drift(walk_ubx, tmp_path):
         drift[k] = [o["drift_m"] for o in s["outages"]]
     for full, three in zip(drift[0], drift[3], strict=True):
         assert three <= 0.5 * full, drift
+
+
+def test_a_rinex_log_placed_by_a_u_blox_logs_navigation_messages(rtklib_rinex, walk_ubx):
+    """``--nav`` takes a u-blox log too (its RXM-SFRBX decoded): RTKLIB's RINEX observations
+    of the walk, placed by the walk's own navigation messages (Galileo included, which
+    RTKLIB's navigation file lacks), solve as the u-blox log itself does, to the millimetre
+    the two readings of the measurements differ by."""
+    from pfnav.gnss.spp import read_raw_gnss
+
+    obs_path, _ = rtklib_rinex
+    a = read_raw_gnss(obs_path, "rinex-obs", nav=str(walk_ubx))
+    b = read_raw_gnss(walk_ubx, "ubx-raw")
+    assert set(a.sol.systems) == {"E", "G"}
+    common, ia, ib = np.intersect1d(
+        np.round(a.sol.t_gpst, 3), np.round(b.sol.t_gpst, 3), return_indices=True
+    )
+    ok = np.isfinite(a.sol.pos_ecef[ia, 0]) & np.isfinite(b.sol.pos_ecef[ib, 0])
+    assert common.size > 500 and ok.sum() > 500
+    d = np.linalg.norm(a.sol.pos_ecef[ia][ok] - b.sol.pos_ecef[ib][ok], axis=1)
+    # measured: median 0.5 mm, at most 1.8 mm
+    assert np.median(d) < 0.002 and d.max() < 0.01, np.percentile(d, [50, 99])

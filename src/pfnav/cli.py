@@ -357,7 +357,10 @@ def run(
     ] = None,
     nav: Annotated[
         str | None,
-        typer.Option(help="RINEX navigation file for raw measurements ([gnss] nav)"),
+        typer.Option(
+            help="RINEX navigation file, or a u-blox log with RXM-SFRBX, for raw measurements "
+            "([gnss] nav)"
+        ),
     ] = None,
     gnss_degrade: Annotated[
         str | None,

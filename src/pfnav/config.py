@@ -559,13 +559,14 @@ class GnssConfig(_Section):
         "auto", "pfnav-csv", "rtklib", "nmea", "ubx", "xsens", "ubx-raw", "rinex-obs"
     ] = Field(
         "auto",
-        description="file format; ubx-raw / rinex-obs: single-point fixes from the raw "
-        "measurements (RXM-RAWX, RINEX 3 observations)",
+        description="file format; ubx-raw / rinex-obs: the raw measurements (RXM-RAWX, "
+        "RINEX 3 observations): single-point fixes, or with --coupling tight each "
+        "satellite's pseudorange and Doppler",
     )
     nav: str | None = Field(
         None,
-        description="a RINEX navigation file for raw measurements; unset: a u-blox log's "
-        "own navigation messages",
+        description="a RINEX navigation file (or a u-blox log's RXM-SFRBX) for raw "
+        "measurements; unset: a u-blox log's own navigation messages",
     )
     max_quality: int = Field(
         5, ge=1, description="keep fixes with RTKLIB Q <= this (1 fix, 2 float, 5 single)"

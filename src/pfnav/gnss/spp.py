@@ -522,22 +522,25 @@ class RawGnss:
 
 def read_raw_gnss(path, fmt: str, nav: str | None = None) -> RawGnss:
     """A u-blox log's RXM-RAWX (``ubx-raw``) or a RINEX 3 observation file (``rinex-obs``),
-    placed by the ephemerides of ``nav`` (a RINEX navigation file) or, for a u-blox log, of
-    its own navigation messages, read in the same pass; with the single-point solution of
-    its GPS L1 C/A and Galileo E1 measurements (:func:`single_point`)."""
+    placed by the ephemerides of ``nav`` (a RINEX navigation file, or a u-blox log whose
+    RXM-SFRBX messages are decoded) or, for a u-blox log, of its own navigation messages,
+    read in the same pass; with the single-point solution of its GPS L1 C/A and Galileo E1
+    measurements (:func:`single_point`)."""
     from pathlib import Path
 
     from pfnav.gnss import read_ubx_raw
-    from pfnav.gnss.ephemeris import read_rinex_nav
+    from pfnav.gnss.ephemeris import decode_ubx_navigation, read_rinex_nav
     from pfnav.gnss.observations import read_rawx, read_rinex_obs
-    from pfnav.io.tables import InputError
+    from pfnav.io.tables import InputError, check_input_file
+    from pfnav.io.ubx import looks_like_ubx
 
     path = Path(path)
     if fmt == "ubx-raw" and not nav:
         obs, eph = read_ubx_raw(path)
     elif nav:
+        check_input_file(nav)
         obs = read_rawx(path) if fmt == "ubx-raw" else read_rinex_obs(path)
-        eph = read_rinex_nav(nav)
+        eph = decode_ubx_navigation(nav) if looks_like_ubx(Path(nav)) else read_rinex_nav(nav)
     else:
         raise InputError(f"{path}: RINEX observations need a navigation file: give --nav")
     _, sel = l1_selection(obs)
