@@ -378,7 +378,7 @@ def test_range_rows_match_finite_differences():
         h_a, dz_a = gnss_rows(q, vel, llh, wc, llh, np.zeros(3), lag, n, theta, aux,
                               dv_back, acc)  # fmt: skip
         pos, v, r_ne = antenna_ecef(llh, dz_a)
-        return range_rows(h_a, pos, v, r_ne, sat, sat_v, 2.2e7, -300.0, 1, n, theta, aux)
+        return range_rows(h_a, pos, v, r_ne, sat, sat_v, 2.2e7, -300.0, 1, lag, n, theta, aux)
 
     h0, dz0 = predict(q0.copy(), vel0.copy(), llh0.copy(), np.zeros(3), aux0.copy())
     steps = np.array([1e-2] * 3 + [1e-4] * 3 + [1e-6] * 3 + [1e-4] * 3 + [1e-6] * 3
@@ -501,3 +501,40 @@ def test_a_rinex_log_placed_by_a_u_blox_logs_navigation_messages(rtklib_rinex, w
     d = np.linalg.norm(a.sol.pos_ecef[ia][ok] - b.sol.pos_ecef[ib][ok], axis=1)
     # measured: median 0.5 mm, at most 1.8 mm
     assert np.median(d) < 0.002 and d.max() < 0.01, np.percentile(d, [50, 99])
+
+
+def test_an_outage_at_the_start_of_a_raw_log_counts_from_its_first_fix(walk_ubx, tmp_path):
+    """Raw measurements: the fixes inside a window are gone before the run counts the
+    windows again, so the origin is the read stage's first fix (of all satellites). A
+    window at 0 s is the 10 s from that fix (−1.22 s on the run clock, the IMU starting
+    later) — not a second window counted from the first fix left after it, which had made
+    it 20 s and held the filter's start to 18.8 s (without a window: 11.5 s, at the walk's
+    first steps)."""
+    s = _walk_raw_run(walk_ubx, tmp_path / "w", "--outage", "0:10")
+    ((a, b),) = s["outage_windows_s"]
+    assert b - a == pytest.approx(10.0) and a < 0.0, (a, b)
+    assert s["alignment"]["start_s"] < 15.0, s["alignment"]["start_s"]
+
+
+def test_the_reference_positions_error_hardly_moves_the_corrected_ranges(rawx, ephemerides):
+    """The ionosphere, troposphere and elevation of :mod:`pfnav.gnss.ranges` are evaluated
+    at the single-point solution, not the filter's estimate: moved 1 km north-east and
+    30 m up, every corrected pseudorange moves by under 5 cm (its σ: 0.5-3 m)."""
+    from dataclasses import replace
+
+    from pfnav.gnss.ranges import range_measurements
+    from pfnav.gnss.spp import l1_selection, satellite_states, single_point
+
+    _, sel = l1_selection(rawx)
+    st = satellite_states(rawx, ephemerides, sel)
+    sol = single_point(rawx, ephemerides, states=st)
+    a = range_measurements(rawx, ephemerides, sol, st)
+    up = sol.pos_ecef / np.linalg.norm(sol.pos_ecef, axis=1, keepdims=True)
+    east = np.cross([0.0, 0.0, 1.0], up)
+    east /= np.linalg.norm(east, axis=1, keepdims=True)
+    north = np.cross(up, east)
+    moved = replace(sol, pos_ecef=sol.pos_ecef + 707.0 * (north + east) + 30.0 * up)
+    b = range_measurements(rawx, ephemerides, moved, st)
+    assert len(a) == len(b) > 5000
+    d = np.abs(a.pr_m - b.pr_m)
+    assert d.max() < 0.05, np.percentile(d, [50, 99, 100])

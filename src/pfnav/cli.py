@@ -201,9 +201,25 @@ def simulate(
         str | None,
         typer.Option(help="with --grade: ned | speed-course (no vertical velocity)"),
     ] = None,
+    raw_nav: Annotated[
+        Path | None,
+        typer.Option(
+            help="3-D: also the raw measurements (gnss.obs, RINEX 3) of the satellites this "
+            "navigation file (RINEX, or a u-blox log's RXM-SFRBX) places; the drive is put "
+            "at its time"
+        ),
+    ] = None,
+    multipath: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="with --raw-nav: SAT:START:LENGTH:BIAS, a pseudorange bias [m] on a "
+            "satellite for LENGTH s from START s; repeatable"
+        ),
+    ] = None,
 ) -> None:
     """Simulate a drive with an MTi-G-like IMU and GPS (1-D, or 3-D with the gyro), or a
-    graded IMU on a highway, city or walking trajectory (3-D)."""
+    graded IMU on a highway, city or walking trajectory (3-D); with --raw-nav its raw
+    measurements too."""
     from pfnav.io.outdir import plan_output
     from pfnav.sim import DRIVE_1D_FILES, DRIVE_3D_FILES, SIMULATE_FAMILY
     from pfnav.sim.drive1d import simulate as simulate_drive
@@ -211,7 +227,9 @@ def simulate(
     graded = grade is not None or trajectory is not None
     if (gnss_sigma_factor is not None or gnss_velocity is not None) and not graded:
         raise InputError("--gnss-sigma-factor / --gnss-velocity go with --grade / --trajectory")
-    model = model or ("strapdown" if graded else "along-track")
+    if multipath and raw_nav is None:
+        raise InputError("--multipath goes with --raw-nav (it biases raw measurements)")
+    model = model or ("strapdown" if graded or raw_nav is not None else "along-track")
     if model not in ("along-track", "strapdown"):
         raise InputError(f"--model {model!r}: along-track or strapdown")
     if graded and model != "strapdown":
@@ -253,13 +271,49 @@ def simulate(
                 what += f" --gnss-velocity {gnss_velocity}"
         else:
             sim3d = _load(config, {"simulation3d.duration_s": duration}).simulation3d
-        od = plan_output(out, "simulate", DRIVE_3D_FILES, (config,), SIMULATE_FAMILY)
-        n = write_drive_3d(simulate_drive_3d(sim3d, seed, opts), od, what=what)
+        files = DRIVE_3D_FILES
+        mps = []
+        if raw_nav is not None:
+            from pfnav.gnss import require_cssrlib
+            from pfnav.gnss.ephemeris import decode_ubx_navigation, read_rinex_nav
+            from pfnav.gnss.simulate import Multipath, nav_epoch
+            from pfnav.io.text import check_input_file
+            from pfnav.io.ubx import looks_like_ubx
+            from pfnav.sim import RAW_3D_FILES
+
+            require_cssrlib()
+            check_input_file(raw_nav)
+            mps = [Multipath.parse(m) for m in multipath or []]
+            eph = (
+                decode_ubx_navigation(raw_nav)
+                if looks_like_ubx(raw_nav)
+                else read_rinex_nav(raw_nav)
+            )
+            # the drive where the navigation data serve: its middle at their median epoch
+            sim3d = sim3d.model_copy(
+                update={"start_gpst_s": round(nav_epoch(eph) - sim3d.duration_s / 2.0)}
+            )
+            files = DRIVE_3D_FILES + RAW_3D_FILES
+            what += f" --raw-nav {raw_nav.name}" + "".join(
+                f" --multipath {m}" for m in multipath or []
+            )
+        od = plan_output(out, "simulate", files, (config, raw_nav), SIMULATE_FAMILY)
+        drive = simulate_drive_3d(sim3d, seed, opts)
+        n = write_drive_3d(drive, od, what=what)
+        raw_note = ""
+        if raw_nav is not None:
+            from pfnav.sim.drive3d import write_raw_3d
+
+            r = write_raw_3d(drive, od, raw_nav, mps, seed)
+            raw_note = (
+                f", gnss.obs ({r['raw_epochs']} epochs, {r['raw_rows']} measurements: "
+                f"--gnss {out}/gnss.obs --gnss-format rinex-obs --nav {raw_nav})"
+            )
         od.remove_stale()
         say(
             f"wrote {out}/imu.csv ({n['imu_samples']} samples), gnss.pos ({n['fixes']} fixes), "
-            f"truth.pos, config.toml (the lever arm: run with --config {out}/config.toml) — "
-            f"{sim3d.duration_s:g} s, seed {seed}" + (f", {what}" if graded else "")
+            f"truth.pos, config.toml (the lever arm: run with --config {out}/config.toml)"
+            f"{raw_note} — {sim3d.duration_s:g} s, seed {seed}" + (f", {what}" if graded else "")
         )
         return
     cfg = _load(config, {"simulation.duration_s": duration}, scenario)

@@ -65,6 +65,9 @@ from pfnav.models.strapdown import (
     TH_GNSS_SIGMA,
     TH_GNSS_VEL_LAG,
     TH_GNSS_VEL_SIGMA,
+    TH_MP_DURATION,
+    TH_MP_RATE,
+    TH_MP_SIGMA_FACTOR,
     TH_RAW_GATE,
     V_,
     ZUPT_ROW_KINDS,
@@ -338,6 +341,11 @@ def ins_bank_run(
     jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n, jit_var, res_var = lines
     raw_t = raw[0]
     jr = 0
+    # each navigator's multipath indicator per satellite (the bank's: _raw_epoch), and
+    # its weighted mean at each output
+    n_slot = int(raw[10].max()) + 1 if raw[10].size > 0 else 0
+    mp = np.zeros((q.shape[0], n_slot), np.bool_)
+    dt_raw = float(np.median(np.diff(raw_t))) if raw_t.size > 1 else 1.0
     jn = 0
     # each navigator's velocity increments of its last samples, for the fixes' velocities,
     # which are the vehicle's of a moment before (TH_GNSS_VEL_LAG and the fix's own lag)
@@ -365,6 +373,7 @@ def ins_bank_run(
     # each aiding kind's σ factor √λ̂ (weighted over the bank) and its NIS and rows since the
     # last output (the navigators' mean), for the consistency monitor
     o_sig = np.empty((n_out, N_KINDS))
+    o_mp = np.zeros((n_out, n_slot))
     o_nis = np.zeros((n_out, N_KINDS, 2))
     nis_acc = np.zeros((N_KINDS, 2))
     w_nav = 1.0 / n_p
@@ -577,7 +586,7 @@ def ins_bank_run(
                     ll, taken, down = _raw_epoch(
                         raw, jr, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i],
                         p[i], x, wc, lag, dv_back, acc_back, n, theta, adapt[i], t[k],
-                        nis_acc, w_nav, n_p, rec_du, rec_n, record,
+                        nis_acc, w_nav, n_p, rec_du, rec_n, record, mp[i], dt_raw, rng,
                     )  # fmt: skip
                     logw[i] += ll
                     n_taken = max(n_taken, taken)
@@ -603,6 +612,7 @@ def ins_bank_run(
                     sg[:] = sg[anc].copy()
                     aux[:] = aux[anc].copy()
                     adapt[:] = adapt[anc].copy()  # the noise scales are the navigator's state
+                    mp[:] = mp[anc].copy()  # and so are its satellites' multipath indicators
                     p[:] = p[anc].copy()
                     rejected[:] = rejected[anc].copy()
                     # and what each navigator has summed of its own corrected IMU since the
@@ -675,6 +685,12 @@ def ins_bank_run(
             for i in range(n_p):
                 acc_tau += wbuf[i] * aux[i, AUX_TAU]
             o_tau[o] = acc_tau
+            for sl in range(n_slot):
+                acc_m = 0.0
+                for i in range(n_p):
+                    if mp[i, sl]:
+                        acc_m += wbuf[i]
+                o_mp[o, sl] = acc_m
             for kd in range(N_KINDS):
                 acc_s = 0.0
                 for i in range(n_p):
@@ -699,6 +715,7 @@ def ins_bank_run(
         o_cne[:o],
         o_sig[:o],
         o_nis[:o],
+        o_mp[:o],
     )
 
 
@@ -730,16 +747,29 @@ def _raw_epoch(
     rec_du: np.ndarray,
     rec_n: np.ndarray,
     record: bool,
+    mp: np.ndarray,
+    dt_epoch: float,
+    rng: np.random.Generator,
 ) -> tuple[float, int, int]:
     """One navigator's update with the satellites of raw epoch ``jr`` (``lag`` seconds
     before its state): each satellite's pseudorange and range rate in turn
-    (:func:`pfnav.models.strapdown.range_rows`), each under its own gate
-    (``TH_RAW_GATE`` on the range's NIS; beyond it the satellite's R is inflated until it
-    meets it, never dropped) and fed back before the next satellite is predicted. The
-    satellites go in the order of their NIS at the epoch's prior, smallest first: the
-    consistent ones tighten the state before a satellite in multipath is judged. Returns
-    the log-likelihood, the satellites taken and those down-weighted."""
-    _, raw_lo, rs, vs, pr, rate, pr_var, rate_var, system, use = raw
+    (:func:`pfnav.models.strapdown.range_rows`), fed back before the next satellite is
+    predicted, in the order of their NIS at the epoch's prior, smallest first (the
+    consistent ones tighten the state before a satellite in multipath is judged).
+
+    The EKF (one navigator) takes each satellite under its own gate (``TH_RAW_GATE`` on the
+    range's NIS; beyond it the satellite's R is inflated until it meets it, never dropped:
+    Huber). A bank (``n_p`` > 1) instead carries a multipath indicator per satellite
+    (``mp``, this navigator's, by satellite slot): a two-state Markov chain — entered at
+    ``TH_MP_RATE`` per second, left after ``TH_MP_DURATION`` seconds on average — under
+    which a satellite's noise is ``TH_MP_SIGMA_FACTOR`` times its σ. Each navigator draws
+    the indicator from its posterior given the innovation (the optimal proposal), updates
+    with the R it drew, and is weighted by the innovation's likelihood under the mixture of
+    both (the indicator marginalised): a mixture Kalman filter over the indicators (Chen
+    and Liu 2000), so a satellite in multipath loses weight in the navigators that see it
+    as such, instead of pulling them. Returns the log-likelihood, the satellites taken and
+    those down-weighted (the EKF's inflated, the bank's drawn as in multipath)."""
+    _, raw_lo, rs, vs, pr, rate, pr_var, rate_var, system, use, slot = raw
     lo, hi = raw_lo[jr], raw_lo[jr + 1]
     m = hi - lo
     zero = np.zeros(3)
@@ -756,8 +786,8 @@ def _raw_epoch(
         if not use[row]:
             continue
         hr, dzr = range_rows(
-            h_ant, pos_e, vel_e, r_ne, rs[row], vs[row], pr[row], rate[row], system[row], n,
-            theta, aux,
+            h_ant, pos_e, vel_e, r_ne, rs[row], vs[row], pr[row], rate[row], system[row], lag,
+            n, theta, aux,
         )  # fmt: skip
         r2[0] = pr_var[row]
         nis1, _ = _nis(p, hr, dzr, r2, rows1)
@@ -774,23 +804,57 @@ def _raw_epoch(
         h_ant, dz_ant = gnss_rows(q, vel, llh, wc, llh, zero, lag, n, theta, aux, dv_back, acc_back)
         pos_e, vel_e, r_ne = antenna_ecef(llh, dz_ant)
         hr, dzr = range_rows(
-            h_ant, pos_e, vel_e, r_ne, rs[row], vs[row], pr[row], rate[row], system[row], n,
-            theta, aux,
+            h_ant, pos_e, vel_e, r_ne, rs[row], vs[row], pr[row], rate[row], system[row], lag,
+            n, theta, aux,
         )  # fmt: skip
         r2[0] = pr_var[row]
         r2[1] = rate_var[row]
-        lw, accepted, _, _ = gated_update(
-            p, x, hr, dzr, r2, rows2, rows1, kinds, ad, t_now, theta, nis_acc, w_nav, n_p,
-            0, 1e18, theta[TH_RAW_GATE],
-        )  # fmt: skip
-        ll += lw
+        if n_p == 1:
+            lw, accepted, _, _ = gated_update(
+                p, x, hr, dzr, r2, rows2, rows1, kinds, ad, t_now, theta, nis_acc, w_nav,
+                n_p, 0, 1e18, theta[TH_RAW_GATE],
+            )  # fmt: skip
+            ll += lw
+            if not accepted:
+                down += 1
+        else:
+            sl = slot[row]
+            # the noise as the filter now takes it (its learnt scales), clean and in
+            # multipath; the rate row only where there is one
+            lam_p = adapt_scale(ad, KIND_PR, theta)
+            lam_d = adapt_scale(ad, KIND_DOPPLER, theta)
+            r_c = np.array([r2[0] * lam_p, r2[1] * lam_d])
+            f2 = theta[TH_MP_SIGMA_FACTOR] ** 2
+            rr = rows2 if math.isfinite(dzr[1]) else rows1
+            ll_c = _nis(p, hr, dzr, r_c, rr)[1]
+            ll_m = _nis(p, hr, dzr, r_c * f2, rr)[1]
+            stay = math.exp(-dt_epoch / theta[TH_MP_DURATION])
+            enter = 1.0 - math.exp(-theta[TH_MP_RATE] * dt_epoch)
+            prior = stay if mp[sl] else enter
+            a_m = math.log(max(prior, 1e-300)) + ll_m
+            a_c = math.log(max(1.0 - prior, 1e-300)) + ll_c
+            top = max(a_m, a_c)
+            lse = top + math.log(math.exp(a_m - top) + math.exp(a_c - top))
+            in_mp = rng.random() < math.exp(a_m - lse)
+            mp[sl] = in_mp
+            ll += lse
+            if in_mp:
+                # taken at the multipath σ, its fixed R (no scale learnt from it)
+                vb_update(
+                    p, x, hr, dzr, r_c, f2, rows2, NO_KINDS, ad, t_now, theta, nis_acc,
+                    0.0,
+                )  # fmt: skip
+                down += 1
+            else:
+                vb_update(p, x, hr, dzr, r2, 1.0, rows2, kinds, ad, t_now, theta, nis_acc, w_nav)
         taken += 1
-        if not accepted:
-            down += 1
         if record and rec_n[0] > 0:
             rec_du[rec_n[0] - 1] += x
         apply_correction(x, q, vel, llh, ba, bg, sa, sg, aux, theta)
     return ll, taken, down
+
+
+NO_KINDS = np.array([-1, -1])
 
 
 def raw_records(ranges=None, use: np.ndarray | None = None) -> tuple:
@@ -801,13 +865,13 @@ def raw_records(ranges=None, use: np.ndarray | None = None) -> tuple:
         z3 = np.zeros((0, 3))
         z = np.zeros(0)
         return (z, np.zeros(1, np.int64), z3, z3, z, z, z, z, np.zeros(0, np.int64),
-                np.zeros(0, np.bool_))  # fmt: skip
+                np.zeros(0, np.bool_), np.zeros(0, np.int64))  # fmt: skip
     c = np.ascontiguousarray
     return (
         c(ranges.t, float), c(ranges.lo, np.int64), c(ranges.sat_pos_ecef, float),
         c(ranges.sat_vel_ecef, float), c(ranges.pr_m, float), c(ranges.rate_mps, float),
         c(ranges.pr_var, float), c(ranges.rate_var, float), c(ranges.system, np.int64),
-        c(ranges.use if use is None else use, np.bool_),
+        c(ranges.use if use is None else use, np.bool_), c(ranges.slot, np.int64),
     )  # fmt: skip
 
 

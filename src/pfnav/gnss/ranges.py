@@ -18,8 +18,9 @@ Per row (one satellite, one epoch; GPS L1 C/A and Galileo E1, as
   filter learns a scale on each (``pseudorange``, ``doppler`` in the consistency monitor).
 
 **Approximation named**: a pseudorange's error after the models (multipath above all) is
-correlated over seconds — walk0827's single-point residuals have an autocorrelation time of
-3.8 s, its Dopplers' 0.3 s (white at 4 Hz) — but the filter takes each epoch as new. Taken
+correlated over seconds — walk0827's single-point residuals have a correlation time of
+2.9 s (the median over its satellites; 0.5–5.7 s), its Dopplers' 0.3 s (white at 4 Hz) —
+but the filter takes each epoch as new. Taken
 as white at their own variance, 4 Hz of them claimed a position known five times better
 than it was (coverage 0.18). The variance is therefore scaled by 2τ/Δt (at least 1), τ the
 residuals' correlation time read from the log (:func:`correlation_time`, the
@@ -34,7 +35,8 @@ are evaluated at a reference position — the epoch's single-point solution, or 
 none (too few satellites, an outage's epochs) the nearest one before it (after it at the
 log's start) — not at the filter's own estimate. Both models change by under a millimetre
 per 100 m of horizontal displacement and the Saastamoinen delay by about 0.3 mm per metre
-of height (×1/sin el); ``tests/test_raw_gnss.py`` bounds the effect of a 1 km error.
+of height (×1/sin el); ``tests/test_raw_gnss.py`` bounds the effect of a 1 km error of
+the reference position on the corrected ranges.
 """
 
 from __future__ import annotations
@@ -97,6 +99,17 @@ class RangeMeasurements:
     counts: dict = field(default_factory=dict)
     t: np.ndarray | None = None  # the epochs on the run clock [s] (set by the start)
     info: dict = field(default_factory=dict)
+
+    @property
+    def satellites(self) -> list[str]:
+        """The satellites measured, in the order of their slots (:attr:`slot`)."""
+        return sorted(set(self.satellite.tolist()))
+
+    @property
+    def slot(self) -> np.ndarray:
+        """Each row's satellite as an index into :attr:`satellites`."""
+        names = self.satellites
+        return np.searchsorted(np.array(names), self.satellite).astype(np.int64)
 
     def __len__(self) -> int:
         return int(self.pr_m.size)
@@ -220,42 +233,49 @@ def correlation_time(
     satellite: np.ndarray,
     t_epoch: np.ndarray,
     max_lag_s: float = 30.0,
+    min_rows: int = 50,
 ) -> tuple[float, str]:
-    """The correlation time [s] of measurement residuals (one per row; NaN: none), pooled
-    over satellites: each satellite's series about its mean, the autocorrelation at lags of
-    whole epochs summed over satellites, integrated to its first zero crossing (at most
-    ``max_lag_s``). 0 with a reason when there are too few."""
+    """The correlation time [s] of measurement residuals (one per row; NaN: none): each
+    satellite's (at least ``min_rows``) about its mean, its autocorrelation at lags of whole
+    epochs integrated to its first zero crossing (at most ``max_lag_s``), and the median over
+    the satellites — so that a few in multipath (a 30 m bias for 20 s: a correlation of its
+    own length, and a variance that dominated a pooled autocorrelation) do not decide it for
+    the rest. 0 with a reason when there are too few."""
     ok = np.isfinite(residual_m)
     n_ep = t_epoch.size
-    if ok.sum() < 50 or n_ep < 10:
+    if ok.sum() < min_rows or n_ep < 10:
         return 0.0, "too few residuals: taken as white"
     dt = float(np.median(np.diff(t_epoch)))
     max_lag = int(min(max_lag_s / max(dt, 1e-3), n_ep - 1))
-    num = np.zeros(max_lag + 1)
-    den = np.zeros(max_lag + 1)
+    n_fft = 1 << int(np.ceil(np.log2(2 * n_ep)))
+    taus = []
     for s_ in np.unique(satellite[ok]):
         m = ok & (satellite == s_)
-        if m.sum() < 3:
+        if m.sum() < min_rows:
             continue
         full = np.full(n_ep, np.nan)
         full[epoch[m]] = residual_m[m] - residual_m[m].mean()
         have = np.isfinite(full)
         x = np.where(have, full, 0.0)
-        # lag products by FFT (zeros where a satellite was not in view)
-        n_fft = 1 << int(np.ceil(np.log2(2 * n_ep)))
+        # lag products by FFT (zeros where the satellite was not in view)
         fx = np.fft.rfft(x, n_fft)
         fh = np.fft.rfft(have.astype(float), n_fft)
-        num += np.fft.irfft(fx * np.conj(fx), n_fft)[: max_lag + 1]
-        den += np.fft.irfft(fh * np.conj(fh), n_fft)[: max_lag + 1]
-    if not den[0] > 0 or not num[0] > 0:
+        num = np.fft.irfft(fx * np.conj(fx), n_fft)[: max_lag + 1]
+        den = np.fft.irfft(fh * np.conj(fh), n_fft)[: max_lag + 1]
+        if not num[0] > 0.0:
+            continue
+        ac = (num / np.maximum(den, 1.0)) / (num[0] / den[0])
+        neg = np.flatnonzero(ac <= 0.0)
+        z = int(neg[0]) if neg.size else max_lag + 1
+        # the integral of the autocorrelation, ρ(0) counting half (trapezoid)
+        taus.append(max(float((np.sum(ac[:z]) - 0.5) * dt), 0.0))
+    if not taus:
         return 0.0, "too few residuals: taken as white"
-    ac = (num / np.maximum(den, 1.0)) / (num[0] / den[0])
-    neg = np.flatnonzero(ac <= 0.0)
-    z = int(neg[0]) if neg.size else max_lag + 1
-    # the integral of the autocorrelation, ρ(0) counting half (trapezoid)
-    tau = float((np.sum(ac[:z]) - 0.5) * dt)
-    how = "the single-point residuals' autocorrelation, integrated to its first zero"
-    return max(tau, 0.0), how
+    how = (
+        "the median over satellites of their single-point residuals' autocorrelation, "
+        f"integrated to its first zero ({len(taus)} satellites)"
+    )
+    return float(np.median(taus)), how
 
 
 def keep_highest(

@@ -208,11 +208,11 @@ class SinglePoint:
     """Single-point solutions, one per epoch of the observations (NaN where an epoch had too
     few satellites): ``t_gpst`` [s], ``pos_ecef`` [m] and its covariance ``pos_cov_ecef``
     [m²] (the weighted geometry's, scaled by the epoch's χ²/dof where above 1),
-    ``vel_ecef`` [m/s], ``clock_m`` per system (E, k) in metres (``clock_drift_mps`` its
-    drift [m/s]), ``n_used``, ``pdop``, ``residual_rms_m``; per measurement row
-    ``used`` and ``residual_m`` (NaN where not used) and the elevation ``el_rad``, with
-    ``systems`` the clock columns' order, ``dropped`` the rows the χ² test took out, and
-    ``info`` what was done."""
+    ``vel_ecef`` [m/s], ``clock_m`` per system (E, k) in metres (NaN for a system with no
+    satellite in the epoch; ``clock_drift_mps`` the drift [m/s]), ``n_used``, ``pdop``,
+    ``residual_rms_m``; per measurement row ``used`` and ``residual_m`` (NaN where not
+    used) and the elevation ``el_rad``, with ``systems`` the clock columns' order,
+    ``dropped`` the rows the χ² test took out, and ``info`` what was done."""
 
     t_gpst: np.ndarray
     pos_ecef: np.ndarray
@@ -435,7 +435,7 @@ def single_point(
     }
     return SinglePoint(
         obs.t_epoch.copy(), pos, cov, np.where(ok[:, None], vel, np.nan),
-        np.where(ok[:, None], x[:, 3:], np.nan), n_used, pdop, np.where(ok, rms, np.nan),
+        np.where(ok[:, None] & n_sys, x[:, 3:], np.nan), n_used, pdop, np.where(ok, rms, np.nan),
         used_rows, res_rows, el_rows, systems, dropped, info, np.where(ok, drift, np.nan),
     )  # fmt: skip
 

@@ -129,7 +129,12 @@ TH_CLOCK_PHASE_PSD = 36  # m²/s: the clock bias's white frequency noise (c² h�
 TH_CLOCK_DRIFT_PSD = 37  # m²/s³: the clock drift's random walk (2π² c² h₋₂, and aging)
 TH_ISB_RW = 38  # m/√s: the inter-system biases' random walk
 TH_RAW_GATE = 39  # one pseudorange's or Doppler's NIS above which it is down-weighted
-N_THETA = 40
+# the bank's per-satellite multipath indicator (pfnav.filters.ins._raw_epoch): how often a
+# satellite enters multipath [1/s], how long it stays [s], and its σ factor while in it
+TH_MP_RATE = 40
+TH_MP_DURATION = 41
+TH_MP_SIGMA_FACTOR = 42
+N_THETA = 43
 AUX_E = 0  # per-navigator extras: the GNSS error estimate (NED, 0:3) and the time offset (3)
 AUX_TAU = 3
 # the receiver clock's nominal (tight coupling): the first system's bias [m], the others'
@@ -192,12 +197,16 @@ class StrapdownModel:
     adapt_prior_updates: float = 3.0
     adapt_max_sigma_factor: float = 5.0  # 1: the declared σ as they are, no adaptation
     # tight coupling: the receiver clock's states for this many systems (0: loose) and its
-    # noise (a TCXO's: Groves 2013 Table 9.3; the run reads the log's own, start_strapdown)
+    # noise (the bias's white frequency noise a TCXO's order, Groves 2013 §9.1.2; the
+    # drift's random walk the run reads from the log: pfnav.gnss.ranges.clock_noise)
     clock_systems: int = 0
     clock_phase_psd: float = 0.1
     clock_drift_psd: float = 1.0
     isb_rw: float = 0.01
     raw_gate: float = 16.0
+    multipath_rate_hz: float = 0.01
+    multipath_duration_s: float = 5.0
+    multipath_sigma_factor: float = 10.0
 
     @classmethod
     def from_config(cls, c: StrapdownConfig) -> StrapdownModel:
@@ -295,6 +304,9 @@ class StrapdownModel:
         th[TH_CLOCK_DRIFT_PSD] = self.clock_drift_psd
         th[TH_ISB_RW] = self.isb_rw
         th[TH_RAW_GATE] = self.raw_gate
+        th[TH_MP_RATE] = self.multipath_rate_hz
+        th[TH_MP_DURATION] = self.multipath_duration_s
+        th[TH_MP_SIGMA_FACTOR] = self.multipath_sigma_factor
         return th
 
 
@@ -876,6 +888,7 @@ def range_rows(
     pr_m: float,
     rate_mps: float,
     system: int,
+    lag: float,
     n: int,
     theta: np.ndarray,
     aux: np.ndarray,
@@ -887,11 +900,12 @@ def range_rows(
 
     - range: |r_s − r_a| + ω_e (x_s y_a − y_s x_a)/c (the Earth's rotation during the
       flight, Sagnac) + the clock bias of ``system`` (the first system's, plus the
-      system's offset from it); H = −uᵀ H_pos + the clock's ones, u the line of sight
-      antenna → satellite in NED;
+      system's offset from it) at the epoch, ``lag`` seconds before the state (the bias
+      less the drift × lag); H = −uᵀ H_pos + the clock's ones (−lag on the drift), u the
+      line of sight antenna → satellite in NED;
     - rate: u·(v_s − v_a) + ω_e (v_xs y_a + x_s v_ya − v_ys x_a − y_s v_xa)/c + the drift;
-      H = −uᵀ H_vel + 1 on the drift (the line of sight's own change with position, about
-      |v_s|/range ≈ 4·10⁻⁵ per metre of error, is left out).
+      H = −uᵀ H_vel + 1 on the drift (the line of sight's own change with position,
+      |v_s|/range ≈ 2·10⁻⁴ (m/s) per metre of error, is left out).
 
     ``rate_mps`` NaN: no Doppler (its ``δz`` is NaN, which the update skips)."""
     ic = clock_index(n, theta)
@@ -900,7 +914,8 @@ def range_rows(
     u_e = d / rng
     u_n = r_ne.T @ u_e
     sagnac = OMEGA_IE * (sat_pos_ecef[0] * pos_ecef[1] - sat_pos_ecef[1] * pos_ecef[0]) / C_MPS
-    bias = aux[AUX_CLK] + (aux[AUX_CLK + system] if system > 0 else 0.0)
+    drift = aux[AUX_CLK + n - ic - 1]
+    bias = aux[AUX_CLK] + (aux[AUX_CLK + system] if system > 0 else 0.0) - drift * lag
     hmat = np.zeros((2, n))
     dz = np.empty(2)
     dz[0] = rng + sagnac + bias - pr_m
@@ -915,7 +930,7 @@ def range_rows(
         )
         / C_MPS
     )
-    dz[1] = u_e[0] * dv[0] + u_e[1] * dv[1] + u_e[2] * dv[2] + sag_rate + aux[n - ic - 1 + AUX_CLK]
+    dz[1] = u_e[0] * dv[0] + u_e[1] * dv[1] + u_e[2] * dv[2] + sag_rate + drift
     dz[1] -= rate_mps
     for j in range(n):
         acc_p = 0.0
@@ -928,6 +943,7 @@ def range_rows(
     hmat[0, ic] = 1.0
     if system > 0:
         hmat[0, ic + system] = 1.0
+    hmat[0, n - 1] = -lag
     hmat[1, n - 1] = 1.0
     return hmat, dz
 

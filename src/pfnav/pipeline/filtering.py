@@ -342,10 +342,12 @@ def filter_ins(
     cap = _propagations(s) + 1 if smooth and n_p == 1 else 0
     rec = smoother_records(cap, n)
     jk, jd, jv = jitters if jitters is not None else (None, None, None)
-    lines = line_records(s.fixes.t.size if start is not None else 0, n_p, jk, jd, jv)
+    # the bank resamples at most once an epoch: a fix's, or a raw epoch's (tight coupling)
+    n_epochs = s.fixes.t.size + (s.ranges.t.size if s.ranges is not None else 0)
+    lines = line_records(n_epochs if start is not None else 0, n_p, jk, jd, jv)
     label = "3-D EKF" if n_p == 1 else f"3-D EKF bank (rbpf), {n_p} navigators"
     res = _kernel(s, rec, lines, label)
-    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau, cov_ne, sig_f, nis = res
+    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau, cov_ne, sig_f, nis, mp = res
     if counts[COUNT_NONFINITE] >= 0:
         k_bad = int(counts[COUNT_NONFINITE])
         raise FilterDegeneracyError(
@@ -364,6 +366,9 @@ def filter_ins(
     }
     info = {**s.info, "time_offset_s": float(tau[-1]) if s.time_offset_state else None}
     info["gnss_sigma_split"] = _sigma_split(s)
+    info["states"] = int(n)  # the error state's size (the clock's and the offset's included)
+    if s.ranges is not None and n_p > 1:
+        info["multipath"] = multipath_summary(s.t[idx], mp, s.ranges.satellites)
     offset = tau if s.time_offset_state else None
     sol = InsSolution(
         s.t[idx],
@@ -383,6 +388,8 @@ def filter_ins(
         nis=nis,
         lever_arm_frd_m=np.array(s.theta[TH_LEVER : TH_LEVER + 3]),
     )
+    if s.ranges is not None and n_p > 1:
+        sol.multipath, sol.satellites = mp, s.ranges.satellites
     if smooth and n_p == 1:
         m = int(rec[5][0])
         # the kernel advanced the start's covariance in place: it ends as the last P
@@ -390,6 +397,22 @@ def filter_ins(
     elif smooth:
         sol.smoothed = _smoothed_rbpf(sol, start, s.log_w, lines)
     return sol
+
+
+def multipath_summary(t: np.ndarray, mp: np.ndarray, satellites: list[str]) -> dict:
+    """Per satellite, what the bank's multipath indicators said over the run (``mp``: each
+    output's weighted share of navigators that hold it in multipath): the mean share, the
+    largest, and the seconds it was over a half."""
+    dt = np.diff(t, append=t[-1]) if t.size else t
+    out = {}
+    for j, name in enumerate(satellites):
+        col = mp[:, j]
+        out[name] = {
+            "mean": float(col.mean()) if col.size else 0.0,
+            "max": float(col.max()) if col.size else 0.0,
+            "seconds_over_half": float(dt[col > 0.5].sum()),
+        }
+    return out
 
 
 def _sigma_split(s: InsStart) -> dict:

@@ -252,6 +252,7 @@ def _read_log(cfg, imu, fixes, fixes_all, time_info, outages, ranges, t_first) -
         vel_lag,
     )  # fmt: skip
     log.ranges = ranges
+    log.t_first_fix = t_first
     return log
 
 

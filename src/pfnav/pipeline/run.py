@@ -19,7 +19,6 @@ from pfnav.filters.ins import describe_filter
 from pfnav.filters.particle import FilterDegeneracyError
 from pfnav.io.outdir import OutputDir, plan_output
 from pfnav.io.tables import InputError
-from pfnav.models.strapdown import StrapdownModel
 from pfnav.pipeline.consistency import consistency, gnss_sigma_factor
 from pfnav.pipeline.filtering import filter_along_track, filter_ins, sample_counts
 from pfnav.pipeline.read import check_inputs, planned_model, read_run
@@ -167,7 +166,7 @@ def _strapdown_summary(
         "filter": req.method or "ekf",
         "coupling": req.coupling,
         "filter_description": describe_filter(req.method or "ekf", ins.info["particles"]),
-        "states": StrapdownModel.from_config(cfg.strapdown).n_states,
+        "states": ins.info["states"],
         "imu_time_offset_s": {
             "configured": cfg.imu.time_offset_s,
             "estimated_residual": ins.info["time_offset_s"],
@@ -194,6 +193,7 @@ def _strapdown_summary(
         "gnss_degrade": None if req.degrade is None else req.degrade.summary(),
         "gnss_downweighted": ins.counts["gnss_downweighted"],
         "gnss_sigma_factor": gnss_sigma_factor(ins),
+        "multipath": ins.info.get("multipath"),
         "consistency": consistency(ins, ins.counts["gnss_downweighted"]),
     }
     if info.get("gnss_vertical_velocity", "measured") != "measured":
@@ -223,12 +223,14 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
         fed = degrade_fixes(fixes, req.degrade)
         cfg = degraded_config(cfg, req.degrade)
     tic = time.perf_counter()
-    start = start_ins(cfg, t, w, f, fed, method, req.outages, ranges=ranges)
+    # the windows' origin, on the run clock: the read stage's (a raw log's fixes inside a
+    # window at its start are gone by now)
+    t_first = float(fixes.t[0]) if log.t_first_fix is None else log.t_first_fix - log.t0
+    start = start_ins(cfg, t, w, f, fed, method, req.outages, ranges=ranges, t_first_fix=t_first)
     ins = filter_ins(start, smooth=req.smooth)
     runtime = time.perf_counter() - tic
     summary = _strapdown_summary(cfg, ins, info, req, runtime, float(t[-1] - t[0]))
     summary["samples"] = sample_counts(log.counts, start.keep, fixes.t, t)
-    t_first = float(fixes.t[0])
     err_h = None
     err_s = None
     truth = log.truth_fixes

@@ -149,6 +149,11 @@ def solution_strapdown(
     if sol.info["time_offset_s"] is not None:
         cols["imu_time_offset_s"] = sol.time_offset
     cols["ess"] = sol.ess
+    if sol.multipath is not None:
+        # each satellite's weight against multipath over time: the share of the bank's
+        # navigators (weighted) that hold it in multipath
+        for j, name in enumerate(sol.satellites):
+            cols[f"multipath_{name}"] = sol.multipath[:, j]
     if sol.sigma_factor is not None:
         # the learnt σ factors √λ̂ of each aiding kind, and the position's and velocity's NIS
         # per dof over the monitor's trailing window with the rows it is over (0: none)

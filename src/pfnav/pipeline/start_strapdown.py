@@ -209,16 +209,27 @@ def start_ins(
     seed: int | None = None,
     static: np.ndarray | None = None,
     ranges: RangeMeasurements | None = None,
+    t_first_fix: float | None = None,
 ) -> InsStart:
     """The start of the EKF (``method="ekf"``: one navigator) or the RBPF (``"rbpf"``) over a
     log: the settings the log implies, the start fix, the alignment and the priors.
     ``ranges`` (on the run clock): tightly coupled — the satellites' measurements are the
     filter's aiding, the fixes (their single-point solutions) only its start; the receiver
-    clock joins the state, and no Gauss–Markov error of the fixes is carried."""
-    keep = apply_outages(fixes.t, outages or [], float(t[-1]))
+    clock joins the state, and no Gauss–Markov error of the fixes is carried.
+    ``t_first_fix`` [s, run clock]: the outage windows' origin (default: the first fix)."""
+    keep = apply_outages(fixes.t, outages or [], float(t[-1]), t_first_fix)
     if ranges is not None:
+        # the IMU's clock against the receiver's is known from the fixes only to
+        # time_offset_sigma_s (the single-point velocities read it to ~10 ms): where a
+        # loose filter widens each fix by v·σ_τ (fix_sigmas), a tight one carries the offset
+        # as a state, which the satellites' ranges and rates read in every turn and speed
+        # change (taken as known, a 10 ms error left a 10 m/s drive 8 cm behind its σ of 3)
         cfg = cfg.model_copy(
-            update={"strapdown": cfg.strapdown.model_copy(update={"gnss_gm_sigma_m": 0.0})}
+            update={
+                "strapdown": cfg.strapdown.model_copy(
+                    update={"gnss_gm_sigma_m": 0.0, "estimate_time_offset": True}
+                )
+            }
         )
         gm_info = {"used": 0.0, "why": "tightly coupled: the fixes are not the aiding"}
     else:
@@ -239,13 +250,16 @@ def start_ins(
         # 7.3 m) and added no coverage on the simulated 1 m arm
         # (tests/test_lever_arm_default.py)
         gm_lever = math.hypot(c.gnss_gm_sigma_m, lever["sigma_m"]) if ranges is None else 0.0
-        why = "; ".join(x for x in (gm_info.get("why"), "with the lever arm's doubt") if x)
+        # (tightly coupled, the lever arm's doubt is not carried: a known limitation, #24)
+        doubt = "with the lever arm's doubt" if ranges is None else None
+        why = "; ".join(x for x in (gm_info.get("why"), doubt) if x)
         gm_info = {**gm_info, "used": gm_lever, "lever_arm_sigma_m": lever["sigma_m"], "why": why}
         c = c.model_copy(update={"gnss_gm_sigma_m": gm_lever})
     model = replace(StrapdownModel.from_config(c), gnss_vel_lag_s=fixes.vel_lag_s)
     clock_info = None
     if ranges is not None:
-        epochs_kept = apply_outages(ranges.t, outages or [], float(t[-1]), float(fixes.t[0]))
+        t_origin = float(fixes.t[0]) if t_first_fix is None else t_first_fix
+        epochs_kept = apply_outages(ranges.t, outages or [], float(t[-1]), t_origin)
         psd, clock_info = clock_noise(ranges, epochs_kept)
         model = replace(
             model,

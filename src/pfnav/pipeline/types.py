@@ -139,6 +139,9 @@ class Log:
     # a raw-measurement log's satellites (pfnav.gnss.ranges.RangeMeasurements, ``t`` on the
     # run clock): what a tightly coupled run takes
     ranges: object = None
+    # GPST [s] the outage windows count from: the first fix of all satellites (a raw log's
+    # fixes inside a window at the start are gone before the windows are counted again)
+    t_first_fix: float | None = None
 
 
 @dataclass
@@ -239,6 +242,10 @@ class InsSolution:
     # (3,): the antenna's lever arm the filter used (FRD, m): the point the fixes, and a truth
     # made of fixes, describe is the IMU's position plus C·l (the scores compare that point)
     lever_arm_frd_m: np.ndarray | None = None
+    # (K, S): a tightly coupled bank's share of navigators (weighted) holding each satellite
+    # of ``satellites`` in multipath (pfnav.filters.ins._raw_epoch); None: none carried
+    multipath: np.ndarray | None = None
+    satellites: list[str] | None = None
 
 
 @dataclass

@@ -92,7 +92,7 @@ class Drive3D:
 
     ``truth`` at the IMU times: ``t``, ``llh`` (rad, rad, m), ``vel_ned`` (m/s), ``rpy``
     (rad, vehicle FRD in NED), ``q_nb``, ``bias_acc`` (m/s²), ``bias_gyro`` (rad/s), and at the
-    GNSS times ``gnss_llh`` (antenna, error-free).
+    GNSS times ``gnss_llh`` and ``gnss_vel_ned`` (the antenna's, error-free).
     """
 
     imu_t: np.ndarray
@@ -437,7 +437,7 @@ def _gnss_fixes(
 ) -> tuple[np.ndarray, ...]:
     """GNSS fixes at the antenna, on the receiver's own clock (between IMU samples): times,
     noisy llh (rad, rad, m), noisy NED velocity, their reported sigmas (the true ones ×
-    ``sigma_factor``), the true antenna llh."""
+    ``sigma_factor``), the true antenna llh and NED velocity."""
     t_g = np.arange(0.0137, cfg.duration_s, 1.0 / cfg.gnss_rate_hz)
     j = np.searchsorted(tf, t_g)
     j = np.clip(j, 1, tf.size - 1)
@@ -479,7 +479,8 @@ def _gnss_fixes(
     vel_ant = at(vel) + np.einsum("kij,kj->ki", c_g, np.cross(w_g, lever))
     fix_vel = vel_ant + cfg.gnss_vel_sigma_mps * rng.standard_normal(vel_ant.shape)
     std = sigma_factor * np.hypot(cfg.gnss_white_sigma_m, cfg.gnss_gm_sigma_m) * vert
-    return t_g, fix_llh, fix_vel, std, np.stack([ant_lat, ant_lon, ant_h], axis=1)
+    ant_llh = np.stack([ant_lat, ant_lon, ant_h], axis=1)
+    return t_g, fix_llh, fix_vel, std, ant_llh, vel_ant
 
 
 def simulate_drive_3d(
@@ -552,7 +553,7 @@ def simulate_drive_3d(
 
     f_imu, w_imu, b_a, b_g = _imu_errors(cfg, t, f_true, w_true, rng)
 
-    t_g, fix_llh, fix_vel, std, ant_llh = _gnss_fixes(
+    t_g, fix_llh, fix_vel, std, ant_llh, ant_vel = _gnss_fixes(
         cfg, tf, rpy, lat, lon, h, vel, w_nb, rng, opts.gnss_sigma_factor
     )
     if opts.gnss_velocity == "speed-course":
@@ -573,6 +574,7 @@ def simulate_drive_3d(
         "bias_gyro": b_g,
         "speed": v[sl],
         "gnss_llh": ant_llh,
+        "gnss_vel_ned": ant_vel,
     }
     return Drive3D(
         t,
@@ -742,3 +744,39 @@ def with_clock_errors(d: Drive3D, imu_offset_s: float = 0.0, vel_lag_s: float = 
     late = np.column_stack([np.interp(d.gnss_t - vel_lag_s, tv, v[:, a]) for a in range(3)])
     now = np.column_stack([np.interp(d.gnss_t, tv, v[:, a]) for a in range(3)])
     return replace(d, imu_t=d.imu_t - imu_offset_s, gnss_vel_ned=d.gnss_vel_ned + late - now)
+
+
+def write_raw_3d(d: Drive3D, od, nav, multipath=(), seed: int = 0) -> dict:
+    """The raw measurements of a simulated drive's antenna (:mod:`pfnav.gnss.simulate`:
+    the satellites of ``nav``, a RINEX navigation file or a u-blox log's navigation
+    messages, with ``multipath`` injected) written as ``gnss.obs`` (RINEX 3) into the
+    planned output ``od``; the drive's clock must lie where the navigation data serve
+    (``config.start_gpst_s``: :func:`pfnav.gnss.simulate.nav_epoch`)."""
+    from pathlib import Path
+
+    import pymap3d
+
+    from pfnav.gnss.ephemeris import decode_ubx_navigation, read_rinex_nav
+    from pfnav.gnss.simulate import simulate_observations, write_rinex_obs
+    from pfnav.io.ubx import looks_like_ubx
+
+    eph = decode_ubx_navigation(nav) if looks_like_ubx(Path(nav)) else read_rinex_nav(nav)
+    llh = d.truth["gnss_llh"]
+    pos = np.stack(pymap3d.geodetic2ecef(llh[:, 0], llh[:, 1], llh[:, 2], deg=False), axis=1)
+    lat, lon = llh[:, 0], llh[:, 1]
+    v = d.truth["gnss_vel_ned"]
+    sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+    vel = np.stack(
+        [
+            -sl * co * v[:, 0] - so * v[:, 1] - cl * co * v[:, 2],
+            -sl * so * v[:, 0] + co * v[:, 1] - cl * so * v[:, 2],
+            cl * v[:, 0] - sl * v[:, 2],
+        ],
+        axis=1,
+    )
+    rng = np.random.default_rng([seed, 24])  # apart from the drive's own draws
+    obs = simulate_observations(
+        d.gnss_t + d.config.start_gpst_s, pos, vel, eph, rng, tuple(multipath)
+    )
+    od.write_with("gnss.obs", lambda p: write_rinex_obs(obs, p, pos[0]))
+    return {"raw_epochs": int(obs.t_epoch.size), "raw_rows": len(obs)}

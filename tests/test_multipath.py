@@ -1,0 +1,114 @@
+"""#24's multipath case on a simulated drive: raw measurements of the walk's satellites
+(``pfnav simulate --raw-nav``) with a bias injected on chosen satellites, the tightly
+coupled EKF (a Huber gate per satellite) against the bank of EKFs with a multipath indicator
+per satellite (:func:`pfnav.filters.ins._raw_epoch`), scored against the simulated truth."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+from conftest import require_data
+
+pytest.importorskip("cssrlib")
+
+BIASED = ("G10", "E26", "G23")
+WINDOW_S = (50.0, 70.0)  # from the first epoch
+
+
+@pytest.fixture(scope="module")
+def multipath_runs(tmp_path_factory):
+    """A 90 s city drive (consumer IMU, 10 Hz raw measurements) with a 10 m bias on three
+    satellites for 20 s, run tightly coupled by the EKF and by a bank of 20: for each, the
+    summary and the horizontal error at the antenna [m] over time (s from the first epoch)."""
+    import json
+
+    import pymap3d
+
+    from pfnav.io.fixes import read_fixes
+    from pfnav.nav.mechanization import dcm_from_q_array, q_from_euler_array
+
+    nav = require_data("walk0827/gnss_1730.ubx")
+    sim = tmp_path_factory.mktemp("mp")
+    mps = [a for s in BIASED for a in ("--multipath", f"{s}:{WINDOW_S[0]:g}:20:10")]
+    r = subprocess.run(
+        [sys.executable, "-m", "pfnav.cli", "simulate", "--out", str(sim), "--grade",
+         "consumer", "--trajectory", "city", "--duration", "90", "--seed", "1",
+         "--raw-nav", str(nav), *mps],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    lever = np.array(
+        tomllib.loads((sim / "config.toml").read_text())["strapdown"]["lever_arm_frd_m"]
+    )
+    truth = read_fixes(sim / "truth.pos", "auto")
+    ref = (truth.lat_deg[0], truth.lon_deg[0], truth.h_m[0])
+    te, tn, _ = pymap3d.geodetic2enu(truth.lat_deg, truth.lon_deg, truth.h_m, *ref)
+    out = {}
+    for name, extra in (
+        ("ekf", ["--filter", "ekf"]),
+        ("bank", ["--filter", "rbpf", "--particles", "20"]),
+    ):
+        run = sim / name
+        r = subprocess.run(
+            [sys.executable, "-m", "pfnav.cli", "run", "--config", str(sim / "config.toml"),
+             "--model", "strapdown", *extra, "--imu", str(sim / "imu.csv"), "--gnss",
+             str(sim / "gnss.obs"), "--gnss-format", "rinex-obs", "--nav", str(nav),
+             "--truth", str(sim / "truth.pos"), "--coupling", "tight", "--no-figures",
+             "--quiet", "--out", str(run)],
+            capture_output=True, text=True,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr[-2000:]
+        rows = list(csv.DictReader(open(run / "solution.csv")))
+
+        def col(k, rows=rows):
+            return np.array([float(x[k]) for x in rows])
+
+        rpy = np.radians(np.stack([col("roll"), col("pitch"), col("yaw")], axis=1))
+        l_ned = dcm_from_q_array(q_from_euler_array(rpy)) @ lever
+        t = col("t_gpst")
+        e, n, _ = pymap3d.geodetic2enu(col("lat"), col("lon"), col("h"), *ref)
+        err = np.hypot(
+            n + l_ned[:, 0] - np.interp(t, truth.t, tn), e + l_ned[:, 1] - np.interp(t, truth.t, te)
+        )
+        summary = json.loads((run / "summary.json").read_text())
+        out[name] = (summary, t - truth.t[0], err, rows[0].keys())
+    return out
+
+
+def _window_rms(t, err):
+    w = (t >= WINDOW_S[0]) & (t < WINDOW_S[1])
+    return float(np.sqrt(np.mean(err[w] ** 2)))
+
+
+def test_the_banks_indicators_find_the_satellites_in_multipath(multipath_runs):
+    """The bank holds exactly the three biased satellites in multipath, for the 20 s of the
+    bias (measured 20.1-20.2 s each, every other satellite 0 s), and its solution carries
+    each satellite's weight over time (``multipath_<sat>``: the navigators' share)."""
+    summary, _, _, columns = multipath_runs["bank"]
+    mp = summary["multipath"]
+    for sat, entry in mp.items():
+        if sat in BIASED:
+            assert 15.0 <= entry["seconds_over_half"] <= 25.0, (sat, entry)
+        else:
+            assert entry["seconds_over_half"] < 2.0, (sat, entry)
+    assert {f"multipath_{s}" for s in BIASED} <= set(columns)
+    assert multipath_runs["ekf"][0]["multipath"] is None  # the EKF carries none
+
+
+def test_the_bank_is_off_by_under_half_the_ekfs_while_the_bias_lasts(multipath_runs):
+    """#24's bar: while the bias lasts the bank's horizontal error is at most half the
+    EKF's (measured 0.17 against 0.61 m RMS; the EKF's Huber gate lets each satellite pull
+    by up to four of its σ, and the noise scale it learns from them weakens every satellite
+    for a while after: 0.85 against 0.11 m over the next 20 s). Where a 30 m bias is caught
+    by the EKF's gate as well, the bar cannot be met: ``benchmarks/multipath.py`` prints the
+    oracle (the same drive without the bias) beside both."""
+    _, t_e, err_e, _ = multipath_runs["ekf"]
+    _, t_b, err_b, _ = multipath_runs["bank"]
+    ekf, bank = _window_rms(t_e, err_e), _window_rms(t_b, err_b)
+    assert bank <= 0.5 * ekf, (bank, ekf)
+    assert bank < 0.3, bank
