@@ -86,9 +86,10 @@ def _window_rms(t, err):
 
 
 def test_the_banks_indicators_find_the_satellites_in_multipath(multipath_runs):
-    """The bank holds exactly the three biased satellites in multipath, for the 20 s of the
-    bias (measured 20.1-20.2 s each, every other satellite 0 s), and its solution carries
-    each satellite's weight over time (``multipath_<sat>``: the navigators' share)."""
+    """The bank believes exactly the three biased satellites in multipath, for the 20 s of
+    the bias (measured 20.3-20.8 s each; every other satellite at most 0.7 s, at the start),
+    and its solution carries each satellite's weight over time (``multipath_<sat>``: the
+    navigators' weighted belief)."""
     summary, _, _, columns = multipath_runs["bank"]
     mp = summary["multipath"]
     for sat, entry in mp.items():
@@ -102,9 +103,9 @@ def test_the_banks_indicators_find_the_satellites_in_multipath(multipath_runs):
 
 def test_the_bank_is_off_by_under_half_the_ekfs_while_the_bias_lasts(multipath_runs):
     """#24's bar: while the bias lasts the bank's horizontal error is at most half the
-    EKF's (measured 0.17 against 0.61 m RMS; the EKF's Huber gate lets each satellite pull
+    EKF's (measured 0.19 against 0.60 m RMS; the EKF's Huber gate lets each satellite pull
     by up to four of its σ, and the noise scale it learns from them weakens every satellite
-    for a while after: 0.85 against 0.11 m over the next 20 s). Where a 30 m bias is caught
+    for a while after: 0.87 against 0.11 m over the next 20 s). Where a 30 m bias is caught
     by the EKF's gate as well, the bar cannot be met: ``benchmarks/multipath.py`` prints the
     oracle (the same drive without the bias) beside both."""
     _, t_e, err_e, _ = multipath_runs["ekf"]

@@ -538,3 +538,65 @@ def test_the_reference_positions_error_hardly_moves_the_corrected_ranges(rawx, e
     assert len(a) == len(b) > 5000
     d = np.abs(a.pr_m - b.pr_m)
     assert d.max() < 0.05, np.percentile(d, [50, 99, 100])
+
+
+def test_the_tight_bank_runs_the_walk(walk_ubx, tmp_path, tight_on_raw):
+    """The bank (``--filter rbpf``, its default 100 navigators) tightly coupled on the walk:
+    within a few centimetres of the EKF (measured 0.39 m for seeds 1 and 2 against 0.39; a
+    bank of 20 spreads over 0.39-0.49 m), and its multipath beliefs hold none of the walk's
+    satellites in multipath for long — their slow multipath is in the pseudoranges' variance
+    already (the correlation scaling)."""
+    s = _walk_raw_run(walk_ubx, tmp_path / "bank", "--coupling", "tight", "--filter", "rbpf")
+    assert s["particles"] == 100 and s["coupling"] == "tight"
+    assert abs(s["rmse_position_at_fixes_m"] - tight_on_raw["rmse_position_at_fixes_m"]) < 0.05
+    assert all(v["seconds_over_half"] < 5.0 for v in s["multipath"].values()), s["multipath"]
+
+
+def test_bad_raw_inputs_are_one_line(walk_ubx, tmp_path):
+    """--coupling tight without raw measurements, --outage K on fixes, and a raw log with
+    too few satellites for any fix: each one line and a non-zero exit."""
+    import sys
+    from pathlib import Path
+
+    pos = require_data("walk0827/gnss_1730_sf.pos")
+    imu = require_data("walk0827/imu_1730.csv")
+    cfg = Path(__file__).resolve().parents[1] / "examples" / "walk0827.toml"
+    data = walk_ubx.read_bytes()
+    # the walk's log with each epoch's RAWX cut to its first three L1 measurements: three
+    # satellites an epoch, never enough for a fix (two systems: five unknowns)
+    cut = bytearray()
+    i = 0
+    while (j := data.find(b"\xb5\x62", i)) >= 0 and j + 6 <= len(data):
+        n = struct.unpack_from("<H", data, j + 4)[0]
+        frame = data[j : j + 8 + n]
+        if data[j + 2 : j + 4] == b"\x02\x15" and n >= 16:
+            num = frame[6 + 11]
+            blocks = [frame[6 + 16 + 32 * k : 6 + 16 + 32 * (k + 1)] for k in range(num)]
+            # GPS L1 C/A (gnssId 0, sigId 0) and Galileo E1 (2, 0 or 1): the first three
+            l1 = [b for b in blocks if (b[20], b[22]) in ((0, 0), (2, 0), (2, 1))][:3]
+            body = bytearray(frame[6 : 6 + 16]) + b"".join(l1)
+            body[11] = len(l1)
+            head = b"\xb5\x62\x02\x15" + struct.pack("<H", len(body))
+            ck_a = ck_b = 0
+            for b in head[2:] + bytes(body):
+                ck_a = (ck_a + b) & 0xFF
+                ck_b = (ck_b + ck_a) & 0xFF
+            frame = head + bytes(body) + bytes([ck_a, ck_b])
+        cut += frame
+        i = j + 8 + n
+    few = tmp_path / "three_satellites.ubx"
+    few.write_bytes(bytes(cut))
+    cases = [
+        (["--gnss", str(pos), "--coupling", "tight"], "coupling tight takes each satellite"),
+        (["--gnss", str(pos), "--outage", "25:15:3"], "keeping K satellites needs raw"),
+        (["--gnss", str(few), "--gnss-format", "ubx-raw"], "satellites enough"),
+    ]
+    for extra, msg in cases:
+        r = subprocess.run(
+            [sys.executable, "-m", "pfnav.cli", "run", "--config", str(cfg), "--imu", str(imu),
+             "--model", "strapdown", "--no-figures", "--quiet", "--out", str(tmp_path / "o"),
+             *extra],
+            capture_output=True, text=True,
+        )  # fmt: skip
+        assert r.returncode != 0 and msg in r.stderr, (extra, r.stderr[-500:])
+        assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) <= 3, r.stderr

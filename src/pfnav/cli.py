@@ -230,6 +230,10 @@ def simulate(
     if multipath and raw_nav is None:
         raise InputError("--multipath goes with --raw-nav (it biases raw measurements)")
     model = model or ("strapdown" if graded or raw_nav is not None else "along-track")
+    if raw_nav is not None and model != "strapdown":
+        raise InputError(
+            "--raw-nav simulates a 3-D drive's raw measurements: not with --model along-track"
+        )
     if model not in ("along-track", "strapdown"):
         raise InputError(f"--model {model!r}: along-track or strapdown")
     if graded and model != "strapdown":
@@ -299,14 +303,22 @@ def simulate(
             )
         od = plan_output(out, "simulate", files, (config, raw_nav), SIMULATE_FAMILY)
         drive = simulate_drive_3d(sim3d, seed, opts)
-        n = write_drive_3d(drive, od, what=what)
         raw_note = ""
+        raw = None
         if raw_nav is not None:
-            from pfnav.sim.drive3d import write_raw_3d
+            # simulated before anything is written: a multipath not in view is one line
+            # and leaves the folder as it was
+            from pfnav.sim.drive3d import raw_for_drive
 
-            r = write_raw_3d(drive, od, raw_nav, mps, seed)
+            raw = raw_for_drive(drive, raw_nav, mps, seed)
+        n = write_drive_3d(drive, od, what=what)
+        if raw is not None:
+            from pfnav.gnss.simulate import write_rinex_obs
+
+            obs, pos0 = raw
+            od.write_with("gnss.obs", lambda p: write_rinex_obs(obs, p, pos0))
             raw_note = (
-                f", gnss.obs ({r['raw_epochs']} epochs, {r['raw_rows']} measurements: "
+                f", gnss.obs ({obs.t_epoch.size} epochs, {len(obs)} measurements: "
                 f"--gnss {out}/gnss.obs --gnss-format rinex-obs --nav {raw_nav})"
             )
         od.remove_stale()

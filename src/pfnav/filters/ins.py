@@ -344,7 +344,9 @@ def ins_bank_run(
     # each navigator's multipath indicator per satellite (the bank's: _raw_epoch), and
     # its weighted mean at each output
     n_slot = int(raw[10].max()) + 1 if raw[10].size > 0 else 0
-    mp = np.zeros((q.shape[0], n_slot), np.bool_)
+    mp = np.zeros((q.shape[0], n_slot))
+    mp_t = np.full((q.shape[0], n_slot), -1e308)  # when each was last judged [s]
+    seen_t = np.full(n_slot, -1e308)  # when each satellite was last measured [s]
     dt_raw = float(np.median(np.diff(raw_t))) if raw_t.size > 1 else 1.0
     jn = 0
     # each navigator's velocity increments of its last samples, for the fixes' velocities,
@@ -586,7 +588,7 @@ def ins_bank_run(
                     ll, taken, down = _raw_epoch(
                         raw, jr, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i],
                         p[i], x, wc, lag, dv_back, acc_back, n, theta, adapt[i], t[k],
-                        nis_acc, w_nav, n_p, rec_du, rec_n, record, mp[i], dt_raw, rng,
+                        nis_acc, w_nav, n_p, rec_du, rec_n, record, mp[i], mp_t[i], dt_raw,
                     )  # fmt: skip
                     logw[i] += ll
                     n_taken = max(n_taken, taken)
@@ -594,6 +596,9 @@ def ins_bank_run(
                 if n_taken > 0:
                     had_fix = True
                     counts[0] += 1
+                for row in range(raw[1][jr], raw[1][jr + 1]):
+                    if raw[9][row]:
+                        seen_t[raw[10][row]] = t[k]
                 jr += 1
             # --- particles: normalise, resample and roughen the heading
             if n_p > 1 and had_fix:
@@ -613,6 +618,7 @@ def ins_bank_run(
                     aux[:] = aux[anc].copy()
                     adapt[:] = adapt[anc].copy()  # the noise scales are the navigator's state
                     mp[:] = mp[anc].copy()  # and so are its satellites' multipath indicators
+                    mp_t[:] = mp_t[anc].copy()
                     p[:] = p[anc].copy()
                     rejected[:] = rejected[anc].copy()
                     # and what each navigator has summed of its own corrected IMU since the
@@ -688,9 +694,9 @@ def ins_bank_run(
             for sl in range(n_slot):
                 acc_m = 0.0
                 for i in range(n_p):
-                    if mp[i, sl]:
-                        acc_m += wbuf[i]
-                o_mp[o, sl] = acc_m
+                    acc_m += wbuf[i] * mp[i, sl]
+                # a satellite not measured for two epochs has no judgement now (NaN)
+                o_mp[o, sl] = acc_m if t[k] - seen_t[sl] <= 2.0 * dt_raw + 1e-9 else np.nan
             for kd in range(N_KINDS):
                 acc_s = 0.0
                 for i in range(n_p):
@@ -748,8 +754,8 @@ def _raw_epoch(
     rec_n: np.ndarray,
     record: bool,
     mp: np.ndarray,
+    mp_t: np.ndarray,
     dt_epoch: float,
-    rng: np.random.Generator,
 ) -> tuple[float, int, int]:
     """One navigator's update with the satellites of raw epoch ``jr`` (``lag`` seconds
     before its state): each satellite's pseudorange and range rate in turn
@@ -759,16 +765,19 @@ def _raw_epoch(
 
     The EKF (one navigator) takes each satellite under its own gate (``TH_RAW_GATE`` on the
     range's NIS; beyond it the satellite's R is inflated until it meets it, never dropped:
-    Huber). A bank (``n_p`` > 1) instead carries a multipath indicator per satellite
-    (``mp``, this navigator's, by satellite slot): a two-state Markov chain — entered at
-    ``TH_MP_RATE`` per second, left after ``TH_MP_DURATION`` seconds on average — under
-    which a satellite's noise is ``TH_MP_SIGMA_FACTOR`` times its σ. Each navigator draws
-    the indicator from its posterior given the innovation (the optimal proposal), updates
-    with the R it drew, and is weighted by the innovation's likelihood under the mixture of
-    both (the indicator marginalised): a mixture Kalman filter over the indicators (Chen
-    and Liu 2000), so a satellite in multipath loses weight in the navigators that see it
-    as such, instead of pulling them. Returns the log-likelihood, the satellites taken and
-    those down-weighted (the EKF's inflated, the bank's drawn as in multipath)."""
+    Huber). A bank (``n_p`` > 1) instead carries, in each navigator, a belief that each
+    satellite is in multipath (``mp``, by satellite slot; ``mp_t`` when each was last
+    judged): a two-state Markov chain — entered at ``TH_MP_RATE`` per second, left after
+    ``TH_MP_DURATION`` seconds on average, predicted over the time since it was last
+    judged — under which the satellite's noise is ``TH_MP_SIGMA_FACTOR`` times its σ. The
+    innovation's likelihood under each state gives the posterior belief; the navigator is
+    weighted by the likelihood under their mixture and updated with both hypotheses, the
+    mixture of the two Gaussians collapsed to its moments (GPB1). So a satellite in
+    multipath loses weight instead of pulling the solution. (Drawing the state per
+    navigator instead — a mixture Kalman filter — left clean satellites held in multipath
+    for a second at a time on the walk: 0.42–0.73 m over three seeds against the EKF's
+    0.39.) Returns the log-likelihood, the satellites taken and those down-weighted (the
+    EKF's inflated, the bank's believed in multipath by navigator 0 over a half)."""
     _, raw_lo, rs, vs, pr, rate, pr_var, rate_var, system, use, slot = raw
     lo, hi = raw_lo[jr], raw_lo[jr + 1]
     m = hi - lo
@@ -819,8 +828,11 @@ def _raw_epoch(
                 down += 1
         else:
             sl = slot[row]
-            # the noise as the filter now takes it (its learnt scales), clean and in
-            # multipath; the rate row only where there is one
+            # the noise as the filter now takes it (its learnt scales, forgotten to now as
+            # the clean update will), clean and in multipath; the rate row only where there
+            # is one
+            adapt_forget(ad, KIND_PR, t_now, theta)
+            adapt_forget(ad, KIND_DOPPLER, t_now, theta)
             lam_p = adapt_scale(ad, KIND_PR, theta)
             lam_d = adapt_scale(ad, KIND_DOPPLER, theta)
             r_c = np.array([r2[0] * lam_p, r2[1] * lam_d])
@@ -828,25 +840,49 @@ def _raw_epoch(
             rr = rows2 if math.isfinite(dzr[1]) else rows1
             ll_c = _nis(p, hr, dzr, r_c, rr)[1]
             ll_m = _nis(p, hr, dzr, r_c * f2, rr)[1]
-            stay = math.exp(-dt_epoch / theta[TH_MP_DURATION])
-            enter = 1.0 - math.exp(-theta[TH_MP_RATE] * dt_epoch)
-            prior = stay if mp[sl] else enter
+            # the two-state chain over the time since this satellite was last judged (an
+            # outage, a satellite out of view): entered at rate a, left at rate b, it
+            # relaxes towards a/(a+b) as e^(−(a+b)Δt)
+            a_r = theta[TH_MP_RATE]
+            b_r = 1.0 / theta[TH_MP_DURATION]
+            gap = t_now - mp_t[sl] if mp_t[sl] > -1e300 else 1e9
+            decay = math.exp(-(a_r + b_r) * max(gap, dt_epoch))
+            pi_mp = a_r / (a_r + b_r)
+            # the chain's prediction of this navigator's belief that the satellite is in
+            # multipath, P(mp) = p·P(mp|mp) + (1 − p)·P(mp|clean)
+            stay = pi_mp + (1.0 - pi_mp) * decay
+            enter = pi_mp * (1.0 - decay)
+            prior = mp[sl] * stay + (1.0 - mp[sl]) * enter
+            mp_t[sl] = t_now
             a_m = math.log(max(prior, 1e-300)) + ll_m
             a_c = math.log(max(1.0 - prior, 1e-300)) + ll_c
             top = max(a_m, a_c)
             lse = top + math.log(math.exp(a_m - top) + math.exp(a_c - top))
-            in_mp = rng.random() < math.exp(a_m - lse)
-            mp[sl] = in_mp
+            w_m = math.exp(a_m - lse)  # the posterior P(multipath | the innovation)
+            mp[sl] = w_m
             ll += lse
-            if in_mp:
-                # taken at the multipath σ, its fixed R (no scale learnt from it)
-                vb_update(
-                    p, x, hr, dzr, r_c, f2, rows2, NO_KINDS, ad, t_now, theta, nis_acc,
-                    0.0,
-                )  # fmt: skip
+            # both hypotheses' updates, their Gaussian mixture collapsed to its mean and
+            # covariance (GPB1, Bar-Shalom et al. 2001 §11.6); the clean one learns the
+            # noise scale only where it is the likelier
+            p_m = p.copy()
+            x_m = x.copy()
+            vb_update(p_m, x_m, hr, dzr, r_c, f2, rows2, NO_KINDS, ad, t_now, theta, nis_acc, 0.0)
+            clean_kinds = kinds if w_m < 0.5 else NO_KINDS
+            r_cl = r2 if w_m < 0.5 else r_c
+            vb_update(
+                p, x, hr, dzr, r_cl, 1.0, rows2, clean_kinds, ad, t_now, theta, nis_acc,
+                w_nav * (1.0 - w_m),
+            )  # fmt: skip
+            w_c = 1.0 - w_m
+            for a1 in range(n):
+                d1 = x[a1] - x_m[a1]
+                for a2 in range(n):
+                    d2 = x[a2] - x_m[a2]
+                    p[a1, a2] = w_c * p[a1, a2] + w_m * p_m[a1, a2] + w_c * w_m * d1 * d2
+            for a1 in range(n):
+                x[a1] = w_c * x[a1] + w_m * x_m[a1]
+            if w_m > 0.5:
                 down += 1
-            else:
-                vb_update(p, x, hr, dzr, r2, 1.0, rows2, kinds, ad, t_now, theta, nis_acc, w_nav)
         taken += 1
         if record and rec_n[0] > 0:
             rec_du[rec_n[0] - 1] += x

@@ -190,17 +190,22 @@ def simulate_observations(
 
 def write_rinex_obs(obs: RawObservations, path: str | Path, approx_ecef=None) -> None:
     """The observations as a RINEX 3.04 observation file (C, D, S of each system's one L1
-    signal), epochs at their time tags (GPST)."""
-    from datetime import datetime, timedelta
+    signal), epochs at their time tags (GPST), with the header records 3.04 requires."""
+    from datetime import UTC, datetime, timedelta
 
     gps0 = datetime(1980, 1, 6)
     systems = sorted(set(obs.system.tolist()))
     codes = {s: sorted(set(obs.signal[obs.system == s].tolist())) for s in systems}
     lines = [f"{'3.04':>9}{'':11}{'OBSERVATION DATA':20}{'M: Mixed':20}RINEX VERSION / TYPE"]
-    lines.append(f"{'pfnav simulate':20}{'':20}{'':20}PGM / RUN BY / DATE")
+    stamp = datetime.now(UTC).strftime("%Y%m%d %H%M%S UTC")
+    lines.append(f"{'pfnav simulate':20}{'pfnav':20}{stamp:20}PGM / RUN BY / DATE")
     lines.append(f"{'SIMULATED':60}MARKER NAME")
+    lines.append(f"{'pfnav':20}{'simulated':40}OBSERVER / AGENCY")
+    lines.append(f"{'0':20}{'pfnav simulate':20}{'':20}REC # / TYPE / VERS")
+    lines.append(f"{'0':20}{'simulated':20}{'':20}ANT # / TYPE")
     x = np.zeros(3) if approx_ecef is None else np.asarray(approx_ecef, float)
     lines.append(f"{x[0]:14.4f}{x[1]:14.4f}{x[2]:14.4f}{'':18}APPROX POSITION XYZ")
+    lines.append(f"{0.0:14.4f}{0.0:14.4f}{0.0:14.4f}{'':18}ANTENNA: DELTA H/E/N")
     types: dict[str, list[str]] = {}
     for s in systems:
         t = [f"{k}{c}" for c in codes[s] for k in "CDS"]
@@ -214,6 +219,12 @@ def write_rinex_obs(obs: RawObservations, path: str | Path, approx_ecef=None) ->
 
     y, mo, dd, hh, mi, ss = cal(obs.t_epoch[0])
     lines.append(f"{y:6d}{mo:6d}{dd:6d}{hh:6d}{mi:6d}{ss:13.7f}     GPS{'':9}TIME OF FIRST OBS")
+    for s_ in systems:
+        for c in codes[s_]:
+            lines.append(f"{s_} L{c:3}{'':54}SYS / PHASE SHIFT")
+    lines.append(f"{'  0':60}GLONASS SLOT / FRQ #")
+    glo = " C1C    0.000 C1P    0.000 C2C    0.000 C2P    0.000"
+    lines.append(f"{glo:60}GLONASS COD/PHS/BIS")
     lines.append(f"{'':60}END OF HEADER")
     order = np.lexsort((obs.prn, obs.system, obs.epoch))
     ep = obs.epoch[order]

@@ -402,15 +402,18 @@ def filter_ins(
 def multipath_summary(t: np.ndarray, mp: np.ndarray, satellites: list[str]) -> dict:
     """Per satellite, what the bank's multipath indicators said over the run (``mp``: each
     output's weighted share of navigators that hold it in multipath): the mean share, the
-    largest, and the seconds it was over a half."""
+    largest, and the seconds it was over a half, over the outputs at which it was measured
+    (NaN elsewhere), and those seconds."""
     dt = np.diff(t, append=t[-1]) if t.size else t
     out = {}
     for j, name in enumerate(satellites):
         col = mp[:, j]
+        seen = np.isfinite(col)
         out[name] = {
-            "mean": float(col.mean()) if col.size else 0.0,
-            "max": float(col.max()) if col.size else 0.0,
-            "seconds_over_half": float(dt[col > 0.5].sum()),
+            "mean": float(col[seen].mean()) if seen.any() else None,
+            "max": float(col[seen].max()) if seen.any() else None,
+            "seconds_over_half": float(dt[seen & (np.nan_to_num(col) > 0.5)].sum()),
+            "seconds_measured": float(dt[seen].sum()),
         }
     return out
 

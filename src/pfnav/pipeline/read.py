@@ -202,7 +202,6 @@ def read_inputs(
                 cfg, imu_all, as_fixes(sol, rg.path), span, imu_path, gnss_path
             )
         ranges = range_measurements(rg.obs, rg.eph, sol, rg.states, rows_kept=kept)
-        ranges.t = ranges.t_gpst - float(imu.t[0])
     return _read_log(cfg, imu, fixes, fixes_all, time_info, outages, ranges, t_first)
 
 
@@ -251,6 +250,9 @@ def _read_log(cfg, imu, fixes, fixes_all, time_info, outages, ranges, t_first) -
         float(imu.t[0]),  # the run's origin: the first IMU sample on the aligned clock
         vel_lag,
     )  # fmt: skip
+    if ranges is not None:
+        # on the run clock, as the fixes: from the first IMU sample once its clock is aligned
+        ranges.t = ranges.t_gpst - log.t0
     log.ranges = ranges
     log.t_first_fix = t_first
     return log

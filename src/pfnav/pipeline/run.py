@@ -218,6 +218,13 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
             )
         if req.degrade is not None:
             raise InputError("--gnss-degrade degrades fixes; --coupling tight takes none")
+        if req.smooth and method == "rbpf":
+            # its smoother replays each line as one navigator, which takes the EKF's gate
+            # where the bank drew multipath indicators (not recorded): refused, not wrong
+            raise InputError(
+                "--smooth with a tightly coupled bank (--filter rbpf) is not implemented yet: "
+                "smooth the tight EKF (--filter ekf)"
+            )
         ranges = log.ranges
     if req.degrade is not None:
         fed = degrade_fixes(fixes, req.degrade)

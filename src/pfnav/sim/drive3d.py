@@ -746,18 +746,18 @@ def with_clock_errors(d: Drive3D, imu_offset_s: float = 0.0, vel_lag_s: float = 
     return replace(d, imu_t=d.imu_t - imu_offset_s, gnss_vel_ned=d.gnss_vel_ned + late - now)
 
 
-def write_raw_3d(d: Drive3D, od, nav, multipath=(), seed: int = 0) -> dict:
+def raw_for_drive(d: Drive3D, nav, multipath=(), seed: int = 0) -> tuple:
     """The raw measurements of a simulated drive's antenna (:mod:`pfnav.gnss.simulate`:
     the satellites of ``nav``, a RINEX navigation file or a u-blox log's navigation
-    messages, with ``multipath`` injected) written as ``gnss.obs`` (RINEX 3) into the
-    planned output ``od``; the drive's clock must lie where the navigation data serve
-    (``config.start_gpst_s``: :func:`pfnav.gnss.simulate.nav_epoch`)."""
+    messages, with ``multipath`` injected), and the antenna's first ECEF position; the
+    drive's clock must lie where the navigation data serve (``config.start_gpst_s``:
+    :func:`pfnav.gnss.simulate.nav_epoch`)."""
     from pathlib import Path
 
     import pymap3d
 
     from pfnav.gnss.ephemeris import decode_ubx_navigation, read_rinex_nav
-    from pfnav.gnss.simulate import simulate_observations, write_rinex_obs
+    from pfnav.gnss.simulate import simulate_observations
     from pfnav.io.ubx import looks_like_ubx
 
     eph = decode_ubx_navigation(nav) if looks_like_ubx(Path(nav)) else read_rinex_nav(nav)
@@ -778,5 +778,4 @@ def write_raw_3d(d: Drive3D, od, nav, multipath=(), seed: int = 0) -> dict:
     obs = simulate_observations(
         d.gnss_t + d.config.start_gpst_s, pos, vel, eph, rng, tuple(multipath)
     )
-    od.write_with("gnss.obs", lambda p: write_rinex_obs(obs, p, pos[0]))
-    return {"raw_epochs": int(obs.t_epoch.size), "raw_rows": len(obs)}
+    return obs, pos[0]
