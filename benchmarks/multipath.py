@@ -26,11 +26,9 @@ import subprocess
 import sys
 import tempfile
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
-import pymap3d
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = {
@@ -47,29 +45,12 @@ def sh(cmd: list[str]) -> None:
         raise SystemExit(r.stderr.strip().splitlines()[-1])
 
 
-def antenna_error(run: Path, sim: Path) -> tuple[np.ndarray, np.ndarray]:
-    from pfnav.io.fixes import read_fixes
-    from pfnav.nav.mechanization import dcm_from_q_array, q_from_euler_array
-
-    lever = np.array(
-        tomllib.loads((sim / "config.toml").read_text())["strapdown"]["lever_arm_frd_m"]
-    )
-    truth = read_fixes(sim / "truth.pos", "auto")
-    ref = (truth.lat_deg[0], truth.lon_deg[0], truth.h_m[0])
-    te, tn, _ = pymap3d.geodetic2enu(truth.lat_deg, truth.lon_deg, truth.h_m, *ref)
+def antenna_error(run: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The run's own score over time: its horizontal error at the antenna against the
+    truth [m], on the run clock [s] (the first epoch 14 ms after the first IMU sample)."""
     rows = list(csv.DictReader(open(run / "solution.csv")))
-
-    def col(k):
-        return np.array([float(x[k]) for x in rows])
-
-    rpy = np.radians(np.stack([col("roll"), col("pitch"), col("yaw")], axis=1))
-    l_ned = dcm_from_q_array(q_from_euler_array(rpy)) @ lever
-    t = col("t_gpst")
-    e, n, _ = pymap3d.geodetic2enu(col("lat"), col("lon"), col("h"), *ref)
-    err = np.hypot(
-        n + l_ned[:, 0] - np.interp(t, truth.t, tn), e + l_ned[:, 1] - np.interp(t, truth.t, te)
-    )
-    return t - truth.t[0], err
+    t = np.array([float(x["t"]) for x in rows])
+    return t, np.array([float(x["error_position_m"]) for x in rows])
 
 
 def main() -> None:
@@ -110,7 +91,7 @@ def main() -> None:
                      str(sim / "truth.pos"), "--coupling", "tight", "--no-figures", "--quiet",
                      "--out", str(run)])  # fmt: skip
             summary = json.loads((run / "summary.json").read_text())
-            results[case, name] = (*antenna_error(run, sim), summary)
+            results[case, name] = (*antenna_error(run), summary)
     print(
         f"\n{'case':14} {'window':>9} {'EKF':>6} {'bank':>6} {'oracle':>7} {'bank/EKF':>9}  found"
     )

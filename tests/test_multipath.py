@@ -8,7 +8,6 @@ from __future__ import annotations
 import csv
 import subprocess
 import sys
-import tomllib
 
 import numpy as np
 import pytest
@@ -27,11 +26,6 @@ def multipath_runs(tmp_path_factory):
     summary and the horizontal error at the antenna [m] over time (s from the first epoch)."""
     import json
 
-    import pymap3d
-
-    from pfnav.io.fixes import read_fixes
-    from pfnav.nav.mechanization import dcm_from_q_array, q_from_euler_array
-
     nav = require_data("walk0827/gnss_1730.ubx")
     sim = tmp_path_factory.mktemp("mp")
     mps = [a for s in BIASED for a in ("--multipath", f"{s}:{WINDOW_S[0]:g}:20:10")]
@@ -42,12 +36,6 @@ def multipath_runs(tmp_path_factory):
         capture_output=True, text=True,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-2000:]
-    lever = np.array(
-        tomllib.loads((sim / "config.toml").read_text())["strapdown"]["lever_arm_frd_m"]
-    )
-    truth = read_fixes(sim / "truth.pos", "auto")
-    ref = (truth.lat_deg[0], truth.lon_deg[0], truth.h_m[0])
-    te, tn, _ = pymap3d.geodetic2enu(truth.lat_deg, truth.lon_deg, truth.h_m, *ref)
     out = {}
     for name, extra in (
         ("ekf", ["--filter", "ekf"]),
@@ -64,19 +52,12 @@ def multipath_runs(tmp_path_factory):
         )  # fmt: skip
         assert r.returncode == 0, r.stderr[-2000:]
         rows = list(csv.DictReader(open(run / "solution.csv")))
-
-        def col(k, rows=rows):
-            return np.array([float(x[k]) for x in rows])
-
-        rpy = np.radians(np.stack([col("roll"), col("pitch"), col("yaw")], axis=1))
-        l_ned = dcm_from_q_array(q_from_euler_array(rpy)) @ lever
-        t = col("t_gpst")
-        e, n, _ = pymap3d.geodetic2enu(col("lat"), col("lon"), col("h"), *ref)
-        err = np.hypot(
-            n + l_ned[:, 0] - np.interp(t, truth.t, tn), e + l_ned[:, 1] - np.interp(t, truth.t, te)
-        )
+        # the run's own score: the horizontal error at the antenna against the truth, on
+        # the run clock (the first epoch 14 ms after the first IMU sample)
+        t = np.array([float(x["t"]) for x in rows])
+        err = np.array([float(x["error_position_m"]) for x in rows])
         summary = json.loads((run / "summary.json").read_text())
-        out[name] = (summary, t - truth.t[0], err, rows[0].keys())
+        out[name] = (summary, t, err, rows[0].keys())
     return out
 
 

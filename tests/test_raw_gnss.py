@@ -469,8 +469,8 @@ def test_the_tight_couplings_region_covers(tight_on_raw):
 def test_three_satellites_halve_a_windows_drift(walk_ubx, tmp_path):
     """#24's partial outages (``--outage START:LENGTH:K``): the walk's two 15 s windows with
     only the three highest satellites kept end at most half as far off as with none, the
-    tight filter coasting on their pseudoranges and Dopplers (measured 1.01/0.71 m against
-    2.93/1.82 m; K = 2: 1.10/1.15 m; ``benchmarks/partial_outages.py``). The loose filter,
+    tight filter coasting on their pseudoranges and Dopplers (measured 1.04/0.66 m against
+    2.58/1.87 m; K = 2: 1.16/1.12 m; ``benchmarks/partial_outages.py``). The loose filter,
     which has no fix from fewer than five satellites (two systems' clocks), coasts as in a
     full outage."""
     drift = {}
