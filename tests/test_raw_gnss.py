@@ -430,7 +430,7 @@ def test_a_partial_outage_names_its_satellites():
 def test_the_tight_coupling_runs_the_walk_on_its_satellites(tight_on_raw):
     """``--coupling tight`` on the walk: every epoch's satellites are updates (the fixes
     only start the filter), the receiver clock is a state (GPS's bias, Galileo's offset,
-    the drift read from the log), the pseudoranges' variance is scaled for their 3.8 s
+    the drift read from the log), the pseudoranges' variance is scaled for their 2.9 s
     correlation, and the Dopplers' NIS is about what their σ says."""
     s = tight_on_raw
     assert s["coupling"] == "tight"
@@ -459,7 +459,7 @@ def test_the_tight_couplings_region_covers(tight_on_raw):
     """Its 95 % region covers 0.85: the position's σ settles at 0.2 m per axis while the
     error wanders 0.3-0.5 m over tens of seconds (the standing end: 0.53 m east, σ 0.15) —
     the part of the satellites' errors common to all of them (the ionosphere Klobuchar
-    leaves, the troposphere's wet part), which their residuals cannot show and the 3.8 s
+    leaves, the troposphere's wet part), which their residuals cannot show and the 2.9 s
     correlation scaling does not cover. Carrying the fixes' slow error as in the loose
     filter (0.56 m, 30 s) over-covers instead (1.000, and 0.45 m)."""
     cov = tight_on_raw["coverage_95_position"]

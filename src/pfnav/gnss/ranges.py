@@ -20,11 +20,11 @@ Per row (one satellite, one epoch; GPS L1 C/A and Galileo E1, as
 **Approximation named**: a pseudorange's error after the models (multipath above all) is
 correlated over seconds — walk0827's single-point residuals have a correlation time of
 2.9 s (the median over its satellites; 0.5–5.7 s), its Dopplers' 0.3 s (white at 4 Hz) —
-but the filter takes each epoch as new. Taken
-as white at their own variance, 4 Hz of them claimed a position known five times better
-than it was (coverage 0.18). The variance is therefore scaled by 2τ/Δt (at least 1), τ the
-residuals' correlation time read from the log (:func:`correlation_time`, the
-autocorrelation's integral to its first zero crossing) and Δt the epochs' interval: a
+but the filter takes each epoch as new. Taken as white at their own variance, a filter
+averaging 4 Hz of them would claim its position known √(2τ/Δt) ≈ 5 times better than it is.
+The variance is therefore scaled by 2τ/Δt (at least 1), τ the residuals' correlation time
+read from the log (:func:`correlation_time`: each satellite's autocorrelation integrated to
+its first zero crossing, the median over satellites) and Δt the epochs' interval: a
 first-order Gauss–Markov error's power at low frequency, what a filter averaging many
 epochs sees of it (Petovello, O'Keefe, Lachapelle and Cannon 2009, "Consideration of
 time-correlated errors in a Kalman filter applicable to GNSS", J. Geodesy 83). The Dopplers
