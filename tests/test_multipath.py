@@ -57,7 +57,12 @@ def multipath_runs(tmp_path_factory):
         t = np.array([float(x["t"]) for x in rows])
         err = np.array([float(x["error_position_m"]) for x in rows])
         summary = json.loads((run / "summary.json").read_text())
-        out[name] = (summary, t, err, rows[0].keys())
+        weights = {
+            k[len("weight_") :]: np.array([float(x[k]) if x[k] else np.nan for x in rows])
+            for k in rows[0]
+            if k.startswith("weight_")
+        }
+        out[name] = (summary, t, err, rows[0].keys(), weights)
     return out
 
 
@@ -71,7 +76,7 @@ def test_the_banks_indicators_find_the_satellites_in_multipath(multipath_runs):
     the bias (measured 20.3-20.8 s each; every other satellite at most 0.7 s, at the start),
     and its solution carries each satellite's weight over time (``multipath_<sat>``: the
     navigators' weighted belief)."""
-    summary, _, _, columns = multipath_runs["bank"]
+    summary, _, _, columns, _ = multipath_runs["bank"]
     mp = summary["multipath"]
     for sat, entry in mp.items():
         if sat in BIASED:
@@ -79,7 +84,7 @@ def test_the_banks_indicators_find_the_satellites_in_multipath(multipath_runs):
         else:
             assert entry["seconds_over_half"] < 2.0, (sat, entry)
     assert {f"multipath_{s}" for s in BIASED} <= set(columns)
-    assert multipath_runs["ekf"][0]["multipath"] is None  # the EKF carries none
+    assert multipath_runs["ekf"][0]["multipath"] is None  # the EKF carries no belief
 
 
 def test_the_bank_is_off_by_under_half_the_ekfs_while_the_bias_lasts(multipath_runs):
@@ -89,8 +94,34 @@ def test_the_bank_is_off_by_under_half_the_ekfs_while_the_bias_lasts(multipath_r
     for a while after: 0.87 against 0.11 m over the next 20 s). Where a 30 m bias is caught
     by the EKF's gate as well, the bar cannot be met: ``benchmarks/multipath.py`` prints the
     oracle (the same drive without the bias) beside both."""
-    _, t_e, err_e, _ = multipath_runs["ekf"]
-    _, t_b, err_b, _ = multipath_runs["bank"]
+    _, t_e, err_e, _, _ = multipath_runs["ekf"]
+    _, t_b, err_b, _, _ = multipath_runs["bank"]
     ekf, bank = _window_rms(t_e, err_e), _window_rms(t_b, err_b)
     assert bank <= 0.5 * ekf, (bank, ekf)
     assert bank < 0.3, bank
+
+
+def test_each_filter_says_what_weight_each_satellite_took(multipath_runs):
+    """Both filters write each satellite's pseudorange weight over time (``weight_<sat>``, a
+    share of its full weight; summary ``range_weights``): while the bias lasts the bank
+    takes the biased satellites at 1/f² = 0.01 (its multipath hypothesis), the EKF at
+    the 0.11-0.14 its Huber gate leaves a 10 m bias; every clean satellite keeps its full
+    weight in both (measured 1.000 in the window)."""
+    for name, most in (("bank", 0.05), ("ekf", 0.3)):
+        summary, t, _, _, weights = multipath_runs[name]
+        assert set(summary["range_weights"]) == set(weights)
+        inside = (t >= WINDOW_S[0] + 1.0) & (t < WINDOW_S[1])
+        for sat, w in weights.items():
+            mean = float(np.nanmean(w[inside]))
+            if sat in BIASED:
+                assert mean < most, (name, sat, mean)
+            else:
+                assert mean > 0.95, (name, sat, mean)
+
+    def window_mean(name, sat):
+        _, t, _, _, weights = multipath_runs[name]
+        inside = (t >= WINDOW_S[0] + 1.0) & (t < WINDOW_S[1])
+        return float(np.nanmean(weights[sat][inside]))
+
+    for sat in BIASED:
+        assert window_mean("bank", sat) < window_mean("ekf", sat), sat

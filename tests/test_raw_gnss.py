@@ -600,3 +600,78 @@ def test_bad_raw_inputs_are_one_line(walk_ubx, tmp_path):
         )  # fmt: skip
         assert r.returncode != 0 and msg in r.stderr, (extra, r.stderr[-500:])
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) <= 3, r.stderr
+
+
+def _stepped(raw, at_epoch: int, steps_ms: int):
+    """The walk's raw log with its receiver clock stepped by ``steps_ms`` milliseconds from
+    epoch ``at_epoch`` on: every pseudorange of those epochs moved by c·Δt, the Dopplers
+    and the satellites' states (a receiver's time tags step with its pseudoranges: the
+    transmission time t_rx − ρ/c is not moved) as they were."""
+    from dataclasses import replace
+
+    from pfnav.gnss.ranges import MS_M
+    from pfnav.gnss.spp import RawGnss, single_point
+
+    moved = raw.obs.epoch >= at_epoch
+    obs = replace(raw.obs, pseudorange_m=raw.obs.pseudorange_m + moved * steps_ms * MS_M)
+    return RawGnss(obs, raw.eph, raw.states, single_point(obs, raw.eph, states=raw.states))
+
+
+def test_a_receiver_clock_step_is_taken_out_of_the_pseudoranges(walk_ubx):
+    """A receiver that steps its clock by whole milliseconds (u-blox's ``clkReset``) steps
+    every pseudorange of the epoch by 300 km: the ranges the filter takes are those of the
+    log without the steps, to a millimetre, the clock it starts from too, and the steps are
+    reported."""
+    from pfnav.gnss.ranges import MS_M, range_measurements
+    from pfnav.gnss.spp import read_raw_gnss
+
+    raw = read_raw_gnss(walk_ubx, "ubx-raw")
+    a = range_measurements(raw.obs, raw.eph, raw.sol, raw.states)
+    assert a.info["clock_jumps"] == []
+    st = _stepped(_stepped(raw, 200, 1), 400, -2)
+    b = range_measurements(st.obs, st.eph, st.sol, st.states)
+    assert [j["milliseconds"] for j in b.info["clock_jumps"]] == [1, -2]
+    assert [round(j["step_m"] / MS_M) for j in b.info["clock_jumps"]] == [1, -2]
+    assert len(a) == len(b) and np.abs(a.pr_m - b.pr_m).max() < 1e-3
+    ok = np.isfinite(a.clock_m)
+    assert np.abs(a.clock_m[ok] - b.clock_m[ok]).max() < 1e-3
+
+
+def test_the_tight_filter_runs_through_a_receiver_clock_step(
+    walk_ubx, tmp_path, monkeypatch, tight_on_raw
+):
+    """The tightly coupled EKF on the walk whose receiver clock steps by a millisecond at
+    its 300th epoch ends where it ends on the log as recorded (every pseudorange 300 km off
+    after the step would otherwise be gated as multipath), and says so."""
+    import json
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    import pfnav.pipeline.read as read_stage
+    from pfnav.cli import app
+
+    original = read_stage.read_raw_gnss
+    monkeypatch.setattr(
+        read_stage, "read_raw_gnss", lambda *a, **k: _stepped(original(*a, **k), 300, 1)
+    )
+    pos = require_data("walk0827/gnss_1730_sf.pos")
+    imu = require_data("walk0827/imu_1730.csv")
+    cfg = Path(__file__).resolve().parents[1] / "examples" / "walk0827.toml"
+    out = tmp_path / "stepped"
+    r = CliRunner().invoke(
+        app,
+        ["run", "--config", str(cfg), "--imu", str(imu), "--gnss", str(walk_ubx),
+         "--gnss-format", "ubx-raw", "--truth", str(pos), "--truth-offset", "estimate",
+         "--model", "strapdown", "--no-figures", "--quiet", "--out", str(out),
+         "--coupling", "tight"],
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output[-2000:]
+    s = json.loads((out / "summary.json").read_text())
+    jumps = s["alignment"]["receiver_clock"]["jumps"]
+    assert [j["milliseconds"] for j in jumps] == [1]
+    assert abs(s["rmse_position_at_fixes_m"] - tight_on_raw["rmse_position_at_fixes_m"]) < 0.005
+    assert (
+        s["counts"]["satellites_downweighted"]
+        <= tight_on_raw["counts"]["satellites_downweighted"] + 2
+    )

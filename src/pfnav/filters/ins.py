@@ -158,7 +158,8 @@ def gated_update(
     rejected: int,
     release: float,
     gate: float,
-) -> tuple[float, bool, bool, int]:
+    learn_gated: bool = True,
+) -> tuple[float, bool, bool, int, float]:
     """One navigator's update of ``rows`` under a gate on ``gate_rows``, as the fixes take
     it: the NIS of the gate rows at the noise the filter now gives them (λ̂ R, the scales
     forgotten to ``t_now``: after an outage they have relaxed towards 1 before the gate,
@@ -170,7 +171,9 @@ def gated_update(
     a down-weighted measurement still weighs the navigator on its full evidence: an
     off-heading hypothesis must not escape it by being down-weighted), whether it was
     taken at full weight, whether this ended a run of refusals that reached ``release``,
-    and the new run length."""
+    the new run length and the inflation of R (1: taken at full weight). With ``learn_gated``
+    False a down-weighted measurement teaches the noise scales nothing (a satellite in
+    multipath says nothing of the others' noise)."""
     n_rows = len(kinds)
     for a in range(n_rows):
         if kinds[a] >= 0:  # −1: a row of fixed σ, no scale learnt (as vb_update reads it)
@@ -218,11 +221,20 @@ def gated_update(
             if cnt > 0.0:
                 nis_acc[kd, 0] += w_nav * nis * cnt / n_gate
                 nis_acc[kd, 1] += w_nav * cnt
-    ll = vb_update(
-        p, x, hmat, dz, r_decl, infl, rows, kinds, ad, t_now, theta, nis_acc,
-        0.0 if infl > 1.0 else w_nav,
-    )  # fmt: skip
-    return (ll_full if infl > 1.0 and n_p > 1 else ll), accepted, released, rejected
+    if infl > 1.0 and not learn_gated:
+        # R as judged (λ̂ R, inflated), no scale learnt from it
+        for a in range(n_rows):
+            r_used[a] = r_decl[a] * lam[a]
+        ll = vb_update(
+            p, x, hmat, dz, r_used, infl, rows, np.full(n_rows, -1), ad, t_now, theta,
+            nis_acc, 0.0,
+        )  # fmt: skip
+    else:
+        ll = vb_update(
+            p, x, hmat, dz, r_decl, infl, rows, kinds, ad, t_now, theta, nis_acc,
+            0.0 if infl > 1.0 else w_nav,
+        )  # fmt: skip
+    return (ll_full if infl > 1.0 and n_p > 1 else ll), accepted, released, rejected, infl
 
 
 @njit(cache=True)
@@ -346,6 +358,8 @@ def ins_bank_run(
     n_slot = int(raw[10].max()) + 1 if raw[10].size > 0 else 0
     mp = np.zeros((q.shape[0], n_slot))
     mp_t = np.full((q.shape[0], n_slot), -1e308)  # when each was last judged [s]
+    # each navigator's last weight on each satellite's pseudorange, a share of its full one
+    mp_w = np.ones((q.shape[0], n_slot))
     seen_t = np.full(n_slot, -1e308)  # when each satellite was last measured [s]
     dt_raw = float(np.median(np.diff(raw_t))) if raw_t.size > 1 else 1.0
     jn = 0
@@ -376,6 +390,7 @@ def ins_bank_run(
     # last output (the navigators' mean), for the consistency monitor
     o_sig = np.empty((n_out, N_KINDS))
     o_mp = np.zeros((n_out, n_slot))
+    o_w = np.zeros((n_out, n_slot))
     o_nis = np.zeros((n_out, N_KINDS, 2))
     nis_acc = np.zeros((N_KINDS, 2))
     w_nav = 1.0 / n_p
@@ -555,7 +570,7 @@ def ins_bank_run(
                             acc_back,
                         )
                         rows = rows6 if use_vel else rows3
-                        ll, accepted, run_ended, rejected[i] = gated_update(
+                        ll, accepted, run_ended, rejected[i], _ = gated_update(
                             p[i], x, hg, dzg, r6, rows, rows3, GNSS_ROW_KINDS, adapt[i], t[k],
                             theta, nis_acc, w_nav, n_p, rejected[i], opts[OPT_GATE_RELEASE],
                             theta[TH_GNSS_GATE],
@@ -588,7 +603,7 @@ def ins_bank_run(
                     ll, taken, down = _raw_epoch(
                         raw, jr, q[i], vel[i], llh[i], ba[i], bg[i], sa[i], sg[i], aux[i],
                         p[i], x, wc, lag, dv_back, acc_back, n, theta, adapt[i], t[k],
-                        nis_acc, w_nav, n_p, rec_du, rec_n, record, mp[i], mp_t[i], dt_raw,
+                        nis_acc, w_nav, n_p, rec_du, rec_n, record, mp[i], mp_t[i], mp_w[i], dt_raw,
                     )  # fmt: skip
                     logw[i] += ll
                     n_taken = max(n_taken, taken)
@@ -619,6 +634,7 @@ def ins_bank_run(
                     adapt[:] = adapt[anc].copy()  # the noise scales are the navigator's state
                     mp[:] = mp[anc].copy()  # and so are its satellites' multipath indicators
                     mp_t[:] = mp_t[anc].copy()
+                    mp_w[:] = mp_w[anc].copy()
                     p[:] = p[anc].copy()
                     rejected[:] = rejected[anc].copy()
                     # and what each navigator has summed of its own corrected IMU since the
@@ -697,6 +713,10 @@ def ins_bank_run(
                     acc_m += wbuf[i] * mp[i, sl]
                 # a satellite not measured for two epochs has no judgement now (NaN)
                 o_mp[o, sl] = acc_m if t[k] - seen_t[sl] <= 2.0 * dt_raw + 1e-9 else np.nan
+                acc_m = 0.0
+                for i in range(n_p):
+                    acc_m += wbuf[i] * mp_w[i, sl]
+                o_w[o, sl] = acc_m if t[k] - seen_t[sl] <= 2.0 * dt_raw + 1e-9 else np.nan
             for kd in range(N_KINDS):
                 acc_s = 0.0
                 for i in range(n_p):
@@ -722,6 +742,7 @@ def ins_bank_run(
         o_sig[:o],
         o_nis[:o],
         o_mp[:o],
+        o_w[:o],
     )
 
 
@@ -755,6 +776,7 @@ def _raw_epoch(
     record: bool,
     mp: np.ndarray,
     mp_t: np.ndarray,
+    mp_w: np.ndarray,
     dt_epoch: float,
 ) -> tuple[float, int, int]:
     """One navigator's update with the satellites of raw epoch ``jr`` (``lag`` seconds
@@ -773,7 +795,14 @@ def _raw_epoch(
     innovation's likelihood under each state gives the posterior belief; the navigator is
     weighted by the likelihood under their mixture and updated with both hypotheses, the
     mixture of the two Gaussians collapsed to its moments (GPB1). So a satellite in
-    multipath loses weight instead of pulling the solution. (Drawing the state per
+    multipath loses weight instead of pulling the solution. **Approximation named**: the
+    multipath hypothesis's update is itself under the raw gate — a bias beyond f σ is taken
+    at the gate's weight, as the EKF takes it, while its likelihood (the belief, the
+    navigator's weight) stays the f-σ Gaussian's: one scale standing for a heavy tail (a
+    30 m bias on two satellites had pulled the bank to 0.076 m against the EKF's 0.038;
+    now 0.038, ``benchmarks/multipath.py``). ``mp_w`` holds each satellite's last weight,
+    as a share of its full weight (the EKF's 1/c; the bank's (1 − P) + P/f²_gated).
+    (Drawing the state per
     navigator instead — a mixture Kalman filter — left clean satellites held in multipath
     for a second at a time on the walk: 0.42–0.73 m over three seeds against the EKF's
     0.39.) Returns the log-likelihood, the satellites taken and those down-weighted (the
@@ -819,11 +848,12 @@ def _raw_epoch(
         r2[0] = pr_var[row]
         r2[1] = rate_var[row]
         if n_p == 1:
-            lw, accepted, _, _ = gated_update(
+            lw, accepted, _, _, infl = gated_update(
                 p, x, hr, dzr, r2, rows2, rows1, kinds, ad, t_now, theta, nis_acc, w_nav,
-                n_p, 0, 1e18, theta[TH_RAW_GATE],
+                n_p, 0, 1e18, theta[TH_RAW_GATE], False,
             )  # fmt: skip
             ll += lw
+            mp_w[slot[row]] = 1.0 / infl  # the share of its full weight the gate left it
             if not accepted:
                 down += 1
         else:
@@ -864,9 +894,22 @@ def _raw_epoch(
             # both hypotheses' updates, their Gaussian mixture collapsed to its mean and
             # covariance (GPB1, Bar-Shalom et al. 2001 §11.6); the clean one learns the
             # noise scale only where it is the likelier
+            # the multipath hypothesis's own update under the raw gate: a bias beyond f σ
+            # (the chain's f is one scale of a heavy tail) is taken at the gate's weight, as
+            # the EKF takes it, not at the f-σ Gaussian's
+            f2_m = f2
+            for _it in range(6):
+                r2[0] = r_c[0] * f2_m
+                r2[1] = r_c[1] * f2_m
+                nis_m = _nis(p, hr, dzr, r2, rows1)[0]
+                if nis_m <= theta[TH_RAW_GATE] * 1.01:
+                    break
+                f2_m *= nis_m / theta[TH_RAW_GATE]
+            r2[0] = pr_var[row]
+            r2[1] = rate_var[row]
             p_m = p.copy()
             x_m = x.copy()
-            vb_update(p_m, x_m, hr, dzr, r_c, f2, rows2, NO_KINDS, ad, t_now, theta, nis_acc, 0.0)
+            vb_update(p_m, x_m, hr, dzr, r_c, f2_m, rows2, NO_KINDS, ad, t_now, theta, nis_acc, 0.0)
             clean_kinds = kinds if w_m < 0.5 else NO_KINDS
             r_cl = r2 if w_m < 0.5 else r_c
             vb_update(
@@ -881,6 +924,9 @@ def _raw_epoch(
                     p[a1, a2] = w_c * p[a1, a2] + w_m * p_m[a1, a2] + w_c * w_m * d1 * d2
             for a1 in range(n):
                 x[a1] = w_c * x[a1] + w_m * x_m[a1]
+            # its weight, a share of the full one: clean, or in multipath at 1/f² (less
+            # where the gate inflated that further)
+            mp_w[sl] = w_c + w_m / f2_m
             if w_m > 0.5:
                 down += 1
         taken += 1

@@ -135,6 +135,12 @@ def _reference_positions(sol: SinglePoint) -> np.ndarray:
     return pos[last]
 
 
+def _drift_or_nan(sol: SinglePoint) -> np.ndarray:
+    if sol.clock_drift_mps is not None:
+        return sol.clock_drift_mps
+    return np.full(sol.t_gpst.size, np.nan)
+
+
 def range_measurements(
     obs: RawObservations,
     eph: Ephemerides,
@@ -198,20 +204,24 @@ def range_measurements(
     dt_ep = float(np.median(np.diff(obs.t_epoch))) if obs.t_epoch.size > 1 else 1.0
     factor = max(1.0, 2.0 * tau / max(dt_ep, 1e-3))
     pr_var = pr_var * factor
+    # the receiver clock's steps taken out of the pseudoranges and the clock (the filter's
+    # clock runs on as if the receiver had not stepped it)
+    steps, jumps = clock_jumps(sol.clock_m, _drift_or_nan(sol), obs.t_epoch)
+    pr = pr - steps[ep]
     info = {
         "pseudorange_correlation_s": tau,
         "pseudorange_correlation": how,
         "epoch_interval_s": dt_ep,
         "pseudorange_variance_factor": factor,
+        "clock_jumps": jumps,
     }
     # the clock's reference: GPS where it is observed (its time scale is the log's)
     systems = tuple(sorted(signals, key=lambda s_: (s_ != "G", s_)))
     sys_col = np.array([systems.index(str(s_)) for s_ in obs.system[rows]], np.int64)
     # the single-point clock in this order (its columns are in sol.systems' order)
     clock = np.stack([sol.clock_m[:, sol.systems.index(s_)] for s_ in systems], axis=1)
-    drift = (
-        sol.clock_drift_mps if sol.clock_drift_mps is not None else np.full(sol.t_gpst.size, np.nan)
-    )
+    clock = clock - steps[:, None]
+    drift = _drift_or_nan(sol)
     order = np.argsort(ep, kind="stable")
     rows, ep = rows[order], ep[order]
     n_ep = obs.t_epoch.size
@@ -276,6 +286,57 @@ def correlation_time(
         f"integrated to its first zero ({len(taus)} satellites)"
     )
     return float(np.median(taus)), how
+
+
+CLOCK_JUMP_M = 1000.0  # a receiver clock step beyond its drift's prediction [m]
+MS_M = C_MPS * 1e-3  # a millisecond of the receiver clock, in metres
+
+
+def clock_jumps(
+    clock_m: np.ndarray, drift_mps: np.ndarray, t_epoch: np.ndarray
+) -> tuple[np.ndarray, list[dict]]:
+    """The receiver clock's steps: a receiver that keeps its clock within a bound by
+    stepping it (a whole millisecond, most often; u-blox's RXM-RAWX flags it ``clkReset``)
+    steps every pseudorange of the epoch by the same ``c·Δt``, its Dopplers not at all. A
+    single-point solution solves each epoch's clock afresh and does not notice; a filter
+    carrying the clock as a state would take a 300 km step as every satellite in multipath.
+
+    Between consecutive epochs with a clock (``clock_m`` (E, k) per system, the first
+    column where it has one; ``drift_mps`` (E,)), a step is a change beyond
+    :data:`CLOCK_JUMP_M` from the drift's prediction (their mean × the interval; the drift
+    alone moves a clock by under a metre per second); it is taken as the nearest whole
+    number of milliseconds where it is within :data:`CLOCK_JUMP_M` of one, else as measured.
+    Returns the cumulative step at each epoch [m] (to subtract from its pseudoranges and
+    clock) and the steps found (epoch time, size [m], whole milliseconds or None)."""
+    n_ep = t_epoch.size
+    clk = clock_m[:, 0].copy() if clock_m.size else np.full(n_ep, np.nan)
+    for j in range(1, clock_m.shape[1] if clock_m.ndim == 2 else 0):
+        # an epoch without the reference system's satellites: another's clock (an offset of
+        # tens of metres at most, far below a step)
+        clk = np.where(np.isfinite(clk), clk, clock_m[:, j])
+    drift = np.where(np.isfinite(drift_mps), drift_mps, np.nan)
+    cum = np.zeros(n_ep)
+    found: list[dict] = []
+    have = np.flatnonzero(np.isfinite(clk))
+    step_total = 0.0
+    last = -1
+    for e in have:
+        if last >= 0:
+            d_i, d_j = drift[last], drift[e]
+            rate = np.nanmean([d_i, d_j]) if np.isfinite([d_i, d_j]).any() else 0.0
+            d = clk[e] - clk[last] - rate * (t_epoch[e] - t_epoch[last])
+            if abs(d) > CLOCK_JUMP_M:
+                k_ms = round(d / MS_M)
+                whole = k_ms != 0 and abs(d - k_ms * MS_M) < CLOCK_JUMP_M
+                step = k_ms * MS_M if whole else d
+                step_total += step
+                cum[last + 1 :] = step_total
+                found.append(
+                    {"t_gpst": float(t_epoch[e]), "step_m": float(step),
+                     "milliseconds": int(k_ms) if whole else None}
+                )  # fmt: skip
+        last = e
+    return cum, found
 
 
 def keep_highest(

@@ -347,7 +347,7 @@ def filter_ins(
     lines = line_records(n_epochs if start is not None else 0, n_p, jk, jd, jv)
     label = "3-D EKF" if n_p == 1 else f"3-D EKF bank (rbpf), {n_p} navigators"
     res = _kernel(s, rec, lines, label)
-    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau, cov_ne, sig_f, nis, mp = res
+    idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau, cov_ne, sig_f, nis, mp, weight = res
     if counts[COUNT_NONFINITE] >= 0:
         k_bad = int(counts[COUNT_NONFINITE])
         raise FilterDegeneracyError(
@@ -367,6 +367,10 @@ def filter_ins(
     info = {**s.info, "time_offset_s": float(tau[-1]) if s.time_offset_state else None}
     info["gnss_sigma_split"] = _sigma_split(s)
     info["states"] = int(n)  # the error state's size (the clock's and the offset's included)
+    if s.ranges is not None:
+        # each satellite's pseudorange weight, as a share of its full weight (the
+        # navigators' mean; pfnav.filters.ins._raw_epoch)
+        info["range_weights"] = range_weight_summary(s.t[idx], weight, s.ranges.satellites)
     if s.ranges is not None and n_p > 1:
         info["multipath"] = multipath_summary(s.t[idx], mp, s.ranges.satellites)
     offset = tau if s.time_offset_state else None
@@ -388,8 +392,10 @@ def filter_ins(
         nis=nis,
         lever_arm_frd_m=np.array(s.theta[TH_LEVER : TH_LEVER + 3]),
     )
+    if s.ranges is not None:
+        sol.range_weight, sol.satellites = weight, s.ranges.satellites
     if s.ranges is not None and n_p > 1:
-        sol.multipath, sol.satellites = mp, s.ranges.satellites
+        sol.multipath = mp
     if smooth and n_p == 1:
         m = int(rec[5][0])
         # the kernel advanced the start's covariance in place: it ends as the last P
@@ -413,6 +419,25 @@ def multipath_summary(t: np.ndarray, mp: np.ndarray, satellites: list[str]) -> d
             "mean": float(col[seen].mean()) if seen.any() else None,
             "max": float(col[seen].max()) if seen.any() else None,
             "seconds_over_half": float(dt[seen & (np.nan_to_num(col) > 0.5)].sum()),
+            "seconds_measured": float(dt[seen].sum()),
+        }
+    return out
+
+
+def range_weight_summary(t: np.ndarray, weight: np.ndarray, satellites: list[str]) -> dict:
+    """Per satellite, the weight its pseudoranges took over the run (``weight``: each
+    output's share of the full weight, NaN where it was not measured): the mean, the
+    smallest, and the seconds it was under a half, over the outputs at which it was
+    measured, and those seconds."""
+    dt = np.diff(t, append=t[-1]) if t.size else t
+    out = {}
+    for j, name in enumerate(satellites):
+        col = weight[:, j]
+        seen = np.isfinite(col)
+        out[name] = {
+            "mean": float(col[seen].mean()) if seen.any() else None,
+            "min": float(col[seen].min()) if seen.any() else None,
+            "seconds_under_half": float(dt[seen & (np.nan_to_num(col, nan=1.0) < 0.5)].sum()),
             "seconds_measured": float(dt[seen].sum()),
         }
     return out

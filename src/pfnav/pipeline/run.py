@@ -194,6 +194,7 @@ def _strapdown_summary(
         "gnss_downweighted": ins.counts["gnss_downweighted"],
         "gnss_sigma_factor": gnss_sigma_factor(ins),
         "multipath": ins.info.get("multipath"),
+        "range_weights": ins.info.get("range_weights"),
         "consistency": consistency(ins, ins.counts["gnss_downweighted"]),
     }
     if info.get("gnss_vertical_velocity", "measured") != "measured":

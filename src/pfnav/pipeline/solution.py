@@ -149,6 +149,10 @@ def solution_strapdown(
     if sol.info["time_offset_s"] is not None:
         cols["imu_time_offset_s"] = sol.time_offset
     cols["ess"] = sol.ess
+    if sol.range_weight is not None:
+        # each satellite's pseudorange weight over time, a share of its full weight
+        for j, name in enumerate(sol.satellites):
+            cols[f"weight_{name}"] = sol.range_weight[:, j]
     if sol.multipath is not None:
         # each satellite's weight against multipath over time: the share of the bank's
         # navigators (weighted) that hold it in multipath

@@ -325,6 +325,7 @@ def start_ins(
     if ranges is not None:
         aux0[:, AUX_CLK : AUX_CLK + len(ranges.systems) + 1] = start_clock(ranges, float(t[k0]))
         info["receiver_clock"] = clock_info | {
+            "jumps": ranges.info.get("clock_jumps", []),
             "systems": list(ranges.systems),
             "at_start_m": aux0[0, AUX_CLK : AUX_CLK + len(ranges.systems)].tolist(),
             "drift_at_start_mps": float(aux0[0, AUX_CLK + len(ranges.systems)]),

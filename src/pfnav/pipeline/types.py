@@ -245,6 +245,9 @@ class InsSolution:
     # (K, S): a tightly coupled bank's share of navigators (weighted) holding each satellite
     # of ``satellites`` in multipath (pfnav.filters.ins._raw_epoch); None: none carried
     multipath: np.ndarray | None = None
+    # (K, S): a tightly coupled run's pseudorange weight per satellite of ``satellites``, as a
+    # share of its full weight (the EKF's gate, the bank's belief; NaN: not measured)
+    range_weight: np.ndarray | None = None
     satellites: list[str] | None = None
 
 
