@@ -7,7 +7,7 @@ Runs ``pfnav run --coupling tight`` on the walk's u-blox log (``--filter ekf`` a
 horizontal RMSE and 95 % coverage, then per satellite: its median elevation and C/N0, the
 RMS of its single-point residuals, the median σ the filter gives its pseudorange (the
 elevation and C/N0 model, with the correlation scaling), and each filter's weight on it
-over time as a share of that σ's full weight (the solution's ``weight_<sat>`` columns: the
+over time as a share of its full weight, λ̂σ² (the solution's ``weight_<sat>`` columns: the
 mean, the smallest, and the seconds under a half). Usage::
 
     python benchmarks/walk_multipath.py [--data ../shared/data] [--particles 100] [--work DIR]

@@ -610,11 +610,11 @@ def _stepped(raw, at_epoch: int, steps_ms: int):
     from dataclasses import replace
 
     from pfnav.gnss.ranges import MS_M
-    from pfnav.gnss.spp import RawGnss, single_point
+    from pfnav.gnss.spp import single_point
 
     moved = raw.obs.epoch >= at_epoch
     obs = replace(raw.obs, pseudorange_m=raw.obs.pseudorange_m + moved * steps_ms * MS_M)
-    return RawGnss(obs, raw.eph, raw.states, single_point(obs, raw.eph, states=raw.states))
+    return replace(raw, obs=obs, sol=single_point(obs, raw.eph, states=raw.states))
 
 
 def test_a_receiver_clock_step_is_taken_out_of_the_pseudoranges(walk_ubx):
@@ -675,3 +675,27 @@ def test_the_tight_filter_runs_through_a_receiver_clock_step(
         s["counts"]["satellites_downweighted"]
         <= tight_on_raw["counts"]["satellites_downweighted"] + 2
     )
+
+
+def test_clock_steps_are_whole_milliseconds_that_last():
+    """:func:`pfnav.gnss.ranges.clock_jumps` on a clock drifting at −80 m/s (walk0827's
+    single-point drift) sampled at 4 Hz with gaps: a 30 s gap with the drift unknown is no
+    step (−2.4 km of drift), a single epoch 1 ms off and back is none, a step inside a gap
+    is placed at the first epoch after it, and −2 ms is found as such."""
+    from pfnav.gnss.ranges import MS_M, clock_jumps
+
+    t = np.arange(0.0, 200.0, 0.25)
+    clock = 1000.0 - 80.0 * t
+    clock[(t >= 40.0) & (t < 70.0)] = np.nan  # a full outage: no measurement
+    clock[t == 20.0] += MS_M  # one epoch off
+    step = t >= 60.0  # inside the gap
+    later = t >= 150.0
+    stepped = clock + step * MS_M - 2.0 * later * MS_M
+    for drift in (np.full(t.size, -80.0), np.full(t.size, np.nan)):
+        cum, found = clock_jumps(stepped, drift, t)
+        assert [j["milliseconds"] for j in found] == [1, -2], found
+        assert found[0]["t_gpst"] == 70.0 and found[1]["t_gpst"] == 150.0
+        np.testing.assert_allclose(cum, np.where(t >= 70.0, MS_M, 0.0) - 2.0 * later * MS_M)
+    # no step: the drift alone, unknown, over the gap
+    cum, found = clock_jumps(clock, np.full(t.size, np.nan), t)
+    assert found == [] and not cum.any()

@@ -325,7 +325,10 @@ def ins_bank_run(
     Returns the output times' indices, the weighted mean position (llh), velocity (NED),
     roll-pitch-yaw, biases, the standard deviations of the 15 core error states (including
     the spread between particles), the ESS, counts (GNSS used, rejected, resamplings, …),
-    the time offset's mean and the north–east position covariance [m²] (likewise).
+    the time offset's mean and the north–east position covariance [m²] (likewise), the
+    aiding kinds' σ factors and NIS, and per satellite slot (tight coupling) the weighted
+    belief that it is in multipath (the bank's) and its pseudorange weight as a share of
+    its full weight (both filters; NaN where it was not measured).
 
     For the smoother (the EKF, N = 1; ``rec_p`` with rows, else none is kept) each covariance
     propagation is recorded as it starts: P before it, Φ and the diagonal of Q, the sample,
@@ -902,7 +905,7 @@ def _raw_epoch(
                 r2[0] = r_c[0] * f2_m
                 r2[1] = r_c[1] * f2_m
                 nis_m = _nis(p, hr, dzr, r2, rows1)[0]
-                if nis_m <= theta[TH_RAW_GATE] * 1.01:
+                if not math.isfinite(nis_m) or nis_m <= theta[TH_RAW_GATE] * 1.01:
                     break
                 f2_m *= nis_m / theta[TH_RAW_GATE]
             r2[0] = pr_var[row]

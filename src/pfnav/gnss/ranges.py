@@ -204,27 +204,31 @@ def range_measurements(
     dt_ep = float(np.median(np.diff(obs.t_epoch))) if obs.t_epoch.size > 1 else 1.0
     factor = max(1.0, 2.0 * tau / max(dt_ep, 1e-3))
     pr_var = pr_var * factor
-    # the receiver clock's steps taken out of the pseudoranges and the clock (the filter's
-    # clock runs on as if the receiver had not stepped it)
-    steps, jumps = clock_jumps(sol.clock_m, _drift_or_nan(sol), obs.t_epoch)
-    pr = pr - steps[ep]
     info = {
         "pseudorange_correlation_s": tau,
         "pseudorange_correlation": how,
         "epoch_interval_s": dt_ep,
         "pseudorange_variance_factor": factor,
-        "clock_jumps": jumps,
     }
     # the clock's reference: GPS where it is observed (its time scale is the log's)
     systems = tuple(sorted(signals, key=lambda s_: (s_ != "G", s_)))
     sys_col = np.array([systems.index(str(s_)) for s_ in obs.system[rows]], np.int64)
     # the single-point clock in this order (its columns are in sol.systems' order)
     clock = np.stack([sol.clock_m[:, sol.systems.index(s_)] for s_ in systems], axis=1)
-    clock = clock - steps[:, None]
     drift = _drift_or_nan(sol)
+    # the receiver clock's steps taken out of the pseudoranges and the clock (the filter's
+    # clock runs on as if the receiver had not stepped it), read on the reference system's
+    # rows (GPS where it is observed)
+    n_ep = obs.t_epoch.size
+    ref_rows = sys_col == 0
+    geo = np.linalg.norm(states.rs_ecef[rows] - rr[above], axis=1)
+    clk_ep = epoch_clock(pr[ref_rows], geo[ref_rows], ep[ref_rows], n_ep, clock[:, 0])
+    steps, jumps = clock_jumps(clk_ep, drift, obs.t_epoch)
+    pr = pr - steps[ep]
+    clock = clock - steps[:, None]
+    info["clock_jumps"] = jumps
     order = np.argsort(ep, kind="stable")
     rows, ep = rows[order], ep[order]
-    n_ep = obs.t_epoch.size
     lo = np.concatenate([[0], np.cumsum(np.bincount(ep, minlength=n_ep))]).astype(np.int64)
     keep = np.ones(rows.size, bool) if rows_kept is None else np.asarray(rows_kept)[rows]
     counts["taken"] = int(rows.size)
@@ -288,7 +292,6 @@ def correlation_time(
     return float(np.median(taus)), how
 
 
-CLOCK_JUMP_M = 1000.0  # a receiver clock step beyond its drift's prediction [m]
 MS_M = C_MPS * 1e-3  # a millisecond of the receiver clock, in metres
 
 
@@ -296,47 +299,74 @@ def clock_jumps(
     clock_m: np.ndarray, drift_mps: np.ndarray, t_epoch: np.ndarray
 ) -> tuple[np.ndarray, list[dict]]:
     """The receiver clock's steps: a receiver that keeps its clock within a bound by
-    stepping it (a whole millisecond, most often; u-blox's RXM-RAWX flags it ``clkReset``)
-    steps every pseudorange of the epoch by the same ``c·Δt``, its Dopplers not at all. A
-    single-point solution solves each epoch's clock afresh and does not notice; a filter
-    carrying the clock as a state would take a 300 km step as every satellite in multipath.
+    stepping it by whole milliseconds (u-blox's RXM-RAWX flags it ``clkReset``) steps every
+    pseudorange of the epoch by the same c·Δt, its Dopplers not at all. A single-point
+    solution solves each epoch's clock afresh and does not notice; a filter carrying the
+    clock as a state would take a 300 km step as every satellite in multipath.
 
-    Between consecutive epochs with a clock (``clock_m`` (E, k) per system, the first
-    column where it has one; ``drift_mps`` (E,)), a step is a change beyond
-    :data:`CLOCK_JUMP_M` from the drift's prediction (their mean × the interval; the drift
-    alone moves a clock by under a metre per second); it is taken as the nearest whole
-    number of milliseconds where it is within :data:`CLOCK_JUMP_M` of one, else as measured.
-    Returns the cumulative step at each epoch [m] (to subtract from its pseudoranges and
-    clock) and the steps found (epoch time, size [m], whole milliseconds or None)."""
+    ``clock_m`` (E,): each epoch's receiver clock [m] (NaN: an epoch without measurements),
+    ``drift_mps`` (E,) its drift (NaN: unknown; then the median of the clock's own rates
+    between consecutive epochs). Between consecutive epochs with a clock, a step is a change
+    from the drift's prediction of more than half a millisecond (150 km: no receiver's clock
+    drifts that far between epochs, no single-point clock is that far off), taken as the
+    nearest whole number of milliseconds, and only where the next epoch with a clock
+    confirms it (a single epoch off and back is not a step). Returns the cumulative step at
+    each epoch [m] (to subtract from its pseudoranges and clock) and the steps found (the
+    first epoch's time after the step, its size [m] and milliseconds)."""
     n_ep = t_epoch.size
-    clk = clock_m[:, 0].copy() if clock_m.size else np.full(n_ep, np.nan)
-    for j in range(1, clock_m.shape[1] if clock_m.ndim == 2 else 0):
-        # an epoch without the reference system's satellites: another's clock (an offset of
-        # tens of metres at most, far below a step)
-        clk = np.where(np.isfinite(clk), clk, clock_m[:, j])
-    drift = np.where(np.isfinite(drift_mps), drift_mps, np.nan)
     cum = np.zeros(n_ep)
     found: list[dict] = []
-    have = np.flatnonzero(np.isfinite(clk))
-    step_total = 0.0
-    last = -1
-    for e in have:
-        if last >= 0:
-            d_i, d_j = drift[last], drift[e]
-            rate = np.nanmean([d_i, d_j]) if np.isfinite([d_i, d_j]).any() else 0.0
-            d = clk[e] - clk[last] - rate * (t_epoch[e] - t_epoch[last])
-            if abs(d) > CLOCK_JUMP_M:
-                k_ms = round(d / MS_M)
-                whole = k_ms != 0 and abs(d - k_ms * MS_M) < CLOCK_JUMP_M
-                step = k_ms * MS_M if whole else d
-                step_total += step
-                cum[last + 1 :] = step_total
-                found.append(
-                    {"t_gpst": float(t_epoch[e]), "step_m": float(step),
-                     "milliseconds": int(k_ms) if whole else None}
-                )  # fmt: skip
-        last = e
+    have = np.flatnonzero(np.isfinite(clock_m))
+    if have.size < 2:
+        return cum, found
+    c_h, t_h = clock_m[have], t_epoch[have]
+    rates = np.diff(c_h) / np.maximum(np.diff(t_h), 1e-9)
+    small = np.abs(np.diff(c_h)) < 0.5 * MS_M
+    fallback = float(np.median(rates[small])) if small.any() else 0.0
+    drift = np.where(np.isfinite(drift_mps), drift_mps, fallback)
+
+    def change(i: int, j: int) -> float:
+        """The clock's change from epoch have[i] to have[j] less the drift's prediction."""
+        e_i, e_j = have[i], have[j]
+        return float(c_h[j] - c_h[i] - 0.5 * (drift[e_i] + drift[e_j]) * (t_h[j] - t_h[i]))
+
+    total = 0.0
+    last = 0
+    for j in range(1, have.size):
+        d = change(last, j)
+        if abs(d) <= 0.5 * MS_M:
+            last = j
+            continue
+        k_ms = int(round(d / MS_M))
+        # confirmed by the next epoch with a clock (the log's last: taken as it is)
+        if j + 1 < have.size and abs(change(j, j + 1)) > 0.5 * MS_M:
+            continue  # a single epoch off: neither a step nor the reference for the next
+        total += k_ms * MS_M
+        cum[have[j] :] = total
+        found.append({"t_gpst": float(t_epoch[have[j]]), "step_m": float(k_ms * MS_M),
+                      "milliseconds": k_ms})  # fmt: skip
+        last = j
     return cum, found
+
+
+def epoch_clock(
+    pr_m: np.ndarray, geometric_m: np.ndarray, ep: np.ndarray, n_ep: int, spp_clock_m: np.ndarray
+) -> np.ndarray:
+    """Each epoch's receiver clock [m]: the single-point solution's (``spp_clock_m``) where
+    it has one, else the median over the epoch's rows of pseudorange less geometric range
+    (a partial outage's epochs: good to the reference position's error, far below a
+    millisecond's 300 km); NaN where the epoch has no rows."""
+    out = np.asarray(spp_clock_m, float).copy()
+    miss = ~np.isfinite(out)
+    if miss.any() and ep.size:
+        res = pr_m - geometric_m
+        order = np.argsort(ep, kind="stable")
+        e_s, r_s = ep[order], res[order]
+        starts = np.searchsorted(e_s, np.arange(n_ep))
+        ends = np.searchsorted(e_s, np.arange(n_ep), side="right")
+        for e in np.flatnonzero(miss & (ends > starts)):
+            out[e] = float(np.median(r_s[starts[e] : ends[e]]))
+    return out
 
 
 def keep_highest(
