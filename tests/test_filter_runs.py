@@ -67,3 +67,23 @@ def test_outage_drift_bounded_on_a_few_seeds():
         # velocity, which GNSS positions only give by differencing metres of wandering error,
         # is known to a few tenths of a m/s through the outage
         assert s["rmse_velocity_mps"] < 0.5, (seed, s["rmse_velocity_mps"])
+
+
+def test_the_theil_sen_line_is_scipys():
+    """:func:`pfnav.filters.sequential.theil_sen` (numpy) against
+    ``scipy.stats.theilslopes`` on points with outliers and repeated abscissae."""
+    from scipy.stats import theilslopes
+
+    from pfnav.filters.sequential import theil_sen
+
+    rng = np.random.default_rng(3)
+    for n in (2, 3, 7, 13, 40):
+        x = np.round(rng.uniform(0.0, 3.0, n), 1)
+        y = 5.0 + 2.0 * x + rng.normal(0.0, 0.3, n)
+        y[: n // 4] += 50.0  # outliers
+        if np.ptp(x) == 0:
+            continue
+        slope, icpt, _, _ = theilslopes(y, x)
+        got_icpt, got_slope = theil_sen(x, y)
+        assert got_slope == pytest.approx(slope, abs=1e-12)
+        assert got_icpt == pytest.approx(icpt, abs=1e-12)

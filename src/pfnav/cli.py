@@ -493,7 +493,6 @@ def run(
     the track, the figures and, with --report, report.html."""
     from pfnav.pipeline.run import run as run_pipeline
     from pfnav.pipeline.types import GnssDegrade, RunRequest
-    from pfnav.report.figures import draw_solution
 
     try:
         if model not in ("auto", "along-track", "strapdown"):
@@ -547,7 +546,10 @@ def run(
             raise InputError(f"--coupling {coupling!r}: loose or tight")
         req.coupling = coupling
         with progress.showing(not quiet):
-            sol = run_pipeline(cfg, req, out, draw_solution if figures else None, report)
+            draw = None
+            if figures:
+                from pfnav.report.figures import draw_solution as draw  # matplotlib: 0.4 s
+            sol = run_pipeline(cfg, req, out, draw, report)
     except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:
         _fail(str(e))
     console.print(_summary_table(sol.summary))

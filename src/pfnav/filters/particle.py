@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from pfnav import progress
 from pfnav.config import FilterConfig
@@ -457,7 +457,7 @@ class ParticleFilter(SequentialFilter):
         self.nis_hist = np.zeros((3, settings.monitor_fixes))
         # the run's NIS sum is χ² with M degrees of freedom while the cloud is with the fixes
         self.monitor_limit = (
-            float(chi2.isf(settings.monitor_false_alarm, settings.monitor_fixes))
+            float(chdtri(settings.monitor_fixes, settings.monitor_false_alarm))
             if settings.monitor_fixes
             else math.inf
         )

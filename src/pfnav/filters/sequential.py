@@ -124,15 +124,25 @@ def initial_guess(gnss_t: np.ndarray, gnss_d: np.ndarray, window_s: float = 3.0)
     two fixes). Robust because one outlier among the first fixes would otherwise set the
     prior tens of metres and several m/s off, and an EKF that gates innovations would then
     reject every good fix after it."""
-    from scipy.stats import theilslopes
-
     if gnss_t.size == 0:
         return 0.0, 0.0
     sel = gnss_t <= gnss_t[0] + window_s
     if sel.sum() < 2:
         return float(gnss_d[0]), 0.0
-    slope, icpt, _, _ = theilslopes(gnss_d[sel], gnss_t[sel] - gnss_t[0])
-    return float(icpt), float(slope)
+    return theil_sen(gnss_t[sel] - gnss_t[0], gnss_d[sel])
+
+
+def theil_sen(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """The Theil–Sen line through (x, y): the median of the slopes between every pair of
+    points with distinct x, and the intercept median(y) − slope·median(x) — what
+    ``scipy.stats.theilslopes`` returns (``tests/test_filter_runs.py`` holds them equal), in
+    numpy: the few fixes of a start do not need scipy.stats, whose import takes 0.6 s of
+    every along-track run. Returns (intercept, slope)."""
+    i, j = np.triu_indices(x.size, 1)
+    dx = x[j] - x[i]
+    ok = dx != 0.0
+    slope = float(np.median((y[j] - y[i])[ok] / dx[ok])) if ok.any() else 0.0
+    return float(np.median(y) - slope * np.median(x)), slope
 
 
 class SequentialFilter:

@@ -32,7 +32,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import chi2 as chi2_dist
+from scipy.special import chdtri
 
 from pfnav.gnss.ephemeris import Ephemerides
 from pfnav.gnss.observations import WEEK_S, RawObservations
@@ -379,7 +379,7 @@ def single_point(
         dof = n_used - 3 - n_sys.sum(axis=1)
         z = v * np.sqrt(w)
         chi2 = np.bincount(ep, weights=np.where(use, z * z, 0.0), minlength=n_ep)
-        limit = chi2_dist.ppf(0.999, np.maximum(dof, 1))
+        limit = chdtri(np.maximum(dof, 1), 0.001)  # the χ² 99.9 % quantile
         bad = (dof >= 1) & (chi2 > limit)
         if not exclude or not bad.any() or _pass == MAX_EXCLUSION_ROUNDS:
             break

@@ -72,6 +72,72 @@ def read_table(
         times that do not increase strictly, or no rows.
     """
     p = Path(path)
+    fast = _read_columnar(p, required, optional)
+    if fast is not None:
+        cols, lines, n_rows = fast
+        names = list(cols)
+    else:
+        cols, lines, n_rows, names = _read_rows(p, required, optional, allow_empty)
+    return _checked_table(p, cols, lines, n_rows, names, skip_nonfinite, allow_empty, limits)
+
+
+def _read_columnar(
+    p: Path, required: tuple[str, ...], optional: tuple[str, ...]
+) -> tuple[dict[str, np.ndarray], np.ndarray, int] | None:
+    """The columns of a well-formed file read by pyarrow's CSV engine (in C, on every
+    core), or None where the file is anything else — not ASCII, a blank line or a quote in
+    the header, a missing column, a row of the wrong length, a value that is not a number —
+    for :func:`_read_rows` to read row by row and name the line and the cause. What this
+    reads, that reads the same (numbers parsed to the nearest double either way)."""
+    import io
+
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    check_input_file(p)
+    try:
+        data = p.read_bytes()
+    except OSError:
+        return None
+    if not data.isascii():
+        return None  # a byte-order mark, UTF-16, binary, a stray character: the slow path
+    body = data.rstrip(b"\r\n")
+    first, sep, rest = body.partition(b"\n")
+    if not sep or not rest or b'"' in first:
+        return None
+    if b"\n\n" in rest or b"\n\r\n" in rest or rest.startswith((b"\n", b"\r\n")):
+        return None  # a blank line: line numbers the slow path counts
+    ends = np.flatnonzero(np.frombuffer(body, np.uint8) == 10)
+    if np.diff(ends, prepend=-1, append=len(body)).max() > csv.field_size_limit():
+        return None  # a line longer than the csv module's field limit: refused there
+    header = [h.strip() for h in first.decode().rstrip("\r").split(",")]
+    if len(set(header)) != len(header) or any(c not in header for c in required):
+        return None
+    names = list(required) + [c for c in optional if c in header]
+    try:
+        table = pacsv.read_csv(
+            io.BytesIO(rest + b"\n"),
+            read_options=pacsv.ReadOptions(column_names=header),
+            convert_options=pacsv.ConvertOptions(
+                column_types={c: pa.float64() for c in names},
+                include_columns=names,
+                null_values=[],
+                strings_can_be_null=False,
+            ),
+        )
+    except (pa.ArrowInvalid, pa.ArrowTypeError):
+        return None
+    n_rows = table.num_rows
+    if rest.count(b"\n") + 1 != n_rows:
+        return None  # a line the engine read otherwise (a quoted newline)
+    cols = {c: table.column(c).to_numpy().astype(float, copy=False) for c in names}
+    return cols, np.arange(2, n_rows + 2, dtype=np.int64), n_rows
+
+
+def _read_rows(
+    p: Path, required: tuple[str, ...], optional: tuple[str, ...], allow_empty: bool
+) -> tuple[dict[str, np.ndarray], np.ndarray, int, list[str]]:
+    """The columns read row by row (Python's csv module), every fault named by its line."""
     reader = csv.reader(read_text_lines(p))
     rows = []
     try:
@@ -118,6 +184,21 @@ def read_table(
                         f"{p}, line {line}: {shown!r} in column {name!r} is not a number"
                     ) from None
             raise
+    return cols, lines, len(numbered), names
+
+
+def _checked_table(
+    p: Path,
+    cols: dict[str, np.ndarray],
+    lines: np.ndarray,
+    n_rows: int,
+    names: list[str],
+    skip_nonfinite: bool,
+    allow_empty: bool,
+    limits: dict[str, float] | None,
+) -> Table:
+    """The table of the columns read, rows that are not finite or out of range skipped
+    and counted, times that do not increase refused (:func:`read_table`)."""
     skipped: dict[str, int] = {}
     if names and lines.size:
         finite = np.ones(lines.size, dtype=bool)
@@ -163,7 +244,7 @@ def read_table(
             raise InputError(
                 f"{p}: no usable rows (all {n_bad} have a NaN, infinite or out-of-range value)"
             )
-    return Table(p, cols, rows_read=len(numbered), skipped=skipped, line_numbers=lines)
+    return Table(p, cols, rows_read=n_rows, skipped=skipped, line_numbers=lines)
 
 
 # the largest magnitudes an along-track log can hold and be right: a specific force of
@@ -201,13 +282,24 @@ def read_truth(path: str | Path) -> Table:
     )
 
 
-def write_csv(path: str | Path, columns: dict[str, np.ndarray], fmt: str = "%.15g") -> None:
-    """Write equal-length columns with a header row. Fifteen significant digits: GPS seconds
-    (1.4·10⁹) keep their microseconds and longitudes their 0.1 mm (nine digits left GPST on
-    a 10 s grid and longitude on 9 cm)."""
+def write_csv(path: str | Path, columns: dict[str, np.ndarray], fmt: str | None = None) -> None:
+    """Write equal-length columns with a header row. Without ``fmt`` every number is
+    written as the shortest decimal that reads back to the same double (pyarrow's CSV
+    writer, in C): GPS seconds keep their microseconds and longitudes their 0.1 mm. With a
+    printf ``fmt`` (``%.10g``: a simulated sensor's resolution) numpy writes each row."""
     names = list(columns)
-    data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
-    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt=fmt)
+    if fmt is not None:
+        data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
+        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt=fmt)
+        return
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    table = pa.table({n: np.asarray(columns[n], dtype=float) for n in names})
+    with open(path, "wb") as fh:
+        # the header as the readers expect it, unquoted (the engine quotes names)
+        fh.write((",".join(names) + "\n").encode())
+        pacsv.write_csv(table, fh, pacsv.WriteOptions(include_header=False))
 
 
 def write_json(path: str | Path, obj: dict) -> None:

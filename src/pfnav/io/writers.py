@@ -47,12 +47,13 @@ def prepare_output_dir(out: str | Path, inputs: tuple = ()) -> Path:
 
 
 def write_parquet(path: str | Path, columns: dict[str, np.ndarray]) -> None:
-    """Equal-length float columns as one Parquet table."""
+    """Equal-length float columns as one Parquet table (no dictionary encoding: measured
+    floats rarely repeat, and trying it took six times as long as writing them plainly)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     table = pa.table({k: np.asarray(v) for k, v in columns.items()})
-    pq.write_table(table, path)
+    pq.write_table(table, path, use_dictionary=False)
 
 
 def write_rtklib_pos(

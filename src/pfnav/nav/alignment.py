@@ -24,7 +24,6 @@ import math
 import numpy as np
 from numba import njit
 from scipy.ndimage import uniform_filter1d
-from scipy.spatial.transform import Rotation
 
 G0 = 9.80665
 
@@ -119,6 +118,8 @@ def estimate_mount(
             f"only {int(m.sum())} fixes faster than {min_speed_mps} m/s inside the IMU log: "
             "too few to find the mount"
         )
+    from scipy.spatial.transform import Rotation  # (scipy.spatial: 0.3 s to import)
+
     rot, _ = Rotation.align_vectors(f_p[m], f_s[m])
     res = f_p[m] - rot.apply(f_s[m])
     rms = float(np.sqrt(np.mean(np.sum(res**2, axis=1))))

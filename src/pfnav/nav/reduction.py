@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import uniform_filter1d
-from scipy.signal import savgol_filter
 
 from pfnav.config import GnssConfig, ImuConfig
 from pfnav.io.records import GnssFixes, ImuSamples
@@ -80,6 +79,8 @@ def along_track(
         win = max(5, int(round(cfg.smoothing_s / dt)) | 1)
         if win >= t.size:
             win = (t.size - 1) | 1 if t.size > 5 else 0
+        from scipy.signal import savgol_filter  # (scipy.signal takes 0.8 s to import)
+
         smooth = savgol_filter(enu, win, 2, axis=0) if win >= 5 else enu
         vel = np.gradient(smooth, t, axis=0)
         velocity_lag_s = 0.0

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from pfnav.models.strapdown import KIND_DOF, KIND_NAMES, KIND_POS_H, KIND_POS_V, KIND_VEL_H
 from pfnav.pipeline.types import InsSolution
@@ -64,7 +64,7 @@ def consistency(sol: InsSolution, downweighted: int, window_s: float = WINDOW_S)
         if rows <= 0.0:
             continue
         sums, r = _windows(sol.t, nis, window_s)
-        lo, hi = chi2.ppf(0.025, r), chi2.ppf(0.975, r)
+        lo, hi = chdtri(r, 0.975), chdtri(r, 0.025)  # χ² quantiles 2.5 %, 97.5 %
         outside = float(np.mean((sums < lo) | (sums > hi))) if sums.size else None
         sf = sol.sigma_factor[:, kd]
         entry = {
@@ -110,8 +110,8 @@ def consistency_summary(
     s = np.bincount(k, weights=nis)
     has = n > 0
     n, mean = n[has], s[has] / n[has] / dof
-    lo = chi2.ppf(0.025, n * dof) / (n * dof)
-    hi = chi2.ppf(0.975, n * dof) / (n * dof)
+    lo = chdtri(n * dof, 0.975) / (n * dof)  # the χ² 2.5 % quantile
+    hi = chdtri(n * dof, 0.025) / (n * dof)
     factor = np.sqrt(mean)
     out |= {
         "nis_per_dof": float(nis.mean() / dof),

@@ -52,10 +52,14 @@ def _write_table(sol: Solution, out: OutputDir, stem: str) -> None:
         )
 
 
-def _figure_names() -> tuple[str, ...]:
-    from pfnav.report.figures import FIGURES
-    from pfnav.report.figures3d import FIGURES_3D
+# the figures a run draws into its folder's figures/ (pfnav.report.figures and figures3d
+# draw them under these names): named here, where the run's outputs are planned, so that
+# planning a run does not import the drawing
+FIGURES = ("fig1_posterior.png", "fig2_states.png", "fig3_position.png", "fig4_outage.png")
+FIGURES_3D = ("track.png", "errors.png", "biases.png")
 
+
+def _figure_names() -> tuple[str, ...]:
     return tuple(f"figures/{n}" for n in FIGURES + FIGURES_3D)
 
 

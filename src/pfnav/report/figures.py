@@ -17,7 +17,7 @@ from pfnav.evaluate.outages import end_index  # noqa: E402
 if TYPE_CHECKING:
     from pfnav.pipeline.types import FusionRun, Solution
 
-FIGURES = ("fig1_posterior.png", "fig2_states.png", "fig3_position.png", "fig4_outage.png")
+from pfnav.pipeline.write import FIGURES  # noqa: E402  (the run's outputs are named there)
 
 
 def _shade_outages(ax, run: FusionRun) -> None:

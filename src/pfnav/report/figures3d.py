@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 if TYPE_CHECKING:
     from pfnav.pipeline.types import Solution
 
-FIGURES_3D = ("track.png", "errors.png", "biases.png")
+from pfnav.pipeline.write import FIGURES_3D  # noqa: E402  (the run's outputs are named there)
 
 
 def _shade(ax, windows: list[tuple[float, float]]) -> None:
