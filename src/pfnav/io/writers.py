@@ -88,19 +88,22 @@ def write_rtklib_pos(
     ]
     if vel_enu_mps is not None and vel_std_enu_mps is None:
         vel_std_enu_mps = np.zeros_like(vel_enu_mps)
-    for k in range(len(when)):
-        day, clock = str(when[k]).split("T")
-        lines.append(
-            f"{day.replace('-', '/')} {clock} {lat_deg[k]:14.9f} {lon_deg[k]:14.9f} "
-            f"{h_m[k]:10.4f} {quality:3d} {0:3d} {std_enu_m[k, 1]:8.4f} {std_enu_m[k, 0]:8.4f} "
-            f"{std_enu_m[k, 2]:8.4f} {0:8.4f} {0:8.4f} {0:8.4f} {0:6.2f} {0:6.1f}"
-        )
-        if vel_enu_mps is not None:
-            v, sv = vel_enu_mps[k], vel_std_enu_mps[k]
-            lines[-1] += (
-                f" {v[1]:10.5f} {v[0]:10.5f} {v[2]:10.5f} {sv[1]:9.5f} {sv[0]:9.5f} {sv[2]:9.5f}"
-                f" {0:8.5f} {0:8.5f} {0:8.5f}"
-            )
+    # the date and time of every epoch at once (numpy's ISO text, RTKLIB's separators)
+    stamp = np.char.replace(np.datetime_as_string(when, unit="ms"), "-", "/")
+    stamp = np.char.replace(stamp, "T", " ")
+    row = (
+        f"%s %14.9f %14.9f %10.4f {quality:3d} {0:3d} %8.4f %8.4f %8.4f "
+        f"{0:8.4f} {0:8.4f} {0:8.4f} {0:6.2f} {0:6.1f}"
+    )
+    cols = [stamp, lat_deg, lon_deg, h_m, std_enu_m[:, 1], std_enu_m[:, 0], std_enu_m[:, 2]]
+    if vel_enu_mps is not None:
+        row += f" %10.5f %10.5f %10.5f %9.5f %9.5f %9.5f {0:8.5f} {0:8.5f} {0:8.5f}"
+        v, sv = vel_enu_mps, vel_std_enu_mps
+        cols += [v[:, 1], v[:, 0], v[:, 2], sv[:, 1], sv[:, 0], sv[:, 2]]
+    # one format per line (the columns zipped as Python floats): a tenth of the time of
+    # formatting every field apart
+    lists = [c.tolist() for c in cols]
+    lines += [row % vals for vals in zip(*lists, strict=True)]
     Path(path).write_text("\n".join(lines) + "\n")
 
 
