@@ -697,6 +697,86 @@ def _run_jobs(study, todo, res_dir: Path, serial, scheduler, workers) -> dict:
         _fail(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})")
 
 
+@app.command("batch")
+def batch_cmd(
+    manifest: Annotated[
+        Path,
+        typer.Argument(help="the fleet's logs: CSV (name,imu,gnss,truth,config,outage) or TOML"),
+    ],
+    out: Annotated[Path, typer.Option(help="output folder: logs/<name>/ and batch.csv, .md")],
+    workers: Annotated[
+        int | None, typer.Option(help="local Dask cluster: worker processes")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="tcp://HOST:PORT of a running Dask scheduler")
+    ] = None,
+    filter_: Annotated[
+        str | None,
+        typer.Option("--filter", help="every log's filter (default: each log's, as pfnav run)"),
+    ] = None,
+    particles: Annotated[int | None, typer.Option(help="every log's particle count")] = None,
+    report: Annotated[bool, typer.Option(help="each log's report.html")] = False,
+    figures: Annotated[bool, typer.Option(help="each log's figures")] = False,
+    quiet: Annotated[bool, typer.Option(help="no progress line per log")] = False,
+) -> None:
+    """Every log of a manifest through pfnav run's pipeline on Dask (a log whose inputs and
+    settings have not changed since its folder was written is not run again); one table for
+    the fleet (batch.csv, batch.md, batch.json)."""
+    from pfnav.fleet.batch import BATCH_OUTPUTS, BatchSettings, distribution, markdown, run_batch
+    from pfnav.fleet.manifest import read_manifest
+    from pfnav.io.outdir import plan_output
+    from pfnav.io.tables import write_json
+
+    try:
+        if workers is not None and workers < 1:
+            raise InputError(f"--workers {workers}: at least one")
+        if particles is not None and particles < 1:
+            raise InputError(f"--particles {particles}: at least 1")
+        logs = read_manifest(manifest)
+        inputs = [manifest] + [p for lg in logs for p in (lg.imu, lg.gnss, lg.truth, lg.config)]
+        od = plan_output(out, "batch", BATCH_OUTPUTS, inputs=inputs)
+        settings = BatchSettings(filter_, particles, report, figures)
+
+        def tell(i: int, n: int) -> None:
+            if not quiet:
+                say(f"{i}/{n} logs run")
+
+        try:
+            rows, counts = run_batch(logs, out, settings, workers, scheduler, tell)
+        except OSError as e:
+            raise InputError(
+                f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})"
+            ) from None
+    except InputError as e:
+        _fail(str(e))
+    dist = distribution(rows)
+    cols = list(rows[0])
+    csv_text = [",".join(cols)]
+    for r in rows:
+        csv_text.append(",".join(_csv_cell(r[c]) for c in cols))
+    od.write_text("batch.csv", "\n".join(csv_text) + "\n")
+    md = markdown(rows, dist, counts)
+    od.write_text("batch.md", md)
+    od.write_with("batch.json", lambda p: write_json(p, {"counts": counts, "logs": rows,
+                                                         "distribution": dist}))  # fmt: skip
+    sys.stdout.write(md)
+    say(f"wrote {out}/batch.csv, batch.md, batch.json, logs/")
+    if counts["failed"]:
+        raise typer.Exit(1)
+
+
+def _csv_cell(v) -> str:
+    """A CSV field: numbers as the shortest text that reads back, text quoted if it must be."""
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    text = str(v)
+    if any(c in text for c in ',"\n'):
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
 @app.command("allan")
 def allan_cmd(
     imu: Annotated[Path, typer.Option(help="IMU log, any --imu-format, recorded at rest")],

@@ -1,0 +1,140 @@
+"""``pfnav batch`` (#25): a fleet of logs — simulated drives, a degraded copy, the real walk
+with outage windows, a broken log — on a local Dask cluster of two workers, against each
+log's own ``pfnav run``."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import require_data
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = [sys.executable, "-m", "pfnav.cli"]
+
+
+def _pfnav(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([*PY, *map(str, args)], capture_output=True, text=True, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    """The fleet's folder and manifest: two simulated along-track drives (120 s), a copy of
+    the second with every other fix deleted, the walk (its RTK fixes, windows at 25 s and
+    55 s) and a log whose IMU file is no IMU log."""
+    d = tmp_path_factory.mktemp("fleet")
+    for seed in (1, 2):
+        r = _pfnav("simulate", "--out", d / f"sim{seed}", "--seed", seed, "--duration", 120)
+        assert r.returncode == 0, r.stderr
+    fixes = (d / "sim2" / "gnss.csv").read_text().splitlines()
+    (d / "sparse").mkdir()
+    (d / "sparse" / "gnss.csv").write_text("\n".join(fixes[:1] + fixes[1::2]) + "\n")
+    (d / "bad.csv").write_text("no,imu,here\n1,2,3\n")
+    walk = require_data("walk0827/imu_1730.csv").parent
+    rows = [
+        "name,imu,gnss,truth,config,outage",
+        "sim1,sim1/imu.csv,sim1/gnss.csv,sim1/truth.csv,,40:20",
+        "sim2,sim2/imu.csv,sim2/gnss.csv,sim2/truth.csv,,40:20 80:10",
+        "sparse,sim2/imu.csv,sparse/gnss.csv,sim2/truth.csv,,40:20",
+        f"walk,{walk}/imu_1730.csv,{walk}/gnss_1730_sf.pos,{walk}/gnss_1730_sf.pos,"
+        f"{ROOT}/examples/walk0827.toml,25:15 55:15",
+        "broken,bad.csv,sim1/gnss.csv,,,",
+    ]
+    (d / "fleet.csv").write_text("\n".join(rows) + "\n")
+    return d
+
+
+@pytest.fixture(scope="module")
+def first_batch(fleet):
+    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 2, "--quiet", cwd=fleet)
+    rows = list(csv.DictReader(open(fleet / "out" / "batch.csv")))
+    return r, rows
+
+
+def test_every_log_is_one_row_and_a_bad_one_its_error(first_batch):
+    """One row per log in the manifest's order; the broken log is its one line (the file
+    and the cause) and the others ran; the batch exits 1 because one failed."""
+    r, rows = first_batch
+    assert r.returncode == 1, r.stderr
+    assert [x["name"] for x in rows] == ["sim1", "sim2", "sparse", "walk", "broken"]
+    status = {x["name"]: x["status"] for x in rows}
+    assert status == {"sim1": "ok", "sim2": "ok", "sparse": "ok", "walk": "ok", "broken": "error"}
+    broken = rows[-1]["error"]
+    assert "bad.csv" in broken and "IMU" in broken and "\n" not in broken
+    walk = rows[3]
+    assert walk["model"] == "strapdown" and len(walk["drift_m"].split()) == 2
+    assert len(rows[1]["drift_m"].split()) == 2  # sim2's two windows
+
+
+def test_a_logs_row_is_its_own_pfnav_run(fleet, first_batch, tmp_path):
+    """The batch runs each log through ``pfnav run`` itself: sim2's figures equal a direct
+    run's (seeded: to the last digit), and the walk's folder is a run's whole folder."""
+    _, rows = first_batch
+    r = _pfnav("run", "--imu", fleet / "sim2/imu.csv", "--gnss", fleet / "sim2/gnss.csv",
+               "--truth", fleet / "sim2/truth.csv", "--outage", "40:20", "--outage", "80:10",
+               "--no-figures", "--quiet", "--out", tmp_path / "direct")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    direct = json.loads((tmp_path / "direct" / "summary.json").read_text())
+    row = rows[1]
+    assert float(row["rmse_position_m"]) == direct["rmse_position_m"]
+    assert float(row["coverage_95_position"]) == direct["coverage_95_position"]
+    walk = fleet / "out" / "logs" / "walk"
+    assert {"solution.csv", "summary.json", "solution.pos", "batch-key.json"} <= {
+        p.name for p in walk.iterdir()
+    }
+    md = (fleet / "out" / "batch.md").read_text()
+    assert "## The fleet's distribution" in md and "| RMSE position [m] | 4 |" in md
+
+
+def test_a_second_batch_runs_only_what_changed(fleet, first_batch):
+    """Run again: every finished log is reused (its inputs and settings unchanged) and only
+    the failed one runs; change one log's fixes and that log alone runs again."""
+    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 2, "--quiet", cwd=fleet)
+    assert r.returncode == 1
+    rows = {x["name"]: x for x in csv.DictReader(open(fleet / "out" / "batch.csv"))}
+    assert [rows[n]["status"] for n in ("sim1", "sim2", "sparse", "walk")] == ["reused"] * 4
+    assert "2 run" not in r.stdout and "1 run, 4 reused" in r.stdout
+    g = fleet / "sparse" / "gnss.csv"
+    g.write_text("\n".join(g.read_text().splitlines()[:-1]) + "\n")  # one fix fewer
+    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 2, "--quiet", cwd=fleet)
+    rows = {x["name"]: x for x in csv.DictReader(open(fleet / "out" / "batch.csv"))}
+    assert rows["sparse"]["status"] == "ok" and rows["sim2"]["status"] == "reused"
+    assert "2 run, 3 reused" in r.stdout
+
+
+def test_a_bad_manifest_is_one_line(tmp_path):
+    """A name that repeats, a missing column, an outage that does not parse: one line each,
+    exit 2, before any log runs."""
+    cases = {
+        "repeat": "name,imu,gnss,truth,config,outage\na,x.csv,y.csv,,,\na,x.csv,y.csv,,,\n",
+        "column": "name,imu,gnss\na,x.csv,y.csv\n",
+        "outage": "name,imu,gnss,truth,config,outage\na,x.csv,y.csv,,,10\n",
+    }
+    for name, text in cases.items():
+        m = tmp_path / f"{name}.csv"
+        m.write_text(text)
+        r = _pfnav("batch", m, "--out", tmp_path / f"out_{name}")
+        assert r.returncode == 2, (name, r.stdout, r.stderr)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert len(lines) == 1 and str(m) in lines[0], (name, lines)
+
+
+def test_a_toml_manifest_is_the_same_fleet(tmp_path):
+    """The same manifest as TOML, ``outage`` a list."""
+    from pfnav.fleet.manifest import read_manifest
+
+    (tmp_path / "f.toml").write_text(
+        '[[log]]\nname = "a"\nimu = "i.csv"\ngnss = "g.csv"\noutage = ["10:5", "30:5"]\n'
+        '[[log]]\nname = "b"\nimu = "j.csv"\ngnss = "h.pos"\ntruth = "t.pos"\n'
+    )
+    (tmp_path / "f.csv").write_text(
+        "name,imu,gnss,truth,config,outage\na,i.csv,g.csv,,,10:5 30:5\nb,j.csv,h.pos,t.pos,,\n"
+    )
+    a, b = read_manifest(tmp_path / "f.toml"), read_manifest(tmp_path / "f.csv")
+    strip = [(x.name, x.imu, x.gnss, x.truth, x.config, x.outages) for x in a]
+    assert strip == [(x.name, x.imu, x.gnss, x.truth, x.config, x.outages) for x in b]
+    assert a[0].imu == tmp_path / "i.csv" and a[0].outages == ["10:5", "30:5"]
