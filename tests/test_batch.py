@@ -113,14 +113,18 @@ def test_a_bad_manifest_is_one_line(tmp_path):
         "repeat": "name,imu,gnss,truth,config,outage\na,x.csv,y.csv,,,\na,x.csv,y.csv,,,\n",
         "column": "name,imu,gnss\na,x.csv,y.csv\n",
         "outage": "name,imu,gnss,truth,config,outage\na,x.csv,y.csv,,,10\n",
+        "toml outage": '[[log]]\nname = "a"\nimu = "x.csv"\ngnss = "y.csv"\noutage = 10\n',
     }
     for name, text in cases.items():
-        m = tmp_path / f"{name}.csv"
+        m = tmp_path / (f"{name}.toml" if name.startswith("toml") else f"{name}.csv")
         m.write_text(text)
         r = _pfnav("batch", m, "--out", tmp_path / f"out_{name}")
         assert r.returncode == 2, (name, r.stdout, r.stderr)
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert len(lines) == 1 and str(m) in lines[0], (name, lines)
+        # the row: the repeat on line 3, the bad outage on line 2, the TOML's log 1
+        row = {"repeat": "line 3", "outage": "line 2", "toml outage": "log 1"}.get(name)
+        assert row is None or row in lines[0], (name, lines)
 
 
 def test_a_toml_manifest_is_the_same_fleet(tmp_path):
@@ -138,3 +142,31 @@ def test_a_toml_manifest_is_the_same_fleet(tmp_path):
     strip = [(x.name, x.imu, x.gnss, x.truth, x.config, x.outages) for x in a]
     assert strip == [(x.name, x.imu, x.gnss, x.truth, x.config, x.outages) for x in b]
     assert a[0].imu == tmp_path / "i.csv" and a[0].outages == ["10:5", "30:5"]
+
+
+def test_two_logs_of_the_same_files_are_two_runs_and_a_hand_made_run_is_not_reused(tmp_path):
+    """Two logs naming the same files are two runs, each in its own folder; a run made by
+    hand into a log's folder since (other windows: other figures) is not taken for the
+    batch's: that log runs again, the other is reused."""
+    r = _pfnav("simulate", "--out", tmp_path / "sim", "--seed", 3, "--duration", 120)
+    assert r.returncode == 0, r.stderr
+    (tmp_path / "fleet.csv").write_text(
+        "name,imu,gnss,truth,config,outage\n"
+        "a,sim/imu.csv,sim/gnss.csv,sim/truth.csv,,40:20\n"
+        "b,sim/imu.csv,sim/gnss.csv,sim/truth.csv,,40:20\n"
+    )
+    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 2, "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    rows = {x["name"]: x for x in csv.DictReader(open(tmp_path / "out" / "batch.csv"))}
+    assert rows["a"]["status"] == rows["b"]["status"] == "ok"
+    assert rows["a"]["rmse_position_m"] == rows["b"]["rmse_position_m"]
+    for name in "ab":
+        assert (tmp_path / "out" / "logs" / name / "summary.json").is_file()
+    r = _pfnav("run", "--imu", tmp_path / "sim/imu.csv", "--gnss", tmp_path / "sim/gnss.csv",
+               "--truth", tmp_path / "sim/truth.csv", "--outage", "10:50", "--no-figures",
+               "--quiet", "--out", tmp_path / "out/logs/a")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 2, "--quiet", cwd=tmp_path)
+    again = {x["name"]: x for x in csv.DictReader(open(tmp_path / "out" / "batch.csv"))}
+    assert again["a"]["status"] == "ok" and again["b"]["status"] == "reused"
+    assert again["a"]["rmse_position_m"] == rows["a"]["rmse_position_m"]

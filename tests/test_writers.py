@@ -61,3 +61,15 @@ def test_geojson_and_kml_layers(tmp_path):
     folders = root.findall(".//k:Folder/k:name", ns)
     assert [f.text for f in folders] == names
     assert len(root.findall(".//k:Point", ns)) == 40
+
+
+def test_a_pos_file_of_no_epochs_is_its_header(tmp_path):
+    """An RTKLIB .pos of zero epochs (a run whose every epoch was cut) is the header alone,
+    which RTKLIB's and pfnav's readers take as a file without epochs."""
+    from pfnav.io.writers import write_rtklib_pos
+
+    p = tmp_path / "empty.pos"
+    empty = np.empty(0)
+    write_rtklib_pos(p, empty, empty, empty, empty, np.empty((0, 3)))
+    lines = p.read_text().splitlines()
+    assert len(lines) == 3 and all(ln.startswith("%") for ln in lines)

@@ -742,11 +742,14 @@ def batch_cmd(
                 say(f"{i}/{n} logs run")
 
         try:
-            rows, counts = run_batch(logs, out, settings, workers, scheduler, tell)
+            rows, counts = run_batch(
+                logs, out, settings, workers, scheduler, tell, cwd=manifest.resolve().parent
+            )
         except OSError as e:
-            raise InputError(
-                f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})"
-            ) from None
+            where = f"--scheduler {scheduler}: cannot reach the Dask scheduler"
+            if scheduler is None:
+                where = "the local Dask cluster could not be started"
+            raise InputError(f"{where} ({e})") from None
     except InputError as e:
         _fail(str(e))
     dist = distribution(rows)

@@ -70,24 +70,68 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def log_key(log: FleetLog, settings: BatchSettings) -> str:
-    """The log's key (the module notes); a file that cannot be read keys as missing (its
-    run will say why)."""
+def code_version() -> str:
+    """pfnav's version and the SHA-256 of its source (an editable install keeps its
+    version number while its code changes): a key made by other code is another key."""
     from importlib.metadata import version
 
+    import pfnav
+
+    h = hashlib.sha256(version("pfnav").encode())
+    root = Path(pfnav.__file__).resolve().parent
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _config_files(config: Path) -> list[Path]:
+    """The files a log's configuration names (``[gnss] nav`` and the like: every string
+    value that is the path of a file, relative to the folder the run is made from, the
+    manifest's)."""
+    import tomllib
+
+    try:
+        doc = tomllib.loads(config.read_text())
+    except (OSError, ValueError):
+        return []
+    found: list[Path] = []
+
+    def walk(v) -> None:
+        if isinstance(v, dict):
+            for x in v.values():
+                walk(x)
+        elif isinstance(v, list):
+            for x in v:
+                walk(x)
+        elif isinstance(v, str) and v and len(v) < 4096:
+            q = Path(v)
+            if q.is_file():
+                found.append(q.resolve())
+
+    walk(doc)
+    return found
+
+
+def log_key(log: FleetLog, settings: BatchSettings, code: str | None = None) -> str:
+    """The log's key (the module notes), ``code`` :func:`code_version`'s; a file that
+    cannot be read keys as missing (its run will say why). Paths the configuration names
+    are read from the current folder (the batch runs each log from the manifest's)."""
     files = {}
-    for name, p in (("imu", log.imu), ("gnss", log.gnss), ("truth", log.truth),
-                    ("config", log.config)):  # fmt: skip
+    named = [("imu", log.imu), ("gnss", log.gnss), ("truth", log.truth), ("config", log.config)]
+    if log.config is not None:
+        named += [("config file", q) for q in _config_files(log.config)]
+    for name, p in named:
         if p is None:
             continue
         for q in (p, Path(str(p) + ".tag")):
             try:
-                files[f"{name}:{q.name}"] = _sha256(q)
+                files[f"{name}:{q}"] = _sha256(q)
             except OSError:
                 if q == p:
-                    files[f"{name}:{q.name}"] = "missing"
+                    files[f"{name}:{q}"] = "missing"
     material = {
-        "pfnav": version("pfnav"),
+        "pfnav": code or code_version(),
         "settings": settings.args(),
         "outages": log.outages,
         "files": files,
@@ -106,12 +150,18 @@ def run_command(log: FleetLog, folder: Path, settings: BatchSettings) -> list[st
     return cmd + ["--quiet", *settings.args()]
 
 
-def run_log(log: FleetLog, folder: Path, settings: BatchSettings, key: str) -> dict:
-    """One log's run (on a worker): ``pfnav run`` into ``folder``, its key recorded beside
-    the results once it has succeeded. Returns the row's material: status, the error's
-    one line, the wall time [s], the summary."""
+def run_log(log: FleetLog, folder: Path, settings: BatchSettings, key: str, cwd: Path) -> dict:
+    """One log's run (on a worker): ``pfnav run`` into ``folder`` from the folder ``cwd``
+    (the manifest's: a configuration's relative paths are read from there), its key
+    recorded beside the results once it has succeeded (the key of a run before it removed
+    first: a run that fails leaves no key to reuse its predecessor's files by). Returns the
+    row's material: status, the error's one line, the wall time [s], the summary."""
+    try:
+        (folder / KEY_FILE).unlink()
+    except FileNotFoundError:
+        pass
     tic = time.perf_counter()
-    r = subprocess.run(run_command(log, folder, settings), capture_output=True, text=True)
+    r = subprocess.run(run_command(log, folder, settings), capture_output=True, text=True, cwd=cwd)
     wall = time.perf_counter() - tic
     if r.returncode != 0:
         lines = [ln for ln in (r.stderr or r.stdout).strip().splitlines() if ln.strip()]
@@ -119,20 +169,23 @@ def run_log(log: FleetLog, folder: Path, settings: BatchSettings, key: str) -> d
         return {"name": log.name, "status": "error", "error": why, "wall_s": wall}
     summary = json.loads((folder / "summary.json").read_text())
     tmp = folder / f".{KEY_FILE}.tmp"
-    tmp.write_text(json.dumps({"key": key, "wall_s": wall}) + "\n")
+    record = {"key": key, "wall_s": wall, "summary_sha256": _sha256(folder / "summary.json")}
+    tmp.write_text(json.dumps(record) + "\n")
     os.replace(tmp, folder / KEY_FILE)
     return {"name": log.name, "status": "ok", "error": "", "wall_s": wall, "summary": summary}
 
 
 def finished(folder: Path, key: str) -> dict | None:
     """The row's material of a log whose folder holds a run made with ``key``; None if it
-    does not (never run, failed, or run with other inputs or settings)."""
+    does not (never run, failed, run with other inputs or settings, or its summary is not
+    the one the batch's run wrote: a run made there by hand since)."""
     try:
         rec = json.loads((folder / KEY_FILE).read_text())
         summary = json.loads((folder / "summary.json").read_text())
+        digest = _sha256(folder / "summary.json")
     except (OSError, ValueError):
         return None
-    if rec.get("key") != key:
+    if rec.get("key") != key or rec.get("summary_sha256") != digest:
         return None
     return {"status": "reused", "error": "", "wall_s": rec.get("wall_s"), "summary": summary}
 
@@ -196,11 +249,20 @@ def run_batch(
     workers: int | None = None,
     scheduler: str | None = None,
     progress=None,
+    cwd: Path | None = None,
 ) -> tuple[list[dict], dict]:
     """Every log not finished with its key run on Dask (a local cluster of ``workers``
-    processes, or the scheduler at ``scheduler``); the table's rows in the manifest's order
-    and the batch's counts. ``progress(i, n)`` is told of each log done."""
-    keys = {lg.name: log_key(lg, settings) for lg in logs}
+    processes, or the scheduler at ``scheduler``), each from the folder ``cwd`` (the
+    manifest's); the table's rows in the manifest's order and the batch's counts.
+    ``progress(i, n)`` is told of each log done."""
+    cwd = (cwd or Path.cwd()).resolve()
+    code = code_version()
+    here = Path.cwd()
+    try:
+        os.chdir(cwd)  # the configurations' paths as the runs will read them
+        keys = {lg.name: log_key(lg, settings, code) for lg in logs}
+    finally:
+        os.chdir(here)
     results: dict[str, dict] = {}
     todo = []
     for lg in logs:
@@ -213,22 +275,24 @@ def run_batch(
     if todo:
         from distributed import Client, LocalCluster, as_completed
 
-        cluster = None
-        if scheduler is None:
-            cluster = LocalCluster(
-                n_workers=workers or min(os.cpu_count() or 1, 4),
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-            )
-            client = Client(cluster)
-        else:
-            client = Client(scheduler, timeout=30)
+        cluster = client = None
         try:
+            if scheduler is None:
+                cluster = LocalCluster(
+                    n_workers=workers or min(os.cpu_count() or 1, 4),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                )
+                client = Client(cluster)
+            else:
+                client = Client(scheduler, timeout=30)
+            # a task's name: the log's folder and its key (two logs of the same files are
+            # two runs; two batches on one scheduler do not share a task)
             futures = {
                 client.submit(run_log, lg, (out / "logs" / lg.name).resolve(), settings,
-                              keys[lg.name], key=f"pfnav-log-{keys[lg.name]}", pure=False,
-                              retries=1): lg
+                              keys[lg.name], cwd, pure=False, retries=1,
+                              key=f"pfnav-log-{lg.name}-{keys[lg.name][:16]}-{os.getpid()}"): lg
                 for lg in todo
             }  # fmt: skip
             for i, fut in enumerate(as_completed(list(futures)), start=1):
@@ -241,7 +305,8 @@ def run_batch(
                 if progress is not None:
                     progress(i, len(todo))
         finally:
-            client.close()
+            if client is not None:
+                client.close()
             if cluster is not None:
                 cluster.close()
     rows = [table_row(lg, results[lg.name]) for lg in logs]

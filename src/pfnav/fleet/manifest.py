@@ -63,12 +63,17 @@ def read_manifest(path: str | Path) -> list[FleetLog]:
         seen[name] = line
         files = {}
         for key in ("imu", "gnss", "truth", "config"):
+            if not isinstance(row.get(key) or "", str):
+                raise InputError(f"{where}: {key} {row.get(key)!r}: a path, as text")
             v = str(row.get(key) or "").strip()
             if not v and key in ("imu", "gnss"):
                 raise InputError(f"{where}: log {name!r} has no {key} file")
             files[key] = (base / v) if v else None
         raw = row.get("outage") or []
-        outages = raw.split() if isinstance(raw, str) else [str(o) for o in raw]
+        if not (isinstance(raw, str) or (isinstance(raw, list) and all(isinstance(o, str)
+                                                                       for o in raw))):  # fmt: skip
+            raise InputError(f"{where}: outage {raw!r}: a string START:LENGTH, or a list of them")
+        outages = raw.split() if isinstance(raw, str) else list(raw)
         for o in outages:
             try:
                 Outage.parse(o)

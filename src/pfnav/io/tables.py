@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -81,6 +82,11 @@ def read_table(
     return _checked_table(p, cols, lines, n_rows, names, skip_nonfinite, allow_empty, limits)
 
 
+# bytes the row-by-row reader takes otherwise: NUL (binary), the line breaks of
+# str.splitlines that are not \n (\v, \f, \x1c-\x1e, a lone \r), "(" (numpy's "nan(123)")
+ODD_BYTES = re.compile(rb"[\x00\x0b\x0c\x1c-\x1e(]|\r(?!\n)")
+
+
 def _read_columnar(
     p: Path, required: tuple[str, ...], optional: tuple[str, ...]
 ) -> tuple[dict[str, np.ndarray], np.ndarray, int] | None:
@@ -95,11 +101,13 @@ def _read_columnar(
     import pyarrow.csv as pacsv
 
     check_input_file(p)
+    if not p.is_file():
+        return None  # a pipe can be read once: the slow path's
     try:
         data = p.read_bytes()
     except OSError:
         return None
-    if not data.isascii():
+    if not data.isascii() or ODD_BYTES.search(data):
         return None  # a byte-order mark, UTF-16, binary, a stray character: the slow path
     body = data.rstrip(b"\r\n")
     first, sep, rest = body.partition(b"\n")

@@ -88,6 +88,11 @@ def write_rtklib_pos(
     ]
     if vel_enu_mps is not None and vel_std_enu_mps is None:
         vel_std_enu_mps = np.zeros_like(vel_enu_mps)
+    lat_deg, lon_deg, h_m = (np.asarray(x, float) for x in (lat_deg, lon_deg, h_m))
+    std_enu_m = np.asarray(std_enu_m, float).reshape(-1, 3)
+    if len(when) == 0:
+        Path(path).write_text("\n".join(lines) + "\n")
+        return
     # the date and time of every epoch at once (numpy's ISO text, RTKLIB's separators)
     stamp = np.char.replace(np.datetime_as_string(when, unit="ms"), "-", "/")
     stamp = np.char.replace(stamp, "T", " ")
@@ -98,7 +103,8 @@ def write_rtklib_pos(
     cols = [stamp, lat_deg, lon_deg, h_m, std_enu_m[:, 1], std_enu_m[:, 0], std_enu_m[:, 2]]
     if vel_enu_mps is not None:
         row += f" %10.5f %10.5f %10.5f %9.5f %9.5f %9.5f {0:8.5f} {0:8.5f} {0:8.5f}"
-        v, sv = vel_enu_mps, vel_std_enu_mps
+        v = np.asarray(vel_enu_mps, float).reshape(-1, 3)
+        sv = np.asarray(vel_std_enu_mps, float).reshape(-1, 3)
         cols += [v[:, 1], v[:, 0], v[:, 2], sv[:, 1], sv[:, 0], sv[:, 2]]
     # one format per line (the columns zipped as Python floats): a tenth of the time of
     # formatting every field apart
