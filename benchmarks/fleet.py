@@ -45,6 +45,7 @@ def main() -> None:
     ap.add_argument("--work", default=None)
     a = ap.parse_args()
     work = Path(a.work or tempfile.mkdtemp(prefix="pfnav-fleet-"))
+    work.mkdir(parents=True, exist_ok=True)
     walk = Path(a.data).resolve() / "walk0827"
     rows = ["name,imu,gnss,truth,config,outage"]
     for i in range(a.logs):
