@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pfnav.fleet.manifest import FleetLog
+from pfnav.io.outdir import sha256_of
 
 KEY_FILE = "batch-key.json"
 BATCH_OUTPUTS = ("batch.csv", "batch.md", "batch.json")
@@ -60,14 +61,6 @@ class BatchSettings:
         out += ["--report"] if self.report else []
         out += [] if self.figures else ["--no-figures"]
         return out + list(self.extra)
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def code_version() -> str:
@@ -126,7 +119,7 @@ def log_key(log: FleetLog, settings: BatchSettings, code: str | None = None) -> 
             continue
         for q in (p, Path(str(p) + ".tag")):
             try:
-                files[f"{name}:{q}"] = _sha256(q)
+                files[f"{name}:{q}"] = sha256_of(q)
             except OSError:
                 if q == p:
                     files[f"{name}:{q}"] = "missing"
@@ -169,7 +162,7 @@ def run_log(log: FleetLog, folder: Path, settings: BatchSettings, key: str, cwd:
         return {"name": log.name, "status": "error", "error": why, "wall_s": wall}
     summary = json.loads((folder / "summary.json").read_text())
     tmp = folder / f".{KEY_FILE}.tmp"
-    record = {"key": key, "wall_s": wall, "summary_sha256": _sha256(folder / "summary.json")}
+    record = {"key": key, "wall_s": wall, "summary_sha256": sha256_of(folder / "summary.json")}
     tmp.write_text(json.dumps(record) + "\n")
     os.replace(tmp, folder / KEY_FILE)
     return {"name": log.name, "status": "ok", "error": "", "wall_s": wall, "summary": summary}
@@ -182,7 +175,7 @@ def finished(folder: Path, key: str) -> dict | None:
     try:
         rec = json.loads((folder / KEY_FILE).read_text())
         summary = json.loads((folder / "summary.json").read_text())
-        digest = _sha256(folder / "summary.json")
+        digest = sha256_of(folder / "summary.json")
     except (OSError, ValueError):
         return None
     if rec.get("key") != key or rec.get("summary_sha256") != digest:
@@ -273,20 +266,11 @@ def run_batch(
             todo.append(lg)
     tic = time.perf_counter()
     if todo:
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import as_completed
 
-        cluster = client = None
-        try:
-            if scheduler is None:
-                cluster = LocalCluster(
-                    n_workers=workers or min(os.cpu_count() or 1, 4),
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=None,
-                )
-                client = Client(cluster)
-            else:
-                client = Client(scheduler, timeout=30)
+        from pfnav.cluster import dask_client
+
+        with dask_client(scheduler, workers) as client:
             # a task's name: the log's folder and its key (two logs of the same files are
             # two runs; two batches on one scheduler do not share a task)
             futures = {
@@ -304,11 +288,6 @@ def run_batch(
                     results[lg.name] = {"status": "error", "error": why, "wall_s": None}
                 if progress is not None:
                     progress(i, len(todo))
-        finally:
-            if client is not None:
-                client.close()
-            if cluster is not None:
-                cluster.close()
     rows = [table_row(lg, results[lg.name]) for lg in logs]
     counts = {
         "logs": len(logs),

@@ -519,25 +519,16 @@ def run_study(
     one), writing each result as it arrives; ``resume``: skip the jobs whose result is on disk
     already (checked against its key material). Deletes nothing (see :func:`plan_results`).
     Returns timing and counts."""
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
+
+    from pfnav.cluster import dask_client
 
     done = reusable_keys(results_dir, jobs) if resume else set()
     todo = [j for j in jobs if j.key not in done]
     t0 = time.perf_counter()
     if not todo:  # nothing to run: no cluster to start
         return {"jobs": len(jobs), "ran": 0, "skipped_finished": len(jobs), "wall_s": 0.0}
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=n_workers or min(os.cpu_count() or 1, 4),
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-        )
-        client = Client(cluster)
-    else:
-        client = Client(scheduler, timeout=30)
-    try:
+    with dask_client(scheduler, n_workers) as client:
         futures = {client.submit(run_job, j, key=j.key, pure=False): j for j in todo}
         # the bar shows inside pfnav.progress.showing (the command line's, unless --quiet)
         with bar.task("filter runs", len(todo) if progress else 0, "runs") as tick:
@@ -545,10 +536,6 @@ def run_study(
                 job = futures[fut]
                 write_result(results_dir, job, fut.result())
                 tick(i)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
     return {
         "jobs": len(jobs),
         "ran": len(todo),
