@@ -14,33 +14,19 @@ check alone). The external scheduler is ``dask scheduler`` with ``dask worker --
 from __future__ import annotations
 
 import argparse
-import os
 import re
-import shlex
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-PY = [sys.executable, "-m", "pfnav.cli"]
-
-
-def sh(cmd: list[str], cwd: Path, ok=(0,)) -> float:
-    print(shlex.join(map(str, cmd)), flush=True)
-    tic = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
-    if r.returncode not in ok:
-        raise SystemExit(r.stderr.strip().splitlines()[-1])
-    return time.perf_counter() - tic
+from _common import DATA, PY, ROOT, sh
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument(
-        "--data", default=os.environ.get("PFNAV_DATA", str(ROOT.parent / "shared/data"))
-    )
+    ap.add_argument("--data", default=DATA)
     ap.add_argument("--logs", type=int, default=10)
     ap.add_argument("--work", default=None)
     a = ap.parse_args()

@@ -19,33 +19,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shlex
-import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-PY = [sys.executable, "-m", "pfnav.cli"]
-
-
-def sh(cmd: list[str]) -> float:
-    """Runs ``cmd`` (printed), its wall time [s]."""
-    print(shlex.join(cmd), flush=True)
-    tic = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
-    if r.returncode != 0:
-        raise SystemExit(r.stderr.strip().splitlines()[-1])
-    return time.perf_counter() - tic
+from _common import DATA, PY, ROOT, sh
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument(
-        "--data", default=os.environ.get("PFNAV_DATA", str(ROOT.parent / "shared/data"))
-    )
+    ap.add_argument("--data", default=DATA)
     ap.add_argument("--duration", type=float, default=3600.0)
     ap.add_argument("--particles", type=int, nargs="+", default=[20, 100])
     ap.add_argument("--work", default=None)
