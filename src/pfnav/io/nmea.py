@@ -15,6 +15,7 @@ reckoning → 0 (dropped by any ``max_quality``).
 from __future__ import annotations
 
 import datetime as dt
+import math
 from pathlib import Path
 
 import numpy as np
@@ -177,3 +178,71 @@ def read_nmea(path: str | Path, date_hint_gpst: float | None = None) -> GnssFixe
 
 def _seconds(tod: dt.time) -> float:
     return tod.hour * 3600.0 + tod.minute * 60.0 + tod.second + tod.microsecond * 1e-6
+
+
+def _nmea_angle(deg: float, width: int) -> tuple[str, str]:
+    """A latitude (``width`` 2) or longitude (3) as NMEA writes it: degrees and decimal
+    minutes to 1e-6 minute (1.8 mm), and its hemisphere."""
+    hemi = ("N" if deg >= 0 else "S") if width == 2 else ("E" if deg >= 0 else "W")
+    a = abs(deg)
+    d = int(a)
+    m = (a - d) * 60.0
+    if round(m, 6) >= 60.0:  # 59.9999996' rounds up to the next degree
+        d, m = d + 1, 0.0
+    return f"{d:0{width}d}{m:09.6f}", hemi
+
+
+def nmea_epoch(
+    t_gpst: float,
+    lat_deg: float,
+    lon_deg: float,
+    h_m: float,
+    vel_ned_mps: np.ndarray,
+    std_ned_m: np.ndarray,
+    cov_ne_m2: float = 0.0,
+    satellites: int = 0,
+    coasting: bool = False,
+    talker: str = "GN",
+) -> list[str]:
+    """One epoch of a solution as NMEA 0183 sentences — GGA, RMC and GST, checksummed by
+    pynmea2 — for the programs that read a receiver's stream (RTKLIB, QGIS, gpsd clients,
+    autopilots). UTC from GPST by the leap seconds; the height is the ellipsoid's, written
+    as GGA's altitude with a geoid separation of 0 (pfnav carries no geoid model), so that
+    altitude + separation is the height as a reader computes it. ``coasting`` (an outage:
+    no fix since the IMU alone): GGA quality 6 and RMC mode E (estimated, dead reckoning),
+    else quality 1 and mode A. GST carries the filter's own σ: the north and east σ, the
+    horizontal 1σ ellipse's axes and orientation (degrees from true north) from
+    ``std_ned_m`` and ``cov_ne_m2``, the down σ; its RMS field is left empty (a fused
+    solution has no range residuals)."""
+    from pfnav.io.gnsstime import gpst_to_datetime, leap_seconds
+
+    t0 = gpst_to_datetime(np.array([t_gpst]))[0]
+    # UTC to the hundredth NMEA writes, counted in whole hundredths (a float's 0.2499999
+    # must not become .24)
+    cs = int(round((t_gpst - leap_seconds(t0)) * 100.0))
+    when = (np.datetime64("1980-01-06T00:00:00", "ms") + np.timedelta64(cs * 10, "ms")).astype(
+        dt.datetime
+    )
+    hms = f"{when:%H%M%S}.{when.microsecond // 10000:02d}"
+    lat, ns = _nmea_angle(lat_deg, 2)
+    lon, ew = _nmea_angle(lon_deg, 3)
+    sn, se, sd = (float(x) for x in std_ned_m)
+    hdop = f"{math.hypot(sn, se):.2f}"
+    q = "6" if coasting else "1"
+    gga = pynmea2.GGA(talker, "GGA", (hms, lat, ns, lon, ew, q, f"{satellites:02d}", hdop,
+                                      f"{h_m:.4f}", "M", "0.0", "M", "", ""))  # fmt: skip
+    vn, ve = float(vel_ned_mps[0]), float(vel_ned_mps[1])
+    speed_kn = math.hypot(vn, ve) / KNOT
+    course = math.degrees(math.atan2(ve, vn)) % 360.0
+    rmc = pynmea2.RMC(talker, "RMC", (hms, "A", lat, ns, lon, ew, f"{speed_kn:.3f}",
+                                      f"{course:.2f}", f"{when:%d%m%y}", "", "",
+                                      "E" if coasting else "A", "V"))  # fmt: skip
+    # the horizontal ellipse: eigenvalues of [[σn², c], [c, σe²]], the major axis's angle
+    # from north towards east
+    a, b, c = sn * sn, se * se, float(cov_ne_m2)
+    mid, half = 0.5 * (a + b), math.hypot(0.5 * (a - b), c)
+    major, minor = math.sqrt(max(mid + half, 0.0)), math.sqrt(max(mid - half, 0.0))
+    orient = math.degrees(0.5 * math.atan2(2.0 * c, a - b)) % 180.0
+    gst = pynmea2.GST(talker, "GST", (hms, "", f"{major:.3f}", f"{minor:.3f}", f"{orient:.1f}",
+                                      f"{sn:.3f}", f"{se:.3f}", f"{sd:.3f}"))  # fmt: skip
+    return [str(gga), str(rmc), str(gst)]
