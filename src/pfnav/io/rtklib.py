@@ -99,6 +99,11 @@ def read_rtklib_pos(path: str | Path) -> GnssFixes:
     if first_data is None:
         raise InputError(f"{p}: no solution epochs after the header")
     week_tow = "/" not in text[first_data].split()[0]
+    fast = _epochs_at_once(text, first_data, n_after_time, week_tow)
+    if fast is not None:
+        a, times, lines = fast
+        fixes.rows_read = len(lines)
+        return _fixes_of(fixes, a, times, lines, week_tow, scale, kind, has_vel, p)
     rows, times, lines = [], [], []
     for i in range(first_data, len(text)):
         ln = text[i]
@@ -124,7 +129,49 @@ def read_rtklib_pos(path: str | Path) -> GnssFixes:
         lines.append(i + 1)
     if not rows:
         raise InputError(f"{p}: no usable solution epochs")
-    a = np.array(rows)
+    return _fixes_of(fixes, np.array(rows), times, lines, week_tow, scale, kind, has_vel, p)
+
+
+def _epochs_at_once(
+    text: list[str], first_data: int, n_after_time: int, week_tow: bool
+) -> tuple[np.ndarray, np.ndarray, list[int]] | None:
+    """Every epoch line's numbers and time read at once by numpy's C reader — where every
+    line is whole and reads as the line-by-line reader would take it (ASCII, no ``_`` that
+    Python's float would take, a GPST date and time of :data:`DATE` and :data:`CLOCK`);
+    None otherwise, for that reader to skip, count and name each bad line. Returns the
+    numbers after the time, the times (week and time of week, or ``datetime64[ns]``) and
+    the line numbers."""
+    import io
+
+    idx = [i for i in range(first_data, len(text)) if text[i].strip() and text[i][0] != "%"]
+    if not idx:
+        return None
+    body = "\n".join(text[i] for i in idx)
+    if not body.isascii() or "_" in body or "(" in body:
+        return None
+    width = 2 + n_after_time
+    try:
+        a = np.loadtxt(
+            io.StringIO(body), usecols=range(2, width), dtype=float, ndmin=2, comments=None
+        )
+        head = np.loadtxt(io.StringIO(body), usecols=(0, 1), dtype=str, ndmin=2, comments=None)
+        if week_tow:
+            times = head.astype(float)
+        else:
+            if not all(DATE.fullmatch(d) and CLOCK.fullmatch(c) for d, c in head):
+                return None
+            iso = np.char.add(np.char.add(np.char.replace(head[:, 0], "/", "-"), "T"), head[:, 1])
+            times = iso.astype("datetime64[ns]")
+    except ValueError:
+        return None
+    if a.shape != (len(idx), n_after_time):
+        return None
+    return a, times, [i + 1 for i in idx]
+
+
+def _fixes_of(fixes, a, times, lines, week_tow, scale, kind, has_vel, p) -> GnssFixes:
+    """The fixes of the epochs read (``a`` the numbers after the time, ``times`` the
+    (week, time of week) pairs or datetimes, ``lines`` their line numbers)."""
     if week_tow:
         wt = np.array(times)
         t = week_tow_to_gpst(wt[:, 0], wt[:, 1])
