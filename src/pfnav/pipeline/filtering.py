@@ -405,42 +405,41 @@ def filter_ins(
     return sol
 
 
-def multipath_summary(t: np.ndarray, mp: np.ndarray, satellites: list[str]) -> dict:
-    """Per satellite, what the bank's multipath indicators said over the run (``mp``: each
-    output's weighted share of navigators that hold it in multipath): the mean share, the
-    largest, and the seconds it was over a half, over the outputs at which it was measured
-    (NaN elsewhere), and those seconds."""
+def per_satellite_summary(
+    t: np.ndarray, values: np.ndarray, satellites: list[str], high: bool
+) -> dict:
+    """Per satellite, a share it had over the run (``values`` (K, S): one per output, NaN
+    where it was not measured): the mean, the extreme (the largest with ``high``, else the
+    smallest), and the seconds it was beyond a half that way, over the outputs at which it
+    was measured, and those seconds."""
     dt = np.diff(t, append=t[-1]) if t.size else t
+    side, extreme = ("over", "max") if high else ("under", "min")
     out = {}
     for j, name in enumerate(satellites):
-        col = mp[:, j]
+        col = values[:, j]
         seen = np.isfinite(col)
+        beyond = (col > 0.5) if high else (col < 0.5)
         out[name] = {
             "mean": float(col[seen].mean()) if seen.any() else None,
-            "max": float(col[seen].max()) if seen.any() else None,
-            "seconds_over_half": float(dt[seen & (np.nan_to_num(col) > 0.5)].sum()),
+            extreme: float(getattr(col[seen], extreme)()) if seen.any() else None,
+            f"seconds_{side}_half": float(dt[seen & beyond].sum()),
             "seconds_measured": float(dt[seen].sum()),
         }
     return out
+
+
+def multipath_summary(t: np.ndarray, mp: np.ndarray, satellites: list[str]) -> dict:
+    """What the bank's multipath indicators said of each satellite (``mp``: each output's
+    weighted share of navigators that hold it in multipath; :func:`per_satellite_summary`,
+    the largest and the seconds over a half)."""
+    return per_satellite_summary(t, mp, satellites, high=True)
 
 
 def range_weight_summary(t: np.ndarray, weight: np.ndarray, satellites: list[str]) -> dict:
-    """Per satellite, the weight its pseudoranges took over the run (``weight``: each
-    output's share of the full weight, NaN where it was not measured): the mean, the
-    smallest, and the seconds it was under a half, over the outputs at which it was
-    measured, and those seconds."""
-    dt = np.diff(t, append=t[-1]) if t.size else t
-    out = {}
-    for j, name in enumerate(satellites):
-        col = weight[:, j]
-        seen = np.isfinite(col)
-        out[name] = {
-            "mean": float(col[seen].mean()) if seen.any() else None,
-            "min": float(col[seen].min()) if seen.any() else None,
-            "seconds_under_half": float(dt[seen & (np.nan_to_num(col, nan=1.0) < 0.5)].sum()),
-            "seconds_measured": float(dt[seen].sum()),
-        }
-    return out
+    """The weight each satellite's pseudoranges took (``weight``: each output's share of
+    the full weight; :func:`per_satellite_summary`, the smallest and the seconds under a
+    half)."""
+    return per_satellite_summary(t, weight, satellites, high=False)
 
 
 def _sigma_split(s: InsStart) -> dict:
