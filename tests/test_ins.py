@@ -497,6 +497,7 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
         OPT_NHC,
         OPT_ZUPT,
         ins_bank_run,
+        kernel_carry,
         line_records,
         raw_records,
         smoother_records,
@@ -534,6 +535,7 @@ def test_rbpf_weights_are_each_navigators_innovation_likelihood():
         t, w_raw, f_raw, np.zeros(2, np.bool_), t[1:], fix_llh, fix_vel, std, vstd,
         np.ones(1, np.bool_), *state, logw, theta, opts, 0, np.random.default_rng(0),
         *smoother_records(0, n), line_records(), raw_records(), np.zeros(1, np.int64),
+        kernel_carry(n_p, 0, 0.01, theta, raw_records()), t.size, t.size - 1,
     )  # fmt: skip
     expected = []
     for i in range(n_p):

@@ -314,6 +314,9 @@ def ins_bank_run(
     lines: tuple,
     raw: tuple,
     progress: np.ndarray,
+    carry: tuple,
+    k_to: int,
+    k_last: int,
 ):
     """Run N navigators with an error-state Kalman filter each over the IMU samples
     ``k_start+1 …`` (see the module notes). All state arrays have N rows and are advanced in
@@ -352,33 +355,37 @@ def ins_bank_run(
 
     ``progress[0]`` is set to the samples done as the run goes (read by a progress bar from
     another thread: the kernel releases the GIL).
+
+    ``carry`` (:func:`kernel_carry`) holds everything the loop keeps from one sample to the
+    next that is not a navigator's state (the next fix and epoch, the sums since the last
+    propagation, the velocity increments, the counts, …): one call advances the samples
+    from the carry's next one up to ``k_to`` (exclusive) and leaves it ready for the next
+    call, so a stream is filtered block by block as the samples arrive and ends bit for bit
+    where one call over the same samples does (``tests/test_live.py``). ``k_last``: the
+    log's last sample, where the covariance is propagated to the last output whatever its
+    rate (-1: not known yet, a stream's).
     """
     jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n, jit_var, res_var = lines
+    ic, fc, mp, mp_t, mp_w, seen_t, dv_buf, rejected, wbuf, w_sum, w_acc, f_acc = carry[:12]
+    nis_acc, counts = carry[12], carry[13]
     raw_t = raw[0]
-    jr = 0
-    # each navigator's multipath indicator per satellite (the bank's: _raw_epoch), and
-    # its weighted mean at each output
-    n_slot = int(raw[10].max()) + 1 if raw[10].size > 0 else 0
-    mp = np.zeros((q.shape[0], n_slot))
-    mp_t = np.full((q.shape[0], n_slot), -1e308)  # when each was last judged [s]
-    # each navigator's last weight on each satellite's pseudorange, a share of its full one
-    mp_w = np.ones((q.shape[0], n_slot))
-    seen_t = np.full(n_slot, -1e308)  # when each satellite was last measured [s]
-    dt_raw = float(np.median(np.diff(raw_t))) if raw_t.size > 1 else 1.0
-    jn = 0
-    # each navigator's velocity increments of its last samples, for the fixes' velocities,
-    # which are the vehicle's of a moment before (TH_GNSS_VEL_LAG and the fix's own lag)
-    dt_typ = float(np.median(np.diff(t[k_start:]))) if t.size - k_start > 1 else 0.01
-    n_buf = int((theta[TH_GNSS_VEL_LAG] + 0.25) / max(dt_typ, 1e-4)) + 4
-    dv_buf = np.zeros((q.shape[0], n_buf, 3))
+    # the next fix, the next raw epoch, the next replayed jitter, the samples summed for the
+    # standstill's rate; the ESS, the time summed for the propagation, the raw epochs' interval
+    j, jr, jn, n_sum = ic[0], ic[1], ic[2], ic[3]
+    ess, dt_acc, dt_raw = fc[0], fc[1], fc[2]
+    n_slot = mp.shape[1]
+    n_buf = dv_buf.shape[1]
     record = rec_p.shape[0] > 0 and q.shape[0] == 1
     n_p = q.shape[0]
     n = p.shape[1]
     nc = core_states(n, theta)
     n_clk = n - nc
-    k_n = t.size
+    k_from = ic[4]
+    k_to = min(k_to, t.size)
     out_every = int(opts[OPT_OUT_EVERY])
-    n_out = (k_n - 1 - k_start) // out_every + 1
+    # the outputs of samples k_from … k_to-1: those (k - k_start) % out_every == 0
+    first_out = k_from + (-(k_from - k_start)) % out_every
+    n_out = (k_to - 1 - first_out) // out_every + 1 if k_to > first_out else 0
     o_idx = np.empty(n_out, np.int64)
     o_llh = np.empty((n_out, 3))
     o_vel = np.empty((n_out, 3))
@@ -395,37 +402,25 @@ def ins_bank_run(
     o_mp = np.zeros((n_out, n_slot))
     o_w = np.zeros((n_out, n_slot))
     o_nis = np.zeros((n_out, N_KINDS, 2))
-    nis_acc = np.zeros((N_KINDS, 2))
     w_nav = 1.0 / n_p
     rows2, rows3, rows6 = np.arange(2), np.arange(3), np.arange(6)
-    # gnss used, gnss rejected, resamplings, gate releases, variances floored, the sample at
-    # which a navigator's state turned non-finite (-1: none; the run stops there)
-    counts = np.zeros(N_COUNTS, np.int64)
-    counts[COUNT_NONFINITE] = -1
     x = np.zeros(n)
     p_floor = variance_floor(n, theta)
     p_work = np.zeros((n, n))
-    rejected = np.zeros(n_p, np.int64)
-    wbuf = np.empty(n_p)
-    w_sum = np.zeros((n_p, 3))
-    n_sum = 0
-    j = 0
-    while j < gnss_t.size and gnss_t[j] <= t[k_start]:
-        j += 1
-    while jr < raw_t.size and raw_t[jr] <= t[k_start]:
-        jr += 1
+    if k_from == k_start:  # the fixes and epochs the start has seen are not updates
+        while j < gnss_t.size and gnss_t[j] <= t[k_start]:
+            j += 1
+        while jr < raw_t.size and raw_t[jr] <= t[k_start]:
+            jr += 1
     o = 0
-    ess = float(n_p)
     cov_every = max(1, int(opts[OPT_COV_EVERY]))
     zupt_every = int(opts[OPT_ZUPT_EVERY])
     nhc_every = int(opts[OPT_NHC_EVERY])
     # the covariance is propagated over stretches of samples with the stretch's mean rate and
     # force (the nominal is mechanized at every sample): its dynamics are slow, its cost is
     # most of a navigator's
-    w_acc = np.zeros((n_p, 3))
-    f_acc = np.zeros((n_p, 3))
-    dt_acc = 0.0
-    for k in range(k_start, k_n):
+    k = k_from
+    for k in range(k_from, k_to):
         progress[0] = k - k_start
         if k > k_start:
             dt = t[k] - t[k - 1]
@@ -458,7 +453,7 @@ def ins_bank_run(
                 or k % nhc_every == 0
                 or (j < gnss_t.size and gnss_t[j] <= t[k])
                 or (jr < raw_t.size and raw_t[jr] <= t[k])
-                or k == k_n - 1
+                or k == k_last
             )
             if update_due and dt_acc > 0.0:
                 for i in range(n_p):
@@ -730,6 +725,10 @@ def ins_bank_run(
                 nis_acc[kd, 0] = 0.0
                 nis_acc[kd, 1] = 0.0
             o += 1
+    # where the next call goes on (a navigator turned non-finite: nowhere, the run stops)
+    ic[0], ic[1], ic[2], ic[3] = j, jr, jn, n_sum
+    ic[4] = k_to if counts[COUNT_NONFINITE] < 0 else t.size
+    fc[0], fc[1] = ess, dt_acc
     return (
         o_idx[:o],
         o_llh[:o],
@@ -958,6 +957,50 @@ def raw_records(ranges=None, use: np.ndarray | None = None) -> tuple:
         c(ranges.pr_var, float), c(ranges.rate_var, float), c(ranges.system, np.int64),
         c(ranges.use if use is None else use, np.bool_), c(ranges.slot, np.int64),
     )  # fmt: skip
+
+
+def kernel_carry(
+    n_p: int, k_start: int, dt_imu_s: float, theta: np.ndarray, raw: tuple, dt_raw_s: float = 1.0
+) -> tuple:
+    """The loop state :func:`ins_bank_run` carries from one call to the next for ``n_p``
+    navigators starting at IMU sample ``k_start``: ``dt_imu_s`` the IMU's typical interval
+    [s] (it sizes the buffer of velocity increments the fixes' lags reach back into) and
+    ``dt_raw_s`` the raw epochs' [s] (a satellite unmeasured for two of them has no weight
+    now); ``raw`` (:func:`raw_records`) the satellite slots. A run over a whole log takes
+    both intervals from the log, a stream from its first seconds (:mod:`pfnav.live`)."""
+    n_slot = int(raw[10].max()) + 1 if raw[10].size > 0 else 0
+    n_buf = int((theta[TH_GNSS_VEL_LAG] + 0.25) / max(dt_imu_s, 1e-4)) + 4
+    ic = np.zeros(8, np.int64)
+    ic[4] = k_start
+    counts = np.zeros(N_COUNTS, np.int64)
+    counts[COUNT_NONFINITE] = -1
+    return (
+        ic,
+        np.array([float(n_p), 0.0, dt_raw_s, 0.0]),
+        np.zeros((n_p, n_slot)),  # each navigator's multipath indicator per satellite
+        np.full((n_p, n_slot), -1e308),  # when each was last judged [s]
+        np.ones((n_p, n_slot)),  # its last pseudorange weight, a share of the full one
+        np.full(n_slot, -1e308),  # when each satellite was last measured [s]
+        # each navigator's velocity increments of its last samples, for the fixes'
+        # velocities, which are the vehicle's of a moment before (TH_GNSS_VEL_LAG and the
+        # fix's own lag)
+        np.zeros((n_p, n_buf, 3)),
+        np.zeros(n_p, np.int64),  # fixes rejected in a row
+        np.empty(n_p),  # the normalised weights
+        np.zeros((n_p, 3)),  # the corrected rate summed over a standstill
+        np.zeros((n_p, 3)),  # the rate and force summed since the last propagation
+        np.zeros((n_p, 3)),
+        np.zeros((N_KINDS, 2)),  # each aiding kind's NIS and rows since the last output
+        counts,
+    )
+
+
+def run_intervals(t: np.ndarray, k_start: int, raw: tuple) -> tuple[float, float]:
+    """The IMU's and the raw epochs' typical intervals [s] over a whole log (the medians),
+    as :func:`kernel_carry` takes them."""
+    dt_imu = float(np.median(np.diff(t[k_start:]))) if t.size - k_start > 1 else 0.01
+    dt_raw = float(np.median(np.diff(raw[0]))) if raw[0].size > 1 else 1.0
+    return dt_imu, dt_raw
 
 
 @njit(cache=True)

@@ -22,8 +22,10 @@ from pfnav.filters.ins import (
     OPT_NHC_EVERY,
     OPT_ZUPT_EVERY,
     ins_bank_run,
+    kernel_carry,
     line_records,
     raw_records,
+    run_intervals,
     smoother_records,
 )
 from pfnav.filters.kalman import KalmanFilter, gross_nis_limit
@@ -287,8 +289,45 @@ def _kernel(s: InsStart, rec: tuple, lines: tuple, label: str = "3-D filter") ->
 
 
 def _kernel_call(s: InsStart, rec: tuple, lines: tuple, counter: np.ndarray) -> tuple:
-    fx = s.fixes
+    raw = raw_records(s.ranges)
+    dt_imu, dt_raw = run_intervals(s.t, s.k0, raw)
+    carry = kernel_carry(s.q.shape[0], s.k0, dt_imu, s.theta, raw, dt_raw)
+    extras = navigator_extras(s)
+    return kernel_block(s, rec, lines, raw, counter, carry, extras, s.t.size, s.t.size - 1)
+
+
+def navigator_extras(s: InsStart) -> tuple:
+    """The navigators' state beside the start's own arrays, as it starts: the accelerometer
+    biases, the scale factors (accelerometer, gyro), the model's extras (the receiver clock
+    of a tight start) and the aiding kinds' noise scales (:func:`kernel_block`)."""
     n_p = s.q.shape[0]
+    return (
+        np.zeros((n_p, 3)),
+        np.zeros((n_p, 3)),
+        np.zeros((n_p, 3)),
+        np.zeros((n_p, N_AUX)) if s.aux0 is None else s.aux0.copy(),
+        np.zeros((n_p, N_KINDS, N_AD)),
+    )
+
+
+def kernel_block(
+    s: InsStart,
+    rec: tuple,
+    lines: tuple,
+    raw: tuple,
+    counter: np.ndarray,
+    carry: tuple,
+    extras: tuple,
+    k_to: int,
+    k_last: int,
+) -> tuple:
+    """The 3-D kernel over the start's arrays from the carry's next sample up to ``k_to``
+    (exclusive; :func:`pfnav.filters.ins.ins_bank_run`): the navigators' state (the start's
+    arrays and ``extras``, :func:`navigator_extras`) and the ``carry``
+    (:func:`pfnav.filters.ins.kernel_carry`) advance in place, so the next call goes on
+    where this one stopped. ``k_last``: the log's last sample (-1: a stream's, not known)."""
+    fx = s.fixes
+    ba, sa, sg, aux, adapt = extras
     return ins_bank_run(
         np.ascontiguousarray(s.t, float),
         np.ascontiguousarray(s.w_frd, float),
@@ -304,12 +343,12 @@ def _kernel_call(s: InsStart, rec: tuple, lines: tuple, counter: np.ndarray) -> 
         s.q,
         s.vel_ned,
         s.llh,
-        np.zeros((n_p, 3)),
+        ba,
         s.bias_gyro,
-        np.zeros((n_p, 3)),
-        np.zeros((n_p, 3)),
-        np.zeros((n_p, N_AUX)) if s.aux0 is None else s.aux0.copy(),
-        np.zeros((n_p, N_KINDS, N_AD)),
+        sa,
+        sg,
+        aux,
+        adapt,
         s.p0,
         s.log_w,
         s.theta,
@@ -318,8 +357,11 @@ def _kernel_call(s: InsStart, rec: tuple, lines: tuple, counter: np.ndarray) -> 
         s.rng,
         *rec,
         lines,
-        raw_records(s.ranges),
+        raw,
         counter,
+        carry,
+        k_to,
+        k_last,
     )
 
 
