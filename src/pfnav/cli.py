@@ -487,6 +487,14 @@ def run(
     quiet: Annotated[
         bool, typer.Option(help="no progress bar (none is drawn off a terminal either)")
     ] = False,
+    live_start: Annotated[
+        float | None,
+        typer.Option(
+            help="T [s]: decide the start (clock, mount, noise, platform) from the log's "
+            "first T s and filter causally, as 'pfnav live' does: its solution is a live "
+            "stream's of these files (3-D, loose)"
+        ),
+    ] = None,
 ) -> None:
     """Fuse an IMU log with GNSS fixes: in 3-D for a 6-axis log, along the track (the paper's
     model) for a one-axis log or with --model along-track; write the solution, the summary,
@@ -545,6 +553,7 @@ def run(
         if coupling not in ("loose", "tight"):
             raise InputError(f"--coupling {coupling!r}: loose or tight")
         req.coupling = coupling
+        req.live_start = live_start
         with progress.showing(not quiet):
             draw = None
             if figures:

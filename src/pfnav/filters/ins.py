@@ -366,13 +366,13 @@ def ins_bank_run(
     rate (-1: not known yet, a stream's).
     """
     jit_k, jit_dpsi, res_k, res_anc, res_dpsi, res_n, jit_var, res_var = lines
-    ic, fc, mp, mp_t, mp_w, seen_t, dv_buf, rejected, wbuf, w_sum, w_acc, f_acc = carry[:12]
+    c_int, c_flt, mp, mp_t, mp_w, seen_t, dv_buf, rejected, wbuf, w_sum, w_acc, f_acc = carry[:12]
     nis_acc, counts = carry[12], carry[13]
     raw_t = raw[0]
     # the next fix, the next raw epoch, the next replayed jitter, the samples summed for the
     # standstill's rate; the ESS, the time summed for the propagation, the raw epochs' interval
-    j, jr, jn, n_sum = ic[0], ic[1], ic[2], ic[3]
-    ess, dt_acc, dt_raw = fc[0], fc[1], fc[2]
+    j, jr, jn, n_sum = c_int[0], c_int[1], c_int[2], c_int[3]
+    ess, dt_acc, dt_raw = c_flt[0], c_flt[1], c_flt[2]
     n_slot = mp.shape[1]
     n_buf = dv_buf.shape[1]
     record = rec_p.shape[0] > 0 and q.shape[0] == 1
@@ -380,7 +380,7 @@ def ins_bank_run(
     n = p.shape[1]
     nc = core_states(n, theta)
     n_clk = n - nc
-    k_from = ic[4]
+    k_from = c_int[4]
     k_to = min(k_to, t.size)
     out_every = int(opts[OPT_OUT_EVERY])
     # the outputs of samples k_from … k_to-1: those (k - k_start) % out_every == 0
@@ -726,9 +726,9 @@ def ins_bank_run(
                 nis_acc[kd, 1] = 0.0
             o += 1
     # where the next call goes on (a navigator turned non-finite: nowhere, the run stops)
-    ic[0], ic[1], ic[2], ic[3] = j, jr, jn, n_sum
-    ic[4] = k_to if counts[COUNT_NONFINITE] < 0 else t.size
-    fc[0], fc[1] = ess, dt_acc
+    c_int[0], c_int[1], c_int[2], c_int[3] = j, jr, jn, n_sum
+    c_int[4] = k_to if counts[COUNT_NONFINITE] < 0 else t.size
+    c_flt[0], c_flt[1] = ess, dt_acc
     return (
         o_idx[:o],
         o_llh[:o],

@@ -543,7 +543,7 @@ def align_imu_clock(
         }
         return info
     imu.t = imu.t + tau
-    return info
+    return info | {"applied_s": float(tau)}
 
 
 def velocity_lag(

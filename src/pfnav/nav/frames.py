@@ -8,8 +8,11 @@ the vehicle's FRD frame, so ``f_vehicle = R(φ, θ, ψ) @ f_imu``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pymap3d
+from numba import njit
 
 
 def axis_map(spec: str) -> np.ndarray:
@@ -87,3 +90,37 @@ def static_mask(
     if w is not None:
         ok &= moving_std(w) < w_std_max
     return ok
+
+
+@njit(cache=True)
+def trailing_static(
+    f: np.ndarray, w: np.ndarray, n: int, f_std_max: float, w_std_max: float, skip: int
+) -> np.ndarray:
+    """:func:`static_mask` from the past alone, for a stream: per sample ``skip …`` of the
+    arrays, whether every axis' standard deviation of the specific force [m/s²] and the
+    angular rate [rad/s] over the ``n`` samples *ending* there stays below the thresholds.
+    A window that reaches before the arrays' first sample repeats it (the arrays must then
+    begin at the log's first sample). Each flag is a function of its window's values only,
+    so a log cut into blocks (with ``n − 1`` samples of the block before) gets the same
+    flags to the last digit."""
+    k = f.shape[0]
+    out = np.zeros(max(k - skip, 0), np.bool_)
+    for i in range(skip, k):
+        quiet = True
+        for x, limit in ((f, f_std_max), (w, w_std_max)):
+            for a in range(3):
+                m = 0.0
+                for j in range(i - n + 1, i + 1):
+                    m += x[max(j, 0), a]
+                m /= n
+                v = 0.0
+                for j in range(i - n + 1, i + 1):
+                    d = x[max(j, 0), a] - m
+                    v += d * d
+                if math.sqrt(v / n) >= limit:
+                    quiet = False
+                    break
+            if not quiet:
+                break
+        out[i - skip] = quiet
+    return out

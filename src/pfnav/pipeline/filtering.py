@@ -388,7 +388,22 @@ def filter_ins(
     n_epochs = s.fixes.t.size + (s.ranges.t.size if s.ranges is not None else 0)
     lines = line_records(n_epochs if start is not None else 0, n_p, jk, jd, jv)
     label = "3-D EKF" if n_p == 1 else f"3-D EKF bank (rbpf), {n_p} navigators"
-    res = _kernel(s, rec, lines, label)
+    sol = ins_solution(s, _kernel(s, rec, lines, label))
+    if smooth and n_p == 1:
+        m = int(rec[5][0])
+        # the kernel advanced the start's covariance in place: it ends as the last P
+        sol.smoothed = _smoothed_ins(sol, sol.out_idx, [r[:m] for r in rec[:5]], s.p0[0])
+    elif smooth:
+        sol.smoothed = _smoothed_rbpf(sol, start, s.log_w, lines)
+    return sol
+
+
+def ins_solution(s: InsStart, res: tuple) -> InsSolution:
+    """The 3-D solution from the kernel's outputs over a start (one call's, or the blocks'
+    joined: :mod:`pfnav.pipeline.causal`); a navigator that turned non-finite stops the run
+    with the time (:class:`pfnav.filters.particle.FilterDegeneracyError`)."""
+    n = s.p0.shape[1]
+    n_p = s.q.shape[0]
     idx, llh, vel, rpy, ba, bg, sd_out, ess, counts, tau, cov_ne, sig_f, nis, mp, weight = res
     if counts[COUNT_NONFINITE] >= 0:
         k_bad = int(counts[COUNT_NONFINITE])
@@ -438,12 +453,7 @@ def filter_ins(
         sol.range_weight, sol.satellites = weight, s.ranges.satellites
     if s.ranges is not None and n_p > 1:
         sol.multipath = mp
-    if smooth and n_p == 1:
-        m = int(rec[5][0])
-        # the kernel advanced the start's covariance in place: it ends as the last P
-        sol.smoothed = _smoothed_ins(sol, idx, [r[:m] for r in rec[:5]], s.p0[0])
-    elif smooth:
-        sol.smoothed = _smoothed_rbpf(sol, start, s.log_w, lines)
+    sol.out_idx = idx
     return sol
 
 

@@ -186,7 +186,7 @@ def read_inputs(
     else:
         raw = read_fixes(gnss_path, cfg.gnss.format, date_hint_gpst=float(imu.t[0]))
     imu_all = imu
-    fixes_all, fixes, imu = _usable_fixes(cfg, imu_all, raw, span, imu_path, gnss_path)
+    fixes_all, fixes, imu = usable_fixes(cfg, imu_all, raw, span, imu_path, gnss_path)
     t_first = float(fixes.t[0])  # the outage windows' origin: the first fix of all satellites
     if rg is not None:
         # the outages act on the measurements: inside each window only its K highest
@@ -198,14 +198,14 @@ def read_inputs(
         sol = rg.sol
         if windows:
             sol = single_point(rg.obs, rg.eph, states=rg.states, rows_kept=kept)
-            fixes_all, fixes, imu = _usable_fixes(
+            fixes_all, fixes, imu = usable_fixes(
                 cfg, imu_all, as_fixes(sol, rg.path), span, imu_path, gnss_path
             )
         ranges = range_measurements(rg.obs, rg.eph, sol, rg.states, rows_kept=kept)
-    return _read_log(cfg, imu, fixes, fixes_all, time_info, outages, ranges, t_first)
+    return log_from_records(cfg, imu, fixes, fixes_all, time_info, outages, ranges, t_first)
 
 
-def _usable_fixes(cfg: PfnavConfig, imu, raw, span, imu_path, gnss_path) -> tuple:
+def usable_fixes(cfg: PfnavConfig, imu, raw, span, imu_path, gnss_path) -> tuple:
     """The fixes read, validated, of the quality asked for, inside the cut (with the IMU
     samples the cut keeps): ``(all fixes, fixes kept, IMU samples)``; too few is one line."""
     fixes_all = validate_fixes(raw, cfg.gnss.max_speed_mps)
@@ -227,7 +227,7 @@ def _usable_fixes(cfg: PfnavConfig, imu, raw, span, imu_path, gnss_path) -> tupl
     return fixes_all, fixes, imu
 
 
-def _read_log(cfg, imu, fixes, fixes_all, time_info, outages, ranges, t_first) -> Log:
+def log_from_records(cfg, imu, fixes, fixes_all, time_info, outages, ranges, t_first) -> Log:
     """The log from its usable fixes: their velocity, the outage mask (windows from
     ``t_first``), the platform and the IMU's clock."""
     # the fixes' velocity (reported, or of the smoothed track) for the clock and the mount

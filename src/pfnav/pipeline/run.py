@@ -14,17 +14,15 @@ from pathlib import Path
 import numpy as np
 
 from pfnav.config import PfnavConfig
-from pfnav.evaluate.outages import Outage, fix_status
-from pfnav.filters.ins import describe_filter
+from pfnav.evaluate.outages import Outage
 from pfnav.filters.particle import FilterDegeneracyError
 from pfnav.io.outdir import OutputDir, plan_output
 from pfnav.io.tables import InputError
-from pfnav.pipeline.consistency import consistency, gnss_sigma_factor
-from pfnav.pipeline.filtering import filter_along_track, filter_ins, sample_counts
+from pfnav.pipeline.filtering import filter_along_track, filter_ins
 from pfnav.pipeline.read import check_inputs, planned_model, read_run
 from pfnav.pipeline.resources import check_run_resources
-from pfnav.pipeline.score import score_along_track, score_strapdown, shifted_truth, window_max
-from pfnav.pipeline.solution import solution_along_track, solution_strapdown
+from pfnav.pipeline.score import score_along_track
+from pfnav.pipeline.solution import solution_along_track, strapdown_solution
 from pfnav.pipeline.start_along_track import (
     along_track_method,
     degraded_inputs,
@@ -156,53 +154,6 @@ def run_along_track(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     return solution_along_track(run, alog, err)
 
 
-def _strapdown_summary(
-    cfg: PfnavConfig, ins, info: dict, req: RunRequest, runtime: float, duration: float
-) -> dict:
-    """The 3-D run's ``summary.json`` before scoring: settings, inputs, the start, the counts;
-    ``duration`` [s] the log's, ``runtime`` [s] the filter's."""
-    out = {
-        "model": "strapdown",
-        "filter": req.method or "ekf",
-        "coupling": req.coupling,
-        "filter_description": describe_filter(req.method or "ekf", ins.info["particles"]),
-        "states": ins.info["states"],
-        "imu_time_offset_s": {
-            "configured": cfg.imu.time_offset_s,
-            "estimated_residual": ins.info["time_offset_s"],
-        },
-        "aiding": {
-            "nhc": cfg.strapdown.nhc,
-            "zupt": cfg.strapdown.zupt,
-            "gnss_velocity": cfg.strapdown.gnss_velocity,
-            "gnss_vertical_velocity": info.get("gnss_vertical_velocity"),
-        },
-        "inputs": req.paths(),
-        "particles": ins.info["particles"],
-        "runtime_s": runtime,
-        "real_time_factor": float(duration / max(runtime, 1e-9)),
-        "counts": ins.counts,
-        "alignment": ins.info,
-        "mount_rpy_deg": info["mount_rpy_deg"],
-        "mount_estimate": info["mount_estimate"],
-        "gnss_gm_sigma_m": ins.info["gnss_gm_sigma_m"],
-        "imu_noise": ins.info["imu_noise"],
-        "lever_arm": ins.info["lever_arm"],
-        "imu_time_base": info["imu_time_base"],
-        "time_origin_gpst_s": info["time_origin_gpst_s"],
-        "gnss_degrade": None if req.degrade is None else req.degrade.summary(),
-        "gnss_downweighted": ins.counts["gnss_downweighted"],
-        "gnss_sigma_factor": gnss_sigma_factor(ins),
-        "multipath": ins.info.get("multipath"),
-        "range_weights": ins.info.get("range_weights"),
-        "consistency": consistency(ins, ins.counts["gnss_downweighted"]),
-    }
-    if info.get("gnss_vertical_velocity", "measured") != "measured":
-        # its σ the sentinel: its NIS says nothing of the receiver
-        out["consistency"].pop("gnss_vel_v", None)
-    return out
-
-
 def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     """The strapdown model's start, filter, score and solution over a read log."""
     method = req.method or "ekf"
@@ -237,41 +188,7 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     start = start_ins(cfg, t, w, f, fed, method, req.outages, ranges=ranges, t_first_fix=t_first)
     ins = filter_ins(start, smooth=req.smooth)
     runtime = time.perf_counter() - tic
-    summary = _strapdown_summary(cfg, ins, info, req, runtime, float(t[-1] - t[0]))
-    summary["samples"] = sample_counts(log.counts, start.keep, fixes.t, t)
-    err_h = None
-    err_s = None
-    truth = log.truth_fixes
-    if truth is not None and req.truth_offset == "estimate":
-        truth, summary["truth_offset"] = shifted_truth(truth, fed, start.keep, log.t0)
-    if truth is not None:
-        err_h, scores = score_strapdown(ins, truth, log.t0, req.outages, t_first, fed)
-        summary.update(scores)
-        if ins.smoothed is not None:
-            err_s, sm = score_strapdown(ins.smoothed, truth, log.t0, req.outages, t_first)
-            summary["smoothed"] = {
-                k: sm[k]
-                for k in (
-                    "rmse_position_m",
-                    "rmse_velocity_mps",
-                    "coverage_95_position",
-                    "coverage_95_position_split",
-                )
-                if k in sm
-            }
-            for o, m in zip(req.outages, summary["outages"], strict=True):
-                if not m.get("not_scored"):
-                    m["smoothed_max_error_m"] = window_max(ins.t, err_s, o, t_first)
-    windows = [o.window(t_first) for o in req.outages]
-    summary["outage_windows_s"] = [list(w) for w in windows]
-    status = fix_status(start.keep, fed.t, t)
-    sol = solution_strapdown(ins, fixes, fed, log.t0, windows, summary, err_h, status)
-    if ins.smoothed is not None:
-        sol.smoothed = solution_strapdown(
-            ins.smoothed, fixes, fed, log.t0, windows, summary, err_s, status
-        )
-        sol.smoothed.track.mode = f"strapdown INS/GNSS, {summary['filter']}, RTS-smoothed"
-    return sol
+    return strapdown_solution(cfg, log, req, start, ins, info, fixes, fed, runtime)
 
 
 MODEL_RUNS: dict[str, Callable[[PfnavConfig, Log, RunRequest], Solution]] = {
@@ -374,13 +291,23 @@ def run(
     if not isinstance(out, OutputDir):
         files = run_outputs(req.smooth, draw is not None, report)
         out = plan_output(out_dir, "run", files, inputs, family=run_outputs())
-    log = read_run(cfg, req)
-    model, why = choose_model(req, log)
-    if planned is None:
-        check_filter_options(cfg, req, model)
-    req = replace(req, model=model)
     try:
-        sol = MODEL_RUNS[model](cfg, log, req)
+        if req.live_start is not None:
+            # the start from the first seconds, the rest causal: a live stream's solution
+            from pfnav.pipeline.causal import run_files
+
+            if planned != "strapdown":
+                raise InputError("--live-start runs the 3-D model (a 6-axis log)")
+            model, why = "strapdown", "--live-start: the 3-D model, causal"
+            req = replace(req, model=model)
+            sol = run_files(cfg, req)
+        else:
+            log = read_run(cfg, req)
+            model, why = choose_model(req, log)
+            if planned is None:
+                check_filter_options(cfg, req, model)
+            req = replace(req, model=model)
+            sol = MODEL_RUNS[model](cfg, log, req)
     except FilterDegeneracyError as e:
         # what the filter could not follow came from the inputs: name them
         raise FilterDegeneracyError(f"{req.gnss} with {req.imu}: {e}") from None

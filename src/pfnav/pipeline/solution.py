@@ -8,7 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pymap3d
 
+from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import fix_status
+from pfnav.filters.ins import describe_filter
 from pfnav.models.along_track import STATE_NAMES
 from pfnav.models.strapdown import (
     KIND_DOPPLER,
@@ -19,9 +21,23 @@ from pfnav.models.strapdown import (
     KIND_VEL_H,
     KIND_VEL_V,
 )
-from pfnav.pipeline.consistency import trailing_nis
-from pfnav.pipeline.score import smoothed_error
-from pfnav.pipeline.types import Fixes3D, FusionRun, GeoTrack, InsSolution, Solution
+from pfnav.pipeline.consistency import consistency, gnss_sigma_factor, trailing_nis
+from pfnav.pipeline.filtering import sample_counts
+from pfnav.pipeline.score import (
+    score_strapdown,
+    shifted_truth,
+    smoothed_error,
+    window_max,
+)
+from pfnav.pipeline.types import (
+    Fixes3D,
+    FusionRun,
+    GeoTrack,
+    InsSolution,
+    Log,
+    RunRequest,
+    Solution,
+)
 
 
 def _columns_along_track(res) -> dict[str, np.ndarray]:
@@ -197,3 +213,105 @@ def solution_strapdown(
         "status": np.ones(fed.t.size, np.int8) if status is None else status,
     }
     return out
+
+
+def strapdown_summary(
+    cfg: PfnavConfig, ins, info: dict, req: RunRequest, runtime: float, duration: float
+) -> dict:
+    """The 3-D run's ``summary.json`` before scoring: settings, inputs, the start, the counts;
+    ``duration`` [s] the log's, ``runtime`` [s] the filter's."""
+    out = {
+        "model": "strapdown",
+        "filter": req.method or "ekf",
+        "coupling": req.coupling,
+        "filter_description": describe_filter(req.method or "ekf", ins.info["particles"]),
+        "states": ins.info["states"],
+        "imu_time_offset_s": {
+            "configured": cfg.imu.time_offset_s,
+            "estimated_residual": ins.info["time_offset_s"],
+        },
+        "aiding": {
+            "nhc": cfg.strapdown.nhc,
+            "zupt": cfg.strapdown.zupt,
+            "gnss_velocity": cfg.strapdown.gnss_velocity,
+            "gnss_vertical_velocity": info.get("gnss_vertical_velocity"),
+        },
+        "inputs": req.paths(),
+        "particles": ins.info["particles"],
+        "runtime_s": runtime,
+        "real_time_factor": float(duration / max(runtime, 1e-9)),
+        "counts": ins.counts,
+        "alignment": ins.info,
+        "mount_rpy_deg": info["mount_rpy_deg"],
+        "mount_estimate": info["mount_estimate"],
+        "gnss_gm_sigma_m": ins.info["gnss_gm_sigma_m"],
+        "imu_noise": ins.info["imu_noise"],
+        "lever_arm": ins.info["lever_arm"],
+        "imu_time_base": info["imu_time_base"],
+        "time_origin_gpst_s": info["time_origin_gpst_s"],
+        "gnss_degrade": None if req.degrade is None else req.degrade.summary(),
+        "gnss_downweighted": ins.counts["gnss_downweighted"],
+        "gnss_sigma_factor": gnss_sigma_factor(ins),
+        "multipath": ins.info.get("multipath"),
+        "range_weights": ins.info.get("range_weights"),
+        "consistency": consistency(ins, ins.counts["gnss_downweighted"]),
+    }
+    if info.get("gnss_vertical_velocity", "measured") != "measured":
+        # its σ the sentinel: its NIS says nothing of the receiver
+        out["consistency"].pop("gnss_vel_v", None)
+    return out
+
+
+def strapdown_solution(
+    cfg: PfnavConfig,
+    log: Log,
+    req: RunRequest,
+    start,
+    ins,
+    info: dict,
+    fixes,
+    fed,
+    runtime: float,
+) -> Solution:
+    """The 3-D run's score and solution: ``start`` (:class:`~pfnav.pipeline.start_strapdown.
+    InsStart`) and ``ins`` (its :class:`~pfnav.pipeline.types.InsSolution`) over the log,
+    ``info`` the frames' (:func:`~pfnav.pipeline.start_strapdown.sensor_frames`), ``fixes``
+    the fixes read and ``fed`` those the filter took (degraded, or the same), ``runtime`` [s]
+    the filter's."""
+    t = start.t
+    t_first = float(fixes.t[0]) if log.t_first_fix is None else log.t_first_fix - log.t0
+    summary = strapdown_summary(cfg, ins, info, req, runtime, float(t[-1] - t[0]))
+    summary["samples"] = sample_counts(log.counts, start.keep, fixes.t, t)
+    err_h = None
+    err_s = None
+    truth = log.truth_fixes
+    if truth is not None and req.truth_offset == "estimate":
+        truth, summary["truth_offset"] = shifted_truth(truth, fed, start.keep, log.t0)
+    if truth is not None:
+        err_h, scores = score_strapdown(ins, truth, log.t0, req.outages, t_first, fed)
+        summary.update(scores)
+        if ins.smoothed is not None:
+            err_s, sm = score_strapdown(ins.smoothed, truth, log.t0, req.outages, t_first)
+            summary["smoothed"] = {
+                k: sm[k]
+                for k in (
+                    "rmse_position_m",
+                    "rmse_velocity_mps",
+                    "coverage_95_position",
+                    "coverage_95_position_split",
+                )
+                if k in sm
+            }
+            for o, m in zip(req.outages, summary["outages"], strict=True):
+                if not m.get("not_scored"):
+                    m["smoothed_max_error_m"] = window_max(ins.t, err_s, o, t_first)
+    windows = [o.window(t_first) for o in req.outages]
+    summary["outage_windows_s"] = [list(w) for w in windows]
+    status = fix_status(start.keep, fed.t, t)
+    sol = solution_strapdown(ins, fixes, fed, log.t0, windows, summary, err_h, status)
+    if ins.smoothed is not None:
+        sol.smoothed = solution_strapdown(
+            ins.smoothed, fixes, fed, log.t0, windows, summary, err_s, status
+        )
+        sol.smoothed.track.mode = f"strapdown INS/GNSS, {summary['filter']}, RTS-smoothed"
+    return sol

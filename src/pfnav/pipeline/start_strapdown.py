@@ -130,10 +130,11 @@ def flat_vertical_velocity(fx) -> bool:
     )
 
 
-def fixes_ned(fx, t0: float) -> Fixes3D:
+def fixes_ned(fx, t0: float, flat: bool | None = None) -> Fixes3D:
     """GNSS fixes (:class:`pfnav.io.records.GnssFixes`) on the run clock, llh in radians,
     velocities and sigmas in NED; a vertical velocity that is no measurement
-    (:func:`flat_vertical_velocity`) gets the σ :data:`NO_AXIS_SIGMA_MPS`."""
+    (:func:`flat_vertical_velocity`, or ``flat`` where a stream's first seconds decided it)
+    gets the σ :data:`NO_AXIS_SIGMA_MPS`."""
     llh = np.stack([np.radians(fx.lat_deg), np.radians(fx.lon_deg), fx.h_m], axis=1)
     k = len(fx)
 
@@ -144,7 +145,7 @@ def fixes_ned(fx, t0: float) -> Fixes3D:
 
     # sigmas swap axes but keep their sign
     vel_std = ned(fx.vel_std_enu_mps, 1.0)
-    if flat_vertical_velocity(fx):
+    if flat_vertical_velocity(fx) if flat is None else flat:
         vel_std[:, 2] = NO_AXIS_SIGMA_MPS
     return Fixes3D(fx.t - t0, llh, ned(fx.vel_enu_mps), ned(fx.std_enu_m, 1.0), vel_std)
 
@@ -195,6 +196,10 @@ class InsStart:
     # extras (pfnav.models.strapdown.AUX_*: the receiver clock); None: loose, zeros
     ranges: RangeMeasurements | None = None
     aux0: np.ndarray | None = None
+    # the strapdown settings the log implied and the slow GNSS error's σ per NED axis [m]
+    # (what a stream's later fixes are given their white σ with: fix_sigmas)
+    settings: StrapdownConfig | None = None
+    fix_gm: np.ndarray | None = None
 
 
 def start_ins(
@@ -334,7 +339,7 @@ def start_ins(
         t, w_frd, f_frd, static, fixes, fix_sigmas(c, fixes, gm, course_vel), keep, q, vel0,
         np.tile(llh0, (n_p, 1)), np.tile(bg0, (n_p, 1)), np.tile(p0, (n_p, 1, 1)),
         np.full(n_p, -math.log(n_p)), model.theta(), kernel_options(cfg, c, t), k0, rng,
-        model.time_offset, info, ranges, aux0,
+        model.time_offset, info, ranges, aux0, c, gm,
     )  # fmt: skip
 
 

@@ -87,6 +87,9 @@ class RunRequest:
     # "tight": the satellites' pseudoranges and Dopplers are the 3-D filter's aiding (raw
     # measurements); "loose": the fixes
     coupling: str = "loose"
+    # the IMU seconds a causal run decides its start from (pfnav.pipeline.causal: as
+    # pfnav live does); None: the whole log decides
+    live_start: float | None = None
 
     def paths(self) -> dict:
         return {
@@ -249,6 +252,8 @@ class InsSolution:
     # share of its full weight (the EKF's gate, the bank's belief; NaN: not measured)
     range_weight: np.ndarray | None = None
     satellites: list[str] | None = None
+    # (K,): the IMU sample of each output (the smoother's index into the kernel's records)
+    out_idx: np.ndarray | None = None
 
 
 @dataclass
