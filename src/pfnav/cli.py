@@ -570,6 +570,125 @@ def run(
         _report_written(out / "report.html")
 
 
+@app.command()
+def live(
+    imu: Annotated[
+        str,
+        typer.Option(
+            help="the IMU: tcp://HOST:PORT (pfnav connects), serial://DEVICE?baud=N (lines "
+            "of pfnav's generic CSV, [imu] units), or a log file replayed (any --imu-format)"
+        ),
+    ],
+    gnss: Annotated[
+        str,
+        typer.Option(
+            help="the receiver: tcp://HOST:PORT or serial://DEVICE?baud=N (u-blox UBX, "
+            "NAV-PVT), or a fixes file replayed (any --gnss-format of fixes)"
+        ),
+    ],
+    out: Annotated[Path, typer.Option(help="output folder, written when the streams end")],
+    config: Annotated[Path | None, typer.Option(help="TOML configuration")] = None,
+    filter_: Annotated[
+        str | None, typer.Option("--filter", help="ekf (default) | rbpf (a bank of EKFs)")
+    ] = None,
+    particles: Annotated[int | None, typer.Option(help="rbpf: navigators N")] = None,
+    seed: Annotated[int | None, typer.Option(help="rbpf: the seed")] = None,
+    outage: Annotated[
+        list[str] | None, typer.Option(help="START:LENGTH [s] from the first fix; repeatable")
+    ] = None,
+    truth: Annotated[
+        Path | None, typer.Option(help="a reference to score against when the run ends")
+    ] = None,
+    speed: Annotated[
+        float,
+        typer.Option(help="a replayed file's pace: 1 its own (real time), 0 as fast as read"),
+    ] = 0.0,
+    nmea_out: Annotated[
+        str | None,
+        typer.Option(
+            help="tcp://HOST:PORT: pfnav listens and sends GGA, RMC and GST (the filter's σ) "
+            "to every client"
+        ),
+    ] = None,
+    json_lines: Annotated[
+        bool, typer.Option("--json", help="each output as a JSON line on stdout")
+    ] = False,
+    start_window: Annotated[
+        float,
+        typer.Option(help="the IMU seconds the start (clock, mount, noise) is decided from"),
+    ] = 60.0,
+    sync: Annotated[
+        bool,
+        typer.Option(
+            help="filter an IMU sample only once the GNSS stream has passed its time: the "
+            "solution of 'run --live-start' whatever order the streams arrive in (latency "
+            "up to a fix interval)"
+        ),
+    ] = False,
+    reconnect_s: Annotated[
+        float, typer.Option(help="how long a dropped stream is reconnected to [s]")
+    ] = 10.0,
+    imu_format: Annotated[str | None, typer.Option(help="a replayed IMU file's format")] = None,
+    gnss_format: Annotated[str | None, typer.Option(help="a replayed fixes file's format")] = None,
+    figures: Annotated[bool, typer.Option(help="draw the figures when the run ends")] = True,
+    report: Annotated[bool, typer.Option(help="also write report.html when the run ends")] = False,
+) -> None:
+    """Fuse a live receiver and IMU as their samples arrive (3-D, loosely coupled): NMEA and
+    JSON lines while it runs, the run's files when the streams end or on Ctrl-C."""
+    from pfnav.io.outdir import plan_output
+    from pfnav.live.session import LiveOptions, run_live
+    from pfnav.pipeline.types import RunRequest
+    from pfnav.pipeline.write import run_outputs, write_solution
+
+    err = Console(stderr=True, markup=False)
+    try:
+        if filter_ not in (None, "ekf", "rbpf"):
+            raise InputError(f"--filter {filter_!r}: pfnav live runs ekf or rbpf")
+        if particles is not None and filter_ != "rbpf":
+            raise InputError("--particles sets the bank's navigators: with --filter rbpf")
+        if not (speed >= 0 and speed < float("inf")):
+            raise InputError(f"--speed {speed:g}: 0 (as fast as read) or a pace > 0")
+        overrides = {
+            "filter.particles": particles,
+            "filter.seed": seed,
+            "imu.format": imu_format,
+            "gnss.format": gnss_format,
+        }
+        cfg = _load(config, overrides)
+        opts = LiveOptions(imu, gnss, speed, nmea_out, json_lines, start_window, sync,
+                           reconnect_s)  # fmt: skip
+        outages = [Outage.parse(o) for o in (outage or [])]
+        req = RunRequest(Path(imu), Path(gnss), truth, "strapdown", filter_, outages,
+                         live_start=start_window)  # fmt: skip
+        inputs = [p for p in (imu, gnss) if "://" not in p] + [truth]
+        od = plan_output(out, "live", run_outputs(False, figures, report), inputs,
+                         family=run_outputs())  # fmt: skip
+        emit = (lambda line: print(line, flush=True)) if json_lines else None
+        sol = run_live(cfg, req, opts, emit)
+        write_solution(sol, od)
+        if figures:
+            from pfnav.report.figures import draw_solution
+
+            with od.staging("figures") as tmp:
+                draw_solution(sol, tmp)
+        od.remove_stale()
+        if report:
+            from pfnav.report.html import write_report
+
+            write_report(od)
+    except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:
+        _fail(str(e))
+    err.print(_summary_table(sol.summary))
+    lat = sol.summary["live"]["latency_ms"]
+    if lat.get("outputs"):
+        err.print(
+            f"latency: median {lat['median']:.2f} ms, 99th percentile {lat['p99']:.2f} ms "
+            f"over {lat['outputs']} outputs; the filter runs "
+            f"{sol.summary['live']['real_time_margin']:.0f}x real time"
+        )
+    err.print(f"wrote {out}/solution.csv, summary.json" + (", figures/" if figures else ""))
+
+
 def _write_report(run_dir: Path) -> None:
     from pfnav.report.html import write_report
 

@@ -91,6 +91,55 @@ def _ubx_messages(p: Path, record) -> Iterator[tuple[int, object]]:
             yield n, msg
 
 
+def pvt_row(msg) -> tuple | str:
+    """One NAV-PVT message as a fix's row (UTC stamp, lat [deg], lon [deg], h [m], quality,
+    satellites, hAcc [m], vAcc [m], velocity E, N, U [m/s]), or why it is skipped (a reason
+    of the skipped counts): the file's reader and a stream's take each message alike."""
+    if not hasattr(msg, "carrSoln"):  # a frame shorter than a NAV-PVT's 92 bytes
+        return "short_frame"
+    if not (msg.validDate and msg.validTime):
+        return "no_valid_time"
+    if not msg.gnssFixOk:
+        q = 0
+    elif msg.carrSoln == 2:
+        q = 1
+    elif msg.carrSoln == 1:
+        q = 2
+    else:
+        q = 5
+    try:
+        stamp = _pvt_stamp(msg)
+    except ValueError:  # a date that is no date (a frame corrupted inside its checksum)
+        return "bad_time"
+    return (
+        stamp,
+        msg.lat,
+        msg.lon,
+        msg.height / 1000.0,
+        q,
+        msg.numSV,
+        msg.hAcc / 1000.0,
+        msg.vAcc / 1000.0,
+        msg.velE / 1000.0,
+        msg.velN / 1000.0,
+        -msg.velD / 1000.0,
+    )
+
+
+def pvt_fixes(rows: list[tuple], fixes: GnssFixes) -> GnssFixes:
+    """``fixes`` (its counts and source) filled with the rows of :func:`pvt_row`."""
+    t = datetime_to_gpst(np.array([r[0] for r in rows]), "UTC")
+    a = np.array([r[1:] for r in rows], dtype=float).reshape(-1, 10)
+    fixes.t = t
+    fixes.lat_deg, fixes.lon_deg, fixes.h_m = a[:, 0], a[:, 1], a[:, 2]
+    fixes.quality = a[:, 3].astype(int)
+    fixes.n_sats = a[:, 4].astype(int)
+    h_std = a[:, 5] / np.sqrt(2.0)  # hAcc is horizontal: per axis
+    fixes.std_enu_m = np.stack([h_std, h_std, a[:, 6]], axis=1)
+    fixes.vel_enu_mps = a[:, 7:10]
+    return fixes
+
+
 def read_ubx(path: str | Path) -> GnssFixes:
     """Read the NAV-PVT epochs of a UBX log into :class:`GnssFixes`."""
     p = Path(path)
@@ -102,56 +151,18 @@ def read_ubx(path: str | Path) -> GnssFixes:
         if msg is None or getattr(msg, "identity", "") != "NAV-PVT":
             continue
         fixes.rows_read += 1
-        counted.append(n)  # until it is kept below: a NAV-PVT skipped and counted
-        if not hasattr(msg, "carrSoln"):  # a frame shorter than a NAV-PVT's 92 bytes
-            note_skip(fixes, "short_frame", f"message {n}")
-            continue
-        if not (msg.validDate and msg.validTime):
-            note_skip(fixes, "no_valid_time", f"message {n}")
-            continue
-        if not msg.gnssFixOk:
-            q = 0
-        elif msg.carrSoln == 2:
-            q = 1
-        elif msg.carrSoln == 1:
-            q = 2
-        else:
-            q = 5
-        try:
-            stamp = _pvt_stamp(msg)
-        except ValueError:  # a date that is no date (a frame corrupted inside its checksum)
-            note_skip(fixes, "bad_time", f"message {n}")
+        row = pvt_row(msg)
+        if isinstance(row, str):  # skipped and counted
+            note_skip(fixes, row, f"message {n}")
+            counted.append(n)
             continue
         numbers.append(n)
-        counted.pop()
         itow.append(int(msg.iTOW))
-        rows.append(
-            (
-                stamp,
-                msg.lat,
-                msg.lon,
-                msg.height / 1000.0,
-                q,
-                msg.numSV,
-                msg.hAcc / 1000.0,
-                msg.vAcc / 1000.0,
-                msg.velE / 1000.0,
-                msg.velN / 1000.0,
-                -msg.velD / 1000.0,
-            )
-        )
+        rows.append(row)
     if not rows:
         raise InputError(f"{p}: no NAV-PVT epochs with a valid time")
     _count_lost_epochs(fixes, np.array(itow), np.array(numbers), np.array(counted))
-    t = datetime_to_gpst(np.array([r[0] for r in rows]), "UTC")
-    a = np.array([r[1:] for r in rows], dtype=float)
-    fixes.t = t
-    fixes.lat_deg, fixes.lon_deg, fixes.h_m = a[:, 0], a[:, 1], a[:, 2]
-    fixes.quality = a[:, 3].astype(int)
-    fixes.n_sats = a[:, 4].astype(int)
-    h_std = a[:, 5] / np.sqrt(2.0)  # hAcc is horizontal: per axis
-    fixes.std_enu_m = np.stack([h_std, h_std, a[:, 6]], axis=1)
-    fixes.vel_enu_mps = a[:, 7:10]
+    pvt_fixes(rows, fixes)
     # in the log's order: repeats and time going back are the validation layer's
     fixes.lines, fixes.row_unit = np.array(numbers, dtype=np.int64), "message"
     return fixes

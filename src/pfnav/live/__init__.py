@@ -1,0 +1,1 @@
+"""Live streams: ``pfnav live`` (:mod:`pfnav.live.session`)."""

@@ -1,0 +1,46 @@
+"""The NMEA server of ``pfnav live --nmea-out tcp://HOST:PORT``: pfnav listens, every
+client that connects (RTKLIB's ``str2str``/``rtknavi``, QGIS, gpsd, an autopilot) gets the
+sentences from then on. pygnssutils' socket server does the serving (a queue per client,
+a thread per connection); a client that goes away is dropped without touching the rest."""
+
+from __future__ import annotations
+
+import queue
+import threading
+
+from pfnav.io.tables import InputError
+
+
+class NmeaServer:
+    """Serve lines to every client of ``host:port`` (port 0: the system picks one, for
+    tests: :attr:`port`)."""
+
+    def __init__(self, host: str, port: int, max_clients: int = 16) -> None:
+        from pygnssutils.socket_server import ClientHandler, SocketServer
+
+        self.q: queue.Queue = queue.Queue()
+        try:
+            self.srv = SocketServer(None, 0, max_clients, self.q, (host, port), ClientHandler)
+        except OSError as e:
+            raise InputError(f"--nmea-out tcp://{host}:{port}: cannot listen there ({e})") from None
+        self.thread = threading.Thread(target=self.srv.serve_forever, daemon=True)
+        self.thread.start()
+        self.sent = 0
+
+    @property
+    def port(self) -> int:
+        return int(self.srv.server_address[1])
+
+    @property
+    def clients(self) -> int:
+        return sum(c["client"] is not None for c in self.srv.clientqueues)
+
+    def send(self, lines: list[str]) -> None:
+        """One epoch's sentences, CR LF after each (NMEA 0183)."""
+        self.q.put("".join(s + "\r\n" for s in lines).encode("ascii"))
+        self.sent += 1
+
+    def close(self) -> None:
+        self.srv.shutdown()
+        self.srv.server_close()
+        self.q.put(None)  # wakes its queue's reader, which then sees the stop

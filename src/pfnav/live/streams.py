@@ -1,0 +1,320 @@
+"""A live stream's bytes and what they say: where they come from (a TCP port pfnav connects
+to, a serial port, a file replayed), the reconnection when a connection drops, and the
+parsers that cut the bytes into samples — u-blox UBX frames (NAV-PVT fixes, parsed by
+pyubx2), and an IMU's CSV lines (pfnav's generic CSV, ``[imu]`` units and columns).
+
+What cannot be read is skipped and counted, never fatal: bytes between frames
+(``garbled_bytes``), a frame whose checksum fails (``bad_checksum``), a line that is no
+sample (``garbled_line``). A dropped connection is reconnected (``reconnects``, and the
+seconds without data in ``gap_s``)."""
+
+from __future__ import annotations
+
+import math
+import queue
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import parse_qs, urlparse
+
+import numpy as np
+
+from pfnav.config import ImuConfig
+from pfnav.io.records import GnssFixes
+from pfnav.io.tables import InputError
+from pfnav.units import G0
+
+UBX_SYNC = b"\xb5\x62"
+MAX_UBX_PAYLOAD = 8192  # bytes: longer is no frame (a sync pair inside garbage)
+
+
+@dataclass
+class Endpoint:
+    """Where a stream comes from: ``tcp`` (host, port: pfnav connects as a client),
+    ``serial`` (device, baud) or ``file`` (a path, replayed)."""
+
+    kind: str
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 115200
+    path: Path | None = None
+
+    def __str__(self) -> str:
+        if self.kind == "tcp":
+            return f"tcp://{self.host}:{self.port}"
+        if self.kind == "serial":
+            return f"serial://{self.device}?baud={self.baud}"
+        return str(self.path)
+
+
+def parse_endpoint(spec: str) -> Endpoint:
+    """``tcp://host:port``, ``serial:///dev/ttyACM0?baud=115200`` or a file's path.
+
+    Raises
+    ------
+    InputError
+        A URL of another scheme, or without its port or device."""
+    if "://" not in spec:
+        return Endpoint("file", path=Path(spec))
+    u = urlparse(spec)
+    if u.scheme == "tcp":
+        if not u.hostname or u.port is None:
+            raise InputError(f"{spec}: a TCP stream is tcp://HOST:PORT")
+        return Endpoint("tcp", host=u.hostname, port=int(u.port))
+    if u.scheme == "serial":
+        if not u.path:
+            raise InputError(f"{spec}: a serial port is serial:///dev/ttyACM0?baud=115200")
+        q = parse_qs(u.query)
+        try:
+            baud = int(q.get("baud", ["115200"])[0])
+        except ValueError:
+            raise InputError(f"{spec}: baud must be a whole number") from None
+        return Endpoint("serial", device=u.path, baud=baud)
+    raise InputError(f"{spec}: a stream is tcp://HOST:PORT, serial://DEVICE?baud=N or a file")
+
+
+class Connection:
+    """One stream's byte source, reconnected when it drops: :meth:`read` returns the bytes
+    that have arrived (b"" after ``timeout_s`` without any), or None once the stream is
+    gone for good (closed and not back within ``reconnect_s``)."""
+
+    def __init__(self, ep: Endpoint, reconnect_s: float = 10.0, timeout_s: float = 0.05):
+        self.ep, self.reconnect_s, self.timeout_s = ep, reconnect_s, timeout_s
+        self.handle = None
+        self.reconnects = 0
+        self.gap_s = 0.0
+        self.connected_once = False
+        self._lost_at: float | None = None
+
+    def _open(self) -> bool:
+        try:
+            if self.ep.kind == "tcp":
+                s = socket.create_connection((self.ep.host, self.ep.port), timeout=1.0)
+                s.settimeout(self.timeout_s)
+                self.handle = s
+            else:
+                import serial
+
+                self.handle = serial.Serial(self.ep.device, self.ep.baud, timeout=self.timeout_s)
+        except (OSError, ValueError) as e:  # serial.SerialException is an OSError
+            self.why = str(e)
+            return False
+        if self.connected_once:  # a reconnection: the time it was gone is a gap
+            self.reconnects += 1
+            self.gap_s += time.monotonic() - (self._lost_at or time.monotonic())
+        self._lost_at = None
+        self.connected_once = True
+        return True
+
+    def _drop(self) -> None:
+        try:
+            self.handle.close()
+        except OSError:
+            pass
+        self.handle = None
+        self._lost_at = time.monotonic()
+
+    def read(self, stop: threading.Event) -> bytes | None:
+        if self.handle is None:
+            since = self._lost_at if self._lost_at is not None else time.monotonic()
+            self._lost_at = since
+            while not self._open():
+                if stop.is_set() or time.monotonic() - since > self.reconnect_s:
+                    return None
+                time.sleep(0.05)
+        try:
+            if self.ep.kind == "tcp":
+                data = self.handle.recv(65536)
+                if not data:  # the peer closed the connection
+                    self._drop()
+                return data
+            n = max(1, self.handle.in_waiting)
+            return self.handle.read(n)
+        except TimeoutError:
+            return b""
+        except OSError:
+            self._drop()
+            return b""
+
+    def close(self) -> None:
+        if self.handle is not None:
+            try:
+                self.handle.close()
+            except OSError:
+                pass
+            self.handle = None
+
+
+@dataclass
+class Counts:
+    """What a parser skipped, by reason."""
+
+    skipped: dict[str, int] = field(default_factory=dict)
+
+    def skip(self, why: str, n: int = 1) -> None:
+        if n:
+            self.skipped[why] = self.skipped.get(why, 0) + int(n)
+
+
+class UbxParser:
+    """UBX frames out of a byte stream, NAV-PVT epochs to fixes (:func:`pfnav.io.ubx.pvt_row`,
+    the file reader's own conversion); NMEA sentences and other messages among them are
+    passed over (``other_messages``)."""
+
+    def __init__(self, source: str) -> None:
+        self.buf = bytearray()
+        self.counts = Counts()
+        self.source = source
+        self.messages = 0
+
+    def feed(self, data: bytes) -> list[GnssFixes]:
+        from pyubx2 import UBXReader
+
+        from pfnav.io.ubx import pvt_fixes, pvt_row
+
+        self.buf += data
+        out = []
+        while True:
+            i = self.buf.find(UBX_SYNC)
+            if i < 0:
+                # keep a last 0xb5: it may begin a frame
+                keep = 1 if self.buf[-1:] == UBX_SYNC[:1] else 0
+                self.counts.skip("garbled_bytes", len(self.buf) - keep)
+                del self.buf[: len(self.buf) - keep]
+                break
+            if i > 0:
+                self.counts.skip("garbled_bytes", i)
+                del self.buf[:i]
+            if len(self.buf) < 6:
+                break
+            length = int.from_bytes(self.buf[4:6], "little")
+            if length > MAX_UBX_PAYLOAD:
+                self.counts.skip("garbled_bytes", 2)
+                del self.buf[:2]
+                continue
+            if len(self.buf) < length + 8:
+                break
+            raw = bytes(self.buf[: length + 8])
+            ck_a = ck_b = 0
+            for b in raw[2:-2]:
+                ck_a = (ck_a + b) & 0xFF
+                ck_b = (ck_b + ck_a) & 0xFF
+            if raw[-2] != ck_a or raw[-1] != ck_b:
+                # a sync pair inside garbage, or a frame damaged in transit: step past it
+                self.counts.skip("bad_checksum")
+                del self.buf[:2]
+                continue
+            del self.buf[: length + 8]
+            self.messages += 1
+            try:
+                msg = UBXReader.parse(raw)
+            except Exception:  # pyubx2 raises its own kinds on a payload it cannot read
+                self.counts.skip("unparsed_frame")
+                continue
+            if getattr(msg, "identity", "") != "NAV-PVT":
+                self.counts.skip("other_messages")
+                continue
+            row = pvt_row(msg)
+            if isinstance(row, str):
+                self.counts.skip(row)
+                continue
+            fx = GnssFixes(
+                np.empty(0), np.empty(0), np.empty(0), np.empty(0), np.empty(0, int),
+                source=self.source,
+            )  # fmt: skip
+            out.append(pvt_fixes([row], fx))
+        return out
+
+
+class ImuLineParser:
+    """An IMU's CSV lines (pfnav's generic CSV: ``[imu] csv_columns``, time unit and origin,
+    units and the config's time offset, as :func:`pfnav.io.imu_logs.read_generic_csv` reads
+    a file) out of a byte stream, as arrays of GPST [s], specific force [m/s²] and angular
+    rate [rad/s] on the sensor's axes."""
+
+    def __init__(self, cfg: ImuConfig) -> None:
+        self.cfg = cfg
+        self.buf = bytearray()
+        self.counts = Counts()
+        self.lines = 0
+
+    def feed(self, data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        self.buf += data
+        j = self.buf.rfind(b"\n")
+        if j < 0:
+            return None
+        block = bytes(self.buf[: j + 1])
+        del self.buf[: j + 1]
+        rows = []
+        for ln in block.splitlines():
+            ln = ln.strip()
+            if not ln:
+                continue
+            self.lines += 1
+            parts = ln.split(b",")
+            if len(parts) != 7:
+                self.counts.skip("garbled_line")
+                continue
+            try:
+                row = [float(p) for p in parts]
+            except ValueError:
+                # a header names its columns; anything else is damage
+                self.counts.skip("header" if self.lines == 1 else "garbled_line")
+                continue
+            if not all(math.isfinite(x) for x in row):
+                self.counts.skip("nonfinite_value")
+                continue
+            rows.append(row)
+        if not rows:
+            return None
+        a = np.array(rows)
+        c = self.cfg
+        f = a[:, 1:4] * (G0 if c.acc_unit == "g" else 1.0)
+        w = a[:, 4:7] * (np.pi / 180.0 if c.gyro_unit == "deg/s" else 1.0)
+        t = c.csv_time_origin_gpst_s + a[:, 0] * c.csv_time_unit_s + c.time_offset_s
+        return t, f, w
+
+
+class StreamThread(threading.Thread):
+    """Reads one stream into ``q`` as ``(kind, payload, arrival [ns])`` items: kind "imu"
+    (t, f, w) or "fixes" (GnssFixes); "end" once the stream is gone for good."""
+
+    def __init__(self, kind: str, conn: Connection, parser, q: queue.Queue) -> None:
+        super().__init__(daemon=True, name=f"pfnav-live-{kind}")
+        self.kind, self.conn, self.parser, self.q = kind, conn, parser, q
+        self.stop = threading.Event()
+        self.bytes = 0
+        self.last_data = time.monotonic()
+
+    def run(self) -> None:
+        try:
+            while not self.stop.is_set():
+                data = self.conn.read(self.stop)
+                if data is None:
+                    break
+                if not data:
+                    continue
+                now = time.perf_counter_ns()
+                self.bytes += len(data)
+                self.last_data = time.monotonic()
+                got = self.parser.feed(data)
+                if self.kind == "imu":
+                    if got is not None:
+                        self.q.put(("imu", got, now))
+                else:
+                    for fx in got:
+                        self.q.put(("fixes", fx, now))
+        finally:
+            self.conn.close()
+            self.q.put((self.kind + "-end", None, time.perf_counter_ns()))
+
+    def counts(self) -> dict:
+        return {
+            "bytes": self.bytes,
+            "reconnects": self.conn.reconnects,
+            "gap_s": round(self.conn.gap_s, 3),
+            "skipped": dict(self.parser.counts.skipped),
+        }
