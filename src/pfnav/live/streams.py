@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import queue
+import re
 import socket
 import threading
 import time
@@ -28,6 +29,8 @@ from pfnav.units import G0
 
 UBX_SYNC = b"\xb5\x62"
 MAX_UBX_PAYLOAD = 8192  # bytes: longer is no frame (a sync pair inside garbage)
+NMEA_MAX = 100  # bytes: NMEA 0183's longest sentence is 82
+NMEA_SENTENCE = re.compile(rb"\$[A-Z]{5}[^$\r\n]{0,90}\*[0-9A-F]{2}\r?\n")
 
 
 @dataclass
@@ -180,13 +183,16 @@ class UbxParser:
         while True:
             i = self.buf.find(UBX_SYNC)
             if i < 0:
-                # keep a last 0xb5: it may begin a frame
-                keep = 1 if self.buf[-1:] == UBX_SYNC[:1] else 0
-                self.counts.skip("garbled_bytes", len(self.buf) - keep)
-                del self.buf[: len(self.buf) - keep]
+                # keep what may begin a frame (a last 0xb5) or a sentence (from a '$')
+                cut = len(self.buf) - (1 if self.buf[-1:] == UBX_SYNC[:1] else 0)
+                d = self.buf.rfind(b"$", max(0, len(self.buf) - NMEA_MAX))
+                if d >= 0 and b"\n" not in self.buf[d:]:
+                    cut = min(cut, d)
+                self._pass_over(bytes(self.buf[:cut]))
+                del self.buf[:cut]
                 break
             if i > 0:
-                self.counts.skip("garbled_bytes", i)
+                self._pass_over(bytes(self.buf[:i]))
                 del self.buf[:i]
             if len(self.buf) < 6:
                 break
@@ -227,6 +233,15 @@ class UbxParser:
             )  # fmt: skip
             out.append(pvt_fixes([row], fx))
         return out
+
+    def _pass_over(self, chunk: bytes) -> None:
+        """Bytes between frames: a receiver's NMEA sentences (``nmea_sentences``, passed
+        over: the NAV-PVT is the fix) or damage (``garbled_bytes``)."""
+        if not chunk:
+            return
+        good = NMEA_SENTENCE.findall(chunk)
+        self.counts.skip("nmea_sentences", len(good))
+        self.counts.skip("garbled_bytes", len(chunk) - sum(len(g) for g in good))
 
 
 class ImuLineParser:

@@ -1,0 +1,271 @@
+"""``pfnav live`` and the causal run (#25): the block-by-block filter against one call over
+the same samples, the live solution against ``pfnav run --live-start`` (a replayed file, and
+the walk's real receiver stream and IMU over local TCP sockets and a pseudo-terminal, with
+garbage injected and a connection dropped), the NMEA it serves read back by pynmea2, and the
+silences it reports."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import pty
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pynmea2
+import pytest
+from conftest import require_data
+
+from pfnav.config import load_config
+from pfnav.evaluate.outages import Outage
+from pfnav.io.imu_logs import read_imu_log
+from pfnav.pipeline import causal
+from pfnav.pipeline.types import RunRequest
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = [sys.executable, "-m", "pfnav.cli"]
+WINDOW = "30"  # s: the start's window (the walk starts walking at 11.5 s)
+
+
+def _pfnav(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([*PY, *map(str, args)], capture_output=True, text=True)
+
+
+def _rows(path: Path) -> tuple[list[str], np.ndarray]:
+    with open(path) as fh:
+        r = csv.reader(fh)
+        head = next(r)
+        return head, np.array([[float(x) if x else np.nan for x in row] for row in r])
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return {
+        "imu": require_data("walk0827/imu_1730.csv"),
+        "ubx": require_data("walk0827/gnss_1730.ubx"),
+        "pos": require_data("walk0827/gnss_1730_sf.pos"),
+        "cfg": ROOT / "examples" / "walk0827.toml",
+    }
+
+
+# --- the causal run cut into blocks -------------------------------------------------------
+def _feed(run, imu, fx, step: int | None):
+    """Feed a causal run the samples in time order, ``step`` IMU samples a block (None:
+    all at once), the fixes up to each block's last sample before it."""
+    if step is None:
+        run.add_imu(imu.t, imu.f_m_s2, imu.w_rad_s)
+        run.add_fixes(fx)
+        run.advance()
+        return run.finish()[0]
+    j = 0
+    for a in range(0, len(imu), step):
+        b = min(a + step, len(imu))
+        jj = int(np.searchsorted(fx.t, imu.t[b - 1], side="right"))
+        if jj > j:
+            m = np.zeros(len(fx), bool)
+            m[j:jj] = True
+            run.add_fixes(fx.select(m))
+            j = jj
+        run.add_imu(imu.t[a:b], imu.f_m_s2[a:b], imu.w_rad_s[a:b])
+        run.advance()
+    if j < len(fx):
+        m = np.zeros(len(fx), bool)
+        m[j:] = True
+        run.add_fixes(fx.select(m))
+    return run.finish()[0]
+
+
+@pytest.mark.parametrize(("method", "steps"), [("ekf", (1, 7)), ("rbpf", (7,))])
+def test_the_causal_run_does_not_depend_on_how_the_samples_are_cut(walk, method, steps):
+    """One sample a block, seven, or all at once: the same solution to the last digit (the
+    kernel carries its whole loop state between calls; every per-sample step of the causal
+    start is a function of the sample and the ones before)."""
+    cfg = load_config(walk["cfg"], {"filter.particles": 20} if method == "rbpf" else None)
+    req = RunRequest(walk["imu"], walk["pos"], None, "strapdown", method, [Outage(60.0, 15.0)],
+                     live_start=30.0)  # fmt: skip
+    imu, ti, fx = causal.read_records(cfg, req)
+    whole = _feed(causal.new_run(cfg, req, imu, ti), imu, fx, None)
+    assert whole.t.size > 2000 and whole.counts["gnss_used"] > 400
+    for step in steps:
+        cut = _feed(causal.new_run(cfg, req, imu, ti), imu, fx, step)
+        for name in ("t", "llh", "vel_ned", "rpy", "std", "cov_ne", "ess", "bias_gyro"):
+            np.testing.assert_array_equal(getattr(cut, name), getattr(whole, name), err_msg=name)
+        assert cut.counts == whole.counts
+
+
+# --- a replayed file ----------------------------------------------------------------------
+def test_live_replay_of_a_file_is_the_runs_solution(walk, tmp_path):
+    """``pfnav live`` replaying the walk's files writes the solution ``pfnav run
+    --live-start`` writes, byte for byte; the start decided from 30 s is not the whole
+    log's, and the difference is bounded (the summary says which start it took)."""
+    common = ["--config", walk["cfg"], "--imu", walk["imu"], "--gnss", walk["pos"],
+              "--outage", "60:15", "--no-figures"]  # fmt: skip
+    r = _pfnav("run", *common, "--model", "strapdown", "--live-start", WINDOW,
+               "--out", tmp_path / "run", "--truth", walk["pos"])  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    lv = _pfnav("live", *common, "--start-window", WINDOW, "--out", tmp_path / "live",
+                "--truth", walk["pos"])  # fmt: skip
+    assert lv.returncode == 0, lv.stderr
+    a = (tmp_path / "run" / "solution.csv").read_bytes()
+    assert a == (tmp_path / "live" / "solution.csv").read_bytes()
+    s = json.loads((tmp_path / "live" / "summary.json").read_text())
+    assert s["live_start"]["window_s"] == 30.0 and s["live"]["outputs"] > 2000
+    # the whole log's start against the first 30 s: metres apart at most, both honest
+    full = _pfnav("run", *common, "--model", "strapdown", "--out", tmp_path / "full",
+                  "--truth", walk["pos"])  # fmt: skip
+    assert full.returncode == 0, full.stderr
+    f = json.loads((tmp_path / "full" / "summary.json").read_text())
+    assert s["rmse_position_m"] < 1.0 and f["rmse_position_m"] < 1.0
+    assert 0.90 <= s["coverage_95_position"] <= 0.99
+
+
+# --- streams: TCP, a pseudo-terminal, garbage, a dropped connection, NMEA read back -------
+class _Feeder(threading.Thread):
+    """A test's receiver or IMU: listens on a local port and, once ``go`` is set, sends
+    ``chunks`` to the client that connected; after ``drop_after`` chunks it closes that
+    connection and sends the rest to the next one (pfnav's reconnection)."""
+
+    def __init__(self, chunks: list[bytes], go: threading.Event, drop_after: int | None = None):
+        super().__init__(daemon=True)
+        self.srv = socket.create_server(("127.0.0.1", 0))
+        self.port = self.srv.getsockname()[1]
+        self.chunks, self.go, self.drop_after = chunks, go, drop_after
+        self.connections = 0
+
+    def run(self) -> None:
+        i = 0
+        while i < len(self.chunks):
+            conn, _ = self.srv.accept()
+            self.connections += 1
+            self.go.wait(60)
+            with conn:
+                while i < len(self.chunks):
+                    conn.sendall(self.chunks[i])
+                    i += 1
+                    if self.drop_after is not None and i == self.drop_after:
+                        self.drop_after = None
+                        break
+        self.srv.close()
+
+
+def _imu_lines(imu) -> list[bytes]:
+    lines = [b"t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z\n"]
+    for k in range(imu.t.size):
+        v = (imu.t[k], *imu.f_m_s2[k], *imu.w_rad_s[k])
+        lines.append((",".join(repr(float(x)) for x in v) + "\n").encode())
+    return lines
+
+
+def _ubx_frames(path: Path) -> list[bytes]:
+    """The receiver's stream cut at its frames (NMEA among them), each as sent."""
+    data = path.read_bytes()
+    cuts = [m.start() for m in re.finditer(rb"\xb5\x62", data)]
+    return [data[a:b] for a, b in zip([0, *cuts], [*cuts, len(data)], strict=True) if b > a]
+
+
+def test_live_streams_over_tcp_and_a_pty_equal_the_run(walk, tmp_path):
+    """The walk's IMU as CSV lines on a pseudo-terminal (serial://) and its receiver's own
+    UBX stream (NAV-PVT among RAWX, SFRBX and NMEA) over TCP, with garbage bytes and lines
+    injected and the GNSS connection dropped once mid-stream: with ``--sync`` the live
+    solution equals ``pfnav run --live-start`` on the same samples written as files, every
+    injected fault is counted, the reconnection too; the GGA, RMC and GST sentences its
+    NMEA server sent read back (pynmea2) to the solution's position and σ."""
+    cfg_imu = load_config(walk["cfg"]).imu
+    imu, _ = read_imu_log(walk["imu"], cfg_imu)
+    lines = _imu_lines(imu)
+    (tmp_path / "imu.csv").write_bytes(b"".join(lines))
+    cfg = tmp_path / "stream.toml"
+    cfg.write_text('[imu]\nformat = "generic-csv"\n[strapdown]\nlever_arm_frd_m = [0.0, 0.0, 0.0]\n')
+    # faults: a garbage line every 2000 samples, bytes between frames every 500 frames
+    imu_chunks = []
+    for k, ln in enumerate(lines):
+        imu_chunks.append(ln)
+        if k % 2000 == 1999:
+            imu_chunks.append(b"#%&garbage, not a sample\n")
+    frames = _ubx_frames(walk["ubx"])
+    gnss_chunks = []
+    for k, fr in enumerate(frames):
+        gnss_chunks.append(fr)
+        if k % 500 == 499:
+            gnss_chunks.append(bytes(range(1, 120)))  # no 0xb5, no '$': pure damage
+    n_garbage_lines = len(imu_chunks) - len(lines)
+    n_garbage_bytes = 119 * (len(gnss_chunks) - len(frames))
+    go = threading.Event()
+    gnss = _Feeder(gnss_chunks, go, drop_after=len(gnss_chunks) // 2)
+    gnss.start()
+    master, slave = pty.openpty()
+    os.set_blocking(master, True)
+    proc = subprocess.Popen(
+        [*PY, "live", "--config", cfg, "--imu", f"serial://{os.ttyname(slave)}?baud=115200",
+         "--gnss", f"tcp://127.0.0.1:{gnss.port}", "--sync", "--start-window", WINDOW,
+         "--nmea-out", "tcp://127.0.0.1:0", "--reconnect-s", "2", "--out", tmp_path / "live",
+         "--no-figures"],
+        stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    port = None
+    for line in proc.stderr:  # the server's port, once it listens
+        m = re.search(r"serving NMEA on tcp://127\.0\.0\.1:(\d+)", line)
+        if m:
+            port = int(m.group(1))
+            break
+    assert port is not None
+    client = socket.create_connection(("127.0.0.1", port))
+    got = []
+    reader = threading.Thread(target=lambda: got.append(_read_all(client)), daemon=True)
+    reader.start()
+    time.sleep(0.3)  # the server has taken the client
+    go.set()
+    for ch in imu_chunks:
+        os.write(master, ch)
+    time.sleep(0.5)
+    os.close(master)  # the IMU's end: the port goes away
+    err = proc.stderr.read()
+    assert proc.wait(120) == 0, err
+    reader.join(10)
+    client.close()
+    run = _pfnav("run", "--config", cfg, "--imu", tmp_path / "imu.csv", "--gnss", walk["ubx"],
+                 "--gnss-format", "ubx", "--model", "strapdown", "--live-start", WINDOW,
+                 "--out", tmp_path / "run", "--no-figures")  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    live_sol = (tmp_path / "live" / "solution.csv").read_bytes()
+    assert live_sol == (tmp_path / "run" / "solution.csv").read_bytes()
+    s = json.loads((tmp_path / "live" / "summary.json").read_text())["live"]
+    assert s["streams"]["imu"]["skipped"] == {"header": 1, "garbled_line": n_garbage_lines}
+    gs = s["streams"]["gnss"]
+    assert gs["skipped"]["garbled_bytes"] == n_garbage_bytes
+    assert gs["skipped"]["nmea_sentences"] == 2010  # GGA, RMC, GLL 536 each, TXT 402
+    assert gs["reconnects"] == 1 and gnss.connections == 2
+    # the NMEA read back: each GGA's position and each GST's σ, the solution's at its time
+    head, sol = _rows(tmp_path / "live" / "solution.csv")
+    col = {h: i for i, h in enumerate(head)}
+    text = got[0].decode("ascii")
+    gga = [pynmea2.parse(x) for x in text.split("\r\n") if x.startswith("$GNGGA")]
+    gst = [pynmea2.parse(x) for x in text.split("\r\n") if x.startswith("$GNGST")]
+    assert len(gga) == sol.shape[0] == len(gst)  # every output, the start's too
+    lat = np.array([g.latitude for g in gga])
+    lon = np.array([g.longitude for g in gga])
+    assert np.abs(lat - sol[:, col["lat"]]).max() < 1e-8
+    assert np.abs(lon - sol[:, col["lon"]]).max() < 1e-8
+    sd_n = np.array([float(g.std_dev_latitude) for g in gst])
+    np.testing.assert_allclose(sd_n, sol[:, col["n_std"]], atol=6e-4)
+
+
+def _read_all(sock: socket.socket) -> bytes:
+    buf = bytearray()
+    sock.settimeout(60)
+    while True:
+        try:
+            b = sock.recv(65536)
+        except (TimeoutError, OSError):
+            break
+        if not b:
+            break
+        buf += b
+    return bytes(buf)
