@@ -182,7 +182,9 @@ def test_live_streams_over_tcp_and_a_pty_equal_the_run(walk, tmp_path):
     lines = _imu_lines(imu)
     (tmp_path / "imu.csv").write_bytes(b"".join(lines))
     cfg = tmp_path / "stream.toml"
-    cfg.write_text('[imu]\nformat = "generic-csv"\n[strapdown]\nlever_arm_frd_m = [0.0, 0.0, 0.0]\n')
+    cfg.write_text(
+        '[imu]\nformat = "generic-csv"\n[strapdown]\nlever_arm_frd_m = [0.0, 0.0, 0.0]\n'
+    )
     # faults: a garbage line every 2000 samples, bytes between frames every 500 frames
     imu_chunks = []
     for k, ln in enumerate(lines):
