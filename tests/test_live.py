@@ -271,3 +271,77 @@ def _read_all(sock: socket.socket) -> bytes:
             break
         buf += b
     return bytes(buf)
+
+
+class _Paced(threading.Thread):
+    """Sends (data time [s], bytes) at ``pace`` × real time from the data's ``t0`` once a
+    client connects; those inside ``silent`` (a data-time window) are never sent."""
+
+    def __init__(self, items, t0: float, pace: float, silent=(np.inf, np.inf)):
+        super().__init__(daemon=True)
+        self.srv = socket.create_server(("127.0.0.1", 0))
+        self.port = self.srv.getsockname()[1]
+        self.items, self.t0, self.pace, self.silent = items, t0, pace, silent
+
+    def run(self) -> None:
+        conn, _ = self.srv.accept()
+        start = time.perf_counter()
+        try:
+            with conn:
+                for t, b in self.items:
+                    wait = start + (t - self.t0) / self.pace - time.perf_counter()
+                    if wait > 0:
+                        time.sleep(wait)
+                    if not self.silent[0] <= t < self.silent[1]:
+                        conn.sendall(b)
+        except OSError:
+            pass  # pfnav stopped first
+        self.srv.close()
+
+
+def test_live_says_a_silent_receiver_coasts_and_writes_its_files_on_ctrl_c(walk, tmp_path):
+    """The walk at 10x real time over TCP, its receiver silent from 50 s to 90 s (no fix
+    sent): stderr says the GNSS is silent and that the filter coasts, then that it is
+    back; the outputs in between are marked coasting (JSON, GGA quality 6); Ctrl-C at about
+    110 s writes the run's files, the summary saying it was interrupted."""
+    from pfnav.io.ubx import pvt_frames, read_ubx
+
+    imu, _ = read_imu_log(walk["imu"], load_config(walk["cfg"]).imu)
+    t0 = float(imu.t[0])
+    lines = _imu_lines(imu)[1:]
+    fx = read_ubx(walk["ubx"])
+    imu_feed = _Paced([(float(t), ln) for t, ln in zip(imu.t, lines, strict=True)], t0, 10.0)
+    silent = (t0 + 50.0, t0 + 90.0)
+    gnss_feed = _Paced(list(zip(fx.t.tolist(), pvt_frames(fx), strict=True)), t0, 10.0, silent)
+    imu_feed.start()
+    gnss_feed.start()
+    cfg = tmp_path / "stream.toml"
+    cfg.write_text(
+        '[imu]\nformat = "generic-csv"\n[strapdown]\nlever_arm_frd_m = [0.0, 0.0, 0.0]\n'
+    )
+    proc = subprocess.Popen(
+        [*PY, "live", "--config", cfg, "--imu", f"tcp://127.0.0.1:{imu_feed.port}",
+         "--gnss", f"tcp://127.0.0.1:{gnss_feed.port}", "--start-window", WINDOW, "--json",
+         "--out", tmp_path / "live", "--no-figures"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    time.sleep(11.0)  # data time ≈ 110 s of the walk's 134
+    proc.send_signal(2)  # SIGINT: Ctrl-C
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    said = [ln for ln in err.splitlines() if ln.startswith("pfnav live:")]
+    i_silent = next(i for i, s in enumerate(said) if "GNSS is silent" in s and "coasts" in s)
+    i_back = next(i for i, s in enumerate(said) if "GNSS is back" in s)
+    assert i_silent < i_back
+    assert any("stopped (Ctrl-C)" in s for s in said)
+    rows = [json.loads(x) for x in out.splitlines()]
+    t = np.array([r["t_gpst"] for r in rows])
+    coast = np.array([r["coasting"] for r in rows])
+    inside = (t > silent[0] + 3.0) & (t < silent[1])
+    outside = ((t > t0 + 31.0) & (t < silent[0])) | (t > silent[1] + 1.0)
+    assert inside.sum() > 500 and coast[inside].all()
+    assert not coast[outside].any()
+    s = json.loads((tmp_path / "live" / "summary.json").read_text())
+    assert s["live"]["interrupted"] is True
+    assert 95.0 < t[-1] - t0 < 130.0  # stopped before the walk's end
+    assert (tmp_path / "live" / "solution.csv").exists()

@@ -290,11 +290,14 @@ def read_truth(path: str | Path) -> Table:
     )
 
 
-def write_csv(path: str | Path, columns: dict[str, np.ndarray], fmt: str | None = None) -> None:
+def write_csv(
+    path: str | Path, columns: dict[str, np.ndarray], fmt: str | list[str] | None = None
+) -> None:
     """Write equal-length columns with a header row. Without ``fmt`` every number is
     written as the shortest decimal that reads back to the same double (pyarrow's CSV
     writer, in C): GPS seconds keep their microseconds and longitudes their 0.1 mm. With a
-    printf ``fmt`` (``%.10g``: a simulated sensor's resolution) numpy writes each row."""
+    printf ``fmt`` (``%.10g``: a simulated sensor's resolution; a list: one a column)
+    numpy writes each row."""
     names = list(columns)
     if fmt is not None:
         data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])

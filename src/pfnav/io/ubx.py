@@ -18,6 +18,7 @@ epochs of the same log (see :func:`read_ubx_imu_timed`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -459,3 +460,41 @@ def read_ubx_imu_timed(path: str | Path, cfg: ImuConfig | None = None) -> tuple[
 def read_ubx_imu(path: str | Path, cfg: ImuConfig | None = None) -> ImuSamples:
     """The receiver's IMU samples of a UBX log (see :func:`read_ubx_imu_timed`)."""
     return read_ubx_imu_timed(path, cfg)[0]
+
+
+def pvt_frames(fixes: GnssFixes) -> list[bytes]:
+    """The fixes as a u-blox receiver sends them: one NAV-PVT frame each (pyubx2's
+    encoding; UTC by the leap seconds, positions to its 1e-7° and 1 mm, velocities to
+    1 mm/s), for a simulated receiver's stream (``pfnav live`` over TCP or serial in the
+    tests and benchmarks). Quality 1 is written as RTK fixed, 2 float, 5 single."""
+    from pyubx2 import GET, UBXMessage
+
+    from pfnav.io.gnsstime import gpst_to_datetime, leap_seconds
+
+    out = []
+    std = fixes.std_enu_m if fixes.std_enu_m is not None else np.full((len(fixes), 3), 1.0)
+    vel = fixes.vel_enu_mps if fixes.vel_enu_mps is not None else np.zeros((len(fixes), 3))
+    for k in range(len(fixes)):
+        t = float(fixes.t[k])
+        utc_ns = int(round((t - leap_seconds(gpst_to_datetime(np.array([t]))[0])) * 1e9))
+        when = np.datetime64("1980-01-06T00:00:00", "ns") + np.timedelta64(utc_ns, "ns")
+        whole = when.astype("datetime64[s]")
+        d = whole.astype(object)
+        carr = {1: 2, 2: 1}.get(int(fixes.quality[k]), 0)
+        msg = UBXMessage(
+            "NAV", "NAV-PVT", GET,
+            iTOW=int(round((t % (7 * 86400)) * 1000)) % (7 * 86400 * 1000),
+            year=d.year, month=d.month, day=d.day, hour=d.hour, min=d.minute, second=d.second,
+            validDate=1, validTime=1, fullyResolved=1,
+            nano=int((when - whole).astype("timedelta64[ns]").astype(np.int64)),
+            fixType=3, gnssFixOk=1, carrSoln=carr,
+            numSV=int(fixes.n_sats[k]) if fixes.n_sats is not None else 12,
+            lon=float(fixes.lon_deg[k]), lat=float(fixes.lat_deg[k]),
+            height=int(round(fixes.h_m[k] * 1000.0)), hMSL=int(round(fixes.h_m[k] * 1000.0)),
+            hAcc=int(round(math.hypot(std[k, 0], std[k, 1]) * 1000.0)),
+            vAcc=int(round(std[k, 2] * 1000.0)),
+            velN=int(round(vel[k, 1] * 1000.0)), velE=int(round(vel[k, 0] * 1000.0)),
+            velD=int(round(-vel[k, 2] * 1000.0)),
+        )  # fmt: skip
+        out.append(msg.serialize())
+    return out

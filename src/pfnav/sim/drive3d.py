@@ -618,7 +618,9 @@ def write_drive_3d(d: Drive3D, out, velocities: bool = True, what: str = "") -> 
         "gyro_y": d.w_imu[:, 1],
         "gyro_z": d.w_imu[:, 2],
     }
-    od.write_with("imu.csv", lambda p: write_csv(p, imu, fmt="%.12g"))
+    # GPS seconds to the microsecond (12 digits kept 0.01 s: a 200 Hz log's every other
+    # sample repeated its neighbour's time), the sensor to 12 digits
+    od.write_with("imu.csv", lambda p: write_csv(p, imu, fmt=["%.6f"] + ["%.12g"] * 6))
     enu = np.stack([d.gnss_std_ned[:, 1], d.gnss_std_ned[:, 0], d.gnss_std_ned[:, 2]], axis=1)
     vel_enu = np.stack([d.gnss_vel_ned[:, 1], d.gnss_vel_ned[:, 0], -d.gnss_vel_ned[:, 2]], 1)
     with od.writing("gnss.pos") as p:
