@@ -325,9 +325,18 @@ def test_live_says_a_silent_receiver_coasts_and_writes_its_files_on_ctrl_c(walk,
          "--out", tmp_path / "live", "--no-figures"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
+    got: dict = {}
+    # stdout read as it comes (a full pipe would hold the run up)
+    t_out = threading.Thread(target=lambda: got.update(out=proc.stdout.read()), daemon=True)
+    t_err = threading.Thread(target=lambda: got.update(err=proc.stderr.read()), daemon=True)
+    t_out.start()
+    t_err.start()
     time.sleep(11.0)  # data time ≈ 110 s of the walk's 134
     proc.send_signal(2)  # SIGINT: Ctrl-C
-    out, err = proc.communicate(timeout=60)
+    proc.wait(60)
+    t_out.join(10)
+    t_err.join(10)
+    out, err = got["out"], got["err"]
     assert proc.returncode == 0, err
     said = [ln for ln in err.splitlines() if ln.startswith("pfnav live:")]
     i_silent = next(i for i, s in enumerate(said) if "GNSS is silent" in s and "coasts" in s)
@@ -345,3 +354,42 @@ def test_live_says_a_silent_receiver_coasts_and_writes_its_files_on_ctrl_c(walk,
     assert s["live"]["interrupted"] is True
     assert 95.0 < t[-1] - t0 < 130.0  # stopped before the walk's end
     assert (tmp_path / "live" / "solution.csv").exists()
+
+
+def test_an_nmea_stream_is_the_nmea_files_run(walk, tmp_path):
+    """The walk receiver's NMEA sentences alone (GGA, RMC, GLL, TXT: what it sent beside
+    its UBX) over TCP, cut at random places, with ``[gnss] format = "nmea"``: the live
+    solution equals ``run --live-start`` on those sentences written as a file (the file
+    reader and the stream join the same epochs: RMC before GGA, a speed without a course)."""
+    data = walk["ubx"].read_bytes()
+    nmea = b"".join(re.findall(rb"\$[A-Z]{5}[^$\r\n]{0,90}\*[0-9A-F]{2}\r?\n", data))
+    (tmp_path / "gnss.nmea").write_bytes(nmea)
+    imu, _ = read_imu_log(walk["imu"], load_config(walk["cfg"]).imu)
+    lines = _imu_lines(imu)
+    (tmp_path / "imu.csv").write_bytes(b"".join(lines))
+    cfg = tmp_path / "stream.toml"
+    cfg.write_text(
+        '[imu]\nformat = "generic-csv"\n[gnss]\nformat = "nmea"\n'
+        "[strapdown]\nlever_arm_frd_m = [0.0, 0.0, 0.0]\n"
+    )
+    rng = np.random.default_rng(5)
+    cuts = np.sort(rng.choice(len(nmea), 400, replace=False))
+    go = threading.Event()
+    gnss = _Feeder([nmea[a:b] for a, b in zip([0, *cuts], [*cuts, len(nmea)], strict=True)], go)
+    imu_feed = _Feeder(lines, go)
+    gnss.start()
+    imu_feed.start()
+    go.set()
+    lv = _pfnav("live", "--config", cfg, "--imu", f"tcp://127.0.0.1:{imu_feed.port}",
+                "--gnss", f"tcp://127.0.0.1:{gnss.port}", "--sync", "--start-window", WINDOW,
+                "--reconnect-s", "1", "--out", tmp_path / "live", "--no-figures")  # fmt: skip
+    assert lv.returncode == 0, lv.stderr
+    run = _pfnav("run", "--config", cfg, "--imu", tmp_path / "imu.csv", "--gnss",
+                 tmp_path / "gnss.nmea", "--model", "strapdown", "--live-start", WINDOW,
+                 "--out", tmp_path / "run", "--no-figures")  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert (tmp_path / "live" / "solution.csv").read_bytes() == (
+        tmp_path / "run" / "solution.csv"
+    ).read_bytes()
+    s = json.loads((tmp_path / "live" / "summary.json").read_text())
+    assert s["samples"]["gnss"]["used"] > 500

@@ -27,6 +27,20 @@ from pfnav.io.tables import InputError
 from pfnav.io.text import read_text_lines
 
 GGA_TO_Q = {4: 1, 5: 2, 2: 4, 1: 5, 3: 5, 6: 0}
+# The σ per horizontal axis [m] a fix of each quality (RTKLIB's Q) is given where its
+# receiver sends no GST: RTK fixed, float, DGPS — the solutions' own classes (an RTK fix is
+# centimetres; taken at [strapdown] gnss_sigma_m's metres, walk0827's NMEA fixes fused to
+# 0.60 m at the fixes against their own 0.004 m); single fixes keep that default (NaN).
+# Vertical ×2. What a log shows of its own jitter and wander is still estimated from it.
+QUALITY_SIGMA_M = {1: 0.02, 2: 0.3, 4: 1.0}
+
+
+def nominal_sigma(quality: np.ndarray) -> np.ndarray:
+    """Each fix's σ (E, N, U) [m] from its quality (:data:`QUALITY_SIGMA_M`; NaN: none)."""
+    h = np.array([QUALITY_SIGMA_M.get(int(q), np.nan) for q in quality])
+    return np.stack([h, h, 2.0 * h], axis=1).reshape(-1, 3)
+
+
 KNOT = 1852.0 / 3600.0
 
 
@@ -97,7 +111,9 @@ def read_nmea(path: str | Path, date_hint_gpst: float | None = None) -> GnssFixe
                     # buffer, not midnight
                     note_skip(fixes, "stale_sentence", f"line {i + 1}")
                     continue
-                if tod not in epochs:
+                if "lat" not in epochs.get(tod, {}):
+                    # the epoch's first GGA (a u-blox sends its RMC first: the epoch
+                    # exists by then, without a position)
                     order.append(tod)
                 ep["line"] = i + 1
                 epochs.setdefault(tod, {}).update(ep)
@@ -105,10 +121,9 @@ def read_nmea(path: str | Path, date_hint_gpst: float | None = None) -> GnssFixe
             elif kind == "RMC" and msg.timestamp is not None and msg.datestamp is not None:
                 tod = msg.timestamp.replace(tzinfo=None)
                 dates[tod] = msg.datestamp
-                if msg.spd_over_grnd is not None and msg.true_course is not None:
-                    v = float(msg.spd_over_grnd) * KNOT
-                    c = np.radians(float(msg.true_course))
-                    epochs.setdefault(tod, {})["vel"] = (v * np.sin(c), v * np.cos(c), 0.0)
+                vel = rmc_velocity(msg)
+                if vel is not None:
+                    epochs.setdefault(tod, {}).update(vel)
             elif kind == "VTG" and last is not None and "vel" not in epochs[last]:
                 if msg.spd_over_grnd_kmph is not None and msg.true_track is not None:
                     v = float(msg.spd_over_grnd_kmph) / 3.6
@@ -160,6 +175,11 @@ def read_nmea(path: str | Path, date_hint_gpst: float | None = None) -> GnssFixe
     fixes.n_sats = np.array([e["ns"] for e in ep], dtype=int)
     fixes.lines = np.array([e["line"] for e in ep], dtype=np.int64)
     keep = np.ones(len(ep), bool)
+    if fixes.std_enu_m is None:  # no GST: the quality's class
+        fixes.std_enu_m = nominal_sigma(fixes.quality)
+    if fixes.vel_enu_mps is None and np.mean(["vel" in e for e in ep]) >= 0.9:
+        # the σ of a velocity whose course the receiver blanked (NaN: the filter's default)
+        fixes.vel_std_enu_mps = np.array([e.get("vstd", (np.nan,) * 3) for e in ep])
     for key, attr, reason in (
         ("std", "std_enu_m", "no_gst_sentence"),
         ("vel", "vel_enu_mps", "no_velocity_sentence"),
@@ -174,6 +194,20 @@ def read_nmea(path: str | Path, date_hint_gpst: float | None = None) -> GnssFixe
                 keep &= has
                 fixes.skipped[reason] = int((~has).sum())
     return fixes.select(keep)
+
+
+def rmc_velocity(msg) -> dict | None:
+    """An RMC's velocity (ENU, m/s) as ``{"vel": …}``, or None without a speed. A speed
+    without a course is a receiver standing or creeping (a u-blox blanks the course below
+    about 0.2 kn: walk0827's 124 standing epochs, 0–0.19 kn): taken as standing still, with
+    the speed itself as each horizontal axis' σ (``"vstd"``; the error is at most that)."""
+    if msg.spd_over_grnd is None:
+        return None
+    v = float(msg.spd_over_grnd) * KNOT
+    if msg.true_course is None:
+        return {"vel": (0.0, 0.0, 0.0), "vstd": (v, v, np.nan)}
+    c = np.radians(float(msg.true_course))
+    return {"vel": (v * np.sin(c), v * np.cos(c), 0.0)}
 
 
 def _seconds(tod: dt.time) -> float:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import queue
+import signal
 import sys
 import threading
 import time
@@ -36,6 +37,7 @@ from pfnav.live.server import NmeaServer
 from pfnav.live.streams import (
     Connection,
     ImuLineParser,
+    NmeaParser,
     StreamThread,
     UbxParser,
     parse_endpoint,
@@ -198,9 +200,9 @@ def run_live(
             "imu", Connection(ep_imu, opts.reconnect_s), ImuLineParser(cfg.imu), q
         )
     if ep_gnss.kind != "file":
-        streams["gnss"] = StreamThread(
-            "gnss", Connection(ep_gnss, opts.reconnect_s), UbxParser(sources[1]), q
-        )
+        # a u-blox's UBX (NAV-PVT), or with [gnss] format = "nmea" its NMEA sentences
+        parser = NmeaParser(sources[1]) if cfg.gnss.format == "nmea" else UbxParser(sources[1])
+        streams["gnss"] = StreamThread("gnss", Connection(ep_gnss, opts.reconnect_s), parser, q)
     threads += list(streams.values())
     server = None
     if opts.nmea_out is not None:
@@ -215,15 +217,21 @@ def run_live(
     arrival = np.empty(1 << 16, np.int64)
     latency: list[np.ndarray] = []
     ended: set[str] = set()
-    last_imu = last_fix = time.monotonic()
+    last_imu = last_fix = time.perf_counter_ns()  # the last arrivals [ns]
     emitted = 0
     caught_ns, catch_up_s = 0, None
     interrupted = False
     tic = time.perf_counter()
+    # Ctrl-C ends the loop between blocks (an interrupt raised inside the compiled kernel
+    # would leave it mid-sample): the run's files are then written as at a stream's end
+    stop = threading.Event()
+    old_handler = None
+    if threading.current_thread() is threading.main_thread():
+        old_handler = signal.signal(signal.SIGINT, lambda *_: stop.set())
     for th in threads:
         th.start()
     try:
-        while len(ended) < 2:
+        while len(ended) < 2 and not stop.is_set():
             try:
                 items = [q.get(timeout=0.05)]
             except queue.Empty:
@@ -240,10 +248,13 @@ def run_live(
                     if run.imu_t.n > arrival.size:
                         arrival = np.concatenate([arrival, np.empty_like(arrival)])
                     arrival[n0 : run.imu_t.n] = t_ns
-                    last_imu = time.monotonic()
+                    last_imu = t_ns
                 elif kind == "fixes":
                     run.add_fixes(payload)
-                    last_fix = time.monotonic()
+                    last_fix = t_ns
+                elif kind == "error":
+                    warn(payload)
+                    mon.said.append(payload)
                 elif kind.endswith("-end"):
                     ended.add(kind[:-4])
                     if kind == "gnss-end":
@@ -263,27 +274,27 @@ def run_live(
                 mon.set("behind", bool(late[-1] > BEHIND_S * 1e9) and was_started and paced,
                         f"falling behind real time: output {late[-1] / 1e9:.2f} s after its "
                         "sample arrived", "back in real time")  # fmt: skip
-            now = time.monotonic()
-            if not paced or items:
-                # a file read as fast as it can be has no pace to fall behind, and nothing
-                # is silent while samples wait in the queue
+            now = time.perf_counter_ns()
+            if not paced:  # a file read as fast as it can be: no pace to keep or miss
                 continue
             if "imu" not in ended:
-                mon.set("imu", now - last_imu > IMU_SILENT_S,
+                mon.set("imu", now - last_imu > IMU_SILENT_S * 1e9,
                         f"the IMU is silent ({IMU_SILENT_S:g} s without a sample): no "
                         "solution until it resumes", "the IMU is back")  # fmt: skip
             if "gnss" not in ended and run.s is not None:
-                mon.set("gnss", now - last_fix > GNSS_SILENT_S,
+                mon.set("gnss", now - last_fix > GNSS_SILENT_S * 1e9,
                         f"the GNSS is silent ({GNSS_SILENT_S:g} s without a fix): the filter "
                         "coasts on the IMU (GGA quality 6)", "the GNSS is back")  # fmt: skip
-    except KeyboardInterrupt:
-        interrupted = True
-        warn("stopped (Ctrl-C): writing the run's files")
     finally:
+        if old_handler is not None:
+            signal.signal(signal.SIGINT, old_handler)
         for th in threads:
             th.stop.set()
         if server is not None:
             server.close()
+    if stop.is_set():
+        interrupted = True
+        warn("stopped (Ctrl-C): writing the run's files")
     wall = time.perf_counter() - tic
     sol = run_causal(
         cfg, run, req, read_truth(req, float(run.imu_t.view[0])) if req.truth else None

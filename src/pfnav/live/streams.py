@@ -244,6 +244,156 @@ class UbxParser:
         self.counts.skip("garbled_bytes", len(chunk) - sum(len(g) for g in good))
 
 
+class NmeaParser:
+    """NMEA 0183 epochs out of a byte stream (``[gnss] format = "nmea"``): each GGA with
+    the RMC (date, speed and course) and GST (σ) of its time of day, as the file reader
+    (:func:`pfnav.io.nmea.read_nmea`) joins them. An epoch is sent once it holds every kind
+    of sentence the stream has shown (a receiver sends them in a burst), or when a later
+    epoch begins; epochs before the first RMC wait for its date. A GGA without a fix is
+    skipped (``no_fix``), as is one older than the last (``stale_sentence``)."""
+
+    def __init__(self, source: str) -> None:
+        self.buf = bytearray()
+        self.counts = Counts()
+        self.source = source
+        self.epochs: dict = {}  # time of day -> what its sentences said
+        self.kinds: set[str] = set()  # GGA, and "vel"/"std" once the stream has shown them
+        self.date = None
+        self.last_tod = None
+        self.last_sent = None
+
+    def feed(self, data: bytes) -> list[GnssFixes]:
+        import pynmea2
+
+        from pfnav.io.nmea import GGA_TO_Q
+
+        self.buf += data
+        j = self.buf.rfind(b"\n")
+        if j < 0:
+            if len(self.buf) > 4 * NMEA_MAX:  # no line end for this long: no NMEA
+                self.counts.skip("garbled_bytes", len(self.buf))
+                self.buf.clear()
+            return []
+        block = bytes(self.buf[: j + 1])
+        del self.buf[: j + 1]
+        out: list[GnssFixes] = []
+        for raw in block.split(b"\n"):
+            ln = raw.strip()
+            k = ln.find(b"$")
+            if k < 0:
+                self.counts.skip("garbled_bytes", len(raw) + 1 if raw else 0)
+                continue
+            if k > 0:
+                self.counts.skip("garbled_bytes", k)
+            try:
+                msg = pynmea2.parse(ln[k:].decode("ascii"), check=True)
+            except pynmea2.ChecksumError:
+                self.counts.skip("bad_checksum")
+                continue
+            except (pynmea2.ParseError, ValueError, AttributeError, UnicodeDecodeError):
+                self.counts.skip("malformed_sentence")
+                continue
+            try:
+                self._sentence(msg, GGA_TO_Q)
+            except (TypeError, ValueError):
+                self.counts.skip("malformed_sentence")
+            out += self._ready()
+        return out
+
+    def _epoch(self, tod) -> dict:
+        if tod not in self.epochs:
+            self.epochs[tod] = {}
+        return self.epochs[tod]
+
+    def _sentence(self, msg, gga_to_q) -> None:
+        from pfnav.io.nmea import rmc_velocity
+
+        kind = getattr(msg, "sentence_type", "")
+        if kind == "GGA":
+            if not msg.gps_qual or msg.latitude is None or msg.timestamp is None:
+                self.counts.skip("no_fix")
+                return
+            tod = msg.timestamp.replace(tzinfo=None)
+            last = self.last_tod
+            if last is not None and tod < last and _tod_s(last) - _tod_s(tod) < 43200:
+                self.counts.skip("stale_sentence")
+                return
+            sep = float(msg.geo_sep) if msg.geo_sep not in (None, "") else 0.0
+            self._epoch(tod).update(
+                lat=float(msg.latitude), lon=float(msg.longitude),
+                h=float(msg.altitude) + sep, q=gga_to_q.get(int(msg.gps_qual), 0),
+                ns=int(msg.num_sats or 0), gga=True,
+            )  # fmt: skip
+            self.last_tod = tod
+        elif kind == "RMC" and msg.timestamp is not None and msg.datestamp is not None:
+            tod = msg.timestamp.replace(tzinfo=None)
+            ep = self._epoch(tod)
+            ep["date"] = msg.datestamp
+            self.kinds.add("vel")
+            ep.update(rmc_velocity(msg) or {})
+            ep["rmc"] = True
+        elif kind == "GST" and msg.timestamp is not None and msg.std_dev_latitude is not None:
+            tod = msg.timestamp.replace(tzinfo=None)
+            self.kinds.add("std")
+            self._epoch(tod)["std"] = (
+                float(msg.std_dev_longitude),
+                float(msg.std_dev_latitude),
+                float(msg.std_dev_altitude),
+            )
+
+    def _ready(self) -> list[GnssFixes]:
+        """The epochs that can be sent: complete ones, and any older than the newest GGA."""
+        import datetime as dt
+
+        from pfnav.io.gnsstime import datetime_to_gpst
+        from pfnav.io.nmea import nominal_sigma
+
+        out = []
+        for tod in sorted(self.epochs):
+            ep = self.epochs[tod]
+            if "date" in ep:
+                self.date = ep["date"]
+            complete = (
+                ep.get("gga")
+                and ("rmc" in ep or "vel" not in self.kinds)
+                and ("std" in ep or "std" not in self.kinds)
+            )
+            older = self.last_tod is not None and tod < self.last_tod
+            if not (complete or older):
+                break
+            if not ep.get("gga"):  # an RMC or GST without its GGA: nothing to send
+                del self.epochs[tod]
+                continue
+            if self.date is None:
+                break  # the date comes with the first RMC
+            date = self.date
+            if self.last_sent is not None and tod < self.last_sent and "date" not in ep:
+                date = date + dt.timedelta(days=1)  # midnight
+                self.date = date
+            del self.epochs[tod]
+            self.last_sent = tod
+            stamp = np.datetime64(dt.datetime.combine(date, tod), "ns")
+            fx = GnssFixes(
+                datetime_to_gpst(np.array([stamp]), "UTC"), np.array([ep["lat"]]),
+                np.array([ep["lon"]]), np.array([ep["h"]]), np.array([ep["q"]]),
+                source=self.source,
+            )  # fmt: skip
+            fx.n_sats = np.array([ep["ns"]])
+            if "std" in self.kinds:
+                fx.std_enu_m = np.array([ep.get("std", (np.nan,) * 3)])
+            else:  # no GST: the quality's class, as the file reader gives it
+                fx.std_enu_m = nominal_sigma(fx.quality)
+            if "vel" in self.kinds:
+                fx.vel_enu_mps = np.array([ep.get("vel", (np.nan,) * 3)])
+                fx.vel_std_enu_mps = np.array([ep.get("vstd", (np.nan,) * 3)])
+            out.append(fx)
+        return out
+
+
+def _tod_s(tod) -> float:
+    return tod.hour * 3600.0 + tod.minute * 60.0 + tod.second + tod.microsecond * 1e-6
+
+
 class ImuLineParser:
     """An IMU's CSV lines (pfnav's generic CSV: ``[imu] csv_columns``, time unit and origin,
     units and the config's time offset, as :func:`pfnav.io.imu_logs.read_generic_csv` reads
@@ -305,6 +455,7 @@ class StreamThread(threading.Thread):
         self.last_data = time.monotonic()
 
     def run(self) -> None:
+        self.error = None
         try:
             while not self.stop.is_set():
                 data = self.conn.read(self.stop)
@@ -322,6 +473,10 @@ class StreamThread(threading.Thread):
                 else:
                     for fx in got:
                         self.q.put(("fixes", fx, now))
+        except Exception as e:  # a parser's bug must not end the stream in silence
+            self.error = f"{type(e).__name__}: {e}"
+            self.q.put(("error", f"{self.conn.ep}: the {self.kind} stream stopped: {self.error}",
+                        time.perf_counter_ns()))  # fmt: skip
         finally:
             self.conn.close()
             self.q.put((self.kind + "-end", None, time.perf_counter_ns()))
@@ -332,4 +487,5 @@ class StreamThread(threading.Thread):
             "reconnects": self.conn.reconnects,
             "gap_s": round(self.conn.gap_s, 3),
             "skipped": dict(self.parser.counts.skipped),
+            "error": self.error,
         }
