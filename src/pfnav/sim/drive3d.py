@@ -241,26 +241,23 @@ def highway_plan(cfg: Simulation3DConfig, rng: np.random.Generator, v0: float):
     return acc, yaw, grade
 
 
-def _bumps(
-    tf: np.ndarray, v: np.ndarray, n: int, rng: np.random.Generator
-) -> tuple[np.ndarray, ...]:
-    """``n`` speed humps (0.05 m high, 3 m long, a sin⁴ profile) at random times where the
-    speed is 3 m/s or more: the vehicle's extra up velocity [m/s] and its rate [m/s²], and
-    the body's pitch following the road's slope (half of it: the wheelbase averages) [rad]
-    and its rate [rad/s], on the fine grid ``tf``. The hump's time is its length over the
-    speed at its start (the speed taken as constant over it, 0.2–1 s)."""
+def _bump_motion(tf: np.ndarray, bumps: list[tuple[float, float]]) -> tuple[np.ndarray, ...]:
+    """Speed humps (0.05 m high, 3 m long, a sin⁴ profile) begun at times t0 [s] at speeds
+    vk [m/s] (``bumps``; :func:`simulate_drive_3d` draws them where the speed is 3 m/s or
+    more): the vehicle's extra up velocity [m/s] and its rate [m/s²], and the body's pitch
+    following the road's slope (half of it: the wheelbase averages) [rad] and its rate
+    [rad/s], on the fine grid's times ``tf``. The hump's time is its length over the speed
+    at its start (the speed taken as constant over it, 0.2–1 s)."""
     up = np.zeros(tf.size)
     up_dot = np.zeros(tf.size)
     pitch = np.zeros(tf.size)
     pitch_dot = np.zeros(tf.size)
-    fast = np.flatnonzero(v >= 3.0)
-    if n <= 0 or fast.size == 0:
-        return up, up_dot, pitch, pitch_dot
     height, length = 0.05, 3.0
-    for k in np.sort(rng.choice(fast, size=n, replace=False)):
-        t0, vk = tf[k], v[k]
+    for t0, vk in bumps:
         dur = length / vk
         inside = (tf > t0) & (tf < t0 + dur)
+        if not inside.any():
+            continue
         # height·sin⁴(π s/T): its acceleration starts and ends at zero (a sin² hump's would
         # jump, and the IMU's interval means would carry the step into a tilt error)
         u = math.pi * (tf[inside] - t0) / dur
@@ -308,6 +305,7 @@ def _walker_steps(
     a: np.ndarray,
     r: np.ndarray,
     psi: np.ndarray,
+    v_ref: float | None = None,
 ) -> tuple[np.ndarray, ...]:
     """A walker's steps on the fine grid ``tf`` [s]: the sensor's extra roll and pitch [rad]
     and their rates [rad/s], the bob and surge velocity [m/s, NED] and its rate [m/s²]; faded
@@ -317,7 +315,8 @@ def _walker_steps(
     bob_dot = np.zeros((tf.size, 3))
     if cfg.step_hz <= 0:
         return zero, zero, zero, zero, bob, bob_dot
-    v_ref = max(float(v.max()), 0.1)
+    # the whole walk's top speed (its chunks' largest: :func:`_speeds`)
+    v_ref = max(float(v.max()), 0.1) if v_ref is None else v_ref
     m, m_dot = (v / v_ref) ** 2, 2.0 * v * a / v_ref**2
     w_s = 2.0 * math.pi * cfg.step_hz
     sway = math.radians(cfg.step_sway_deg)
@@ -345,7 +344,8 @@ def _walker_steps(
 def _geodetic_path(cfg: Simulation3DConfig, tf: np.ndarray, vel: np.ndarray) -> tuple:
     """Latitude, longitude [rad], height [m] and the radii of curvature along the path of
     NED velocity ``vel`` from the origin: integrated, then once more with the radii at the
-    result."""
+    result — over the whole fine grid at once (SciPy's cumulative Simpson): what
+    :func:`simulate_drive_3d` integrates a chunk at a time, and its test's oracle."""
     lat0, lon0, h0 = (
         math.radians(cfg.origin_lat_deg),
         math.radians(cfg.origin_lon_deg),
@@ -425,35 +425,27 @@ def _imu_errors(
 
 def _gnss_fixes(
     cfg: Simulation3DConfig,
-    tf: np.ndarray,
-    rpy: np.ndarray,
-    lat: np.ndarray,
-    lon: np.ndarray,
-    h: np.ndarray,
-    vel: np.ndarray,
-    w_nb: np.ndarray,
+    t_g: np.ndarray,
+    frac: np.ndarray,
+    lo: dict[str, np.ndarray],
+    hi: dict[str, np.ndarray],
     rng: np.random.Generator,
     sigma_factor: float = 1.0,
 ) -> tuple[np.ndarray, ...]:
-    """GNSS fixes at the antenna, on the receiver's own clock (between IMU samples): times,
-    noisy llh (rad, rad, m), noisy NED velocity, their reported sigmas (the true ones ×
-    ``sigma_factor``), the true antenna llh and NED velocity."""
-    t_g = np.arange(0.0137, cfg.duration_s, 1.0 / cfg.gnss_rate_hz)
-    j = np.searchsorted(tf, t_g)
-    j = np.clip(j, 1, tf.size - 1)
-    frac = (t_g - tf[j - 1]) / (tf[j] - tf[j - 1])
+    """GNSS fixes at the antenna, on the receiver's own clock (between IMU samples), at times
+    ``t_g`` [s]: each epoch's truth interpolated between its two fine points (``lo``, ``hi``:
+    attitude, llh, NED velocity, ω_nb, at ``frac`` of the way) — noisy llh (rad, rad, m),
+    noisy NED velocity, their reported sigmas (the true ones × ``sigma_factor``), the true
+    antenna llh and NED velocity."""
 
-    def at(x: np.ndarray) -> np.ndarray:
-        return (
-            x[j - 1] + frac[:, None] * (x[j] - x[j - 1])
-            if x.ndim == 2
-            else x[j - 1] + frac * (x[j] - x[j - 1])
-        )
+    def at(key: str) -> np.ndarray:
+        return lo[key] + frac[:, None] * (hi[key] - lo[key])
 
     lever = np.asarray(cfg.lever_arm_frd_m, float)
-    c_g = dcm_from_q_array(q_from_euler_array(at(rpy)))
+    c_g = dcm_from_q_array(q_from_euler_array(at("rpy")))
     lever_ned = c_g @ lever
-    lat_g, lon_g, h_g = at(lat), at(lon), at(h)
+    llh_g = at("llh")
+    lat_g, lon_g, h_g = llh_g[:, 0], llh_g[:, 1], llh_g[:, 2]
     rn_g, re_g = radii_array(lat_g)
     ant_lat = lat_g + lever_ned[:, 0] / (rn_g + h_g)
     ant_lon = lon_g + lever_ned[:, 1] / ((re_g + h_g) * np.cos(lat_g))
@@ -475,33 +467,84 @@ def _gnss_fixes(
         ],
         axis=1,
     )
-    w_g = at(w_nb)
-    vel_ant = at(vel) + np.einsum("kij,kj->ki", c_g, np.cross(w_g, lever))
+    w_g = at("w")
+    vel_ant = at("vel") + np.einsum("kij,kj->ki", c_g, np.cross(w_g, lever))
     fix_vel = vel_ant + cfg.gnss_vel_sigma_mps * rng.standard_normal(vel_ant.shape)
     std = sigma_factor * np.hypot(cfg.gnss_white_sigma_m, cfg.gnss_gm_sigma_m) * vert
     ant_llh = np.stack([ant_lat, ant_lon, ant_h], axis=1)
     return t_g, fix_llh, fix_vel, std, ant_llh, vel_ant
 
 
-def simulate_drive_3d(
-    cfg: Simulation3DConfig, seed: int, options: DriveOptions | None = None
-) -> Drive3D:
-    """Simulate one seeded 3-D drive (see the module notes); ``options`` the drive's plan,
-    bumps, vibration and declared-sigma factor (:class:`DriveOptions`)."""
-    opts = options or DriveOptions()
-    rng = np.random.default_rng(seed)
-    if opts.plan == "highway":
-        acc_p, yaw_p, grade_p = highway_plan(cfg, rng, opts.start_speed_mps)
-    else:
-        acc_p, yaw_p, grade_p = drive_plan(cfg, rng)
-    dt = 1.0 / cfg.imu_rate_hz
-    n_imu = int(round(cfg.duration_s * cfg.imu_rate_hz)) + 1
-    tf = np.arange((n_imu - 1) * OVERSAMPLE + 1) * (dt / OVERSAMPLE)
+CHUNK_IMU = 8192  # IMU intervals the fine grid is built for at a time (memory ∝ this)
 
+
+def _simpson_intervals(y: np.ndarray, x: np.ndarray, first: int, n_total: int) -> np.ndarray:
+    """The integrals of ``y`` over the grid's intervals as :func:`scipy.integrate.
+    cumulative_simpson` takes them (its sums of them are the cumulative integral), for the
+    points ``x`` of the global grid's indices ``first …`` of ``n_total``: interval i (points
+    i, i+1) by the three-point rule over (i, i+1, i+2) where i is even and not the last,
+    else over (i−1, i, i+1). Returns those the points given determine (from ``first``,
+    which must be even), in order; the same digits as SciPy's, so a grid built piece by
+    piece integrates to the whole grid's values."""
+    dx = np.diff(x)
+    m = y.size
+    out = np.full(m - 1, np.nan)
+
+    def rule(x21, x32, f1, f2, f3):
+        x31 = x21 + x32
+        x21_x31 = x21 / x31
+        x21_x32 = x21 / x32
+        x21x21_x31x32 = x21_x31 * x21_x32
+        coeff1 = 3 - x21_x31
+        coeff2 = 3 + x21x21_x31x32 + x21_x31
+        coeff3 = -x21x21_x31x32
+        return x21 / 6 * (coeff1 * f1 + coeff2 * f2 + coeff3 * f3)
+
+    i = np.arange(m - 1)  # local interval indices
+    g = i + first  # global
+    last = g == n_total - 2
+    fwd = (g % 2 == 0) & ~last & (i + 2 < m)
+    k = i[fwd]
+    out[k] = rule(dx[k], dx[k + 1], y[k], y[k + 1], y[k + 2])
+    back = ((g % 2 == 1) | last) & (i >= 1)
+    k = i[back]
+    # SciPy's second pass runs the same rule over the reversed grid
+    out[k] = rule(dx[k], dx[k - 1], y[k + 1], y[k], y[k - 1])
+    n_ok = int(np.argmax(np.isnan(out))) if np.isnan(out).any() else out.size
+    return out[:n_ok]
+
+
+class _Integral:
+    """``c0 + cumulative_simpson(y, x, initial=0)`` over a grid given piece by piece: each
+    :meth:`advance` takes the points from the last committed one on (as many as are known)
+    and commits the values up to ``upto``; the running sum adds the intervals one by one,
+    as NumPy's cumulative sum does, so the values equal the whole grid's."""
+
+    def __init__(self, c0: float, n_total: int) -> None:
+        self.c0, self.n_total = c0, n_total
+        self.carry = 0.0  # the sum of the intervals before the committed point
+
+    def values(self, y: np.ndarray, x: np.ndarray, first: int) -> np.ndarray:
+        """The integral at the points ``first …`` that ``y`` (from ``first``) determines."""
+        s = _simpson_intervals(y, x, first, self.n_total)
+        res = np.cumsum(np.concatenate([[self.carry], s]))
+        return self.c0 + (res + 0.0)
+
+    def commit(self, y: np.ndarray, x: np.ndarray, first: int, upto: int) -> None:
+        """Move the committed point from ``first`` to ``upto`` (global indices)."""
+        s = _simpson_intervals(y, x, first, self.n_total)
+        self.carry = float(np.cumsum(np.concatenate([[self.carry], s[: upto - first]]))[-1])
+
+
+def _fine_motion(cfg, opts, plans, psi0: float, v_ref: float | None, bumps, tf: np.ndarray):
+    """The vehicle's motion on the fine grid's times ``tf`` (closed form: each a function of
+    its time alone): speed, acceleration, yaw rate, attitude and its rates, NED velocity and
+    its rate, the body rate ω_nb."""
+    acc_p, yaw_p, grade_p = plans
     a, jerk, v = _pulse_sums(tf, acc_p)
     v = np.maximum(v + opts.start_speed_mps, 0.0)
     r, r_dot, psi = _pulse_sums(tf, yaw_p)
-    psi = psi + rng.uniform(-math.pi, math.pi)
+    psi = psi + psi0
     gam_dot, _, gam = _pulse_sums(tf, grade_p)
     k_roll = math.radians(cfg.roll_per_lateral_acc_deg)
     k_pitch = math.radians(cfg.pitch_per_acc_deg)
@@ -509,70 +552,188 @@ def simulate_drive_3d(
     roll_dot = -k_roll * (a * r + v * r_dot)
     pitch = gam + k_pitch * a
     pitch_dot = gam_dot + k_pitch * jerk
-    d_roll, d_roll_dot, d_pitch, d_pitch_dot, bob, bob_dot = _walker_steps(cfg, tf, v, a, r, psi)
+    d_roll, d_roll_dot, d_pitch, d_pitch_dot, bob, bob_dot = _walker_steps(
+        cfg, tf, v, a, r, psi, v_ref
+    )
     roll, roll_dot = roll + d_roll, roll_dot + d_roll_dot
     pitch, pitch_dot = pitch + d_pitch, pitch_dot + d_pitch_dot
-    if opts.speed_bumps > 0:
-        up, up_dot, b_pitch, b_pitch_dot = _bumps(tf, v, opts.speed_bumps, rng)
+    if bumps:
+        up, up_dot, b_pitch, b_pitch_dot = _bump_motion(tf, bumps)
         bob = bob.copy()
         bob_dot = bob_dot.copy()
         bob[:, 2] -= up  # NED: up is −down
         bob_dot[:, 2] -= up_dot
         pitch, pitch_dot = pitch + b_pitch, pitch_dot + b_pitch_dot
-
     cg, sg, cp, sp = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi)
     vel = v[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1) + bob
     vel_dot = a[:, None] * np.stack([cg * cp, cg * sp, -sg], axis=1) + v[:, None] * np.stack(
         [-sg * gam_dot * cp - cg * sp * r, -sg * gam_dot * sp + cg * cp * r, -cg * gam_dot], axis=1
     )
     vel_dot = vel_dot + bob_dot
-
-    lat, lon, h, r_n, r_e = _geodetic_path(cfg, tf, vel)
-
     rpy = np.stack([roll, pitch, psi], axis=1)
-    q_nb = q_from_euler_array(rpy)
-    c_nb = dcm_from_q_array(q_nb)
-    # ω_nb^b from the Euler rates (z-y-x)
     cr, sr, cth, sth = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
     w_nb = np.stack(
         [roll_dot - r * sth, pitch_dot * cr + r * sr * cth, -pitch_dot * sr + r * cr * cth], axis=1
     )
-    w_ie = OMEGA_IE * np.stack([np.cos(lat), np.zeros_like(lat), -np.sin(lat)], axis=1)
-    w_en = np.stack(
-        [vel[:, 1] / (r_e + h), -vel[:, 0] / (r_n + h), -vel[:, 1] * np.tan(lat) / (r_e + h)],
-        axis=1,
-    )
-    w_ib = w_nb + np.einsum("kji,kj->ki", c_nb, w_ie + w_en)
-    g_n = gravity_ned_array(lat, h)
-    f_ib = np.einsum("kji,kj->ki", c_nb, vel_dot + np.cross(2.0 * w_ie + w_en, vel) - g_n)
+    return v, vel, vel_dot, rpy, w_nb
 
-    w_true = _interval_mean(w_ib, n_imu)
-    f_true = _interval_mean(f_ib, n_imu)
-    sl = slice(0, None, OVERSAMPLE)
-    t = tf[sl]
+
+def _speeds(cfg, opts, plans, dt_f: float, n_fine: int):
+    """The speed on the fine grid, a chunk at a time: its largest value (the walker's step
+    scale) and the fine points at 3 m/s or more (for the humps): their count, and a function
+    giving the time and speed of the k-th."""
+    v_max, counts, starts = 0.0, [], []
+    step = CHUNK_IMU * OVERSAMPLE
+    for p0 in range(0, n_fine, step):
+        tf = np.arange(p0, min(p0 + step, n_fine)) * dt_f
+        v = np.maximum(_pulse_sums(tf, plans[0])[2] + opts.start_speed_mps, 0.0)
+        v_max = max(v_max, float(v.max()))
+        counts.append(int((v >= 3.0).sum()))
+        starts.append(p0)
+    return v_max, counts, starts
+
+
+def simulate_drive_3d(
+    cfg: Simulation3DConfig, seed: int, options: DriveOptions | None = None
+) -> Drive3D:
+    """Simulate one seeded 3-D drive (see the module notes); ``options`` the drive's plan,
+    bumps, vibration and declared-sigma factor (:class:`DriveOptions`). The fine grid is
+    built :data:`CHUNK_IMU` IMU intervals at a time (its closed-form motion, the position
+    integrated on, the IMU's interval means taken), so the memory grows with the IMU's
+    samples, not with the ten times as many fine points."""
+    opts = options or DriveOptions()
+    rng = np.random.default_rng(seed)
+    if opts.plan == "highway":
+        plans = highway_plan(cfg, rng, opts.start_speed_mps)
+    else:
+        plans = drive_plan(cfg, rng)
+    dt = 1.0 / cfg.imu_rate_hz
+    dt_f = dt / OVERSAMPLE
+    n_imu = int(round(cfg.duration_s * cfg.imu_rate_hz)) + 1
+    n_fine = (n_imu - 1) * OVERSAMPLE + 1
+    psi0 = rng.uniform(-math.pi, math.pi)
+    v_ref = None
+    if cfg.step_hz > 0 or opts.speed_bumps > 0:
+        v_max, counts, starts = _speeds(cfg, opts, plans, dt_f, n_fine)
+        v_ref = max(v_max, 0.1)
+    bumps = []
+    if opts.speed_bumps > 0 and sum(counts) > 0:
+        # the humps at random fine points among those at 3 m/s or more (their ranks drawn
+        # as numpy draws the points themselves), found chunk by chunk
+        ranks = np.sort(rng.choice(sum(counts), size=opts.speed_bumps, replace=False))
+        edges = np.cumsum([0, *counts])
+        for rk in ranks:
+            c = int(np.searchsorted(edges, rk, side="right")) - 1
+            p0 = starts[c]
+            tf = np.arange(p0, min(p0 + CHUNK_IMU * OVERSAMPLE, n_fine)) * dt_f
+            v = np.maximum(_pulse_sums(tf, plans[0])[2] + opts.start_speed_mps, 0.0)
+            k = np.flatnonzero(v >= 3.0)[rk - edges[c]]
+            bumps.append((float(tf[k]), float(v[k])))
+
+    # the GNSS epochs, each between two fine points (interpolated there)
+    t_g = np.arange(0.0137, cfg.duration_s, 1.0 / cfg.gnss_rate_hz)
+    n_g = t_g.size
+    g_lo = {k: np.empty((n_g, w)) for k, w in (("rpy", 3), ("llh", 3), ("vel", 3), ("w", 3))}
+    g_hi = {k: np.empty_like(x) for k, x in g_lo.items()}
+    frac = np.empty(n_g)
+    # at the IMU's samples: the truth and the interval means
+    imu_llh = np.empty((n_imu, 3))
+    imu_vel = np.empty((n_imu, 3))
+    imu_rpy = np.empty((n_imu, 3))
+    imu_q = np.empty((n_imu, 4))
+    imu_v = np.empty(n_imu)
+    w_true = np.empty((n_imu, 3))
+    f_true = np.empty((n_imu, 3))
+    lat0, lon0, h0 = (
+        math.radians(cfg.origin_lat_deg),
+        math.radians(cfg.origin_lon_deg),
+        cfg.origin_h_m,
+    )
+    # the position: integrated twice over with the radii at the result (see _geodetic_path),
+    # three integrals carried from chunk to chunk
+    ia_h, ia_lat = _Integral(h0, n_fine), _Integral(lat0, n_fine)
+    ib_h, ib_lat = _Integral(h0, n_fine), _Integral(lat0, n_fine)
+    ic_lon = _Integral(lon0, n_fine)
+    for j0 in range(0, n_imu - 1 if n_imu > 1 else 1, CHUNK_IMU):
+        j1 = min(j0 + CHUNK_IMU, n_imu - 1)  # IMU intervals j0 … j1-1
+        p0, p1 = j0 * OVERSAMPLE, j1 * OVERSAMPLE  # their fine points, both ends
+        q = min(p1 + 2, n_fine - 1)  # two points beyond: what the integrals need
+        tf = np.arange(p0, q + 1) * dt_f
+        v, vel, vel_dot, rpy, w_nb = _fine_motion(cfg, opts, plans, psi0, v_ref, bumps, tf)
+        # pass A: the rates at the origin's latitude and height
+        dlat, _, dh, _, _ = _ned_to_llh_rates(np.full(tf.size, lat0), np.full(tf.size, h0), vel)
+        h1, lat1 = ia_h.values(dh, tf, p0), ia_lat.values(dlat, tf, p0)
+        ia_h.commit(dh, tf, p0, p1)
+        ia_lat.commit(dlat, tf, p0, p1)
+        m1 = min(h1.size, lat1.size)
+        # pass B: at pass A's
+        dlat, _, dh, _, _ = _ned_to_llh_rates(lat1[:m1], h1[:m1], vel[:m1])
+        h, lat = ib_h.values(dh, tf[:m1], p0), ib_lat.values(dlat, tf[:m1], p0)
+        ib_h.commit(dh, tf[:m1], p0, p1)
+        ib_lat.commit(dlat, tf[:m1], p0, p1)
+        m2 = min(h.size, lat.size)
+        # pass C: the longitude at pass B's
+        _, dlon, _, r_n, r_e = _ned_to_llh_rates(lat[:m2], h[:m2], vel[:m2])
+        lon = ic_lon.values(dlon, tf[:m2], p0)
+        ic_lon.commit(dlon, tf[:m2], p0, p1)
+        n = p1 - p0 + 1  # the chunk's fine points, both ends
+        if lon.size < n:
+            raise AssertionError("the fine grid's chunk did not reach its end")
+        lat, h, lon, r_n, r_e = lat[:n], h[:n], lon[:n], r_n[:n], r_e[:n]
+        v, vel, vel_dot, rpy, w_nb, tf = v[:n], vel[:n], vel_dot[:n], rpy[:n], w_nb[:n], tf[:n]
+        q_nb = q_from_euler_array(rpy)
+        c_nb = dcm_from_q_array(q_nb)
+        w_ie = OMEGA_IE * np.stack([np.cos(lat), np.zeros_like(lat), -np.sin(lat)], axis=1)
+        w_en = np.stack(
+            [vel[:, 1] / (r_e + h), -vel[:, 0] / (r_n + h), -vel[:, 1] * np.tan(lat) / (r_e + h)],
+            axis=1,
+        )
+        w_ib = w_nb + np.einsum("kji,kj->ki", c_nb, w_ie + w_en)
+        g_n = gravity_ned_array(lat, h)
+        f_ib = np.einsum("kji,kj->ki", c_nb, vel_dot + np.cross(2.0 * w_ie + w_en, vel) - g_n)
+        sl = slice(0, None, OVERSAMPLE)
+        ks = np.arange(j0, j1 + 1)
+        imu_llh[ks] = np.stack([lat[sl], lon[sl], h[sl]], axis=1)
+        imu_vel[ks], imu_rpy[ks], imu_q[ks], imu_v[ks] = vel[sl], rpy[sl], q_nb[sl], v[sl]
+        wm, fm = _interval_mean(w_ib, j1 - j0 + 1), _interval_mean(f_ib, j1 - j0 + 1)
+        if j0 == 0:
+            w_true[0], f_true[0] = wm[0], fm[0]
+        w_true[j0 + 1 : j1 + 1], f_true[j0 + 1 : j1 + 1] = wm[1:], fm[1:]
+        # the GNSS epochs whose fine neighbours (j−1, j) are this chunk's
+        lo_t = -np.inf if p0 == 0 else tf[0]
+        hi_t = np.inf if p1 == n_fine - 1 else tf[-1]  # the last chunk: any later epoch too
+        sel = np.flatnonzero((t_g > lo_t) & (t_g <= hi_t))
+        if sel.size:
+            jj = np.clip(np.searchsorted(tf, t_g[sel]) + p0, 1, n_fine - 1) - p0
+            frac[sel] = (t_g[sel] - tf[jj - 1]) / (tf[jj] - tf[jj - 1])
+            llh_f = np.stack([lat, lon, h], axis=1)
+            for key, x in (("rpy", rpy), ("llh", llh_f), ("vel", vel), ("w", w_nb)):
+                g_lo[key][sel], g_hi[key][sel] = x[jj - 1], x[jj]
+    # the fine grid's points at the IMU's samples, to the digit
+    t = (np.arange(n_imu) * OVERSAMPLE) * dt_f
 
     f_imu, w_imu, b_a, b_g = _imu_errors(cfg, t, f_true, w_true, rng)
 
     t_g, fix_llh, fix_vel, std, ant_llh, ant_vel = _gnss_fixes(
-        cfg, tf, rpy, lat, lon, h, vel, w_nb, rng, opts.gnss_sigma_factor
+        cfg, t_g, frac, g_lo, g_hi, rng, opts.gnss_sigma_factor
     )
     if opts.gnss_velocity == "speed-course":
         fix_vel = fix_vel.copy()
         fix_vel[:, 2] = 0.0
     if opts.vibration_acc > 0 or opts.vibration_gyro_dps > 0:
         # drawn last, so a drive with and without vibration differs by the vibration alone
-        vib_f, vib_w = _vibration(opts, t, v[sl], rng)
+        vib_f, vib_w = _vibration(opts, t, imu_v, rng)
         f_imu = f_imu + vib_f
         w_imu = w_imu + vib_w
     truth = {
         "t": t,
-        "llh": np.stack([lat[sl], lon[sl], h[sl]], axis=1),
-        "vel_ned": vel[sl],
-        "rpy": rpy[sl],
-        "q_nb": q_nb[sl],
+        "llh": imu_llh,
+        "vel_ned": imu_vel,
+        "rpy": imu_rpy,
+        "q_nb": imu_q,
         "bias_acc": b_a,
         "bias_gyro": b_g,
-        "speed": v[sl],
+        "speed": imu_v,
         "gnss_llh": ant_llh,
         "gnss_vel_ned": ant_vel,
     }

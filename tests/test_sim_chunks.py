@@ -1,0 +1,88 @@
+"""The 3-D simulator builds its fine grid a chunk at a time (#25: its memory): the same
+drive to the last digit whatever the chunk, and the position the same as SciPy's
+cumulative Simpson integral over the whole grid."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import cumulative_simpson
+
+from pfnav.config import Simulation3DConfig
+from pfnav.sim import drive3d
+from pfnav.sim.drive3d import (
+    OVERSAMPLE,
+    DriveOptions,
+    _fine_motion,
+    _geodetic_path,
+    _Integral,
+    simulate_drive_3d,
+    walking_config,
+)
+
+
+def test_the_piecewise_simpson_integral_is_scipys():
+    """Random uneven grids cut at random even points: the running integral equals
+    ``cumulative_simpson(y, x=x, initial=0)`` to the last digit."""
+    rng = np.random.default_rng(0)
+    for n in (3, 4, 11, 200, 201):
+        x = np.cumsum(rng.uniform(0.1, 1.0, n))
+        y = rng.standard_normal(n)
+        whole = 2.5 + cumulative_simpson(y, x=x, initial=0.0)
+        # even cut points, each piece two intervals or more (as the simulator's: whole IMU
+        # intervals of ten fine ones)
+        inner = sorted({int(c) for c in 2 * rng.integers(1, max(2, n // 2), 3)})
+        cuts = [0]
+        for c in inner:
+            if c - cuts[-1] >= 2 and n - 1 - c >= 2:
+                cuts.append(c)
+        cuts.append(n - 1)
+        acc = _Integral(2.5, n)
+        got = np.empty(n)
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            q = min(b + 2, n - 1)
+            vals = acc.values(y[a : q + 1], x[a : q + 1], a)
+            got[a : b + 1] = vals[: b - a + 1]
+            acc.commit(y[a : q + 1], x[a : q + 1], a, b)
+        np.testing.assert_array_equal(got, whole)
+
+
+@pytest.mark.parametrize(
+    ("cfg", "opts"),
+    [
+        (walking_config(duration_s=65.0), None),
+        (Simulation3DConfig(duration_s=70.0), DriveOptions(speed_bumps=3, vibration_acc=0.2)),
+    ],
+)
+def test_a_drive_does_not_depend_on_its_chunks(monkeypatch, cfg, opts):
+    """Seven IMU intervals a chunk, or the whole drive in one: the same samples, fixes and
+    truth; and the truth's position is SciPy's integral over the whole fine grid."""
+    monkeypatch.setattr(drive3d, "CHUNK_IMU", 10**9)
+    one = simulate_drive_3d(cfg, 3, opts)
+    monkeypatch.setattr(drive3d, "CHUNK_IMU", 7)
+    cut = simulate_drive_3d(cfg, 3, opts)
+    for name in ("imu_t", "w_imu", "f_imu", "gnss_t", "gnss_llh", "gnss_vel_ned"):
+        np.testing.assert_array_equal(getattr(cut, name), getattr(one, name), err_msg=name)
+    for name in one.truth:
+        np.testing.assert_array_equal(cut.truth[name], one.truth[name], err_msg=name)
+    # the oracle: the whole fine grid at once, integrated by SciPy
+    rng = np.random.default_rng(3)
+    o = opts or DriveOptions()
+    plans = drive3d.drive_plan(cfg, rng)
+    psi0 = rng.uniform(-np.pi, np.pi)
+    n_fine = (one.imu_t.size - 1) * OVERSAMPLE + 1
+    tf = np.arange(n_fine) * (1.0 / cfg.imu_rate_hz / OVERSAMPLE)
+    v_ref = None
+    if cfg.step_hz > 0:
+        v = np.maximum(drive3d._pulse_sums(tf, plans[0])[2] + o.start_speed_mps, 0.0)
+        v_ref = max(float(v.max()), 0.1)
+    bumps = []
+    if o.speed_bumps:
+        v = np.maximum(drive3d._pulse_sums(tf, plans[0])[2] + o.start_speed_mps, 0.0)
+        fast = np.flatnonzero(v >= 3.0)
+        ks = np.sort(rng.choice(fast, size=o.speed_bumps, replace=False))
+        bumps = [(float(tf[k]), float(v[k])) for k in ks]
+    _, vel, _, _, _ = _fine_motion(cfg, o, plans, psi0, v_ref, bumps, tf)
+    lat, lon, h, _, _ = _geodetic_path(cfg, tf, vel)
+    llh = np.stack([lat, lon, h], axis=1)[::OVERSAMPLE]
+    np.testing.assert_array_equal(one.truth["llh"], llh)
