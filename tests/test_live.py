@@ -393,3 +393,45 @@ def test_an_nmea_stream_is_the_nmea_files_run(walk, tmp_path):
     ).read_bytes()
     s = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert s["samples"]["gnss"]["used"] > 500
+
+
+def test_a_simulated_200_hz_drive_over_tcp_is_the_runs(tmp_path):
+    """A simulated drive's 200 Hz IMU lines and its fixes as a u-blox sends them (NAV-PVT
+    frames, pfnav.io.ubx.pvt_frames) over two local TCP ports, with ``--sync``: the live
+    solution equals ``run --live-start`` on the same files, and scores as the run does."""
+    from pfnav.io.fixes import read_fixes
+    from pfnav.io.ubx import pvt_frames
+
+    (tmp_path / "sim.toml").write_text(
+        "[simulation3d]\nimu_rate_hz = 200.0\ngnss_rate_hz = 5.0\nduration_s = 60.0\n"
+    )
+    r = _pfnav("simulate", "--model", "strapdown", "--config", tmp_path / "sim.toml",
+               "--seed", 4, "--out", tmp_path / "sim")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    sim = tmp_path / "sim"
+    frames = pvt_frames(read_fixes(sim / "gnss.pos", "auto"))
+    (sim / "gnss.ubx").write_bytes(b"".join(frames))
+    lines = (sim / "imu.csv").read_bytes().splitlines(keepends=True)
+    go = threading.Event()
+    imu_feed, gnss_feed = _Feeder(lines, go), _Feeder(frames, go)
+    imu_feed.start()
+    gnss_feed.start()
+    go.set()
+    common = ["--config", sim / "config.toml", "--truth", sim / "truth.pos", "--no-figures"]
+    lv = _pfnav("live", *common, "--imu", f"tcp://127.0.0.1:{imu_feed.port}",
+                "--gnss", f"tcp://127.0.0.1:{gnss_feed.port}", "--sync", "--start-window", 20,
+                "--reconnect-s", "1", "--out", tmp_path / "live")  # fmt: skip
+    assert lv.returncode == 0, lv.stderr
+    run = _pfnav("run", *common, "--imu", sim / "imu.csv", "--gnss", sim / "gnss.ubx",
+                 "--live-start", 20, "--out", tmp_path / "run")  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert (tmp_path / "live" / "solution.csv").read_bytes() == (
+        tmp_path / "run" / "solution.csv"
+    ).read_bytes()
+    s = json.loads((tmp_path / "live" / "summary.json").read_text())
+    assert s["samples"]["imu"]["used"] == len(lines) - 1  # every sample, none repeated
+    assert s["rmse_position_m"] < s["rmse_gnss_only_m"]
+    # one 60 s draw of the receiver's slow (Gauss-Markov) error is nearly one offset: inside
+    # its 95 % region all the way or not; what one log can show is that it is not
+    # over-confident (the plain run covers 1.000 here too)
+    assert s["coverage_95_position"] >= 0.90
