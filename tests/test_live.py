@@ -435,3 +435,20 @@ def test_a_simulated_200_hz_drive_over_tcp_is_the_runs(tmp_path):
     # its 95 % region all the way or not; what one log can show is that it is not
     # over-confident (the plain run covers 1.000 here too)
     assert s["coverage_95_position"] >= 0.90
+
+
+def test_a_silence_before_the_start_begins_the_stream_again_and_one_after_is_said(walk):
+    """The IMU silent for 2 s at 8 s (beyond [imu] max_gap_s = 1 s) and again at 90 s: the
+    start is made from the samples after the first gap (those before skipped and counted,
+    as a log cut there), the second is counted and bridged."""
+    cfg = load_config(walk["cfg"])
+    req = RunRequest(walk["imu"], walk["pos"], None, "strapdown", None, live_start=30.0)
+    imu, ti, fx = causal.read_records(cfg, req)
+    t0 = imu.t[0]
+    keep = ~(((imu.t > t0 + 8.0) & (imu.t < t0 + 10.0)) | ((imu.t > t0 + 90) & (imu.t < t0 + 92)))
+    run = causal.new_run(cfg, req, imu, ti)
+    _feed(run, imu.select(keep), fx, 500)
+    assert run.imu_skipped["before_a_gap"] == int((imu.t[keep] <= t0 + 8.0).sum())
+    assert run.imu_t.view[0] >= t0 + 10.0
+    assert len(run.imu_gaps) == 1 and 1.9 < run.imu_gaps[0] < 2.1
+    assert run.s.t[run.s.k0] + run.t0 > t0 + 10.0  # started after the gap

@@ -419,6 +419,8 @@ def ins_bank_run(
     # the covariance is propagated over stretches of samples with the stretch's mean rate and
     # force (the nominal is mechanized at every sample): its dynamics are slow, its cost is
     # most of a navigator's
+    if counts[COUNT_NONFINITE] >= 0:
+        k_to = k_from  # a navigator turned non-finite in an earlier call: the run is over
     k = k_from
     for k in range(k_from, k_to):
         progress[0] = k - k_start
@@ -727,7 +729,7 @@ def ins_bank_run(
             o += 1
     # where the next call goes on (a navigator turned non-finite: nowhere, the run stops)
     c_int[0], c_int[1], c_int[2], c_int[3] = j, jr, jn, n_sum
-    c_int[4] = k_to if counts[COUNT_NONFINITE] < 0 else t.size
+    c_int[4] = k_to if counts[COUNT_NONFINITE] < 0 else k_from
     c_flt[0], c_flt[1] = ess, dt_acc
     return (
         o_idx[:o],

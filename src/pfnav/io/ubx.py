@@ -472,11 +472,24 @@ def pvt_frames(fixes: GnssFixes) -> list[bytes]:
     from pfnav.io.gnsstime import gpst_to_datetime, leap_seconds
 
     out = []
-    std = fixes.std_enu_m if fixes.std_enu_m is not None else np.full((len(fixes), 3), 1.0)
-    vel = fixes.vel_enu_mps if fixes.vel_enu_mps is not None else np.zeros((len(fixes), 3))
-    for k in range(len(fixes)):
+    n = len(fixes)
+    # a σ not known: [strapdown] gnss_sigma_m's default, as a reader of the fixes takes it
+    std = np.full((n, 3), 2.5) if fixes.std_enu_m is None else fixes.std_enu_m
+    std = np.nan_to_num(std, nan=2.5)
+    vel = np.zeros((n, 3)) if fixes.vel_enu_mps is None else np.nan_to_num(fixes.vel_enu_mps)
+
+    def e7(deg: float) -> float:
+        # pyubx2 truncates value/1e-7 to an integer: half a step past the nearest one
+        # rounds instead
+        m = round(deg * 1e7)
+        return (m + math.copysign(0.5, m)) * 1e-7
+
+    for k in range(n):
         t = float(fixes.t[k])
-        utc_ns = int(round((t - leap_seconds(gpst_to_datetime(np.array([t]))[0])) * 1e9))
+        # GPS − UTC at the UTC instant (looked up again there: right in a leap's 18 s too)
+        leap = leap_seconds(gpst_to_datetime(np.array([t]))[0])
+        leap = leap_seconds(gpst_to_datetime(np.array([t - leap]))[0])
+        utc_ns = int(round((t - leap) * 1e9))
         when = np.datetime64("1980-01-06T00:00:00", "ns") + np.timedelta64(utc_ns, "ns")
         whole = when.astype("datetime64[s]")
         d = whole.astype(object)
@@ -489,7 +502,7 @@ def pvt_frames(fixes: GnssFixes) -> list[bytes]:
             nano=int((when - whole).astype("timedelta64[ns]").astype(np.int64)),
             fixType=3, gnssFixOk=1, carrSoln=carr,
             numSV=int(fixes.n_sats[k]) if fixes.n_sats is not None else 12,
-            lon=float(fixes.lon_deg[k]), lat=float(fixes.lat_deg[k]),
+            lon=e7(float(fixes.lon_deg[k])), lat=e7(float(fixes.lat_deg[k])),
             height=int(round(fixes.h_m[k] * 1000.0)), hMSL=int(round(fixes.h_m[k] * 1000.0)),
             hAcc=int(round(math.hypot(std[k, 0], std[k, 1]) * 1000.0)),
             vAcc=int(round(std[k, 2] * 1000.0)),

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 
 from pfnav.io.tables import InputError
 
@@ -40,7 +41,16 @@ class NmeaServer:
         self.q.put("".join(s + "\r\n" for s in lines).encode("ascii"))
         self.sent += 1
 
-    def close(self) -> None:
+    def close(self, flush_s: float = 2.0) -> None:
+        """Stop serving once what was sent has gone out to the clients (at most ``flush_s``
+        seconds: a client that stopped reading does not hold pfnav up)."""
+        deadline = time.monotonic() + flush_s
+        while time.monotonic() < deadline and (
+            self.q.qsize()
+            or any(c["queue"].qsize() for c in self.srv.clientqueues if c["client"] is not None)
+        ):
+            time.sleep(0.01)
+        time.sleep(0.05)  # the last write's flush
         self.srv.shutdown()
         self.srv.server_close()
         self.q.put(None)  # wakes its queue's reader, which then sees the stop

@@ -201,7 +201,12 @@ def run_live(
         )
     if ep_gnss.kind != "file":
         # a u-blox's UBX (NAV-PVT), or with [gnss] format = "nmea" its NMEA sentences
-        parser = NmeaParser(sources[1]) if cfg.gnss.format == "nmea" else UbxParser(sources[1])
+        # (an NMEA stream without RMC is dated by the IMU's first sample, as a file is)
+        parser = (
+            NmeaParser(sources[1], lambda: float(run.imu_t.view[0]) if run.imu_t.n else None)
+            if cfg.gnss.format == "nmea"
+            else UbxParser(sources[1])
+        )
         streams["gnss"] = StreamThread("gnss", Connection(ep_gnss, opts.reconnect_s), parser, q)
     threads += list(streams.values())
     server = None
@@ -231,7 +236,8 @@ def run_live(
     for th in threads:
         th.start()
     try:
-        while len(ended) < 2 and not stop.is_set():
+        # until the IMU has ended (without it no solution; the GNSS may end first: coasting)
+        while "imu" not in ended and not stop.is_set():
             try:
                 items = [q.get(timeout=0.05)]
             except queue.Empty:
@@ -260,7 +266,13 @@ def run_live(
                     if kind == "gnss-end":
                         run.end_gnss()
             was_started = run.s is not None
+            n_gaps = len(run.imu_gaps)
             res = run.advance()
+            for g in run.imu_gaps[n_gaps:]:
+                text = (f"the IMU resumed after {g:.2f} s, beyond [imu] max_gap_s = "
+                        f"{cfg.imu.max_gap_s:g} s: the filter bridged it as one step")  # fmt: skip
+                warn(text)
+                mon.said.append(text)
             if res is not None and res[0].size:
                 emitted += res[0].size
                 sent = _send(run, res, server, emit)
@@ -286,19 +298,23 @@ def run_live(
                         f"the GNSS is silent ({GNSS_SILENT_S:g} s without a fix): the filter "
                         "coasts on the IMU (GGA quality 6)", "the GNSS is back")  # fmt: skip
     finally:
-        if old_handler is not None:
-            signal.signal(signal.SIGINT, old_handler)
         for th in threads:
             th.stop.set()
+        for th in threads:
+            th.join(timeout=2.0)  # their counts, complete
         if server is not None:
             server.close()
+        if old_handler is not None:
+            # a second Ctrl-C while the files are written is said, not a traceback
+            signal.signal(signal.SIGINT, lambda *_: warn("writing the run's files: a moment"))
     if stop.is_set():
         interrupted = True
         warn("stopped (Ctrl-C): writing the run's files")
     wall = time.perf_counter() - tic
-    sol = run_causal(
-        cfg, run, req, read_truth(req, float(run.imu_t.view[0])) if req.truth else None
-    )
+    if run.imu_t.n == 0:
+        raise InputError(f"--imu {opts.imu}: no IMU sample arrived")
+    truth = read_truth(req, float(run.imu_t.view[0])) if req.truth else None
+    sol = run_causal(cfg, run, req, truth)
     lat = np.concatenate(latency) / 1e6 if latency else np.empty(0)
     span = float(run.imu_t.view[-1] - run.imu_t.view[0])
     dt_imu = span / max(run.imu_t.n - 1, 1)
@@ -318,6 +334,7 @@ def run_live(
         "interrupted": interrupted,
         "streams": {k: th.counts() for k, th in streams.items()},
         "nmea_epochs_sent": 0 if server is None else server.sent,
+        "imu_gaps_s": run.imu_gaps,
         "said": mon.said,
     }
     return sol
@@ -341,11 +358,9 @@ def _send(run: CausalRun, res: tuple, server: NmeaServer | None, emit) -> np.nda
 
     idx, llh, vel, rpy, std, cov_ne = res[0], res[1], res[2], res[3], res[6], res[10]
     t_run = run.k_t.view[idx]
-    tf, keep = run.k_fx["t"].view, run.k_fx["keep"].view
-    tf = tf[keep]
-    dt_fix = float(np.median(np.diff(tf))) if tf.size > 1 else 1.0
+    tf = run.kept_t.view  # the fixes the filter takes, in time order
     jf = np.searchsorted(tf, t_run, side="right") - 1
-    coast = (jf < 0) | (t_run - tf[np.maximum(jf, 0)] > max(1.0, 2.5 * dt_fix))
+    coast = (jf < 0) | (t_run - tf[np.maximum(jf, 0)] > max(1.0, 2.5 * run.dt_fix))
     sent = np.empty(idx.size, np.int64)
     for i in range(idx.size):
         t_gpst = float(t_run[i] + run.t0)

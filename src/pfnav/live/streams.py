@@ -252,11 +252,14 @@ class NmeaParser:
     epoch begins; epochs before the first RMC wait for its date. A GGA without a fix is
     skipped (``no_fix``), as is one older than the last (``stale_sentence``)."""
 
-    def __init__(self, source: str) -> None:
+    def __init__(self, source: str, date_hint=None) -> None:
         self.buf = bytearray()
         self.counts = Counts()
         self.source = source
-        self.epochs: dict = {}  # time of day -> what its sentences said
+        # without an RMC, the date of the day that puts the fixes nearest the IMU's time
+        # (GPST [s] from this callable, None until known), as the file reader takes it
+        self.date_hint = date_hint
+        self.epochs: dict = {}  # time of day -> what its sentences said, in arrival order
         self.kinds: set[str] = set()  # GGA, and "vel"/"std" once the stream has shown them
         self.date = None
         self.last_tod = None
@@ -349,7 +352,7 @@ class NmeaParser:
         from pfnav.io.nmea import nominal_sigma
 
         out = []
-        for tod in sorted(self.epochs):
+        for tod in list(self.epochs):  # in arrival order (a day's end comes before midnight)
             ep = self.epochs[tod]
             if "date" in ep:
                 self.date = ep["date"]
@@ -358,14 +361,23 @@ class NmeaParser:
                 and ("rmc" in ep or "vel" not in self.kinds)
                 and ("std" in ep or "std" not in self.kinds)
             )
-            older = self.last_tod is not None and tod < self.last_tod
+            # older than the newest GGA, across midnight too
+            older = self.last_tod is not None and _tod_diff(tod, self.last_tod) < 0
             if not (complete or older):
                 break
             if not ep.get("gga"):  # an RMC or GST without its GGA: nothing to send
                 del self.epochs[tod]
                 continue
+            if self.date is None and "vel" not in self.kinds and self.date_hint is not None:
+                from pfnav.io.nmea import _date_near
+
+                hint = self.date_hint()
+                if hint is not None:  # no RMC in this stream: the IMU's day
+                    self.date = _date_near(tod, hint)
             if self.date is None:
-                break  # the date comes with the first RMC
+                if len(self.epochs) > 100:
+                    self.counts.skipped["waiting_for_a_date"] = len(self.epochs)
+                break  # the date comes with the first RMC (or the IMU's first sample)
             date = self.date
             if self.last_sent is not None and tod < self.last_sent and "date" not in ep:
                 date = date + dt.timedelta(days=1)  # midnight
@@ -394,6 +406,13 @@ def _tod_s(tod) -> float:
     return tod.hour * 3600.0 + tod.minute * 60.0 + tod.second + tod.microsecond * 1e-6
 
 
+def _tod_diff(a, b) -> float:
+    """``a − b`` between two times of day [s], wrapped to (−12 h, 12 h]: 00:00:01 is two
+    seconds after 23:59:59."""
+    d = (_tod_s(a) - _tod_s(b)) % 86400.0
+    return d - 86400.0 if d > 43200.0 else d
+
+
 class ImuLineParser:
     """An IMU's CSV lines (pfnav's generic CSV: ``[imu] csv_columns``, time unit and origin,
     units and the config's time offset, as :func:`pfnav.io.imu_logs.read_generic_csv` reads
@@ -405,6 +424,8 @@ class ImuLineParser:
         self.buf = bytearray()
         self.counts = Counts()
         self.lines = 0
+        # the fields in [imu] csv_columns' order: as they stand, until a header says where
+        self.order = list(range(7))
 
     def feed(self, data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         self.buf += data
@@ -424,10 +445,15 @@ class ImuLineParser:
                 self.counts.skip("garbled_line")
                 continue
             try:
-                row = [float(p) for p in parts]
+                row = [float(parts[i]) for i in self.order]
             except ValueError:
-                # a header names its columns; anything else is damage
-                self.counts.skip("header" if self.lines == 1 else "garbled_line")
+                names = [p.strip().decode("ascii", "replace") for p in parts]
+                if set(self.cfg.csv_columns) <= set(names):
+                    # a header: the columns by their names, as the file reader takes them
+                    self.order = [names.index(c) for c in self.cfg.csv_columns]
+                    self.counts.skip("header")
+                else:
+                    self.counts.skip("garbled_line")
                 continue
             if not all(math.isfinite(x) for x in row):
                 self.counts.skip("nonfinite_value")

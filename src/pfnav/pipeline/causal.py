@@ -47,7 +47,14 @@ import numpy as np
 
 from pfnav.config import PfnavConfig
 from pfnav.evaluate.outages import Outage, apply_outages
-from pfnav.filters.ins import kernel_carry, line_records, raw_records, smoother_records
+from pfnav.filters.ins import (
+    COUNT_NONFINITE,
+    kernel_carry,
+    line_records,
+    raw_records,
+    smoother_records,
+)
+from pfnav.filters.particle import FilterDegeneracyError
 from pfnav.io.records import GnssFixes, ImuSamples
 from pfnav.io.tables import InputError
 from pfnav.io.validate import MAX_ACC_M_S2, MAX_GYRO_RAD_S, validate_imu
@@ -149,6 +156,8 @@ class CausalRun:
             raise InputError("--gnss-degrade draws its noise over the whole log: not causal")
         if req.smooth:
             raise InputError("--smooth needs the log's end: not causal (smooth the run's files)")
+        if req.span is not None and any(v is not None for v in req.span):
+            raise InputError("--from/--to cut a log's files: not with a causal run (cut them)")
         if any(o.satellites > 0 for o in req.outages):
             raise InputError("partial outages (START:LENGTH:K) need raw measurements: not causal")
         if not (window_s > 0 and math.isfinite(window_s)):
@@ -180,9 +189,11 @@ class CausalRun:
         self.gnss_time = -math.inf  # GPST of the newest fix received
         # after the start
         self.s = None
+        self.tau = 0.0  # the IMU clock's shift the start found [s]
         self.tries = 0
         self.why_not = "the IMU has not covered the start's window yet"
-        self.blocks: list[tuple] = []
+        self.out: list[_Rows] | None = None  # the kernel's outputs, grown block by block
+        self.imu_gaps: list[float] = []  # s: silences beyond [imu] max_gap_s after the start
         self.k_done = 0
         self.runtime_s = 0.0
 
@@ -359,7 +370,10 @@ class CausalRun:
             "vstd": _Rows((3,)), "wstd": _Rows((3,)), "keep": _Rows((), bool),
             "speed": _Rows(), "sd": _Rows(),
         }  # fmt: skip
+        self.kept_t = _Rows()
         self._extend_fixes(fx3, s)
+        # the fix interval the outputs' coasting is judged by (the first seconds')
+        self.dt_fix = float(np.median(np.diff(tf_keep))) if tf_keep.size > 1 else 1.0
         self.n_imu_in, self.n_fix_in = n_imu, n_fix
         raw = raw_records(None)
         dt_imu = float(np.median(np.diff(t[s.k0 :]))) if t.size - s.k0 > 1 else dt
@@ -445,6 +459,7 @@ class CausalRun:
             ("keep", self._keep(fx3.t)), ("speed", speed), ("sd", sd),
         ):  # fmt: skip
             self.k_fx[key].extend(a)
+        self.kept_t.extend(fx3.t[self._keep(fx3.t)])  # the fixes the filter takes [s, run]
 
     def _views(self) -> None:
         """The start's arrays as views of everything taken so far (no copy)."""
@@ -459,9 +474,45 @@ class CausalRun:
         s.fix_std_ned, s.keep = v["wstd"], v["keep"]
 
     # --- the filter ---------------------------------------------------------------------
+    def _check_gaps(self, a: int, b: int) -> None:
+        """The IMU's silences beyond ``[imu] max_gap_s`` among the samples ``a:b`` about to be
+        filtered (and the one before them): counted and said; the kernel bridges them as one
+        long step (a run over a file refuses such a log)."""
+        t = self.imu_t.view[max(a - 1, 0) : b]
+        dt = np.diff(t)
+        for g in dt[dt > self.cfg.imu.max_gap_s]:
+            self.imu_gaps.append(float(g))
+
+    def _drop_before_gap(self) -> None:
+        """Before the start: a silence beyond ``[imu] max_gap_s`` begins the stream again
+        after it (the samples and fixes before it are skipped and counted), as a log cut
+        there would."""
+        t = self.imu_t.view
+        if t.size < 2:
+            return
+        big = np.flatnonzero(np.diff(t) > self.cfg.imu.max_gap_s)
+        if big.size == 0:
+            return
+        k = int(big[-1]) + 1  # the first sample after the last gap
+        _skip(self.imu_skipped, "before_a_gap", k)
+        for r in (self.imu_t, self.imu_f, self.imu_w):
+            tail = r.view[k:].copy()
+            r.n = 0
+            r.extend(tail)
+        m = int(np.searchsorted(self.fx["t"].view, t_new0 := float(self.imu_t.view[0])))
+        if m:
+            _skip(self.fix_skipped, "before_a_gap", m)
+            for r in self.fx.values():
+                tail = r.view[m:].copy()
+                r.n = 0
+                r.extend(tail)
+        self.tries = 0
+        self.why_not = f"the IMU was silent for longer than [imu] max_gap_s before {t_new0:.3f}"
+
     def _start_due(self) -> float | None:
         """The GPST to start at when the samples (and with ``sync`` the fixes) have reached
         it, else None."""
+        self._drop_before_gap()
         if self.imu_t.n == 0:
             return None
         t_end = float(self.imu_t.view[0]) + self.window_s + START_RETRY_S * self.tries
@@ -500,8 +551,10 @@ class CausalRun:
             self._extend_fixes(fx3, s)
         n = self.imu_t.n
         if self.sync and not self.gnss_ended:
-            n = int(np.searchsorted(self.imu_t.view, self.gnss_time, side="right"))
+            # the samples the GNSS stream has passed, on its clock (the IMU's shifted)
+            n = int(np.searchsorted(self.imu_t.view + self.tau, self.gnss_time, side="right"))
         if n > self.k_t.n:
+            self._check_gaps(self.k_t.n, n)
             k_first = self.k_t.n
             t, w, f = self._imu_frd(k_first, n)
             v = self.k_fx
@@ -520,7 +573,18 @@ class CausalRun:
         )
         self.runtime_s += time.perf_counter() - tic
         self.k_done = k_to
-        self.blocks.append(res)
+        if self.carry[13][COUNT_NONFINITE] >= 0:
+            k_bad = int(self.carry[13][COUNT_NONFINITE])
+            raise FilterDegeneracyError(
+                f"the navigator's state turned non-finite at t = {s.t[k_bad]:.3f} s (IMU "
+                f"sample {k_bad}): the IMU's samples there cannot be navigated"
+            )
+        if res[0].size:
+            if self.out is None:
+                self.out = [_Rows(a.shape[1:], a.dtype) for a in res]
+            for i, (r, a) in enumerate(zip(self.out, res, strict=True)):
+                if i != 8:  # the counts: the carry's, cumulative
+                    r.extend(a)
         return res
 
     def finish(self, truth=None) -> tuple:
@@ -538,10 +602,7 @@ class CausalRun:
         self._views()
         # the windows must lie inside the data, as a run's must (one line if not)
         apply_outages(s.fixes.t, self.req.outages, float(s.t[-1]), self.t_first - self.t0)
-        res = list(zip(*self.blocks, strict=True))
-        joined = tuple(
-            self.carry[13] if i == 8 else np.concatenate(parts) for i, parts in enumerate(res)
-        )
+        joined = tuple(self.carry[13] if i == 8 else r.view for i, r in enumerate(self.out))
         ins = ins_solution(s, joined)
         ins.info["live_start"] = self.start_info | {"sync": self.sync}
         counts = {
