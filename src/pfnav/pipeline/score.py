@@ -13,7 +13,7 @@ from functools import cache
 
 import numpy as np
 
-from pfnav.evaluate.metrics import coverage, rmse, truth_at
+from pfnav.evaluate.metrics import coverage, coverage_interval, rmse, truth_at
 from pfnav.evaluate.outages import Outage, outage_metrics
 from pfnav.io.records import GnssFixes
 from pfnav.nav.earth import radii_array
@@ -113,6 +113,13 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
         v_err = res.mean[:, 1] - truth_at(res.t, truth["t"], truth["v"])
         summary["rmse_velocity_mps"] = rmse(v_err[ok])
     summary["coverage_95_position"] = coverage(err[ok], pos_std[ok], Z95)
+    good = ok & (pos_std > 0.0)
+    from scipy.special import erf
+
+    # P(|e'| < |e|) under the filter's N(0, σ²): uniform for an honest σ
+    u = erf(np.abs(err[good]) / (pos_std[good] * math.sqrt(2.0)))
+    inside = np.abs(err[good]) <= Z95 * pos_std[good]
+    summary["coverage_95_position_interval"] = coverage_interval(u, inside)
     # the normalised estimation error squared of the position scored (1 for an honest σ)
     pos_ok = ok & (pos_std > 0.0)
     summary["nees_position"] = float(np.mean((err[pos_ok] / pos_std[pos_ok]) ** 2))
@@ -251,6 +258,19 @@ def coverage_95_h(sol: InsSolution, err_ne: np.ndarray, ok: np.ndarray) -> float
     return float(np.mean(_inside_95(sol, err_ne)[ok]))
 
 
+def _mahalanobis_h(sol: InsSolution, err_ne: np.ndarray) -> np.ndarray:
+    """Per sample: eᵀ P⁻¹ e of the horizontal error in the solution's north–east covariance
+    (inf where P is singular and the error not zero, 0 where both are)."""
+    cov = sol.cov_ne if sol.cov_ne is not None else np.zeros(sol.t.size)
+    var_n, var_e = sol.std[:, 0] ** 2, sol.std[:, 1] ** 2
+    e_n, e_e = err_ne[:, 0], err_ne[:, 1]
+    det = var_n * var_e - cov**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = (var_e * e_n**2 - 2.0 * cov * e_n * e_e + var_n * e_e**2) / det
+    zero = (e_n == 0.0) & (e_e == 0.0)
+    return np.where(det > 0.0, q, np.where(zero, 0.0, np.inf))
+
+
 def _inside_95(sol: InsSolution, err_ne: np.ndarray) -> np.ndarray:
     """Per sample: is the horizontal error ``err_ne`` inside the solution's 95 % ellipse."""
     cov = sol.cov_ne if sol.cov_ne is not None else np.zeros(sol.t.size)
@@ -322,6 +342,10 @@ def score_strapdown(
         "rmse_position_m": rmse(err_h[ok]),
         "coverage_95_position": coverage_95_h(sol, err_ne, ok),
     }
+    # how sure that share is, from how fast the errors decorrelate (the χ²₂ CDF of each
+    # normalised error: exp(−q/2) is the probability of a larger one)
+    u = 1.0 - np.exp(-0.5 * _mahalanobis_h(sol, err_ne)[ok])
+    scores["coverage_95_position_interval"] = coverage_interval(u, _inside_95(sol, err_ne)[ok])
     if truth.vel_enu_mps is not None:
         t_state = sol.t if sol.time_offset is None else sol.t + sol.time_offset
         v_n = truth_at(t_state, t_truth, truth.vel_enu_mps[:, 1])

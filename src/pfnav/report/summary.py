@@ -66,6 +66,13 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
     for key, label, unit in SCORE_ROWS:
         if key in summary:
             rows.append((label.format(kind=kind) + unit, num(summary[key])))
+    ci = summary.get("coverage_95_position_interval")
+    if ci:
+        rows.append((
+            "95 % coverage, its 95 % interval",
+            f"{num(ci['low'], '.2f')}–{num(ci['high'], '.2f')} "
+            f"(~{ci['independent']:.0f} independent samples)",
+        ))  # fmt: skip
     for key, label, unit in SCORE_ROWS:
         if key in summary.get("smoothed", {}):
             value = num(summary["smoothed"][key])
