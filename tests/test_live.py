@@ -38,6 +38,19 @@ def _pfnav(*args) -> subprocess.CompletedProcess:
     return subprocess.run([*PY, *map(str, args)], capture_output=True, text=True)
 
 
+def _same(a: Path, b: Path) -> bool:
+    """Two files byte for byte (a bool: pytest's diff of two large byte strings takes
+    minutes); where they differ, the first differing line is printed."""
+    x, y = a.read_bytes(), b.read_bytes()
+    if x != y:
+        for i, (p, q) in enumerate(zip(x.splitlines(), y.splitlines(), strict=False)):
+            if p != q:
+                print(f"{a.name} line {i + 1}:\n  {p[:200]!r}\n  {q[:200]!r}")
+                break
+        print(f"lines: {len(x.splitlines())} and {len(y.splitlines())}")
+    return x == y
+
+
 def _rows(path: Path) -> tuple[list[str], np.ndarray]:
     with open(path) as fh:
         r = csv.reader(fh)
@@ -113,8 +126,7 @@ def test_live_replay_of_a_file_is_the_runs_solution(walk, tmp_path):
     lv = _pfnav("live", *common, "--start-window", WINDOW, "--out", tmp_path / "live",
                 "--truth", walk["pos"])  # fmt: skip
     assert lv.returncode == 0, lv.stderr
-    a = (tmp_path / "run" / "solution.csv").read_bytes()
-    assert a == (tmp_path / "live" / "solution.csv").read_bytes()
+    assert _same(tmp_path / "run" / "solution.csv", tmp_path / "live" / "solution.csv")
     s = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert s["live_start"]["window_s"] == 30.0 and s["live"]["outputs"] > 2000
     # the whole log's start against the first 30 s: metres apart at most, both honest
@@ -222,7 +234,13 @@ def test_live_streams_over_tcp_and_a_pty_equal_the_run(walk, tmp_path):
     got = []
     reader = threading.Thread(target=lambda: got.append(_read_all(client)), daemon=True)
     reader.start()
-    time.sleep(0.3)  # the server has taken the client
+    ready = {"client": False, "imu": False}
+    for line in proc.stderr:  # the server has the client (from here it gets every epoch)
+        ready["client"] |= "NMEA client" in line and "connected" in line
+        # and the port is open (a serial port drops what came before it was opened)
+        ready["imu"] |= "the imu stream" in line and "connected" in line
+        if all(ready.values()):
+            break
     go.set()
     for ch in imu_chunks:
         os.write(master, ch)
@@ -236,8 +254,7 @@ def test_live_streams_over_tcp_and_a_pty_equal_the_run(walk, tmp_path):
                  "--gnss-format", "ubx", "--model", "strapdown", "--live-start", WINDOW,
                  "--out", tmp_path / "run", "--no-figures")  # fmt: skip
     assert run.returncode == 0, run.stderr
-    live_sol = (tmp_path / "live" / "solution.csv").read_bytes()
-    assert live_sol == (tmp_path / "run" / "solution.csv").read_bytes()
+    assert _same(tmp_path / "live" / "solution.csv", tmp_path / "run" / "solution.csv")
     s = json.loads((tmp_path / "live" / "summary.json").read_text())["live"]
     assert s["streams"]["imu"]["skipped"] == {"header": 1, "garbled_line": n_garbage_lines}
     gs = s["streams"]["gnss"]
@@ -300,10 +317,10 @@ class _Paced(threading.Thread):
 
 
 def test_live_says_a_silent_receiver_coasts_and_writes_its_files_on_ctrl_c(walk, tmp_path):
-    """The walk at 10x real time over TCP, its receiver silent from 50 s to 90 s (no fix
+    """The walk at 10x real time over TCP, its receiver silent from 50 s to 95 s (no fix
     sent): stderr says the GNSS is silent and that the filter coasts, then that it is
-    back; the outputs in between are marked coasting (JSON, GGA quality 6); Ctrl-C at about
-    110 s writes the run's files, the summary saying it was interrupted."""
+    back; the outputs in between are marked coasting (JSON, GGA quality 6); Ctrl-C once the
+    outputs pass 105 s writes the run's files, the summary saying it was interrupted."""
     from pfnav.io.ubx import pvt_frames, read_ubx
 
     imu, _ = read_imu_log(walk["imu"], load_config(walk["cfg"]).imu)
@@ -311,7 +328,7 @@ def test_live_says_a_silent_receiver_coasts_and_writes_its_files_on_ctrl_c(walk,
     lines = _imu_lines(imu)[1:]
     fx = read_ubx(walk["ubx"])
     imu_feed = _Paced([(float(t), ln) for t, ln in zip(imu.t, lines, strict=True)], t0, 10.0)
-    silent = (t0 + 50.0, t0 + 90.0)
+    silent = (t0 + 50.0, t0 + 95.0)  # 4.5 s of wall time at 10x
     gnss_feed = _Paced(list(zip(fx.t.tolist(), pvt_frames(fx), strict=True)), t0, 10.0, silent)
     imu_feed.start()
     gnss_feed.start()
@@ -325,18 +342,25 @@ def test_live_says_a_silent_receiver_coasts_and_writes_its_files_on_ctrl_c(walk,
          "--out", tmp_path / "live", "--no-figures"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    got: dict = {}
-    # stdout read as it comes (a full pipe would hold the run up)
-    t_out = threading.Thread(target=lambda: got.update(out=proc.stdout.read()), daemon=True)
+    got: dict = {"out": []}
+    far = threading.Event()
+
+    def read_out() -> None:  # stdout as it comes (a full pipe would hold the run up)
+        for line in proc.stdout:
+            got["out"].append(line)
+            if json.loads(line)["t_gpst"] > t0 + 105.0:
+                far.set()
+
+    t_out = threading.Thread(target=read_out, daemon=True)
     t_err = threading.Thread(target=lambda: got.update(err=proc.stderr.read()), daemon=True)
     t_out.start()
     t_err.start()
-    time.sleep(11.0)  # data time ≈ 110 s of the walk's 134
+    assert far.wait(90)  # the outputs have passed 105 s of the walk's 134
     proc.send_signal(2)  # SIGINT: Ctrl-C
     proc.wait(60)
     t_out.join(10)
     t_err.join(10)
-    out, err = got["out"], got["err"]
+    out, err = "".join(got["out"]), got["err"]
     assert proc.returncode == 0, err
     said = [ln for ln in err.splitlines() if ln.startswith("pfnav live:")]
     i_silent = next(i for i, s in enumerate(said) if "GNSS is silent" in s and "coasts" in s)
@@ -352,7 +376,7 @@ def test_live_says_a_silent_receiver_coasts_and_writes_its_files_on_ctrl_c(walk,
     assert not coast[outside].any()
     s = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert s["live"]["interrupted"] is True
-    assert 95.0 < t[-1] - t0 < 130.0  # stopped before the walk's end
+    assert 105.0 < t[-1] - t0 < 133.0  # stopped before the walk's end (134 s)
     assert (tmp_path / "live" / "solution.csv").exists()
 
 
@@ -388,9 +412,7 @@ def test_an_nmea_stream_is_the_nmea_files_run(walk, tmp_path):
                  tmp_path / "gnss.nmea", "--model", "strapdown", "--live-start", WINDOW,
                  "--out", tmp_path / "run", "--no-figures")  # fmt: skip
     assert run.returncode == 0, run.stderr
-    assert (tmp_path / "live" / "solution.csv").read_bytes() == (
-        tmp_path / "run" / "solution.csv"
-    ).read_bytes()
+    assert _same(tmp_path / "live" / "solution.csv", tmp_path / "run" / "solution.csv")
     s = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert s["samples"]["gnss"]["used"] > 500
 
@@ -425,9 +447,7 @@ def test_a_simulated_200_hz_drive_over_tcp_is_the_runs(tmp_path):
     run = _pfnav("run", *common, "--imu", sim / "imu.csv", "--gnss", sim / "gnss.ubx",
                  "--live-start", 20, "--out", tmp_path / "run")  # fmt: skip
     assert run.returncode == 0, run.stderr
-    assert (tmp_path / "live" / "solution.csv").read_bytes() == (
-        tmp_path / "run" / "solution.csv"
-    ).read_bytes()
+    assert _same(tmp_path / "live" / "solution.csv", tmp_path / "run" / "solution.csv")
     s = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert s["samples"]["imu"]["used"] == len(lines) - 1  # every sample, none repeated
     assert s["rmse_position_m"] < s["rmse_gnss_only_m"]

@@ -16,17 +16,25 @@ class NmeaServer:
     """Serve lines to every client of ``host:port`` (port 0: the system picks one, for
     tests: :attr:`port`)."""
 
-    def __init__(self, host: str, port: int, max_clients: int = 16) -> None:
+    def __init__(self, host: str, port: int, max_clients: int = 16, say=None) -> None:
         from pygnssutils.socket_server import ClientHandler, SocketServer
 
         self.q: queue.Queue = queue.Queue()
+        self.say = say  # told of each client that comes and goes (stderr)
         try:
-            self.srv = SocketServer(None, 0, max_clients, self.q, (host, port), ClientHandler)
+            # pygnssutils tells its app of each client (notify_client): this object
+            self.srv = SocketServer(self, 0, max_clients, self.q, (host, port), ClientHandler)
         except OSError as e:
             raise InputError(f"--nmea-out tcp://{host}:{port}: cannot listen there ({e})") from None
         self.thread = threading.Thread(target=self.srv.serve_forever, daemon=True)
         self.thread.start()
         self.sent = 0
+
+    def notify_client(self, address: tuple, status: int) -> None:
+        """pygnssutils' call when a client connects (1), leaves (0) or is turned away (2)."""
+        if self.say is not None:
+            what = {0: "left", 1: "connected", 2: "turned away (too many clients)"}
+            self.say(f"NMEA client {address[0]}:{address[1]} {what.get(status, status)}")
 
     @property
     def port(self) -> int:

@@ -214,7 +214,7 @@ def run_live(
         ep = parse_endpoint(opts.nmea_out)
         if ep.kind != "tcp":
             raise InputError(f"--nmea-out {opts.nmea_out}: pfnav serves NMEA on tcp://HOST:PORT")
-        server = NmeaServer(ep.host, ep.port)
+        server = NmeaServer(ep.host, ep.port, say=warn)
         warn(f"serving NMEA on tcp://{ep.host}:{server.port}")
     mon = _Monitor(warn)
     # a stream, or a file at its own pace: silences and lateness mean something
@@ -237,7 +237,18 @@ def run_live(
         th.start()
     try:
         # until the IMU has ended (without it no solution; the GNSS may end first: coasting)
-        while "imu" not in ended and not stop.is_set():
+        # and, with --sync, the GNSS has passed its last sample too (or ended, or stayed
+        # silent as long as a dropped stream is waited for)
+        imu_end_at = None
+        while not stop.is_set():
+            if "imu" in ended:
+                imu_end_at = imu_end_at or time.monotonic()
+                # the GNSS silent since the IMU ended for as long as a drop is waited for
+                heard = streams["gnss"].last_data if "gnss" in streams else imu_end_at
+                waited = time.monotonic() - max(imu_end_at, heard) > opts.reconnect_s
+                passed = run.imu_t.n == 0 or run.gnss_time + run.tau >= run.imu_t.view[-1]
+                if not opts.sync or "gnss" in ended or passed or waited:
+                    break
             try:
                 items = [q.get(timeout=0.05)]
             except queue.Empty:
@@ -258,7 +269,7 @@ def run_live(
                 elif kind == "fixes":
                     run.add_fixes(payload)
                     last_fix = t_ns
-                elif kind == "error":
+                elif kind in ("error", "info"):
                     warn(payload)
                     mon.said.append(payload)
                 elif kind.endswith("-end"):
@@ -297,6 +308,12 @@ def run_live(
                 mon.set("gnss", now - last_fix > GNSS_SILENT_S * 1e9,
                         f"the GNSS is silent ({GNSS_SILENT_S:g} s without a fix): the filter "
                         "coasts on the IMU (GGA quality 6)", "the GNSS is back")  # fmt: skip
+        # what is left: nothing more will come, so every sample is filtered now and sent
+        run.end_gnss()
+        res = run.advance()
+        if res is not None and res[0].size:
+            emitted += res[0].size
+            _send(run, res, server, emit)
     finally:
         for th in threads:
             th.stop.set()

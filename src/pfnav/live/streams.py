@@ -91,6 +91,7 @@ class Connection:
         self.gap_s = 0.0
         self.connected_once = False
         self._lost_at: float | None = None
+        self.on_open = None  # told (the text) each time the stream is (re)connected
 
     def _open(self) -> bool:
         try:
@@ -105,11 +106,16 @@ class Connection:
         except (OSError, ValueError) as e:  # serial.SerialException is an OSError
             self.why = str(e)
             return False
+        text = f"{self.ep}: connected"
         if self.connected_once:  # a reconnection: the time it was gone is a gap
             self.reconnects += 1
-            self.gap_s += time.monotonic() - (self._lost_at or time.monotonic())
+            gap = time.monotonic() - (self._lost_at or time.monotonic())
+            self.gap_s += gap
+            text = f"{self.ep}: reconnected after {gap:.2f} s"
         self._lost_at = None
         self.connected_once = True
+        if self.on_open is not None:
+            self.on_open(text)
         return True
 
     def _drop(self) -> None:
@@ -476,6 +482,7 @@ class StreamThread(threading.Thread):
     def __init__(self, kind: str, conn: Connection, parser, q: queue.Queue) -> None:
         super().__init__(daemon=True, name=f"pfnav-live-{kind}")
         self.kind, self.conn, self.parser, self.q = kind, conn, parser, q
+        conn.on_open = lambda text: q.put(("info", f"the {kind} stream, {text}", 0))
         self.stop = threading.Event()
         self.bytes = 0
         self.last_data = time.monotonic()
