@@ -472,3 +472,19 @@ def test_a_silence_before_the_start_begins_the_stream_again_and_one_after_is_sai
     assert run.imu_t.view[0] >= t0 + 10.0
     assert len(run.imu_gaps) == 1 and 1.9 < run.imu_gaps[0] < 2.1
     assert run.s.t[run.s.k0] + run.t0 > t0 + 10.0  # started after the gap
+
+
+@pytest.mark.xfail(strict=True, reason="known defect (#25): the live start decided from the "
+                   "car's first 75 s (mount yaw 6° off, its σ 2.9°; noise densities of a "
+                   "car mostly standing) is over-confident: coverage 0.83")  # fmt: skip
+def test_the_default_live_start_on_the_car_covers(tmp_path):
+    """drive0708 through ``run --live-start 60`` (what ``pfnav live`` does by default):
+    its 95 % region should cover as the whole log's run does (0.98)."""
+    drive = require_data("drive0708/imu_1934.csv").parent
+    r = _pfnav("run", "--config", ROOT / "examples" / "drive0708.toml",
+               "--imu", drive / "imu_1934.csv", "--gnss", drive / "gnss_1934_sf.pos",
+               "--truth", drive / "gnss_1934_sf.pos", "--outage", "60:15", "--live-start", 60,
+               "--out", tmp_path, "--no-figures", "--quiet")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["coverage_95_position"] >= 0.90
