@@ -45,3 +45,18 @@ def test_the_interval_holds_the_true_coverage_as_often_as_it_says():
         ci = coverage_interval(erf(np.abs(x) / np.sqrt(2.0)), np.abs(x) <= 1.959964)
         held += ci["low"] <= 0.95 <= ci["high"]
     assert 0.88 <= held / 300 <= 0.99
+
+
+def test_an_error_with_no_probability_is_in_the_tail_and_a_constant_series_is_one_sample():
+    """A NaN probability (an infinite σ: inf/inf) counts as beyond the region and does not
+    make the samples independent; a series that never varies is one sample, not N."""
+    rng = np.random.default_rng(2)
+    x = _ar1(rng, 2000, 0.95)
+    u = erf(np.abs(x) / np.sqrt(2.0))
+    inside = np.abs(x) <= 1.96
+    clean = coverage_interval(u, inside)
+    u[100] = np.nan
+    holed = coverage_interval(u, inside)
+    assert abs(holed["independent"] - clean["independent"]) < 0.1 * clean["independent"]
+    const = coverage_interval(np.ones(500), np.zeros(500, bool))
+    assert const["independent"] == 1.0 and const["high"] > 0.7

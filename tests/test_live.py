@@ -474,12 +474,12 @@ def test_a_silence_before_the_start_begins_the_stream_again_and_one_after_is_sai
     assert run.s.t[run.s.k0] + run.t0 > t0 + 10.0  # started after the gap
 
 
-@pytest.mark.xfail(strict=True, reason="known defect (#25): the live start decided from the "
-                   "car's first 75 s (mount yaw 6° off, its σ 2.9°; noise densities of a "
-                   "car mostly standing) is over-confident: coverage 0.83")  # fmt: skip
 def test_the_default_live_start_on_the_car_covers(tmp_path):
-    """drive0708 through ``run --live-start 60`` (what ``pfnav live`` does by default):
-    its 95 % region should cover as the whole log's run does (0.98)."""
+    """drive0708 through ``run --live-start 60`` (what ``pfnav live`` does by default): the
+    start, made at 75 s from a car mostly standing, takes the mount's yaw 6° off with a σ of
+    2.9°; the sideways constraint carries that doubt (speed × σ), so the 95 % region still
+    covers (0.91; 0.83 when the mount was taken as known), though the position is worse
+    than the whole log's run (1.45 against 0.50 m: the price of deciding early)."""
     drive = require_data("drive0708/imu_1934.csv").parent
     r = _pfnav("run", "--config", ROOT / "examples" / "drive0708.toml",
                "--imu", drive / "imu_1934.csv", "--gnss", drive / "gnss_1934_sf.pos",

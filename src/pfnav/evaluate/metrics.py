@@ -25,7 +25,9 @@ def coverage_interval(u: np.ndarray, inside: np.ndarray, z: float = 1.959964) ->
     ρ_k ≤ 0); Wilson's score interval at ``z`` over that many is the coverage's interval
     (``low``, ``high``). A 134 s walk whose 2 m GNSS error decorrelates over a minute holds
     a handful: its coverage of 0.998 is then consistent with 0.95."""
-    u = np.asarray(u, float)
+    # an error no probability can be given (a singular or infinite σ) is one beyond any
+    # region: the far tail
+    u = np.where(np.isfinite(u), np.asarray(u, float), 1.0)
     n = int(u.size)
     if n < 2:
         return {"independent": float(n), "low": 0.0, "high": 1.0}
@@ -33,7 +35,7 @@ def coverage_interval(u: np.ndarray, inside: np.ndarray, z: float = 1.959964) ->
     m = 1 << int(np.ceil(np.log2(2 * n)))
     f = np.fft.rfft(x, m)
     acf = np.fft.irfft(f * np.conj(f), m)[:n]
-    tau = 1.0
+    tau = float(n)  # a series that never varies says nothing of its independence: one sample
     if acf[0] > 0.0:
         rho = acf / acf[0]
         stop = np.flatnonzero(rho[1:] <= 0.0)

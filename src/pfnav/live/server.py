@@ -6,6 +6,7 @@ a thread per connection); a client that goes away is dropped without touching th
 from __future__ import annotations
 
 import queue
+import socket
 import threading
 import time
 
@@ -21,9 +22,21 @@ class NmeaServer:
 
         self.q: queue.Queue = queue.Queue()
         self.say = say  # told of each client that comes and goes (stderr)
+        self.sockets: set = set()  # the clients' connections, closed when the run ends
+        server = self
+
+        class Handler(ClientHandler):
+            def setup(self, *args, **kwargs):
+                server.sockets.add(self.request)
+                super().setup(*args, **kwargs)
+
+            def finish(self, *args, **kwargs):
+                server.sockets.discard(self.request)
+                super().finish(*args, **kwargs)
+
         try:
             # pygnssutils tells its app of each client (notify_client): this object
-            self.srv = SocketServer(self, 0, max_clients, self.q, (host, port), ClientHandler)
+            self.srv = SocketServer(self, 0, max_clients, self.q, (host, port), Handler)
         except OSError as e:
             raise InputError(f"--nmea-out tcp://{host}:{port}: cannot listen there ({e})") from None
         self.thread = threading.Thread(target=self.srv.serve_forever, daemon=True)
@@ -32,8 +45,11 @@ class NmeaServer:
 
     def notify_client(self, address: tuple, status: int) -> None:
         """pygnssutils' call when a client connects (1), leaves (0) or is turned away (2)."""
+        from pygnssutils.globals import CONNECTED, DISCONNECTED, MAXCONNECTION
+
         if self.say is not None:
-            what = {0: "left", 1: "connected", 2: "turned away (too many clients)"}
+            what = {DISCONNECTED: "left", CONNECTED: "connected",
+                    MAXCONNECTION: "turned away (too many clients)"}  # fmt: skip
             self.say(f"NMEA client {address[0]}:{address[1]} {what.get(status, status)}")
 
     @property
@@ -59,6 +75,11 @@ class NmeaServer:
         ):
             time.sleep(0.01)
         time.sleep(0.05)  # the last write's flush
+        for sock in list(self.sockets):  # the clients learn the stream has ended (EOF)
+            try:
+                sock.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
         self.srv.shutdown()
         self.srv.server_close()
         self.q.put(None)  # wakes its queue's reader, which then sees the stop

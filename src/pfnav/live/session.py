@@ -242,11 +242,12 @@ def run_live(
         imu_end_at = None
         while not stop.is_set():
             if "imu" in ended:
-                imu_end_at = imu_end_at or time.monotonic()
-                # the GNSS silent since the IMU ended for as long as a drop is waited for
-                heard = streams["gnss"].last_data if "gnss" in streams else imu_end_at
-                waited = time.monotonic() - max(imu_end_at, heard) > opts.reconnect_s
-                passed = run.imu_t.n == 0 or run.gnss_time + run.tau >= run.imu_t.view[-1]
+                imu_end_at = imu_end_at or time.perf_counter()
+                # no fix since the IMU ended for as long as a drop is waited for (a receiver
+                # that talks without fixing does not hold the run up)
+                heard = max(imu_end_at, last_fix / 1e9)
+                waited = time.perf_counter() - heard > opts.reconnect_s
+                passed = run.imu_t.n == 0 or run.gnss_time >= run.imu_t.view[-1] + run.tau
                 if not opts.sync or "gnss" in ended or passed or waited:
                     break
             try:

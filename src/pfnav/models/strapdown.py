@@ -134,7 +134,10 @@ TH_RAW_GATE = 39  # one pseudorange's or Doppler's NIS above which it is down-we
 TH_MP_RATE = 40
 TH_MP_DURATION = 41
 TH_MP_SIGMA_FACTOR = 42
-N_THETA = 43
+# rad: the doubt of the mount's yaw (a causal start's, from its first seconds): a yaw error
+# δ shows as v·δ of sideways velocity at forward speed v, so the sideways row's σ grows by it
+TH_NHC_MOUNT_YAW = 43
+N_THETA = 44
 AUX_E = 0  # per-navigator extras: the GNSS error estimate (NED, 0:3) and the time offset (3)
 AUX_TAU = 3
 # the receiver clock's nominal (tight coupling): the first system's bias [m], the others'
@@ -207,6 +210,7 @@ class StrapdownModel:
     multipath_rate_hz: float = 0.01
     multipath_duration_s: float = 5.0
     multipath_sigma_factor: float = 10.0
+    nhc_mount_yaw_sigma_rad: float = 0.0  # the mount's yaw doubt the NHC carries (TH_...)
 
     @classmethod
     def from_config(cls, c: StrapdownConfig) -> StrapdownModel:
@@ -307,6 +311,7 @@ class StrapdownModel:
         th[TH_MP_RATE] = self.multipath_rate_hz
         th[TH_MP_DURATION] = self.multipath_duration_s
         th[TH_MP_SIGMA_FACTOR] = self.multipath_sigma_factor
+        th[TH_NHC_MOUNT_YAW] = self.nhc_mount_yaw_sigma_rad
         return th
 
 
@@ -836,7 +841,9 @@ def nhc_rows(
     dz = np.empty(2)
     r = np.empty(2)
     turn = (theta[TH_NHC_TURN] * w_b[2]) ** 2
-    r[0] = theta[TH_NHC_SIGMA_Y] ** 2 + turn
+    # the mount's yaw doubt: sideways velocity of forward speed × δ
+    v_fwd = c[0, 0] * vel[0] + c[1, 0] * vel[1] + c[2, 0] * vel[2]
+    r[0] = theta[TH_NHC_SIGMA_Y] ** 2 + turn + (theta[TH_NHC_MOUNT_YAW] * v_fwd) ** 2
     r[1] = theta[TH_NHC_SIGMA_Z] ** 2 + turn
     for row in range(2):
         b = row + 1  # body axis y, z

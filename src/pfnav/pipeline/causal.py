@@ -343,9 +343,14 @@ class CausalRun:
                 max(1.0, 2.0 * float(np.median(np.diff(tf_keep)))) if tf_keep.size > 1 else 1.0
             )
             static = self._static(t, w, f, 0, fx3.t, speed, vel_sd, keep)
+            # the mount decided from these seconds is doubtful: its yaw's σ goes with it
+            # (none where the config gives the mount)
+            est = info.get("mount_estimate") or {}
+            yaw_sd = float(est.get("sigma_yaw_deg") or 0.0)
+            yaw_sd = yaw_sd if cfg.imu.mount_yaw_deg is None else 0.0
             s = start_ins(
                 cfg, t, w, f, fx3, self.req.method or "ekf", outages, static=static,
-                t_first_fix=t_first - log.t0,
+                t_first_fix=t_first - log.t0, mount_yaw_sigma_deg=yaw_sd,
             )  # fmt: skip
         except InputError as e:
             self.why_not = str(e)
@@ -552,7 +557,7 @@ class CausalRun:
         n = self.imu_t.n
         if self.sync and not self.gnss_ended:
             # the samples the GNSS stream has passed, on its clock (the IMU's shifted)
-            n = int(np.searchsorted(self.imu_t.view + self.tau, self.gnss_time, side="right"))
+            n = int(np.searchsorted(self.imu_t.view, self.gnss_time - self.tau, side="right"))
         if n > self.k_t.n:
             self._check_gaps(self.k_t.n, n)
             k_first = self.k_t.n

@@ -113,12 +113,12 @@ def score_along_track(run: FusionRun, truth: dict[str, np.ndarray] | None) -> np
         v_err = res.mean[:, 1] - truth_at(res.t, truth["t"], truth["v"])
         summary["rmse_velocity_mps"] = rmse(v_err[ok])
     summary["coverage_95_position"] = coverage(err[ok], pos_std[ok], Z95)
-    good = ok & (pos_std > 0.0)
     from scipy.special import erf
 
-    # P(|e'| < |e|) under the filter's N(0, σ²): uniform for an honest σ
-    u = erf(np.abs(err[good]) / (pos_std[good] * math.sqrt(2.0)))
-    inside = np.abs(err[good]) <= Z95 * pos_std[good]
+    # P(|e'| < |e|) under the filter's N(0, σ²): uniform for an honest σ (a σ of 0: the tail)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = erf(np.abs(err[ok]) / (pos_std[ok] * math.sqrt(2.0)))
+    inside = np.abs(err[ok]) <= Z95 * pos_std[ok]  # as coverage_95_position counts them
     summary["coverage_95_position_interval"] = coverage_interval(u, inside)
     # the normalised estimation error squared of the position scored (1 for an honest σ)
     pos_ok = ok & (pos_std > 0.0)

@@ -215,13 +215,17 @@ def start_ins(
     static: np.ndarray | None = None,
     ranges: RangeMeasurements | None = None,
     t_first_fix: float | None = None,
+    mount_yaw_sigma_deg: float = 0.0,
 ) -> InsStart:
     """The start of the EKF (``method="ekf"``: one navigator) or the RBPF (``"rbpf"``) over a
     log: the settings the log implies, the start fix, the alignment and the priors.
     ``ranges`` (on the run clock): tightly coupled — the satellites' measurements are the
     filter's aiding, the fixes (their single-point solutions) only its start; the receiver
     clock joins the state, and no Gauss–Markov error of the fixes is carried.
-    ``t_first_fix`` [s, run clock]: the outage windows' origin (default: the first fix)."""
+    ``t_first_fix`` [s, run clock]: the outage windows' origin (default: the first fix).
+    ``mount_yaw_sigma_deg``: the estimated mount's yaw doubt, carried by the sideways
+    constraint (a causal start's, decided from its first seconds; a run over a whole log
+    takes its mount as known: its σ, 0.6° on drive0708, is left out — an approximation)."""
     keep = apply_outages(fixes.t, outages or [], float(t[-1]), t_first_fix)
     if ranges is not None:
         # the IMU's clock against the receiver's is known from the fixes only to
@@ -260,7 +264,11 @@ def start_ins(
         why = "; ".join(x for x in (gm_info.get("why"), doubt) if x)
         gm_info = {**gm_info, "used": gm_lever, "lever_arm_sigma_m": lever["sigma_m"], "why": why}
         c = c.model_copy(update={"gnss_gm_sigma_m": gm_lever})
-    model = replace(StrapdownModel.from_config(c), gnss_vel_lag_s=fixes.vel_lag_s)
+    model = replace(
+        StrapdownModel.from_config(c),
+        gnss_vel_lag_s=fixes.vel_lag_s,
+        nhc_mount_yaw_sigma_rad=math.radians(mount_yaw_sigma_deg),
+    )
     clock_info = None
     if ranges is not None:
         t_origin = float(fixes.t[0]) if t_first_fix is None else t_first_fix

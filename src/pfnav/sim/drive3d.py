@@ -515,10 +515,11 @@ def _simpson_intervals(y: np.ndarray, x: np.ndarray, first: int, n_total: int) -
 
 
 class _Integral:
-    """``c0 + cumulative_simpson(y, x, initial=0)`` over a grid given piece by piece: each
-    :meth:`advance` takes the points from the last committed one on (as many as are known)
-    and commits the values up to ``upto``; the running sum adds the intervals one by one,
-    as NumPy's cumulative sum does, so the values equal the whole grid's."""
+    """``c0 + cumulative_simpson(y, x, initial=0)`` over a grid given piece by piece:
+    :meth:`values` gives the values from the last committed point on (as many as the points
+    known determine) and :meth:`commit` moves that point to ``upto``; the running sum adds
+    the intervals one by one, as NumPy's cumulative sum does, so the values equal the whole
+    grid's."""
 
     def __init__(self, c0: float, n_total: int) -> None:
         self.c0, self.n_total = c0, n_total
@@ -580,8 +581,8 @@ def _fine_motion(cfg, opts, plans, psi0: float, v_ref: float | None, bumps, tf: 
 
 def _speeds(cfg, opts, plans, dt_f: float, n_fine: int):
     """The speed on the fine grid, a chunk at a time: its largest value (the walker's step
-    scale) and the fine points at 3 m/s or more (for the humps): their count, and a function
-    giving the time and speed of the k-th."""
+    scale) and the fine points at 3 m/s or more (for the humps): their count per chunk and
+    each chunk's first fine point."""
     v_max, counts, starts = 0.0, [], []
     step = CHUNK_IMU * OVERSAMPLE
     for p0 in range(0, n_fine, step):
