@@ -330,7 +330,8 @@ def run_live(
         warn("stopped (Ctrl-C): writing the run's files")
     wall = time.perf_counter() - tic
     if run.imu_t.n == 0:
-        raise InputError(f"--imu {opts.imu}: no IMU sample arrived")
+        why = next((x for x in mon.said if x.startswith(f"{sources[0]}: could not")), None)
+        raise InputError(why or f"--imu {opts.imu}: no IMU sample arrived")
     truth = read_truth(req, float(run.imu_t.view[0])) if req.truth else None
     sol = run_causal(cfg, run, req, truth)
     lat = np.concatenate(latency) / 1e6 if latency else np.empty(0)

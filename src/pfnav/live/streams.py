@@ -493,6 +493,11 @@ class StreamThread(threading.Thread):
             while not self.stop.is_set():
                 data = self.conn.read(self.stop)
                 if data is None:
+                    if not self.conn.connected_once and not self.stop.is_set():
+                        why = getattr(self.conn, "why", "no answer")
+                        self.q.put(("error", f"{self.conn.ep}: could not connect within "
+                                    f"{self.conn.reconnect_s:g} s ({why})",
+                                    time.perf_counter_ns()))  # fmt: skip
                     break
                 if not data:
                     continue
