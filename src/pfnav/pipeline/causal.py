@@ -210,13 +210,16 @@ class CausalRun:
         ok &= rng
         # in time order after the last sample taken (a stream cannot be re-sorted)
         last = self.imu_t.view[-1] if self.imu_t.n else -math.inf
+        # a sample is taken when it is later than every one before it (those taken are
+        # increasing, so the running maximum is the last taken): no loop over samples
+        idx = np.flatnonzero(ok)
+        tk = t[idx]
+        before = np.maximum.accumulate(np.concatenate([[last], tk]))[:-1]
+        later = tk > before
+        _skip(self.imu_skipped, "repeated_time", (tk == before).sum())
+        _skip(self.imu_skipped, "time_backwards", (tk < before).sum())
         keep = np.zeros(t.size, bool)
-        for i in np.nonzero(ok)[0]:  # the kept ones only; a block is a few samples
-            if t[i] > last:
-                keep[i] = True
-                last = t[i]
-            else:
-                _skip(self.imu_skipped, "repeated_time" if t[i] == last else "time_backwards")
+        keep[idx[later]] = True
         self.imu_t.extend(t[keep])
         self.imu_f.extend(f[keep])
         self.imu_w.extend(w[keep])
