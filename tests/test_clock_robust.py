@@ -127,3 +127,36 @@ def test_the_clocks_sigma_covers_the_lags_error_on_noisy_fixes(tmp_path, seed):
     assert abs(lag["lag_s"] - LAG) < 3.5 * lag["sigma_s"], lag
     assert abs(off["offset_s"] - OFFSET) < 3.5 * off["sigma_s"], off
     assert off["sigma_s"] >= lag["sigma_s"]
+
+
+def test_the_slopes_sigma_is_calibrated_and_refused_on_one_block():
+    """``robust_slope``'s σ (the band-passed scores summed over blocks one long window wide)
+    against the spread of its slope over 300 seeded 200 s series of correlated noise (20
+    blocks): its RMS is the slopes' spread within 20 % (measured 0.89: the blocks' edges
+    cut some correlation off), and its z-scores' RMS near the t-distribution's with 19
+    degrees of freedom (1.06; measured 1.20). A series inside fewer than three blocks gets
+    σ = inf: one block's score is zero at the fit (its normal equation), which had read as a
+    σ of 1e-14 s and a clock offset applied in full (a 60 s simulated drive)."""
+    from pfnav.nav.alignment import robust_slope
+
+    band = (0.5, 5.0)
+    slope, sigma = [], []
+    for seed in range(300):
+        rng = np.random.default_rng(seed)
+        t = np.arange(0.0, 200.0, 0.2)
+        x = np.sin(2 * np.pi * t / 3.1) + 0.3 * rng.standard_normal(t.size)
+        e = np.convolve(rng.standard_normal(t.size + 4), np.ones(5) / 5, "valid")  # correlated
+        fit = robust_slope(t, np.zeros(t.size, int), x, 0.7 + 0.02 * t + 0.1 * x + e,
+                           np.ones(t.size), band)  # fmt: skip
+        assert fit["blocks"] == 20
+        slope.append(fit["slope"])
+        sigma.append(fit["sigma"])
+    slope, sigma = np.array(slope), np.array(sigma)
+    assert abs(slope.mean() - 0.1) < 3 * slope.std() / np.sqrt(slope.size)  # unbiased
+    assert 0.8 < float(np.sqrt(np.mean(sigma**2)) / slope.std()) < 1.2
+    assert float(np.sqrt(np.mean(((slope - 0.1) / sigma) ** 2))) < 1.35
+    t = np.arange(0.0, 9.0, 0.2)
+    x = np.sin(t)
+    y = 0.1 * x + 0.01 * np.random.default_rng(0).standard_normal(t.size)
+    one = robust_slope(t, np.zeros(t.size, int), x, y, np.ones(t.size), (0.25, 3.0))
+    assert one["blocks"] <= 2 and one["sigma"] == np.inf

@@ -457,6 +457,81 @@ def test_a_simulated_200_hz_drive_over_tcp_is_the_runs(tmp_path):
     assert s["coverage_95_position"] >= 0.90
 
 
+def _esf_stream(imu, fixes, frames_pvt, tag0: int = 2**32 - 9000, ppm: float = 20.0) -> bytes:
+    """The drive as a u-blox receiver with its own IMU sends it: the samples as ESF-RAW
+    messages of ten (their sensor tags counting ms of a clock ``ppm`` fast, wrapping 9 s in),
+    each sent 20 ms after its newest sample, among the NAV-PVT frames sent 40 ms after their
+    epochs; the values in ESF's units (2^-12 deg/s, 2^-10 m/s^2)."""
+    from test_ubx_esf import esf_raw
+
+    tags = np.round(tag0 + (imu.t - imu.t[0]) / (1e-3 * (1 + ppm * 1e-6))).astype(np.int64)
+    gyro = np.round(np.rad2deg(imu.w_rad_s) * 2**12).astype(np.int64)
+    acc = np.round(imu.f_m_s2 * 2**10).astype(np.int64)
+    events = [(float(t) + 0.04, fr) for t, fr in zip(fixes.t, frames_pvt, strict=True)]
+    for m in range(0, len(imu) - 9, 10):
+        blocks = [
+            (int(tags[j]), [(14, gyro[j, 0]), (13, gyro[j, 1]), (5, gyro[j, 2]),
+                            (16, acc[j, 0]), (17, acc[j, 1]), (18, acc[j, 2])])
+            for j in range(m, m + 10)
+        ]  # fmt: skip
+        events.append((float(imu.t[m + 9]) + 0.02, esf_raw(blocks)))
+    events.sort(key=lambda e: e[0])
+    return [b for _, b in events]
+
+
+def test_the_receivers_own_imu_in_its_ubx_stream_is_the_runs(tmp_path):
+    """A simulated 200 Hz drive as one receiver's UBX stream over one TCP port (its IMU as
+    ESF-RAW, its fixes as NAV-PVT; --imu and --gnss name the same port): the live solution
+    equals ``run --live-start`` on the same stream written as a file (the sensor tags put
+    on GPST from the first 20 s of epochs in both), and the early time base is good enough
+    to fuse: better than the fixes, inside its 95 % region."""
+    from pfnav.io.fixes import read_fixes
+    from pfnav.io.ubx import pvt_frames
+
+    (tmp_path / "sim.toml").write_text(
+        "[simulation3d]\nimu_rate_hz = 200.0\ngnss_rate_hz = 5.0\nduration_s = 60.0\n"
+    )
+    r = _pfnav("simulate", "--model", "strapdown", "--config", tmp_path / "sim.toml",
+               "--seed", 4, "--out", tmp_path / "sim")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    sim = tmp_path / "sim"
+    fixes = read_fixes(sim / "gnss.pos", "auto")
+    imu, _ = read_imu_log(sim / "imu.csv", load_config(sim / "config.toml").imu)
+    frames = _esf_stream(imu, fixes, pvt_frames(fixes))
+    (sim / "f9r.ubx").write_bytes(b"".join(frames))
+    go = threading.Event()
+    feed = _Feeder(frames, go)
+    feed.start()
+    go.set()
+    common = ["--config", sim / "config.toml", "--truth", sim / "truth.pos", "--no-figures"]
+    url = f"tcp://127.0.0.1:{feed.port}"
+    lv = _pfnav("live", *common, "--imu", url, "--gnss", url, "--start-window", 20,
+                "--reconnect-s", "1", "--out", tmp_path / "live")  # fmt: skip
+    assert lv.returncode == 0, lv.stderr
+    assert feed.connections == 1  # one connection carries both
+    run = _pfnav("run", *common, "--imu", sim / "f9r.ubx", "--gnss", sim / "f9r.ubx",
+                 "--live-start", 20, "--out", tmp_path / "run")  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert _same(tmp_path / "live" / "solution.csv", tmp_path / "run" / "solution.csv")
+    s = json.loads((tmp_path / "live" / "summary.json").read_text())
+    assert s["samples"]["imu"]["used"] == len(imu) // 10 * 10  # whole messages of ten
+    assert s["live"]["streams"]["imu+gnss"]["skipped"] == {}
+    tb = s["imu_time_base"]
+    assert tb["imu_messages"] == "ESF-RAW" and tb["time_base_window_s"] == 20
+    # the 20 ppm the tags run fast: inside the rates 20 s of messages' order allows
+    lo, hi = tb["clock_rates_consistent_ppm"]
+    assert lo < 20.0 < hi and tb["order_bound_s"] < 0.026  # half the 50 ms message spacing
+    assert s["rmse_position_m"] < s["rmse_gnss_only_m"]
+    assert s["coverage_95_position"] >= 0.90
+    # against the same drive's samples on their true GPST (its CSV lines): the tags' early
+    # time base costs at most centimetres (measured: 2.471 m against 2.476 m)
+    csv_run = _pfnav("run", *common, "--imu", sim / "imu.csv", "--gnss", sim / "gnss.pos",
+                     "--live-start", 20, "--out", tmp_path / "csv")  # fmt: skip
+    assert csv_run.returncode == 0, csv_run.stderr
+    s_csv = json.loads((tmp_path / "csv" / "summary.json").read_text())
+    assert abs(s["rmse_position_m"] - s_csv["rmse_position_m"]) < 0.05
+
+
 def test_a_silence_before_the_start_begins_the_stream_again_and_one_after_is_said(walk):
     """The IMU silent for 2 s at 8 s (beyond [imu] max_gap_s = 1 s) and again at 90 s: the
     start is made from the samples after the first gap (those before skipped and counted,

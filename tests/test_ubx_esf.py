@@ -241,3 +241,70 @@ def test_one_line_errors_name_the_file(tmp_path):
         with pytest.raises(InputError, match=what) as e:
             read_ubx_imu(path)
         assert str(path) in str(e.value) and "\n" not in str(e.value)
+
+
+# --- the receiver's IMU out of a stream (pfnav live) --------------------------------------
+def _streamed(data: bytes, window_s: float, seed: int, offset_s: float = 0.0):
+    """The samples a live UBX stream of ``data`` gives (:class:`pfnav.live.streams.UbxParser`
+    with an :class:`pfnav.io.ubx.EsfStream`), fed in pieces of random length, then ended."""
+    from pfnav.io.ubx import EsfStream
+    from pfnav.live.streams import UbxParser
+
+    esf = EsfStream("stream", window_s, offset_s)
+    parser = UbxParser("stream", esf)
+    rng = np.random.default_rng(seed)
+    cuts = np.sort(rng.choice(len(data), 300, replace=False))
+    items = []
+    for a, b in zip([0, *cuts], [*cuts, len(data)], strict=True):
+        items += parser.items(data[a:b])
+    items += parser.flush()
+    kinds = [k for k, _ in items]
+    # the time base is said once, before its first sample; the fixes come as they arrive
+    assert kinds.count("imu-time") == 1 and kinds.index("imu-time") < kinds.index("imu")
+    info = next(p for k, p in items if k == "imu-time")
+    imu = [p for k, p in items if k == "imu"]
+    t, f, w = (np.concatenate([x[i] for x in imu]) for i in range(3))
+    return t, f, w, info, esf.skipped, sum(k == "fixes" for k in kinds)
+
+
+@pytest.mark.parametrize(
+    ("kw", "window_s"),
+    [({}, 8.0), ({"rate_hz": 104.0}, 5.0), ({"raw": True, "meas": True, "seconds": 8}, 3.0),
+     ({"raw": False, "meas": True, "seconds": 6}, 2.0), ({}, 60.0)],
+)  # fmt: skip
+def test_a_streamed_esf_imu_is_the_file_readers_with_the_same_window(tmp_path, kw, window_s):
+    """Fed in random pieces, the stream's samples equal the file reader's given the same
+    window (the time base fitted from the first seconds of NAV-PVT epochs and frozen), bit
+    for bit: across the tag's 32-bit wrap, at 104 Hz, with ESF-MEAS beside ESF-RAW, ESF-MEAS
+    alone, and a window longer than the log (the stream's end fits it). The early fit is
+    still inside the order's bound of the GPST the test laid the samples on."""
+    data, tags, _ = build_log(**kw)
+    f = tmp_path / "f9r.ubx"
+    f.write_bytes(data)
+    s, info = read_ubx_imu_timed(f, ImuConfig(time_offset_s=0.01), window_s=window_s)
+    t, acc, gyr, sinfo, skipped, n_fix = _streamed(data, window_s, 3, offset_s=0.01)
+    np.testing.assert_array_equal(t, s.t)
+    np.testing.assert_array_equal(acc, s.f_m_s2)
+    np.testing.assert_array_equal(gyr, s.w_rad_s)
+    for key in ("sensor_tick_s", "order_bound_s", "nav_pvt_intervals_used", "imu_messages"):
+        assert sinfo[key] == info[key], key
+    assert n_fix == kw.get("seconds", 20) + 1
+    if kw.get("meas") and kw.get("raw", True):
+        assert skipped["esf_other_kind"] == 100 * kw["seconds"]  # the MEAS beside the RAW
+    err = s.t - 0.01 - gpst_of_tag(tags[sample_numbers(s)])
+    assert abs(err).max() <= info["order_bound_s"] + 1e-3
+    whole, whole_info = read_ubx_imu_timed(f, ImuConfig(time_offset_s=0.01))
+    if window_s >= kw.get("seconds", 20):  # the whole log: the plain reader's
+        np.testing.assert_array_equal(whole.t, s.t)
+    else:  # fewer epochs bound it: the early fit is the less sure one
+        assert info["order_bound_s"] >= whole_info["order_bound_s"] - 1e-12
+
+
+def test_a_streamed_incomplete_sample_is_counted_as_the_file_counts_it(tmp_path):
+    data, _, _ = build_log(incomplete_at=555)
+    f = tmp_path / "f9r.ubx"
+    f.write_bytes(data)
+    s, _ = read_ubx_imu_timed(f, window_s=4.0)
+    t, *_, skipped, _ = _streamed(data, 4.0, 8)
+    np.testing.assert_array_equal(t, s.t)
+    assert skipped == {"incomplete_sample": 1} == s.skipped

@@ -228,8 +228,12 @@ def read_xsens_gnss(path: str | Path):
     return fx.select(keep)
 
 
-def read_imu_log(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict]:
-    """An IMU log of the format ``cfg.format`` names (``auto`` detects it)."""
+def read_imu_log(
+    path: str | Path, cfg: ImuConfig, window_s: float | None = None
+) -> tuple[ImuSamples, dict]:
+    """An IMU log of the format ``cfg.format`` names (``auto`` detects it); ``window_s``: a
+    causal run's, whose time base (a UBX log's ESF tags) is decided from the log's first
+    seconds as a stream's must be (:func:`pfnav.io.ubx.read_ubx_imu_timed`)."""
     p = Path(path)
     fmt = cfg.format if cfg.format != "auto" else detect_imu_format(p)
     if fmt == "csv-timetag":
@@ -241,5 +245,5 @@ def read_imu_log(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict]:
     if fmt == "ubx-esf":
         from pfnav.io.ubx import read_ubx_imu_timed
 
-        return read_ubx_imu_timed(p, cfg)
+        return read_ubx_imu_timed(p, cfg, window_s)
     raise InputError(f"{p}: IMU format {fmt!r} is read by 'pfnav run' on along-track CSVs only")

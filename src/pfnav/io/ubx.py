@@ -336,7 +336,9 @@ def _rows_by_tag(
     return tags, rows, count, first_msg
 
 
-def read_ubx_imu_timed(path: str | Path, cfg: ImuConfig | None = None) -> tuple[ImuSamples, dict]:
+def read_ubx_imu_timed(
+    path: str | Path, cfg: ImuConfig | None = None, window_s: float | None = None
+) -> tuple[ImuSamples, dict]:
     """Read the receiver's IMU samples of a UBX log, with a description of the time base.
 
     Parameters
@@ -347,6 +349,11 @@ def read_ubx_imu_timed(path: str | Path, cfg: ImuConfig | None = None) -> tuple[
     cfg : ImuConfig, optional
         Only ``time_offset_s`` is used (added to the GPST of the samples); the UBX units are
         fixed, so ``acc_unit``/``gyro_unit`` do not apply.
+    window_s : float, optional
+        Fit the time base from the log's first ``window_s`` seconds of NAV-PVT epochs only
+        (and the ESF messages read before the epoch that closes them), and choose ESF-RAW or
+        ESF-MEAS from those messages — what a live stream can know when it must begin
+        (:class:`EsfStream`, ``pfnav run --live-start``); None: from the whole log.
 
     Returns
     -------
@@ -406,12 +413,16 @@ def read_ubx_imu_timed(path: str | Path, cfg: ImuConfig | None = None) -> tuple[
             entries = [e for e in _esf_entries(msg) if e[1] in ESF_GYRO or e[1] in ESF_ACC]
             if entries:
                 esf[ident].append((n, entries))
-    kind = "ESF-RAW" if esf["ESF-RAW"] else "ESF-MEAS"
-    msgs = esf[kind]
-    if not msgs:
+    if not esf["ESF-RAW"] and not esf["ESF-MEAS"]:
         raise InputError(f"{p}: no ESF-RAW or ESF-MEAS IMU messages")
     if not pvt_n:
         raise InputError(f"{p}: no NAV-PVT epochs with a valid time to put the IMU on GPST")
+    pvt_n_fit, pvt_t_fit = _kept_epochs(np.array(pvt_n), np.array(pvt_stamp))
+    n_close = math.inf  # the messages the time base and the kind are decided from: n < n_close
+    if window_s is not None:
+        pvt_n_fit, pvt_t_fit, n_close = _fit_window(pvt_n_fit, pvt_t_fit, window_s)
+    kind = "ESF-RAW" if any(m < n_close for m, _ in esf["ESF-RAW"]) else "ESF-MEAS"
+    msgs = esf[kind]
 
     # entries in stream order; tags unwrapped over the 32-bit counter
     msg_of = np.concatenate([np.full(len(e), j) for j, (_, e) in enumerate(msgs)])
@@ -422,9 +433,8 @@ def read_ubx_imu_timed(path: str | Path, cfg: ImuConfig | None = None) -> tuple[
     esf_tag = np.full(len(msgs), np.iinfo(np.int64).min)
     np.maximum.at(esf_tag, msg_of, tag)
 
-    pvt_t = datetime_to_gpst(np.array(pvt_stamp), "UTC")
-    keep = pvt_t > np.concatenate([[-np.inf], np.maximum.accumulate(pvt_t)[:-1]])
-    t0, b, tag0, info = _sensor_time_base(p, np.array(pvt_n)[keep], pvt_t[keep], esf_n, esf_tag)
+    pre = esf_n < n_close
+    t0, b, tag0, info = _sensor_time_base(p, pvt_n_fit, pvt_t_fit, esf_n[pre], esf_tag[pre])
 
     tags, rows, count, first_msg = _rows_by_tag(tag, dtype, value, msg_of, len(msgs))
     samples.rows_read = int(tags.size)
@@ -452,9 +462,175 @@ def read_ubx_imu_timed(path: str | Path, cfg: ImuConfig | None = None) -> tuple[
             "esf_meas_ignored": len(esf["ESF-MEAS"]) if kind == "ESF-RAW" else 0,
             "nav_pvt_without_valid_time": n_pvt_invalid,
             "time_offset_s": offset,
+            "time_base_window_s": window_s,
         }
     )
     return samples, info
+
+
+def _kept_epochs(pvt_n: np.ndarray, stamp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The NAV-PVT epochs (message number, GPST [s]) later than every epoch before them —
+    a repeated or backward epoch cannot bound the sensor's clock."""
+    pvt_t = datetime_to_gpst(stamp, "UTC")
+    keep = pvt_t > np.concatenate([[-np.inf], np.maximum.accumulate(pvt_t)[:-1]])
+    return pvt_n[keep], pvt_t[keep]
+
+
+def _fit_window(
+    pvt_n: np.ndarray, pvt_t: np.ndarray, window_s: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The epochs of the first ``window_s`` seconds, up to the first epoch at or after
+    their end (which closes them), and that epoch's message number (inf when the log ends
+    before it: every epoch)."""
+    j = int(np.searchsorted(pvt_t, pvt_t[0] + window_s))
+    if j >= pvt_t.size:
+        return pvt_n, pvt_t, math.inf
+    return pvt_n[: j + 1], pvt_t[: j + 1], float(pvt_n[j])
+
+
+def _unwrap_tags(raw: np.ndarray, prev: int | None, offset: int) -> tuple[np.ndarray, int]:
+    """32-bit sensor tags unwrapped in stream order, from the last raw tag before them and
+    the wraps counted so far (as :func:`numpy.unwrap` with period 2³² does over the whole
+    stream); returns the unwrapped tags and the wraps' offset after them."""
+    step = np.diff(np.concatenate([[raw[0] if prev is None else prev], raw]))
+    wraps = offset + np.cumsum(
+        np.where(step < -(2**31), 2**32, 0) - np.where(step > 2**31, 2**32, 0)
+    )
+    return raw + wraps, int(wraps[-1])
+
+
+class EsfStream:
+    """The receiver's IMU out of a UBX stream as it arrives, on GPST, causally.
+
+    The stream's messages are handed over in order (:meth:`pvt`, :meth:`esf`). Until the
+    NAV-PVT epochs span ``window_s`` seconds, the ESF messages are held; then the time base
+    is fitted from them exactly as :func:`read_ubx_imu_timed` with the same ``window_s``
+    fits it (:func:`_sensor_time_base` on the same messages), ESF-RAW or ESF-MEAS chosen from
+    them, and frozen: the held samples and every later one are put on GPST with it. A
+    sensor time tag is complete once a later message's tags have passed it; its six axes
+    make one sample (``incomplete_sample``, ``repeated_axis`` skipped and counted as the file
+    reader does; an axis arriving for a tag already passed, ``late_axis``). On a stream in
+    tag order the samples equal the file reader's with the same window, bit for bit
+    (``tests/test_ubx_esf.py``).
+
+    Parameters
+    ----------
+    source : str
+        The stream's name, for messages.
+    window_s : float
+        The seconds of NAV-PVT epochs the time base is fitted from.
+    offset_s : float
+        ``[imu] time_offset_s``, added to the samples' GPST [s].
+    """
+
+    def __init__(self, source: str, window_s: float, offset_s: float = 0.0) -> None:
+        self.source, self.window_s, self.offset_s = source, float(window_s), float(offset_s)
+        self.skipped: dict[str, int] = {}
+        self.pvt_n: list[int] = []
+        self.pvt_stamp: list = []
+        self.t_first: float | None = None  # GPST of the first epoch [s]
+        self.held: dict[str, list] = {"ESF-RAW": [], "ESF-MEAS": []}  # (n, entries (m, 3))
+        self.wrap: dict[str, tuple] = {"ESF-RAW": (None, 0), "ESF-MEAS": (None, 0)}
+        self.kind: str | None = None
+        self.base: tuple[float, float, float] | None = None  # t0, b, tag0 of the fit
+        self.info: dict | None = None
+        self.pending = np.empty((0, 3), np.int64)  # entries of tags not yet complete
+        self.passed = -(2**62)  # the newest tag made a sample (or skipped)
+        self.messages = 0
+
+    def _skip(self, why: str, n: int = 1) -> None:
+        if n:
+            self.skipped[why] = self.skipped.get(why, 0) + int(n)
+
+    def pvt(self, n: int, msg) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """A NAV-PVT message (number ``n`` in the stream): the samples it releases."""
+        if self.base is not None or not (msg.validDate and msg.validTime):
+            return []
+        try:
+            stamp = _pvt_stamp(msg)
+        except ValueError:
+            return []
+        t = float(datetime_to_gpst(np.array([stamp]), "UTC")[0])
+        self.pvt_n.append(n)
+        self.pvt_stamp.append(stamp)
+        self.t_first = t if self.t_first is None else self.t_first
+        if t >= self.t_first + self.window_s:
+            return self._fit(float(n))
+        return []
+
+    def esf(self, n: int, msg) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """An ESF-RAW or ESF-MEAS message (number ``n``): the samples it completes."""
+        ident = msg.identity
+        entries = [e for e in _esf_entries(msg) if e[1] in ESF_GYRO or e[1] in ESF_ACC]
+        if not entries:
+            return []
+        if self.kind is not None and ident != self.kind:
+            self._skip("esf_other_kind")  # the file reader reads one kind, as here
+            return []
+        ent = np.array(entries, dtype=np.int64).reshape(-1, 3)
+        ent[:, 0], wraps = _unwrap_tags(ent[:, 0], *self.wrap[ident])
+        self.wrap[ident] = (int(entries[-1][0]), wraps)
+        self.messages += 1
+        if self.base is None:
+            self.held[ident].append((n, ent))
+            return []
+        return self._take(ent, int(ent[:, 0].min()))
+
+    def flush(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The stream has ended: the time base from what came (if not fitted yet), every
+        held tag made a sample."""
+        out = self._fit(math.inf) if self.base is None and self.pvt_n else []
+        if self.base is not None:
+            out += self._take(np.empty((0, 3), np.int64), 0, final=True)
+        return out
+
+    def _fit(self, n_close: float) -> list:
+        p = Path(self.source)
+        pvt_n, pvt_t = _kept_epochs(np.array(self.pvt_n), np.array(self.pvt_stamp))
+        # every held message came before the closing epoch (n < n_close)
+        self.kind = "ESF-RAW" if self.held["ESF-RAW"] else "ESF-MEAS"
+        msgs = self.held[self.kind]
+        if not msgs:
+            raise InputError(f"{p}: no ESF-RAW or ESF-MEAS IMU messages in the first "
+                             f"{self.window_s:g} s of NAV-PVT epochs")  # fmt: skip
+        esf_n = np.array([m for m, _ in msgs])
+        esf_tag = np.array([int(e[:, 0].max()) for _, e in msgs])
+        t0, b, tag0, info = _sensor_time_base(p, pvt_n, pvt_t, esf_n, esf_tag)
+        self.base = (t0, b, tag0)
+        other = "ESF-MEAS" if self.kind == "ESF-RAW" else "ESF-RAW"
+        self._skip("esf_other_kind", len(self.held[other]))
+        info.update({"imu_messages": self.kind, "time_offset_s": self.offset_s,
+                     "time_base_window_s": self.window_s})  # fmt: skip
+        self.info = info
+        self.held = {"ESF-RAW": [], "ESF-MEAS": []}
+        ent = np.concatenate([e for _, e in msgs])
+        return self._take(ent, int(msgs[-1][1][:, 0].min()), final=n_close == math.inf)
+
+    def _take(self, ent: np.ndarray, cut: int, final: bool = False) -> list:
+        """Add ``ent`` to the pending entries and make a sample of every tag before ``cut``
+        (the newest message's first tag; every tag when ``final``)."""
+        late = ent[:, 0] <= self.passed
+        self._skip("late_axis", int(late.sum()))
+        pending = np.concatenate([self.pending, ent[~late]])
+        done = np.ones(len(pending), bool) if final else pending[:, 0] < cut
+        self.pending = pending[~done]
+        if not done.any():
+            return []
+        d = pending[done]
+        tags, rows, count, _ = _rows_by_tag(d[:, 0], d[:, 1], d[:, 2], np.zeros(len(d), int), 1)
+        self.passed = int(tags[-1])
+        self._skip("incomplete_sample", int(np.any(count == 0, axis=1).sum()))
+        self._skip(
+            "repeated_axis", int((np.all(count > 0, axis=1) & np.any(count > 1, axis=1)).sum())
+        )
+        good = np.all(count == 1, axis=1)
+        if not good.any():
+            return []
+        t0, b, tag0 = self.base
+        t = t0 + b * (tags[good] - tag0).astype(float) + self.offset_s
+        w = np.deg2rad(rows[good, 0:3] * GYRO_LSB_DEG_S)
+        f = rows[good, 3:6] * ACC_LSB_M_S2
+        return [(t, f, w)]
 
 
 def read_ubx_imu(path: str | Path, cfg: ImuConfig | None = None) -> ImuSamples:

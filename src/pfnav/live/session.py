@@ -33,10 +33,12 @@ import numpy as np
 from pfnav.config import PfnavConfig
 from pfnav.io.records import GnssFixes
 from pfnav.io.tables import InputError
+from pfnav.io.ubx import EsfStream
 from pfnav.live.server import NmeaServer
 from pfnav.live.streams import (
     Connection,
     ImuLineParser,
+    ImuStreamParser,
     NmeaParser,
     StreamThread,
     UbxParser,
@@ -170,16 +172,20 @@ def run_live(
         elif ep_imu.kind == "file":
             from pfnav.io.imu_logs import read_imu_log
 
-            imu_file, time_info = read_imu_log(ep_imu.path, cfg.imu)
+            imu_file, time_info = read_imu_log(ep_imu.path, cfg.imu, opts.start_window_s)
         else:
             from pfnav.io.fixes import read_fixes
 
             fx_file = read_fixes(ep_gnss.path, cfg.gnss.format)
-    if ep_imu.kind != "file" and cfg.imu.format not in ("auto", "generic-csv"):
+    if ep_imu.kind != "file" and cfg.imu.format not in ("auto", "generic-csv", "ubx-esf"):
         raise InputError(
-            f"--imu {opts.imu}: a streamed IMU is read line by line as pfnav's generic CSV "
-            f"([imu] format = generic-csv), not {cfg.imu.format}"
+            f"--imu {opts.imu}: a streamed IMU is read as pfnav's generic CSV lines or as a "
+            f"u-blox receiver's ESF messages (ubx-esf), not {cfg.imu.format}"
         )
+    # the receiver's own IMU in its one stream: --imu and --gnss name the same port
+    shared = ep_imu.kind != "file" and str(ep_imu) == str(ep_gnss)
+    if shared and cfg.gnss.format == "nmea":
+        raise InputError(f"--imu {opts.imu}: an NMEA stream carries no IMU samples")
     sources = (str(ep_imu), str(ep_gnss))
     req = RunRequest(ep_imu.path or req.imu, ep_gnss.path or req.gnss, req.truth, "strapdown",
                      req.method, req.outages, live_start=opts.start_window_s)  # fmt: skip
@@ -195,11 +201,23 @@ def run_live(
     streams: dict[str, StreamThread] = {}
     if imu_file is not None or fx_file is not None:
         threads.append(FileReplay(imu_file, fx_file, q, opts.speed))
-    if ep_imu.kind != "file":
-        streams["imu"] = StreamThread(
-            "imu", Connection(ep_imu, opts.reconnect_s), ImuLineParser(cfg.imu), q
-        )
-    if ep_gnss.kind != "file":
+    window = opts.start_window_s  # the start's seconds, and a UBX IMU's time base's
+    if shared:
+        esf = EsfStream(sources[0], window, cfg.imu.time_offset_s)
+        streams["imu+gnss"] = StreamThread(
+            "imu+gnss", Connection(ep_imu, opts.reconnect_s), UbxParser(sources[1], esf), q,
+            ends=("imu", "gnss"),
+        )  # fmt: skip
+    elif ep_imu.kind != "file":
+        if cfg.imu.format == "generic-csv":
+            imu_parser = ImuLineParser(cfg.imu)
+        elif cfg.imu.format == "ubx-esf":
+            esf = EsfStream(sources[0], window, cfg.imu.time_offset_s)
+            imu_parser = UbxParser(sources[0], esf, fixes=False)
+        else:  # auto: from the stream's first bytes
+            imu_parser = ImuStreamParser(cfg.imu, sources[0], window)
+        streams["imu"] = StreamThread("imu", Connection(ep_imu, opts.reconnect_s), imu_parser, q)
+    if ep_gnss.kind != "file" and not shared:
         # a u-blox's UBX (NAV-PVT), or with [gnss] format = "nmea" its NMEA sentences
         # (an NMEA stream without RMC is dated by the IMU's first sample, as a file is)
         parser = (
@@ -270,6 +288,8 @@ def run_live(
                 elif kind == "fixes":
                     run.add_fixes(payload)
                     last_fix = t_ns
+                elif kind == "imu-time":  # a UBX IMU's time base, fitted before its samples
+                    run.time_info.update(payload)
                 elif kind in ("error", "info"):
                     warn(payload)
                     mon.said.append(payload)

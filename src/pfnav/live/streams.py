@@ -169,17 +169,41 @@ class Counts:
 
 
 class UbxParser:
-    """UBX frames out of a byte stream, NAV-PVT epochs to fixes (:func:`pfnav.io.ubx.pvt_row`,
-    the file reader's own conversion); NMEA sentences and other messages among them are
-    passed over (``other_messages``)."""
+    """UBX frames out of a byte stream: NAV-PVT epochs to fixes (:func:`pfnav.io.ubx.pvt_row`,
+    the file reader's own conversion) and, given an ``esf`` (:class:`pfnav.io.ubx.EsfStream`),
+    the receiver's ESF IMU messages to samples on GPST; NMEA sentences and other messages
+    among them are passed over (``other_messages``). ``fixes=False``: an IMU's stream whose
+    NAV-PVT epochs only time its samples (the fixes come from another stream)."""
 
-    def __init__(self, source: str) -> None:
+    def __init__(self, source: str, esf=None, fixes: bool = True) -> None:
         self.buf = bytearray()
         self.counts = Counts()
         self.source = source
         self.messages = 0
+        self.esf, self.fixes = esf, fixes
+        self.timed = False  # the ESF time base said (an "imu-time" item)
 
     def feed(self, data: bytes) -> list[GnssFixes]:
+        """The fixes in ``data`` (the IMU samples, if any, are in :meth:`items`)."""
+        return [p for k, p in self.items(data) if k == "fixes"]
+
+    def flush(self) -> list[tuple[str, object]]:
+        """The stream has ended: the IMU samples still held."""
+        return self._imu(self.esf.flush()) if self.esf is not None else []
+
+    def skipped(self) -> dict[str, int]:
+        return {**self.counts.skipped, **(self.esf.skipped if self.esf is not None else {})}
+
+    def _imu(self, got: list) -> list[tuple[str, object]]:
+        out = []
+        if not self.timed and self.esf.info is not None:
+            self.timed = True
+            out.append(("imu-time", dict(self.esf.info)))
+        return out + [("imu", x) for x in got]
+
+    def items(self, data: bytes) -> list[tuple[str, object]]:
+        """What ``data`` completes, in stream order: ``("fixes", GnssFixes)``, ``("imu", (t,
+        f, w))`` and once ``("imu-time", info)`` (the ESF time base, before its samples)."""
         from pyubx2 import UBXReader
 
         from pfnav.io.ubx import pvt_fixes, pvt_row
@@ -226,8 +250,16 @@ class UbxParser:
             except Exception:  # pyubx2 raises its own kinds on a payload it cannot read
                 self.counts.skip("unparsed_frame")
                 continue
-            if getattr(msg, "identity", "") != "NAV-PVT":
+            ident = getattr(msg, "identity", "")
+            if self.esf is not None and ident in ("ESF-RAW", "ESF-MEAS"):
+                out += self._imu(self.esf.esf(self.messages, msg))
+                continue
+            if ident != "NAV-PVT":
                 self.counts.skip("other_messages")
+                continue
+            if self.esf is not None:
+                out += self._imu(self.esf.pvt(self.messages, msg))
+            if not self.fixes:
                 continue
             row = pvt_row(msg)
             if isinstance(row, str):
@@ -237,7 +269,7 @@ class UbxParser:
                 np.empty(0), np.empty(0), np.empty(0), np.empty(0), np.empty(0, int),
                 source=self.source,
             )  # fmt: skip
-            out.append(pvt_fixes([row], fx))
+            out.append(("fixes", pvt_fixes([row], fx)))
         return out
 
     def _pass_over(self, chunk: bytes) -> None:
@@ -270,6 +302,9 @@ class NmeaParser:
         self.date = None
         self.last_tod = None
         self.last_sent = None
+
+    def items(self, data: bytes) -> list[tuple[str, object]]:
+        return [("fixes", fx) for fx in self.feed(data)]
 
     def feed(self, data: bytes) -> list[GnssFixes]:
         import pynmea2
@@ -433,6 +468,10 @@ class ImuLineParser:
         # the fields in [imu] csv_columns' order: as they stand, until a header says where
         self.order = list(range(7))
 
+    def items(self, data: bytes) -> list[tuple[str, object]]:
+        got = self.feed(data)
+        return [] if got is None else [("imu", got)]
+
     def feed(self, data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         self.buf += data
         j = self.buf.rfind(b"\n")
@@ -475,13 +514,58 @@ class ImuLineParser:
         return t, f, w
 
 
+class ImuStreamParser:
+    """An IMU stream of ``[imu] format = "auto"``: the receiver's UBX (ESF messages, timed by
+    its NAV-PVT epochs) when its first bytes hold UBX sync characters, else CSV lines."""
+
+    def __init__(self, cfg: ImuConfig, source: str, window_s: float) -> None:
+        self.cfg, self.source, self.window_s = cfg, source, window_s
+        self.head = bytearray()
+        self.parser = None
+        self.counts = Counts()
+
+    def _choose(self) -> None:
+        if UBX_SYNC in self.head:
+            from pfnav.io.ubx import EsfStream
+
+            esf = EsfStream(self.source, self.window_s, self.cfg.time_offset_s)
+            self.parser = UbxParser(self.source, esf, fixes=False)
+        else:
+            self.parser = ImuLineParser(self.cfg)
+        self.counts = self.parser.counts
+
+    def items(self, data: bytes) -> list[tuple[str, object]]:
+        if self.parser is None:
+            self.head += data
+            if len(self.head) < 256 and b"\n" not in self.head and UBX_SYNC not in self.head:
+                return []
+            self._choose()
+            data, self.head = bytes(self.head), bytearray()
+        return self.parser.items(data)
+
+    def flush(self) -> list[tuple[str, object]]:
+        if self.parser is None and self.head:
+            self._choose()
+            out = self.parser.items(bytes(self.head))
+            return out + getattr(self.parser, "flush", list)()
+        return getattr(self.parser, "flush", list)() if self.parser is not None else []
+
+    def skipped(self) -> dict[str, int]:
+        inner = getattr(self.parser, "skipped", None)
+        return inner() if inner is not None else dict(self.counts.skipped)
+
+
 class StreamThread(threading.Thread):
     """Reads one stream into ``q`` as ``(kind, payload, arrival [ns])`` items: kind "imu"
-    (t, f, w) or "fixes" (GnssFixes); "end" once the stream is gone for good."""
+    (t, f, w), "fixes" (GnssFixes) or "imu-time" (a UBX IMU's time base); "<kind>-end" for
+    each of ``ends`` (the kinds the stream carries) once it is gone for good."""
 
-    def __init__(self, kind: str, conn: Connection, parser, q: queue.Queue) -> None:
+    def __init__(
+        self, kind: str, conn: Connection, parser, q: queue.Queue, ends: tuple = ()
+    ) -> None:
         super().__init__(daemon=True, name=f"pfnav-live-{kind}")
         self.kind, self.conn, self.parser, self.q = kind, conn, parser, q
+        self.ends = ends or (kind,)
         conn.on_open = lambda text: q.put(("info", f"the {kind} stream, {text}", 0))
         self.stop = threading.Event()
         self.bytes = 0
@@ -504,26 +588,30 @@ class StreamThread(threading.Thread):
                 now = time.perf_counter_ns()
                 self.bytes += len(data)
                 self.last_data = time.monotonic()
-                got = self.parser.feed(data)
-                if self.kind == "imu":
-                    if got is not None:
-                        self.q.put(("imu", got, now))
-                else:
-                    for fx in got:
-                        self.q.put(("fixes", fx, now))
+                for item in self.parser.items(data):
+                    self.q.put((*item, now))
+            if self.error is None and not self.stop.is_set():
+                # the stream has ended: what its parser still holds (a UBX IMU's last tags)
+                for item in getattr(self.parser, "flush", list)():
+                    self.q.put((*item, time.perf_counter_ns()))
         except Exception as e:  # a parser's bug must not end the stream in silence
             self.error = f"{type(e).__name__}: {e}"
             self.q.put(("error", f"{self.conn.ep}: the {self.kind} stream stopped: {self.error}",
                         time.perf_counter_ns()))  # fmt: skip
         finally:
             self.conn.close()
-            self.q.put((self.kind + "-end", None, time.perf_counter_ns()))
+            for kind in self.ends:
+                self.q.put((kind + "-end", None, time.perf_counter_ns()))
 
     def counts(self) -> dict:
         return {
             "bytes": self.bytes,
             "reconnects": self.conn.reconnects,
             "gap_s": round(self.conn.gap_s, 3),
-            "skipped": dict(self.parser.counts.skipped),
+            "skipped": (
+                self.parser.skipped()
+                if hasattr(self.parser, "skipped")
+                else dict(self.parser.counts.skipped)
+            ),  # fmt: skip
             "error": self.error,
         }

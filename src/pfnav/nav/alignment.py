@@ -455,6 +455,10 @@ def _offset_result(
     one) beside the fit's, and τ is shrunk towards 0 by the prior :data:`OFFSET_PRIOR_S`."""
     if corr < 0.5:
         return 0.0, {"estimated": False, "why": poor, "found_s": tau, "correlation": corr}
+    if not math.isfinite(fit["sigma"]):
+        why = (f"its fixes span {fit['blocks']} stretch(es) of the fit's window: too few to "
+               "say how sure the offset is")  # fmt: skip
+        return 0.0, {"estimated": False, "why": why, "found_s": tau, "correlation": corr}
     sigma = math.hypot(fit["sigma"], time_sigma_s)
     shrink = OFFSET_PRIOR_S**2 / (OFFSET_PRIOR_S**2 + sigma**2)
     info = {
@@ -605,6 +609,9 @@ def velocity_lag(
     if fit is None:
         return 0.0, {"estimated": False, "why": "too few moving fixes with velocities"}
     lag = float(fit["slope"])
+    if not math.isfinite(fit["sigma"]):
+        why = f"the moving fixes span {fit['blocks']} stretch(es) of the fit's window: too few"
+        return 0.0, {"estimated": False, "why": why, "found_s": lag}
     info = {
         "estimated": True,
         "lag_s": lag,
@@ -744,9 +751,19 @@ def robust_slope(
     ww = wk * h
     r = by - b * bx
     g = np.bincount(block, weights=np.sum(ww * bx * r, axis=1))
-    sigma = math.sqrt(float(np.sum(g * g))) / float(np.sum(ww * bx * bx))
+    g = g[np.bincount(block) > 0]
+    # the blocks' scores sum to zero at the fit (its normal equation): B blocks hold B − 1
+    # independent ones, so their squares are scaled by B / (B − 1); with fewer than three
+    # blocks nothing says how sure the slope is (one block's score is zero: a σ of 0)
+    n_blocks = int(g.size)
+    if n_blocks < 3:
+        sigma = math.inf
+    else:
+        scale = n_blocks / (n_blocks - 1)
+        sigma = math.sqrt(scale * float(np.sum(g * g))) / float(np.sum(ww * bx * bx))
     rms = math.sqrt(float(np.mean(r * r)))
-    return {"slope": b, "sigma": sigma, "rms": rms, "samples": int(keep.sum())}
+    return {"slope": b, "sigma": sigma, "rms": rms, "samples": int(keep.sum()),
+            "blocks": n_blocks}  # fmt: skip
 
 
 def band_correlation(

@@ -655,11 +655,16 @@ def read_records(cfg: PfnavConfig, req: RunRequest) -> tuple[ImuSamples, dict, G
             f"--gnss-format {cfg.gnss.format}: a causal run (live, --live-start) takes fixes "
             "(ubx with NAV-PVT, NMEA, RTKLIB .pos), not raw measurements yet"
         )
-    imu, time_info = read_imu_log(req.imu, cfg.imu)
+    imu, time_info = read_imu_log(req.imu, cfg.imu, window_s=causal_window_s(req))
     if imu.w_rad_s is None:
         raise InputError(f"{req.imu}: the 3-D model needs the gyro's three axes")
     fixes = read_fixes(req.gnss, cfg.gnss.format, date_hint_gpst=float(imu.t[0]))
     return imu, time_info, fixes
+
+
+def causal_window_s(req: RunRequest) -> float:
+    """The seconds a causal run decides its start (and a UBX IMU's time base) from."""
+    return req.live_start or 60.0
 
 
 def read_truth(req: RunRequest, t_hint: float) -> GnssFixes | None:
@@ -675,7 +680,7 @@ def read_truth(req: RunRequest, t_hint: float) -> GnssFixes | None:
 def new_run(cfg: PfnavConfig, req: RunRequest, imu: ImuSamples, time_info: dict, **kw) -> CausalRun:
     """A causal run over ``req`` whose IMU is read by ``imu``'s reader (its time base, its
     skipped lines counted)."""
-    run = CausalRun(cfg, req, req.live_start or 60.0, sources=(str(req.imu), str(req.gnss)),
+    run = CausalRun(cfg, req, causal_window_s(req), sources=(str(req.imu), str(req.gnss)),
                     time_info=time_info, **kw)  # fmt: skip
     _skip_all(run.imu_skipped, imu.skipped)
     run.imu_read = imu.rows_read - len(imu)  # the reader's lines skipped; add_imu adds the rest
