@@ -17,7 +17,10 @@ is checked here, so that a new reader inherits the checks.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from pfnav.io.records import GnssFixes, ImuSamples
 from pfnav.io.tables import InputError
@@ -104,6 +107,60 @@ def _jumps(fixes: GnssFixes, max_speed_mps: float) -> np.ndarray:
     spike = np.zeros(len(fixes), bool)
     spike[1:-1] = fast[:-1] & fast[1:]
     return spike
+
+
+# why a fix is not taken (screen_fixes' codes; 0: taken)
+FIX_SKIP_REASONS = (None, "nonfinite_value", "out_of_range", "negative_sigma",
+                    "nonfinite_velocity", "repeated_epoch", "time_backwards", "position_jump",
+                    "quality")  # fmt: skip
+
+
+@njit(cache=True)
+def screen_fixes(
+    t: np.ndarray,
+    lat_deg: np.ndarray,
+    lon_deg: np.ndarray,
+    quality: np.ndarray,
+    code: np.ndarray,
+    max_quality: int,
+    max_speed_mps: float,
+    state: np.ndarray,
+) -> None:
+    """The checks a stream's fixes go through one at a time, in arrival order (the causal
+    run's :meth:`~pfnav.pipeline.causal.CausalRun.add_fixes`; the whole log's are
+    :func:`validate_fixes`): a fix not newer than the newest received is ``repeated_epoch``
+    or ``time_backwards``; one that only a speed beyond ``max_speed_mps`` reaches both from
+    the last fix taken and from the last received is ``position_jump`` (flat Earth,
+    :data:`EARTH_RADIUS_M`); a quality outside 1 … ``max_quality`` is skipped last.
+
+    ``code`` (K,) holds each fix's earlier verdict (0: passed so far; the per-fix checks
+    made over arrays) and gets the reason of :data:`FIX_SKIP_REASONS` or 0 (taken).
+    ``state`` (7,) carries the stream between calls and is updated: the newest GPST
+    received [s], the last fix taken (t [s], north, east [m]; t NaN: none yet) and the last
+    received (t, north, east; t NaN: none)."""
+    for i in range(t.size):
+        if code[i] != 0:
+            continue
+        if t[i] <= state[0]:
+            code[i] = 5 if t[i] == state[0] else 6
+            continue
+        state[0] = t[i]
+        phi = math.radians(lat_deg[i])
+        north = phi * EARTH_RADIUS_M
+        east = math.radians(lon_deg[i]) * EARTH_RADIUS_M * math.cos(phi)
+        rx_t, rx_n, rx_e = state[4], state[5], state[6]
+        state[4], state[5], state[6] = t[i], north, east
+        if math.isfinite(max_speed_mps) and not math.isnan(state[1]):
+            d_fix = math.hypot(north - state[2], east - state[3]) / max(t[i] - state[1], 1e-3)
+            if d_fix > max_speed_mps:
+                d_rx = math.hypot(north - rx_n, east - rx_e) / max(t[i] - rx_t, 1e-3)
+                if math.isnan(rx_t) or d_rx > max_speed_mps:
+                    code[i] = 7
+                    continue
+        if not (1 <= quality[i] <= max_quality):
+            code[i] = 8
+            continue
+        state[1], state[2], state[3] = t[i], north, east
 
 
 def _skipped_words(obj) -> str:

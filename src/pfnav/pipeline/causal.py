@@ -57,7 +57,13 @@ from pfnav.filters.ins import (
 from pfnav.filters.particle import FilterDegeneracyError
 from pfnav.io.records import GnssFixes, ImuSamples
 from pfnav.io.tables import InputError
-from pfnav.io.validate import MAX_ACC_M_S2, MAX_GYRO_RAD_S, validate_imu
+from pfnav.io.validate import (
+    FIX_SKIP_REASONS,
+    MAX_ACC_M_S2,
+    MAX_GYRO_RAD_S,
+    screen_fixes,
+    validate_imu,
+)
 from pfnav.nav.frames import axis_map, rotation_rpy, trailing_static
 from pfnav.pipeline.filtering import ins_solution, kernel_block, navigator_extras
 from pfnav.pipeline.read import log_from_records, usable_fixes
@@ -72,7 +78,6 @@ from pfnav.pipeline.types import Fixes3D, Log, RunRequest, Solution
 
 START_RETRY_S = 5.0  # a start the first seconds cannot make is tried again this much later
 MAX_FIX_AGE_S = 0.25  # s: the oldest fix the kernel's buffer of velocity increments reaches
-EARTH_RADIUS_M = 6.371e6  # the spike test's flat Earth (pfnav.io.validate's)
 
 
 class _Rows:
@@ -97,12 +102,6 @@ class _Rows:
     @property
     def view(self) -> np.ndarray:
         return self.a[: self.n]
-
-
-def _fast(a: tuple, b: tuple, max_v: float) -> bool:
-    """Whether only a speed beyond ``max_v`` [m/s] reaches fix ``b`` from fix ``a`` (each
-    (t [s], north [m], east [m]) on a flat Earth)."""
-    return math.hypot(b[1] - a[1], b[2] - a[2]) / max(b[0] - a[0], 1e-3) > max_v
 
 
 def _skip(counts: dict, why: str, n: int = 1) -> None:
@@ -183,10 +182,10 @@ class CausalRun:
         self.fix_read = 0
         self.fix_skipped: dict[str, int] = {}
         self.has_vel: bool | None = None
-        self._last_fix = None  # (t, north, east) of the last fix taken and the last received
-        self._last_rx = None
+        # the fix screen's state (pfnav.io.validate.screen_fixes): the newest GPST received,
+        # (t, north, east) of the last fix taken and of the last received (t NaN: none)
+        self._screen = np.array([-math.inf] + [math.nan] * 6)
         self.gnss_ended = False
-        self.gnss_time = -math.inf  # GPST of the newest fix received
         # after the start
         self.s = None
         self.tau = 0.0  # the IMU clock's shift the start found [s]
@@ -241,47 +240,39 @@ class CausalRun:
         vstd = fx.vel_std_enu_mps if fx.vel_std_enu_mps is not None else nan3
         ns = fx.n_sats if fx.n_sats is not None else np.full(n, np.nan)
         max_q, max_v = self.cfg.gnss.max_quality, self.cfg.gnss.max_speed_mps
-        taken = []
-        for i in range(n):
-            t, lat, lon, h = float(fx.t[i]), fx.lat_deg[i], fx.lon_deg[i], fx.h_m[i]
-            if not all(math.isfinite(x) for x in (t, lat, lon, h)):
-                _skip(self.fix_skipped, "nonfinite_value")
-                continue
-            if not (abs(lat) <= 90.0 and abs(lon) <= 360.0 and -1.0e4 < h < 1.0e5):
-                _skip(self.fix_skipped, "out_of_range")
-                continue
-            if np.any(std[i] < 0) or np.any(vstd[i] < 0):
-                _skip(self.fix_skipped, "negative_sigma")
-                continue
-            if self.has_vel and not np.isfinite(vel[i]).all():
-                _skip(self.fix_skipped, "nonfinite_velocity")
-                continue
-            if t <= self.gnss_time:
-                _skip(
-                    self.fix_skipped, "repeated_epoch" if t == self.gnss_time else "time_backwards"
-                )
-                continue
-            self.gnss_time = t
-            phi = math.radians(lat)
-            here = (t, phi * EARTH_RADIUS_M, math.radians(lon) * EARTH_RADIUS_M * math.cos(phi))
-            rx, self._last_rx = self._last_rx, here
-            if math.isfinite(max_v) and self._last_fix is not None:
-                if _fast(self._last_fix, here, max_v) and (rx is None or _fast(rx, here, max_v)):
-                    _skip(self.fix_skipped, "position_jump")
-                    continue
-            if not (1 <= fx.quality[i] <= max_q):
-                _skip(self.fix_skipped, f"quality_worse_than_{max_q}")
-                continue
-            self._last_fix = here
-            taken.append(i)
-        if taken:
-            k = np.array(taken)
+        t = np.ascontiguousarray(fx.t, float)
+        lat, lon = np.asarray(fx.lat_deg, float), np.asarray(fx.lon_deg, float)
+        h = np.asarray(fx.h_m, float)
+        # the per-fix checks over arrays, in their order (a fix gets the first it fails);
+        # then the ones that depend on the fixes before it, one at a time (compiled)
+        code = np.zeros(n, np.int64)
+        for c, bad in (
+            (4, self.has_vel & ~np.isfinite(vel).all(axis=1)),
+            (3, (std < 0).any(axis=1) | (vstd < 0).any(axis=1)),
+            (2, ~((np.abs(lat) <= 90.0) & (np.abs(lon) <= 360.0) & (-1.0e4 < h) & (h < 1.0e5))),
+            (1, ~(np.isfinite(t) & np.isfinite(lat) & np.isfinite(lon) & np.isfinite(h))),
+        ):
+            code[bad] = c
+        screen_fixes(t, lat, lon, np.asarray(fx.quality, np.int64), code, int(max_q),
+                     float(max_v), self._screen)  # fmt: skip
+        for c in np.unique(code[code > 0]):
+            why = FIX_SKIP_REASONS[c]
+            _skip(self.fix_skipped, f"quality_worse_than_{max_q}" if why == "quality" else why,
+                  int(np.sum(code == c)))  # fmt: skip
+        taken = np.flatnonzero(code == 0)
+        if taken.size:
+            k = taken
             for key, a in (
                 ("t", fx.t), ("lat", fx.lat_deg), ("lon", fx.lon_deg), ("h", fx.h_m),
                 ("q", fx.quality), ("std", std), ("vel", vel), ("vstd", vstd), ("ns", ns),
             ):  # fmt: skip
                 self.fx[key].extend(np.asarray(a, float)[k])
         return len(taken)
+
+    @property
+    def gnss_time(self) -> float:
+        """GPST [s] of the newest fix received (-inf: none yet)."""
+        return float(self._screen[0])
 
     def end_gnss(self) -> None:
         """The GNSS stream has ended: nothing more to wait for."""
