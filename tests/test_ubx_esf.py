@@ -308,3 +308,40 @@ def test_a_streamed_incomplete_sample_is_counted_as_the_file_counts_it(tmp_path)
     t, *_, skipped, _ = _streamed(data, 4.0, 8)
     np.testing.assert_array_equal(t, s.t)
     assert skipped == {"incomplete_sample": 1} == s.skipped
+
+
+def test_a_streams_faults_are_one_line_and_auto_tells_ubx_from_csv(tmp_path):
+    """What a stream cannot carry on from is one line naming it, never samples dropped in
+    silence: ESF messages without any NAV-PVT, the sensor's tags going back (a receiver's
+    restart), ESF-RAW beginning only after the window; and ``[imu] format = "auto"`` on a
+    UBX stream joined mid-frame and read a byte at a time is read as UBX (a newline inside
+    a binary payload is no line of text), a CSV stream as CSV."""
+    from pfnav.io.ubx import EsfStream
+    from pfnav.live.streams import ImuStreamParser, UbxParser
+
+    data, _, frames = build_log(seconds=6)
+    esf_only = b"".join(fr for fr in frames if fr[2:4] == b"\x10\x03")
+    p = UbxParser("s", EsfStream("s", 3.0), fixes=False)
+    p.items(esf_only)
+    with pytest.raises(InputError, match="no NAV-PVT epochs"):
+        p.flush()
+    p = UbxParser("s", EsfStream("s", 3.0))
+    p.items(data)
+    with pytest.raises(InputError, match="went back .* restarted"):
+        p.items(data)  # the same stream again: its tags 6 s back
+    late = tmp_path / "late.ubx"  # NAV-PVT for 6 s, ESF-RAW only from the 4th second
+    late.write_bytes(b"".join(fr for k, fr in enumerate(frames) if k > len(frames) // 2
+                              or fr[2:4] == b"\x01\x07"))  # fmt: skip
+    with pytest.raises(InputError, match="late.ubx: no ESF-RAW or ESF-MEAS IMU messages in"):
+        read_ubx_imu_timed(late, window_s=2.0)
+    cfg = ImuConfig()
+    for start in (0, 100, 333, 1001):
+        sniff = ImuStreamParser(cfg, "s", 3.0)
+        got = []
+        for b in data[start:]:
+            got += sniff.items(bytes([b]))
+        assert isinstance(sniff.parser, UbxParser), start
+        assert any(k == "imu" for k, _ in got + sniff.flush())
+    sniff = ImuStreamParser(cfg, "s", 3.0)
+    sniff.items(b"t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z\n1.0,0,0,-9.8,0,0,0\n")
+    assert type(sniff.parser).__name__ == "ImuLineParser"

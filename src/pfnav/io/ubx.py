@@ -38,6 +38,7 @@ ESF_ACC = {16: 0, 17: 1, 18: 2}
 GYRO_LSB_DEG_S = 2.0**-12
 ACC_LSB_M_S2 = 2.0**-10
 NOMINAL_TICK_S = 1e-3  # the sensor time tag counts ms of receiver local time
+TAG_RESET_TICKS = 1000  # a stream's tags this far behind the newest: the sensor's clock reset
 
 
 def looks_like_ubx(path: Path) -> bool:
@@ -405,8 +406,13 @@ def read_ubx_imu_timed(
         ident = getattr(msg, "identity", "") if msg is not None else ""
         if ident == "NAV-PVT":
             if msg.validDate and msg.validTime:
+                try:
+                    stamp = _pvt_stamp(msg)
+                except ValueError:  # a date that is no date (corrupted inside its checksum)
+                    note_skip(samples, "bad_time", f"NAV-PVT message {n}")
+                    continue
                 pvt_n.append(n)
-                pvt_stamp.append(_pvt_stamp(msg))
+                pvt_stamp.append(stamp)
             else:
                 n_pvt_invalid += 1
         elif ident in esf:
@@ -423,6 +429,9 @@ def read_ubx_imu_timed(
         pvt_n_fit, pvt_t_fit, n_close = _fit_window(pvt_n_fit, pvt_t_fit, window_s)
     kind = "ESF-RAW" if any(m < n_close for m, _ in esf["ESF-RAW"]) else "ESF-MEAS"
     msgs = esf[kind]
+    if not any(m < n_close for m, _ in msgs):
+        raise InputError(f"{p}: no ESF-RAW or ESF-MEAS IMU messages in the first "
+                         f"{window_s:g} s of NAV-PVT epochs")  # fmt: skip
 
     # entries in stream order; tags unwrapped over the 32-bit counter
     msg_of = np.concatenate([np.full(len(e), j) for j, (_, e) in enumerate(msgs)])
@@ -509,7 +518,9 @@ class EsfStream:
     them, and frozen: the held samples and every later one are put on GPST with it. A
     sensor time tag is complete once a later message's tags have passed it; its six axes
     make one sample (``incomplete_sample``, ``repeated_axis`` skipped and counted as the file
-    reader does; an axis arriving for a tag already passed, ``late_axis``). On a stream in
+    reader does; an entry arriving for a tag already passed, ``late_sample``, counted by tag; tags
+    that go back more than :data:`TAG_RESET_TICKS`, a receiver's restart, end the stream with
+    one line). On a stream in
     tag order the samples equal the file reader's with the same window, bit for bit
     (``tests/test_ubx_esf.py``).
 
@@ -549,6 +560,7 @@ class EsfStream:
         try:
             stamp = _pvt_stamp(msg)
         except ValueError:
+            self._skip("bad_time")
             return []
         t = float(datetime_to_gpst(np.array([stamp]), "UTC")[0])
         self.pvt_n.append(n)
@@ -570,6 +582,12 @@ class EsfStream:
         ent = np.array(entries, dtype=np.int64).reshape(-1, 3)
         ent[:, 0], wraps = _unwrap_tags(ent[:, 0], *self.wrap[ident])
         self.wrap[ident] = (int(entries[-1][0]), wraps)
+        if self.base is not None and int(ent[:, 0].max()) < self.passed - TAG_RESET_TICKS:
+            raise InputError(
+                f"{self.source}: the ESF sensor time tags went back "
+                f"{(self.passed - int(ent[:, 0].max())) * NOMINAL_TICK_S:.1f} s (the receiver "
+                "restarted?): the time base fitted at the start no longer holds"
+            )
         self.messages += 1
         if self.base is None:
             self.held[ident].append((n, ent))
@@ -579,7 +597,12 @@ class EsfStream:
     def flush(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The stream has ended: the time base from what came (if not fitted yet), every
         held tag made a sample."""
-        out = self._fit(math.inf) if self.base is None and self.pvt_n else []
+        if self.base is None and not self.pvt_n:
+            if self.messages:
+                raise InputError(f"{self.source}: {self.messages} ESF messages but no NAV-PVT "
+                                 "epochs with a valid time to put the IMU on GPST")  # fmt: skip
+            return []
+        out = self._fit(math.inf) if self.base is None else []
         if self.base is not None:
             out += self._take(np.empty((0, 3), np.int64), 0, final=True)
         return out
@@ -610,7 +633,7 @@ class EsfStream:
         """Add ``ent`` to the pending entries and make a sample of every tag before ``cut``
         (the newest message's first tag; every tag when ``final``)."""
         late = ent[:, 0] <= self.passed
-        self._skip("late_axis", int(late.sum()))
+        self._skip("late_sample", int(np.unique(ent[late, 0]).size))  # tags, as the others
         pending = np.concatenate([self.pending, ent[~late]])
         done = np.ones(len(pending), bool) if final else pending[:, 0] < cut
         self.pending = pending[~done]

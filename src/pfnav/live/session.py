@@ -235,6 +235,10 @@ def run_live(
         server = NmeaServer(ep.host, ep.port, say=warn)
         warn(f"serving NMEA on tcp://{ep.host}:{server.port}")
     mon = _Monitor(warn)
+    # a receiver's ESF IMU is held until its time base is fitted (the first --start-window
+    # seconds of epochs): no sample until then is no silence
+    esf_imu = shared or (cfg.imu.format in ("ubx-esf", "auto") and "imu" in streams)
+    imu_heard = False
     # a stream, or a file at its own pace: silences and lateness mean something
     paced = bool(streams) or opts.speed > 0
     arrival = np.empty(1 << 16, np.int64)
@@ -279,6 +283,7 @@ def run_live(
                     break
             for kind, payload, t_ns in items:
                 if kind == "imu":
+                    imu_heard = True
                     n0 = run.imu_t.n
                     run.add_imu(*payload)
                     if run.imu_t.n > arrival.size:
@@ -321,7 +326,7 @@ def run_live(
             now = time.perf_counter_ns()
             if not paced:  # a file read as fast as it can be: no pace to keep or miss
                 continue
-            if "imu" not in ended:
+            if "imu" not in ended and (imu_heard or not esf_imu):
                 mon.set("imu", now - last_imu > IMU_SILENT_S * 1e9,
                         f"the IMU is silent ({IMU_SILENT_S:g} s without a sample): no "
                         "solution until it resumes", "the IMU is back")  # fmt: skip

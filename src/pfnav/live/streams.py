@@ -534,10 +534,20 @@ class ImuStreamParser:
             self.parser = ImuLineParser(self.cfg)
         self.counts = self.parser.counts
 
+    def _decided(self) -> bool:
+        """UBX once a sync pair is seen; CSV once a whole line of text is (a newline inside
+        a binary payload is no line of text); after 4 KB of neither, CSV (its damage
+        counted)."""
+        if UBX_SYNC in self.head or len(self.head) >= 4096:
+            return True
+        j = self.head.find(b"\n")
+        line = self.head[:j]
+        return j >= 8 and b"," in line and all(32 <= b < 127 or b in (9, 13) for b in line)
+
     def items(self, data: bytes) -> list[tuple[str, object]]:
         if self.parser is None:
             self.head += data
-            if len(self.head) < 256 and b"\n" not in self.head and UBX_SYNC not in self.head:
+            if not self._decided():
                 return []
             self._choose()
             data, self.head = bytes(self.head), bytearray()

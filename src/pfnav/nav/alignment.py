@@ -609,13 +609,12 @@ def velocity_lag(
     if fit is None:
         return 0.0, {"estimated": False, "why": "too few moving fixes with velocities"}
     lag = float(fit["slope"])
-    if not math.isfinite(fit["sigma"]):
-        why = f"the moving fixes span {fit['blocks']} stretch(es) of the fit's window: too few"
-        return 0.0, {"estimated": False, "why": why, "found_s": lag}
     info = {
         "estimated": True,
         "lag_s": lag,
-        "sigma_s": fit["sigma"],
+        # fewer than three of the fit's blocks cannot say how sure it is (None); the lag is
+        # applied as found all the same, as it always was (the clock then has its own σ)
+        "sigma_s": fit["sigma"] if math.isfinite(fit["sigma"]) else None,
         "rms_mps": fit["rms"],
         "fixes": fit["samples"],
         "method": "positions less the integrated velocities, band-passed (Huber)",
