@@ -86,3 +86,28 @@ def test_a_drive_does_not_depend_on_its_chunks(monkeypatch, cfg, opts):
     lat, lon, h, _, _ = _geodetic_path(cfg, tf, vel)
     llh = np.stack([lat, lon, h], axis=1)[::OVERSAMPLE]
     np.testing.assert_array_equal(one.truth["llh"], llh)
+
+
+@pytest.mark.parametrize(
+    ("cfg", "opts"),
+    [
+        (walking_config(duration_s=60.0), None),
+        (
+            Simulation3DConfig(duration_s=60.0, imu_rate_hz=200.0, mount_rpy_deg=(1.0, -2.0, 3.0)),
+            DriveOptions(speed_bumps=2, vibration_acc=0.2, vibration_gyro_dps=0.1),
+        ),
+    ],
+)
+def test_the_streamed_files_are_the_whole_drives(monkeypatch, tmp_path, cfg, opts):
+    """``pfnav simulate``'s files written a chunk at a time (the IMU's errors drawn chunk by
+    chunk, each whole-log draw continued) are the files of the drive simulated whole, byte
+    for byte — with 13 IMU samples a chunk and with one chunk for the whole drive."""
+    from pfnav.sim.drive3d import stream_drive_3d, write_drive_3d
+
+    monkeypatch.setattr(drive3d, "CHUNK_IMU", 10**9)
+    write_drive_3d(simulate_drive_3d(cfg, 5, opts), tmp_path / "whole")
+    monkeypatch.setattr(drive3d, "CHUNK_IMU", 13)
+    stream_drive_3d(cfg, 5, tmp_path / "stream", opts)
+    for name in ("imu.csv", "gnss.pos", "truth.pos", "config.toml"):
+        a, b = (tmp_path / d / name for d in ("whole", "stream"))
+        assert a.read_bytes() == b.read_bytes(), name

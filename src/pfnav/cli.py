@@ -239,7 +239,7 @@ def simulate(
     if graded and model != "strapdown":
         raise InputError("--grade / --trajectory simulate a 3-D log: not with --model along-track")
     if model == "strapdown":
-        from pfnav.sim.drive3d import simulate_drive_3d, write_drive_3d
+        from pfnav.sim.drive3d import simulate_drive_3d, stream_drive_3d, write_drive_3d
 
         if scenario is not None:
             raise InputError(
@@ -302,16 +302,18 @@ def simulate(
                 f" --multipath {m}" for m in multipath or []
             )
         od = plan_output(out, "simulate", files, (config, raw_nav), SIMULATE_FAMILY)
-        drive = simulate_drive_3d(sim3d, seed, opts)
         raw_note = ""
         raw = None
         if raw_nav is not None:
             # simulated before anything is written: a multipath not in view is one line
-            # and leaves the folder as it was
+            # and leaves the folder as it was (the raw measurements need the whole drive)
             from pfnav.sim.drive3d import raw_for_drive
 
+            drive = simulate_drive_3d(sim3d, seed, opts)
             raw = raw_for_drive(drive, raw_nav, mps, seed)
-        n = write_drive_3d(drive, od, what=what)
+            n = write_drive_3d(drive, od, what=what)
+        else:  # a chunk at a time: the memory does not grow with the drive
+            n = stream_drive_3d(sim3d, seed, od, opts, what=what)
         if raw is not None:
             from pfnav.gnss.simulate import write_rinex_obs
 

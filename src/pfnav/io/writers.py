@@ -56,6 +56,9 @@ def write_parquet(path: str | Path, columns: dict[str, np.ndarray]) -> None:
     pq.write_table(table, path, use_dictionary=False)
 
 
+POS_BLOCK = 8192  # epochs formatted at a time by write_rtklib_pos
+
+
 def write_rtklib_pos(
     path: str | Path,
     t_gpst: np.ndarray,
@@ -93,24 +96,29 @@ def write_rtklib_pos(
     if len(when) == 0:
         Path(path).write_text("\n".join(lines) + "\n")
         return
-    # the date and time of every epoch at once (numpy's ISO text, RTKLIB's separators)
-    stamp = np.char.replace(np.datetime_as_string(when, unit="ms"), "-", "/")
-    stamp = np.char.replace(stamp, "T", " ")
     row = (
         f"%s %14.9f %14.9f %10.4f {quality:3d} {0:3d} %8.4f %8.4f %8.4f "
         f"{0:8.4f} {0:8.4f} {0:8.4f} {0:6.2f} {0:6.1f}"
     )
-    cols = [stamp, lat_deg, lon_deg, h_m, std_enu_m[:, 1], std_enu_m[:, 0], std_enu_m[:, 2]]
+    cols = [lat_deg, lon_deg, h_m, std_enu_m[:, 1], std_enu_m[:, 0], std_enu_m[:, 2]]
     if vel_enu_mps is not None:
         row += f" %10.5f %10.5f %10.5f %9.5f %9.5f %9.5f {0:8.5f} {0:8.5f} {0:8.5f}"
         v = np.asarray(vel_enu_mps, float).reshape(-1, 3)
         sv = np.asarray(vel_std_enu_mps, float).reshape(-1, 3)
         cols += [v[:, 1], v[:, 0], v[:, 2], sv[:, 1], sv[:, 0], sv[:, 2]]
-    # one format per line (the columns zipped as Python floats): a tenth of the time of
-    # formatting every field apart
-    lists = [c.tolist() for c in cols]
-    lines += [row % vals for vals in zip(*lists, strict=True)]
-    Path(path).write_text("\n".join(lines) + "\n")
+    with open(path, "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+        # a block of epochs at a time (the text of a block, not of the whole file, in memory)
+        for a in range(0, len(when), POS_BLOCK):
+            b = a + POS_BLOCK
+            # the date and time of the block's epochs at once (numpy's ISO text, RTKLIB's
+            # separators)
+            stamp = np.char.replace(np.datetime_as_string(when[a:b], unit="ms"), "-", "/")
+            stamp = np.char.replace(stamp, "T", " ")
+            # one format per line (the columns zipped as Python floats): a tenth of the time
+            # of formatting every field apart
+            lists = [stamp.tolist()] + [c[a:b].tolist() for c in cols]
+            fh.write("\n".join(row % vals for vals in zip(*lists, strict=True)) + "\n")
 
 
 def _segments(mask: np.ndarray) -> list[tuple[int, int]]:

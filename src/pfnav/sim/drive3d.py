@@ -33,6 +33,7 @@ are in :mod:`pfnav.sim.grades`.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -43,7 +44,7 @@ from pfnav.config import Simulation3DConfig
 from pfnav.nav.earth import OMEGA_IE, gravity_ned_array, radii_array
 from pfnav.nav.frames import rotation_rpy
 from pfnav.nav.mechanization import dcm_from_q_array, q_from_euler_array
-from pfnav.sensors.gauss_markov import simulate_gauss_markov
+from pfnav.sensors.gauss_markov import _gm_recursion, simulate_gauss_markov
 
 OVERSAMPLE = 10  # fine-grid points per IMU interval (even, for Simpson)
 
@@ -109,17 +110,39 @@ class Drive3D:
 
 
 def _pulse_sums(t: np.ndarray, pulses: list[tuple[float, float, float]]):
-    """Value, derivative and integral of a sum of sin² pulses (t0, T, A) at times ``t``."""
+    """Value, derivative and integral of a sum of sin² pulses (t0, T, A) at times ``t``
+    (increasing). A pulse wholly before ``t`` adds its whole integral alone, one wholly after
+    adds nothing (as exactly as the sum over every pulse gives them: the leading whole
+    integrals summed as scalars in the same order), so a chunk of a long drive costs its
+    own pulses, not every pulse of the drive."""
     val = np.zeros_like(t)
     der = np.zeros_like(t)
     integ = np.zeros_like(t)
+    if t.size == 0:
+        return val, der, integ
+    lead, touched = 0.0, False  # the whole integrals before any pulse that reaches t
     for t0, dur, amp in pulses:
+        if t0 >= t[-1]:
+            continue  # s = 0 throughout: it adds exact zeros
+        w = 2.0 * math.pi / dur
+        if t[0] - t0 >= dur and t[0] >= t0 + dur:  # s = dur and outside throughout
+            whole = np.array([dur])
+            c = float((amp * (whole / 2.0 - np.sin(w * whole) / (2.0 * w)))[0])
+            if touched:
+                integ += c
+            else:
+                lead += c
+            continue
+        if not touched:
+            integ += lead
+            touched = True
         s = np.clip(t - t0, 0.0, dur)
         inside = (t > t0) & (t < t0 + dur)
-        w = 2.0 * math.pi / dur
         val += np.where(inside, amp * np.sin(math.pi * s / dur) ** 2, 0.0)
         der += np.where(inside, amp * 0.5 * w * np.sin(w * s), 0.0)
         integ += amp * (s / 2.0 - np.sin(w * s) / (2.0 * w))
+    if not touched:
+        integ += lead
     return val, der, integ
 
 
@@ -272,25 +295,136 @@ def _bump_motion(tf: np.ndarray, bumps: list[tuple[float, float]]) -> tuple[np.n
     return up, up_dot, pitch, pitch_dot
 
 
-def _vibration(
-    opts: DriveOptions, t: np.ndarray, speed: np.ndarray, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """The vehicle's vibration in the readings (specific force [m/s²], rate [rad/s]):
-    first-order Gauss–Markov per axis of time ``opts.vibration_tau_s``, its RMS growing from
-    ``vibration_idle`` × full at rest to full at ``vibration_ref_speed_mps``. The motion it
-    is of has millimetres of amplitude: it is put in the readings, not in the truth."""
-    from pfnav.sensors.gauss_markov import simulate_gauss_markov
+class _Draws:
+    """One whole-log draw of standard normals (``rng.standard_normal((n, width))``, or
+    ``(n,)`` with width 0) served a chunk of rows at a time: a copy of the generator keeps
+    the state the draw began in and continues it (a generator's consecutive draws join up
+    exactly, in C order), and ``rng`` is moved past the whole draw, a block at a time, as
+    the whole draw would have moved it."""
 
-    scale = opts.vibration_idle + (1.0 - opts.vibration_idle) * np.clip(
-        speed / opts.vibration_ref_speed_mps, 0.0, 1.0
-    )
-    out = []
-    for sigma in (opts.vibration_acc, math.radians(opts.vibration_gyro_dps)):
-        x = np.stack(
-            [simulate_gauss_markov(t, sigma, opts.vibration_tau_s, rng) for _ in range(3)], 1
+    BLOCK = 1 << 16
+
+    def __init__(self, rng: np.random.Generator, n: int, width: int = 0) -> None:
+        self.gen = np.random.Generator(type(rng.bit_generator)())
+        self.gen.bit_generator.state = rng.bit_generator.state
+        self.width = width
+        left = n * max(width, 1)
+        while left > 0:
+            k = min(left, self.BLOCK)
+            rng.standard_normal(k)
+            left -= k
+
+    def take(self, rows: int) -> np.ndarray:
+        return self.gen.standard_normal((rows, self.width) if self.width else rows)
+
+
+class _GaussMarkov:
+    """:func:`pfnav.sensors.gauss_markov.simulate_gauss_markov` over ``n`` samples, drawn as
+    it draws (its start, then the n − 1 driving noises) and run a chunk of samples at a time,
+    the recursion carried from chunk to chunk."""
+
+    def __init__(self, n: int, sigma: float, tau_s: float, rng: np.random.Generator) -> None:
+        self.sigma, self.tau_s = sigma, tau_s
+        self.x = rng.normal(0.0, sigma)  # the start, N(0, sigma²)
+        self.w = _Draws(rng, max(n - 1, 0))
+        self.t_last: float | None = None
+
+    def rows(self, t: np.ndarray) -> np.ndarray:
+        """The process at the next samples, times ``t`` [s]."""
+        first = self.t_last is None
+        tt = t if first else np.concatenate([[self.t_last], t])
+        w = self.w.take(tt.size - 1)
+        if self.sigma == 0.0:
+            out = np.full(t.size, self.x)
+        else:
+            out = _gm_recursion(self.x, np.diff(tt), w, self.sigma, self.tau_s)
+            out = out if first else out[1:]
+        self.x, self.t_last = float(out[-1]), float(t[-1])
+        return out
+
+
+class _ImuErrors:
+    """The IMU's readings in its own axes (specific force [m/s²], rate [rad/s]) from the true
+    vehicle-frame ones, a chunk of samples at a time: turn-on and Gauss–Markov biases, scale
+    factors, white noise, mount. The draws are made in their whole-log order at once (each a
+    :class:`_Draws` or :class:`_GaussMarkov` continued chunk by chunk)."""
+
+    def __init__(self, cfg: Simulation3DConfig, n: int, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.acc_bias = [
+            (rng.uniform(-cfg.acc_bias_turn_on, cfg.acc_bias_turn_on),
+             _GaussMarkov(n, cfg.acc_bias_sigma, cfg.acc_bias_tau_s, rng))
+            for _ in range(3)
+        ]  # fmt: skip
+        g_sigma = math.radians(cfg.gyro_bias_sigma_dps)
+        g_on = math.radians(cfg.gyro_bias_turn_on_dps)
+        self.gyro_bias = [
+            (g_on * rng.standard_normal(), _GaussMarkov(n, g_sigma, cfg.gyro_bias_tau_s, rng))
+            for _ in range(3)
+        ]
+        a_sig, g_sig = cfg.acc_scale_sigma, cfg.gyro_scale_sigma
+        self.s_a = rng.normal(0.0, a_sig, 3) if a_sig > 0 else np.zeros(3)
+        self.s_g = rng.normal(0.0, g_sig, 3) if g_sig > 0 else np.zeros(3)
+        self.acc_noise, self.gyro_noise = _Draws(rng, n, 3), _Draws(rng, n, 3)
+        # the IMU's axes in the vehicle frame: f_vehicle = R f_imu
+        self.r_mount = rotation_rpy(*cfg.mount_rpy_deg)
+
+    def rows(self, t: np.ndarray, f_true: np.ndarray, w_true: np.ndarray) -> tuple[np.ndarray, ...]:
+        """f_imu, w_imu and the biases (vehicle frame) at the next samples (times ``t``)."""
+        cfg, sq = self.cfg, math.sqrt(self.cfg.imu_rate_hz)
+        b_a = np.stack([on + gm.rows(t) for on, gm in self.acc_bias], axis=1)
+        b_g = np.stack([on + gm.rows(t) for on, gm in self.gyro_bias], axis=1)
+        f_meas = (
+            (1.0 + self.s_a) * f_true
+            + b_a
+            + cfg.acc_noise_density * sq * self.acc_noise.take(t.size)
         )
-        out.append(x * scale[:, None])
-    return out[0], out[1]
+        w_meas = (
+            (1.0 + self.s_g) * w_true
+            + b_g
+            + math.radians(cfg.gyro_noise_density_dps) * sq * self.gyro_noise.take(t.size)
+        )
+        return _rows_matmul(f_meas, self.r_mount), _rows_matmul(w_meas, self.r_mount), b_a, b_g
+
+
+def _rows_matmul(x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``x @ r`` for rows of 3 as sums of elementwise products, so that a row's result does
+    not depend on how many rows are multiplied at once (a BLAS kernel may block them)."""
+    return x[:, 0:1] * r[0] + x[:, 1:2] * r[1] + x[:, 2:3] * r[2]
+
+
+def _imu_errors(
+    cfg: Simulation3DConfig,
+    t: np.ndarray,
+    f_true: np.ndarray,
+    w_true: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, ...]:
+    """:class:`_ImuErrors` over the whole of ``t`` at once: f_imu, w_imu and the biases."""
+    return _ImuErrors(cfg, t.size, rng).rows(t, f_true, w_true)
+
+
+class _Vibration:
+    """The vehicle's vibration in the readings (specific force [m/s²], rate [rad/s]),
+    a chunk of samples at a time: first-order Gauss–Markov per axis of time
+    ``opts.vibration_tau_s``, its RMS growing from ``vibration_idle`` × full at rest to full
+    at ``vibration_ref_speed_mps``. The motion it is of has millimetres of amplitude: it is
+    put in the readings, not in the truth."""
+
+    def __init__(self, opts: DriveOptions, n: int, rng: np.random.Generator) -> None:
+        self.opts = opts
+        self.gm = [
+            [_GaussMarkov(n, sigma, opts.vibration_tau_s, rng) for _ in range(3)]
+            for sigma in (opts.vibration_acc, math.radians(opts.vibration_gyro_dps))
+        ]
+
+    def rows(self, t: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        o = self.opts
+        scale = o.vibration_idle + (1.0 - o.vibration_idle) * np.clip(
+            speed / o.vibration_ref_speed_mps, 0.0, 1.0
+        )
+        f, w = (np.stack([g.rows(t) for g in axes], 1) * scale[:, None] for axes in self.gm)
+        return f, w
 
 
 def _ned_to_llh_rates(lat, h, vel):
@@ -429,12 +563,13 @@ def _gnss_fixes(
     frac: np.ndarray,
     lo: dict[str, np.ndarray],
     hi: dict[str, np.ndarray],
-    rng: np.random.Generator,
+    errors: tuple[np.ndarray, np.ndarray],
     sigma_factor: float = 1.0,
 ) -> tuple[np.ndarray, ...]:
     """GNSS fixes at the antenna, on the receiver's own clock (between IMU samples), at times
     ``t_g`` [s]: each epoch's truth interpolated between its two fine points (``lo``, ``hi``:
-    attitude, llh, NED velocity, ω_nb, at ``frac`` of the way) — noisy llh (rad, rad, m),
+    attitude, llh, NED velocity, ω_nb, at ``frac`` of the way), with the ``errors`` of
+    :func:`_gnss_errors` — noisy llh (rad, rad, m),
     noisy NED velocity, their reported sigmas (the true ones × ``sigma_factor``), the true
     antenna llh and NED velocity."""
 
@@ -451,14 +586,7 @@ def _gnss_fixes(
     ant_lon = lon_g + lever_ned[:, 1] / ((re_g + h_g) * np.cos(lat_g))
     ant_h = h_g - lever_ned[:, 2]
     vert = np.array([1.0, 1.0, cfg.gnss_vertical_factor])
-    err = np.stack(
-        [
-            cfg.gnss_white_sigma_m * vert[i] * rng.standard_normal(t_g.size)
-            + simulate_gauss_markov(t_g, cfg.gnss_gm_sigma_m * vert[i], cfg.gnss_gm_tau_s, rng)
-            for i in range(3)
-        ],
-        axis=1,
-    )
+    err, vel_noise = errors
     fix_llh = np.stack(
         [
             ant_lat + err[:, 0] / (rn_g + ant_h),
@@ -469,10 +597,28 @@ def _gnss_fixes(
     )
     w_g = at("w")
     vel_ant = at("vel") + np.einsum("kij,kj->ki", c_g, np.cross(w_g, lever))
-    fix_vel = vel_ant + cfg.gnss_vel_sigma_mps * rng.standard_normal(vel_ant.shape)
+    fix_vel = vel_ant + cfg.gnss_vel_sigma_mps * vel_noise
     std = sigma_factor * np.hypot(cfg.gnss_white_sigma_m, cfg.gnss_gm_sigma_m) * vert
     ant_llh = np.stack([ant_lat, ant_lon, ant_h], axis=1)
     return t_g, fix_llh, fix_vel, std, ant_llh, vel_ant
+
+
+def _gnss_errors(
+    cfg: Simulation3DConfig, t_g: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """The fixes' position errors north, east, down [m] (white plus Gauss–Markov, the
+    vertical scaled) and their velocities' white noise (standard normals, ×
+    ``gnss_vel_sigma_mps`` in :func:`_gnss_fixes`) at the epochs ``t_g`` [s]."""
+    vert = np.array([1.0, 1.0, cfg.gnss_vertical_factor])
+    err = np.stack(
+        [
+            cfg.gnss_white_sigma_m * vert[i] * rng.standard_normal(t_g.size)
+            + simulate_gauss_markov(t_g, cfg.gnss_gm_sigma_m * vert[i], cfg.gnss_gm_tau_s, rng)
+            for i in range(3)
+        ],
+        axis=1,
+    )
+    return err, rng.standard_normal((t_g.size, 3))
 
 
 CHUNK_IMU = 8192  # IMU intervals the fine grid is built for at a time (memory ∝ this)
@@ -594,14 +740,23 @@ def _speeds(cfg, opts, plans, dt_f: float, n_fine: int):
     return v_max, counts, starts
 
 
-def simulate_drive_3d(
+def drive_3d_chunks(
     cfg: Simulation3DConfig, seed: int, options: DriveOptions | None = None
-) -> Drive3D:
-    """Simulate one seeded 3-D drive (see the module notes); ``options`` the drive's plan,
-    bumps, vibration and declared-sigma factor (:class:`DriveOptions`). The fine grid is
-    built :data:`CHUNK_IMU` IMU intervals at a time (its closed-form motion, the position
-    integrated on, the IMU's interval means taken), so the memory grows with the IMU's
-    samples, not with the ten times as many fine points."""
+) -> Iterator[tuple[str, object]]:
+    """One seeded 3-D drive (see the module notes) a chunk at a time: ``("imu", rows)`` for
+    each :data:`CHUNK_IMU` IMU samples in time order (``rows``: ``t``, ``f_imu``, ``w_imu``
+    and the truth's ``llh``, ``vel_ned``, ``rpy``, ``q_nb``, ``bias_acc``, ``bias_gyro``,
+    ``speed`` at them), then once ``("gnss", (t, llh, vel_ned, std, antenna llh, antenna
+    vel_ned))``. ``options``: the drive's plan, bumps, vibration and declared-sigma factor
+    (:class:`DriveOptions`).
+
+    The fine grid is built a chunk at a time (its closed-form motion, the position
+    integrated on, the IMU's interval means taken), and the IMU's errors are drawn a chunk
+    at a time too: each whole-log draw of the sensor's noise, its biases' and the
+    vibration's driving noise keeps the generator's state where it began and is continued
+    chunk by chunk (:class:`_Draws`: a generator's consecutive draws join up exactly), so
+    the drive is the one the whole-log draws give, to the last digit, and the memory does
+    not grow with the drive's length (the fixes and what a caller keeps aside)."""
     opts = options or DriveOptions()
     rng = np.random.default_rng(seed)
     if opts.plan == "highway":
@@ -637,14 +792,13 @@ def simulate_drive_3d(
     g_lo = {k: np.empty((n_g, w)) for k, w in (("rpy", 3), ("llh", 3), ("vel", 3), ("w", 3))}
     g_hi = {k: np.empty_like(x) for k, x in g_lo.items()}
     frac = np.empty(n_g)
-    # at the IMU's samples: the truth and the interval means
-    imu_llh = np.empty((n_imu, 3))
-    imu_vel = np.empty((n_imu, 3))
-    imu_rpy = np.empty((n_imu, 3))
-    imu_q = np.empty((n_imu, 4))
-    imu_v = np.empty(n_imu)
-    w_true = np.empty((n_imu, 3))
-    f_true = np.empty((n_imu, 3))
+    # the IMU's errors, drawn in the order the whole-log draws take (each continued chunk
+    # by chunk), the fixes' errors, then the vibration's: the seeded drives of before
+    errs = _ImuErrors(cfg, n_imu, rng)
+    gnss_err = _gnss_errors(cfg, t_g, rng)
+    shaken = opts.vibration_acc > 0 or opts.vibration_gyro_dps > 0
+    vib = _Vibration(opts, n_imu, rng) if shaken else None
+    carry = None  # the interval means of the sample a chunk ends on (the next one's first)
     lat0, lon0, h0 = (
         math.radians(cfg.origin_lat_deg),
         math.radians(cfg.origin_lon_deg),
@@ -693,13 +847,27 @@ def simulate_drive_3d(
         g_n = gravity_ned_array(lat, h)
         f_ib = np.einsum("kji,kj->ki", c_nb, vel_dot + np.cross(2.0 * w_ie + w_en, vel) - g_n)
         sl = slice(0, None, OVERSAMPLE)
-        ks = np.arange(j0, j1 + 1)
-        imu_llh[ks] = np.stack([lat[sl], lon[sl], h[sl]], axis=1)
-        imu_vel[ks], imu_rpy[ks], imu_q[ks], imu_v[ks] = vel[sl], rpy[sl], q_nb[sl], v[sl]
         wm, fm = _interval_mean(w_ib, j1 - j0 + 1), _interval_mean(f_ib, j1 - j0 + 1)
-        if j0 == 0:
-            w_true[0], f_true[0] = wm[0], fm[0]
-        w_true[j0 + 1 : j1 + 1], f_true[j0 + 1 : j1 + 1] = wm[1:], fm[1:]
+        if carry is not None:  # sample j0's means are its interval's, the chunk before
+            wm[0], fm[0] = carry
+        carry = (wm[-1], fm[-1])
+        # samples j0 … j1 − 1 (the last chunk: … j1); j1's truth is the next chunk's first
+        m = j1 - j0 + (1 if j1 == n_imu - 1 else 0)
+        ks = np.arange(j0, j0 + m)
+        t_k = (ks * OVERSAMPLE) * dt_f  # the fine grid's points at the IMU's samples
+        f_imu, w_imu, b_a, b_g = errs.rows(t_k, fm[:m], wm[:m])
+        speed = v[sl][:m]
+        if vib is not None:
+            # drawn last, so a drive with and without vibration differs by the vibration alone
+            vib_f, vib_w = vib.rows(t_k, speed)
+            f_imu = f_imu + vib_f
+            w_imu = w_imu + vib_w
+        yield "imu", {
+            "t": t_k, "f_imu": f_imu, "w_imu": w_imu,
+            "llh": np.stack([lat[sl], lon[sl], h[sl]], axis=1)[:m], "vel_ned": vel[sl][:m],
+            "rpy": rpy[sl][:m], "q_nb": q_nb[sl][:m], "bias_acc": b_a, "bias_gyro": b_g,
+            "speed": speed,
+        }  # fmt: skip
         # the GNSS epochs whose fine neighbours (j−1, j) are this chunk's
         lo_t = -np.inf if p0 == 0 else tf[0]
         hi_t = np.inf if p1 == n_fine - 1 else tf[-1]  # the last chunk: any later epoch too
@@ -710,47 +878,46 @@ def simulate_drive_3d(
             llh_f = np.stack([lat, lon, h], axis=1)
             for key, x in (("rpy", rpy), ("llh", llh_f), ("vel", vel), ("w", w_nb)):
                 g_lo[key][sel], g_hi[key][sel] = x[jj - 1], x[jj]
-    # the fine grid's points at the IMU's samples, to the digit
-    t = (np.arange(n_imu) * OVERSAMPLE) * dt_f
-
-    f_imu, w_imu, b_a, b_g = _imu_errors(cfg, t, f_true, w_true, rng)
-
     t_g, fix_llh, fix_vel, std, ant_llh, ant_vel = _gnss_fixes(
-        cfg, t_g, frac, g_lo, g_hi, rng, opts.gnss_sigma_factor
+        cfg, t_g, frac, g_lo, g_hi, gnss_err, opts.gnss_sigma_factor
     )
     if opts.gnss_velocity == "speed-course":
         fix_vel = fix_vel.copy()
         fix_vel[:, 2] = 0.0
-    if opts.vibration_acc > 0 or opts.vibration_gyro_dps > 0:
-        # drawn last, so a drive with and without vibration differs by the vibration alone
-        vib_f, vib_w = _vibration(opts, t, imu_v, rng)
-        f_imu = f_imu + vib_f
-        w_imu = w_imu + vib_w
-    truth = {
-        "t": t,
-        "llh": imu_llh,
-        "vel_ned": imu_vel,
-        "rpy": imu_rpy,
-        "q_nb": imu_q,
-        "bias_acc": b_a,
-        "bias_gyro": b_g,
-        "speed": imu_v,
-        "gnss_llh": ant_llh,
-        "gnss_vel_ned": ant_vel,
-    }
-    return Drive3D(
-        t,
-        w_imu,
-        f_imu,
-        t_g,
-        fix_llh,
-        fix_vel,
-        np.broadcast_to(std, fix_llh.shape).copy(),
-        truth,
-        cfg,
-        seed,
-        opts,
-    )
+    yield "gnss", (t_g, fix_llh, fix_vel, np.broadcast_to(std, fix_llh.shape).copy(), ant_llh,
+                   ant_vel)  # fmt: skip
+
+
+def simulate_drive_3d(
+    cfg: Simulation3DConfig, seed: int, options: DriveOptions | None = None
+) -> Drive3D:
+    """Simulate one seeded 3-D drive whole, in memory (:func:`drive_3d_chunks` joined; its
+    files are written chunk by chunk by :func:`stream_drive_3d`)."""
+    opts = options or DriveOptions()
+    parts: list[dict] = []
+    gnss = None
+    for kind, x in drive_3d_chunks(cfg, seed, opts):
+        if kind == "imu":
+            parts.append(x)
+        else:
+            gnss = x
+    rows = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    t_g, fix_llh, fix_vel, std, ant_llh, ant_vel = gnss
+    truth = {k: rows[k] for k in ("t", "llh", "vel_ned", "rpy", "q_nb", "bias_acc",
+                                  "bias_gyro", "speed")}  # fmt: skip
+    truth |= {"gnss_llh": ant_llh, "gnss_vel_ned": ant_vel}
+    return Drive3D(rows["t"], rows["w_imu"], rows["f_imu"], t_g, fix_llh, fix_vel, std, truth,
+                   cfg, seed, opts)  # fmt: skip
+
+
+IMU_HEADER = "t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z"
+# GPS seconds to the microsecond (12 digits kept 0.01 s: a 200 Hz log's every other sample
+# repeated its neighbour's time), the sensor to 12 digits
+IMU_FMT = ["%.6f"] + ["%.12g"] * 6
+
+
+def _imu_table(t_gpst: np.ndarray, f_imu: np.ndarray, w_imu: np.ndarray) -> np.ndarray:
+    return np.column_stack([t_gpst, f_imu, w_imu])
 
 
 def write_drive_3d(d: Drive3D, out, velocities: bool = True, what: str = "") -> dict:
@@ -761,54 +928,100 @@ def write_drive_3d(d: Drive3D, out, velocities: bool = True, what: str = "") -> 
     ``config.toml``, what a run must be told (the antenna's lever arm: :func:`run_config_text`;
     ``what`` names the simulation in its first line). ``out``: a folder (checked first: pfnav
     replaces only its own files, :mod:`pfnav.io.outdir`) or an
-    :class:`~pfnav.io.outdir.OutputDir` planned for them."""
+    :class:`~pfnav.io.outdir.OutputDir` planned for them. :func:`stream_drive_3d` writes
+    the same files, byte for byte, without holding the drive."""
+    od = _planned(out)
+    t0 = d.config.start_gpst_s
+    rows = _imu_table(d.imu_t + t0, d.f_imu, d.w_imu)
+    od.write_with("imu.csv", lambda p: np.savetxt(p, rows, delimiter=",", header=IMU_HEADER,
+                                                  comments="", fmt=IMU_FMT))  # fmt: skip
+    step = _truth_step(d.config)
+    tr = d.truth
+    gnss = (d.gnss_t, d.gnss_llh, d.gnss_vel_ned, d.gnss_std_ned)
+    truth = (tr["t"][::step], tr["llh"][::step], tr["q_nb"][::step])
+    _write_rest(od, out, d.config, d.options, d.seed, gnss, truth, velocities, what)
+    return {"imu_samples": int(d.imu_t.size), "fixes": int(d.gnss_t.size)}
+
+
+def stream_drive_3d(
+    cfg: Simulation3DConfig,
+    seed: int,
+    out,
+    options: DriveOptions | None = None,
+    velocities: bool = True,
+    what: str = "",
+) -> dict:
+    """Simulate a seeded 3-D drive and write its files as :func:`write_drive_3d` writes
+    them (byte for byte), a chunk at a time (:func:`drive_3d_chunks`): the IMU's rows
+    appended as they are made, the truth kept at its 10 Hz only — the memory does not grow
+    with the drive's IMU samples (``pfnav simulate --model strapdown``)."""
+    opts = options or DriveOptions()
+    od = _planned(out)
+    step = _truth_step(cfg)
+    kept: list[tuple] = []
+    n_imu, gnss = 0, None
+    with od.writing("imu.csv") as p, open(p, "w") as fh:
+        fh.write(IMU_HEADER + "\n")
+        for kind, x in drive_3d_chunks(cfg, seed, opts):
+            if kind != "imu":
+                gnss = x
+                continue
+            np.savetxt(fh, _imu_table(x["t"] + cfg.start_gpst_s, x["f_imu"], x["w_imu"]),
+                       delimiter=",", fmt=IMU_FMT)  # fmt: skip
+            k = np.arange(n_imu, n_imu + x["t"].size)
+            on = k % step == 0  # the rows of the whole drive's [::step]
+            kept.append((x["t"][on], x["llh"][on], x["q_nb"][on]))
+            n_imu += x["t"].size
+    truth = tuple(np.concatenate([c[i] for c in kept]) for i in range(3))
+    _write_rest(od, out, cfg, opts, seed, gnss[:4], truth, velocities, what)
+    return {"imu_samples": n_imu, "fixes": int(gnss[0].size)}
+
+
+def _planned(out):
     from pfnav.io.outdir import OutputDir, plan_output
-    from pfnav.io.tables import write_csv
-    from pfnav.io.writers import write_rtklib_pos
     from pfnav.sim import DRIVE_3D_FILES, SIMULATE_FAMILY
 
-    od = out
-    if not isinstance(od, OutputDir):
-        od = plan_output(out, "simulate", DRIVE_3D_FILES, family=SIMULATE_FAMILY)
-    t0 = d.config.start_gpst_s
-    imu = {
-        "t": d.imu_t + t0,
-        "acc_x": d.f_imu[:, 0],
-        "acc_y": d.f_imu[:, 1],
-        "acc_z": d.f_imu[:, 2],
-        "gyro_x": d.w_imu[:, 0],
-        "gyro_y": d.w_imu[:, 1],
-        "gyro_z": d.w_imu[:, 2],
-    }
-    # GPS seconds to the microsecond (12 digits kept 0.01 s: a 200 Hz log's every other
-    # sample repeated its neighbour's time), the sensor to 12 digits
-    od.write_with("imu.csv", lambda p: write_csv(p, imu, fmt=["%.6f"] + ["%.12g"] * 6))
-    enu = np.stack([d.gnss_std_ned[:, 1], d.gnss_std_ned[:, 0], d.gnss_std_ned[:, 2]], axis=1)
-    vel_enu = np.stack([d.gnss_vel_ned[:, 1], d.gnss_vel_ned[:, 0], -d.gnss_vel_ned[:, 2]], 1)
+    if isinstance(out, OutputDir):
+        return out
+    return plan_output(out, "simulate", DRIVE_3D_FILES, family=SIMULATE_FAMILY)
+
+
+def _truth_step(cfg: Simulation3DConfig) -> int:
+    """Every how many IMU samples the truth is written (10 Hz)."""
+    return max(1, int(round(cfg.imu_rate_hz / 10.0)))
+
+
+def _write_rest(od, out, cfg, opts, seed, gnss, truth, velocities: bool, what: str) -> None:
+    """``gnss.pos`` from the fixes (t [s], llh, NED velocity, NED σ), ``truth.pos`` from the
+    truth at 10 Hz (t [s], llh, q_nb: the antenna's track, as a reference receiver's — and a
+    real log's RTK truth — is, the point the fixes describe, which the 3-D scores compare:
+    pipeline.score.antenna_llh) and ``config.toml``."""
+    from pfnav.io.writers import write_rtklib_pos
+
+    t0 = cfg.start_gpst_s
+    g_t, g_llh, g_vel, g_std = gnss
+    enu = np.stack([g_std[:, 1], g_std[:, 0], g_std[:, 2]], axis=1)
+    vel_enu = np.stack([g_vel[:, 1], g_vel[:, 0], -g_vel[:, 2]], 1)
     with od.writing("gnss.pos") as p:
         write_rtklib_pos(
             p,
-            d.gnss_t + t0,
-            np.degrees(d.gnss_llh[:, 0]),
-            np.degrees(d.gnss_llh[:, 1]),
-            d.gnss_llh[:, 2],
+            g_t + t0,
+            np.degrees(g_llh[:, 0]),
+            np.degrees(g_llh[:, 1]),
+            g_llh[:, 2],
             enu,
             quality=5,
             program="pfnav simulate --model strapdown",
             mode="simulated GPS fixes (antenna)",
             vel_enu_mps=vel_enu if velocities else None,
             vel_std_enu_mps=(
-                np.full_like(vel_enu, d.options.gnss_sigma_factor * d.config.gnss_vel_sigma_mps)
+                np.full_like(vel_enu, opts.gnss_sigma_factor * cfg.gnss_vel_sigma_mps)
                 if velocities
                 else None
             ),
         )
-    tr = d.truth
-    step = max(1, int(round(d.config.imu_rate_hz / 10.0)))
-    # the antenna's track, as a reference receiver's (and a real log's RTK truth) is: the
-    # point the fixes describe, which the 3-D scores compare (pipeline.score.antenna_llh)
-    llh = tr["llh"][::step]
-    lever_ned = dcm_from_q_array(tr["q_nb"][::step]) @ np.asarray(d.config.lever_arm_frd_m, float)
+    t_tr, llh, q_nb = truth
+    lever_ned = dcm_from_q_array(q_nb) @ np.asarray(cfg.lever_arm_frd_m, float)
     rn, re = radii_array(llh[:, 0])
     ant = np.stack(
         [
@@ -821,19 +1034,18 @@ def write_drive_3d(d: Drive3D, out, velocities: bool = True, what: str = "") -> 
     with od.writing("truth.pos") as p:
         write_rtklib_pos(
             p,
-            tr["t"][::step] + t0,
+            t_tr + t0,
             np.degrees(ant[:, 0]),
             np.degrees(ant[:, 1]),
             ant[:, 2],
-            np.zeros((tr["t"][::step].size, 3)),
+            np.zeros((t_tr.size, 3)),
             quality=1,
             program="pfnav simulate --model strapdown (truth)",
             mode="simulated truth (antenna)",
         )
-    od.write_text("config.toml", run_config_text(d.config, what, d.seed))
+    od.write_text("config.toml", run_config_text(cfg, what, seed))
     if od is not out:
         od.remove_stale()
-    return {"imu_samples": int(d.imu_t.size), "fixes": int(d.gnss_t.size)}
 
 
 def run_overrides(cfg: Simulation3DConfig) -> dict:
