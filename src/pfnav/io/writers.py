@@ -59,6 +59,89 @@ def write_parquet(path: str | Path, columns: dict[str, np.ndarray]) -> None:
 POS_BLOCK = 8192  # epochs formatted at a time by write_rtklib_pos
 
 
+class PosWriter:
+    """An RTKLIB ``.pos`` file written a run of epochs at a time (:func:`write_rtklib_pos`'s
+    columns and text): the header when opened, each :meth:`write` appended — a simulated
+    drive's fixes and truth as they are made."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        quality: int = 6,
+        program: str = "pfnav",
+        velocities: bool = False,
+        mode: str = "along-track particle filter fused with GNSS",
+    ) -> None:
+        self.fh = open(path, "w")  # noqa: SIM115 — closed by close() / the context
+        self.velocities = velocities
+        self.fh.write(
+            f"% program   : {program}\n% pos mode  : {mode}\n"
+            "%  GPST                  latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)"
+            "   sde(m)   sdu(m)  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio"
+            + (
+                ""
+                if not velocities
+                else "    vn(m/s)    ve(m/s)    vu(m/s)      sdvn     sdve     sdvu    sdvne"
+                "    sdveu    sdvun"
+            )
+            + "\n"
+        )
+        self.row = (
+            f"%s %14.9f %14.9f %10.4f {quality:3d} {0:3d} %8.4f %8.4f %8.4f "
+            f"{0:8.4f} {0:8.4f} {0:8.4f} {0:6.2f} {0:6.1f}"
+        )
+        if velocities:
+            self.row += f" %10.5f %10.5f %10.5f %9.5f %9.5f %9.5f {0:8.5f} {0:8.5f} {0:8.5f}"
+
+    def write(
+        self,
+        t_gpst: np.ndarray,
+        lat_deg: np.ndarray,
+        lon_deg: np.ndarray,
+        h_m: np.ndarray,
+        std_enu_m: np.ndarray,
+        vel_enu_mps: np.ndarray | None = None,
+        vel_std_enu_mps: np.ndarray | None = None,
+    ) -> None:
+        """Append epochs: GPST [s], latitude and longitude [deg], height [m], σ east, north,
+        up [m], and (opened with ``velocities``) velocity east, north, up [m/s] and its σ."""
+        # to the millisecond, as RTKLIB writes it
+        when = gpst_to_datetime(np.round(np.asarray(t_gpst) * 1000.0) / 1000.0).astype(
+            "datetime64[ms]"
+        )
+        lat_deg, lon_deg, h_m = (np.asarray(x, float) for x in (lat_deg, lon_deg, h_m))
+        std_enu_m = np.asarray(std_enu_m, float).reshape(-1, 3)
+        cols = [lat_deg, lon_deg, h_m, std_enu_m[:, 1], std_enu_m[:, 0], std_enu_m[:, 2]]
+        if self.velocities:
+            v = np.asarray(vel_enu_mps, float).reshape(-1, 3)
+            sv = (
+                np.zeros_like(v)
+                if vel_std_enu_mps is None
+                else np.asarray(vel_std_enu_mps, float).reshape(-1, 3)
+            )
+            cols += [v[:, 1], v[:, 0], v[:, 2], sv[:, 1], sv[:, 0], sv[:, 2]]
+        # a block of epochs at a time (the text of a block, not of the whole file, in memory)
+        for a in range(0, len(when), POS_BLOCK):
+            b = a + POS_BLOCK
+            # the date and time of the block's epochs at once (numpy's ISO text, RTKLIB's
+            # separators)
+            stamp = np.char.replace(np.datetime_as_string(when[a:b], unit="ms"), "-", "/")
+            stamp = np.char.replace(stamp, "T", " ")
+            # one format per line (the columns zipped as Python floats): a tenth of the time
+            # of formatting every field apart
+            lists = [stamp.tolist()] + [c[a:b].tolist() for c in cols]
+            self.fh.write("\n".join(self.row % x for x in zip(*lists, strict=True)) + "\n")
+
+    def close(self) -> None:
+        self.fh.close()
+
+    def __enter__(self) -> PosWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def write_rtklib_pos(
     path: str | Path,
     t_gpst: np.ndarray,
@@ -74,51 +157,9 @@ def write_rtklib_pos(
 ) -> None:
     """An RTKLIB ``.pos`` file (GPST, lat/lon/height, Q, sdn/sde/sdu, and with ``vel_enu_mps``
     RTKLIB's velocity columns vn/ve/vu and their sigmas); Q defaults to 6, the code RTKLIB's
-    tools colour as a solution of their own kind."""
-    # to the millisecond, as RTKLIB writes it
-    when = gpst_to_datetime(np.round(np.asarray(t_gpst) * 1000.0) / 1000.0).astype("datetime64[ms]")
-    lines = [
-        f"% program   : {program}",
-        f"% pos mode  : {mode}",
-        "%  GPST                  latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)"
-        "   sde(m)   sdu(m)  sdne(m)  sdeu(m)  sdun(m) age(s)  ratio"
-        + (
-            ""
-            if vel_enu_mps is None
-            else "    vn(m/s)    ve(m/s)    vu(m/s)      sdvn     sdve     sdvu    sdvne    sdveu"
-            "    sdvun"
-        ),
-    ]
-    if vel_enu_mps is not None and vel_std_enu_mps is None:
-        vel_std_enu_mps = np.zeros_like(vel_enu_mps)
-    lat_deg, lon_deg, h_m = (np.asarray(x, float) for x in (lat_deg, lon_deg, h_m))
-    std_enu_m = np.asarray(std_enu_m, float).reshape(-1, 3)
-    if len(when) == 0:
-        Path(path).write_text("\n".join(lines) + "\n")
-        return
-    row = (
-        f"%s %14.9f %14.9f %10.4f {quality:3d} {0:3d} %8.4f %8.4f %8.4f "
-        f"{0:8.4f} {0:8.4f} {0:8.4f} {0:6.2f} {0:6.1f}"
-    )
-    cols = [lat_deg, lon_deg, h_m, std_enu_m[:, 1], std_enu_m[:, 0], std_enu_m[:, 2]]
-    if vel_enu_mps is not None:
-        row += f" %10.5f %10.5f %10.5f %9.5f %9.5f %9.5f {0:8.5f} {0:8.5f} {0:8.5f}"
-        v = np.asarray(vel_enu_mps, float).reshape(-1, 3)
-        sv = np.asarray(vel_std_enu_mps, float).reshape(-1, 3)
-        cols += [v[:, 1], v[:, 0], v[:, 2], sv[:, 1], sv[:, 0], sv[:, 2]]
-    with open(path, "w") as fh:
-        fh.write("\n".join(lines) + "\n")
-        # a block of epochs at a time (the text of a block, not of the whole file, in memory)
-        for a in range(0, len(when), POS_BLOCK):
-            b = a + POS_BLOCK
-            # the date and time of the block's epochs at once (numpy's ISO text, RTKLIB's
-            # separators)
-            stamp = np.char.replace(np.datetime_as_string(when[a:b], unit="ms"), "-", "/")
-            stamp = np.char.replace(stamp, "T", " ")
-            # one format per line (the columns zipped as Python floats): a tenth of the time
-            # of formatting every field apart
-            lists = [stamp.tolist()] + [c[a:b].tolist() for c in cols]
-            fh.write("\n".join(row % vals for vals in zip(*lists, strict=True)) + "\n")
+    tools colour as a solution of their own kind (:class:`PosWriter`, all at once)."""
+    with PosWriter(path, quality, program, vel_enu_mps is not None, mode) as w:
+        w.write(t_gpst, lat_deg, lon_deg, h_m, std_enu_m, vel_enu_mps, vel_std_enu_mps)
 
 
 def _segments(mask: np.ndarray) -> list[tuple[int, int]]:

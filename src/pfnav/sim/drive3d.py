@@ -44,7 +44,7 @@ from pfnav.config import Simulation3DConfig
 from pfnav.nav.earth import OMEGA_IE, gravity_ned_array, radii_array
 from pfnav.nav.frames import rotation_rpy
 from pfnav.nav.mechanization import dcm_from_q_array, q_from_euler_array
-from pfnav.sensors.gauss_markov import _gm_recursion, simulate_gauss_markov
+from pfnav.sensors.gauss_markov import _gm_recursion
 
 OVERSAMPLE = 10  # fine-grid points per IMU interval (even, for Simpson)
 
@@ -511,52 +511,6 @@ def _interval_mean(x: np.ndarray, n_imu: int) -> np.ndarray:
     return out
 
 
-def _imu_errors(
-    cfg: Simulation3DConfig,
-    t: np.ndarray,
-    f_true: np.ndarray,
-    w_true: np.ndarray,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, ...]:
-    """The IMU's readings in its own axes (specific force [m/s²], rate [rad/s]) from the true
-    vehicle-frame ones: turn-on and Gauss–Markov biases, scale factors, white noise, mount.
-    Returns f_imu, w_imu and the biases (vehicle frame)."""
-    sq = math.sqrt(cfg.imu_rate_hz)
-    b_a = np.stack(
-        [
-            rng.uniform(-cfg.acc_bias_turn_on, cfg.acc_bias_turn_on)
-            + simulate_gauss_markov(t, cfg.acc_bias_sigma, cfg.acc_bias_tau_s, rng)
-            for _ in range(3)
-        ],
-        axis=1,
-    )
-    g_sigma = math.radians(cfg.gyro_bias_sigma_dps)
-    g_on = math.radians(cfg.gyro_bias_turn_on_dps)
-    b_g = np.stack(
-        [
-            g_on * rng.standard_normal()
-            + simulate_gauss_markov(t, g_sigma, cfg.gyro_bias_tau_s, rng)
-            for _ in range(3)
-        ],
-        axis=1,
-    )
-    s_a = rng.normal(0.0, cfg.acc_scale_sigma, 3) if cfg.acc_scale_sigma > 0 else np.zeros(3)
-    s_g = rng.normal(0.0, cfg.gyro_scale_sigma, 3) if cfg.gyro_scale_sigma > 0 else np.zeros(3)
-    f_meas = (
-        (1.0 + s_a) * f_true + b_a + cfg.acc_noise_density * sq * rng.standard_normal((t.size, 3))
-    )
-    w_meas = (
-        (1.0 + s_g) * w_true
-        + b_g
-        + math.radians(cfg.gyro_noise_density_dps) * sq * rng.standard_normal((t.size, 3))
-    )
-    # the IMU's axes in the vehicle frame: f_vehicle = R f_imu
-    r_mount = rotation_rpy(*cfg.mount_rpy_deg)
-    f_imu = f_meas @ r_mount
-    w_imu = w_meas @ r_mount
-    return f_imu, w_imu, b_a, b_g
-
-
 def _gnss_fixes(
     cfg: Simulation3DConfig,
     t_g: np.ndarray,
@@ -578,7 +532,7 @@ def _gnss_fixes(
 
     lever = np.asarray(cfg.lever_arm_frd_m, float)
     c_g = dcm_from_q_array(q_from_euler_array(at("rpy")))
-    lever_ned = c_g @ lever
+    lever_ned = _rows_dcm(c_g, lever)
     llh_g = at("llh")
     lat_g, lon_g, h_g = llh_g[:, 0], llh_g[:, 1], llh_g[:, 2]
     rn_g, re_g = radii_array(lat_g)
@@ -596,29 +550,38 @@ def _gnss_fixes(
         axis=1,
     )
     w_g = at("w")
-    vel_ant = at("vel") + np.einsum("kij,kj->ki", c_g, np.cross(w_g, lever))
+    vel_ant = at("vel") + _rows_dcm(c_g, np.cross(w_g, lever))
     fix_vel = vel_ant + cfg.gnss_vel_sigma_mps * vel_noise
     std = sigma_factor * np.hypot(cfg.gnss_white_sigma_m, cfg.gnss_gm_sigma_m) * vert
     ant_llh = np.stack([ant_lat, ant_lon, ant_h], axis=1)
     return t_g, fix_llh, fix_vel, std, ant_llh, vel_ant
 
 
-def _gnss_errors(
-    cfg: Simulation3DConfig, t_g: np.ndarray, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
+class _GnssErrors:
     """The fixes' position errors north, east, down [m] (white plus Gauss–Markov, the
     vertical scaled) and their velocities' white noise (standard normals, ×
-    ``gnss_vel_sigma_mps`` in :func:`_gnss_fixes`) at the epochs ``t_g`` [s]."""
-    vert = np.array([1.0, 1.0, cfg.gnss_vertical_factor])
-    err = np.stack(
-        [
-            cfg.gnss_white_sigma_m * vert[i] * rng.standard_normal(t_g.size)
-            + simulate_gauss_markov(t_g, cfg.gnss_gm_sigma_m * vert[i], cfg.gnss_gm_tau_s, rng)
+    ``gnss_vel_sigma_mps`` in :func:`_gnss_fixes`), at the epochs ``t_g`` [s], drawn in the
+    whole-log order and served a run of epochs at a time."""
+
+    def __init__(self, cfg: Simulation3DConfig, n: int, rng: np.random.Generator) -> None:
+        vert = np.array([1.0, 1.0, cfg.gnss_vertical_factor])
+        self.axes = [
+            (cfg.gnss_white_sigma_m * vert[i], _Draws(rng, n),
+             _GaussMarkov(n, cfg.gnss_gm_sigma_m * vert[i], cfg.gnss_gm_tau_s, rng))
             for i in range(3)
-        ],
-        axis=1,
-    )
-    return err, rng.standard_normal((t_g.size, 3))
+        ]  # fmt: skip
+        self.vel = _Draws(rng, n, 3)
+
+    def rows(self, t_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        err = np.stack([s * white.take(t_g.size) + gm.rows(t_g) for s, white, gm in self.axes], 1)
+        return err, self.vel.take(t_g.size)
+
+
+def _rows_dcm(c: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``c[k] @ x[k]`` (or ``c[k] @ x``) for stacked 3 × 3 ``c`` as sums of elementwise
+    products: a row's result does not depend on how many rows there are."""
+    x = np.broadcast_to(x, (c.shape[0], 3))
+    return c[:, :, 0] * x[:, 0:1] + c[:, :, 1] * x[:, 1:2] + c[:, :, 2] * x[:, 2:3]
 
 
 CHUNK_IMU = 8192  # IMU intervals the fine grid is built for at a time (memory ∝ this)
@@ -789,13 +752,10 @@ def drive_3d_chunks(
     # the GNSS epochs, each between two fine points (interpolated there)
     t_g = np.arange(0.0137, cfg.duration_s, 1.0 / cfg.gnss_rate_hz)
     n_g = t_g.size
-    g_lo = {k: np.empty((n_g, w)) for k, w in (("rpy", 3), ("llh", 3), ("vel", 3), ("w", 3))}
-    g_hi = {k: np.empty_like(x) for k, x in g_lo.items()}
-    frac = np.empty(n_g)
     # the IMU's errors, drawn in the order the whole-log draws take (each continued chunk
     # by chunk), the fixes' errors, then the vibration's: the seeded drives of before
     errs = _ImuErrors(cfg, n_imu, rng)
-    gnss_err = _gnss_errors(cfg, t_g, rng)
+    gnss_err = _GnssErrors(cfg, n_g, rng)
     shaken = opts.vibration_acc > 0 or opts.vibration_gyro_dps > 0
     vib = _Vibration(opts, n_imu, rng) if shaken else None
     carry = None  # the interval means of the sample a chunk ends on (the next one's first)
@@ -871,21 +831,23 @@ def drive_3d_chunks(
         # the GNSS epochs whose fine neighbours (j−1, j) are this chunk's
         lo_t = -np.inf if p0 == 0 else tf[0]
         hi_t = np.inf if p1 == n_fine - 1 else tf[-1]  # the last chunk: any later epoch too
-        sel = np.flatnonzero((t_g > lo_t) & (t_g <= hi_t))
-        if sel.size:
-            jj = np.clip(np.searchsorted(tf, t_g[sel]) + p0, 1, n_fine - 1) - p0
-            frac[sel] = (t_g[sel] - tf[jj - 1]) / (tf[jj] - tf[jj - 1])
+        a_g, b_g_ = np.searchsorted(t_g, [lo_t, hi_t], side="right")  # t_g in (lo_t, hi_t]
+        if b_g_ > a_g:
+            tg = t_g[a_g:b_g_]
+            jj = np.clip(np.searchsorted(tf, tg) + p0, 1, n_fine - 1) - p0
+            frac = (tg - tf[jj - 1]) / (tf[jj] - tf[jj - 1])
             llh_f = np.stack([lat, lon, h], axis=1)
-            for key, x in (("rpy", rpy), ("llh", llh_f), ("vel", vel), ("w", w_nb)):
-                g_lo[key][sel], g_hi[key][sel] = x[jj - 1], x[jj]
-    t_g, fix_llh, fix_vel, std, ant_llh, ant_vel = _gnss_fixes(
-        cfg, t_g, frac, g_lo, g_hi, gnss_err, opts.gnss_sigma_factor
-    )
-    if opts.gnss_velocity == "speed-course":
-        fix_vel = fix_vel.copy()
-        fix_vel[:, 2] = 0.0
-    yield "gnss", (t_g, fix_llh, fix_vel, np.broadcast_to(std, fix_llh.shape).copy(), ant_llh,
-                   ant_vel)  # fmt: skip
+            pts = (("rpy", rpy), ("llh", llh_f), ("vel", vel), ("w", w_nb))
+            g_lo = {key: x[jj - 1] for key, x in pts}
+            g_hi = {key: x[jj] for key, x in pts}
+            _, fix_llh, fix_vel, std, ant_llh, ant_vel = _gnss_fixes(
+                cfg, tg, frac, g_lo, g_hi, gnss_err.rows(tg), opts.gnss_sigma_factor
+            )
+            if opts.gnss_velocity == "speed-course":
+                fix_vel = fix_vel.copy()
+                fix_vel[:, 2] = 0.0
+            yield "gnss", (tg, fix_llh, fix_vel, np.broadcast_to(std, fix_llh.shape).copy(),
+                           ant_llh, ant_vel)  # fmt: skip
 
 
 def simulate_drive_3d(
@@ -894,20 +856,21 @@ def simulate_drive_3d(
     """Simulate one seeded 3-D drive whole, in memory (:func:`drive_3d_chunks` joined; its
     files are written chunk by chunk by :func:`stream_drive_3d`)."""
     opts = options or DriveOptions()
-    parts: list[dict] = []
-    gnss = None
+    parts: dict[str, list] = {"imu": [], "gnss": []}
     for kind, x in drive_3d_chunks(cfg, seed, opts):
-        if kind == "imu":
-            parts.append(x)
-        else:
-            gnss = x
-    rows = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-    t_g, fix_llh, fix_vel, std, ant_llh, ant_vel = gnss
+        parts[kind].append(x)
+    rows = {k: np.concatenate([p[k] for p in parts["imu"]]) for k in parts["imu"][0]}
+    g = (
+        [np.concatenate([p[i] for p in parts["gnss"]]) for i in range(6)]
+        if parts["gnss"]
+        else [np.empty((0, 3)) for _ in range(6)]
+    )
+    t_g, fix_llh, fix_vel, std, ant_llh, ant_vel = g
     truth = {k: rows[k] for k in ("t", "llh", "vel_ned", "rpy", "q_nb", "bias_acc",
                                   "bias_gyro", "speed")}  # fmt: skip
     truth |= {"gnss_llh": ant_llh, "gnss_vel_ned": ant_vel}
-    return Drive3D(rows["t"], rows["w_imu"], rows["f_imu"], t_g, fix_llh, fix_vel, std, truth,
-                   cfg, seed, opts)  # fmt: skip
+    return Drive3D(rows["t"], rows["w_imu"], rows["f_imu"], t_g.reshape(-1), fix_llh, fix_vel,
+                   std, truth, cfg, seed, opts)  # fmt: skip
 
 
 IMU_HEADER = "t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z"
@@ -916,31 +879,101 @@ IMU_HEADER = "t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z"
 IMU_FMT = ["%.6f"] + ["%.12g"] * 6
 
 
-def _imu_table(t_gpst: np.ndarray, f_imu: np.ndarray, w_imu: np.ndarray) -> np.ndarray:
-    return np.column_stack([t_gpst, f_imu, w_imu])
+class _DriveFiles:
+    """``imu.csv``, ``gnss.pos`` and ``truth.pos`` of a drive written as its pieces come:
+    the IMU's rows (the generic IMU CSV: GPS seconds, SI units, the IMU's axes), the fixes
+    (RTKLIB, the antenna's, with velocities and their sigmas or positions alone) and the
+    truth at 10 Hz (the antenna's error-free track, the point the fixes describe, as a real
+    log's RTK truth is: the 3-D scores compare it, pipeline.score.antenna_llh)."""
+
+    def __init__(self, paths: dict, cfg: Simulation3DConfig, opts: DriveOptions,
+                 velocities: bool) -> None:  # fmt: skip
+        from pfnav.io.writers import PosWriter
+
+        self.cfg, self.opts, self.velocities = cfg, opts, velocities
+        self.step = max(1, int(round(cfg.imu_rate_hz / 10.0)))  # truth every step-th sample
+        self.n_imu = self.n_fix = 0
+        self.imu = open(paths["imu.csv"], "w")  # noqa: SIM115 — closed by close()
+        self.imu.write(IMU_HEADER + "\n")
+        self.gnss = PosWriter(paths["gnss.pos"], 5, "pfnav simulate --model strapdown",
+                              velocities, "simulated GPS fixes (antenna)")  # fmt: skip
+        self.truth = PosWriter(paths["truth.pos"], 1, "pfnav simulate --model strapdown (truth)",
+                               False, "simulated truth (antenna)")  # fmt: skip
+
+    def imu_rows(self, t: np.ndarray, f_imu: np.ndarray, w_imu: np.ndarray, llh: np.ndarray,
+                 q_nb: np.ndarray) -> None:  # fmt: skip
+        t0 = self.cfg.start_gpst_s
+        np.savetxt(self.imu, np.column_stack([t + t0, f_imu, w_imu]), delimiter=",",
+                   fmt=IMU_FMT)  # fmt: skip
+        on = np.arange(self.n_imu, self.n_imu + t.size) % self.step == 0
+        self.n_imu += t.size
+        if not on.any():
+            return
+        llh, t_tr = llh[on], t[on]
+        lever_ned = _rows_dcm(
+            dcm_from_q_array(q_nb[on]), np.asarray(self.cfg.lever_arm_frd_m, float)
+        )
+        rn, re = radii_array(llh[:, 0])
+        ant = np.stack(
+            [
+                llh[:, 0] + lever_ned[:, 0] / (rn + llh[:, 2]),
+                llh[:, 1] + lever_ned[:, 1] / ((re + llh[:, 2]) * np.cos(llh[:, 0])),
+                llh[:, 2] - lever_ned[:, 2],
+            ],
+            axis=1,
+        )
+        self.truth.write(t_tr + t0, np.degrees(ant[:, 0]), np.degrees(ant[:, 1]), ant[:, 2],
+                         np.zeros((t_tr.size, 3)))  # fmt: skip
+
+    def fixes(
+        self, t: np.ndarray, llh: np.ndarray, vel_ned: np.ndarray, std_ned: np.ndarray
+    ) -> None:
+        enu = np.stack([std_ned[:, 1], std_ned[:, 0], std_ned[:, 2]], axis=1)
+        vel_enu = np.stack([vel_ned[:, 1], vel_ned[:, 0], -vel_ned[:, 2]], 1)
+        sd = np.full_like(vel_enu, self.opts.gnss_sigma_factor * self.cfg.gnss_vel_sigma_mps)
+        self.gnss.write(t + self.cfg.start_gpst_s, np.degrees(llh[:, 0]), np.degrees(llh[:, 1]),
+                        llh[:, 2], enu, vel_enu if self.velocities else None,
+                        sd if self.velocities else None)  # fmt: skip
+        self.n_fix += t.size
+
+    def close(self) -> None:
+        self.imu.close()
+        self.gnss.close()
+        self.truth.close()
+
+
+def _write_files(od, out, cfg, opts, seed, velocities: bool, what: str, pieces) -> dict:
+    """The drive's files from ``pieces`` (``("imu", rows)`` and ``("gnss", fixes)`` as
+    :func:`drive_3d_chunks` gives them), then ``config.toml``."""
+    names = ("imu.csv", "gnss.pos", "truth.pos")
+    with od.writing(names[0]) as p0, od.writing(names[1]) as p1, od.writing(names[2]) as p2:
+        files = _DriveFiles(dict(zip(names, (p0, p1, p2), strict=True)), cfg, opts, velocities)
+        try:
+            for kind, x in pieces:
+                if kind == "imu":
+                    files.imu_rows(x["t"], x["f_imu"], x["w_imu"], x["llh"], x["q_nb"])
+                else:
+                    files.fixes(*x[:4])
+        finally:
+            files.close()
+    od.write_text("config.toml", run_config_text(cfg, what, seed))
+    if od is not out:
+        od.remove_stale()
+    return {"imu_samples": files.n_imu, "fixes": files.n_fix}
 
 
 def write_drive_3d(d: Drive3D, out, velocities: bool = True, what: str = "") -> dict:
-    """Write a simulated 3-D drive as a user's logs: ``imu.csv`` (the generic IMU CSV: t in
-    GPS seconds, SI units, the IMU's axes), ``gnss.pos`` (RTKLIB, the antenna fixes with
-    velocities and their sigmas, or positions alone) and ``truth.pos`` (the antenna's
-    error-free track at 10 Hz: the point the fixes describe, as a real log's RTK truth), and
-    ``config.toml``, what a run must be told (the antenna's lever arm: :func:`run_config_text`;
-    ``what`` names the simulation in its first line). ``out``: a folder (checked first: pfnav
-    replaces only its own files, :mod:`pfnav.io.outdir`) or an
-    :class:`~pfnav.io.outdir.OutputDir` planned for them. :func:`stream_drive_3d` writes
-    the same files, byte for byte, without holding the drive."""
-    od = _planned(out)
-    t0 = d.config.start_gpst_s
-    rows = _imu_table(d.imu_t + t0, d.f_imu, d.w_imu)
-    od.write_with("imu.csv", lambda p: np.savetxt(p, rows, delimiter=",", header=IMU_HEADER,
-                                                  comments="", fmt=IMU_FMT))  # fmt: skip
-    step = _truth_step(d.config)
+    """Write a simulated 3-D drive as a user's logs: ``imu.csv``, ``gnss.pos`` and
+    ``truth.pos`` (:class:`_DriveFiles`) and ``config.toml``, what a run must be told (the
+    antenna's lever arm: :func:`run_config_text`; ``what`` names the simulation in its first
+    line). ``out``: a folder (checked first: pfnav replaces only its own files,
+    :mod:`pfnav.io.outdir`) or an :class:`~pfnav.io.outdir.OutputDir` planned for them.
+    :func:`stream_drive_3d` writes the same files, byte for byte, without holding the
+    drive."""
     tr = d.truth
-    gnss = (d.gnss_t, d.gnss_llh, d.gnss_vel_ned, d.gnss_std_ned)
-    truth = (tr["t"][::step], tr["llh"][::step], tr["q_nb"][::step])
-    _write_rest(od, out, d.config, d.options, d.seed, gnss, truth, velocities, what)
-    return {"imu_samples": int(d.imu_t.size), "fixes": int(d.gnss_t.size)}
+    rows = {"t": d.imu_t, "f_imu": d.f_imu, "w_imu": d.w_imu, "llh": tr["llh"], "q_nb": tr["q_nb"]}
+    pieces = [("imu", rows), ("gnss", (d.gnss_t, d.gnss_llh, d.gnss_vel_ned, d.gnss_std_ned))]
+    return _write_files(_planned(out), out, d.config, d.options, d.seed, velocities, what, pieces)
 
 
 def stream_drive_3d(
@@ -952,29 +985,12 @@ def stream_drive_3d(
     what: str = "",
 ) -> dict:
     """Simulate a seeded 3-D drive and write its files as :func:`write_drive_3d` writes
-    them (byte for byte), a chunk at a time (:func:`drive_3d_chunks`): the IMU's rows
-    appended as they are made, the truth kept at its 10 Hz only — the memory does not grow
-    with the drive's IMU samples (``pfnav simulate --model strapdown``)."""
+    them (byte for byte), a chunk at a time (:func:`drive_3d_chunks`): every row written as
+    it is made, nothing of the drive kept — the memory does not grow with the drive's length
+    (``pfnav simulate --model strapdown``; ``benchmarks/sim_memory.py``)."""
     opts = options or DriveOptions()
-    od = _planned(out)
-    step = _truth_step(cfg)
-    kept: list[tuple] = []
-    n_imu, gnss = 0, None
-    with od.writing("imu.csv") as p, open(p, "w") as fh:
-        fh.write(IMU_HEADER + "\n")
-        for kind, x in drive_3d_chunks(cfg, seed, opts):
-            if kind != "imu":
-                gnss = x
-                continue
-            np.savetxt(fh, _imu_table(x["t"] + cfg.start_gpst_s, x["f_imu"], x["w_imu"]),
-                       delimiter=",", fmt=IMU_FMT)  # fmt: skip
-            k = np.arange(n_imu, n_imu + x["t"].size)
-            on = k % step == 0  # the rows of the whole drive's [::step]
-            kept.append((x["t"][on], x["llh"][on], x["q_nb"][on]))
-            n_imu += x["t"].size
-    truth = tuple(np.concatenate([c[i] for c in kept]) for i in range(3))
-    _write_rest(od, out, cfg, opts, seed, gnss[:4], truth, velocities, what)
-    return {"imu_samples": n_imu, "fixes": int(gnss[0].size)}
+    pieces = drive_3d_chunks(cfg, seed, opts)
+    return _write_files(_planned(out), out, cfg, opts, seed, velocities, what, pieces)
 
 
 def _planned(out):
@@ -984,68 +1000,6 @@ def _planned(out):
     if isinstance(out, OutputDir):
         return out
     return plan_output(out, "simulate", DRIVE_3D_FILES, family=SIMULATE_FAMILY)
-
-
-def _truth_step(cfg: Simulation3DConfig) -> int:
-    """Every how many IMU samples the truth is written (10 Hz)."""
-    return max(1, int(round(cfg.imu_rate_hz / 10.0)))
-
-
-def _write_rest(od, out, cfg, opts, seed, gnss, truth, velocities: bool, what: str) -> None:
-    """``gnss.pos`` from the fixes (t [s], llh, NED velocity, NED σ), ``truth.pos`` from the
-    truth at 10 Hz (t [s], llh, q_nb: the antenna's track, as a reference receiver's — and a
-    real log's RTK truth — is, the point the fixes describe, which the 3-D scores compare:
-    pipeline.score.antenna_llh) and ``config.toml``."""
-    from pfnav.io.writers import write_rtklib_pos
-
-    t0 = cfg.start_gpst_s
-    g_t, g_llh, g_vel, g_std = gnss
-    enu = np.stack([g_std[:, 1], g_std[:, 0], g_std[:, 2]], axis=1)
-    vel_enu = np.stack([g_vel[:, 1], g_vel[:, 0], -g_vel[:, 2]], 1)
-    with od.writing("gnss.pos") as p:
-        write_rtklib_pos(
-            p,
-            g_t + t0,
-            np.degrees(g_llh[:, 0]),
-            np.degrees(g_llh[:, 1]),
-            g_llh[:, 2],
-            enu,
-            quality=5,
-            program="pfnav simulate --model strapdown",
-            mode="simulated GPS fixes (antenna)",
-            vel_enu_mps=vel_enu if velocities else None,
-            vel_std_enu_mps=(
-                np.full_like(vel_enu, opts.gnss_sigma_factor * cfg.gnss_vel_sigma_mps)
-                if velocities
-                else None
-            ),
-        )
-    t_tr, llh, q_nb = truth
-    lever_ned = dcm_from_q_array(q_nb) @ np.asarray(cfg.lever_arm_frd_m, float)
-    rn, re = radii_array(llh[:, 0])
-    ant = np.stack(
-        [
-            llh[:, 0] + lever_ned[:, 0] / (rn + llh[:, 2]),
-            llh[:, 1] + lever_ned[:, 1] / ((re + llh[:, 2]) * np.cos(llh[:, 0])),
-            llh[:, 2] - lever_ned[:, 2],
-        ],
-        axis=1,
-    )
-    with od.writing("truth.pos") as p:
-        write_rtklib_pos(
-            p,
-            t_tr + t0,
-            np.degrees(ant[:, 0]),
-            np.degrees(ant[:, 1]),
-            ant[:, 2],
-            np.zeros((t_tr.size, 3)),
-            quality=1,
-            program="pfnav simulate --model strapdown (truth)",
-            mode="simulated truth (antenna)",
-        )
-    od.write_text("config.toml", run_config_text(cfg, what, seed))
-    if od is not out:
-        od.remove_stale()
 
 
 def run_overrides(cfg: Simulation3DConfig) -> dict:
