@@ -549,17 +549,35 @@ def test_a_silence_before_the_start_begins_the_stream_again_and_one_after_is_sai
     assert run.s.t[run.s.k0] + run.t0 > t0 + 10.0  # started after the gap
 
 
-def test_the_default_live_start_on_the_car_covers(tmp_path):
-    """drive0708 through ``run --live-start 60`` (what ``pfnav live`` does by default): the
-    start, made at 75 s from a car mostly standing, takes the mount's yaw 6° off with a σ of
-    2.9°; the sideways constraint carries that doubt (speed × σ), so the 95 % region still
-    covers (0.91; 0.83 when the mount was taken as known), though the position is worse
-    than the whole log's run (1.45 against 0.50 m: the price of deciding early)."""
+@pytest.fixture(scope="module")
+def car_live_start(tmp_path_factory):
+    """drive0708 through ``run --live-start 60`` (what ``pfnav live`` does by default)."""
     drive = require_data("drive0708/imu_1934.csv").parent
+    out = tmp_path_factory.mktemp("car-live")
     r = _pfnav("run", "--config", ROOT / "examples" / "drive0708.toml",
                "--imu", drive / "imu_1934.csv", "--gnss", drive / "gnss_1934_sf.pos",
                "--truth", drive / "gnss_1934_sf.pos", "--outage", "60:15", "--live-start", 60,
-               "--out", tmp_path, "--no-figures", "--quiet")  # fmt: skip
+               "--out", out, "--no-figures", "--quiet")  # fmt: skip
     assert r.returncode == 0, r.stderr
-    s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["coverage_95_position"] >= 0.90
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_the_default_live_start_on_the_car_covers(car_live_start):
+    """The start, made at 75 s from a car mostly standing, takes the mount's yaw 6° off with
+    a σ of 2.9°; the sideways constraint carries that doubt (speed × σ), so the 95 % region
+    covers 0.91 (0.83 when the mount was taken as known), though the position is worse
+    than the whole log's run (1.45 against 0.50 m: the price of deciding early)."""
+    assert car_live_start["coverage_95_position"] >= 0.90
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known defect, #25: the car's live start covers 0.91 "
+    "(its interval 0.84-0.95): the mount and noise decided from a standing car",
+)
+def test_the_default_live_start_on_the_car_covers_95_percent(car_live_start):
+    """The honest bar: the interval of the coverage (``coverage_95_position_interval``)
+    holds 0.95 well inside it. Measured 0.911, interval 0.84–0.95: the start's mount yaw
+    (6° off) and noise densities from a car that has hardly moved, frozen after the start."""
+    iv = car_live_start["coverage_95_position_interval"]
+    assert iv["high"] > 0.96 and car_live_start["coverage_95_position"] >= 0.93
