@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import cumulative_simpson
 
-from pfnav.config import Simulation3DConfig
+from pfnav.config import ImuConfig, Simulation3DConfig
 from pfnav.sim import drive3d
 from pfnav.sim.drive3d import (
     OVERSAMPLE,
@@ -111,3 +111,23 @@ def test_the_streamed_files_are_the_whole_drives(monkeypatch, tmp_path, cfg, opt
     for name in ("imu.csv", "gnss.pos", "truth.pos", "config.toml"):
         a, b = (tmp_path / d / name for d in ("whole", "stream"))
         assert a.read_bytes() == b.read_bytes(), name
+
+
+def test_a_drive_with_clock_errors_keeps_its_truth_on_the_truths_clock(tmp_path):
+    """A drive given an IMU clock offset (``with_clock_errors``) has its IMU's stamps moved,
+    not the truth's: truth.pos is written on the truth's own times (a review found the
+    writer had stamped it with the IMU's, 80 ms early, and the clock tests scored against
+    it), imu.csv on the IMU's."""
+    from pfnav.io.fixes import read_fixes
+    from pfnav.io.imu_logs import read_imu_log
+    from pfnav.sim.drive3d import with_clock_errors, write_drive_3d
+
+    cfg = walking_config(duration_s=60.0)
+    d = with_clock_errors(simulate_drive_3d(cfg, 2), imu_offset_s=0.08)
+    write_drive_3d(d, tmp_path)
+    step = int(round(cfg.imu_rate_hz / 10.0))
+    truth = read_fixes(tmp_path / "truth.pos", "auto")
+    np.testing.assert_allclose(truth.t - cfg.start_gpst_s, d.truth["t"][::step], atol=6e-4)
+    imu, _ = read_imu_log(tmp_path / "imu.csv", ImuConfig(format="generic-csv"))
+    np.testing.assert_allclose(imu.t - cfg.start_gpst_s, d.imu_t, atol=1e-6)
+    assert abs(float(np.median(d.imu_t - d.truth["t"])) + 0.08) < 1e-9

@@ -74,6 +74,19 @@ class PosWriter:
     ) -> None:
         self.fh = open(path, "w")  # noqa: SIM115 — closed by close() / the context
         self.velocities = velocities
+        try:
+            self._header(program, mode, velocities)
+        except BaseException:
+            self.fh.close()
+            raise
+        self.row = (
+            f"%s %14.9f %14.9f %10.4f {quality:3d} {0:3d} %8.4f %8.4f %8.4f "
+            f"{0:8.4f} {0:8.4f} {0:8.4f} {0:6.2f} {0:6.1f}"
+        )
+        if velocities:
+            self.row += f" %10.5f %10.5f %10.5f %9.5f %9.5f %9.5f {0:8.5f} {0:8.5f} {0:8.5f}"
+
+    def _header(self, program: str, mode: str, velocities: bool) -> None:
         self.fh.write(
             f"% program   : {program}\n% pos mode  : {mode}\n"
             "%  GPST                  latitude(deg) longitude(deg)  height(m)   Q  ns   sdn(m)"
@@ -86,12 +99,6 @@ class PosWriter:
             )
             + "\n"
         )
-        self.row = (
-            f"%s %14.9f %14.9f %10.4f {quality:3d} {0:3d} %8.4f %8.4f %8.4f "
-            f"{0:8.4f} {0:8.4f} {0:8.4f} {0:6.2f} {0:6.1f}"
-        )
-        if velocities:
-            self.row += f" %10.5f %10.5f %10.5f %9.5f %9.5f %9.5f {0:8.5f} {0:8.5f} {0:8.5f}"
 
     def write(
         self,

@@ -325,7 +325,8 @@ class _GaussMarkov:
 
     def __init__(self, n: int, sigma: float, tau_s: float, rng: np.random.Generator) -> None:
         self.sigma, self.tau_s = sigma, tau_s
-        self.x = rng.normal(0.0, sigma)  # the start, N(0, sigma²)
+        # the start, N(0, sigma²) (none drawn for no samples, as simulate_gauss_markov)
+        self.x = rng.normal(0.0, sigma) if n > 0 else 0.0
         self.w = _Draws(rng, max(n - 1, 0))
         self.t_last: float | None = None
 
@@ -523,7 +524,7 @@ def _gnss_fixes(
     """GNSS fixes at the antenna, on the receiver's own clock (between IMU samples), at times
     ``t_g`` [s]: each epoch's truth interpolated between its two fine points (``lo``, ``hi``:
     attitude, llh, NED velocity, ω_nb, at ``frac`` of the way), with the ``errors`` of
-    :func:`_gnss_errors` — noisy llh (rad, rad, m),
+    :class:`_GnssErrors` — noisy llh (rad, rad, m),
     noisy NED velocity, their reported sigmas (the true ones × ``sigma_factor``), the true
     antenna llh and NED velocity."""
 
@@ -550,7 +551,7 @@ def _gnss_fixes(
         axis=1,
     )
     w_g = at("w")
-    vel_ant = at("vel") + _rows_dcm(c_g, np.cross(w_g, lever))
+    vel_ant = at("vel") + np.einsum("kij,kj->ki", c_g, np.cross(w_g, lever))
     fix_vel = vel_ant + cfg.gnss_vel_sigma_mps * vel_noise
     std = sigma_factor * np.hypot(cfg.gnss_white_sigma_m, cfg.gnss_gm_sigma_m) * vert
     ant_llh = np.stack([ant_lat, ant_lon, ant_h], axis=1)
@@ -709,9 +710,9 @@ def drive_3d_chunks(
     """One seeded 3-D drive (see the module notes) a chunk at a time: ``("imu", rows)`` for
     each :data:`CHUNK_IMU` IMU samples in time order (``rows``: ``t``, ``f_imu``, ``w_imu``
     and the truth's ``llh``, ``vel_ned``, ``rpy``, ``q_nb``, ``bias_acc``, ``bias_gyro``,
-    ``speed`` at them), then once ``("gnss", (t, llh, vel_ned, std, antenna llh, antenna
-    vel_ned))``. ``options``: the drive's plan, bumps, vibration and declared-sigma factor
-    (:class:`DriveOptions`).
+    ``speed`` at them), each followed by ``("gnss", (t, llh, vel_ned, std, antenna llh,
+    antenna vel_ned))`` for the fixes whose epochs fall in it (when any do). ``options``:
+    the drive's plan, bumps, vibration and declared-sigma factor (:class:`DriveOptions`).
 
     The fine grid is built a chunk at a time (its closed-form motion, the position
     integrated on, the IMU's interval means taken), and the IMU's errors are drawn a chunk
@@ -893,15 +894,23 @@ class _DriveFiles:
         self.cfg, self.opts, self.velocities = cfg, opts, velocities
         self.step = max(1, int(round(cfg.imu_rate_hz / 10.0)))  # truth every step-th sample
         self.n_imu = self.n_fix = 0
-        self.imu = open(paths["imu.csv"], "w")  # noqa: SIM115 — closed by close()
-        self.imu.write(IMU_HEADER + "\n")
-        self.gnss = PosWriter(paths["gnss.pos"], 5, "pfnav simulate --model strapdown",
-                              velocities, "simulated GPS fixes (antenna)")  # fmt: skip
-        self.truth = PosWriter(paths["truth.pos"], 1, "pfnav simulate --model strapdown (truth)",
-                               False, "simulated truth (antenna)")  # fmt: skip
+        self.imu = self.gnss = self.truth = None
+        try:
+            self.imu = open(paths["imu.csv"], "w")  # noqa: SIM115 — closed by close()
+            self.imu.write(IMU_HEADER + "\n")
+            self.gnss = PosWriter(paths["gnss.pos"], 5, "pfnav simulate --model strapdown",
+                                  velocities, "simulated GPS fixes (antenna)")  # fmt: skip
+            self.truth = PosWriter(paths["truth.pos"], 1,
+                                   "pfnav simulate --model strapdown (truth)", False,
+                                   "simulated truth (antenna)")  # fmt: skip
+        except BaseException:
+            self.close()
+            raise
 
-    def imu_rows(self, t: np.ndarray, f_imu: np.ndarray, w_imu: np.ndarray, llh: np.ndarray,
-                 q_nb: np.ndarray) -> None:  # fmt: skip
+    def imu_rows(self, t: np.ndarray, f_imu: np.ndarray, w_imu: np.ndarray, t_truth: np.ndarray,
+                 llh: np.ndarray, q_nb: np.ndarray) -> None:  # fmt: skip
+        """The IMU's rows (its stamps ``t`` [s]) and, every 10 Hz, the truth's (``t_truth``
+        [s], llh, q_nb at the same samples)."""
         t0 = self.cfg.start_gpst_s
         np.savetxt(self.imu, np.column_stack([t + t0, f_imu, w_imu]), delimiter=",",
                    fmt=IMU_FMT)  # fmt: skip
@@ -909,7 +918,7 @@ class _DriveFiles:
         self.n_imu += t.size
         if not on.any():
             return
-        llh, t_tr = llh[on], t[on]
+        llh, t_tr = llh[on], t_truth[on]
         lever_ned = _rows_dcm(
             dcm_from_q_array(q_nb[on]), np.asarray(self.cfg.lever_arm_frd_m, float)
         )
@@ -937,9 +946,9 @@ class _DriveFiles:
         self.n_fix += t.size
 
     def close(self) -> None:
-        self.imu.close()
-        self.gnss.close()
-        self.truth.close()
+        for f in (self.imu, self.gnss, self.truth):
+            if f is not None:
+                f.close()
 
 
 def _write_files(od, out, cfg, opts, seed, velocities: bool, what: str, pieces) -> dict:
@@ -951,7 +960,10 @@ def _write_files(od, out, cfg, opts, seed, velocities: bool, what: str, pieces) 
         try:
             for kind, x in pieces:
                 if kind == "imu":
-                    files.imu_rows(x["t"], x["f_imu"], x["w_imu"], x["llh"], x["q_nb"])
+                    # the truth on its own clock (a drive given clock errors has moved the
+                    # IMU's stamps, not the truth's: with_clock_errors)
+                    files.imu_rows(x["t"], x["f_imu"], x["w_imu"], x.get("t_truth", x["t"]),
+                                   x["llh"], x["q_nb"])  # fmt: skip
                 else:
                     files.fixes(*x[:4])
         finally:
@@ -971,7 +983,8 @@ def write_drive_3d(d: Drive3D, out, velocities: bool = True, what: str = "") -> 
     :func:`stream_drive_3d` writes the same files, byte for byte, without holding the
     drive."""
     tr = d.truth
-    rows = {"t": d.imu_t, "f_imu": d.f_imu, "w_imu": d.w_imu, "llh": tr["llh"], "q_nb": tr["q_nb"]}
+    rows = {"t": d.imu_t, "f_imu": d.f_imu, "w_imu": d.w_imu, "t_truth": tr["t"],
+            "llh": tr["llh"], "q_nb": tr["q_nb"]}  # fmt: skip
     pieces = [("imu", rows), ("gnss", (d.gnss_t, d.gnss_llh, d.gnss_vel_ned, d.gnss_std_ned))]
     return _write_files(_planned(out), out, d.config, d.options, d.seed, velocities, what, pieces)
 
