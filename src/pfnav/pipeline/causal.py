@@ -40,7 +40,6 @@ differs from a plain ``run`` by what the first seconds decide differently from t
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -65,6 +64,7 @@ from pfnav.io.validate import (
     validate_imu,
 )
 from pfnav.nav.frames import axis_map, rotation_rpy, trailing_static
+from pfnav.pipeline.clock import filter_clock
 from pfnav.pipeline.filtering import ins_solution, kernel_block, navigator_extras
 from pfnav.pipeline.read import log_from_records, usable_fixes
 from pfnav.pipeline.start_strapdown import (
@@ -194,7 +194,8 @@ class CausalRun:
         self.out: list[_Rows] | None = None  # the kernel's outputs, grown block by block
         self.imu_gaps: list[float] = []  # s: silences beyond [imu] max_gap_s after the start
         self.k_done = 0
-        self.runtime_s = 0.0
+        self.runtime_s = 0.0  # the filter's seconds, its kernels' compilation apart
+        self.compile_s = 0.0
 
     # --- intake -----------------------------------------------------------------------
     def add_imu(self, t: np.ndarray, f: np.ndarray, w: np.ndarray) -> int:
@@ -566,11 +567,12 @@ class CausalRun:
         if k_to <= self.k_done or (self.k_done > s.k0 and k_to == self.k_done):
             return None
         self._views()
-        tic = time.perf_counter()
-        res = kernel_block(
-            s, self.rec, self.lines, self.raw, self.counter, self.carry, self.extras, k_to, -1
-        )
-        self.runtime_s += time.perf_counter() - tic
+        with filter_clock() as clock:  # a first block compiles the kernel: said apart
+            res = kernel_block(
+                s, self.rec, self.lines, self.raw, self.counter, self.carry, self.extras, k_to, -1
+            )
+        self.runtime_s += clock["runtime_s"]
+        self.compile_s += clock["compile_s"]
         self.k_done = k_to
         if self.carry[13][COUNT_NONFINITE] >= 0:
             k_bad = int(self.carry[13][COUNT_NONFINITE])
@@ -628,7 +630,8 @@ def run_causal(cfg: PfnavConfig, run: CausalRun, req: RunRequest, truth=None) ->
 
     ins, log, info = run.finish(truth)
     fixes = run.s.fixes
-    sol = strapdown_solution(cfg, log, req, run.s, ins, info, fixes, fixes, run.runtime_s)
+    sol = strapdown_solution(cfg, log, req, run.s, ins, info, fixes, fixes, run.runtime_s,
+                             compile_s=run.compile_s)  # fmt: skip
     sol.summary["live_start"] = ins.info["live_start"]
     return sol
 

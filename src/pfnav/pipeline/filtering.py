@@ -60,6 +60,7 @@ from pfnav.models.strapdown import (
     core_states,
     gnss_error_index,
 )
+from pfnav.pipeline.clock import filter_clock
 from pfnav.pipeline.consistency import consistency_summary
 from pfnav.pipeline.resources import check_along_track, check_strapdown
 from pfnav.pipeline.start_strapdown import InsStart, start_ins
@@ -162,7 +163,8 @@ def filter_along_track(
     model = AlongTrackModel.from_config(cfg.model)
     var = None if gnss_std is None else gnss_std[keep] ** 2
     d0, v0 = initial_guess(gnss_t[keep], gnss_d[keep])
-    warm_up(lambda: build_filter(cfg, model, d0, v0, particles=4))
+    with filter_clock() as compiling:  # a tiny run first: the kernels compiled, said apart
+        warm_up(lambda: build_filter(cfg, model, d0, v0, particles=4))
     wall0 = time.perf_counter()
     filt = build_filter(cfg, model, d0, v0, smooth=smooth)
     label = f"along-track {cfg.filter.method.upper()}"
@@ -192,6 +194,7 @@ def filter_along_track(
         "samples": sample_counts(counts, keep, gnss_t, imu_t),
         "duration_s": duration,
         "runtime_s": wall,  # filtering only: the kernels were compiled before the clock
+        "compile_s": compiling["compile_s"],
         "real_time_factor": duration / wall if wall > 0 else float("inf"),
         "filter": cfg.filter.method,
         "resampling_steps": int(res.resampled.sum()),

@@ -6,7 +6,6 @@ files out. Each model plugs its own start (its front end) into the same stages; 
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -18,6 +17,7 @@ from pfnav.evaluate.outages import Outage
 from pfnav.filters.particle import FilterDegeneracyError
 from pfnav.io.outdir import OutputDir, plan_output
 from pfnav.io.tables import InputError
+from pfnav.pipeline.clock import filter_clock
 from pfnav.pipeline.filtering import filter_along_track, filter_ins
 from pfnav.pipeline.read import check_inputs, planned_model, read_run
 from pfnav.pipeline.resources import check_run_resources
@@ -181,14 +181,15 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     if req.degrade is not None:
         fed = degrade_fixes(fixes, req.degrade)
         cfg = degraded_config(cfg, req.degrade)
-    tic = time.perf_counter()
     # the windows' origin, on the run clock: the read stage's (a raw log's fixes inside a
     # window at its start are gone by now)
     t_first = float(fixes.t[0]) if log.t_first_fix is None else log.t_first_fix - log.t0
-    start = start_ins(cfg, t, w, f, fed, method, req.outages, ranges=ranges, t_first_fix=t_first)
-    ins = filter_ins(start, smooth=req.smooth)
-    runtime = time.perf_counter() - tic
-    return strapdown_solution(cfg, log, req, start, ins, info, fixes, fed, runtime)
+    with filter_clock() as clock:  # the compilation of the kernels said apart
+        start = start_ins(cfg, t, w, f, fed, method, req.outages, ranges=ranges,
+                          t_first_fix=t_first)  # fmt: skip
+        ins = filter_ins(start, smooth=req.smooth)
+    return strapdown_solution(cfg, log, req, start, ins, info, fixes, fed, clock["runtime_s"],
+                              compile_s=clock["compile_s"])  # fmt: skip
 
 
 MODEL_RUNS: dict[str, Callable[[PfnavConfig, Log, RunRequest], Solution]] = {

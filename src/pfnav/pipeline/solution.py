@@ -216,10 +216,17 @@ def solution_strapdown(
 
 
 def strapdown_summary(
-    cfg: PfnavConfig, ins, info: dict, req: RunRequest, runtime: float, duration: float
+    cfg: PfnavConfig,
+    ins,
+    info: dict,
+    req: RunRequest,
+    runtime: float,
+    duration: float,
+    compile_s: float = 0.0,
 ) -> dict:
     """The 3-D run's ``summary.json`` before scoring: settings, inputs, the start, the counts;
-    ``duration`` [s] the log's, ``runtime`` [s] the filter's."""
+    ``duration`` [s] the log's, ``runtime`` [s] the filter's without the kernels'
+    compilation, ``compile_s`` [s] that compilation (0 once numba's cache holds them)."""
     out = {
         "model": "strapdown",
         "filter": req.method or "ekf",
@@ -239,6 +246,7 @@ def strapdown_summary(
         "inputs": req.paths(),
         "particles": ins.info["particles"],
         "runtime_s": runtime,
+        "compile_s": compile_s,
         "real_time_factor": float(duration / max(runtime, 1e-9)),
         "counts": ins.counts,
         "alignment": ins.info,
@@ -272,6 +280,7 @@ def strapdown_solution(
     fixes,
     fed,
     runtime: float,
+    compile_s: float = 0.0,
 ) -> Solution:
     """The 3-D run's score and solution: ``start`` (:class:`~pfnav.pipeline.start_strapdown.
     InsStart`) and ``ins`` (its :class:`~pfnav.pipeline.types.InsSolution`) over the log,
@@ -280,7 +289,7 @@ def strapdown_solution(
     the filter's."""
     t = start.t
     t_first = float(fixes.t[0]) if log.t_first_fix is None else log.t_first_fix - log.t0
-    summary = strapdown_summary(cfg, ins, info, req, runtime, float(t[-1] - t[0]))
+    summary = strapdown_summary(cfg, ins, info, req, runtime, float(t[-1] - t[0]), compile_s)
     summary["samples"] = sample_counts(log.counts, start.keep, fixes.t, t)
     err_h = None
     err_s = None

@@ -50,13 +50,23 @@ def outage_text(o: dict) -> str:
     return text
 
 
+def _run_time(summary: dict) -> str:
+    """The filter's run time, and the kernels' compilation apart when this run compiled
+    them (a first run; later ones load them from numba's cache)."""
+    text = num(summary.get("runtime_s"), ".3f", " s")
+    c = summary.get("compile_s") or 0.0
+    if c >= 0.05:
+        text += f" (+ {c:.1f} s compiling the kernels, once: numba caches them)"
+    return text
+
+
 def summary_rows(summary: dict) -> list[tuple[str, str]]:
     """The summary's rows (label with its unit in brackets, value) for either model: the
     filter, run time, real-time factor, mount, the errors and coverage, the smoother's, and
     each outage's."""
     rows = [
         _filter_row(summary),
-        ("run time", num(summary.get("runtime_s"), ".3f", " s")),
+        ("run time", _run_time(summary)),
         ("real-time factor", num(summary.get("real_time_factor"), ".0f", "×")),
     ]
     if "mount_rpy_deg" in summary:
