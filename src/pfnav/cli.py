@@ -148,7 +148,20 @@ def _load(config: Path | None, overrides: dict, scenario: str | None = None) -> 
         except ValueError as e:
             raise ConfigError(f"--scenario: {e}") from None
     base.update({k: v for k, v in overrides.items() if v is not None})
-    return load_config(config, base)
+    return load_config(config, base, OPTION_OF)
+
+
+# the command-line option behind each configuration key an option sets (its errors name it)
+OPTION_OF = {
+    "imu.format": "--imu-format",
+    "gnss.format": "--gnss-format",
+    "gnss.nav": "--nav",
+    "filter.particles": "--particles",
+    "filter.seed": "--seed",
+    "filter.proposal": "--proposal",
+    "simulation.duration_s": "--duration",
+    "simulation3d.duration_s": "--duration",
+}
 
 
 def write_simulation(sim, out) -> None:
@@ -1045,13 +1058,25 @@ def allan_cmd(
 @app.command("config")
 def config_cmd(
     file: Annotated[Path | None, typer.Argument(help="a TOML file to validate")] = None,
+    full: Annotated[
+        bool, typer.Option("--full", help="with FILE: print the whole configuration it gives")
+    ] = False,
 ) -> None:
-    """Print the default configuration (or, given a file, validate it and print the result)."""
+    """Print the default configuration; given a file, validate it: "valid" and what it sets
+    (``--full``: the whole configuration it gives, every default beside)."""
     try:
         cfg = load_config(file) if file is not None else PfnavConfig()
     except ConfigError as e:
         _fail(str(e))
-    sys.stdout.write(dump_config(cfg))
+    if file is None or full:
+        sys.stdout.write(dump_config(cfg))
+        return
+    import tomllib
+
+    data = tomllib.loads(file.read_text())
+    keys = [f"[{sec}] {k}" for sec, v in data.items() if isinstance(v, dict) for k in v]
+    print(f"{file}: valid; it sets {len(keys)} key(s)" + (": " + ", ".join(keys) if keys else "")
+          + " (the rest are the defaults: pfnav config FILE --full prints them all)")  # fmt: skip
 
 
 def main() -> None:

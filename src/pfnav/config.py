@@ -631,12 +631,34 @@ def _describe(err: ValidationError) -> str:
     loc = ".".join(str(p) for p in first["loc"])
     msg = first["msg"]
     if first["type"] == "extra_forbidden":
-        msg = "unknown key"
+        msg = "unknown key" + _did_you_mean([str(p) for p in first["loc"]])
     return f"{loc}: {msg}" + (f" (got {first['input']!r})" if "input" in first else "")
 
 
-def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None):
-    """Read and validate a TOML configuration, defaults filling what it leaves out."""
+def _did_you_mean(loc: list[str]) -> str:
+    """'; did you mean [imu] acc_unit?' for a key (or a section) one typo away from a real
+    one, else nothing."""
+    import difflib
+
+    sections = PfnavConfig.model_fields
+    if len(loc) == 1:
+        near = difflib.get_close_matches(loc[0], list(sections), n=1, cutoff=0.6)
+        return f"; did you mean [{near[0]}]?" if near else ""
+    field = sections.get(loc[0])
+    if field is None or not hasattr(field.annotation, "model_fields"):
+        return ""
+    near = difflib.get_close_matches(loc[1], list(field.annotation.model_fields), n=1, cutoff=0.6)
+    return f"; did you mean [{loc[0]}] {near[0]}?" if near else ""
+
+
+def load_config(
+    path: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+    options: dict[str, str] | None = None,
+):
+    """Read and validate a TOML configuration, defaults filling what it leaves out, then
+    ``overrides`` (dotted keys); ``options`` names the command-line option each override
+    came from, so that a bad value is blamed on the option the user typed."""
     data: dict[str, Any] = {}
     if path is not None:
         p = Path(path)
@@ -656,6 +678,12 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     try:
         return PfnavConfig.model_validate(data)
     except ValidationError as e:
+        first = e.errors()[0]
+        dotted = ".".join(str(p) for p in first["loc"])
+        if options and dotted in options and dotted in (overrides or {}):
+            # the option as typed, and what it may be (the configuration key in brackets)
+            msg = first["msg"].replace("Input should be", "should be")
+            raise ConfigError(f"{options[dotted]} {overrides[dotted]}: {msg} ({dotted})") from e
         where = str(path) if path is not None else "configuration"
         raise ConfigError(f"{where}: {_describe(e)}") from e
 

@@ -210,9 +210,16 @@ def _check_sensor(imu: ImuSamples, gravity: bool) -> None:
     f = imu.f_m_s2
     g = float(np.median(np.linalg.norm(f, axis=1)))
     if gravity and not 3.0 < g < 20.0:
+        # the unit that would make it gravity, said as the line a --config file takes
+        unit = "g" if 0.3 < g < 2.0 else "m/s^2" if 30.0 < g < 200.0 else None
+        fix = (
+            f': give the accelerometer\'s unit in a --config file, [imu] acc_unit = "{unit}"'
+            if unit
+            else ": a dead sensor, or the wrong [imu] acc_unit ('g' or 'm/s^2')"
+        )
         raise InputError(
             f"{src}: the specific force's median magnitude is {g:.3g} m/s², not gravity's "
-            "9.8: a dead sensor, or the wrong [imu] acc_unit ('g' or 'm/s^2')"
+            f"9.8{fix}"
         )
     if not gravity and np.ptp(f, axis=0).max() == 0.0:
         raise InputError(f"{src}: the specific force reads one constant: a dead sensor")
