@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean clean-cache browser debian
+.PHONY: demo test docs lint bench clean clean-cache browser debian
 
 # cssrlib (the raw GNSS side: RINEX, broadcast ephemerides, navigation messages) declares
 # notebook, cartopy, galois and crccheck for its plotting and correction-service parts; the
@@ -44,7 +44,12 @@ browser debian:
 test: $(STAMP) debian
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(PY) -m sphinx -W -q -b html docs build/docs
 	$(PY) -m pytest -q -n auto --dist loadfile
+
+# the documentation (Sphinx; its CLI reference written from the command itself): build/docs
+docs: $(STAMP)
+	$(PY) -m sphinx -W -q -b html docs build/docs
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_pf.py
