@@ -218,8 +218,7 @@ def _check_sensor(imu: ImuSamples, gravity: bool) -> None:
             else ": a dead sensor, or the wrong [imu] acc_unit ('g' or 'm/s^2')"
         )
         raise InputError(
-            f"{src}: the specific force's median magnitude is {g:.3g} m/s², not gravity's "
-            f"9.8{fix}"
+            f"{src}: the specific force's median magnitude is {g:.3g} m/s², not gravity's 9.8{fix}"
         )
     if not gravity and np.ptp(f, axis=0).max() == 0.0:
         raise InputError(f"{src}: the specific force reads one constant: a dead sensor")
