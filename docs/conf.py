@@ -13,8 +13,26 @@ sys.path.insert(0, str(HERE.parent / "src"))
 import cli_reference  # noqa: E402
 import config_reference  # noqa: E402
 
-cli_reference.write(HERE / "cli.rst")
-config_reference.write(HERE / "config.rst")
+# the generated pages: their sources are placeholders, filled as Sphinx reads them (nothing
+# is written into the checkout) and read again at every build
+GENERATED = {"cli": cli_reference.page, "config": config_reference.page}
+
+
+def _fill(app, docname: str, source: list[str]) -> None:
+    if docname in GENERATED:
+        from pfnav.cli import app as cli_app
+
+        source[0] = GENERATED[docname](cli_app) if docname == "cli" else GENERATED[docname]()
+
+
+def _always(app, env, added, changed, removed) -> list[str]:
+    return list(GENERATED)
+
+
+def setup(app) -> None:
+    app.connect("source-read", _fill)
+    app.connect("env-get-outdated", _always)
+
 
 project = "pfnav"
 author = "the pfnav developers"

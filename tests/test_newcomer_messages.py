@@ -64,3 +64,29 @@ def test_a_bad_option_and_an_accelerometer_in_g(tmp_path):
     except InputError as e:
         said = str(e)
     assert said.endswith('give the accelerometer\'s unit in a --config file, [imu] acc_unit = "g"')
+
+
+def test_a_bad_value_in_the_file_is_the_files_and_gravity_removed_gets_no_unit(tmp_path):
+    """A key an option also sets, but given badly in the file, blames the file (not the
+    option that was not typed); an accelerometer with gravity removed (no steady direction)
+    gets no unit to add — no unit would mend it."""
+    from pfnav.config import ConfigError, load_config
+    from pfnav.io.records import ImuSamples
+    from pfnav.io.tables import InputError
+    from pfnav.io.validate import _check_sensor
+
+    f = tmp_path / "my.toml"
+    f.write_text('[imu]\nformat = "generic"\n')
+    try:
+        load_config(f, {"gnss.format": "auto"}, {"imu.format": "--imu-format"})
+    except ConfigError as e:
+        said = str(e)
+    assert said.startswith(f"{f}: imu.format: Input should be 'auto'")
+    rng = np.random.default_rng(0)
+    free = ImuSamples(np.arange(2000) * 0.01, rng.normal(0.0, 0.6, (2000, 3)),
+                      rng.normal(0.0, 0.01, (2000, 3)), source=f)  # fmt: skip
+    try:
+        _check_sensor(free, True)
+    except InputError as e:
+        said = str(e)
+    assert "a dead sensor, or the wrong [imu] acc_unit" in said and 'acc_unit = "g"' not in said

@@ -211,7 +211,12 @@ def _check_sensor(imu: ImuSamples, gravity: bool) -> None:
     g = float(np.median(np.linalg.norm(f, axis=1)))
     if gravity and not 3.0 < g < 20.0:
         # the unit that would make it gravity, said as the line a --config file takes
-        unit = "g" if 0.3 < g < 2.0 else "m/s^2" if 30.0 < g < 200.0 else None
+        # (only when the readings hold one steady direction, as gravity's: a log with
+        # gravity removed has a small magnitude too, and no unit would mend it)
+        steady = float(np.linalg.norm(np.median(f, axis=0))) > 0.5 * g
+        unit = (
+            None if not steady else "g" if 0.3 < g < 2.0 else "m/s^2" if 30.0 < g < 200.0 else None
+        )
         fix = (
             f': give the accelerometer\'s unit in a --config file, [imu] acc_unit = "{unit}"'
             if unit

@@ -5,7 +5,6 @@ the loops the compiled kernels' (:mod:`pfnav.filters`)."""
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -165,23 +164,24 @@ def filter_along_track(
     d0, v0 = initial_guess(gnss_t[keep], gnss_d[keep])
     with filter_clock() as compiling:  # a tiny run first: the kernels compiled, said apart
         warm_up(lambda: build_filter(cfg, model, d0, v0, particles=4))
-    wall0 = time.perf_counter()
-    filt = build_filter(cfg, model, d0, v0, smooth=smooth)
     label = f"along-track {cfg.filter.method.upper()}"
     if cfg.filter.method in ("pf", "rbpf"):
         label += f", {cfg.filter.particles} particles"
     jump = None if gnss_jump is None else np.asarray(gnss_jump, float)[keep]
-    res = run_filter(
-        filt, imu_t, acc_x, gnss_t[keep], gnss_d[keep], var, tuple(cfg.filter.snapshots_s), label,
-        gnss_jump=jump,
-    )  # fmt: skip
-    wall = time.perf_counter() - wall0
-    smoothed, wall_s = None, 0.0
+    # the warm-up's signatures are not always the run's: what the run compiles is said too
+    with filter_clock() as clock:
+        filt = build_filter(cfg, model, d0, v0, smooth=smooth)
+        res = run_filter(
+            filt, imu_t, acc_x, gnss_t[keep], gnss_d[keep], var, tuple(cfg.filter.snapshots_s),
+            label, gnss_jump=jump,
+        )  # fmt: skip
+    wall = clock["runtime_s"]
+    smoothed, wall_s, compile_smoother = None, 0.0, 0.0
     if smooth:
-        tic = time.perf_counter()
-        # with the distance along the track where the smoother gives it
-        mean, std = getattr(filt, "smoothed_outputs", filt.smoothed)()
-        wall_s = time.perf_counter() - tic
+        with filter_clock() as sclock:
+            # with the distance along the track where the smoother gives it
+            mean, std = getattr(filt, "smoothed_outputs", filt.smoothed)()
+        wall_s, compile_smoother = sclock["runtime_s"], sclock["compile_s"]
         k = res.t.size
         one = (res.t, mean, std, np.ones(k), np.zeros(k, dtype=bool))
         # the smoothers that give the distance along the track give it as a last column
@@ -193,8 +193,8 @@ def filter_along_track(
         "settings": cfg.model_dump(exclude={"simulation"}),
         "samples": sample_counts(counts, keep, gnss_t, imu_t),
         "duration_s": duration,
-        "runtime_s": wall,  # filtering only: the kernels were compiled before the clock
-        "compile_s": compiling["compile_s"],
+        "runtime_s": wall,  # filtering only: the kernels' compilation apart
+        "compile_s": compiling["compile_s"] + clock["compile_s"] + compile_smoother,
         "real_time_factor": duration / wall if wall > 0 else float("inf"),
         "filter": cfg.filter.method,
         "resampling_steps": int(res.resampled.sum()),
