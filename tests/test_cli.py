@@ -98,8 +98,10 @@ def test_config_prints_every_parameter_with_unit_and_round_trips(tmp_path):
     assert "[model]" in text and "[filter]" in text and "[m/s^2/sqrt(Hz)]" in text
     f = tmp_path / "c.toml"
     f.write_text(text)
-    r2 = runner.invoke(app, ["config", str(f)])
+    r2 = runner.invoke(app, ["config", str(f), "--full"])  # the whole configuration it gives
     assert r2.exit_code == 0 and r2.output == text
+    r3 = runner.invoke(app, ["config", str(f)])  # without --full: one line, valid
+    assert r3.exit_code == 0 and r3.output.startswith(f"{f}: valid; it sets ")
 
 
 def _write(path: Path, text: str) -> Path:
