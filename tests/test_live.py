@@ -417,6 +417,17 @@ def test_an_nmea_stream_is_the_nmea_files_run(walk, tmp_path):
     assert s["samples"]["gnss"]["used"] > 500
 
 
+def _drive_200hz(tmp_path: Path) -> Path:
+    """A simulated 60 s drive, its IMU at 200 Hz and its fixes at 5 Hz (seed 4): its folder."""
+    (tmp_path / "sim.toml").write_text(
+        "[simulation3d]\nimu_rate_hz = 200.0\ngnss_rate_hz = 5.0\nduration_s = 60.0\n"
+    )
+    r = _pfnav("simulate", "--model", "strapdown", "--config", tmp_path / "sim.toml",
+               "--seed", 4, "--out", tmp_path / "sim")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return tmp_path / "sim"
+
+
 def test_a_simulated_200_hz_drive_over_tcp_is_the_runs(tmp_path):
     """A simulated drive's 200 Hz IMU lines and its fixes as a u-blox sends them (NAV-PVT
     frames, pfnav.io.ubx.pvt_frames) over two local TCP ports, with ``--sync``: the live
@@ -424,13 +435,7 @@ def test_a_simulated_200_hz_drive_over_tcp_is_the_runs(tmp_path):
     from pfnav.io.fixes import read_fixes
     from pfnav.io.ubx import pvt_frames
 
-    (tmp_path / "sim.toml").write_text(
-        "[simulation3d]\nimu_rate_hz = 200.0\ngnss_rate_hz = 5.0\nduration_s = 60.0\n"
-    )
-    r = _pfnav("simulate", "--model", "strapdown", "--config", tmp_path / "sim.toml",
-               "--seed", 4, "--out", tmp_path / "sim")  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    sim = tmp_path / "sim"
+    sim = _drive_200hz(tmp_path)
     frames = pvt_frames(read_fixes(sim / "gnss.pos", "auto"))
     (sim / "gnss.ubx").write_bytes(b"".join(frames))
     lines = (sim / "imu.csv").read_bytes().splitlines(keepends=True)
@@ -488,13 +493,7 @@ def test_the_receivers_own_imu_in_its_ubx_stream_is_the_runs(tmp_path):
     from pfnav.io.fixes import read_fixes
     from pfnav.io.ubx import pvt_frames
 
-    (tmp_path / "sim.toml").write_text(
-        "[simulation3d]\nimu_rate_hz = 200.0\ngnss_rate_hz = 5.0\nduration_s = 60.0\n"
-    )
-    r = _pfnav("simulate", "--model", "strapdown", "--config", tmp_path / "sim.toml",
-               "--seed", 4, "--out", tmp_path / "sim")  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    sim = tmp_path / "sim"
+    sim = _drive_200hz(tmp_path)
     fixes = read_fixes(sim / "gnss.pos", "auto")
     imu, _ = read_imu_log(sim / "imu.csv", load_config(sim / "config.toml").imu)
     frames = _esf_stream(imu, fixes, pvt_frames(fixes))
