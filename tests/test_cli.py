@@ -72,7 +72,7 @@ def test_simulate_run_end_to_end(tmp_path):
 def test_demo_prints_a_summary(tmp_path):
     r = runner.invoke(app, ["demo", "--out", str(tmp_path / "demo")])
     assert r.exit_code == 0, r.output
-    assert "outage 60+20 s" in r.output and "drift" in r.output
+    assert "outage 1: first fix + 60 s, for 20 s" in r.output and "drift" in r.output
     s = json.loads((tmp_path / "demo" / "summary.json").read_text())
     drift = s["outages"][0]["drift_m"]
     # the README's figure for this filter (N = 100, the 20 s outage at 60 s) is a median of

@@ -67,12 +67,20 @@ return [...document.querySelectorAll('.js-plotly-plot')].map(g => ({
                                  y: Array.from(t.y || []).slice(0, 50)})),
   drawn: [...g.querySelectorAll('.scatterlayer .trace path')]
            .filter(p => (p.getAttribute('d') || '').length > 20).length,
+  legend: [...g.querySelectorAll('.legendtext')].map(e => e.textContent),
+  colors: g._fullData.map(t => [t.name, t.showlegend, t.line ? t.line.color : null]),
+  title: (g.querySelector('.gtitle') || {}).textContent || '',
 }));
 """
+# every text the page's figures drew (titles, axes, legends, annotations)
+TEXTS_JS = "return [...document.querySelectorAll('svg text')].map(e => e.textContent)"
+# what plotly draws where a text was asked for and none given (its editable placeholders)
+PLACEHOLDER = re.compile(r"new text|click to enter|undefined|\bNaN\b", re.IGNORECASE)
 
 
-def _check_page(page: Path, shot: Path) -> dict:
-    """Load ``page`` in chromium; assert what every report must; keep a screenshot."""
+def _check_page(page: Path, shot: Path, images_expected: bool = True) -> dict:
+    """Load ``page`` in chromium; assert what every report must (``images_expected``: that
+    it shows static figures, and that they decode); keep a screenshot."""
     driver = _browser()
     try:
         driver.get(page.resolve().as_uri())
@@ -84,10 +92,11 @@ def _check_page(page: Path, shot: Path) -> dict:
         )
         assert not [u for u in fetched if not u.startswith(("data:", "blob:"))], fetched
         figs = driver.execute_script(FIGURES_JS)
+        texts = driver.execute_script(TEXTS_JS)
         images = driver.execute_script(
             "return [...document.images].map(i => [i.alt, i.complete && i.naturalWidth > 0])"
         )
-        assert images and all(ok for _, ok in images), images
+        assert bool(images) == images_expected and all(ok for _, ok in images), images
         height = driver.execute_script("return document.body.scrollHeight")
         driver.set_window_size(1300, min(int(height), 16000))
         shot.parent.mkdir(parents=True, exist_ok=True)
@@ -98,6 +107,10 @@ def _check_page(page: Path, shot: Path) -> dict:
     by_id = {f["id"]: f for f in figs}
     for f in figs:
         assert f["drawn"] > 0 and sum(t["n"] for t in f["traces"]) > 0, f["id"]
+        # one legend entry per thing shown: x of the accelerometer and x of the gyro are
+        # one axis, one colour, one entry
+        assert len(f["legend"]) == len(set(f["legend"])), (f["id"], f["legend"])
+    assert texts and not [x for x in texts if PLACEHOLDER.search(x)], texts
     return by_id
 
 
@@ -126,7 +139,7 @@ def test_strapdown_report_in_a_browser(tmp_path):
     text = page.read_text()
     # offline: no script, style or image comes from anywhere but the page itself
     assert not re.search(r"<(script|link|img)[^>]+(src|href)=[\"']https?:", text)
-    figs = _check_page(page, ARTIFACTS / "report-strapdown.png")
+    figs = _check_page(page, ARTIFACTS / "report-strapdown.png", images_expected=False)
     assert {"fig-track", "fig-error", "fig-outages", "fig-sensor-errors"} <= set(figs)
     # the figures carry the run's own numbers: the fused track is solution.csv's e/n, thinned
     sol = read_csv(out / "solution.csv")
@@ -141,6 +154,16 @@ def test_strapdown_report_in_a_browser(tmp_path):
     a = fixes["t"][0] + 100.0
     assert err["n"] == int(np.sum((t >= a - 5.0) & (t <= a + 25.0)))
     names = {t["name"] for t in figs["fig-track"]["traces"]}
+    assert "smoothed solution" in figs["fig-track"]["title"]  # a run with --smooth
+    legend = figs["fig-sensor-errors"]["legend"]
+    assert sorted(legend) == ["x (forward)", "y (right)", "z (down)"], legend
+    # the static figures repeat the interactive ones: not on the page (they are in figures/)
+    assert "<img alt=" not in text and (out / "figures" / "errors.png").is_file()
+    # the outage's two clocks, each named: --outage's from the first fix, the figures' run clock
+    assert "outage 1: first fix + 100 s, for 20 s" in text
+    assert "on the run clock (the time axis of the figures); 100 s after the first fix" in text
+    # the IMU time base in words, not a dict
+    assert "IMU clock offset against the fixes" in text and "{&#x27;" not in text
     given, withheld = "GNSS fixes given", "GNSS fixes withheld (outages)"
     assert {given, withheld, "smoothed", "fused in outage 1"} <= names
     # fixes.csv's status is the rule the summary counts by
@@ -160,13 +183,18 @@ def test_along_track_report_shows_the_papers_figures(tmp_path):
     assert r.exit_code == 0, r.output
     page = out / "report.html"
     text = page.read_text()
-    assert text.count("<img alt=") == 4  # the paper's four figures, inline
+    # the paper's posterior and states, inline; its position and outage figures are the
+    # interactive ones again, so they stay in figures/
+    assert text.count("<img alt=") == 2 and "fig1 posterior" in text
+    assert len(list((out / "figures").glob("fig*.png"))) == 4
     assert "RMSE position, along-track [m]" in text and "95 % coverage" in text
     figs = _check_page(page, ARTIFACTS / "report-along-track.png")
     # no map for a simulated along-track log: the distance over time, the errors, the sensor
     assert {"fig-track", "fig-error", "fig-outages", "fig-sensor-errors"} <= set(figs)
-    sensor = {t["name"] for t in figs["fig-sensor-errors"]["traces"]}
-    assert {"b", "S"} <= sensor
+    colors = {n: c for n, shown, c in figs["fig-sensor-errors"]["colors"] if shown}
+    assert set(colors) == {"accelerometer bias b", "scale factor S"}, colors
+    assert len(set(colors.values())) == 2, colors  # b and S each a colour of its own
+    assert "smoothed" not in figs["fig-track"]["title"]  # the demo does not smooth
     # the 1-D consistency monitor: the fixes' NIS, its windows' band, the σ factor
     names = {t["name"] for t in figs["fig-consistency-1d"]["traces"]}
     assert {"fix NIS", "χ² 95 % band", "σ factor"} <= names
@@ -208,7 +236,8 @@ def test_a_report_without_truth_with_missing_figures_and_stale_files(tmp_path):
     text = (out / "report.html").read_text()
     assert 'id="fig-track"' in text and 'id="fig-error"' not in text
     assert "no truth was given" in text and "<img alt=" not in text
-    assert "outage 1 [s, run clock]" in text  # the window, though nothing scored it
+    assert "on the run clock (the time axis of the figures)" in text  # though nothing scored it
+    assert "smoothed" not in text.split('id="fig-track"')[1].split("</section>")[0]
     summary = json.loads((out / "summary.json").read_text())
     summary["real_time_factor"] = None  # as write_json stores a NaN
     summary["outages"] = [{"start_s": 20, "length_s": 10, "drift_m": None, "recovery_s": None}]
@@ -231,3 +260,37 @@ def test_a_missing_browser_fails_under_any_truthy_ci(monkeypatch, ci):
     monkeypatch.setenv("CI", "0")
     with pytest.raises(pytest.skip.Exception):
         test_report._browser()
+
+
+def test_the_summary_says_what_a_zero_and_the_time_base_are():
+    """The fixes alone scored against a truth that is those same fixes (an RTK log's run) are
+    "not a comparison", not 0.000; a real 0 is never that exact. The IMU time base reads as
+    words: the offset applied and how it was found, the velocity lag, the counter's fit."""
+    from pfnav.report.summary import summary_rows, time_base_rows
+
+    base = {"filter": "ekf", "particles": 1, "model": "strapdown"}
+    rows = dict(summary_rows({**base, "rmse_gnss_only_m": 0.0}))
+    assert rows["RMSE GNSS alone, the same fixes [m]"].startswith("0 (the truth is these same")
+    rows = dict(summary_rows({**base, "rmse_gnss_only_m": 0.0123}))
+    assert rows["RMSE GNSS alone, the same fixes [m]"] == "0.012"
+    info = {
+        "time_tags": "imu.csv.tag", "counter_fit_residual_s": 0.0046,
+        "clock_rate_error_ppm": 13.18, "lines_timed": 54860, "time_offset_s": 0.0,
+        "gnss_velocity_lag": {"estimated": True, "lag_s": 0.1272, "sigma_s": 0.00025,
+                              "method": "positions less the integrated velocities", "fixes": 1804},
+        "residual_offset": {"estimated": True, "found_s": -0.2399, "sigma_s": 0.0014,
+                            "method": "course against the integrated gyro",
+                            "applied_s": -0.2399},
+    }  # fmt: skip
+    rows = dict(time_base_rows(info))
+    assert rows["IMU clock offset against the fixes"].startswith("-239.9 ms applied (found")
+    assert (
+        "± 1.4 ms, course against the integrated gyro" in rows["IMU clock offset against the fixes"]
+    )
+    assert rows["fixes' velocity lag behind their positions"].startswith("127.2 ms ± 0.2 ms")
+    assert "54860 lines" in rows["IMU time"] and "+13.2 ppm" in rows["IMU time"]
+    off = {"estimated": False, "found_s": 0.31, "why": "a walker turns before its path"}
+    rows = dict(time_base_rows({"residual_offset": off}))
+    assert rows["IMU clock offset against the fixes"] == (
+        "none applied: found 310.0 ms, but a walker turns before its path"
+    )

@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from pfnav.evaluate.metrics import truth_at  # noqa: E402
 from pfnav.evaluate.outages import end_index  # noqa: E402
+from pfnav.pipeline.score import Z95  # noqa: E402
 
 if TYPE_CHECKING:
     from pfnav.pipeline.types import FusionRun, Solution
@@ -70,14 +71,16 @@ def fig1_posterior(run: FusionRun, path: Path) -> None:
 
 
 def fig2_states(run: FusionRun, path: Path) -> None:
-    """Acceleration, bias and scale-factor estimates with ±2σ against truth."""
+    """Acceleration, bias and scale-factor estimates with 95 % band (±1.96σ) against truth."""
     res = run.result
     fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
     spec = [(2, "a", "acceleration [m/s²]", 1.0), (3, "b", "bias [m/s²]", 1.0)]
     spec.append((4, "S", "scale-factor error [%]", 100.0))
     for ax, (j, name, label, scale) in zip(axes, spec, strict=True):
         m, s = res.mean[:, j] * scale, res.std[:, j] * scale
-        ax.fill_between(res.t, m - 2 * s, m + 2 * s, color="tab:blue", alpha=0.25, label="±2σ")
+        ax.fill_between(
+            res.t, m - Z95 * s, m + Z95 * s, color="tab:blue", alpha=0.25, label="95 % (±1.96σ)"
+        )
         ax.plot(res.t, m, color="tab:blue", lw=1, label=f"{run.summary['filter']} estimate")
         if run.truth is not None and name in run.truth:
             ax.plot(run.truth["t"], run.truth[name] * scale, "k--", lw=1, label="truth")
@@ -92,7 +95,7 @@ def fig2_states(run: FusionRun, path: Path) -> None:
 
 
 def _plot_smoothed(ax, run: FusionRun, sel: np.ndarray | None = None) -> None:
-    """The smoothed error and its ±2σ, where the run has a smoother and a truth."""
+    """The smoothed error and its 95 % band (±1.96σ), where the run has a smoother and a truth."""
     sm = run.smoothed
     if sm is None or run.truth is None:
         return
@@ -100,7 +103,9 @@ def _plot_smoothed(ax, run: FusionRun, sel: np.ndarray | None = None) -> None:
     pos, sd = run.position(sm)
     err = pos - truth_at(sm.t, run.truth["t"], run.truth["d"])
     t, e, s = sm.t[sel], err[sel], sd[sel]
-    ax.fill_between(t, e - 2 * s, e + 2 * s, color="tab:green", alpha=0.15, label="smoothed ±2σ")
+    ax.fill_between(
+        t, e - Z95 * s, e + Z95 * s, color="tab:green", alpha=0.15, label="smoothed 95 % (±1.96σ)"
+    )
     ax.plot(t, e, color="tab:green", lw=1.0, label="smoothed")
 
 
@@ -119,11 +124,11 @@ def fig3_position(run: FusionRun, path: Path) -> None:
         ax.plot(res.t, err, color="tab:blue", lw=1.2, label=f"{run.summary['filter']} fused")
         ax.fill_between(
             res.t,
-            -2 * sd,
-            2 * sd,
+            -Z95 * sd,
+            Z95 * sd,
             color="tab:blue",
             alpha=0.15,
-            label="±2σ",
+            label="95 % (±1.96σ)",
         )
         _plot_smoothed(ax, run)
         ax.set_ylabel("position error [m]")
@@ -157,11 +162,11 @@ def fig4_outage(run: FusionRun, path: Path) -> None:
         for axis in (ax, zoom):
             axis.fill_between(
                 res.t[sel],
-                err[sel] - 2 * sd[sel],
-                err[sel] + 2 * sd[sel],
+                err[sel] - Z95 * sd[sel],
+                err[sel] + Z95 * sd[sel],
                 color="tab:blue",
                 alpha=0.2,
-                label="±2σ",
+                label="95 % (±1.96σ)",
             )
             axis.plot(res.t[sel], err[sel], color="tab:blue", label="error")
             _plot_smoothed(axis, run, sel)
@@ -183,7 +188,7 @@ def fig4_outage(run: FusionRun, path: Path) -> None:
         ax.legend(loc="upper left", fontsize=8)
         zsel = (res.t >= a1 - 2) & (res.t <= a1 + 6)
         zoom.set_xlim(a1 - 2, a1 + 6)
-        lim = np.nanmax(np.abs(err[zsel]) + 2 * sd[zsel]) if zsel.any() else 1.0
+        lim = np.nanmax(np.abs(err[zsel]) + Z95 * sd[zsel]) if zsel.any() else 1.0
         zoom.set_ylim(-1.1 * lim, 1.1 * lim)
         zoom.set_title("recovery (enlarged)")
         zoom.set_xlabel("time [s]")

@@ -16,11 +16,17 @@ if TYPE_CHECKING:
     from pfnav.pipeline.types import Solution
 
 from pfnav.pipeline.write import FIGURES_3D  # noqa: E402  (the run's outputs are named there)
+from pfnav.report.style import AXIS_COLORS, COLORS  # noqa: E402  (the page's, on paper too)
+
+FIXES, FUSED, OUTAGE = COLORS["fixes"], COLORS["fused"], COLORS["outage"]
 
 
 def _shade(ax, windows: list[tuple[float, float]]) -> None:
     for i, (a, b) in enumerate(windows):
-        ax.axvspan(a, b, color="0.85", zorder=0, label="GNSS outage" if i == 0 else None)
+        ax.axvspan(
+            a, b, color=OUTAGE, alpha=0.15, lw=0, zorder=0,
+            label="GNSS outage" if i == 0 else None,
+        )  # fmt: skip
 
 
 def write_figures_3d(
@@ -45,16 +51,19 @@ def write_figures_3d(
     paths = []
 
     fig, ax = plt.subplots(figsize=(7, 6))
-    ax.plot(fix_enu[:, 0], fix_enu[:, 1], ".", ms=2, color="0.6", label="GNSS fixes")
-    ax.plot(enu[:, 0], enu[:, 1], "-", lw=1, color="C0", label="fused")
+    ax.plot(fix_enu[:, 0], fix_enu[:, 1], ".", ms=2, color=FIXES, label="GNSS fixes")
+    ax.plot(enu[:, 0], enu[:, 1], "-", lw=1, color=FUSED, label="fused")
     for i, (a, b) in enumerate(windows):
         m = (t >= a) & (t < b)
-        ax.plot(enu[m, 0], enu[m, 1], "-", lw=2.5, color="C3", label="outage" if i == 0 else None)
+        ax.plot(
+            enu[m, 0], enu[m, 1], "-", lw=2.5, color=OUTAGE,
+            label="fused in the outages" if i == 0 else None,
+        )  # fmt: skip
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend()
-    ax.set_title("Track (outages in red)")
+    ax.set_title("Track: the fixes, the fused solution and the outages")
     paths.append(out / FIGURES_3D[0])
     fig.savefig(paths[-1], dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -62,12 +71,13 @@ def write_figures_3d(
     fig, ax = plt.subplots(figsize=(9, 4))
     _shade(ax, windows)
     if err_h is not None:
-        ax.plot(t, err_h, lw=0.8, color="C0", label="horizontal error")
+        ax.plot(t, err_h, lw=0.8, color=FUSED, label="horizontal error")
     ax.plot(
         t,
         bound95_h,
         lw=0.8,
-        color="C1",
+        ls="--",
+        color=FUSED,
         label="95 % bound (circle holding 95 % of the filter's 2-D Gaussian)",
     )
     ax.set_yscale("log")
@@ -85,10 +95,10 @@ def write_figures_3d(
         (axes[1], bias_gyro_dps, bias_gyro_std_dps, "deg/s", "gyro bias"),
     ):
         _shade(ax, windows)
-        for j, axis in enumerate("xyz"):
-            ax.plot(t, val[:, j], lw=0.9, color=f"C{j}", label=axis)
+        for j, axis in enumerate(("x (forward)", "y (right)", "z (down)")):
+            ax.plot(t, val[:, j], lw=0.9, color=AXIS_COLORS[j], label=axis)
             ax.fill_between(
-                t, val[:, j] - sd[:, j], val[:, j] + sd[:, j], color=f"C{j}", alpha=0.15
+                t, val[:, j] - sd[:, j], val[:, j] + sd[:, j], color=AXIS_COLORS[j], alpha=0.15
             )
         ax.set_ylabel(f"{name} [{unit}]")
         ax.legend(ncol=4, fontsize=8)

@@ -24,20 +24,20 @@ from pfnav.evaluate.outages import FIX_OUTSIDE, FIX_USED, FIX_WITHHELD
 from pfnav.io.outdir import OutputDir, plan_output
 from pfnav.io.tables import InputError
 from pfnav.pipeline.score import Z95, radius_95_h
-from pfnav.report.summary import num, summary_rows
+from pfnav.pipeline.write import FIGURES
+from pfnav.report.style import AXIS_COLORS, COLORS
+from pfnav.report.summary import num, summary_rows, time_base_rows
 
+# the run's static figures shown on the page: those no interactive figure repeats
+STATIC_IN_REPORT = FIGURES[:2]
 MAX_POINTS = 4000  # per trace in the whole-run plots: enough to see, light for the browser
 CLOSE_UP_PAD_S = 5.0  # seconds shown either side of an outage window
 
-COLORS = {
-    "fixes": "#7f7f7f",
-    "withheld": "#d62728",
-    "outside": "#bcbcbc",
-    "fused": "#1f77b4",
-    "smoothed": "#2ca02c",
-    "outage": "#ff7f0e",
-    "sigma": "rgba(31, 119, 180, 0.18)",
-}
+
+def _rgba(hex_color: str, alpha: float) -> str:
+    """``#rrggbb`` as plotly's ``rgba(r, g, b, alpha)``."""
+    r, g, b = (int(hex_color[i : i + 2], 16) for i in (1, 3, 5))
+    return f"rgba({r}, {g}, {b}, {alpha})"
 
 
 def _thin(n: int, limit: int = MAX_POINTS) -> slice:
@@ -129,12 +129,16 @@ class _Run:
 
 
 def _shade(fig, windows, **where) -> None:
+    """Shade the outage windows; on a single plot each is labelled "outage i". On subplots
+    (``where``: ``row``/``col``) they are not: an annotation given no text is drawn by plotly
+    as its placeholder, "new text", so none is asked for there."""
     for i, (a, b) in enumerate(windows):
+        label = {} if where else {
+            "annotation_text": f"outage {i + 1}", "annotation_position": "top left"
+        }  # fmt: skip
         fig.add_vrect(
-            x0=a, x1=b, fillcolor=COLORS["outage"], opacity=0.15, line_width=0,
-            annotation_text=f"outage {i + 1}" if not where else None,
-            annotation_position="top left", **where,
-        )  # fmt: skip
+            x0=a, x1=b, fillcolor=COLORS["outage"], opacity=0.15, line_width=0, **label, **where
+        )
 
 
 def _track_figure(r: _Run):
@@ -206,9 +210,15 @@ def _track_figure(r: _Run):
                 x=e[inside], y=n[inside], mode="lines", name=f"fused in outage {i + 1}",
                 line={"color": COLORS["outage"], "width": 4},
             )  # fmt: skip
+    shown = ["the fixes"] if r.fixes is not None else []
+    shown.append("the fused solution")
+    if r.smoothed is not None:
+        shown.append("the smoothed solution")
+    if r.windows:
+        shown.append("the outages")
+    what = ", ".join(shown[:-1]) + " and " + shown[-1] if len(shown) > 1 else shown[0]
     fig.update_layout(
-        title="Track: fixes, fused and smoothed solutions, the outages (east/north about the "
-        "first fix)",
+        title=f"Track: {what} (east/north about the first fix)",
         xaxis_title="east [m]",
         yaxis_title="north [m]",
         yaxis={"scaleanchor": "x", "scaleratio": 1},
@@ -343,15 +353,18 @@ def _sensor_figure(r: _Run):
     from plotly.subplots import make_subplots
 
     c = r.sol
+    # one colour and one legend entry per axis (the two panels' x are both forward), or per
+    # quantity in 1-D (b and S each their own)
+    axes = {"x": "x (forward)", "y": "y (right)", "z": "z (down)"}
     if r.model == "strapdown":
         panels = [
-            ("accelerometer bias [m/s²]", [(f"ba_{a}", f"ba_{a}_std", a) for a in "xyz"]),
-            ("gyro bias [deg/s]", [(f"bg_{a}_dps", f"bg_{a}_std_dps", a) for a in "xyz"]),
+            ("accelerometer bias [m/s²]", [(f"ba_{a}", f"ba_{a}_std", axes[a]) for a in "xyz"]),
+            ("gyro bias [deg/s]", [(f"bg_{a}_dps", f"bg_{a}_std_dps", axes[a]) for a in "xyz"]),
         ]
     else:
         panels = [
-            ("accelerometer bias b [m/s²]", [("b", "b_std", "b")]),
-            ("scale factor S", [("S", "S_std", "S")]),
+            ("accelerometer bias b [m/s²]", [("b", "b_std", "accelerometer bias b")]),
+            ("scale factor S", [("S", "S_std", "scale factor S")]),
         ]
     panels = [(title, [q for q in qs if q[0] in c]) for title, qs in panels]
     panels = [p for p in panels if p[1]]
@@ -361,19 +374,22 @@ def _sensor_figure(r: _Run):
         rows=len(panels), cols=1, shared_xaxes=True, subplot_titles=[p[0] for p in panels]
     )
     t, sl = c["t"], _thin(c["t"].size)
-    palette = ("#1f77b4", "#d62728", "#2ca02c")
+    palette = AXIS_COLORS
+    seen: set[str] = set()
     for row, (_, qs) in enumerate(panels, start=1):
         for j, (key, std, label) in enumerate(qs):
             m, s = c[key][sl], c[std][sl]
-            color = palette[j % 3]
+            color = palette[(j if r.model == "strapdown" else row - 1) % 3]
             fig.add_scatter(
                 x=np.concatenate([t[sl], t[sl][::-1]]), y=np.concatenate([m + s, (m - s)[::-1]]),
-                fill="toself", fillcolor=COLORS["sigma"], line={"width": 0}, hoverinfo="skip",
-                showlegend=False, row=row, col=1,
+                fill="toself", fillcolor=_rgba(color, 0.15), line={"width": 0},
+                hoverinfo="skip", showlegend=False, legendgroup=label, row=row, col=1,
             )  # fmt: skip
             fig.add_scatter(
-                x=t[sl], y=m, mode="lines", name=label, line={"color": color}, row=row, col=1
-            )
+                x=t[sl], y=m, mode="lines", name=label, line={"color": color}, row=row, col=1,
+                legendgroup=label, showlegend=label not in seen,
+            )  # fmt: skip
+            seen.add(label)
     _shade(fig, r.windows, row="all", col=1)
     fig.update_xaxes(title_text="time [s]", row=len(panels), col=1)
     fig.update_layout(
@@ -535,12 +551,18 @@ def _settings_rows(r: _Run) -> list[tuple[str, str]]:
         rows.append(("mount roll/pitch/yaw [deg]", f"{rpy} ({how})" if how else rpy))
     base = s.get("imu_time_base") or {}
     if isinstance(base, dict) and base:
-        rows.append(("IMU time base", _words(base)))
+        rows.extend(time_base_rows(base))
     f = s.get("settings", {}).get("filter")
     if f:
         rows.append(("filter settings", _words(f)))
+    scored = s.get("outages") or []
     for i, (a, b) in enumerate(r.windows):
-        rows.append((f"outage {i + 1} [s, run clock]", f"{a:.2f} to {b:.2f}"))
+        # the figures' time axis is the run clock; --outage counts
+        # from the first fix, as the summary's rows do
+        text = f"{a:.2f} to {b:.2f} s on the run clock (the time axis of the figures)"
+        if i < len(scored) and "start_s" in scored[i]:
+            text += f"; {scored[i]['start_s']:g} s after the first fix"
+        rows.append((f"outage {i + 1}", text))
     rows.append(("smoothed", "yes" if r.smoothed is not None else "no (pfnav run --smooth)"))
     return rows
 
@@ -622,7 +644,9 @@ def render_report(run_dir: str | Path) -> str:
         missing.append("no truth was given (--truth): no errors to show")
     if r.fixes is None:
         missing.append("no fixes.csv (a run of an older pfnav): the track shows no fixes")
-    images = sorted((r.dir / "figures").glob("*.png")) if (r.dir / "figures").is_dir() else []
+    # the static figures the interactive ones do not show: the paper's posterior and its
+    # states against the truth (1-D); the others are the same plots for print, in figures/
+    images = [r.dir / "figures" / n for n in STATIC_IN_REPORT if (r.dir / "figures" / n).is_file()]
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
@@ -648,9 +672,12 @@ def render_report(run_dir: str | Path) -> str:
         *plots,
     ]
     if images:
-        parts.append("<h2>Static figures</h2>")
-        if r.model == "along-track":
-            parts.append('<p class="note">The paper\'s figures, drawn for this run.</p>')
+        parts.append("<h2>The paper's figures</h2>")
+        parts.append(
+            '<p class="note">Drawn for this run: the posterior of the position at the '
+            "snapshot times and the states against the truth. The run's other static figures "
+            "(the plots above, for print) are in its figures/ folder.</p>"
+        )
         parts.extend(_image(p) for p in images)
     parts.append("</body></html>")
     return "\n".join(parts)

@@ -75,7 +75,7 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
     kind = summary.get("position_error", "along-track")
     for key, label, unit in SCORE_ROWS:
         if key in summary:
-            rows.append((label.format(kind=kind) + unit, num(summary[key])))
+            rows.append((label.format(kind=kind) + unit, _score_text(key, summary[key])))
     ci = summary.get("coverage_95_position_interval")
     if ci:
         rows.append((
@@ -99,6 +99,76 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
     sf_text = sigma_factor_text(summary.get("gnss_sigma_factor"))
     if sf_text:
         rows.append(("fixes' reported σ, calibrated", sf_text))
-    for o in summary.get("outages", []):
-        rows.append((f"outage {o['start_s']:g}+{o['length_s']:g} s", outage_text(o)))
+    for i, o in enumerate(summary.get("outages", [])):
+        rows.append((outage_label(i, o), outage_text(o)))
+    return rows
+
+
+def outage_label(i: int, o: dict) -> str:
+    """An outage as ``--outage START:LENGTH`` gave it: START seconds after the first fix (the
+    report's settings give the same window on the run clock, the figures' time axis)."""
+    return f"outage {i + 1}: first fix + {o['start_s']:g} s, for {o['length_s']:g} s"
+
+
+def _score_text(key: str, value) -> str:
+    """A score for reading; the fixes alone scored against themselves (a truth that is the
+    fixes given, as on an RTK log) are said to be no comparison rather than printed as 0."""
+    if key == "rmse_gnss_only_m" and isinstance(value, int | float) and 0 <= value < 1e-9:
+        return "0 (the truth is these same fixes: not a comparison)"
+    return num(value)
+
+
+def _ms(v) -> str:
+    return num(None if v is None else 1e3 * v, ".1f", " ms")
+
+
+def time_base_rows(info: dict) -> list[tuple[str, str]]:
+    """The summary's ``imu_time_base`` in words: how the IMU's samples were put on GPS time,
+    the IMU clock's offset found against the fixes (and applied or not, why), and the fixes'
+    velocity lag; what is not one of these is listed as it is."""
+    info = dict(info)
+    rows = []
+    if "time_tags" in info:
+        rows.append((
+            "IMU time",
+            f"the sample counter fitted to the time tags {info.pop('time_tags')} "
+            f"({info.pop('lines_timed', '?')} lines; residual "
+            f"{_ms(info.pop('counter_fit_residual_s', None))}; the IMU clock "
+            f"{num(info.pop('clock_rate_error_ppm', None), '+.1f', ' ppm')})",
+        ))  # fmt: skip
+    elif "imu_time_base" in info:
+        rows.append((
+            "IMU time",
+            f"{info.pop('imu_time_base')} ({info.pop('nav_pvt_intervals_used', '?')} "
+            f"intervals; the IMU clock {num(info.pop('clock_rate_error_ppm', None), '+.1f')} "
+            "ppm)",
+        ))  # fmt: skip
+        for k in ("sensor_tick_s", "clock_rates_consistent_ppm", "order_bound_s"):
+            info.pop(k, None)
+        if info.get("order_violation_s") is None:
+            info.pop("order_violation_s", None)
+    given = info.pop("time_offset_s", 0.0)
+    if given:
+        rows.append(("IMU time offset given ([imu] time_offset_s)", _ms(given)))
+    off = info.pop("residual_offset", None)
+    if isinstance(off, dict):
+        if off.get("estimated") and "applied_s" in off:
+            text = f"{_ms(off['applied_s'])} applied (found {_ms(off.get('found_s'))}"
+            text += f" ± {_ms(off.get('sigma_s'))}, {off.get('method', '')})"
+        elif off.get("found_s") is not None:
+            text = f"none applied: found {_ms(off['found_s'])}, but {off.get('why', '')}"
+        else:
+            text = f"none applied: {off.get('why', '')}"
+        rows.append(("IMU clock offset against the fixes", text))
+    lag = info.pop("gnss_velocity_lag", None)
+    if isinstance(lag, dict):
+        if lag.get("estimated"):
+            text = f"{_ms(lag.get('lag_s'))} ± {_ms(lag.get('sigma_s'))} ({lag.get('method', '')}"
+            text += f", {lag.get('fixes', '?')} fixes)"
+        elif "given_s" in lag:
+            text = f"{_ms(lag['given_s'])} given ([gnss] velocity_lag_s)"
+        else:
+            text = f"none: {lag.get('why', '')}"
+        rows.append(("fixes' velocity lag behind their positions", text))
+    rows.extend((f"IMU time: {k}", str(v)) for k, v in info.items())
     return rows
