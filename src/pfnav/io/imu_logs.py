@@ -42,11 +42,24 @@ def detect_imu_format(path: Path) -> str:
         return "ubx-esf"
     if timetag_path(path).exists():
         return "csv-timetag"
+    if _numeric_row(first) >= len(GENERIC_COLUMNS):
+        return "generic-csv"  # no header, no tags: the first column is the time
     refuse_utf16(path)
     raise InputError(
         f"{path}: cannot tell the IMU format (no 't,acc_x' header and no {timetag_path(path).name}"
         " beside it); name it with --imu-format"
     )
+
+
+def _numeric_row(line: str) -> int:
+    """The number of fields of a CSV line that is all numbers (0: a header, text, empty)."""
+    fields = [f.strip() for f in line.strip().split(",")]
+    try:
+        for f in fields:
+            strict_float(f)
+    except ValueError:
+        return 0
+    return len(fields) if fields != [""] else 0
 
 
 def read_csv_timetag(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict]:
@@ -111,13 +124,20 @@ GENERIC_COLUMNS = ("t", "acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")
 def read_generic_csv(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict]:
     """The generic IMU CSV: by default the header ``t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z``
     with ``t`` in GPS seconds since 1980-01-06; other names, a time unit and a time origin come
-    from ``[imu] csv_columns``, ``csv_time_unit_s`` and ``csv_time_origin_gpst_s``. Specific
-    force and angular rate are in the ``[imu]`` units, on the sensor axes that ``[imu] axes``
-    maps (``+x,+y,+z`` when they are already FRD)."""
+    from ``[imu] csv_columns``, ``csv_time_unit_s`` and ``csv_time_origin_gpst_s``. A file
+    with no header (its first line all numbers) has those seven columns first, in that order,
+    and any others after them (not read). Specific force and angular rate are in the
+    ``[imu]`` units, on the sensor axes that ``[imu] axes`` maps (``+x,+y,+z`` when they are
+    already FRD)."""
     from pfnav.io.tables import read_table
 
     names = list(cfg.csv_columns)
-    tab = read_table(path, tuple(names))
+    try:
+        with open(path, errors="replace") as fh:
+            headerless = _numeric_row(fh.readline().lstrip("\ufeff")) > 0
+    except OSError as e:
+        raise InputError(f"{path}: cannot read: {e}") from e
+    tab = read_table(path, tuple(names), headerless=headerless)
     f = np.stack([tab[c] for c in names[1:4]], axis=1)
     w = np.stack([tab[c] for c in names[4:7]], axis=1)
     f = f * (G0 if cfg.acc_unit == "g" else 1.0)

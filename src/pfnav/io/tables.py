@@ -50,8 +50,10 @@ def read_table(
     skip_nonfinite: bool = True,
     allow_empty: bool = False,
     limits: dict[str, float] | None = None,
+    headerless: bool = False,
 ) -> Table:
-    """Read a CSV with a header row into float columns.
+    """Read a CSV with a header row into float columns (``headerless``: a file with no header,
+    whose leading columns are ``required`` in that order; the others are not read).
 
     Parameters
     ----------
@@ -73,12 +75,12 @@ def read_table(
         times that do not increase strictly, or no rows.
     """
     p = Path(path)
-    fast = _read_columnar(p, required, optional)
+    fast = _read_columnar(p, required, optional, headerless)
     if fast is not None:
         cols, lines, n_rows = fast
         names = list(cols)
     else:
-        cols, lines, n_rows, names = _read_rows(p, required, optional, allow_empty)
+        cols, lines, n_rows, names = _read_rows(p, required, optional, allow_empty, headerless)
     return _checked_table(p, cols, lines, n_rows, names, skip_nonfinite, allow_empty, limits)
 
 
@@ -87,8 +89,14 @@ def read_table(
 ODD_BYTES = re.compile(rb"[\x00\x0b\x0c\x1c-\x1e(]|\r(?!\n)")
 
 
+def _positional_header(first: list[str], required: tuple[str, ...]) -> list[str]:
+    """A headerless file's column names: ``required`` for its leading columns, the rest
+    unnamed (not read)."""
+    return list(required[: len(first)]) + [f"_{j}" for j in range(len(required), len(first))]
+
+
 def _read_columnar(
-    p: Path, required: tuple[str, ...], optional: tuple[str, ...]
+    p: Path, required: tuple[str, ...], optional: tuple[str, ...], headerless: bool = False
 ) -> tuple[dict[str, np.ndarray], np.ndarray, int] | None:
     """The columns of a well-formed file read by pyarrow's CSV engine (in C, on every
     core), or None where the file is anything else — not ASCII, a blank line or a quote in
@@ -113,12 +121,16 @@ def _read_columnar(
     first, sep, rest = body.partition(b"\n")
     if not sep or not rest or b'"' in first:
         return None
+    if headerless:  # the first line is a row: every line is
+        rest = body
     if b"\n\n" in rest or b"\n\r\n" in rest or rest.startswith((b"\n", b"\r\n")):
         return None  # a blank line: line numbers the slow path counts
     ends = np.flatnonzero(np.frombuffer(body, np.uint8) == 10)
     if np.diff(ends, prepend=-1, append=len(body)).max() > csv.field_size_limit():
         return None  # a line longer than the csv module's field limit: refused there
     header = [h.strip() for h in first.decode().rstrip("\r").split(",")]
+    if headerless:
+        header = _positional_header(header, required)
     if len(set(header)) != len(header) or any(c not in header for c in required):
         return None
     names = list(required) + [c for c in optional if c in header]
@@ -139,11 +151,16 @@ def _read_columnar(
     if rest.count(b"\n") + 1 != n_rows:
         return None  # a line the engine read otherwise (a quoted newline)
     cols = {c: table.column(c).to_numpy().astype(float, copy=False) for c in names}
-    return cols, np.arange(2, n_rows + 2, dtype=np.int64), n_rows
+    first_line = 1 if headerless else 2
+    return cols, np.arange(first_line, n_rows + first_line, dtype=np.int64), n_rows
 
 
 def _read_rows(
-    p: Path, required: tuple[str, ...], optional: tuple[str, ...], allow_empty: bool
+    p: Path,
+    required: tuple[str, ...],
+    optional: tuple[str, ...],
+    allow_empty: bool,
+    headerless: bool = False,
 ) -> tuple[dict[str, np.ndarray], np.ndarray, int, list[str]]:
     """The columns read row by row (Python's csv module), every fault named by its line."""
     reader = csv.reader(read_text_lines(p))
@@ -156,19 +173,30 @@ def _read_rows(
         raise InputError(f"{p}, line {reader.line_num}: not CSV: {e}") from None
     if not rows:
         raise InputError(f"{p}: the file is empty (expected a header row: {','.join(required)})")
-    header = [h.strip() for h in rows[0]]
-    missing = [c for c in required if c not in header]
-    if missing:
-        raise InputError(
-            f"{p}, line 1: missing column {missing[0]!r} (the header has: {', '.join(header)})"
-        )
-    body = rows[1:]
+    if headerless:
+        first = next((r for r in rows if r and any(c.strip() for c in r)), rows[0])
+        header = _positional_header(first, required)
+        if len(header) < len(required):
+            raise InputError(
+                f"{p}, line 1: {len(header)} fields where a row has at least {len(required)} "
+                f"({', '.join(required)})"
+            )
+        body, first_line = rows, 1
+    else:
+        header = [h.strip() for h in rows[0]]
+        missing = [c for c in required if c not in header]
+        if missing:
+            raise InputError(
+                f"{p}, line 1: missing column {missing[0]!r} (the header has: {', '.join(header)})"
+            )
+        body, first_line = rows[1:], 2
     # line numbers as an editor shows them; blank lines are passed over
-    numbered = [(i + 2, r) for i, r in enumerate(body) if r and any(c.strip() for c in r)]
+    numbered = [(i + first_line, r) for i, r in enumerate(body) if r and any(c.strip() for c in r)]
     width = len(header)
+    what = "the first row" if headerless else "the header"
     for line, r in numbered:
         if len(r) != width:
-            raise InputError(f"{p}, line {line}: {len(r)} fields where the header has {width}")
+            raise InputError(f"{p}, line {line}: {len(r)} fields where {what} has {width}")
     if not numbered and not allow_empty:
         raise InputError(f"{p}: no data rows after the header")
     names = [c for c in required] + [c for c in optional if c in header]

@@ -244,6 +244,10 @@ def _check_sensor(imu: ImuSamples, gravity: bool) -> None:
                 )
 
 
+# 1970-01-01 to 1980-01-06, the Unix and the GPS time's epochs [s]
+UNIX_GPS_EPOCHS_S = 315_964_800.0
+
+
 def check_overlap(imu: ImuSamples, fixes: GnssFixes, role: str = "GNSS") -> None:
     """At least two of the fixes inside the IMU's time; else one line naming both files."""
     inside = (fixes.t >= imu.t[0]) & (fixes.t <= imu.t[-1])
@@ -261,6 +265,14 @@ def check_overlap(imu: ImuSamples, fixes: GnssFixes, role: str = "GNSS") -> None
         if days and abs(off - 86400.0 * days) < 3600.0
         else ": the files are of different times, or a clock is off"
     )
+    if abs(off + UNIX_GPS_EPOCHS_S) < 86400.0:
+        # seconds since 1970 where GPS seconds (since 1980-01-06) were expected
+        hint = (
+            f"; the IMU's times are {UNIX_GPS_EPOCHS_S:.0f} s late, as Unix-style seconds are: "
+            "give a CSV's time origin, [imu] csv_time_origin_gpst_s = "
+            f"-{UNIX_GPS_EPOCHS_S:.1f} (Unix seconds on the UTC scale: "
+            f"-{UNIX_GPS_EPOCHS_S - 18.0:.1f}, the 18 leap seconds since 1980)"
+        )
     raise InputError(
         f"{fixes.source}: {int(inside.sum())} of its {len(fixes)} {role} fixes (GPST "
         f"{fixes.t[0]:.1f}–{fixes.t[-1]:.1f} s) fall inside the IMU log {imu.source} (GPST "
