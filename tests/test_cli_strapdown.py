@@ -180,3 +180,36 @@ def test_from_and_to_count_from_the_first_imu_sample_in_run_and_allan(sim3d, tmp
     for cmd in ("run", "allan"):
         h = " ".join(runner.invoke(app, [cmd, "--help"]).output.split())
         assert "after the first IMU sample" in h, cmd
+
+
+def test_the_configurations_filter_is_the_3d_runs_too(sim3d, tmp_path):
+    """``[filter] method`` chooses the 3-D filter as ``--filter`` does (it had chosen only
+    the along-track one: a config asking for the bank ran the EKF); a 1-D filter there on a
+    6-axis log runs the 1-D model, as ``--filter pf`` does, and says why."""
+    cfg = tmp_path / "bank.toml"
+    cfg.write_text((sim3d / "config.toml").read_text() + '\n[filter]\nmethod = "rbpf"\n'
+                   "particles = 4\n")  # fmt: skip
+    base = ["run", "--imu", str(sim3d / "imu.csv"), "--gnss", str(sim3d / "gnss.pos")]
+    base += ["--to", "60"]
+    r = runner.invoke(app, [*base, "--config", str(cfg), "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert (s["model"], s["filter"], s["particles"]) == ("strapdown", "rbpf", 4)
+    assert s["filter_reason"] == "[filter] method = 'rbpf'"
+    # --filter still wins over the file
+    r = runner.invoke(app, [*base, "--config", str(cfg), "--filter", "ekf", "--out",
+                            str(tmp_path / "b")])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert (s["filter"], s["filter_reason"]) == ("ekf", "--filter ekf")
+    cfg.write_text((sim3d / "config.toml").read_text() + '\n[filter]\nmethod = "ukf"\n')
+    r = runner.invoke(app, [*base, "--config", str(cfg), "--out", str(tmp_path / "c")])
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert s["model"] == "along-track"
+    assert s["model_reason"] == "[filter] method = 'ukf' runs the along-track model only"
+    # and with --model strapdown it is one line, naming where it came from
+    r = runner.invoke(app, [*base, "--config", str(cfg), "--model", "strapdown", "--out",
+                            str(tmp_path / "d")])  # fmt: skip
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1, r.output
+    assert "not 'ukf' ([filter] method = 'ukf')" in r.output

@@ -73,6 +73,7 @@ from pfnav.pipeline.start_strapdown import (
     flat_vertical_velocity,
     sensor_frames,
     start_ins,
+    strapdown_method,
 )
 from pfnav.pipeline.types import Fixes3D, Log, RunRequest, Solution
 
@@ -161,6 +162,8 @@ class CausalRun:
             raise InputError("partial outages (START:LENGTH:K) need raw measurements: not causal")
         if not (window_s > 0 and math.isfinite(window_s)):
             raise InputError(f"--live-start {window_s:g}: the start's window must be > 0 s")
+        # the filter chosen once (--filter, else [filter] method, else the EKF): the summary's
+        req = replace(req, method=strapdown_method(cfg, req)[0])
         self.cfg, self.req, self.window_s, self.sync = cfg, req, float(window_s), sync
         self.sources = sources
         self.time_info = dict(time_info or {})
@@ -344,7 +347,7 @@ class CausalRun:
             yaw_sd = float(est.get("sigma_yaw_deg") or 0.0)
             yaw_sd = yaw_sd if cfg.imu.mount_yaw_deg is None else 0.0
             s = start_ins(
-                cfg, t, w, f, fx3, self.req.method or "ekf", outages, static=static,
+                cfg, t, w, f, fx3, self.req.method, outages, static=static,
                 t_first_fix=t_first - log.t0, mount_yaw_sigma_deg=yaw_sd,
             )  # fmt: skip
         except InputError as e:

@@ -44,6 +44,16 @@ def check_inputs(req: RunRequest) -> None:
             check_input_file(p)
 
 
+def asked_method(cfg: PfnavConfig, req: RunRequest) -> tuple[str | None, str]:
+    """The filter the user asked for and where: ``--filter``, else ``[filter] method`` when
+    the configuration sets it; (None, "") when neither does (the model's default)."""
+    if req.method is not None:
+        return req.method, f"--filter {req.method}"
+    if "method" in cfg.filter.model_fields_set:
+        return cfg.filter.method, f"[filter] method = {cfg.filter.method!r}"
+    return None, ""
+
+
 def planned_model(cfg: PfnavConfig, req: RunRequest) -> str | None:
     """The model a run will take, known before its log is read, as
     :func:`pfnav.pipeline.run.choose_model` will choose it: ``--model``; pfnav's one-axis
@@ -55,7 +65,7 @@ def planned_model(cfg: PfnavConfig, req: RunRequest) -> str | None:
         fmt = cfg.imu.format if cfg.imu.format != "auto" else detect_imu_format(req.imu)
     except InputError:
         return None
-    if fmt == "pfnav-csv" or req.method in ("pf", "ukf"):
+    if fmt == "pfnav-csv" or asked_method(cfg, req)[0] in ("pf", "ukf"):
         return "along-track"
     return "strapdown"
 

@@ -219,5 +219,7 @@ def check_run_resources(cfg, req) -> None:
         from pfnav.models.strapdown import StrapdownModel
 
         n_states = StrapdownModel.from_config(cfg.strapdown).n_states
-        method = req.method or "ekf"
+        from pfnav.pipeline.start_strapdown import strapdown_method
+
+        method = strapdown_method(cfg, req)[0]
         check_strapdown(method, cfg.filter.particles, n_states, imu_samples, fixes, req.smooth)

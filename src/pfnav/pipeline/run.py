@@ -19,7 +19,7 @@ from pfnav.io.outdir import OutputDir, plan_output
 from pfnav.io.tables import InputError
 from pfnav.pipeline.clock import filter_clock
 from pfnav.pipeline.filtering import filter_along_track, filter_ins
-from pfnav.pipeline.read import check_inputs, planned_model, read_run
+from pfnav.pipeline.read import asked_method, check_inputs, planned_model, read_run
 from pfnav.pipeline.resources import check_run_resources
 from pfnav.pipeline.score import score_along_track
 from pfnav.pipeline.solution import solution_along_track, strapdown_solution
@@ -35,6 +35,7 @@ from pfnav.pipeline.start_strapdown import (
     degraded_config,
     sensor_frames,
     start_ins,
+    strapdown_method,
 )
 from pfnav.pipeline.types import FusionRun, Log, RunRequest, Solution
 from pfnav.pipeline.write import run_outputs, write_solution
@@ -156,9 +157,8 @@ def run_along_track(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
 
 def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
     """The strapdown model's start, filter, score and solution over a read log."""
-    method = req.method or "ekf"
-    if method not in ("ekf", "rbpf"):
-        raise InputError(f"--model strapdown runs --filter ekf or rbpf, not {method!r}")
+    method, method_why = strapdown_method(cfg, req)
+    req = replace(req, method=method)  # the summary's, whichever chose it
     t, w, f, fixes, info = sensor_frames(cfg, log)  # start: the platform frame
     fed = fixes
     ranges = None
@@ -188,8 +188,10 @@ def run_strapdown(cfg: PfnavConfig, log: Log, req: RunRequest) -> Solution:
         start = start_ins(cfg, t, w, f, fed, method, req.outages, ranges=ranges,
                           t_first_fix=t_first)  # fmt: skip
         ins = filter_ins(start, smooth=req.smooth)
-    return strapdown_solution(cfg, log, req, start, ins, info, fixes, fed, clock["runtime_s"],
-                              compile_s=clock["compile_s"])  # fmt: skip
+    sol = strapdown_solution(cfg, log, req, start, ins, info, fixes, fed, clock["runtime_s"],
+                             compile_s=clock["compile_s"])  # fmt: skip
+    sol.summary["filter_reason"] = method_why
+    return sol
 
 
 MODEL_RUNS: dict[str, Callable[[PfnavConfig, Log, RunRequest], Solution]] = {
@@ -199,7 +201,7 @@ MODEL_RUNS: dict[str, Callable[[PfnavConfig, Log, RunRequest], Solution]] = {
 ALONG_TRACK_FILTERS = ("pf", "ukf")  # filters only the along-track model has
 
 
-def choose_model(req: RunRequest, log: Log) -> tuple[str, str]:
+def choose_model(req: RunRequest, log: Log, cfg: PfnavConfig | None = None) -> tuple[str, str]:
     """The model a run takes and why, in words for the summary. ``--model`` decides when it
     is given; otherwise a 6-axis IMU log with fixes runs the 3-D strapdown model, and a
     one-axis log (pfnav's along-track CSV, t and acc_x) the paper's along-track model — as
@@ -213,8 +215,9 @@ def choose_model(req: RunRequest, log: Log) -> tuple[str, str]:
         return req.model, f"--model {req.model}"
     if log.along is not None:
         return "along-track", "a one-axis IMU log (t, acc_x): the paper's along-track model"
-    if req.method in ALONG_TRACK_FILTERS:
-        return "along-track", f"--filter {req.method} runs the along-track model only"
+    method, where = asked_method(cfg, req) if cfg is not None else (req.method, "--filter")
+    if method in ALONG_TRACK_FILTERS:
+        return "along-track", f"{where} runs the along-track model only"
     if req.along_track_options:
         raise InputError(
             f"{req.along_track_options[0]} sets the along-track model; this 6-axis IMU log "
@@ -241,7 +244,7 @@ def check_filter_options(cfg: PfnavConfig, req: RunRequest, model: str) -> None:
     if model == "along-track":
         method = along_track_method(cfg, req.method, sensor_log(cfg, req.imu))[0]
     else:
-        method = req.method or "ekf"
+        method = strapdown_method(cfg, req)[0]
     given = set(req.filter_options)
     what = f"the {model} {method.upper()}"
     if method in ("ekf", "ukf"):
@@ -304,7 +307,7 @@ def run(
             sol = run_files(cfg, req)
         else:
             log = read_run(cfg, req)
-            model, why = choose_model(req, log)
+            model, why = choose_model(req, log, cfg)
             if planned is None:
                 check_filter_options(cfg, req, model)
             req = replace(req, model=model)

@@ -56,9 +56,9 @@ from pfnav.nav.alignment import detect_platform, mount_rotation
 from pfnav.nav.earth import OMEGA_IE, radii_array
 from pfnav.nav.frames import axis_map, geodetic_to_enu, rotation_rpy, static_mask
 from pfnav.nav.mechanization import q_from_euler, q_from_euler_array, q_to_dcm
-from pfnav.pipeline.read import read_inputs
+from pfnav.pipeline.read import asked_method, read_inputs
 from pfnav.pipeline.resources import check_particle_memory
-from pfnav.pipeline.types import Fixes3D, GnssDegrade, Log
+from pfnav.pipeline.types import Fixes3D, GnssDegrade, Log, RunRequest
 
 
 def sensor_frames(
@@ -163,6 +163,26 @@ def read_logs_3d(
     only that part of the logs, as if they had been cut there."""
     log = read_inputs(cfg, imu_path, gnss_path, outages, span)
     return sensor_frames(cfg, log, mount_yaw_deg)
+
+
+STRAPDOWN_METHODS = ("ekf", "rbpf")
+
+
+def strapdown_method(cfg: PfnavConfig, req: RunRequest) -> tuple[str, str]:
+    """The 3-D filter a run takes and why: ``--filter``, else ``[filter] method`` when the
+    configuration sets it (:func:`~pfnav.pipeline.read.asked_method`), else one error-state
+    EKF (``ekf``); ``rbpf`` is the bank of EKFs.
+
+    Raises
+    ------
+    InputError
+        A filter the 3-D model does not have (the along-track model's ``pf``, ``ukf``)."""
+    method, how = asked_method(cfg, req)
+    if method is None:
+        return "ekf", "the default: one error-state EKF"
+    if method not in STRAPDOWN_METHODS:
+        raise InputError(f"--model strapdown runs --filter ekf or rbpf, not {method!r} ({how})")
+    return method, how
 
 
 @dataclass
