@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test docs lint bench clean clean-cache browser debian
+.PHONY: demo test docs results lint bench clean clean-cache browser debian
 
 # cssrlib (the raw GNSS side: RINEX, broadcast ephemerides, navigation messages) declares
 # notebook, cartopy, galois and crccheck for its plotting and correction-service parts; the
@@ -50,6 +50,11 @@ test: $(STAMP) debian
 # the documentation (Sphinx; its CLI reference written from the command itself): build/docs
 docs: $(STAMP)
 	$(PY) -m sphinx -W -q -b html docs build/docs
+
+# the documentation's results page, re-measured from the benchmarks of this commit (about 25
+# minutes on 2 cores): docs/results.rst
+results: $(STAMP)
+	$(PY) benchmarks/results.py
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_pf.py
