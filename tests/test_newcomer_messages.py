@@ -90,3 +90,24 @@ def test_a_bad_value_in_the_file_is_the_files_and_gravity_removed_gets_no_unit(t
     except InputError as e:
         said = str(e)
     assert "a dead sensor, or the wrong [imu] acc_unit" in said and 'acc_unit = "g"' not in said
+
+
+def test_a_real_key_outside_its_section_is_told_where_it_goes(tmp_path):
+    """``particles = 10`` at the top of a file (or ``acc_unit`` under ``[filter]``) is a real
+    key in the wrong place: the line names its section, not just "unknown key"."""
+    import pytest
+
+    from pfnav.config import ConfigError, load_config
+
+    f = tmp_path / "c.toml"
+    for text, said in (
+        ("particles = 10\n", "particles: unknown key; particles is a key of [filter]: put it "
+                             "under [filter] (got 10)"),
+        ('[filter]\nacc_unit = "g"\n', "filter.acc_unit: unknown key; acc_unit is a key of "
+                                       "[imu]: put it under [imu] (got 'g')"),
+        ("[filter]\nparticels = 3\n", "did you mean [filter] particles?"),
+    ):  # fmt: skip
+        f.write_text(text)
+        with pytest.raises(ConfigError) as e:
+            load_config(f)
+        assert said in str(e.value), str(e.value)

@@ -637,10 +637,20 @@ def _describe(err: ValidationError) -> str:
 
 def _did_you_mean(loc: list[str]) -> str:
     """'; did you mean [imu] acc_unit?' for a key (or a section) one typo away from a real
-    one, else nothing."""
+    one; '; particles is a key of [filter]: put it under [filter]' for a real key outside
+    its section (at the top level, or in another); else nothing."""
     import difflib
 
     sections = PfnavConfig.model_fields
+    key = loc[-1]
+    homes = [
+        name for name, f in sections.items()
+        if hasattr(f.annotation, "model_fields") and key in f.annotation.model_fields
+        and (len(loc) == 1 or name != loc[0])
+    ]  # fmt: skip
+    if homes and (len(loc) == 1 or len(loc) == 2):
+        where = " or ".join(f"[{h}]" for h in homes)
+        return f"; {key} is a key of {where}: put it under {where if len(homes) == 1 else 'one'}"
     if len(loc) == 1:
         near = difflib.get_close_matches(loc[0], list(sections), n=1, cutoff=0.6)
         return f"; did you mean [{near[0]}]?" if near else ""
