@@ -75,7 +75,7 @@ def test_demo_prints_a_summary(tmp_path):
     assert "outage 1: first fix + 60 s, for 20 s" in r.output and "drift" in r.output
     s = json.loads((tmp_path / "demo" / "summary.json").read_text())
     drift = s["outages"][0]["drift_m"]
-    # the README's figure for this filter (N = 100, the 20 s outage at 60 s) is a median of
+    # the CHANGELOG's figure for this filter (N = 100, the 20 s outage at 60 s) is a median of
     # 3.15 m and a worst of 7.38 m over drives 1-20: one drive is held to that worst (the
     # demo's, drive 1 with the filter's seed 0, measured 1.64 m; over drives 1-20 with seed 0
     # the median is 3.31 m and the worst 7.68 m, so 7.38 m plus half a metre of seed-to-seed

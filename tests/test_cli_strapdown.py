@@ -61,7 +61,7 @@ def test_simulated_3d_drive_through_the_command_line(sim3d, tmp_path):
     # the simulated IMU sits level and straight in the vehicle: the estimated mount is near 0
     assert np.abs(summary["mount_rpy_deg"]).max() < 1.5
     (o,) = summary["outages"]
-    # measured 3.3 m and 2.1 m RMS (the simulated starts' median drift: 2.9 m, README)
+    # measured 3.3 m and 2.1 m RMS (the simulated starts' median drift: 2.9 m, CHANGELOG)
     assert o["drift_m"] < 6.0
     assert summary["rmse_position_m"] < 3.0
     sol = read_csv(out / "solution.csv")

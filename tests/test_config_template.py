@@ -1,4 +1,4 @@
-"""``pfnav config``'s template leaves what a real log gives unset, so that the README's
+"""``pfnav config``'s template leaves what a real log gives unset, so that the CHANGELOG's
 workflow — ``pfnav config > my.toml``, edit the units — runs as a config with only the units."""
 
 from __future__ import annotations

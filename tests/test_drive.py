@@ -126,7 +126,7 @@ def test_drive0708_strapdown_ekf_bridges_the_outages():
         sol = run_ins(c, t, w, f, fixes, "ekf", outages)
         err = horizontal_error(sol, fixes.t, fixes.llh)
         drifts[nhc] = [m["drift_m"] for m in score_outages(sol, err, outages, float(fixes.t[0]))]
-    # README: 2.4, 0.5, 0.9, 2.0, 2.3 m (median 2.0, worst 2.4; 2.3 and 3.0 before #23; peer
+    # CHANGELOG: 2.4, 0.5, 0.9, 2.0, 2.3 m (median 2.0, worst 2.4; 2.3 and 3.0 before #23; peer
     # EKF with its constraint:
     # 11.7 m median, 58.9 m worst); the constraint is what makes it (median 19.4 m without).
     # (Before the fixes' velocity lag was read, 2.2, 0.5, 1.0, 2.0, 1.4 m on these five
@@ -151,7 +151,7 @@ def test_drive0708_strapdown_rbpf_through_the_command_line(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     drifts = sorted(o["drift_m"] for o in s["outages"])
     # an MTi-G-like GPS (2 m sigma), 20 particles, seed 1: 1.6, 0.7, 1.1, 7.6, 2.6 m (the
-    # README's EKF and 200-particle RBPF: median 1.7, worst 5.4)
+    # CHANGELOG's EKF and 200-particle RBPF: median 1.7, worst 5.4)
     assert len(drifts) == 5 and drifts[2] < 2.5 and drifts[-1] < 10.0, drifts
     assert s["gnss_degrade"]["sigma_m"] == 2.0
     # the mount as estimated from the data, near upstream's (0, -6.8, +5.35) deg

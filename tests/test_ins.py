@@ -563,7 +563,7 @@ def test_the_ekf_bank_with_one_navigator_is_the_ekf_and_with_40_within_a_centime
     one, err_1, m_1 = _drift(cfg, d, "rbpf", out, particles=1)
     np.testing.assert_array_equal(one.llh, ekf.llh)
     # once the fixes' velocities pin the heading the bank's navigators collapse onto the
-    # EKF's answer (one resampling here): the README's "within 0.01 m" of RMSE and drift.
+    # EKF's answer (one resampling here): the CHANGELOG's "within 0.01 m" of RMSE and drift.
     # Measured on drives 1, 2, 4 with seeds 3, 4: RMSE and drift within 1.4 mm of the EKF's,
     # the error at any instant within 3.2 mm
     many, err_m, m_m = _drift(cfg, d, "rbpf", out, particles=40, seed=3)
@@ -583,7 +583,7 @@ def test_rbpf_finds_a_heading_the_ekf_cannot_linearise(drives):
     # (By default the start waits for a fix whose course is known to 5 deg — 12 m/s here —
     # and then both filters do well.)
     # (the fixes modelled as white: with the Gauss-Markov state one drive settles on the
-    # reversed heading — a car's NHC cannot tell forward from backward; see the README)
+    # reversed heading — a car's NHC cannot tell forward from backward; see the CHANGELOG)
     upd = {
         "align_speed_mps": 0.7,
         "init_heading_sigma_deg": 0.5,  # no fix's course is that sharp: start at walking pace

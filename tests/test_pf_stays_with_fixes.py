@@ -80,7 +80,7 @@ def test_every_1d_filter_on_drive0708(drive, degrade):
             # (start_along_track.SENSOR_LOG_METHOD). What the PF must still do: come back.
             continue
         # against the RBPF on the same run, scored where the truth is independent; the Kalman
-        # filters carry the same linear-Gaussian model as the RBPF's Kalman part (README's
+        # filters carry the same linear-Gaussian model as the RBPF's Kalman part (CHANGELOG's
         # bar over seeds 0-9: 1.13x)
         score = _independent_score(s, degrade)
         assert score < 1.2 * ref, (label, score, ref)
@@ -122,7 +122,7 @@ def test_monitor_silent_on_the_paper_seeds():
         s = fuse_simulated(c, seed, [Outage(60.0, 20.0)]).summary
         assert s["reseeds"] == [], (seed, s["reseeds"])
         drifts.append(s["outages"][0]["drift_m"])
-    # the paper scenario keeps its accuracy (README: median 3.15 m, worst 7.38 m)
+    # the paper scenario keeps its accuracy (CHANGELOG: median 3.15 m, worst 7.38 m)
     assert np.median(drifts) < 4.0 and max(drifts) < 12.0, drifts
 
 

@@ -103,7 +103,7 @@ def drive_full():
 def fix_lead(drive_full) -> float:
     """The first usable fix's time less the first IMU sample's [s] (−3.2 s on drive0708):
     ``--from`` counts from the IMU's first sample, these tests' cuts from the first fix, as
-    the README's table of cut runs was measured."""
+    the CHANGELOG's table of cut runs was measured."""
     from pfnav.io.imu_logs import read_imu_log
     from pfnav.io.validate import validate_fixes, validate_imu
 
@@ -137,7 +137,7 @@ def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, fix_lead, cut):
     ref = {w: o["drift_m"] for w, o in zip(DRIVE_WINDOWS, full["outages"], strict=True)}
     got = {w: o["drift_m"] for w, o in zip(later, s["outages"], strict=True)}
     # within 1.5x + 2 m of the whole log's drift: a window's drift moves by a metre for
-    # 0.07 s of timing (README), and a cut log has less to find the mount and clocks from
+    # 0.07 s of timing (CHANGELOG), and a cut log has less to find the mount and clocks from
     # (measured, whole log / cut at 100 s: 230 s 1.11 / 2.83; 290 s 2.95 / 1.29; 460 s
     # 2.64 / 5.28)
     for w in later:
@@ -231,7 +231,7 @@ def _start(case: str, seed: int) -> dict:
 
 
 # benchmarks/starts_3d.py, EKF, seeds 0-9: the median drift at the end of the window (the
-# README's table); the seeds whose median the test takes, and how far above the median of
+# CHANGELOG's table); the seeds whose median the test takes, and how far above the median of
 # ten a median of three of seeds 0-9 lies at most (over all 120 triples)
 README_DRIFT_M = {"moving": 4.10, "positions-only": 5.89, "walking": 1.67}
 SEEDS = (1, 2, 3)

@@ -33,8 +33,8 @@ Every step is a function of each sample and the ones before it, so the solution 
 depend on how the samples were cut into blocks: fed the same samples in the same order, a
 stream's solution equals ``run --live-start``'s bit for bit (``tests/test_live.py``). It
 differs from a plain ``run`` by what the first seconds decide differently from the whole log
-(the README gives the figures). Not yet causal: ``--smooth`` (a smoother needs the end),
-``--gnss-degrade`` (its noise is drawn over the whole log), tight coupling.
+(docs/results.rst and the CHANGELOG give the figures). Not yet causal: ``--smooth`` (a
+smoother needs the end), ``--gnss-degrade`` (its noise is drawn over the whole log), tight coupling.
 """
 
 from __future__ import annotations

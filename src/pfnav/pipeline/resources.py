@@ -15,8 +15,8 @@ from pfnav.io.tables import InputError
 GIB = 2.0**30
 # throughput of the along-track particle filters on one core [particle-steps/s]
 # (benchmarks/bench_pf.py: the PF 3·10⁷ up to N = 10⁵ and 2·10⁷ at N = 10⁶; the RBPF, whose
-# particles each carry a Kalman filter, 1.4·10⁶: README, smoothing table), and what the
-# smoother's replay adds (the same table: PF 0.18 s against 0.052 s forward, RBPF 4.2 s
+# particles each carry a Kalman filter, 1.4·10⁶: benchmarks/smoothers.py), and what the
+# smoother's replay adds (the same benchmark: PF 0.18 s against 0.052 s forward, RBPF 4.2 s
 # against 1.0 s)
 PARTICLE_STEPS_PER_S = {"pf": 2.0e7, "rbpf": 1.4e6}
 SMOOTHER_TIME_FACTOR = {"pf": 4.5, "rbpf": 5.2}
