@@ -7,15 +7,67 @@ from pathlib import Path
 
 import pytest
 
-# Under pytest-xdist each worker (and what it starts) compiles the numba kernels into a cache
-# of its own, set before numba is imported: a precaution — numba writes an njit cache file
-# atomically, but two processes compiling one function at once is a race it does not lock
-# against (its GUFunc caches have lost it: numba/numba#10128)
+# Under pytest-xdist each worker (and what it starts) has a numba cache of its own, set before
+# numba is imported: numba writes a cache file atomically, but two processes compiling one
+# function at once is a race it does not lock against (its GUFunc caches have lost it:
+# numba/numba#10128). So that the kernels are not compiled once a worker (~2 minutes each on
+# a fresh clone), the controller compiles them first, in two processes side by side
+# (tests/warm_kernels.py, into .numba-cache/warm: pytest_configure below), and each worker
+# starts from a copy of that.
+_CACHE = Path(__file__).resolve().parents[1] / ".numba-cache"
 _WORKER = os.environ.get("PYTEST_XDIST_WORKER")
+
+
+def _copy_if_newer(src: str, dst: str) -> None:
+    import shutil
+
+    if not os.path.exists(dst) or os.path.getmtime(src) > os.path.getmtime(dst):
+        shutil.copy2(src, dst)
+
+
 if _WORKER and "NUMBA_CACHE_DIR" not in os.environ:
-    os.environ["NUMBA_CACHE_DIR"] = str(
-        Path(__file__).resolve().parents[1] / ".numba-cache" / _WORKER
+    import shutil
+
+    if (_CACHE / "warm").is_dir():
+        shutil.copytree(
+            _CACHE / "warm", _CACHE / _WORKER, copy_function=_copy_if_newer, dirs_exist_ok=True
+        )
+    os.environ["NUMBA_CACHE_DIR"] = str(_CACHE / _WORKER)
+
+
+def pytest_configure(config) -> None:
+    """On the controller of a run with xdist workers: compile the kernels once, in two
+    processes (tests/warm_kernels.py), before the workers start."""
+    import subprocess
+    import sys
+    import tempfile
+    import time
+
+    if _WORKER or "NUMBA_CACHE_DIR" in os.environ:
+        return
+    if not getattr(config.option, "numprocesses", None):
+        return  # one process: it compiles as it goes
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(_CACHE / "warm"))
+    script = Path(__file__).with_name("warm_kernels.py")
+    tic = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="pfnav-warm-") as work:
+        procs = [
+            subprocess.Popen(
+                [sys.executable, str(script), part, work],
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )  # fmt: skip
+            for part in ("3d", "1d")
+        ]
+        said = [p.communicate()[0].strip() for p in procs]
+    lines = [ln for s in said for ln in s.splitlines() if "failed" in ln]
+    sys.stderr.write(
+        f"pfnav's numba kernels compiled (or loaded) for the workers in "
+        f"{time.perf_counter() - tic:.0f} s" + "".join(f"\n  {ln}" for ln in lines) + "\n"
     )
+
 
 from pfnav.cli import write_simulation  # noqa: E402
 from pfnav.config import SimulationConfig  # noqa: E402

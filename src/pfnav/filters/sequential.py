@@ -101,8 +101,9 @@ class StepPlan:
     def kernel_args(self) -> tuple:
         """The step arrays as the compiled kernels take them, one tuple in this order:
         (dt, gamma, var_acc, use_acc, var_a_extra, fix_lo, fix_hi, fix_t, fix_tau, fix_z,
-        fix_var, fix_jump)."""
-        return (
+        fix_var, fix_jump). Each writable and C-contiguous: a read-only one (a view of a
+        file's buffer) would be a second signature, compiled again (12 s for the PF's)."""
+        arrays = (
             self.dt,
             self.gamma,
             self.var_acc,
@@ -116,6 +117,7 @@ class StepPlan:
             self.fix_var,
             self.fix_jump,
         )
+        return tuple(np.require(a, requirements=("C", "W")) for a in arrays)
 
 
 def initial_guess(gnss_t: np.ndarray, gnss_d: np.ndarray, window_s: float = 3.0) -> tuple:
