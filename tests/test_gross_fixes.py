@@ -44,6 +44,20 @@ def _run(gnss_d: np.ndarray, sim, truth=None, **over) -> dict:
     return _fuse(gnss_d, sim, truth, **over).summary
 
 
+_CLEAN: dict = {}
+
+
+def _clean(sim, method: str, prob: float = 0.0) -> dict:
+    """The clean log's smoothed run of a filter, once for the module (three tests compare
+    with it; its forward figures are those of the run without the smoother: the smoother
+    replays the filter with its own random stream, bit for bit)."""
+    key = (method, prob)
+    if key not in _CLEAN:
+        over = {"model.gnss_outlier_prob": prob, "filter.method": method}
+        _CLEAN[key] = _fuse(sim.gnss_d, sim, smooth=True, **over).summary
+    return _CLEAN[key]
+
+
 @pytest.fixture(scope="module")
 def sim():
     return simulate(load_config(None, {}).simulation, 1)
@@ -52,7 +66,7 @@ def sim():
 @pytest.mark.parametrize(("method", "prob"), CASES, ids=CASE_IDS)
 def test_gross_outliers_are_rejected_counted_and_move_nothing(sim, method, prob):
     over = {"model.gnss_outlier_prob": prob, "filter.method": method}
-    clean = _fuse(sim.gnss_d, sim, smooth=True, **over).summary
+    clean = _clean(sim, method, prob)
     d = sim.gnss_d.copy()
     for i, e in OUTLIERS.items():
         d[i] += e
@@ -102,7 +116,7 @@ def test_a_consistent_run_of_rejected_fixes_releases_the_lockout(sim, method, pr
         assert t_jump < reseeds[0]["t_s"] < t_jump + (run_len + 1) * 0.25, reseeds
     # scored against the track the fixes describe, from 5 s after the jump (the run takes
     # at most 2.25 s at 4 Hz): as close to it as the clean run is to the truth (2.61 m)
-    clean = _fuse(sim.gnss_d, sim, smooth=True, **over).summary
+    clean = _clean(sim, method, prob)
     t, d_est = run.result.t, run.result.mean[:, 0]
     after = t >= t_jump + 5.0
     track = np.interp(t[after], truth["t"], truth["d"])
@@ -128,7 +142,7 @@ def test_outliers_that_disagree_keep_the_lockout(sim, method):
     d = sim.gnss_d.copy()
     burst = np.arange(200, 212)
     d[burst] += rng.choice([-1.0, 1.0], burst.size) * rng.uniform(100.0, 1000.0, burst.size)
-    clean = _run(sim.gnss_d, sim, **{"filter.method": method})
+    clean = _clean(sim, method)
     got = _run(d, sim, **{"filter.method": method})
     assert got["reseeds"] == clean["reseeds"]
     assert got["gnss_outlier_releases"] == 0 and got["gnss_rejected"] == burst.size, got

@@ -48,7 +48,10 @@ def test_every_filter_sits_on_the_reference_bound_on_the_paper_scenario(tmp_path
     and a 3 % margin."""
     runs = 100
     jobs = study.plan_jobs("paper", runs, [100], [20])
-    study.run_study(jobs, tmp_path, n_workers=2, progress=False)
+    # in this process: the figures are the same on Dask, bit for bit
+    # (test_serial_and_dask_give_the_same_numbers), and a cluster beside the suite's other
+    # worker costs more CPU than it saves wall time
+    study.run_serial(jobs, tmp_path)
     table = study.read_results(tmp_path, jobs)
     sc = get_scenario("paper")
 
@@ -142,8 +145,8 @@ def _dask(*args: str) -> subprocess.Popen:
 def dask_cluster():
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
+    # the workers retry until the scheduler listens, and the client waits for both
     procs = [_dask("scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard")]
-    time.sleep(2.0)
     for _ in range(2):
         procs.append(
             _dask(

@@ -31,7 +31,9 @@ def _run(seed: int, method: str, shared: bool = True):
     model = cfg.model.model_copy(
         update={"gnss_sigma_m": 0.01, "gnss_gm_sigma_m": 0.01, "gnss_rw_density": RW}
     )
-    flt = cfg.filter.model_copy(update={"method": method, "particles": 200, "seed": seed})
+    # 50 particles: the RBPF samples only S, and at 50 its coverage (0.946-0.960 on seeds
+    # 0-2) and NEES (0.97) sit as well inside the bars as at 200
+    flt = cfg.filter.model_copy(update={"method": method, "particles": 50, "seed": seed})
     cfg = cfg.model_copy(update={"model": model, "filter": flt})
     run = filter_along_track(
         cfg, sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d + e, None, [], {}, smooth=False
