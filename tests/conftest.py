@@ -18,20 +18,14 @@ _CACHE = Path(__file__).resolve().parents[1] / ".numba-cache"
 _WORKER = os.environ.get("PYTEST_XDIST_WORKER")
 
 
-def _copy_if_newer(src: str, dst: str) -> None:
-    import shutil
-
-    if not os.path.exists(dst) or os.path.getmtime(src) > os.path.getmtime(dst):
-        shutil.copy2(src, dst)
-
-
 if _WORKER and "NUMBA_CACHE_DIR" not in os.environ:
     import shutil
 
     if (_CACHE / "warm").is_dir():
-        shutil.copytree(
-            _CACHE / "warm", _CACHE / _WORKER, copy_function=_copy_if_newer, dirs_exist_ok=True
-        )
+        # a whole copy, never a merge: numba's index names its data files by number, and an
+        # index of one cache beside another's data files would load the wrong code
+        shutil.rmtree(_CACHE / _WORKER, ignore_errors=True)
+        shutil.copytree(_CACHE / "warm", _CACHE / _WORKER)
     os.environ["NUMBA_CACHE_DIR"] = str(_CACHE / _WORKER)
 
 
