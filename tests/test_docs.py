@@ -50,7 +50,7 @@ def test_the_guides_toml_examples_are_valid_configurations(tmp_path):
 
     docs = Path(__file__).resolve().parents[1] / "docs"
     n = 0
-    for page in sorted(docs.glob("*.rst")):
+    for page in sorted(docs.rglob("*.rst")):
         text = page.read_text()
         for m in re.finditer(r"\.\. code-block:: toml\n\n((?:   .*\n|\n)+)", text):
             body = "\n".join(line[3:] for line in m.group(1).splitlines())
@@ -58,4 +58,4 @@ def test_the_guides_toml_examples_are_valid_configurations(tmp_path):
             f.write_text(body)
             load_config(f)  # raises ConfigError, naming the key, when a page is wrong
             n += 1
-    assert n >= 2
+    assert n >= 6  # own_log's, the guide's inputs, models, raw GNSS and live pages'
