@@ -89,7 +89,8 @@ def test_bad_degrade_and_undetectable_imu(tmp_path, short_drive_files):
     )
     assert r.exit_code == 2 and "--gnss-degrade 'two'" in r.output
     log = tmp_path / "log.csv"
-    log.write_text("0.1,0.2,1.0,0,0,0,10\n")
+    # six numbers: not a generic CSV without its header (t and six channels), and no .tag
+    log.write_text("0.1,0.2,1.0,0,0,10\n")
     r = runner.invoke(
         app, ["run", "--imu", str(log), "--gnss", str(d / "gnss.csv"), "--out", str(tmp_path / "o")]
     )

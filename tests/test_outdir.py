@@ -215,7 +215,9 @@ def test_a_second_run_replaces_the_first_and_removes_what_it_does_not_write(
     files = manifest_matches_the_folder(out)
     left = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
     assert left == set(files) | {MANIFEST}
-    assert set(files) == {"fixes.csv", "solution.csv", "solution.parquet", "summary.json"}
+    assert set(files) == {
+        "fixes.csv", "solution.csv", "solution.parquet", "summary.json", "posterior.npz"
+    }  # fmt: skip
     assert (out / "summary.json").read_text() != summary  # replaced: the new run's outage
     assert json.loads((out / "summary.json").read_text())["outages"][0]["start_s"] == 10
 

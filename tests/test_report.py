@@ -114,6 +114,18 @@ def _check_page(page: Path, shot: Path, images_expected: bool = True) -> dict:
     return by_id
 
 
+def _figures_are_the_files(run: Path, again: Path) -> None:
+    """The run's figures are drawn from what it wrote (the solution, the fixes, the summary,
+    the posterior), not from the run's objects: drawn again from the folder alone, every
+    figure is the same image, byte for byte."""
+    from pfnav.report.figures import draw_run
+
+    drawn = draw_run(run, again)
+    assert drawn and {p.name for p in drawn} == {p.name for p in (run / "figures").glob("*.png")}
+    for p in drawn:
+        assert p.read_bytes() == (run / "figures" / p.name).read_bytes(), p.name
+
+
 def read_csv(path: Path) -> dict[str, np.ndarray]:
     a = np.genfromtxt(path, delimiter=",", names=True)
     return {n: a[n] for n in a.dtype.names}
@@ -159,6 +171,7 @@ def test_strapdown_report_in_a_browser(tmp_path):
     assert sorted(legend) == ["x (forward)", "y (right)", "z (down)"], legend
     # the static figures repeat the interactive ones: not on the page (they are in figures/)
     assert "<img alt=" not in text and (out / "figures" / "errors.png").is_file()
+    _figures_are_the_files(out, tmp_path / "again")
     # the outage's two clocks, each named: --outage's from the first fix, the figures' run clock
     assert "outage 1: first fix + 100 s, for 20 s" in text
     assert "on the run clock (the time axis of the figures); 100 s after the first fix" in text
@@ -187,6 +200,7 @@ def test_along_track_report_shows_the_papers_figures(tmp_path):
     # interactive ones again, so they stay in figures/
     assert text.count("<img alt=") == 2 and "fig1 posterior" in text
     assert len(list((out / "figures").glob("fig*.png"))) == 4
+    _figures_are_the_files(out, tmp_path / "again")
     assert "RMSE position, along-track [m]" in text and "95 % coverage" in text
     figs = _check_page(page, ARTIFACTS / "report-along-track.png")
     # no map for a simulated along-track log: the distance over time, the errors, the sensor
@@ -229,7 +243,8 @@ def test_a_report_without_truth_with_missing_figures_and_stale_files(tmp_path):
     assert r.exit_code == 0, r.output
     left = [p.name for p in out.rglob("*") if p.is_file()]
     assert sorted(left) == [
-        "fixes.csv", "pfnav-manifest.json", "solution.csv", "solution.parquet", "summary.json"
+        "fixes.csv", "pfnav-manifest.json", "posterior.npz", "solution.csv", "solution.parquet",
+        "summary.json",
     ]  # fmt: skip
     r = runner.invoke(app, ["report", str(out)])
     assert r.exit_code == 0, r.output

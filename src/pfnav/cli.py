@@ -572,7 +572,7 @@ def run(
         with progress.showing(not quiet):
             draw = None
             if figures:
-                from pfnav.report.figures import draw_solution as draw  # matplotlib: 0.4 s
+                from pfnav.report.figures import draw_run as draw  # matplotlib: 0.4 s
             sol = run_pipeline(cfg, req, out, draw, report)
     except (InputError, ConfigError, ValueError, FilterDegeneracyError) as e:
         _fail(str(e))
@@ -682,10 +682,10 @@ def live(
         sol = run_live(cfg, req, opts, emit)
         write_solution(sol, od)
         if figures:
-            from pfnav.report.figures import draw_solution
+            from pfnav.report.figures import draw_run
 
             with od.staging("figures") as tmp:
-                draw_solution(sol, tmp)
+                draw_run(od.root, tmp)
         od.remove_stale()
         if report:
             from pfnav.report.html import write_report
@@ -738,7 +738,7 @@ def demo(
     from pfnav.pipeline.run import run as run_pipeline
     from pfnav.pipeline.types import RunRequest
     from pfnav.pipeline.write import run_outputs
-    from pfnav.report.figures import draw_solution
+    from pfnav.report.figures import draw_run
     from pfnav.sim import DRIVE_1D_FILES, SIMULATE_FAMILY
     from pfnav.sim.drive1d import simulate as simulate_drive
 
@@ -750,7 +750,7 @@ def demo(
     data.remove_stale()
     d = data.root
     req = RunRequest(d / "imu.csv", d / "gnss.csv", d / "truth.csv", outages=[Outage(60.0, 20.0)])
-    sol = run_pipeline(cfg, req, od, draw_solution, report=True)
+    sol = run_pipeline(cfg, req, od, draw_run, report=True)
     console.print(_summary_table(sol.summary))
     say(f"figures in {out}/figures/, solution in {out}/solution.csv")
     _report_written(out / "report.html")

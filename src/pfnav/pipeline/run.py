@@ -268,12 +268,12 @@ def run(
     cfg: PfnavConfig,
     req: RunRequest,
     out_dir: str | Path | OutputDir,
-    draw: Callable[[Solution, Path], object] | None = None,
+    draw: Callable[[Path, Path], object] | None = None,
     report: bool = False,
 ) -> Solution:
     """One run: read the request's files, start the model, filter, score against the truth,
     and write the solution into ``out_dir``; ``draw`` (e.g.
-    :func:`pfnav.report.figures.draw_solution`) draws its figures into ``out_dir/figures``,
+    :func:`pfnav.report.figures.draw_run`) draws its figures into ``out_dir/figures``,
     and ``report`` writes ``report.html``. The folder is checked before any work
     (:func:`pfnav.io.outdir.plan_output`): a file there that pfnav did not write, or changed
     since, is never replaced, and an input never written over; what an earlier run left there
@@ -319,7 +319,7 @@ def run(
     write_solution(sol, out)
     if draw is not None:
         with out.staging("figures") as tmp:
-            draw(sol, tmp)
+            draw(out.root, tmp)  # from the files just written, as the report is
     # before the report, which shows the figures it finds: none of an earlier run's
     out.remove_stale()
     if report:

@@ -94,6 +94,8 @@ def solution_along_track(
         "d": run.gnss_d,
         "status": fix_status(run.gnss_kept, run.gnss_t, res.t),
     }
+    if run.truth is not None and run.truth_gnss_d is not None:
+        fixes["error_m"] = run.gnss_d - run.truth_gnss_d  # each fix's own, along the track
     if run.fix_nis is not None:
         # the consistency monitor's, per fix (NaN: not offered to the filter)
         fixes["nis"], fixes["sigma_factor"] = run.fix_nis, run.fix_sigma_factor

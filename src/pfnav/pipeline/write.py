@@ -57,10 +57,30 @@ def _write_table(sol: Solution, out: OutputDir, stem: str) -> None:
 # planning a run does not import the drawing
 FIGURES = ("fig1_posterior.png", "fig2_states.png", "fig3_position.png", "fig4_outage.png")
 FIGURES_3D = ("track.png", "errors.png", "biases.png")
+# the 1-D filter's posterior of the position at its snapshot times (the paper's Fig. 1)
+POSTERIOR = "posterior.npz"
 
 
 def _figure_names() -> tuple[str, ...]:
     return tuple(f"figures/{n}" for n in FIGURES + FIGURES_3D)
+
+
+def _write_posterior(path: Path, res) -> None:
+    """The snapshots' posterior of the along-track position: per snapshot time ``t[i]`` [s]
+    the particles' positions ``d_i`` [m] and weights ``w_i``, or a Gaussian mixture's
+    weights, means and σ ``w_i, mu_i, sd_i`` [m]."""
+    arrays: dict[str, np.ndarray] = {}
+    snaps = sorted({**res.snapshots, **res.snapshot_mixtures})
+    for i, ts in enumerate(snaps):
+        if ts in res.snapshot_mixtures:  # a mixture where there are both (the RBPF's)
+            arrays[f"w_{i}"], arrays[f"mu_{i}"], arrays[f"sd_{i}"] = map(
+                np.asarray, res.snapshot_mixtures[ts]
+            )
+        else:
+            xs, w = res.snapshots[ts]
+            arrays[f"d_{i}"], arrays[f"w_{i}"] = np.asarray(xs)[:, 0], np.asarray(w)
+    with open(path, "wb") as fh:
+        np.savez_compressed(fh, t=np.asarray(snaps, float), **arrays)
 
 
 def run_outputs(smooth: bool = True, figures: bool = True, report: bool = True) -> list[str]:
@@ -69,7 +89,7 @@ def run_outputs(smooth: bool = True, figures: bool = True, report: bool = True) 
     every option on, the run's whole family: what a later run removes if it does not write it
     (so that an earlier run's smoothed solution, figures or report never pass for its own)."""
     names = ["solution.csv", "solution.parquet", "solution.pos", "summary.json", "fixes.csv",
-             "track.geojson", "track.kml"]  # fmt: skip
+             "track.geojson", "track.kml", POSTERIOR]  # fmt: skip
     if smooth:
         names += ["solution_smoothed.csv", "solution_smoothed.parquet", "solution_smoothed.pos"]
     if figures:
@@ -103,6 +123,10 @@ def write_solution(sol: Solution, out: OutputDir) -> Path:
             )
         out.write_with("track.geojson", lambda p: write_geojson(p, layers))
         out.write_with("track.kml", lambda p: write_kml(p, layers))
+    if sol.model == "along-track":
+        res = sol.result.result
+        if res.snapshots or res.snapshot_mixtures:
+            out.write_with(POSTERIOR, lambda p: _write_posterior(p, res))
     if "fixes" in sol.extra:
         # the fixes the filter was offered, on the run clock, and which it was given
         out.write_with("fixes.csv", lambda p: write_csv(p, sol.extra["fixes"]))

@@ -1,9 +1,11 @@
-"""The paper's four figures, drawn from a run (with truth where the run had it)."""
+"""The paper's four figures of a 1-D run, and the study's, drawn from what the run wrote
+(:class:`~pfnav.report.run_files.RunFiles`: the solution, the fixes, the summary, the
+posterior at the snapshot times), with the truth's states where the truth is a simulated
+drive's."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -11,40 +13,38 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pfnav.evaluate.metrics import truth_at  # noqa: E402
-from pfnav.evaluate.outages import end_index  # noqa: E402
+from pfnav.evaluate.outages import FIX_USED, end_index  # noqa: E402
 from pfnav.pipeline.score import Z95  # noqa: E402
-
-if TYPE_CHECKING:
-    from pfnav.pipeline.types import FusionRun, Solution
-
 from pfnav.pipeline.write import FIGURES  # noqa: E402  (the run's outputs are named there)
+from pfnav.report.run_files import RunFiles, status_of  # noqa: E402
+from pfnav.report.style import COLORS  # noqa: E402
+
+BAND = "95 % (±1.96σ)"
 
 
-def _shade_outages(ax, run: FusionRun) -> None:
-    for i, o in enumerate(run.outages):
-        a, b = o.window(float(run.gnss_t[0]))
-        ax.axvspan(a, b, color="0.85", zorder=0, label="GNSS outage" if i == 0 else None)
+def _shade_outages(ax, r: RunFiles) -> None:
+    for i, (a, b) in enumerate(r.windows):
+        ax.axvspan(
+            a, b, color=COLORS["outage"], alpha=0.15, lw=0, zorder=0,
+            label="GNSS outage" if i == 0 else None,
+        )  # fmt: skip
 
 
-def fig1_posterior(run: FusionRun, path: Path) -> None:
+def fig1_posterior(r: RunFiles, path: Path) -> None:
     """Posterior of position at the snapshot times: a weighted histogram of the particles, or
     the Gaussian (mixture) density of a Kalman filter or RBPF."""
-    res = run.result
-    snaps = {**{t: ("particles", v) for t, v in res.snapshots.items()}}
-    snaps.update({t: ("mixture", v) for t, v in res.snapshot_mixtures.items()})
+    snaps = r.posterior()
     n = max(len(snaps), 1)
     fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.4), squeeze=False)
-    for ax, (ts, (kind, val)) in zip(axes[0], sorted(snaps.items()), strict=False):
-        if kind == "particles":
-            xs, w = val
-            d = xs[:, 0]
+    for ax, (ts, snap) in zip(axes[0], sorted(snaps.items()), strict=False):
+        if snap[0] == "particles":
+            _, d, w = snap
             mean = float(np.sum(w * d))
             bins = max(10, min(60, int(np.sqrt(d.size)) * 2))
-            ax.hist(d - mean, bins=bins, weights=w, density=True, color="tab:blue", alpha=0.7)
+            ax.hist(d - mean, bins=bins, weights=w, density=True, color=COLORS["fused"], alpha=0.7)
             ax.set_title(f"t = {ts:g} s, N = {d.size}")
         else:
-            w, mu, sd = val
+            _, w, mu, sd = snap
             mean = float(np.sum(w * mu))
             spread = np.sqrt(np.sum(w * (sd**2 + (mu - mean) ** 2)))
             xg = np.linspace(-4 * spread, 4 * spread, 400)
@@ -54,12 +54,13 @@ def fig1_posterior(run: FusionRun, path: Path) -> None:
                     dens += (
                         wi * np.exp(-0.5 * ((xg + mean - mi) / si) ** 2) / (si * np.sqrt(2 * np.pi))
                     )
-            ax.fill_between(xg, dens, color="tab:blue", alpha=0.5)
+            ax.fill_between(xg, dens, color=COLORS["fused"], alpha=0.5)
             ax.set_title(f"t = {ts:g} s, {w.size} Gaussian(s)")
         ax.set_xlabel("position − posterior mean [m]")
-        if run.truth is not None:
-            dt = float(truth_at(np.array([ts]), run.truth["t"], run.truth["d"])[0])
-            ax.axvline(dt - mean, color="k", ls="--", label="truth")
+        if "error_position_m" in r.sol:
+            # the truth from the posterior mean: minus the error then (estimate − truth)
+            e = float(np.interp(ts, r.sol["t"], r.sol["error_position_m"]))
+            ax.axvline(-e, color="k", ls="--", label="truth")
             ax.legend(loc="upper right", fontsize=8)
     axes[0][0].set_ylabel("posterior density [1/m]")
     if not snaps:
@@ -70,73 +71,75 @@ def fig1_posterior(run: FusionRun, path: Path) -> None:
     plt.close(fig)
 
 
-def fig2_states(run: FusionRun, path: Path) -> None:
-    """Acceleration, bias and scale-factor estimates with 95 % band (±1.96σ) against truth."""
-    res = run.result
+def fig2_states(r: RunFiles, path: Path) -> None:
+    """Acceleration, bias and scale-factor estimates with their 95 % band, against the
+    truth's where it has them."""
+    c, filt = r.sol, r.summary.get("filter", "")
+    truth = r.truth_states() or {}
     fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
-    spec = [(2, "a", "acceleration [m/s²]", 1.0), (3, "b", "bias [m/s²]", 1.0)]
-    spec.append((4, "S", "scale-factor error [%]", 100.0))
-    for ax, (j, name, label, scale) in zip(axes, spec, strict=True):
-        m, s = res.mean[:, j] * scale, res.std[:, j] * scale
-        ax.fill_between(
-            res.t, m - Z95 * s, m + Z95 * s, color="tab:blue", alpha=0.25, label="95 % (±1.96σ)"
-        )
-        ax.plot(res.t, m, color="tab:blue", lw=1, label=f"{run.summary['filter']} estimate")
-        if run.truth is not None and name in run.truth:
-            ax.plot(run.truth["t"], run.truth[name] * scale, "k--", lw=1, label="truth")
-        _shade_outages(ax, run)
+    spec = [("a", "acceleration [m/s²]", 1.0), ("b", "bias [m/s²]", 1.0)]
+    spec.append(("S", "scale-factor error [%]", 100.0))
+    for ax, (name, label, scale) in zip(axes, spec, strict=True):
+        m, s = c[name] * scale, c[f"{name}_std"] * scale
+        ax.fill_between(c["t"], m - Z95 * s, m + Z95 * s, color=COLORS["fused"], alpha=0.25,
+                        label=BAND)  # fmt: skip
+        ax.plot(c["t"], m, color=COLORS["fused"], lw=1, label=f"{filt} estimate")
+        if name in truth:
+            ax.plot(truth["t"], truth[name] * scale, "k--", lw=1, label="truth")
+        _shade_outages(ax, r)
         ax.set_ylabel(label)
     axes[0].legend(loc="upper right", fontsize=8, ncol=4)
     axes[-1].set_xlabel("time [s]")
-    fig.suptitle(f"Fig. 2 — IMU states estimated ({run.summary['filter']})")
+    fig.suptitle(f"Fig. 2 — IMU states estimated ({filt})")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def _plot_smoothed(ax, run: FusionRun, sel: np.ndarray | None = None) -> None:
-    """The smoothed error and its 95 % band (±1.96σ), where the run has a smoother and a truth."""
-    sm = run.smoothed
-    if sm is None or run.truth is None:
+def _error(cols: dict) -> tuple[np.ndarray, np.ndarray]:
+    """A solution's error against the truth and the σ the score judged it by."""
+    sd = cols["error_position_std_m"] if "error_position_std_m" in cols else cols["d_std"]
+    return cols["error_position_m"], sd
+
+
+def _plot_smoothed(ax, r: RunFiles, lo: float = -np.inf, hi: float = np.inf) -> None:
+    """The smoothed error and its 95 % band, where the run has a smoother and a truth."""
+    sm = r.smoothed
+    if sm is None or "error_position_m" not in sm:
         return
-    sel = np.ones(sm.t.size, bool) if sel is None else sel
-    pos, sd = run.position(sm)
-    err = pos - truth_at(sm.t, run.truth["t"], run.truth["d"])
-    t, e, s = sm.t[sel], err[sel], sd[sel]
-    ax.fill_between(
-        t, e - Z95 * s, e + Z95 * s, color="tab:green", alpha=0.15, label="smoothed 95 % (±1.96σ)"
-    )
-    ax.plot(t, e, color="tab:green", lw=1.0, label="smoothed")
+    sel = (sm["t"] >= lo) & (sm["t"] <= hi)
+    e, s = _error(sm)
+    t, e, s = sm["t"][sel], e[sel], s[sel]
+    ax.fill_between(t, e - Z95 * s, e + Z95 * s, color=COLORS["smoothed"], alpha=0.15,
+                    label=f"smoothed {BAND}")  # fmt: skip
+    ax.plot(t, e, color=COLORS["smoothed"], lw=1.0, label="smoothed")
 
 
-def fig3_position(run: FusionRun, path: Path) -> None:
+def fig3_position(r: RunFiles, path: Path) -> None:
     """Position error of the fused estimate and of GNSS alone (or position, without truth)."""
-    res = run.result
+    c, f = r.sol, r.fixes
     fig, ax = plt.subplots(figsize=(8, 4))
-    if run.truth is not None:
-        pos, sd = run.position()
-        err = pos - truth_at(res.t, run.truth["t"], run.truth["d"])
-        g_err = run.gnss_d - run.truth_gnss_d
-        k = run.gnss_kept
-        ax.plot(run.gnss_t[k], g_err[k], ".", ms=2, color="tab:orange", label="GNSS alone")
-        if (~k).any():
-            ax.plot(run.gnss_t[~k], g_err[~k], ".", ms=2, color="0.6", label="GNSS withheld")
-        ax.plot(res.t, err, color="tab:blue", lw=1.2, label=f"{run.summary['filter']} fused")
-        ax.fill_between(
-            res.t,
-            -Z95 * sd,
-            Z95 * sd,
-            color="tab:blue",
-            alpha=0.15,
-            label="95 % (±1.96σ)",
-        )
-        _plot_smoothed(ax, run)
+    if "error_position_m" in c:
+        err, sd = _error(c)
+        if f is not None and "error_m" in f:
+            used = status_of(f) == FIX_USED
+            ax.plot(f["t"][used], f["error_m"][used], ".", ms=2, color=COLORS["fixes"],
+                    label="GNSS alone")  # fmt: skip
+            if (~used).any():
+                ax.plot(f["t"][~used], f["error_m"][~used], ".", ms=2,
+                        color=COLORS["withheld"], label="GNSS withheld")  # fmt: skip
+        ax.plot(c["t"], err, color=COLORS["fused"], lw=1.2,
+                label=f"{r.summary.get('filter', '')} fused")  # fmt: skip
+        ax.fill_between(c["t"], -Z95 * sd, Z95 * sd, color=COLORS["fused"], alpha=0.15,
+                        label=BAND)  # fmt: skip
+        _plot_smoothed(ax, r)
         ax.set_ylabel("position error [m]")
     else:
-        ax.plot(run.gnss_t, run.gnss_d, ".", ms=2, color="tab:orange", label="GNSS")
-        ax.plot(res.t, res.mean[:, 0], color="tab:blue", lw=1.2, label="fused")
+        if f is not None:
+            ax.plot(f["t"], f["d"], ".", ms=2, color=COLORS["fixes"], label="GNSS")
+        ax.plot(c["t"], c["d"], color=COLORS["fused"], lw=1.2, label="fused")
         ax.set_ylabel("along-track position [m]")
-    _shade_outages(ax, run)
+    _shade_outages(ax, r)
     ax.set_xlabel("time [s]")
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title("Fig. 3 — along-track position")
@@ -145,48 +148,40 @@ def fig3_position(run: FusionRun, path: Path) -> None:
     plt.close(fig)
 
 
-def fig4_outage(run: FusionRun, path: Path) -> None:
+def fig4_outage(r: RunFiles, path: Path) -> None:
     """The first outage: error through it, its drift marked, and an enlarged recovery."""
-    res = run.result
+    c = r.sol
     fig, (ax, zoom) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw={"width_ratios": [2, 1]})
-    if not run.outages or run.truth is None:
-        msg = "no outage" if not run.outages else "no truth to score against"
+    if not r.windows or "error_position_m" not in c:
+        msg = "no outage" if not r.windows else "no truth to score against"
         for a in (ax, zoom):
             a.text(0.5, 0.5, msg, ha="center", va="center", transform=a.transAxes)
     else:
-        o = run.outages[0]
-        a0, a1 = o.window(float(run.gnss_t[0]))
-        pos, sd = run.position()
-        err = pos - truth_at(res.t, run.truth["t"], run.truth["d"])
-        sel = (res.t >= a0 - 10) & (res.t <= a1 + 20)
+        a0, a1 = r.windows[0]
+        err, sd = _error(c)
+        t = c["t"]
+        sel = (t >= a0 - 10) & (t <= a1 + 20)
         for axis in (ax, zoom):
-            axis.fill_between(
-                res.t[sel],
-                err[sel] - Z95 * sd[sel],
-                err[sel] + Z95 * sd[sel],
-                color="tab:blue",
-                alpha=0.2,
-                label="95 % (±1.96σ)",
-            )
-            axis.plot(res.t[sel], err[sel], color="tab:blue", label="error")
-            _plot_smoothed(axis, run, sel)
-            axis.axvspan(a0, a1, color="0.85", zorder=0)
+            axis.fill_between(t[sel], err[sel] - Z95 * sd[sel], err[sel] + Z95 * sd[sel],
+                              color=COLORS["fused"], alpha=0.2, label=BAND)  # fmt: skip
+            axis.plot(t[sel], err[sel], color=COLORS["fused"], label="error")
+            _plot_smoothed(axis, r, a0 - 10, a1 + 20)
+            axis.axvspan(a0, a1, color=COLORS["outage"], alpha=0.15, lw=0, zorder=0)
             axis.axhline(0, color="k", lw=0.5)
-        k_end = end_index(res.t, a1)
-        drift = abs(err[k_end])
-        ax.plot([res.t[k_end]], [err[k_end]], "o", color="tab:red")
+        k_end = end_index(t, a1)
+        ax.plot([t[k_end]], [err[k_end]], "o", color=COLORS["withheld"])
         ax.annotate(
-            f"drift {drift:.2f} m after {o.length_s:g} s",
-            (res.t[k_end], err[k_end]),
-            xytext=(10, 10),
-            textcoords="offset points",
-            color="tab:red",
-        )
-        ax.set_title(f"Fig. 4 — GNSS outage {o.start_s:g}–{o.start_s + o.length_s:g} s")
+            f"drift {abs(err[k_end]):.2f} m after {a1 - a0:g} s", (t[k_end], err[k_end]),
+            xytext=(10, 10), textcoords="offset points", color=COLORS["withheld"],
+        )  # fmt: skip
+        scored = (r.summary.get("outages") or [{}])[0]
+        start = scored.get("start_s")
+        when = f"first fix + {start:g} s" if start is not None else f"{a0:.1f} s"
+        ax.set_title(f"Fig. 4 — GNSS outage at {when}, {a1 - a0:g} s")
         ax.set_xlabel("time [s]")
         ax.set_ylabel("position error [m]")
         ax.legend(loc="upper left", fontsize=8)
-        zsel = (res.t >= a1 - 2) & (res.t <= a1 + 6)
+        zsel = (t >= a1 - 2) & (t <= a1 + 6)
         zoom.set_xlim(a1 - 2, a1 + 6)
         lim = np.nanmax(np.abs(err[zsel]) + Z95 * sd[zsel]) if zsel.any() else 1.0
         zoom.set_ylim(-1.1 * lim, 1.1 * lim)
@@ -197,24 +192,26 @@ def fig4_outage(run: FusionRun, path: Path) -> None:
     plt.close(fig)
 
 
-def write_figures(run: FusionRun, out_dir: str | Path) -> list[Path]:
-    """Write the four figures into ``out_dir``; returns their paths."""
+def write_figures(r: RunFiles, out_dir: str | Path) -> list[Path]:
+    """Write the paper's four figures of the 1-D run ``r`` into ``out_dir``; their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / name for name in FIGURES]
     for fn, p in zip((fig1_posterior, fig2_states, fig3_position, fig4_outage), paths, strict=True):
-        fn(run, p)
+        fn(r, p)
     return paths
 
 
-def draw_solution(sol: Solution, out_dir: str | Path) -> list[Path]:
-    """A run's figures, whichever the model: the paper's four for the along-track model, the
-    track, errors and sensor errors for the strapdown model. Returns their paths."""
-    if sol.model == "along-track":
-        return write_figures(sol.result, out_dir)
+def draw_run(run_dir: str | Path, out_dir: str | Path) -> list[Path]:
+    """A finished run's figures from its files in ``run_dir``, whichever the model: the
+    paper's four for the along-track model, the track, errors and sensor errors for the
+    strapdown model, into ``out_dir``. Returns their paths."""
+    r = RunFiles(Path(run_dir))
+    if r.model == "along-track":
+        return write_figures(r, out_dir)
     from pfnav.report.figures3d import draw_strapdown
 
-    return draw_strapdown(sol, out_dir)
+    return draw_strapdown(r, out_dir)
 
 
 def filter_label(filt: str, particles: int) -> str:

@@ -4,7 +4,6 @@ sensor-error estimates."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -12,10 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-if TYPE_CHECKING:
-    from pfnav.pipeline.types import Solution
-
+from pfnav.pipeline.score import radius_95_h  # noqa: E402
 from pfnav.pipeline.write import FIGURES_3D  # noqa: E402  (the run's outputs are named there)
+from pfnav.report.run_files import RunFiles  # noqa: E402
 from pfnav.report.style import AXIS_COLORS, COLORS  # noqa: E402  (the page's, on paper too)
 
 FIXES, FUSED, OUTAGE = COLORS["fixes"], COLORS["fused"], COLORS["outage"]
@@ -110,23 +108,24 @@ def write_figures_3d(
     return paths
 
 
-def draw_strapdown(sol: Solution, out_dir: str | Path) -> list[Path]:
-    """The three figures of a 3-D run's solution (:func:`write_figures_3d`)."""
-    cols, ins = sol.columns, sol.result
-    from pfnav.pipeline.score import radius_95_h
-
-    sd = ins.std
-    cov_ne = ins.cov_ne if ins.cov_ne is not None else np.zeros(ins.t.size)
+def draw_strapdown(r: RunFiles, out_dir: str | Path) -> list[Path]:
+    """The three figures of a finished 3-D run from its files (:func:`write_figures_3d`):
+    the solution's track, error, σ and biases, and the fixes it was given."""
+    c = r.sol
+    cov_ne = c["cov_ne"] if "cov_ne" in c else np.zeros(c["t"].size)
+    f = r.fixes
+    fed = np.stack([f["e"], f["n"]], axis=1) if f is not None and "e" in f else np.empty((0, 2))
+    std = [(c.get(f"ba_{a}_std"), c.get(f"bg_{a}_std_dps")) for a in "xyz"]
     return write_figures_3d(
         out_dir,
-        ins.t,
-        np.stack([cols["e"], cols["n"]], axis=1),
-        sol.extra["fed_fix_enu"],
-        sol.windows,
-        sol.error,
-        radius_95_h(sd[:, 0] ** 2, sd[:, 1] ** 2, cov_ne),
-        ins.bias_acc,
-        sd[:, 9:12],
-        np.degrees(ins.bias_gyro),
-        np.degrees(sd[:, 12:15]),
+        c["t"],
+        np.stack([c["e"], c["n"]], axis=1),
+        fed,
+        r.windows,
+        c.get("error_position_m"),
+        radius_95_h(c["n_std"] ** 2, c["e_std"] ** 2, cov_ne),
+        np.stack([c[f"ba_{a}"] for a in "xyz"], axis=1),
+        np.stack([s[0] for s in std], axis=1),
+        np.stack([c[f"bg_{a}_dps"] for a in "xyz"], axis=1),
+        np.stack([s[1] for s in std], axis=1),
     )

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import base64
 import html
-import json
 import time
 from importlib.metadata import version
 from pathlib import Path
@@ -25,6 +24,7 @@ from pfnav.io.outdir import OutputDir, plan_output
 from pfnav.io.tables import InputError
 from pfnav.pipeline.score import Z95, radius_95_h
 from pfnav.pipeline.write import FIGURES
+from pfnav.report.run_files import RunFiles, plane, status_of
 from pfnav.report.style import AXIS_COLORS, COLORS
 from pfnav.report.summary import num, summary_rows, time_base_rows
 
@@ -44,87 +44,6 @@ def _thin(n: int, limit: int = MAX_POINTS) -> slice:
     return slice(None, None, max(1, int(np.ceil(n / limit))))
 
 
-def _read_table(path: Path) -> dict[str, np.ndarray] | None:
-    """A solution table written by the run (Parquet, else CSV); None when the run has none."""
-    import pyarrow as pa
-    import pyarrow.parquet as pa_pq
-
-    pq, csv = path.with_suffix(".parquet"), path.with_suffix(".csv")
-    try:
-        if pq.exists():
-            t = pa_pq.read_table(pq)
-            return {c: t.column(c).to_numpy() for c in t.column_names}
-        if csv.exists():
-            with csv.open() as fh:
-                names = fh.readline().strip().split(",")
-            data = np.loadtxt(csv, delimiter=",", skiprows=1, ndmin=2)
-            return {n: data[:, j] for j, n in enumerate(names)}
-    except (pa.ArrowException, OSError, ValueError, UnicodeDecodeError) as e:
-        where = pq if pq.exists() else csv
-        raise InputError(f"{where}: not a table pfnav wrote ({str(e).splitlines()[0]})") from None
-    return None
-
-
-def _status(fixes: dict) -> np.ndarray:
-    """fixes.csv's status per fix (:func:`pfnav.evaluate.outages.fix_status`)."""
-    if "status" in fixes:
-        return fixes["status"].astype(int)
-    return np.where(fixes["used"] > 0, FIX_USED, FIX_WITHHELD)  # a run before the codes
-
-
-def _plane(cols: dict, origin: tuple[float, float, float] | None) -> tuple[np.ndarray, ...] | None:
-    """East and north [m] of a table's samples: its own ``e``/``n`` (3-D), or its lat/lon put
-    about ``origin`` (the 1-D solution on the fixes' track); None without a map position."""
-    if "e" in cols and "n" in cols:
-        return cols["e"], cols["n"]
-    if "lat" in cols and origin is not None:
-        import pymap3d
-
-        h = cols.get("h", np.full(cols["lat"].shape, origin[2]))
-        e, n, _ = pymap3d.geodetic2enu(cols["lat"], cols["lon"], h, *origin)
-        return np.asarray(e), np.asarray(n)
-    return None
-
-
-class _Run:
-    """A finished run's files, read once."""
-
-    def __init__(self, run_dir: Path):
-        self.dir = run_dir
-        p = run_dir / "summary.json"
-        if not p.is_file():
-            raise InputError(f"{run_dir}: no summary.json here (not the --out folder of a run)")
-        try:
-            self.summary = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise InputError(f"{p}: not a summary written by pfnav ({e})") from None
-        self.sol = _read_table(run_dir / "solution")
-        if self.sol is None:
-            raise InputError(f"{run_dir}: no solution.parquet or solution.csv here")
-        self.smoothed = _read_table(run_dir / "solution_smoothed")
-        self.fixes = _read_table(run_dir / "fixes")
-        self.model = self.summary.get("model", "along-track")
-        self.kind = self.summary.get("position_error", "along-track")
-        self.windows = self._windows()
-        origin = None
-        if self.fixes is not None and "lat" in self.fixes:
-            f = self.fixes
-            origin = (float(f["lat"][0]), float(f["lon"][0]), float(f.get("h", [0.0])[0]))
-        elif "lat" in self.sol:
-            origin = (float(self.sol["lat"][0]), float(self.sol["lon"][0]), 0.0)
-        self.origin = origin
-
-    def _windows(self) -> list[tuple[float, float]]:
-        """The outage windows on the run clock [s], as the run recorded them; a run written
-        before that record existed has them from its scores, placed from the first fix in
-        fixes.csv (or t = 0 without it)."""
-        if "outage_windows_s" in self.summary:
-            return [(float(a), float(b)) for a, b in self.summary["outage_windows_s"]]
-        outs = self.summary.get("outages") or []
-        t_first = float(self.fixes["t"][0]) if self.fixes is not None else 0.0
-        return [(t_first + o["start_s"], t_first + o["start_s"] + o["length_s"]) for o in outs]
-
-
 # ---------------------------------------------------------------------------------- figures
 
 
@@ -141,18 +60,18 @@ def _shade(fig, windows, **where) -> None:
         )
 
 
-def _track_figure(r: _Run):
+def _track_figure(r: RunFiles):
     """The track: the fixes given and withheld, the fused and smoothed solutions, the fused
     solution inside each outage; east/north [m] about the first fix. For a 1-D run without a
     map, its along-track position over time."""
     import plotly.graph_objects as go
 
     fig = go.Figure()
-    sol_en = _plane(r.sol, r.origin)
+    sol_en = plane(r.sol, r.origin)
     if sol_en is None:  # a simulated along-track log: no map, the distance over time
         t, sl = r.sol["t"], _thin(r.sol["t"].size)
         if r.fixes is not None:
-            used = _status(r.fixes) == FIX_USED
+            used = status_of(r.fixes) == FIX_USED
             fig.add_scatter(
                 x=r.fixes["t"][used], y=r.fixes["d"][used], mode="markers", name="GNSS fixes",
                 marker={"size": 4, "color": COLORS["fixes"]},
@@ -174,9 +93,9 @@ def _track_figure(r: _Run):
         return fig
     e, n = sol_en
     if r.fixes is not None:
-        f_en = _plane(r.fixes, r.origin)
+        f_en = plane(r.fixes, r.origin)
         if f_en is not None:
-            status = _status(r.fixes)
+            status = status_of(r.fixes)
             for code, name, color, symbol in (
                 (FIX_USED, "GNSS fixes given", COLORS["fixes"], "circle"),
                 (FIX_WITHHELD, "GNSS fixes withheld (outages)", COLORS["withheld"], "x"),
@@ -196,7 +115,7 @@ def _track_figure(r: _Run):
     sl = _thin(e.size)
     fig.add_scatter(x=e[sl], y=n[sl], mode="lines", name="fused", line={"color": COLORS["fused"]})
     if r.smoothed is not None:
-        s_en = _plane(r.smoothed, r.origin)
+        s_en = plane(r.smoothed, r.origin)
         if s_en is not None:
             fig.add_scatter(
                 x=s_en[0][sl], y=s_en[1][sl], mode="lines", name="smoothed",
@@ -227,7 +146,7 @@ def _track_figure(r: _Run):
     return fig
 
 
-def _sigma95(r: _Run, cols: dict) -> np.ndarray:
+def _sigma95(r: RunFiles, cols: dict) -> np.ndarray:
     """The 95 % bound [m] of the error this solution claims: 1.96σ along the track; in 3-D
     the radius of the circle about the estimate that holds 95 % of its 2-D Gaussian (from
     ``n_std``, ``e_std`` and the north–east covariance ``cov_ne``; a solution written before
@@ -239,14 +158,14 @@ def _sigma95(r: _Run, cols: dict) -> np.ndarray:
     return Z95 * (cols["error_position_std_m"] if "error_position_std_m" in cols else cols["d_std"])
 
 
-def _bound_label(r: _Run) -> str:
+def _bound_label(r: RunFiles) -> str:
     """What the 95 % bound line is, for the legend."""
     if r.kind == "horizontal":
         return "95 % bound: radius of the circle holding 95 % of the filter's 2-D Gaussian"
     return "95 % bound: ±1.96σ (filter's σ)"
 
 
-def _error_figure(r: _Run):
+def _error_figure(r: RunFiles):
     """The position error against the truth over the whole run, with the filter's own 95 %
     bound, the smoothed error, the outages shaded; None without a truth."""
     import plotly.graph_objects as go
@@ -286,7 +205,7 @@ def _error_figure(r: _Run):
     return fig
 
 
-def _outage_figure(r: _Run):
+def _outage_figure(r: RunFiles):
     """Each outage close up: |error| forward and smoothed against the filter's own 95 % bound,
     every sample from a little before the window to a little after; None without truth or
     outages."""
@@ -347,7 +266,7 @@ def _outage_figure(r: _Run):
     return fig
 
 
-def _sensor_figure(r: _Run):
+def _sensor_figure(r: RunFiles):
     """The sensor errors the filter estimated, each with its ±σ band: the accelerometer and
     gyro biases (3-D), or the accelerometer bias and scale factor (1-D)."""
     from plotly.subplots import make_subplots
@@ -423,7 +342,7 @@ def _consistency_table(s: dict) -> list[str]:
     return ["<h2>Consistency</h2>", f"<table>{head}{body}</table>", note]
 
 
-def _consistency_figure(r: _Run):
+def _consistency_figure(r: RunFiles):
     """The 3-D filter's consistency monitor: each aiding kind's learnt σ factor (√λ̂ on its
     declared σ) and the fixes' NIS per degree of freedom over the trailing window, with 1
     (a consistent filter's mean) marked."""
@@ -458,7 +377,7 @@ def _consistency_figure(r: _Run):
     return fig
 
 
-def _consistency_figure_1d(r: _Run):
+def _consistency_figure_1d(r: RunFiles):
     """The 1-D consistency monitor: each fix's NIS against the filter, its mean over the
     summary's windows with the χ²₁ 95 % band for their counts, and the σ factor the fixes
     were used with (the online scale; above it, a down-weighted fix)."""
@@ -526,7 +445,7 @@ def _words(v) -> str:
     return str(v)
 
 
-def _settings_rows(r: _Run) -> list[tuple[str, str]]:
+def _settings_rows(r: RunFiles) -> list[tuple[str, str]]:
     s = r.summary
     rows = [("model", f"{r.model} ({s.get('model_reason', 'as asked')})")]
     for k, v in (s.get("inputs") or {}).items():
@@ -567,7 +486,7 @@ def _settings_rows(r: _Run) -> list[tuple[str, str]]:
     return rows
 
 
-def _sample_rows(r: _Run) -> list[tuple[str, str]]:
+def _sample_rows(r: RunFiles) -> list[tuple[str, str]]:
     """What each reader read, used and skipped (with why), and the fixes the outages took."""
     rows = []
     for source, c in (r.summary.get("samples") or {}).items():
@@ -615,7 +534,7 @@ def render_report(run_dir: str | Path) -> str:
     import plotly.io as pio
     import plotly.offline
 
-    r = _Run(Path(run_dir))
+    r = RunFiles(Path(run_dir))
     figs = [
         ("track", _track_figure(r)),
         ("error", _error_figure(r)),
