@@ -24,6 +24,7 @@ import platform
 import shlex
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -210,8 +211,11 @@ def main() -> None:
             "names the commit its figures come from (--allow-dirty to write it anyway)"
         )
     a.work.mkdir(parents=True, exist_ok=True)
+    # a folder of this run's own: no figure on the page can come from an earlier run's files
+    # (a run that fails leaves nothing for a table to read)
+    work = Path(tempfile.mkdtemp(prefix="run-", dir=a.work))
     commit = _git("rev-parse", "--short=12", "HEAD")
-    chosen = [s for s in sections(a.work) if a.only is None or s.name in a.only]
+    chosen = [s for s in sections(work) if a.only is None or s.name in a.only]
     parts = []
     total = 0.0
     for sec in chosen:
@@ -231,6 +235,11 @@ def main() -> None:
         "below is the printed output of the command above it, run then; run it again to "
         "check it. How the figures moved from one change to the next is in the CHANGELOG.\n\n"
     )
+    if a.only is not None:
+        head += (
+            f".. warning:: Written with ``--only {' '.join(a.only)}``: the other sections are "
+            "not on this page. Run ``make results`` for the page.\n\n"
+        )
     if a.quick:
         head += (
             ".. warning:: Written with ``--quick``: fewer seeds and runs than the figures "

@@ -16,17 +16,31 @@ import pytest
 # starts from a copy of that.
 _CACHE = Path(__file__).resolve().parents[1] / ".numba-cache"
 _WORKER = os.environ.get("PYTEST_XDIST_WORKER")
-
+# a worker's cache is its session's (two sessions in one checkout never share one)
+_MINE = _CACHE / f"{os.environ.get('PYTEST_XDIST_TESTRUNUID', 'run')[:12]}-{_WORKER}"
 
 if _WORKER and "NUMBA_CACHE_DIR" not in os.environ:
+    import fcntl
     import shutil
 
-    if (_CACHE / "warm").is_dir():
-        # a whole copy, never a merge: numba's index names its data files by number, and an
-        # index of one cache beside another's data files would load the wrong code
-        shutil.rmtree(_CACHE / _WORKER, ignore_errors=True)
-        shutil.copytree(_CACHE / "warm", _CACHE / _WORKER)
-    os.environ["NUMBA_CACHE_DIR"] = str(_CACHE / _WORKER)
+    warm = _CACHE / "warm"
+    shutil.rmtree(_MINE, ignore_errors=True)
+    if warm.is_dir():
+        # a whole copy, never a merge (numba's index names its data files by number: one
+        # cache's index beside another's data files would load the wrong code), taken while
+        # no warm-up saves a kernel into it (tests/warm_kernels.py holds the lock to save)
+        with open(warm / ".lock", "a") as fh:
+            fcntl.flock(fh, fcntl.LOCK_SH)
+            shutil.copytree(warm, _MINE)
+    os.environ["NUMBA_CACHE_DIR"] = str(_MINE)
+
+
+def pytest_unconfigure(config) -> None:
+    """A worker's cache goes with its session (the warm one stays for the next)."""
+    import shutil
+
+    if _WORKER and os.environ.get("NUMBA_CACHE_DIR") == str(_MINE):
+        shutil.rmtree(_MINE, ignore_errors=True)
 
 
 def pytest_configure(config) -> None:

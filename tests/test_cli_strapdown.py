@@ -191,11 +191,21 @@ def test_the_configurations_filter_is_the_3d_runs_too(sim3d, tmp_path):
                    "particles = 4\n")  # fmt: skip
     base = ["run", "--imu", str(sim3d / "imu.csv"), "--gnss", str(sim3d / "gnss.pos")]
     base += ["--to", "60"]
-    r = runner.invoke(app, [*base, "--config", str(cfg), "--out", str(tmp_path / "a")])
+    # scored against its own fixes (as an RTK log's run is): the summary says so
+    own = ["--truth", str(sim3d / "gnss.pos")]
+    r = runner.invoke(app, [*base, *own, "--config", str(cfg), "--out", str(tmp_path / "a")])
     assert r.exit_code == 0, r.output
     s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert s["truth_is_fixes"] is True and "not a comparison" in r.output
     assert (s["model"], s["filter"], s["particles"]) == ("strapdown", "rbpf", 4)
     assert s["filter_reason"] == "[filter] method = 'rbpf'"
+    # and the causal run (pfnav live's) takes it and says so too
+    whole = ["run", "--imu", str(sim3d / "imu.csv"), "--gnss", str(sim3d / "gnss.pos")]
+    r = runner.invoke(app, [*whole, "--config", str(cfg), "--live-start", "30", "--out",
+                            str(tmp_path / "live")])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "live" / "summary.json").read_text())
+    assert (s["filter"], s["filter_reason"]) == ("rbpf", "[filter] method = 'rbpf'")
     # --filter still wins over the file
     r = runner.invoke(app, [*base, "--config", str(cfg), "--filter", "ekf", "--out",
                             str(tmp_path / "b")])  # fmt: skip

@@ -58,6 +58,7 @@ def test_drive0708_end_to_end(tmp_path):
     # fit that saw them; Wahba's whole-rotation fit, the 3-D model's, is 1.6 deg off)
     assert drive0708_mount_error_deg(s["mount_rpy_deg"]) < 5.5
     assert s["gnss_degrade"] == {"sigma_m": 2.0, "tau_s": 0.0, "seed": 1}
+    assert s["truth_is_fixes"] is False  # the same file, but degraded fixes were fed
     assert (tmp_path / "solution.csv").stat().st_size > 1_000_000
     header = (tmp_path / "solution.csv").read_text().splitlines()[0]
     # the distance along the fixes' track (what is mapped and scored) and its σ, then the map

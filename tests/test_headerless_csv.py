@@ -92,3 +92,46 @@ def test_walk0827s_timed_file_is_read_and_its_unix_clock_named(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["model"] == "strapdown"
     assert summary["rmse_position_m"] < 0.5 * summary["rmse_gnss_only_m"], summary
+
+
+def test_a_counter_timed_log_without_its_tag_is_not_taken_for_one(tmp_path):
+    """drive0708's IMU log copied without its .tag: seven numbers a line, but its first
+    column (a specific force) does not count on as a time, so it is no generic CSV without a
+    header, and the line says the tag is missing (it had read as "time goes backwards")."""
+    import shutil
+
+    log = tmp_path / "imu_1934.csv"
+    shutil.copy(require_data("drive0708/imu_1934.csv"), log)
+    pos = require_data("drive0708/gnss_1934_sf.pos")
+    r = runner.invoke(app, ["run", "--imu", str(log), "--gnss", str(pos), "--out",
+                            str(tmp_path / "o")])  # fmt: skip
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1, r.output
+    assert "no imu_1934.csv.tag beside it); name it with --imu-format" in r.output
+
+
+def test_a_generic_csv_through_a_pipe_is_read_once(tmp_path):
+    """A pipe named as the generic CSV is read once, header and all (the header test must not
+    open it twice: the second open waited for a writer that had gone)."""
+    import os
+    import threading
+
+    fifo = tmp_path / "imu.pipe"
+    os.mkfifo(fifo)
+    rows = _rows(30, extra=0)
+    text = ",".join(COLS) + "\n" + "\n".join(",".join(repr(float(v)) for v in r) for r in rows)
+
+    def feed():
+        with open(fifo, "w") as fh:
+            fh.write(text + "\n")
+
+    th = threading.Thread(target=feed, daemon=True)
+    th.start()
+    got: dict = {}
+    reader = threading.Thread(
+        target=lambda: got.update(s=read_imu_log(fifo, ImuConfig(format="generic-csv"))[0]),
+        daemon=True,
+    )
+    reader.start()
+    reader.join(timeout=20)
+    assert not reader.is_alive(), "the reader waits on the pipe"
+    np.testing.assert_array_equal(got["s"].t, rows[:, 0])

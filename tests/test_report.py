@@ -284,10 +284,16 @@ def test_the_summary_says_what_a_zero_and_the_time_base_are():
     from pfnav.report.summary import summary_rows, time_base_rows
 
     base = {"filter": "ekf", "particles": 1, "model": "strapdown"}
-    rows = dict(summary_rows({**base, "rmse_gnss_only_m": 0.0}))
-    assert rows["RMSE GNSS alone, the same fixes [m]"].startswith("0 (the truth is these same")
+    alone = "RMSE GNSS alone, the same fixes [m]"
+    rows = dict(summary_rows({**base, "rmse_gnss_only_m": 0.0}))  # a run before the flag
+    assert rows[alone] == "0.000 (the truth is these same fixes: not a comparison)"
+    # the run says so (the 1-D model on an RTK log reads 1.5 mm: its track, not the fixes)
+    rows = dict(summary_rows({**base, "rmse_gnss_only_m": 0.00154, "truth_is_fixes": True}))
+    assert rows[alone] == "0.002 (the truth is these same fixes: not a comparison)"
+    rows = dict(summary_rows({**base, "rmse_gnss_only_m": 0.0, "truth_is_fixes": False}))
+    assert rows[alone] == "0.000"
     rows = dict(summary_rows({**base, "rmse_gnss_only_m": 0.0123}))
-    assert rows["RMSE GNSS alone, the same fixes [m]"] == "0.012"
+    assert rows[alone] == "0.012"
     info = {
         "time_tags": "imu.csv.tag", "counter_fit_residual_s": 0.0046,
         "clock_rate_error_ppm": 13.18, "lines_timed": 54860, "time_offset_s": 0.0,

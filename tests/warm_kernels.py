@@ -8,18 +8,44 @@ EKF and bank with their smoothers, the causal start and, with the shared walk's 
 the tight coupling; ``1d`` the along-track filters and smoothers on a simulated drive and a
 sensor log, and the bound. The two parts run side by side, one a core; each worker then
 starts from a copy of what they compiled (a kernel a test meets in another signature is
-compiled by that worker into its own copy: no two processes ever write one cache)."""
+compiled by that worker into its own copy). The two parts share one cache: numba's save of
+a compiled kernel (read the index, take the next free data file, write both) is not safe
+against another process's, so every save and load here holds a lock on the cache
+(``.lock``), which the workers' copy takes too (shared)."""
 
 from __future__ import annotations
 
+import fcntl
 import os
 import sys
 import time
 from pathlib import Path
 
-from typer.testing import CliRunner
+from numba.core import caching
 
-from pfnav.cli import app
+
+def _locked(method):
+    """``method`` of numba's cache file under an exclusive lock on ``$NUMBA_CACHE_DIR/.lock``."""
+    lock = Path(os.environ["NUMBA_CACHE_DIR"]) / ".lock"
+
+    def under_lock(self, *args, **kwargs):
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        with open(lock, "a") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            try:
+                return method(self, *args, **kwargs)
+            finally:
+                fcntl.flock(fh, fcntl.LOCK_UN)
+
+    return under_lock
+
+
+caching.IndexDataCacheFile.save = _locked(caching.IndexDataCacheFile.save)
+caching.IndexDataCacheFile.load = _locked(caching.IndexDataCacheFile.load)
+
+from typer.testing import CliRunner  # noqa: E402
+
+from pfnav.cli import app  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

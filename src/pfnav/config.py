@@ -427,7 +427,10 @@ class FilterConfig(_Section):
     """Which filter runs, and how."""
 
     method: Literal["pf", "rbpf", "ekf", "ukf"] = Field(
-        "pf", description="pf: particle filter; rbpf: particles over S, Kalman for the rest"
+        "pf",
+        description="the filter, as --filter: along the track pf (particle filter), rbpf "
+        "(particles over S, Kalman for the rest), ekf, ukf; in 3-D ekf or rbpf (a bank of "
+        "EKFs); pf or ukf on a 6-axis log run the along-track model",
     )
     gnss_gate: float = Field(
         0.0,
@@ -728,7 +731,8 @@ FROM_THE_LOG: dict[str, dict[str, str]] = {
         "gnss_sigma_adapt": "on for a sensor log: the fixes' sigma calibrated online",
     },
     "filter": {
-        "method": "on a sensor log the along-track model runs the rbpf, on pfnav's CSVs the pf",
+        "method": "the 3-D model runs the ekf; the along-track model the rbpf on a sensor "
+        "log, the pf on pfnav's CSVs",
     },
     "strapdown": {
         "acc_noise_density": "estimated from the log",

@@ -42,8 +42,8 @@ def detect_imu_format(path: Path) -> str:
         return "ubx-esf"
     if timetag_path(path).exists():
         return "csv-timetag"
-    if _numeric_row(first) >= len(GENERIC_COLUMNS):
-        return "generic-csv"  # no header, no tags: the first column is the time
+    if _numeric_row(first) >= len(GENERIC_COLUMNS) and _first_column_increases(path):
+        return "generic-csv"  # no header, no tags, and the first column counts on: a time
     refuse_utf16(path)
     raise InputError(
         f"{path}: cannot tell the IMU format (no 't,acc_x' header and no {timetag_path(path).name}"
@@ -60,6 +60,19 @@ def _numeric_row(line: str) -> int:
     except ValueError:
         return 0
     return len(fields) if fields != [""] else 0
+
+
+def _first_column_increases(path: Path, rows: int = 20) -> bool:
+    """Whether the first column of a headerless CSV's first ``rows`` lines increases strictly,
+    as a time does (a counter-timed log without its ``.tag`` starts with a specific force)."""
+    values = []
+    with open(path, errors="replace") as fh:
+        for _, line in zip(range(rows), fh, strict=False):
+            try:
+                values.append(strict_float(line.split(",")[0].strip().lstrip("\ufeff")))
+            except ValueError:
+                break
+    return len(values) >= 2 and all(b > a for a, b in zip(values, values[1:], strict=False))
 
 
 def read_csv_timetag(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict]:
@@ -132,11 +145,13 @@ def read_generic_csv(path: str | Path, cfg: ImuConfig) -> tuple[ImuSamples, dict
     from pfnav.io.tables import read_table
 
     names = list(cfg.csv_columns)
-    try:
-        with open(path, errors="replace") as fh:
-            headerless = _numeric_row(fh.readline().lstrip("\ufeff")) > 0
-    except OSError as e:
-        raise InputError(f"{path}: cannot read: {e}") from e
+    headerless = False
+    if Path(path).is_file():  # a pipe is read once: it is taken to have its header
+        try:
+            with open(path, errors="replace") as fh:
+                headerless = _numeric_row(fh.readline().lstrip("\ufeff")) > 0
+        except OSError as e:
+            raise InputError(f"{path}: cannot read: {e}") from e
     tab = read_table(path, tuple(names), headerless=headerless)
     f = np.stack([tab[c] for c in names[1:4]], axis=1)
     w = np.stack([tab[c] for c in names[4:7]], axis=1)

@@ -163,7 +163,8 @@ class CausalRun:
         if not (window_s > 0 and math.isfinite(window_s)):
             raise InputError(f"--live-start {window_s:g}: the start's window must be > 0 s")
         # the filter chosen once (--filter, else [filter] method, else the EKF): the summary's
-        req = replace(req, method=strapdown_method(cfg, req)[0])
+        method, self.method_why = strapdown_method(cfg, req)
+        req = replace(req, method=method)
         self.cfg, self.req, self.window_s, self.sync = cfg, req, float(window_s), sync
         self.sources = sources
         self.time_info = dict(time_info or {})
@@ -633,9 +634,12 @@ def run_causal(cfg: PfnavConfig, run: CausalRun, req: RunRequest, truth=None) ->
 
     ins, log, info = run.finish(truth)
     fixes = run.s.fixes
+    # the request with its filter as the run chose it (--filter, else [filter] method)
+    req = replace(req, method=run.req.method)
     sol = strapdown_solution(cfg, log, req, run.s, ins, info, fixes, fixes, run.runtime_s,
                              compile_s=run.compile_s)  # fmt: skip
     sol.summary["live_start"] = ins.info["live_start"]
+    sol.summary["filter_reason"] = run.method_why
     return sol
 
 

@@ -6,6 +6,7 @@ files out. Each model plugs its own start (its front end) into the same stages; 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -201,6 +202,13 @@ MODEL_RUNS: dict[str, Callable[[PfnavConfig, Log, RunRequest], Solution]] = {
 ALONG_TRACK_FILTERS = ("pf", "ukf")  # filters only the along-track model has
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
 def choose_model(req: RunRequest, log: Log, cfg: PfnavConfig | None = None) -> tuple[str, str]:
     """The model a run takes and why, in words for the summary. ``--model`` decides when it
     is given; otherwise a 6-axis IMU log with fixes runs the 3-D strapdown model, and a
@@ -316,6 +324,10 @@ def run(
         # what the filter could not follow came from the inputs: name them
         raise FilterDegeneracyError(f"{req.gnss} with {req.imu}: {e}") from None
     sol.summary["model"], sol.summary["model_reason"] = model, why
+    if req.truth is not None:
+        # the fixes scored against themselves (an RTK log's truth): "GNSS alone" is no
+        # comparison then, and the report says so (degraded fixes are one again)
+        sol.summary["truth_is_fixes"] = req.degrade is None and _same_file(req.truth, req.gnss)
     write_solution(sol, out)
     if draw is not None:
         with out.staging("figures") as tmp:

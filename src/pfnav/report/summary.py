@@ -75,7 +75,7 @@ def summary_rows(summary: dict) -> list[tuple[str, str]]:
     kind = summary.get("position_error", "along-track")
     for key, label, unit in SCORE_ROWS:
         if key in summary:
-            rows.append((label.format(kind=kind) + unit, _score_text(key, summary[key])))
+            rows.append((label.format(kind=kind) + unit, _score_text(key, summary[key], summary)))
     ci = summary.get("coverage_95_position_interval")
     if ci:
         rows.append((
@@ -110,16 +110,23 @@ def outage_label(i: int, o: dict) -> str:
     return f"outage {i + 1}: first fix + {o['start_s']:g} s, for {o['length_s']:g} s"
 
 
-def _score_text(key: str, value) -> str:
+def _score_text(key: str, value, summary: dict) -> str:
     """A score for reading; the fixes alone scored against themselves (a truth that is the
-    fixes given, as on an RTK log) are said to be no comparison rather than printed as 0."""
-    if key == "rmse_gnss_only_m" and isinstance(value, int | float) and 0 <= value < 1e-9:
-        return "0 (the truth is these same fixes: not a comparison)"
+    fixes given, as on an RTK log: ``truth_is_fixes``, or an exact 0 in a run written before
+    that flag) are said to be no comparison rather than printed as a small number."""
+    if key == "rmse_gnss_only_m" and isinstance(value, int | float):
+        if summary.get("truth_is_fixes") or ("truth_is_fixes" not in summary and value == 0):
+            return f"{value:.3f} (the truth is these same fixes: not a comparison)"
     return num(value)
 
 
 def _ms(v) -> str:
     return num(None if v is None else 1e3 * v, ".1f", " ms")
+
+
+def _pm(sigma) -> str:
+    """ " ± σ" in ms, or nothing where none was found (too few to say how sure)."""
+    return "" if sigma is None else f" ± {_ms(sigma)}"
 
 
 def time_base_rows(info: dict) -> list[tuple[str, str]]:
@@ -145,8 +152,9 @@ def time_base_rows(info: dict) -> list[tuple[str, str]]:
         ))  # fmt: skip
         for k in ("sensor_tick_s", "clock_rates_consistent_ppm", "order_bound_s"):
             info.pop(k, None)
-        if info.get("order_violation_s") is None:
-            info.pop("order_violation_s", None)
+        broken = info.pop("order_violation_s", None)
+        if broken is not None:  # no clock line keeps every message between its epochs
+            rows.append(("IMU time: the messages' order broken by", _ms(broken)))
     given = info.pop("time_offset_s", 0.0)
     if given:
         rows.append(("IMU time offset given ([imu] time_offset_s)", _ms(given)))
@@ -154,7 +162,7 @@ def time_base_rows(info: dict) -> list[tuple[str, str]]:
     if isinstance(off, dict):
         if off.get("estimated") and "applied_s" in off:
             text = f"{_ms(off['applied_s'])} applied (found {_ms(off.get('found_s'))}"
-            text += f" ± {_ms(off.get('sigma_s'))}, {off.get('method', '')})"
+            text += f"{_pm(off.get('sigma_s'))}, {off.get('method', '')})"
         elif off.get("found_s") is not None:
             text = f"none applied: found {_ms(off['found_s'])}, but {off.get('why', '')}"
         else:
@@ -163,7 +171,7 @@ def time_base_rows(info: dict) -> list[tuple[str, str]]:
     lag = info.pop("gnss_velocity_lag", None)
     if isinstance(lag, dict):
         if lag.get("estimated"):
-            text = f"{_ms(lag.get('lag_s'))} ± {_ms(lag.get('sigma_s'))} ({lag.get('method', '')}"
+            text = f"{_ms(lag.get('lag_s'))}{_pm(lag.get('sigma_s'))} ({lag.get('method', '')}"
             text += f", {lag.get('fixes', '?')} fixes)"
         elif "given_s" in lag:
             text = f"{_ms(lag['given_s'])} given ([gnss] velocity_lag_s)"
