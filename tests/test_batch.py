@@ -7,20 +7,14 @@ from __future__ import annotations
 import csv
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_inprocess import pfnav_inprocess as _pfnav  # the command in this process, from cwd
 from conftest import require_data
 
 ROOT = Path(__file__).resolve().parents[1]
-PY = [sys.executable, "-m", "pfnav.cli"]
-
-
-def _pfnav(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([*PY, *map(str, args)], capture_output=True, text=True, cwd=cwd)
 
 
 def _cut_copy(d: Path, imu: Path, pos: Path, cfg: Path, span: tuple[float, float]) -> None:
@@ -163,14 +157,15 @@ def test_a_logs_row_is_its_own_pfnav_run(fleet, first_batch, tmp_path):
 def test_a_second_batch_runs_only_what_changed(fleet, first_batch):
     """Run again: every finished log is reused (its inputs and settings unchanged) and only
     the failed one runs; change one log's fixes and that log alone runs again."""
-    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 2, "--quiet", cwd=fleet)
+    # one worker: the worker count is no part of a log's key, and one or two logs run here
+    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 1, "--quiet", cwd=fleet)
     assert r.returncode == 1
     rows = {x["name"]: x for x in csv.DictReader(open(fleet / "out" / "batch.csv"))}
     assert [rows[n]["status"] for n in rows if n != "broken"] == ["reused"] * 9
     assert "2 run" not in r.stdout and "1 run, 9 reused" in r.stdout
     g = fleet / "sparse" / "gnss.csv"
     g.write_text("\n".join(g.read_text().splitlines()[:-1]) + "\n")  # one fix fewer
-    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 2, "--quiet", cwd=fleet)
+    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 1, "--quiet", cwd=fleet)
     rows = {x["name"]: x for x in csv.DictReader(open(fleet / "out" / "batch.csv"))}
     assert rows["sparse"]["status"] == "ok" and rows["sim2"]["status"] == "reused"
     assert "2 run, 8 reused" in r.stdout
@@ -236,7 +231,8 @@ def test_two_logs_of_the_same_files_are_two_runs_and_a_hand_made_run_is_not_reus
                "--truth", tmp_path / "sim/truth.csv", "--outage", "10:50", "--no-figures",
                "--quiet", "--out", tmp_path / "out/logs/a")  # fmt: skip
     assert r.returncode == 0, r.stderr
-    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 2, "--quiet", cwd=tmp_path)
+    # one worker: one log runs again (the worker count is no part of its key)
+    r = _pfnav("batch", "fleet.csv", "--out", "out", "--workers", 1, "--quiet", cwd=tmp_path)
     again = {x["name"]: x for x in csv.DictReader(open(tmp_path / "out" / "batch.csv"))}
     assert again["a"]["status"] == "ok" and again["b"]["status"] == "reused"
     assert again["a"]["rmse_position_m"] == rows["a"]["rmse_position_m"]

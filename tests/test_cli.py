@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_inprocess import pfnav_inprocess
 from conftest import extrapolation_drift
 from typer.testing import CliRunner
 
@@ -114,8 +115,12 @@ def good(tmp_path, short_drive_files):
     return short_drive_files, tmp_path
 
 
-def run_bad(imu, gnss, out, *extra):
-    r = pfnav("run", "--imu", str(imu), "--gnss", str(gnss), "--out", str(out), *extra)
+def run_bad(imu, gnss, out, *extra, real: bool = False):
+    """A run that must end as one line on stderr and exit status 2: in this process (the
+    app's own error path, OneErrorPath), or with ``real`` in a process of the installed
+    command, whose exit status and whole stderr are the interpreter's."""
+    run = pfnav if real else pfnav_inprocess
+    r = run("run", "--imu", str(imu), "--gnss", str(gnss), "--out", str(out), *extra)
     assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
     assert "Traceback" not in r.stderr + r.stdout
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
@@ -126,7 +131,8 @@ def run_bad(imu, gnss, out, *extra):
 def test_missing_column(good):
     files, tmp = good
     imu = _write(tmp / "imu.csv", "t,acc_y\n0,0.1\n0.01,0.1\n")
-    msg = run_bad(imu, files / "gnss.csv", tmp / "o")
+    # the one bad input run as a real process: its exit status and its stderr as a whole
+    msg = run_bad(imu, files / "gnss.csv", tmp / "o", real=True)
     assert "imu.csv, line 1: missing column 'acc_x'" in msg
 
 
@@ -200,7 +206,7 @@ def test_nan_rows_are_skipped_counted_and_reported(good):
     glines[10] = glines[10].split(",")[0] + ",inf"
     gnss = _write(tmp / "gnss.csv", "\n".join(glines) + "\n")
     out = tmp / "o"
-    r = pfnav("run", "--imu", str(imu), "--gnss", str(gnss), "--out", str(out), "--no-figures")
+    r = pfnav_inprocess("run", "--imu", imu, "--gnss", gnss, "--out", out, "--no-figures")
     assert r.returncode == 0, r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["samples"]["imu"]["skipped"] == {"nonfinite_value": 3}
@@ -316,15 +322,22 @@ def test_the_memory_figure_is_what_the_filter_and_smoother_allocate(short_drive,
     cfg = PfnavConfig()
     cfg = cfg.model_copy(update={"filter": cfg.filter.model_copy(update={"method": method})})
 
-    def go(smooth: bool) -> None:
+    def go(smooth: bool, samples: int | None = None) -> None:
         model = AlongTrackModel.from_config(cfg.model)
         filt = build_filter(cfg, model, 0.0, 10.0, n, smooth=smooth)
-        var = np.full(sim.gnss_t.size, 1.0)
-        filt.process(sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d, var, (10.0, 20.0, 30.0))
+        imu_t, acc, gnss_t, gnss_d = sim.imu_t, sim.acc_x, sim.gnss_t, sim.gnss_d
+        if samples is not None:  # the first samples and the fixes among them
+            imu_t, acc = imu_t[:samples], acc[:samples]
+            gnss_t, gnss_d = gnss_t[gnss_t <= imu_t[-1]], gnss_d[gnss_t <= imu_t[-1]]
+        var = np.full(gnss_t.size, 1.0)
+        filt.process(imu_t, acc, gnss_t, gnss_d, var, (10.0, 20.0, 30.0))
         if smooth:
             filt.smoothed()
 
-    go(True)  # compiled before the count
+    # compiled (or loaded) before the count, on the log's first 300 samples (3 s, a dozen
+    # fixes): the peaks counted after it are those counted after a warm-up on the whole log
+    # (measured: the same to 0.1 kB in 0.7-35 MB), and the runs counted are the whole log's
+    go(True, 300)
     for smooth in (False, True):
         tracemalloc.start()
         go(smooth)

@@ -6,10 +6,9 @@ truth the antenna's track."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
+from cli_inprocess import pfnav_inprocess
 
 from pfnav.config import Simulation3DConfig
 from pfnav.sim.drive3d import simulate_drive_3d, write_drive_3d
@@ -28,14 +27,15 @@ def drive(tmp_path_factory):
 
 
 def _run(d, tmp, name, config_text: str | None) -> tuple[dict, str]:
-    args = [sys.executable, "-m", "pfnav.cli", "run", "--model", "strapdown"]
+    args = ["run", "--model", "strapdown"]
     args += ["--imu", str(d / "imu.csv"), "--gnss", str(d / "gnss.pos")]
     args += ["--truth", str(d / "truth.pos"), "--quiet", "--no-figures"]
     if config_text is not None:
         cfg = tmp / f"{name}.toml"
         cfg.write_text(config_text)
         args += ["--config", str(cfg)]
-    r = subprocess.run(args + ["--out", str(tmp / name)], capture_output=True, text=True)
+    # in this process: the warning line is the app's (OneErrorPath), on the run's stderr
+    r = pfnav_inprocess(*args, "--out", tmp / name)
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads((tmp / name / "summary.json").read_text()), r.stderr
 

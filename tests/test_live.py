@@ -11,6 +11,7 @@ import json
 import os
 import pty
 import re
+import shutil
 import socket
 import subprocess
 import sys
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pynmea2
 import pytest
+from cli_inprocess import pfnav_inprocess
 from conftest import require_data
 
 from pfnav.config import load_config
@@ -35,7 +37,14 @@ WINDOW = "30"  # s: the start's window (the walk starts walking at 11.5 s)
 
 
 def _pfnav(*args) -> subprocess.CompletedProcess:
+    """``pfnav live`` as a process of its own: its stream threads, its SIGINT handler."""
     return subprocess.run([*PY, *map(str, args)], capture_output=True, text=True)
+
+
+def _run(*args):
+    """``pfnav run`` (and ``simulate``), which start no thread and touch no signal: in this
+    process."""
+    return pfnav_inprocess(*args)
 
 
 def _same(a: Path, b: Path) -> bool:
@@ -120,8 +129,8 @@ def test_live_replay_of_a_file_is_the_runs_solution(walk, tmp_path):
     log's, and the difference is bounded (the summary says which start it took)."""
     common = ["--config", walk["cfg"], "--imu", walk["imu"], "--gnss", walk["pos"],
               "--outage", "60:15", "--no-figures"]  # fmt: skip
-    r = _pfnav("run", *common, "--model", "strapdown", "--live-start", WINDOW,
-               "--out", tmp_path / "run", "--truth", walk["pos"])  # fmt: skip
+    r = _run("run", *common, "--model", "strapdown", "--live-start", WINDOW,
+            "--out", tmp_path / "run", "--truth", walk["pos"])  # fmt: skip
     assert r.returncode == 0, r.stderr
     lv = _pfnav("live", *common, "--start-window", WINDOW, "--out", tmp_path / "live",
                 "--truth", walk["pos"])  # fmt: skip
@@ -130,8 +139,8 @@ def test_live_replay_of_a_file_is_the_runs_solution(walk, tmp_path):
     s = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert s["live_start"]["window_s"] == 30.0 and s["live"]["outputs"] > 2000
     # the whole log's start against the first 30 s: metres apart at most, both honest
-    full = _pfnav("run", *common, "--model", "strapdown", "--out", tmp_path / "full",
-                  "--truth", walk["pos"])  # fmt: skip
+    full = _run("run", *common, "--model", "strapdown", "--out", tmp_path / "full",
+               "--truth", walk["pos"])  # fmt: skip
     assert full.returncode == 0, full.stderr
     f = json.loads((tmp_path / "full" / "summary.json").read_text())
     assert s["rmse_position_m"] < 1.0 and f["rmse_position_m"] < 1.0
@@ -250,9 +259,9 @@ def test_live_streams_over_tcp_and_a_pty_equal_the_run(walk, tmp_path):
     assert proc.wait(120) == 0, err
     reader.join(10)
     client.close()
-    run = _pfnav("run", "--config", cfg, "--imu", tmp_path / "imu.csv", "--gnss", walk["ubx"],
-                 "--gnss-format", "ubx", "--model", "strapdown", "--live-start", WINDOW,
-                 "--out", tmp_path / "run", "--no-figures")  # fmt: skip
+    run = _run("run", "--config", cfg, "--imu", tmp_path / "imu.csv", "--gnss", walk["ubx"],
+              "--gnss-format", "ubx", "--model", "strapdown", "--live-start", WINDOW,
+              "--out", tmp_path / "run", "--no-figures")  # fmt: skip
     assert run.returncode == 0, run.stderr
     assert _same(tmp_path / "live" / "solution.csv", tmp_path / "run" / "solution.csv")
     s = json.loads((tmp_path / "live" / "summary.json").read_text())["live"]
@@ -373,7 +382,10 @@ def test_live_says_a_silent_receiver_coasts_and_writes_its_files_on_ctrl_c(walk,
     inside = (t > silent[0] + 3.0) & (t < silent[1])
     outside = ((t > t0 + 31.0) & (t < silent[0])) | (t > silent[1] + 1.0)
     assert inside.sum() > 500 and coast[inside].all()
-    assert not coast[outside].any()
+    # outside the silence it does not coast: at 10x real time a fix that reaches the run
+    # 100 ms late (a busy machine: 2 of 10 runs beside the suite's other worker) is 1 s of
+    # the walk without one, and marked so, rightly; a flag stuck on would mark most
+    assert coast[outside].mean() < 0.02, np.flatnonzero(coast & outside)
     s = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert s["live"]["interrupted"] is True
     assert 105.0 < t[-1] - t0 < 133.0  # stopped before the walk's end (134 s)
@@ -408,34 +420,42 @@ def test_an_nmea_stream_is_the_nmea_files_run(walk, tmp_path):
                 "--gnss", f"tcp://127.0.0.1:{gnss.port}", "--sync", "--start-window", WINDOW,
                 "--reconnect-s", "1", "--out", tmp_path / "live", "--no-figures")  # fmt: skip
     assert lv.returncode == 0, lv.stderr
-    run = _pfnav("run", "--config", cfg, "--imu", tmp_path / "imu.csv", "--gnss",
-                 tmp_path / "gnss.nmea", "--model", "strapdown", "--live-start", WINDOW,
-                 "--out", tmp_path / "run", "--no-figures")  # fmt: skip
+    run = _run("run", "--config", cfg, "--imu", tmp_path / "imu.csv", "--gnss",
+              tmp_path / "gnss.nmea", "--model", "strapdown", "--live-start", WINDOW,
+              "--out", tmp_path / "run", "--no-figures")  # fmt: skip
     assert run.returncode == 0, run.stderr
     assert _same(tmp_path / "live" / "solution.csv", tmp_path / "run" / "solution.csv")
     s = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert s["samples"]["gnss"]["used"] > 500
 
 
-def _drive_200hz(tmp_path: Path) -> Path:
-    """A simulated 60 s drive, its IMU at 200 Hz and its fixes at 5 Hz (seed 4): its folder."""
-    (tmp_path / "sim.toml").write_text(
+@pytest.fixture(scope="module")
+def drive_200hz(tmp_path_factory) -> Path:
+    """A simulated 60 s drive, its IMU at 200 Hz and its fixes at 5 Hz (seed 4): its folder,
+    simulated once for the module (each test takes a copy: :func:`_drive_200hz`)."""
+    tmp = tmp_path_factory.mktemp("drive200")
+    (tmp / "sim.toml").write_text(
         "[simulation3d]\nimu_rate_hz = 200.0\ngnss_rate_hz = 5.0\nduration_s = 60.0\n"
     )
-    r = _pfnav("simulate", "--model", "strapdown", "--config", tmp_path / "sim.toml",
-               "--seed", 4, "--out", tmp_path / "sim")  # fmt: skip
+    r = _run("simulate", "--model", "strapdown", "--config", tmp / "sim.toml",
+             "--seed", 4, "--out", tmp / "sim")  # fmt: skip
     assert r.returncode == 0, r.stderr
-    return tmp_path / "sim"
+    return tmp / "sim"
 
 
-def test_a_simulated_200_hz_drive_over_tcp_is_the_runs(tmp_path):
+def _drive_200hz(drive: Path, tmp_path: Path) -> Path:
+    """The test's own copy of the simulated drive's folder (it writes its files there)."""
+    return Path(shutil.copytree(drive, tmp_path / "sim"))
+
+
+def test_a_simulated_200_hz_drive_over_tcp_is_the_runs(drive_200hz, tmp_path):
     """A simulated drive's 200 Hz IMU lines and its fixes as a u-blox sends them (NAV-PVT
     frames, pfnav.io.ubx.pvt_frames) over two local TCP ports, with ``--sync``: the live
     solution equals ``run --live-start`` on the same files, and scores as the run does."""
     from pfnav.io.fixes import read_fixes
     from pfnav.io.ubx import pvt_frames
 
-    sim = _drive_200hz(tmp_path)
+    sim = _drive_200hz(drive_200hz, tmp_path)
     frames = pvt_frames(read_fixes(sim / "gnss.pos", "auto"))
     (sim / "gnss.ubx").write_bytes(b"".join(frames))
     lines = (sim / "imu.csv").read_bytes().splitlines(keepends=True)
@@ -449,8 +469,8 @@ def test_a_simulated_200_hz_drive_over_tcp_is_the_runs(tmp_path):
                 "--gnss", f"tcp://127.0.0.1:{gnss_feed.port}", "--sync", "--start-window", 20,
                 "--reconnect-s", "1", "--out", tmp_path / "live")  # fmt: skip
     assert lv.returncode == 0, lv.stderr
-    run = _pfnav("run", *common, "--imu", sim / "imu.csv", "--gnss", sim / "gnss.ubx",
-                 "--live-start", 20, "--out", tmp_path / "run")  # fmt: skip
+    run = _run("run", *common, "--imu", sim / "imu.csv", "--gnss", sim / "gnss.ubx",
+              "--live-start", 20, "--out", tmp_path / "run")  # fmt: skip
     assert run.returncode == 0, run.stderr
     assert _same(tmp_path / "live" / "solution.csv", tmp_path / "run" / "solution.csv")
     s = json.loads((tmp_path / "live" / "summary.json").read_text())
@@ -484,7 +504,7 @@ def _esf_stream(imu, fixes, frames_pvt, tag0: int = 2**32 - 9000, ppm: float = 2
     return [b for _, b in events]
 
 
-def test_the_receivers_own_imu_in_its_ubx_stream_is_the_runs(tmp_path):
+def test_the_receivers_own_imu_in_its_ubx_stream_is_the_runs(drive_200hz, tmp_path):
     """A simulated 200 Hz drive as one receiver's UBX stream over one TCP port (its IMU as
     ESF-RAW, its fixes as NAV-PVT; --imu and --gnss name the same port): the live solution
     equals ``run --live-start`` on the same stream written as a file (the sensor tags put
@@ -493,7 +513,7 @@ def test_the_receivers_own_imu_in_its_ubx_stream_is_the_runs(tmp_path):
     from pfnav.io.fixes import read_fixes
     from pfnav.io.ubx import pvt_frames
 
-    sim = _drive_200hz(tmp_path)
+    sim = _drive_200hz(drive_200hz, tmp_path)
     fixes = read_fixes(sim / "gnss.pos", "auto")
     imu, _ = read_imu_log(sim / "imu.csv", load_config(sim / "config.toml").imu)
     frames = _esf_stream(imu, fixes, pvt_frames(fixes))
@@ -508,8 +528,8 @@ def test_the_receivers_own_imu_in_its_ubx_stream_is_the_runs(tmp_path):
                 "--reconnect-s", "1", "--out", tmp_path / "live")  # fmt: skip
     assert lv.returncode == 0, lv.stderr
     assert feed.connections == 1  # one connection carries both
-    run = _pfnav("run", *common, "--imu", sim / "f9r.ubx", "--gnss", sim / "f9r.ubx",
-                 "--live-start", 20, "--out", tmp_path / "run")  # fmt: skip
+    run = _run("run", *common, "--imu", sim / "f9r.ubx", "--gnss", sim / "f9r.ubx",
+              "--live-start", 20, "--out", tmp_path / "run")  # fmt: skip
     assert run.returncode == 0, run.stderr
     assert _same(tmp_path / "live" / "solution.csv", tmp_path / "run" / "solution.csv")
     s = json.loads((tmp_path / "live" / "summary.json").read_text())
@@ -524,8 +544,8 @@ def test_the_receivers_own_imu_in_its_ubx_stream_is_the_runs(tmp_path):
     assert s["coverage_95_position"] >= 0.90
     # against the same drive's samples on their true GPST (its CSV lines): the tags' early
     # time base costs at most centimetres (measured: 2.471 m against 2.476 m)
-    csv_run = _pfnav("run", *common, "--imu", sim / "imu.csv", "--gnss", sim / "gnss.pos",
-                     "--live-start", 20, "--out", tmp_path / "csv")  # fmt: skip
+    csv_run = _run("run", *common, "--imu", sim / "imu.csv", "--gnss", sim / "gnss.pos",
+                  "--live-start", 20, "--out", tmp_path / "csv")  # fmt: skip
     assert csv_run.returncode == 0, csv_run.stderr
     s_csv = json.loads((tmp_path / "csv" / "summary.json").read_text())
     assert abs(s["rmse_position_m"] - s_csv["rmse_position_m"]) < 0.05
@@ -553,10 +573,10 @@ def car_live_start(tmp_path_factory):
     """drive0708 through ``run --live-start 60`` (what ``pfnav live`` does by default)."""
     drive = require_data("drive0708/imu_1934.csv").parent
     out = tmp_path_factory.mktemp("car-live")
-    r = _pfnav("run", "--config", ROOT / "examples" / "drive0708.toml",
-               "--imu", drive / "imu_1934.csv", "--gnss", drive / "gnss_1934_sf.pos",
-               "--truth", drive / "gnss_1934_sf.pos", "--outage", "60:15", "--live-start", 60,
-               "--out", out, "--no-figures", "--quiet")  # fmt: skip
+    r = _run("run", "--config", ROOT / "examples" / "drive0708.toml",
+            "--imu", drive / "imu_1934.csv", "--gnss", drive / "gnss_1934_sf.pos",
+            "--truth", drive / "gnss_1934_sf.pos", "--outage", "60:15", "--live-start", 60,
+            "--out", out, "--no-figures", "--quiet")  # fmt: skip
     assert r.returncode == 0, r.stderr
     return json.loads((out / "summary.json").read_text())
 

@@ -6,11 +6,10 @@ per satellite (:func:`pfnav.filters.ins._raw_epoch`), scored against the simulat
 from __future__ import annotations
 
 import csv
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from cli_inprocess import memo_by_file, pfnav_inprocess
 from conftest import require_data
 
 pytest.importorskip("cssrlib")
@@ -24,16 +23,27 @@ def multipath_runs(tmp_path_factory):
     """A 90 s city drive (consumer IMU, 10 Hz raw measurements) with a 10 m bias on three
     satellites for 20 s, run tightly coupled by the EKF and by a bank of 20: for each, the
     summary and the horizontal error at the antenna [m] over time (s from the first epoch)."""
+    from pfnav.gnss import ephemeris
+
+    with pytest.MonkeyPatch.context() as mp:
+        # the commands run in this process, and the walk's navigation messages (which the
+        # simulation and both runs place the satellites by) are decoded once, not four
+        # times at 3-4 s each: the same ephemerides each time; the decoding itself is
+        # tested against RTKLIB's in test_raw_gnss.py
+        memo = memo_by_file(ephemeris.decode_ubx_navigation)
+        mp.setattr(ephemeris, "decode_ubx_navigation", memo)
+        return _multipath_runs(tmp_path_factory)
+
+
+def _multipath_runs(tmp_path_factory):
     import json
 
     nav = require_data("walk0827/gnss_1730.ubx")
     sim = tmp_path_factory.mktemp("mp")
     mps = [a for s in BIASED for a in ("--multipath", f"{s}:{WINDOW_S[0]:g}:20:10")]
-    r = subprocess.run(
-        [sys.executable, "-m", "pfnav.cli", "simulate", "--out", str(sim), "--grade",
-         "consumer", "--trajectory", "city", "--duration", "90", "--seed", "1",
-         "--raw-nav", str(nav), *mps],
-        capture_output=True, text=True,
+    r = pfnav_inprocess(
+        "simulate", "--out", sim, "--grade", "consumer", "--trajectory", "city",
+        "--duration", "90", "--seed", "1", "--raw-nav", nav, *mps,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-2000:]
     out = {}
@@ -42,13 +52,11 @@ def multipath_runs(tmp_path_factory):
         ("bank", ["--filter", "rbpf", "--particles", "20"]),
     ):
         run = sim / name
-        r = subprocess.run(
-            [sys.executable, "-m", "pfnav.cli", "run", "--config", str(sim / "config.toml"),
-             "--model", "strapdown", *extra, "--imu", str(sim / "imu.csv"), "--gnss",
-             str(sim / "gnss.obs"), "--gnss-format", "rinex-obs", "--nav", str(nav),
-             "--truth", str(sim / "truth.pos"), "--coupling", "tight", "--no-figures",
-             "--quiet", "--out", str(run)],
-            capture_output=True, text=True,
+        r = pfnav_inprocess(
+            "run", "--config", sim / "config.toml", "--model", "strapdown", *extra,
+            "--imu", sim / "imu.csv", "--gnss", sim / "gnss.obs", "--gnss-format", "rinex-obs",
+            "--nav", nav, "--truth", sim / "truth.pos", "--coupling", "tight", "--no-figures",
+            "--quiet", "--out", run,
         )  # fmt: skip
         assert r.returncode == 0, r.stderr[-2000:]
         rows = list(csv.DictReader(open(run / "solution.csv")))

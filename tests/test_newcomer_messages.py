@@ -4,16 +4,8 @@ option typed, and an accelerometer in g says the line a --config file needs."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
-
-PY = [sys.executable, "-m", "pfnav.cli"]
-
-
-def _pfnav(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([*PY, *map(str, args)], capture_output=True, text=True)
+from cli_inprocess import pfnav_inprocess as _pfnav  # the app in this process: its messages
 
 
 def test_the_configuration_messages(tmp_path):

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import struct
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_inprocess import memo_by_file, pfnav_inprocess
 from conftest import ci_run, require_data, require_tool
 
 try:
@@ -31,6 +33,28 @@ from pfnav.io.tables import InputError  # noqa: E402
 @pytest.fixture(scope="module")
 def walk_ubx():
     return require_data("walk0827/gnss_1730.ubx")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _raw_log_read_once():
+    """The runs below (in this process) read the walk's u-blox log through the read stage's
+    ``read_raw_gnss`` (its RAWX and SFRBX decoded, the single-point solution: 3-4 s) once
+    for the module, not at every run: each run gets a copy of the same reading. What that
+    reading is, is tested here against RTKLIB's decode of the same log (``read_ubx_raw``,
+    ``single_point``, the RINEX files' reading: not memoised)."""
+    import pfnav.pipeline.read as read_stage
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(read_stage, "read_raw_gnss", memo_by_file(read_stage.read_raw_gnss))
+        yield
+
+
+def _walk_raw(walk_ubx):
+    """``read_raw_gnss(walk_ubx, "ubx-raw")`` as the runs' read stage has it: read once for
+    the module (:func:`_raw_log_read_once`), a copy of its own each call."""
+    import pfnav.pipeline.read as read_stage
+
+    return read_stage.read_raw_gnss(walk_ubx, "ubx-raw")
 
 
 @pytest.fixture(scope="module")
@@ -245,18 +269,14 @@ def _walk_raw_run(walk_ubx, out, *extra: str) -> dict:
     """``pfnav run --gnss-format ubx-raw --truth-offset estimate`` on the walk (3-D EKF)
     with ``extra`` options: its summary."""
     import json
-    import sys
-    from pathlib import Path
 
     pos = require_data("walk0827/gnss_1730_sf.pos")
     imu = require_data("walk0827/imu_1730.csv")
     cfg = Path(__file__).resolve().parents[1] / "examples" / "walk0827.toml"
-    r = subprocess.run(
-        [sys.executable, "-m", "pfnav.cli", "run", "--config", str(cfg), "--imu", str(imu),
-         "--gnss", str(walk_ubx), "--gnss-format", "ubx-raw", "--truth", str(pos),
-         "--truth-offset", "estimate", "--model", "strapdown", "--no-figures", "--quiet",
-         "--out", str(out), *extra],
-        capture_output=True, text=True,
+    r = pfnav_inprocess(
+        "run", "--config", cfg, "--imu", imu, "--gnss", walk_ubx, "--gnss-format", "ubx-raw",
+        "--truth", pos, "--truth-offset", "estimate", "--model", "strapdown", "--no-figures",
+        "--quiet", "--out", out, *extra,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads((out / "summary.json").read_text())
@@ -491,7 +511,7 @@ def test_a_rinex_log_placed_by_a_u_blox_logs_navigation_messages(rtklib_rinex, w
 
     obs_path, _ = rtklib_rinex
     a = read_raw_gnss(obs_path, "rinex-obs", nav=str(walk_ubx))
-    b = read_raw_gnss(walk_ubx, "ubx-raw")
+    b = _walk_raw(walk_ubx)
     assert set(a.sol.systems) == {"E", "G"}
     common, ia, ib = np.intersect1d(
         np.round(a.sol.t_gpst, 3), np.round(b.sol.t_gpst, 3), return_indices=True
@@ -555,9 +575,6 @@ def test_the_tight_bank_runs_the_walk(walk_ubx, tmp_path, tight_on_raw):
 def test_bad_raw_inputs_are_one_line(walk_ubx, tmp_path):
     """--coupling tight without raw measurements, --outage K on fixes, and a raw log with
     too few satellites for any fix: each one line and a non-zero exit."""
-    import sys
-    from pathlib import Path
-
     pos = require_data("walk0827/gnss_1730_sf.pos")
     imu = require_data("walk0827/imu_1730.csv")
     cfg = Path(__file__).resolve().parents[1] / "examples" / "walk0827.toml"
@@ -592,11 +609,9 @@ def test_bad_raw_inputs_are_one_line(walk_ubx, tmp_path):
         (["--gnss", str(few), "--gnss-format", "ubx-raw"], "satellites enough"),
     ]
     for extra, msg in cases:
-        r = subprocess.run(
-            [sys.executable, "-m", "pfnav.cli", "run", "--config", str(cfg), "--imu", str(imu),
-             "--model", "strapdown", "--no-figures", "--quiet", "--out", str(tmp_path / "o"),
-             *extra],
-            capture_output=True, text=True,
+        r = pfnav_inprocess(
+            "run", "--config", cfg, "--imu", imu, "--model", "strapdown", "--no-figures",
+            "--quiet", "--out", tmp_path / "o", *extra,
         )  # fmt: skip
         assert r.returncode != 0 and msg in r.stderr, (extra, r.stderr[-500:])
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) <= 3, r.stderr
@@ -623,9 +638,8 @@ def test_a_receiver_clock_step_is_taken_out_of_the_pseudoranges(walk_ubx):
     log without the steps, to a millimetre, the clock it starts from too, and the steps are
     reported."""
     from pfnav.gnss.ranges import MS_M, range_measurements
-    from pfnav.gnss.spp import read_raw_gnss
 
-    raw = read_raw_gnss(walk_ubx, "ubx-raw")
+    raw = _walk_raw(walk_ubx)
     a = range_measurements(raw.obs, raw.eph, raw.sol, raw.states)
     assert a.info["clock_jumps"] == []
     st = _stepped(_stepped(raw, 200, 1), 400, -2)
@@ -644,14 +658,10 @@ def test_the_tight_filter_runs_through_a_receiver_clock_step(
     its 300th epoch ends where it ends on the log as recorded (every pseudorange 300 km off
     after the step would otherwise be gated as multipath), and says so."""
     import json
-    from pathlib import Path
-
-    from typer.testing import CliRunner
 
     import pfnav.pipeline.read as read_stage
-    from pfnav.cli import app
 
-    original = read_stage.read_raw_gnss
+    original = read_stage.read_raw_gnss  # the module's reading (_raw_log_read_once)
     monkeypatch.setattr(
         read_stage, "read_raw_gnss", lambda *a, **k: _stepped(original(*a, **k), 300, 1)
     )
@@ -659,14 +669,12 @@ def test_the_tight_filter_runs_through_a_receiver_clock_step(
     imu = require_data("walk0827/imu_1730.csv")
     cfg = Path(__file__).resolve().parents[1] / "examples" / "walk0827.toml"
     out = tmp_path / "stepped"
-    r = CliRunner().invoke(
-        app,
-        ["run", "--config", str(cfg), "--imu", str(imu), "--gnss", str(walk_ubx),
-         "--gnss-format", "ubx-raw", "--truth", str(pos), "--truth-offset", "estimate",
-         "--model", "strapdown", "--no-figures", "--quiet", "--out", str(out),
-         "--coupling", "tight"],
+    r = pfnav_inprocess(
+        "run", "--config", cfg, "--imu", imu, "--gnss", walk_ubx, "--gnss-format", "ubx-raw",
+        "--truth", pos, "--truth-offset", "estimate", "--model", "strapdown", "--no-figures",
+        "--quiet", "--out", out, "--coupling", "tight",
     )  # fmt: skip
-    assert r.exit_code == 0, r.output[-2000:]
+    assert r.returncode == 0, r.output[-2000:]
     s = json.loads((out / "summary.json").read_text())
     jumps = s["alignment"]["receiver_clock"]["jumps"]
     assert [j["milliseconds"] for j in jumps] == [1]

@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from cli_inprocess import pfnav_inprocess
 
 from pfnav.config import Simulation3DConfig, load_config
 from pfnav.nav.frames import static_mask
@@ -61,13 +60,11 @@ def test_a_start_on_a_quiet_cruise_levels_in_motion(cruise, tmp_path):
     out, t_cut, _, _ = cruise
     cfg = tmp_path / "lever.toml"
     cfg.write_text(f"[strapdown]\nlever_arm_frd_m = {LEVER}\n")
-    r = subprocess.run(
-        [sys.executable, "-m", "pfnav.cli", "run", "--model", "strapdown", "--config", str(cfg)]
-        + ["--imu", str(out / "imu.csv"), "--gnss", str(out / "gnss.pos")]
-        + ["--truth", str(out / "truth.pos"), "--from", f"{t_cut:.2f}", "--quiet"]
-        + ["--no-figures", "--out", str(tmp_path / "run")],
-        capture_output=True,
-        text=True,
+    r = pfnav_inprocess(
+        *["run", "--model", "strapdown", "--config", cfg],
+        *["--imu", out / "imu.csv", "--gnss", out / "gnss.pos"],
+        *["--truth", out / "truth.pos", "--from", f"{t_cut:.2f}", "--quiet"],
+        *["--no-figures", "--out", tmp_path / "run"],
     )
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((tmp_path / "run" / "summary.json").read_text())

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import functools
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_inprocess import pfnav_inprocess
 from conftest import require_data
 
 from pfnav.config import load_config
@@ -28,11 +28,7 @@ DRIVE_WINDOWS = (60, 90, 230, 290, 460)
 
 
 def _pfnav(*args: str, out: Path) -> dict:
-    r = subprocess.run(
-        [sys.executable, "-m", "pfnav.cli", "run", *args, "--out", str(out), "--no-figures"],
-        capture_output=True,
-        text=True,
-    )
+    r = pfnav_inprocess("run", *args, "--out", out, "--no-figures")
     assert r.returncode == 0, r.stderr[-2000:]
     return json.loads((out / "summary.json").read_text())
 
@@ -114,14 +110,23 @@ def fix_lead(drive_full) -> float:
     return float(fx.t[good][0] - imu.t[0])
 
 
-@pytest.mark.parametrize("cut", [45.0, 100.0])
-def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, fix_lead, cut):
-    imu, pos = drive_full
+def _drive_3d_args(imu: Path, pos: Path) -> list[str]:
     common = ["--config", str(DRIVE), "--model", "strapdown", "--imu", str(imu)]
-    common += ["--gnss", str(pos), "--truth", str(pos)]
-    full = _pfnav(
-        *common, *sum((["--outage", f"{w}:20"] for w in DRIVE_WINDOWS), []), out=tmp_path / "f"
-    )
+    return common + ["--gnss", str(pos), "--truth", str(pos)]
+
+
+@pytest.fixture(scope="module")
+def drive_full_3d(tmp_path_factory, drive_full) -> dict:
+    """The whole drive0708 in 3-D with its five windows: the summary each cut is held to
+    (the same run for every cut: run once)."""
+    windows = sum((["--outage", f"{w}:20"] for w in DRIVE_WINDOWS), [])
+    return _pfnav(*_drive_3d_args(*drive_full), *windows, out=tmp_path_factory.mktemp("full"))
+
+
+@pytest.mark.parametrize("cut", [45.0, 100.0])
+def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, drive_full_3d, fix_lead, cut):
+    common = _drive_3d_args(*drive_full)
+    full = drive_full_3d
     later = [w for w in DRIVE_WINDOWS if w - cut >= 30]
     s = _pfnav(
         *common,
@@ -177,7 +182,12 @@ def test_drive0708_cut_while_moving_3d(tmp_path, drive_full, fix_lead, cut):
 def test_drive0708_cut_while_moving_1d(drive_full, fix_lead, method):
     imu, pos = drive_full
     cfg = load_config(DRIVE)
-    c = cfg.model_copy(update={"filter": cfg.filter.model_copy(update={"method": method})})
+    # the RBPF on 50 particles, not the config's 200: each carries a Kalman filter over the
+    # distance, so 50 hold the same drifts (whole log, N = 50 against 200: 9.58/26.90/34.06/
+    # 24.93/14.44 against 9.51/27.07/34.08/24.93/14.35 m; the worst cut at N = 50 is 0.79
+    # of its bar) in a third of the time (8 s against 26 s)
+    update = {"method": method, **({"particles": 50} if method == "rbpf" else {})}
+    c = cfg.model_copy(update={"filter": cfg.filter.model_copy(update=update)})
     drifts = {}
     for cut in (0.0, 45.0, 100.0):
         later = [w for w in DRIVE_WINDOWS if w - cut >= 30]
@@ -206,12 +216,9 @@ def test_drive0708_cut_while_moving_1d(drive_full, fix_lead, method):
 def test_no_usable_start_is_one_clear_line(tmp_path, drive_full, model):
     imu, pos = drive_full
     # the car stands for its first 36 s: cut there, the fixes never move
-    r = subprocess.run(
-        [sys.executable, "-m", "pfnav.cli", "run", "--config", str(DRIVE), "--model", model]
-        + ["--imu", str(imu), "--gnss", str(pos), "--from", "0", "--to", "30"]
-        + ["--out", str(tmp_path), "--no-figures"],
-        capture_output=True,
-        text=True,
+    r = pfnav_inprocess(
+        *["run", "--config", DRIVE, "--model", model, "--imu", imu, "--gnss", pos],
+        *["--from", "0", "--to", "30", "--out", tmp_path, "--no-figures"],
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
@@ -276,11 +283,9 @@ def test_an_imu_that_never_varies_is_one_clear_line(tmp_path, drive_full, model)
     imu = tmp_path / "imu.csv"
     rows = "\n".join(f"{x:.3f},0,0,-9.81,0,0,0" for x in t)
     imu.write_text("t,acc_x,acc_y,acc_z,gyro_x,gyro_y,gyro_z\n" + rows + "\n")
-    r = subprocess.run(
-        [sys.executable, "-m", "pfnav.cli", "run", "--model", model, "--imu", str(imu)]
-        + ["--gnss", str(pos), "--out", str(tmp_path / "out"), "--no-figures"],
-        capture_output=True,
-        text=True,
+    r = pfnav_inprocess(
+        *["run", "--model", model, "--imu", imu, "--gnss", pos],
+        *["--out", tmp_path / "out", "--no-figures"],
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
