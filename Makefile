@@ -12,11 +12,13 @@ STAMP := $(VENV)/.installed
 # so it is installed without them (pfnav.gnss says so in one line where it is missing)
 CSSRLIB := cssrlib==1.2.1
 
+# --no-compile: the dependencies' modules are byte-compiled as they are first imported, not all
+# of them at install (plotly, dask, scipy: 44 s against 21 s here)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
-	$(PY) -m pip install --quiet --no-deps $(CSSRLIB)
+	$(PY) -m pip install --quiet --no-compile -e '.[test]'
+	$(PY) -m pip install --quiet --no-compile --no-deps $(CSSRLIB)
 	touch $(STAMP)
 
 demo: $(STAMP)
