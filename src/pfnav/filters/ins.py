@@ -35,10 +35,11 @@ With N = 1 the kernel *is* the error-state EKF: the same prediction, the same up
 weights — which is how the EKF is implemented, so the two cannot drift apart.
 
 Aiding, each switchable in the configuration: GNSS position and velocity (antenna lever arm,
-reported sigmas when present, a χ² gate on the position rows with release after
-``gate_release`` rejected epochs in a row; a fix that passes it gives its velocity rows
-ungated), zero velocity and zero angular rate while the IMU says the vehicle stands, and the
-non-holonomic constraint while it moves.
+reported sigmas when present, a χ² gate on the position rows: a fix beyond it is
+down-weighted, not dropped — R inflated until its NIS meets the gate — until
+``gate_release`` epochs in a row have been, when one is taken at full weight:
+:func:`gated_update`), zero velocity and zero angular rate while the IMU says the vehicle
+stands, and the non-holonomic constraint while it moves.
 """
 
 from __future__ import annotations

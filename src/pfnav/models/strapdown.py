@@ -43,7 +43,8 @@ estimate's velocity and position)::
 
 (the transport-rate and curvature couplings are ~v/R ≈ 3·10⁻⁶ s⁻¹ at 20 m/s; they are in
 F, each tested against the mechanization; the radii's change with latitude is not.)
-Discretised as Φ = I + F·Δt and Q = diag(q)·Δt — *not* at every IMU sample: the kernel
+Discretised as Φ = I + F·Δt and a diagonal Q (the white noises' q·Δt, the Gauss–Markov
+states' exact σ²(1 − e^(−2Δt/τ))) — *not* at every IMU sample: the kernel
 (:func:`pfnav.filters.ins.ins_bank_run`) propagates P over stretches of
 ``1/covariance_rate_hz`` (20 Hz by default, and up to every update) with the stretch's mean
 corrected rate and force, while the nominal is mechanized at every sample; a 100 Hz drive
@@ -52,8 +53,9 @@ propagated at 20 Hz ends within millimetres of the same drive propagated every s
 rows H of ``δz = z_predicted − z_measured``:
 
 - GNSS position of the antenna at lever arm l (FRD): p + C l, so H = [I, 0, [(C l)×], …]
-  (the χ² gate tests these three rows only: a fix that passes it gives its velocity rows
-  too, ungated; one that fails gives neither);
+  (the χ² gate tests these three rows only; a fix beyond it is not dropped: its rows are
+  used with R inflated until the NIS meets the gate, and counted, until ``gate_release``
+  refusals in a row take one at full weight — :func:`pfnav.filters.ins.gated_update`);
 - GNSS velocity of the antenna: v + C (ω × l), H = [0, I, [(C(ω×l))×], 0, C[l×], …];
 - the non-holonomic constraint: no sideways or vertical body velocity, ``(Cᵀ v)_{y,z} = 0``,
   H = Cᵀ[δv] − Cᵀ[v×]ψ rows;
