@@ -54,7 +54,9 @@ def _independent_score(s: dict, degrade: bool) -> float:
 @pytest.mark.parametrize("degrade", [False, True], ids=["rtk", "degraded-2m"])
 def test_every_1d_filter_on_drive0708(drive, degrade):
     cfg, log = drive
-    ref = _independent_score(_run_drive(cfg, log, "rbpf", degrade).summary, degrade)
+    # the RBPF of 50 (it samples only S): its scores are the 200's to 0.02 m (RTK 22.22
+    # against 22.23 m, 2 m fixes 7.64 against 7.65), so the EKF's ratio is the same 1.11-1.12
+    ref = _independent_score(_run_drive(cfg, log, "rbpf", degrade, particles=50).summary, degrade)
     for method, n in (("pf", None), ("pf", 100), ("ekf", None), ("ukf", None)):
         run = _run_drive(cfg, log, method, degrade, particles=n)
         s = run.summary

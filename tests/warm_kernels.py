@@ -67,6 +67,7 @@ def _commands(part: str, w: Path) -> list[list[str]]:
             sim3d,
             [*run3d, "--smooth", "--out", w / "ekf"],
             [*run3d, "--filter", "rbpf", "--particles", "8", "--smooth", "--out", w / "bank"],
+            [*run3d, "--live-start", "30", "--out", w / "causal"],
         ]
         ubx, imu = _data("walk0827/gnss_1730.ubx"), _data("walk0827/imu_1730.csv")
         if ubx is not None and imu is not None:
@@ -88,8 +89,6 @@ def _commands(part: str, w: Path) -> list[list[str]]:
         [*run1d, "--filter", "ukf", "--out", w / "ukf1d"],
         sim3d,
         [*along, "--smooth", "--out", w / "along"],
-        # the causal start of the 3-D model (pfnav live's): here, where it evens the two parts
-        [*run3d, "--live-start", "30", "--out", w / "causal"],
         ["compare", "--scenario", "paper", "--runs", "1", "--particles", "20", "--serial",
          "--quiet", "--out", w / "study"],
     ]  # fmt: skip
@@ -97,6 +96,12 @@ def _commands(part: str, w: Path) -> list[list[str]]:
 
 def main() -> None:
     part, work = sys.argv[1], Path(sys.argv[2])
+    from cli_inprocess import memo_by_file
+
+    import pfnav.pipeline.read as read_stage
+
+    # the walk's u-blox log decoded once for both tight runs (3-4 s each)
+    read_stage.read_raw_gnss = memo_by_file(read_stage.read_raw_gnss)
     runner = CliRunner()
     tic = time.perf_counter()
     for cmd in _commands(part, work / part):
