@@ -39,7 +39,10 @@ class Section:
     title: str
     about: str  # what the figures are and how to read them (RST)
     cmd: list[str]
-    quick: list[str]  # the same command with fewer seeds or runs
+    quick: list[str] | None = None  # the same with fewer seeds or runs (None: the same)
+
+    def command(self, quick: bool) -> list[str]:
+        return self.quick if quick and self.quick is not None else self.cmd
 
 
 def sections(work: Path) -> list[Section]:
@@ -124,7 +127,6 @@ def sections(work: Path) -> list[Section]:
             "README's two 15 s windows; scored against the RTK track less its constant "
             "offset (the base station's datum).",
             [py, str(bench / "partial_outages.py")],
-            [py, str(bench / "partial_outages.py")],
         ),  # fmt: skip
         Section(
             "baseline",
@@ -133,7 +135,6 @@ def sections(work: Path) -> list[Section]:
             "before each window. An inertial fusion that drifts more than this has not used "
             "its IMU. (The fixes alone, the other baseline, are in every table above.) Peer "
             "implementations are not re-run here: none is a dependency of pfnav.",
-            [py, str(bench / "extrapolation_1d.py")],
             [py, str(bench / "extrapolation_1d.py")],
         ),  # fmt: skip
         Section(
@@ -167,7 +168,7 @@ def _literal(text: str) -> str:
 
 
 def _run(sec: Section, quick: bool) -> tuple[str, float]:
-    cmd = sec.quick if quick else sec.cmd
+    cmd = sec.command(quick)
     env = dict(os.environ, PFNAV_DATA=DATA)
     env["PYTHONPATH"] = str(ROOT / "src") + os.pathsep + env.get("PYTHONPATH", "")
     print(f"[{sec.name}] {shlex.join(cmd)}", flush=True)
@@ -223,7 +224,7 @@ def main() -> None:
         total += wall
         parts.append(
             f"{sec.title}\n{'-' * len(sec.title)}\n\n{sec.about}\n\n"
-            f"::\n\n   {_shown(sec.quick if a.quick else sec.cmd)}\n\n"
+            f"::\n\n   {_shown(sec.command(a.quick))}\n\n"
             f"{_literal(text)}\n\n*({wall:.0f} s)*\n"
         )
     head = "Results\n=======\n\n"
